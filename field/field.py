@@ -1,0 +1,419 @@
+"""The Fisher information field: kernels on a voxel grid, queried in constant time.
+
+A voxel at center ``t`` stores sums over all landmarks of the per-landmark information
+(or its trace) times a basis of the bearing ``u`` (see :mod:`field.kernels`). A query at a
+pose ``(t, R_world_cam)`` fetches the kernel at ``t`` (nearest voxel, or trilinear
+interpolation of the 8 neighbouring voxels) and contracts it with coefficients that depend
+only on the optical axis ``z = R_world_cam[:, 2]`` and the visibility model. The result equals
+``sum_i v(z . u_i) I_i`` exactly at voxel centers.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import tempfile
+
+import numpy as np
+
+from . import kernels
+from .metrics import METRICS, get_metric
+from .tolerances import BOUNDS_TOL, LANDMARK_MATCH_TOL
+from .validation import as_bounds, as_points, as_poses, optional_range, positive_number
+from .visibility import BASIS_QUADRATIC, visibility_from_dict
+
+__all__ = ["InformationField", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
+
+log = logging.getLogger(__name__)
+
+#: Kernel types: what a voxel stores.
+KERNELS = ("trace", "info")
+#: Interpolation modes of a query.
+INTERPOLATIONS = {"nearest": False, "trilinear": True}
+#: What a query outside ``[lower, upper]`` does: ``raise`` a ValueError, ``nan`` results, or
+#: ``clip`` the position into the box.
+OUTSIDE_POLICIES = ("raise", "nan", "clip")
+
+_FORMAT = "fisher-information-field"
+_FORMAT_VERSION = 1
+
+
+class InformationField:
+    """A voxel grid of Fisher information kernels.
+
+    Build with :meth:`build` (or :meth:`load`); the constructor takes already computed parts.
+
+    Attributes
+    ----------
+    lower : (3,) float64, m
+        World position of the grid's lower corner.
+    voxel_size : float, m
+    shape : (3,) tuple of int
+        Voxels along x, y, z. ``upper = lower + shape * voxel_size`` (the requested upper
+        corner is rounded up to whole voxels).
+    kernel : str
+        ``"trace"`` or ``"info"``.
+    visibility : visibility model
+        The smooth, separable model this field represents (owned by the field).
+    sigma : float, rad
+        Bearing noise standard deviation.
+    min_range, max_range : float, m
+        Landmarks outside this distance range from a voxel center add nothing there.
+    landmarks : (M, 3) float64
+        The landmarks summed into the kernels (world frame, m).
+    """
+
+    def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks):
+        self.lower = np.asarray(lower, dtype=np.float64)
+        self.voxel_size = float(voxel_size)
+        self.shape = tuple(int(s) for s in shape)
+        self.kernel = kernel
+        self.visibility = visibility
+        self.sigma = float(sigma)
+        self.min_range = float(min_range)
+        self.max_range = None if max_range is None or math.isinf(max_range) else float(max_range)
+        self._data = data
+        self._landmarks = np.ascontiguousarray(landmarks, dtype=np.float64).reshape(-1, 3)
+        self._shape_arr = np.array(self.shape, dtype=np.int64)
+        self._params = np.ascontiguousarray(visibility.query_params(), dtype=np.float64)
+        self._kind = int(visibility.basis_kind)
+        self._degree = int(visibility.degree)
+
+    # ------------------------------------------------------------------------------------------
+    # construction
+    # ------------------------------------------------------------------------------------------
+
+    @classmethod
+    def build(
+        cls,
+        landmarks,
+        lower,
+        upper,
+        voxel_size,
+        visibility,
+        kernel="trace",
+        sigma=1.0,
+        min_range=0.0,
+        max_range=None,
+        dtype=np.float64,
+    ):
+        """Build a field over the box ``[lower, upper]``.
+
+        Parameters
+        ----------
+        landmarks : (M, 3) float64
+            Landmark positions, world frame, m. At least one.
+        lower, upper : (3,) float64, m
+            Corners of the box. ``upper`` is rounded up to a whole number of voxels.
+        voxel_size : float, m (> 0)
+        visibility : QuadraticVisibility or HarmonicVisibility
+            The separable visibility model.
+        kernel : {"trace", "info"}
+            ``trace`` stores 10 numbers per voxel (quadratic; ``(L+1)^2`` harmonic) and answers
+            only the ``trace`` metric; ``info`` stores 210 (``(L+1)^2 x 21``) and answers all.
+        sigma : float, rad (> 0)
+            Bearing noise standard deviation.
+        min_range, max_range : float, m
+            Distance range of landmarks that count (``max_range=None``: unlimited).
+        dtype : numpy dtype, float64 or float32
+            Storage precision. float32 halves memory; accumulation is always float64, and a
+            float32 field agrees with the float64 one to about 1e-7 relative.
+        """
+        pts = as_points(landmarks, "landmarks")
+        lo, hi = as_bounds(lower, upper)
+        vs = positive_number(voxel_size, "voxel_size")
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
+        _check_visibility(visibility)
+        sig = positive_number(sigma, "sigma")
+        rmin, rmax = optional_range(min_range, max_range)
+        dt = np.dtype(dtype)
+        if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
+            raise ValueError(f"dtype: must be float64 or float32, got {dt}")
+        extent = (hi - lo) / vs
+        shape = np.maximum(np.ceil(extent - 1e-9), 1).astype(np.int64)
+        n_voxels = int(np.prod(shape))
+        if n_voxels > 200_000_000:
+            raise ValueError(f"voxel_size: {vs} gives {n_voxels} voxels; choose a larger voxel_size")
+        n_basis = visibility.n_basis
+        data_shape = (n_voxels, n_basis) if kernel == "trace" else (n_voxels, n_basis, 21)
+        data = np.zeros(data_shape, dtype=np.float64)
+        field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)))
+        field._accumulate(pts, +1.0, field.voxel_centers)
+        field._landmarks = pts.copy()
+        if dt == np.float32:
+            field._data = data.astype(np.float32)
+        log.debug("built %s field %s with %d landmarks", kernel, field.shape, pts.shape[0])
+        return field
+
+    def _accumulate(self, points, sign, centers):
+        lm = np.ascontiguousarray(points.T)
+        inv_s2 = 1.0 / (self.sigma * self.sigma)
+        rmin2 = self.min_range**2
+        rmax2 = math.inf if self.max_range is None else self.max_range**2
+        data = self._data
+        to32 = data.dtype == np.float32
+        if to32:
+            data = data.astype(np.float64)
+        if self.kernel == "trace":
+            pp = np.einsum("ij,ij->j", lm, lm)
+            if self._kind == BASIS_QUADRATIC:
+                kernels.accumulate_trace_quadratic(data, centers, lm, pp, sign, inv_s2, rmin2, rmax2)
+            else:
+                kernels.accumulate_trace_generic(
+                    data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, self._kind, self._degree
+                )
+        else:
+            kernels.accumulate_info(data, centers, lm, sign, inv_s2, rmin2, rmax2, self._kind, self._degree)
+        if to32:
+            self._data = data.astype(np.float32)
+
+    def add_landmarks(self, points):
+        """Add landmarks: their terms are added to every voxel (within ``max_range``).
+
+        Parameters
+        ----------
+        points : (K, 3) float64, world frame, m
+        """
+        pts = as_points(points, "points")
+        self._accumulate(pts, +1.0, self.voxel_centers)
+        self._landmarks = np.concatenate([self._landmarks, pts], axis=0)
+
+    def remove_landmarks(self, points):
+        """Remove landmarks previously added (matched within ``LANDMARK_MATCH_TOL`` m).
+
+        Parameters
+        ----------
+        points : (K, 3) float64, world frame, m. Each must match a distinct stored landmark.
+        """
+        from scipy.spatial import cKDTree
+
+        pts = as_points(points, "points")
+        tree = cKDTree(self._landmarks)
+        dist, idx = tree.query(pts, k=1, distance_upper_bound=LANDMARK_MATCH_TOL)
+        missing = ~np.isfinite(dist)
+        if missing.any():
+            i = int(np.argmax(missing))
+            raise ValueError(f"points[{i}]: {pts[i].tolist()} is not a landmark of this field")
+        # Duplicates in the stored set: match each requested point to a distinct stored one.
+        order = np.argsort(idx, kind="stable")
+        chosen = idx.copy()
+        if np.unique(idx).size != idx.size:
+            groups = tree.query_ball_point(pts, r=LANDMARK_MATCH_TOL)
+            used = set()
+            for j in order:  # only on duplicate matches (rare)
+                free = [g for g in sorted(groups[j]) if g not in used]
+                if not free:
+                    raise ValueError(f"points[{int(j)}]: {pts[j].tolist()} is removed more often than it was added")
+                chosen[j] = free[0]
+                used.add(free[0])
+        self._accumulate(self._landmarks[chosen], -1.0, self.voxel_centers)
+        keep = np.ones(self._landmarks.shape[0], dtype=bool)
+        keep[chosen] = False
+        self._landmarks = self._landmarks[keep]
+
+    # ------------------------------------------------------------------------------------------
+    # geometry
+    # ------------------------------------------------------------------------------------------
+
+    @property
+    def upper(self):
+        """(3,) float64: the grid's upper corner, ``lower + shape * voxel_size`` (m)."""
+        return self.lower + np.array(self.shape) * self.voxel_size
+
+    @property
+    def n_voxels(self):
+        return int(np.prod(self.shape))
+
+    @property
+    def voxel_centers(self):
+        """(V, 3) float64: voxel centers in the kernel's row order (x slowest, z fastest)."""
+        axes = [self.lower[a] + (np.arange(self.shape[a]) + 0.5) * self.voxel_size for a in range(3)]
+        X, Y, Z = np.meshgrid(*axes, indexing="ij")
+        return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+    @property
+    def landmarks(self):
+        return self._landmarks.copy()
+
+    @property
+    def nbytes(self):
+        """Bytes of kernel storage."""
+        return int(self._data.nbytes)
+
+    @property
+    def numbers_per_voxel(self):
+        return int(np.prod(self._data.shape[1:]))
+
+    @property
+    def dtype(self):
+        return self._data.dtype
+
+    @property
+    def kernel_data(self):
+        """Read-only view of the kernels: ``(V, K)`` (trace) or ``(V, K, 21)`` (info)."""
+        view = self._data.view()
+        view.flags.writeable = False
+        return view
+
+    # ------------------------------------------------------------------------------------------
+    # queries
+    # ------------------------------------------------------------------------------------------
+
+    def _prepare(self, positions, rotations, interpolation, outside):
+        t, R, single = as_poses(positions, rotations)
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
+        if outside not in OUTSIDE_POLICIES:
+            raise ValueError(f"outside: must be one of {OUTSIDE_POLICIES}, got {outside!r}")
+        lo = self.lower
+        hi = self.upper
+        mask = np.empty(t.shape[0], dtype=np.bool_)
+        n_out = kernels.outside_mask(t, lo, hi, BOUNDS_TOL, mask)
+        if n_out == 0:
+            return t, R, single, None
+        if outside == "raise":
+            i = int(np.argmax(mask))
+            where = "positions" if single else f"positions[{i}]"
+            raise ValueError(
+                f"{where}: {t[i].tolist()} lies outside the field [{lo.tolist()}, {hi.tolist()}] "
+                "(pass outside='clip' or outside='nan' to allow it)"
+            )
+        t = np.clip(t, lo, hi)
+        return t, R, single, (mask if outside == "nan" else None)
+
+    def information(self, positions, rotations, interpolation="nearest", outside="raise"):
+        """Approximated Fisher information at camera poses (info kernel only).
+
+        Parameters
+        ----------
+        positions : (N, 3) or (3,) float64, world frame, m
+        rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
+        interpolation : {"nearest", "trilinear"}
+        outside : {"raise", "nan", "clip"}
+            Policy for positions outside ``[lower, upper]`` (see :data:`OUTSIDE_POLICIES`).
+
+        Returns
+        -------
+        information : (N, 6, 6) or (6, 6) float64, order ``[translation, rotation]``
+        """
+        if self.kernel != "info":
+            raise ValueError("kernel: information() needs an 'info' field; this field stores only 'trace'")
+        t, R, single, nan_mask = self._prepare(positions, rotations, interpolation, outside)
+        out = np.empty((t.shape[0], 6, 6))
+        kernels.query_info(
+            self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
+            self._params, t, R, INTERPOLATIONS[interpolation], out,
+        )  # fmt: skip
+        if nan_mask is not None:
+            out[nan_mask] = np.nan
+        return out[0] if single else out
+
+    def metric(self, positions, rotations, metric="trace", interpolation="nearest", outside="raise"):
+        """A metric of the approximated information at camera poses.
+
+        Parameters
+        ----------
+        positions : (N, 3) or (3,) float64, world frame, m
+        rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
+        metric : str
+            A name in :data:`field.metrics.METRICS`. A trace field answers only ``trace``.
+        interpolation : {"nearest", "trilinear"}
+        outside : {"raise", "nan", "clip"}
+
+        Returns
+        -------
+        values : (N,) float64, or a float for a single pose
+        """
+        m = get_metric(metric)
+        if self.kernel == "trace" and m.needs_full_information:
+            raise ValueError(
+                f"metric: {metric!r} needs the full information matrix; this field stores only the "
+                "'trace' kernel (build it with kernel='info')"
+            )
+        t, R, single, nan_mask = self._prepare(positions, rotations, interpolation, outside)
+        out = np.empty(t.shape[0])
+        trilinear = INTERPOLATIONS[interpolation]
+        if self.kernel == "trace":
+            kernels.query_trace(
+                self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
+                self._params, t, R, trilinear, out,
+            )  # fmt: skip
+        else:
+            kernels.query_info_metric(
+                self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
+                self._params, t, R, trilinear, m.code, out,
+            )  # fmt: skip
+        if nan_mask is not None:
+            out[nan_mask] = np.nan
+        return float(out[0]) if single else out
+
+    # ------------------------------------------------------------------------------------------
+    # persistence
+    # ------------------------------------------------------------------------------------------
+
+    def save(self, path):
+        """Write the field to ``path`` (``.npz``), atomically (temp file, then rename)."""
+        path = os.fspath(path)
+        meta = {
+            "format": _FORMAT,
+            "version": _FORMAT_VERSION,
+            "lower": self.lower.tolist(),
+            "voxel_size": self.voxel_size,
+            "shape": list(self.shape),
+            "kernel": self.kernel,
+            "visibility": self.visibility.to_dict(),
+            "sigma": self.sigma,
+            "min_range": self.min_range,
+            "max_range": self.max_range,
+        }
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix=".field-", suffix=".npz", dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, meta=np.array(json.dumps(meta)), data=self._data, landmarks=self._landmarks)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path):
+        """Read a field written by :meth:`save`. Round-trips exactly."""
+        with np.load(os.fspath(path), allow_pickle=False) as npz:
+            try:
+                meta = json.loads(str(npz["meta"]))
+                data = npz["data"]
+                landmarks = npz["landmarks"]
+            except KeyError as exc:
+                raise ValueError(f"path: {path} is not a saved InformationField (missing {exc})") from None
+        if meta.get("format") != _FORMAT or meta.get("version") != _FORMAT_VERSION:
+            raise ValueError(f"path: {path} has format {meta.get('format')!r} v{meta.get('version')}, "
+                             f"expected {_FORMAT!r} v{_FORMAT_VERSION}")  # fmt: skip
+        vis = visibility_from_dict(meta["visibility"])
+        max_range = meta["max_range"]
+        return cls(
+            meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], vis, meta["sigma"],
+            meta["min_range"], math.inf if max_range is None else max_range, data, landmarks,
+        )  # fmt: skip
+
+    def __repr__(self):
+        return (
+            f"InformationField(kernel={self.kernel!r}, shape={self.shape}, voxel_size={self.voxel_size}, "
+            f"landmarks={self._landmarks.shape[0]}, visibility={self.visibility!r})"
+        )
+
+
+def _check_visibility(visibility):
+    if not all(hasattr(visibility, a) for a in ("basis_kind", "query_params", "n_basis", "degree")):
+        raise ValueError(
+            f"visibility: must be a separable model (QuadraticVisibility or HarmonicVisibility), "
+            f"got {type(visibility).__name__}; exact models (cone, pinhole) are for PointCloudInformation"
+        )
+
+
+# Re-exported for discoverability: the metrics a field can answer.
+FIELD_METRICS = tuple(METRICS)

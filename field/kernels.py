@@ -1,0 +1,837 @@
+"""numba kernels of the field and the point cloud. No validation here: callers validate.
+
+Conventions (see ``docs`` / the math notes):
+
+- A landmark ``p`` seen from camera position ``t``: ``d = p - t``, ``n = |d|``, ``u = d / n``.
+- Per-landmark information (global perturbation, order ``[translation, rotation]``)::
+
+      I_i = (1 / (sigma^2 n^2)) (G(p) - m m^T / n^2),   m = [t - p, p x t],
+      G(p) = M^T M = [[I3, -[p]x], [[p]x, |p|^2 I3 - p p^T]]
+
+- Packed symmetric 6x6: the 21 entries of the upper triangle, row-major
+  (``(0,0), (0,1), ..., (0,5), (1,1), ..., (5,5)``).
+- Quadratic basis ``B(u)`` (10): ``1, ux, uy, uz, ux^2, ux uy, ux uz, uy^2, uy uz, uz^2``, and
+  the matching query coefficients ``c(z)`` so that ``sum_k c_k(z) B_k(u) = a0 + a1 c + a2 c^2``.
+- Harmonic basis: real spherical harmonics ``Y_lm(u)``, ``l = 0..L``, index ``l^2 + l + m``;
+  query coefficients ``c_lm(z) = h_l Y_lm(z)`` with ``h_l = g_l 4 pi / (2l + 1)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .tolerances import JACOBI_RTOL, MIN_LANDMARK_DISTANCE, SINGULAR_PIVOT_RTOL
+
+_FM = {"reassoc", "contract", "nsz", "arcp"}  # fast math without nnan/ninf: NaN/inf stay meaningful
+_MIN_D2 = MIN_LANDMARK_DISTANCE * MIN_LANDMARK_DISTANCE
+
+# Packed index of (row, col), row <= col, and its inverse.
+PACK_ROW = np.array([i for i in range(6) for j in range(i, 6)], dtype=np.int64)
+PACK_COL = np.array([j for i in range(6) for j in range(i, 6)], dtype=np.int64)
+UNPACK = np.zeros((6, 6), dtype=np.int64)
+for _k in range(21):
+    UNPACK[PACK_ROW[_k], PACK_COL[_k]] = _k
+    UNPACK[PACK_COL[_k], PACK_ROW[_k]] = _k
+PACK_DIAG = np.array([UNPACK[i, i] for i in range(6)], dtype=np.int64)
+
+METRIC_TRACE = 0
+METRIC_DET = 1
+METRIC_LOGDET = 2
+METRIC_MIN_EIG = 3
+
+
+# ----------------------------------------------------------------------------------------------
+# Per-landmark pieces
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def landmark_g_packed(px, py, pz, out):
+    """Packed ``G(p) = M^T M`` (21,) of a landmark at world ``p``."""
+    pp = px * px + py * py + pz * pz
+    # rows 0..2: [I3 | -[p]x]
+    out[0] = 1.0
+    out[1] = 0.0
+    out[2] = 0.0
+    out[3] = 0.0
+    out[4] = pz
+    out[5] = -py
+    out[6] = 1.0
+    out[7] = 0.0
+    out[8] = -pz
+    out[9] = 0.0
+    out[10] = px
+    out[11] = 1.0
+    out[12] = py
+    out[13] = -px
+    out[14] = 0.0
+    # rows 3..5: |p|^2 I - p p^T
+    out[15] = pp - px * px
+    out[16] = -px * py
+    out[17] = -px * pz
+    out[18] = pp - py * py
+    out[19] = -py * pz
+    out[20] = pp - pz * pz
+
+
+@njit(cache=True, inline="always")
+def landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, out):
+    """Packed per-landmark information (21,) seen from ``t``; returns ``n^2``.
+
+    The caller handles ``n^2 < MIN_LANDMARK_DISTANCE^2`` (undefined bearing).
+    """
+    dx = px - tx
+    dy = py - ty
+    dz = pz - tz
+    n2 = dx * dx + dy * dy + dz * dz
+    inv_n2 = 1.0 / n2
+    s = inv_sigma2 * inv_n2
+    m0 = -dx
+    m1 = -dy
+    m2 = -dz
+    m3 = py * tz - pz * ty
+    m4 = pz * tx - px * tz
+    m5 = px * ty - py * tx
+    landmark_g_packed(px, py, pz, out)
+    m = (m0, m1, m2, m3, m4, m5)
+    k = 0
+    for i in range(6):
+        mi = m[i] * inv_n2
+        for j in range(i, 6):
+            out[k] = s * (out[k] - mi * m[j])
+            k += 1
+    return n2
+
+
+@njit(cache=True, inline="always")
+def landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2):
+    """``tr(I_i) = (2 + |p|^2 + (u . p)^2) / (sigma^2 n^2)``."""
+    inv_n2 = 1.0 / n2
+    dp = dx * px + dy * py + dz * pz
+    return (2.0 + px * px + py * py + pz * pz + dp * dp * inv_n2) * inv_n2 * inv_sigma2
+
+
+# ----------------------------------------------------------------------------------------------
+# Bases and query coefficients
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def quadratic_basis(ux, uy, uz, out):
+    out[0] = 1.0
+    out[1] = ux
+    out[2] = uy
+    out[3] = uz
+    out[4] = ux * ux
+    out[5] = ux * uy
+    out[6] = ux * uz
+    out[7] = uy * uy
+    out[8] = uy * uz
+    out[9] = uz * uz
+
+
+@njit(cache=True, inline="always")
+def quadratic_coeffs(params, zx, zy, zz, out):
+    a0 = params[0]
+    a1 = params[1]
+    a2 = params[2]
+    out[0] = a0
+    out[1] = a1 * zx
+    out[2] = a1 * zy
+    out[3] = a1 * zz
+    out[4] = a2 * zx * zx
+    out[5] = 2.0 * a2 * zx * zy
+    out[6] = 2.0 * a2 * zx * zz
+    out[7] = a2 * zy * zy
+    out[8] = 2.0 * a2 * zy * zz
+    out[9] = a2 * zz * zz
+
+
+@njit(cache=True)
+def real_sph_harm(L, x, y, z, out):
+    """Real orthonormal spherical harmonics ``Y_lm`` of the unit vector ``(x, y, z)``.
+
+    ``out[l*l + l + m]`` for ``l = 0..L``, ``m = -l..l``. Condon-Shortley phase excluded
+    (it cancels in every product ``Y_lm(z) Y_lm(u)`` the field uses). Recurrences on the
+    Cartesian coordinates, so no trigonometric function is evaluated.
+    """
+    # Associated Legendre P_l^m(cos theta) / sin^m(theta) times (x + i y)^m, i.e. we carry
+    # the solid-harmonic form: P_lm(z) * r_xy^m with cos/sin(m phi) r_xy^m = Re/Im (x+iy)^m.
+    # Start with m = l diagonal.
+    cm = 1.0  # Re (x + i y)^m
+    sm = 0.0  # Im (x + i y)^m
+    pmm = 1.0  # P_m^m / sin^m = (2m-1)!!
+    for m in range(L + 1):
+        if m > 0:
+            pmm *= 2.0 * m - 1.0
+            c_new = cm * x - sm * y
+            sm = cm * y + sm * x
+            cm = c_new
+        # P_l^m for l = m, m+1, ... (divided by sin^m)
+        p_lm2 = 0.0
+        p_lm1 = pmm
+        for l in range(m, L + 1):
+            if l == m:
+                p = pmm
+            elif l == m + 1:
+                p = z * (2.0 * m + 1.0) * pmm
+            else:
+                p = (z * (2.0 * l - 1.0) * p_lm1 - (l + m - 1.0) * p_lm2) / (l - m)
+            if l > m:
+                p_lm2 = p_lm1
+                p_lm1 = p
+            else:
+                p_lm2 = 0.0
+                p_lm1 = p
+            # normalization sqrt((2l+1)/(4pi) (l-m)!/(l+m)!)
+            ratio = 1.0
+            for k in range(l - m + 1, l + m + 1):
+                ratio /= k
+            norm = math.sqrt((2.0 * l + 1.0) / (4.0 * math.pi) * ratio)
+            if m == 0:
+                out[l * l + l] = norm * p
+            else:
+                norm *= math.sqrt(2.0)
+                out[l * l + l + m] = norm * p * cm
+                out[l * l + l - m] = norm * p * sm
+
+
+@njit(cache=True, inline="always")
+def basis_values(kind, L, ux, uy, uz, out):
+    if kind == 0:
+        quadratic_basis(ux, uy, uz, out)
+    else:
+        real_sph_harm(L, ux, uy, uz, out)
+
+
+@njit(cache=True, inline="always")
+def query_coeffs(kind, L, params, zx, zy, zz, out):
+    if kind == 0:
+        quadratic_coeffs(params, zx, zy, zz, out)
+    else:
+        real_sph_harm(L, zx, zy, zz, out)
+        for l in range(L + 1):
+            h = params[l]
+            for k in range(l * l, (l + 1) * (l + 1)):
+                out[k] *= h
+
+
+# ----------------------------------------------------------------------------------------------
+# Build / update
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2):
+    """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for the quadratic basis.
+
+    kernel : (V, 10) float64; centers : (V, 3); lm : (3, M) SoA landmarks; lm_pp : (M,) |p|^2.
+    Written as a branch-free reduction over landmarks so that LLVM vectorizes it.
+    """
+    V = centers.shape[0]
+    M = lm.shape[1]
+    px_a = lm[0]
+    py_a = lm[1]
+    pz_a = lm[2]
+    for v in prange(V):
+        tx = centers[v, 0]
+        ty = centers[v, 1]
+        tz = centers[v, 2]
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        s5 = 0.0
+        s6 = 0.0
+        s7 = 0.0
+        s8 = 0.0
+        s9 = 0.0
+        for i in range(M):
+            px = px_a[i]
+            py = py_a[i]
+            pz = pz_a[i]
+            dx = px - tx
+            dy = py - ty
+            dz = pz - tz
+            n2 = dx * dx + dy * dy + dz * dz
+            ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+            n2s = n2 if ok else 1.0
+            inv_n2 = 1.0 / n2s
+            dp = dx * px + dy * py + dz * pz
+            w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2 * inv_sigma2
+            w = w if ok else 0.0
+            inv_n = math.sqrt(inv_n2)
+            wx = w * dx * inv_n
+            wy = w * dy * inv_n
+            wz = w * dz * inv_n
+            s0 += w
+            s1 += wx
+            s2 += wy
+            s3 += wz
+            s4 += wx * dx * inv_n
+            s5 += wx * dy * inv_n
+            s6 += wx * dz * inv_n
+            s7 += wy * dy * inv_n
+            s8 += wy * dz * inv_n
+            s9 += wz * dz * inv_n
+        kernel[v, 0] += sign * s0
+        kernel[v, 1] += sign * s1
+        kernel[v, 2] += sign * s2
+        kernel[v, 3] += sign * s3
+        kernel[v, 4] += sign * s4
+        kernel[v, 5] += sign * s5
+        kernel[v, 6] += sign * s6
+        kernel[v, 7] += sign * s7
+        kernel[v, 8] += sign * s8
+        kernel[v, 9] += sign * s9
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, kind, L):
+    """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for any basis. kernel : (V, K)."""
+    V = centers.shape[0]
+    M = lm.shape[1]
+    K = kernel.shape[1]
+    for v in prange(V):
+        tx = centers[v, 0]
+        ty = centers[v, 1]
+        tz = centers[v, 2]
+        acc = np.zeros(K)
+        b = np.empty(K)
+        for i in range(M):
+            px = lm[0, i]
+            py = lm[1, i]
+            pz = lm[2, i]
+            dx = px - tx
+            dy = py - ty
+            dz = pz - tz
+            n2 = dx * dx + dy * dy + dz * dz
+            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                continue
+            w = landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
+            inv_n = 1.0 / math.sqrt(n2)
+            basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
+            for k in range(K):
+                acc[k] += w * b[k]
+        for k in range(K):
+            kernel[v, k] += sign * acc[k]
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L):
+    """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21)."""
+    V = centers.shape[0]
+    M = lm.shape[1]
+    K = kernel.shape[1]
+    for v in prange(V):
+        tx = centers[v, 0]
+        ty = centers[v, 1]
+        tz = centers[v, 2]
+        acc = np.zeros((K, 21))
+        info = np.empty(21)
+        b = np.empty(K)
+        for i in range(M):
+            px = lm[0, i]
+            py = lm[1, i]
+            pz = lm[2, i]
+            dx = px - tx
+            dy = py - ty
+            dz = pz - tz
+            n2 = dx * dx + dy * dy + dz * dz
+            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                continue
+            landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, info)
+            inv_n = 1.0 / math.sqrt(n2)
+            basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
+            for k in range(K):
+                bk = b[k]
+                for j in range(21):
+                    acc[k, j] += bk * info[j]
+        for k in range(K):
+            for j in range(21):
+                kernel[v, k, j] += sign * acc[k, j]
+
+
+# ----------------------------------------------------------------------------------------------
+# Grid lookups
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _nearest_index(x, lo, vs, n):
+    i = int(math.floor((x - lo) / vs))
+    if i < 0:
+        i = 0
+    elif i > n - 1:
+        i = n - 1
+    return i
+
+
+@njit(cache=True, inline="always")
+def _trilinear_axis(x, lo, vs, n):
+    """Lower corner index and fraction along one axis, interpolating between voxel centers."""
+    g = (x - lo) / vs - 0.5
+    if n == 1:
+        return 0, 0.0
+    if g <= 0.0:
+        return 0, 0.0
+    if g >= n - 1:
+        return n - 2, 1.0
+    i = int(math.floor(g))
+    if i > n - 2:
+        i = n - 2
+    return i, g - i
+
+
+# ----------------------------------------------------------------------------------------------
+# Queries
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def query_trace(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, out):
+    """Trace of the approximated information. kernel : (V, K); out : (N,)."""
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    for q in prange(N):
+        c = np.empty(K)
+        query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+        x = positions[q, 0]
+        y = positions[q, 1]
+        z = positions[q, 2]
+        if not trilinear:
+            ix = _nearest_index(x, lower[0], vs, nx)
+            iy = _nearest_index(y, lower[1], vs, ny)
+            iz = _nearest_index(z, lower[2], vs, nz)
+            row = (ix * ny + iy) * nz + iz
+            s = 0.0
+            for k in range(K):
+                s += c[k] * kernel[row, k]
+            out[q] = s
+        else:
+            ix, fx = _trilinear_axis(x, lower[0], vs, nx)
+            iy, fy = _trilinear_axis(y, lower[1], vs, ny)
+            iz, fz = _trilinear_axis(z, lower[2], vs, nz)
+            total = 0.0
+            for cx in range(2):
+                wx = fx if cx == 1 else 1.0 - fx
+                if wx == 0.0:
+                    continue
+                for cy in range(2):
+                    wy = fy if cy == 1 else 1.0 - fy
+                    if wy == 0.0:
+                        continue
+                    for cz in range(2):
+                        wz = fz if cz == 1 else 1.0 - fz
+                        if wz == 0.0:
+                            continue
+                        row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                        s = 0.0
+                        for k in range(K):
+                            s += c[k] * kernel[row, k]
+                        total += wx * wy * wz * s
+            out[q] = total
+
+
+@njit(cache=True, inline="always")
+def _contract_info_point(kernel, lower, vs, shape, c, x, y, z, trilinear, packed):
+    K = kernel.shape[1]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    for j in range(21):
+        packed[j] = 0.0
+    if not trilinear:
+        ix = _nearest_index(x, lower[0], vs, nx)
+        iy = _nearest_index(y, lower[1], vs, ny)
+        iz = _nearest_index(z, lower[2], vs, nz)
+        row = (ix * ny + iy) * nz + iz
+        for k in range(K):
+            ck = c[k]
+            for j in range(21):
+                packed[j] += ck * kernel[row, k, j]
+    else:
+        ix, fx = _trilinear_axis(x, lower[0], vs, nx)
+        iy, fy = _trilinear_axis(y, lower[1], vs, ny)
+        iz, fz = _trilinear_axis(z, lower[2], vs, nz)
+        for cx in range(2):
+            wx = fx if cx == 1 else 1.0 - fx
+            if wx == 0.0:
+                continue
+            for cy in range(2):
+                wy = fy if cy == 1 else 1.0 - fy
+                if wy == 0.0:
+                    continue
+                for cz in range(2):
+                    wz = fz if cz == 1 else 1.0 - fz
+                    if wz == 0.0:
+                        continue
+                    w = wx * wy * wz
+                    row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                    for k in range(K):
+                        ck = w * c[k]
+                        for j in range(21):
+                            packed[j] += ck * kernel[row, k, j]
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def query_info(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, out):
+    """Approximated information matrices. kernel : (V, K, 21); out : (N, 6, 6)."""
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    for q in prange(N):
+        c = np.empty(K)
+        packed = np.empty(21)
+        query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+        _contract_info_point(
+            kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
+        )
+        for k in range(21):
+            out[q, PACK_ROW[k], PACK_COL[k]] = packed[k]
+            out[q, PACK_COL[k], PACK_ROW[k]] = packed[k]
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def query_info_metric(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, metric, out):
+    """A metric of the approximated information matrices. out : (N,)."""
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    for q in prange(N):
+        c = np.empty(K)
+        packed = np.empty(21)
+        query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+        _contract_info_point(
+            kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
+        )
+        out[q] = packed_metric(packed, metric)
+
+
+# ----------------------------------------------------------------------------------------------
+# Metrics on packed symmetric 6x6 matrices
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _unpack(packed, A):
+    k = 0
+    for i in range(6):
+        for j in range(i, 6):
+            A[i, j] = packed[k]
+            A[j, i] = packed[k]
+            k += 1
+
+
+@njit(cache=True)
+def logdet_cholesky(A):
+    """``log det A`` for symmetric ``A`` (6x6, overwritten); ``-inf`` if not positive definite."""
+    n = A.shape[0]
+    dmax = 0.0
+    for i in range(n):
+        if A[i, i] > dmax:
+            dmax = A[i, i]
+    if not dmax > 0.0:
+        return -np.inf
+    thresh = SINGULAR_PIVOT_RTOL * dmax
+    total = 0.0
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > thresh:
+            return -np.inf
+        d = math.sqrt(s)
+        A[j, j] = d
+        total += 2.0 * math.log(d)
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= A[i, k] * A[j, k]
+            A[i, j] = s / d
+    return total
+
+
+@njit(cache=True)
+def det_lu(A):
+    """Determinant by Gaussian elimination with partial pivoting (A overwritten)."""
+    n = A.shape[0]
+    det = 1.0
+    for j in range(n):
+        p = j
+        best = abs(A[j, j])
+        for i in range(j + 1, n):
+            if abs(A[i, j]) > best:
+                best = abs(A[i, j])
+                p = i
+        if best == 0.0:
+            return 0.0
+        if p != j:
+            for k in range(n):
+                tmp = A[j, k]
+                A[j, k] = A[p, k]
+                A[p, k] = tmp
+            det = -det
+        det *= A[j, j]
+        for i in range(j + 1, n):
+            f = A[i, j] / A[j, j]
+            for k in range(j + 1, n):
+                A[i, k] -= f * A[j, k]
+    return det
+
+
+@njit(cache=True)
+def min_eig_jacobi(A):
+    """Smallest eigenvalue of symmetric ``A`` (overwritten) by cyclic Jacobi rotations."""
+    n = A.shape[0]
+    norm = 0.0
+    for i in range(n):
+        for j in range(n):
+            norm += A[i, j] * A[i, j]
+    if norm == 0.0:
+        return 0.0
+    for sweep in range(100):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += A[i, j] * A[i, j]
+        if off <= JACOBI_RTOL * JACOBI_RTOL * norm:
+            break
+        for p in range(n):
+            for q in range(p + 1, n):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):
+                    akp = A[k, p]
+                    akq = A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(n):
+                    apk = A[p, k]
+                    aqk = A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+    m = A[0, 0]
+    for i in range(1, n):
+        if A[i, i] < m:
+            m = A[i, i]
+    return m
+
+
+@njit(cache=True)
+def packed_metric(packed, metric):
+    if metric == METRIC_TRACE:
+        return packed[0] + packed[6] + packed[11] + packed[15] + packed[18] + packed[20]
+    A = np.empty((6, 6))
+    _unpack(packed, A)
+    if metric == METRIC_DET:
+        return det_lu(A)
+    if metric == METRIC_LOGDET:
+        return logdet_cholesky(A)
+    return min_eig_jacobi(A)
+
+
+@njit(cache=True, parallel=True)
+def matrices_metric(mats, metric, out):
+    """A metric of (N, 6, 6) symmetric matrices."""
+    for q in prange(mats.shape[0]):
+        if metric == METRIC_TRACE:
+            s = 0.0
+            for i in range(6):
+                s += mats[q, i, i]
+            out[q] = s
+            continue
+        A = mats[q].copy()
+        if metric == METRIC_DET:
+            out[q] = det_lu(A)
+        elif metric == METRIC_LOGDET:
+            out[q] = logdet_cholesky(A)
+        else:
+            out[q] = min_eig_jacobi(A)
+
+
+# ----------------------------------------------------------------------------------------------
+# Point cloud (exact sums)
+# ----------------------------------------------------------------------------------------------
+
+VIS_SMOOTH = 0
+VIS_CONE = 1
+VIS_PINHOLE = 2
+
+
+@njit(cache=True, inline="always")
+def _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2):
+    """Visibility weight of one landmark (0 if invisible). Camera frame from ``R[q]``."""
+    zx = R[q, 0, 2]
+    zy = R[q, 1, 2]
+    zz = R[q, 2, 2]
+    zd = zx * dx + zy * dy + zz * dz
+    if vis_kind == VIS_CONE:
+        cos_a = vis_params[0]
+        # c = zd / n >= cos_a, without a square root.
+        if cos_a >= 0.0:
+            if zd < 0.0 or zd * zd < cos_a * cos_a * n2:
+                return 0.0
+        else:
+            if zd < 0.0 and zd * zd > cos_a * cos_a * n2:
+                return 0.0
+        return 1.0
+    if vis_kind == VIS_PINHOLE:
+        if zd <= 0.0:
+            return 0.0
+        xc = R[q, 0, 0] * dx + R[q, 1, 0] * dy + R[q, 2, 0] * dz
+        yc = R[q, 0, 1] * dx + R[q, 1, 1] * dy + R[q, 2, 1] * dz
+        u = vis_params[0] * xc / zd + vis_params[2]
+        v = vis_params[1] * yc / zd + vis_params[3]
+        if u < 0.0 or u >= vis_params[4] or v < 0.0 or v >= vis_params[5]:
+            return 0.0
+        return 1.0
+    # smooth polynomial v(c), Horner in increasing-power coefficients
+    c = zd / math.sqrt(n2)
+    s = 0.0
+    for k in range(poly.shape[0] - 1, -1, -1):
+        s = s * c + poly[k]
+    return s
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask, out):
+    """``sum_i v_i tr(I_i)`` per pose. lm : (3, M); mask : (N, M) uint8 (used if use_mask)."""
+    N = positions.shape[0]
+    M = lm.shape[1]
+    for q in prange(N):
+        tx = positions[q, 0]
+        ty = positions[q, 1]
+        tz = positions[q, 2]
+        s = 0.0
+        for i in range(M):
+            if use_mask and mask[q, i] == 0:
+                continue
+            px = lm[0, i]
+            py = lm[1, i]
+            pz = lm[2, i]
+            dx = px - tx
+            dy = py - ty
+            dz = pz - tz
+            n2 = dx * dx + dy * dy + dz * dz
+            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                continue
+            w = _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2)
+            if w == 0.0:
+                continue
+            s += w * landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
+        out[q] = s
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def pointcloud_info(lm, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask, out):
+    """``sum_i v_i I_i`` per pose, packed. out : (N, 21)."""
+    N = positions.shape[0]
+    M = lm.shape[1]
+    for q in prange(N):
+        tx = positions[q, 0]
+        ty = positions[q, 1]
+        tz = positions[q, 2]
+        acc = np.zeros(21)
+        info = np.empty(21)
+        for i in range(M):
+            if use_mask and mask[q, i] == 0:
+                continue
+            px = lm[0, i]
+            py = lm[1, i]
+            pz = lm[2, i]
+            dx = px - tx
+            dy = py - ty
+            dz = pz - tz
+            n2 = dx * dx + dy * dy + dz * dz
+            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                continue
+            w = _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2)
+            if w == 0.0:
+                continue
+            landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, info)
+            for j in range(21):
+                acc[j] += w * info[j]
+        for j in range(21):
+            out[q, j] = acc[j]
+
+
+@njit(cache=True, parallel=True)
+def unpack_many(packed, out):
+    for q in prange(packed.shape[0]):
+        for k in range(21):
+            out[q, PACK_ROW[k], PACK_COL[k]] = packed[q, k]
+            out[q, PACK_COL[k], PACK_ROW[k]] = packed[q, k]
+
+
+@njit(cache=True, parallel=True)
+def packed_metric_many(packed, metric, out):
+    for q in prange(packed.shape[0]):
+        out[q] = packed_metric(packed[q], metric)
+
+
+# ----------------------------------------------------------------------------------------------
+# Validation helper (returns a code; the caller raises)
+# ----------------------------------------------------------------------------------------------
+
+POSE_OK = 0
+POSE_NONFINITE_POSITION = 1
+POSE_NONFINITE_ROTATION = 2
+POSE_NOT_ORTHONORMAL = 3
+
+
+@njit(cache=True)
+def check_poses(positions, rotations, tol):
+    """Index of the first bad pose and its problem code, or ``(-1, POSE_OK)``."""
+    N = positions.shape[0]
+    for q in range(N):
+        for a in range(3):
+            if not math.isfinite(positions[q, a]):
+                return q, POSE_NONFINITE_POSITION
+        for a in range(3):
+            for b in range(3):
+                if not math.isfinite(rotations[q, a, b]):
+                    return q, POSE_NONFINITE_ROTATION
+        for a in range(3):
+            for b in range(a, 3):
+                s = 0.0
+                for k in range(3):
+                    s += rotations[q, k, a] * rotations[q, k, b]
+                target = 1.0 if a == b else 0.0
+                if abs(s - target) > tol:
+                    return q, POSE_NOT_ORTHONORMAL
+        R = rotations[q]
+        det = (
+            R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
+            - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+            + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
+        )
+        if abs(det - 1.0) > tol:
+            return q, POSE_NOT_ORTHONORMAL
+    return -1, POSE_OK
+
+
+@njit(cache=True)
+def outside_mask(positions, lower, upper, tol, out):
+    """out[q] = True if position q lies outside [lower - tol, upper + tol]; returns the count."""
+    count = 0
+    for q in range(positions.shape[0]):
+        o = False
+        for a in range(3):
+            x = positions[q, a]
+            if x < lower[a] - tol or x > upper[a] + tol:
+                o = True
+        out[q] = o
+        if o:
+            count += 1
+    return count

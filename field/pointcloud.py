@@ -1,0 +1,132 @@
+"""The exact baseline: visit every landmark at every pose and sum its information.
+
+Cost grows linearly with the number of landmarks; that is what the field removes. The
+implementation is as fast as we can make it (numba, parallel over poses, the cone test
+without a square root, early rejection before the 21-number information is formed), because
+it is the comparison, not a strawman.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernels
+from .metrics import get_metric
+from .validation import as_points, as_poses, optional_range, positive_number
+from .visibility import ConeVisibility, PinholeCamera
+
+__all__ = ["PointCloudInformation"]
+
+
+class PointCloudInformation:
+    """Exact sums of per-landmark Fisher information.
+
+    Parameters
+    ----------
+    landmarks : (M, 3) float64
+        Landmark positions, world frame, m.
+    sigma : float, rad
+        Bearing noise standard deviation.
+    """
+
+    def __init__(self, landmarks, sigma=1.0):
+        self.landmarks = as_points(landmarks, "landmarks")
+        self.sigma = positive_number(sigma, "sigma")
+        self._lm = np.ascontiguousarray(self.landmarks.T)
+        self._pp = np.einsum("ij,ij->j", self._lm, self._lm)
+
+    def _visibility_args(self, visibility, min_range, max_range):
+        """Kernel arguments ``(kind, params, poly, rmin2, rmax2)`` for a visibility model."""
+        if isinstance(visibility, ConeVisibility):
+            lo, hi = _merge_ranges(visibility, min_range, max_range)
+            params = np.array([math.cos(visibility.half_fov)])
+            return kernels.VIS_CONE, params, np.zeros(1), lo, hi
+        if isinstance(visibility, PinholeCamera):
+            lo, hi = _merge_ranges(visibility, min_range, max_range)
+            v = visibility
+            params = np.array([v.fx, v.fy, v.cx, v.cy, float(v.width), float(v.height)])
+            return kernels.VIS_PINHOLE, params, np.zeros(1), lo, hi
+        if hasattr(visibility, "power_coefficients"):
+            lo, hi = optional_range(min_range, max_range)
+            poly = np.ascontiguousarray(visibility.power_coefficients, dtype=np.float64)
+            return kernels.VIS_SMOOTH, np.zeros(1), poly, lo, hi
+        raise ValueError(
+            "visibility: must be a QuadraticVisibility, HarmonicVisibility, ConeVisibility or "
+            f"PinholeCamera, got {type(visibility).__name__}"
+        )
+
+    def _mask(self, visible_mask, n):
+        if visible_mask is None:
+            return np.zeros((1, 1), dtype=np.uint8), False
+        mask = np.asarray(visible_mask)
+        if mask.ndim == 1 and n == 1:
+            mask = mask[None, :]
+        if mask.shape != (n, self.landmarks.shape[0]):
+            raise ValueError(f"visible_mask: expected shape ({n}, {self.landmarks.shape[0]}), got {mask.shape}")
+        return np.ascontiguousarray(mask, dtype=np.uint8), True
+
+    def information(self, positions, rotations, visibility, min_range=0.0, max_range=None, visible_mask=None):
+        """Exact ``sum_i v_i I_i`` at camera poses.
+
+        Parameters
+        ----------
+        positions : (N, 3) or (3,) float64, world frame, m
+        rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
+        visibility : QuadraticVisibility, HarmonicVisibility, ConeVisibility or PinholeCamera
+            Smooth models weight each landmark by ``v(c)``; exact models by 0 or 1.
+        min_range, max_range : float, m
+            Distance range (smooth models). Exact models carry their own range; these further
+            restrict it.
+        visible_mask : (N, M) bool, optional
+            Occlusion: ``visible_mask[q, i]`` False drops landmark ``i`` at pose ``q``.
+
+        Returns
+        -------
+        information : (N, 6, 6) or (6, 6) float64, order ``[translation, rotation]``
+        """
+        t, R, single = as_poses(positions, rotations)
+        kind, params, poly, lo, hi = self._visibility_args(visibility, min_range, max_range)
+        mask, use_mask = self._mask(visible_mask, t.shape[0])
+        packed = np.empty((t.shape[0], 21))
+        inv_s2 = 1.0 / (self.sigma * self.sigma)
+        kernels.pointcloud_info(
+            self._lm, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
+        )
+        out = np.empty((t.shape[0], 6, 6))
+        kernels.unpack_many(packed, out)
+        return out[0] if single else out
+
+    def metric(self, positions, rotations, visibility, metric="trace", min_range=0.0, max_range=None,
+               visible_mask=None):  # fmt: skip
+        """A metric of the exact information (see :meth:`information` for the arguments).
+
+        Returns
+        -------
+        values : (N,) float64, or a float for a single pose
+        """
+        m = get_metric(metric)
+        t, R, single = as_poses(positions, rotations)
+        kind, params, poly, lo, hi = self._visibility_args(visibility, min_range, max_range)
+        mask, use_mask = self._mask(visible_mask, t.shape[0])
+        inv_s2 = 1.0 / (self.sigma * self.sigma)
+        out = np.empty(t.shape[0])
+        if m.name == "trace":
+            kernels.pointcloud_trace(
+                self._lm, self._pp, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, out
+            )
+        else:
+            packed = np.empty((t.shape[0], 21))
+            kernels.pointcloud_info(
+                self._lm, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
+            )
+            kernels.packed_metric_many(packed, m.code, out)
+        return float(out[0]) if single else out
+
+
+def _merge_ranges(visibility, min_range, max_range):
+    lo, hi = optional_range(min_range, max_range)
+    vlo = visibility.min_range
+    vhi = math.inf if visibility.max_range is None else visibility.max_range
+    return max(lo, vlo), min(hi, vhi)

@@ -1,0 +1,143 @@
+"""Input validation shared by the public entry points of ``field``.
+
+The numba kernels trust their inputs; everything that reaches them passes through here.
+Errors are ``ValueError`` naming the offending argument and, for batches, the first bad index.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernels
+from .tolerances import ORTHONORMAL_TOL
+
+__all__ = ["as_points", "as_poses", "as_bounds", "positive_number", "optional_range"]
+
+_POSE_PROBLEMS = {
+    kernels.POSE_NONFINITE_POSITION: ("positions", "is not finite"),
+    kernels.POSE_NONFINITE_ROTATION: ("rotations", "is not finite"),
+    kernels.POSE_NOT_ORTHONORMAL: (
+        "rotations",
+        f"is not a rotation matrix (orthonormal with det +1 within {ORTHONORMAL_TOL})",
+    ),
+}
+
+
+def as_points(points, name="landmarks", allow_empty=False):
+    """``(M, 3) float64`` C-contiguous copy-or-view of ``points``; validates shape and finiteness."""
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected an (M, 3) array of numbers, got {type(points).__name__}") from None
+    if arr.ndim == 1 and arr.shape == (3,):
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (M, 3), got {arr.shape}")
+    if arr.shape[0] == 0 and not allow_empty:
+        raise ValueError(f"{name}: is empty; at least one point is required")
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{name}[{i}]: is not finite, got {arr[i].tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+def as_poses(positions, rotations):
+    """Validate a batch (or a single pose) of camera poses.
+
+    Parameters
+    ----------
+    positions : (N, 3) or (3,) float64, world frame, m
+    rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
+
+    Returns
+    -------
+    positions : (N, 3) float64, C-contiguous
+    rotations : (N, 3, 3) float64, C-contiguous
+    single : bool
+        True if a single pose was given (results are returned without the batch axis).
+    """
+    try:
+        t = np.asarray(positions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"positions: expected an (N, 3) array of numbers, got {type(positions).__name__}") from None
+    try:
+        R = np.asarray(rotations, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"rotations: expected an (N, 3, 3) array of numbers, got {type(rotations).__name__}") from None
+    single = t.ndim == 1
+    if single:
+        if t.shape != (3,):
+            raise ValueError(f"positions: expected shape (3,) or (N, 3), got {t.shape}")
+        if R.shape != (3, 3):
+            raise ValueError(f"rotations: expected shape (3, 3) for a single position, got {R.shape}")
+        t = t[None, :]
+        R = R[None, :, :]
+    else:
+        if t.ndim != 2 or t.shape[1] != 3:
+            raise ValueError(f"positions: expected shape (N, 3) or (3,), got {t.shape}")
+        if R.shape != (t.shape[0], 3, 3):
+            raise ValueError(f"rotations: expected shape ({t.shape[0]}, 3, 3) to match positions, got {R.shape}")
+    t = np.ascontiguousarray(t)
+    R = np.ascontiguousarray(R)
+    idx, code = kernels.check_poses(t, R, ORTHONORMAL_TOL)
+    if idx >= 0:
+        name, problem = _POSE_PROBLEMS[code]
+        value = t[idx] if name == "positions" else R[idx]
+        where = f"{name}" if single else f"{name}[{idx}]"
+        raise ValueError(f"{where}: {problem}, got {np.array2string(value, precision=6)}")
+    return t, R, single
+
+
+def as_bounds(lower, upper):
+    """``(3,) float64`` lower and upper corners with ``lower < upper`` on every axis."""
+    lo = _vec3(lower, "lower")
+    hi = _vec3(upper, "upper")
+    if not np.all(lo < hi):
+        axis = int(np.argmax(~(lo < hi)))
+        raise ValueError(f"upper: must exceed lower on every axis; axis {axis}: lower={lo[axis]}, upper={hi[axis]}")
+    return lo, hi
+
+
+def _vec3(value, name):
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected 3 numbers, got {value!r}") from None
+    if arr.shape != (3,):
+        raise ValueError(f"{name}: expected 3 numbers, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name}: must be finite, got {arr.tolist()}")
+    return arr.copy()
+
+
+def positive_number(value, name):
+    """``float(value)`` if finite and > 0, else ``ValueError`` naming ``name``."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a number > 0, got {value!r}") from None
+    if not (math.isfinite(out) and out > 0.0):
+        raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+    return out
+
+
+def optional_range(min_range, max_range):
+    """``(min_range, max_range)`` as floats, ``max_range = inf`` for None; validates order."""
+    try:
+        lo = float(min_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"min_range: must be a number >= 0 (m), got {min_range!r}") from None
+    if not (math.isfinite(lo) and lo >= 0.0):
+        raise ValueError(f"min_range: must be a finite number >= 0 (m), got {min_range!r}")
+    if max_range is None:
+        return lo, math.inf
+    try:
+        hi = float(max_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"max_range: must be a number (m) or None, got {max_range!r}") from None
+    if math.isnan(hi) or hi <= lo:
+        raise ValueError(f"max_range: must be > min_range={lo} (m) or None, got {max_range!r}")
+    return lo, hi

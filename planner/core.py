@@ -1,0 +1,424 @@
+"""Plan a perception-aware path: options, problem, and the planning pipeline.
+
+Two layers:
+
+- :func:`plan_problem` plans a :class:`Problem` (bounds, start/goal poses, a batched collision
+  checker and batched metric backends as plain callables) with :class:`PlanOptions`. It does
+  not know about scenes, so tests drive it with small stand-ins.
+- :func:`planner.plan` (in :mod:`planner.scenario`) turns a scenario (object or YAML path)
+  into a :class:`Problem` and :class:`PlanOptions` and calls :func:`plan_problem`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Callable
+
+import numpy as np
+import ompl.base as ob
+import ompl.util as ou
+
+from field.rotations import CAMERA_FORWARD_MOUNT, quat_wxyz_to_matrix
+
+from .objective import METRICS, EdgeEvaluator, InformationObjective, get_metric, make_shaping, SHAPINGS
+from .planners import get_planner, run_tree_planner
+from .result import PlanResult, PlotContext
+from .roadmap import run_prmstar
+from .simplify import shortcut_path
+from .spaces import SPACES, make_space
+from .validity import BatchedMotionValidator, Validity
+
+__all__ = ["PlanOptions", "Problem", "plan_problem", "versions", "seed_ompl", "OVERRIDE_KEYS"]
+
+log = logging.getLogger("planner")
+
+BACKENDS = ("field", "pointcloud")
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Planning options (the scenario's ``planner`` and ``objective`` sections).
+
+    Units: seconds, metres; ``validity_resolution`` is a fraction of the bounds' diagonal
+    (translation) and of a full turn (rotation).
+    """
+
+    planner: str = "rrtstar"
+    space: str = "xyz_yaw"
+    time_limit: float = 5.0
+    max_iterations: int | None = None
+    seed: int = 0
+    validity_resolution: float = 0.01
+    range: float | None = None
+    simplify: bool = False
+    min_information: float | None = None
+    information_weight: float = 1.0
+    length_weight: float = 1.0
+    metric: str = "trace"
+    shaping: str = "threshold"
+    threshold: float | None = None
+    threshold_percentile: float = 75.0
+    eps: float = 1e-6
+    backend: str = "field"
+    occlusion: bool = True
+    interpolation: str = "trilinear"
+    cache_size: int = 200_000
+    progress_interval: float = 0.5
+
+    def __post_init__(self):
+        get_planner(self.planner)
+        get_metric(self.metric)
+        if self.space not in SPACES:
+            raise ValueError(f"planner.space: unknown space {self.space!r}; choose from {sorted(SPACES)}")
+        if self.shaping not in SHAPINGS:
+            raise ValueError(f"objective.shaping: unknown shaping {self.shaping!r}; choose from {sorted(SHAPINGS)}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"objective.backend: unknown backend {self.backend!r}; choose from {list(BACKENDS)}")
+        _number("planner.time_limit", self.time_limit, lo=0.0)
+        if self.max_iterations is not None and (
+            isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
+            or self.max_iterations <= 0
+        ):
+            raise ValueError(f"planner.max_iterations: must be an integer > 0 or None, got {self.max_iterations!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
+        _number("planner.validity_resolution", self.validity_resolution, lo=0.0, lo_open=True, hi=1.0)
+        if self.range is not None:
+            _number("planner.range", self.range, lo=0.0, lo_open=True)
+        if self.min_information is not None:
+            _number("planner.min_information", self.min_information)
+        _number("objective.information_weight", self.information_weight, lo=0.0)
+        _number("objective.length_weight", self.length_weight, lo=0.0)
+        if self.information_weight == 0 and self.length_weight == 0:
+            raise ValueError("objective: length_weight and information_weight cannot both be 0")
+        if self.threshold is not None:
+            _number("objective.threshold", self.threshold)
+        _number("objective.eps", self.eps, lo=0.0, lo_open=True)
+        _number("objective.threshold_percentile", self.threshold_percentile, lo=0.0, hi=100.0)
+        if self.interpolation not in ("nearest", "trilinear"):
+            raise ValueError(f"interpolation: must be 'nearest' or 'trilinear', got {self.interpolation!r}")
+        spec = get_planner(self.planner)
+        if spec.needs_length_weight and self.length_weight == 0:
+            raise ValueError(f"objective.length_weight: must be > 0 for the informed planner {self.planner!r}")
+
+    def replace(self, **changes):
+        """A copy with ``changes`` (unknown names raise ``ValueError``)."""
+        names = {f.name for f in dataclasses.fields(self)}
+        bad = sorted(set(changes) - names)
+        if bad:
+            raise ValueError(f"unknown option(s) {bad}; known: {sorted(names)}")
+        return dataclasses.replace(self, **changes)
+
+
+#: Option names :func:`planner.plan` accepts as keyword overrides.
+OVERRIDE_KEYS = tuple(f.name for f in dataclasses.fields(PlanOptions))
+
+
+def _number(name, value, lo=None, hi=None, lo_open=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: must be finite, got {value!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ValueError(f"{name}: must be {'>' if lo_open else '>='} {lo}, got {value!r}")
+    if hi is not None and v > hi:
+        raise ValueError(f"{name}: must be <= {hi}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A planning problem in plain arrays and callables.
+
+    Attributes
+    ----------
+    lower, upper : (3,) float64, m
+        Position bounds (the field bounds).
+    start_position, goal_position : (3,) float64, m
+    start_quaternion_wxyz, goal_quaternion_wxyz : (4,) float64
+        Body attitudes ``R_world_body`` (scalar first).
+    valid_fn : callable ``(positions (N, 3), R_world_body (N, 3, 3)) -> (N,) bool`` or None
+    metric_backends : dict ``backend name -> builder(metric name, options) -> metric_fn``
+        ``metric_fn(positions (N, 3), R_world_cam (N, 3, 3)) -> (N,)``.
+    R_body_cam : (3, 3) float64
+        Camera mounting.
+    name : str
+    plot : PlotContext or None
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    start_position: np.ndarray
+    goal_position: np.ndarray
+    start_quaternion_wxyz: np.ndarray
+    goal_quaternion_wxyz: np.ndarray
+    valid_fn: Callable | None
+    metric_backends: dict
+    R_body_cam: np.ndarray = field(default_factory=lambda: CAMERA_FORWARD_MOUNT.copy())
+    name: str = ""
+    plot: PlotContext | None = None
+
+
+def yaw_quaternion_wxyz(yaw):
+    """Scalar-first quaternion of a rotation by ``yaw`` (rad) about world +z."""
+    return np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)])
+
+
+def versions():
+    """Versions of the libraries a result depends on."""
+    out = {"python": platform.python_version()}
+    for dist in ("fisher-field-planner", "numpy", "scipy", "numba", "ompl", "trimesh", "python-fcl", "pyyaml",
+                 "matplotlib"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+@contextlib.contextmanager
+def ompl_log_level(level):
+    old = ou.getLogLevel()
+    ou.setLogLevel(level)
+    try:
+        yield
+    finally:
+        ou.setLogLevel(old)
+
+
+def seed_ompl(seed):
+    """Seed OMPL's process-global RNG seed generator (OMPL seeds must be > 0: ``seed + 1``).
+
+    OMPL logs an error when reseeding after random numbers were drawn, but it does reseed
+    the generator the next RNG instances (samplers of a new planner) draw their seeds from;
+    a new SpaceInformation/planner built after this call is therefore deterministic.
+    """
+    with ompl_log_level(ou.LOG_NONE):
+        ou.RNG.setSeed(int(seed) % (2**31 - 2) + 1)
+
+
+def _default_threshold(space, validity, metric_fn, percentile, rng, n=4096):
+    coords = space.random_coords(rng, n)
+    ok = validity.valid_coords(coords) if validity.valid_fn is not None else np.ones(n, bool)
+    if ok.sum() < 16:
+        ok[:] = True
+    p, R = space.poses(coords[ok])
+    m = np.asarray(metric_fn(p, R), dtype=np.float64)
+    m = m[np.isfinite(m)]
+    if m.size == 0:
+        raise ValueError("objective.threshold: the metric is not finite anywhere; set a threshold")
+    return float(np.percentile(m, percentile))
+
+
+def _unsolved(status, message, options, problem, t_setup, vers, extra_stats=None, **kw):
+    empty3 = np.zeros((0, 3))
+    return PlanResult(
+        solved=False, exact=False, status=status, message=message,
+        positions=empty3, rotations=np.zeros((0, 3, 3)), body_rotations=np.zeros((0, 3, 3)),
+        waypoints=empty3, information=np.zeros(0), information_min=math.nan, information_mean=math.nan,
+        path_length=math.nan, cost=math.inf, information_cost=math.nan, planning_time=kw.get("planning_time", 0.0),
+        iterations=kw.get("iterations", 0), planner=options.planner, space=options.space, metric=options.metric,
+        shaping=options.shaping, backend=options.backend, threshold=kw.get("threshold"),
+        length_weight=options.length_weight, information_weight=options.information_weight, seed=options.seed,
+        cost_trace=kw.get("trace", np.zeros((0, 3))), versions=vers, options=dataclasses.asdict(options),
+        name=problem.name, stats=dict(extra_stats or {}, setup_time=t_setup), plot_context=problem.plot,
+    )  # fmt: skip
+
+
+def plan_problem(problem, options, on_progress=None):
+    """Plan ``problem`` with ``options``.
+
+    Parameters
+    ----------
+    problem : Problem
+    options : PlanOptions
+    on_progress : callable ``planner.planners.Progress -> None`` or None
+
+    Returns
+    -------
+    PlanResult (never raises for an infeasible problem: start/goal in collision, no path in
+    the time budget, zero time limit give ``solved=False`` with ``status`` and ``message``).
+
+    Raises
+    ------
+    ValueError
+        Bad options or inputs (unknown planner / metric / backend, ...).
+    """
+    t_setup0 = time.perf_counter()
+    vers = versions()
+    spec = get_planner(options.planner)
+    if options.backend not in problem.metric_backends:
+        raise ValueError(
+            f"objective.backend: {options.backend!r} is not available for this problem; "
+            f"have {sorted(problem.metric_backends)}"
+        )
+    seed_ompl(options.seed)
+    rng = np.random.default_rng(options.seed)
+    space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam)
+    diag = float(np.linalg.norm(space.upper - space.lower))
+    step_m = options.validity_resolution * diag
+    step_rad = max(options.validity_resolution * 2.0 * math.pi, 1e-4)
+    metric_fn = problem.metric_backends[options.backend](options.metric, options)
+    validity = Validity(space, problem.valid_fn, step_m, step_rad, metric_fn, options.min_information)
+
+    threshold = options.threshold
+    if options.shaping == "threshold" and threshold is None:
+        threshold = _default_threshold(space, Validity(space, problem.valid_fn, step_m, step_rad), metric_fn,
+                                       options.threshold_percentile, rng)
+        log.info("objective.threshold defaulted to %.6g (%g-th percentile of %s over random valid poses)",
+                 threshold, options.threshold_percentile, options.metric)
+    shaping = make_shaping(options.shaping, options.metric, threshold, options.eps)
+    evaluator = EdgeEvaluator(space, metric_fn, shaping, options.length_weight, options.information_weight,
+                              step_m, step_rad)
+    kw = {"threshold": threshold}
+
+    start = space.coords_from_pose(problem.start_position, np.asarray(problem.start_quaternion_wxyz, float))
+    goal = space.coords_from_pose(problem.goal_position, np.asarray(problem.goal_quaternion_wxyz, float))
+    for label, c in (("start", start), ("goal", goal)):
+        reason = _invalid_reason(space, validity, c)
+        if reason:
+            msg = f"{label} pose at {np.round(c[:3], 4).tolist()} is invalid: {reason}"
+            log.warning(msg)
+            return _unsolved(f"invalid_{label}", msg, options, problem, time.perf_counter() - t_setup0, vers, **kw)
+
+    si = ob.SpaceInformation(space.space)
+    read = space.read
+    si.setStateValidityChecker(lambda s: validity.state_valid(read(s)))
+    motion_validator = BatchedMotionValidator(si, validity, read)
+    si.setMotionValidator(motion_validator)
+    si.setStateValidityCheckingResolution(options.validity_resolution)
+    si.setup()
+    s_state = space.space.allocState()
+    g_state = space.space.allocState()
+    _write(space, s_state, start)
+    _write(space, g_state, goal)
+    pdef = ob.ProblemDefinition(si)
+    pdef.setStartAndGoalStates(s_state, g_state)
+    objective = InformationObjective(si, evaluator, read, options.cache_size)
+
+    last = {"t": -math.inf}
+
+    def progress(p):
+        if on_progress is not None and (p.elapsed - last["t"] >= options.progress_interval):
+            last["t"] = p.elapsed
+            on_progress(p)
+
+    t_setup = time.perf_counter() - t_setup0
+    with ompl_log_level(ou.LOG_ERROR):
+        if spec.kind == "roadmap":
+            pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+            run = run_prmstar(si, pdef, space, validity, evaluator, read, start, goal, float(options.time_limit),
+                              options.max_iterations, progress)
+            exact, approx, waypoints = run.exact, False, run.path
+            status_str, stopped_by, iterations = ("Exact solution" if exact else "No solution"), run.stopped_by, run.iterations
+            stats = {"milestones": run.milestones, "roadmap_edges": run.edges}
+        else:
+            pdef.setOptimizationObjective(objective)
+            planner = spec.factory(si)
+            if options.range is not None and hasattr(planner, "setRange"):
+                planner.setRange(float(options.range))
+            planner.setProblemDefinition(pdef)
+            planner.setup()
+            run = run_tree_planner(planner, pdef, float(options.time_limit), options.max_iterations,
+                                   objective.cost_scale, progress)
+            exact, approx, status_str, stopped_by, iterations = (run.exact, run.approximate, run.status,
+                                                                 run.stopped_by, run.iterations)
+            waypoints = np.zeros((0, space.dim))
+            if pdef.hasSolution():
+                path = pdef.getSolutionPath()
+                waypoints = np.array([read(path.getState(i)) for i in range(path.getStateCount())])
+            stats = {}
+    planning_time = run.elapsed
+    ci = objective.cache_info()
+    stats.update(
+        setup_time=t_setup, stopped_by=stopped_by, ompl_status=status_str, motion_cost_calls=objective.calls,
+        motion_cost_cache_hits=ci.hits, motion_cost_evaluations=ci.misses, metric_calls=evaluator.metric_calls,
+        metric_samples=evaluator.metric_samples, state_checks=validity.state_checks,
+        motion_checks=validity.motion_checks,
+    )
+    kw.update(planning_time=planning_time, iterations=iterations, trace=run.trace)
+    if not (exact or approx) or len(waypoints) < 2:
+        if options.time_limit <= 0:
+            msg = "time limit is 0 s: the planner did not run"
+        elif exact and len(waypoints) < 2:
+            msg = "degenerate solution path"
+        else:
+            msg = f"no path found ({status_str}; stopped by {stopped_by} after {iterations} iterations)"
+        return _unsolved("no_solution", msg, options, problem, t_setup, vers, stats, **kw)
+
+    if options.simplify:
+        waypoints = shortcut_path(waypoints, space, validity, evaluator, rng)
+    return _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, status_str, stats, vers, kw,
+                   stopped_by)
+
+
+def _write(space, state, coords):
+    if space.name == "se3":
+        from field.rotations import xyzw_to_wxyz
+
+        space.set_state(state, coords[:3], quaternion_wxyz=xyzw_to_wxyz(coords[3:7]))
+    else:
+        space.set_state(state, coords[:3], yaw=float(coords[3]))
+
+
+def _invalid_reason(space, validity, c):
+    p = c[:3]
+    if np.any(p < space.lower - 1e-9) or np.any(p > space.upper + 1e-9):
+        return f"outside the bounds [{space.lower.tolist()}, {space.upper.tolist()}]"
+    if validity.valid_fn is not None:
+        if not bool(validity.valid_fn(p[None].copy(), space.body_rotations(c[None]))[0]):
+            return "in collision"
+    if validity.min_information is not None:
+        pos, R = space.poses(c[None])
+        m = float(np.asarray(validity.metric_fn(pos, R))[0])
+        if not m >= validity.min_information:
+            return f"information {m:.4g} below planner.min_information={validity.min_information:.4g}"
+    return ""
+
+
+def dense_path(space, evaluator, waypoints):
+    """Coords ``(K, D)`` of the path sampled at the validity resolution (joints once)."""
+    a, b = waypoints[:-1], waypoints[1:]
+    counts = evaluator.segment_counts(a, b)
+    coords, t = space.interpolate_many(a, b, counts)
+    keep = np.ones(len(coords), dtype=bool)
+    start = np.cumsum(counts + 1) - (counts + 1)
+    keep[start[1:]] = False
+    return coords[keep]
+
+
+def _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, status_str, stats, vers, kw,
+            stopped_by):
+    coords = dense_path(space, evaluator, waypoints)
+    positions, R_cam = space.poses(coords)
+    R_body = space.body_rotations(coords)
+    info = np.asarray(metric_fn(positions, R_cam), dtype=np.float64)
+    ec = evaluator.edge_costs(waypoints[:-1], waypoints[1:])
+    # information integral for reporting, also when information_weight == 0
+    rep = EdgeEvaluator(space, metric_fn, evaluator.shaping, 0.0, 1.0, evaluator.step_m, evaluator.step_rad)
+    icost = float(rep.edge_costs(waypoints[:-1], waypoints[1:]).information.sum())
+    length = float(ec.length.sum())
+    cost = options.length_weight * length + options.information_weight * icost
+    finite = info[np.isfinite(info)]
+    status = "exact" if exact else "approximate"
+    message = "" if exact else f"approximate solution only ({status_str}); the goal was not reached"
+    return PlanResult(
+        solved=bool(exact), exact=bool(exact), status=status, message=message,
+        positions=positions, rotations=R_cam, body_rotations=R_body, waypoints=waypoints[:, :3].copy(),
+        information=info, information_min=float(finite.min()) if finite.size else math.nan,
+        information_mean=float(finite.mean()) if finite.size else math.nan,
+        path_length=length, cost=cost, information_cost=icost, planning_time=kw["planning_time"],
+        iterations=kw["iterations"], planner=options.planner, space=options.space, metric=options.metric,
+        shaping=options.shaping, backend=options.backend, threshold=kw["threshold"],
+        length_weight=options.length_weight, information_weight=options.information_weight, seed=options.seed,
+        cost_trace=kw["trace"], versions=vers, options=dataclasses.asdict(options), name=problem.name,
+        stats=stats, plot_context=problem.plot,
+    )  # fmt: skip

@@ -1,0 +1,301 @@
+"""Information-aware edge costs and the OMPL optimization objective built on them.
+
+The cost of a motion (an OMPL edge) between body poses ``a`` and ``b`` is::
+
+    cost(a, b) = length_weight * L  +  information_weight * integral_0^L  shaping(m(s)) ds
+
+with ``L`` the translational length of the edge (m) and ``m(s)`` the information metric of
+the camera pose at arclength ``s``. The integral uses the trapezoid rule on the edge sampled
+at the validity resolution: all ``n + 1`` samples of one edge go to the metric in **one**
+batched call, and :meth:`EdgeEvaluator.edge_costs` evaluates many edges in one call.
+
+The metric is an abstract batched callable ``metric_fn(positions (N, 3) m, R_world_cam
+(N, 3, 3)) -> (N,)``, so the same objective is backed by the information field or by the
+exact point cloud (see :mod:`planner.backends`).
+
+Why not ``StateCostIntegralObjective``: with these nanobind bindings a Python override of its
+``stateCost`` is ignored when OMPL calls from C++, so the objective silently becomes path
+length. :class:`InformationObjective` subclasses ``OptimizationObjective`` and integrates in
+its own ``motionCost``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import ompl.base as ob
+
+__all__ = [
+    "MetricSpec",
+    "METRICS",
+    "ThresholdShaping",
+    "InverseShaping",
+    "SHAPINGS",
+    "make_shaping",
+    "EdgeEvaluator",
+    "EdgeCosts",
+    "InformationObjective",
+]
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """A scalar metric of the 6x6 (or position) Fisher information matrix.
+
+    Attributes
+    ----------
+    name : str
+        The name the field / point cloud ``metric=`` argument takes.
+    nonnegative : bool
+        Whether values are always >= 0 (needed by the ``inverse`` shaping).
+    description : str
+    """
+
+    name: str
+    nonnegative: bool
+    description: str
+
+
+#: Metrics by the scenario's ``objective.metric`` name.
+METRICS = {
+    "trace": MetricSpec("trace", True, "trace of the information matrix (A-optimality)"),
+    "logdet": MetricSpec("logdet", False, "log-determinant of the information matrix (D-optimality)"),
+    "min_eig": MetricSpec("min_eig", True, "smallest eigenvalue of the information matrix (E-optimality)"),
+    "det": MetricSpec("det", False, "determinant of the information matrix (negative if indefinite)"),
+}
+
+
+def get_metric(name):
+    try:
+        return METRICS[name]
+    except KeyError:
+        raise ValueError(f"objective.metric: unknown metric {name!r}; choose from {sorted(METRICS)}") from None
+
+
+@dataclass(frozen=True)
+class ThresholdShaping:
+    """The reference's threshold potential: ``0`` above ``threshold``, quadratic below.
+
+    ``cost(m) = min(max(threshold - m, 0) / scale, 10) ** 2`` (dimensionless), with
+    ``scale = |threshold|`` (or 1 when the threshold is 0), so that a pose with no
+    information (``m = 0``) costs 1 per metre for a positive threshold. The cap keeps
+    ``-inf`` log-determinants finite.
+    """
+
+    threshold: float
+
+    def __post_init__(self):
+        if not math.isfinite(self.threshold):
+            raise ValueError(f"objective.threshold: must be finite, got {self.threshold!r}")
+
+    @property
+    def scale(self):
+        return abs(self.threshold) if self.threshold != 0.0 else 1.0
+
+    def __call__(self, m):
+        m = np.nan_to_num(np.asarray(m, dtype=np.float64), nan=-np.inf)
+        d = np.clip((self.threshold - m) / self.scale, 0.0, 10.0)
+        return d * d
+
+
+@dataclass(frozen=True)
+class InverseShaping:
+    """Smooth inverse: ``cost(m) = 1 / (max(m, 0) + eps)`` (units 1 / metric)."""
+
+    eps: float = 1e-6
+
+    def __post_init__(self):
+        if not (math.isfinite(self.eps) and self.eps > 0.0):
+            raise ValueError(f"objective.eps: must be a finite number > 0, got {self.eps!r}")
+
+    def __call__(self, m):
+        m = np.nan_to_num(np.asarray(m, dtype=np.float64), nan=0.0)
+        return 1.0 / (np.maximum(m, 0.0) + self.eps)
+
+
+#: Shapings by the scenario's ``objective.shaping`` name: ``builder(threshold, eps)``.
+SHAPINGS = {
+    "threshold": lambda threshold, eps: ThresholdShaping(float(threshold)),
+    "inverse": lambda threshold, eps: InverseShaping(float(eps)),
+}
+
+
+def make_shaping(name, metric, threshold=None, eps=1e-6):
+    """Build the shaping ``name`` for ``metric`` (a :data:`METRICS` key)."""
+    spec = get_metric(metric)
+    try:
+        builder = SHAPINGS[name]
+    except KeyError:
+        raise ValueError(f"objective.shaping: unknown shaping {name!r}; choose from {sorted(SHAPINGS)}") from None
+    if name == "threshold" and threshold is None:
+        raise ValueError("objective.threshold: the threshold shaping needs a threshold value")
+    if name == "inverse" and not spec.nonnegative:
+        raise ValueError(
+            f"objective.shaping: 'inverse' needs a non-negative metric, {metric!r} is not; use 'threshold'"
+        )
+    return builder(threshold, eps)
+
+
+@dataclass(frozen=True)
+class EdgeCosts:
+    """Costs of ``E`` edges: ``length`` (E,) m, ``information`` (E,) the shaped integral
+    (m x shaping units), ``cost`` (E,) the weighted sum, ``min_metric`` (E,) the smallest
+    metric sampled on each edge."""
+
+    length: np.ndarray
+    information: np.ndarray
+    cost: np.ndarray
+    min_metric: np.ndarray
+
+
+class EdgeEvaluator:
+    """Batched edge costs over an abstract metric.
+
+    Parameters
+    ----------
+    space : planner.spaces adapter (``SE3Space`` / ``XYZYawSpace``)
+    metric_fn : callable ``(positions (N, 3), R_world_cam (N, 3, 3)) -> (N,)`` or None
+        None is allowed when ``information_weight == 0``.
+    shaping : callable ``(N,) metric -> (N,) cost`` (:data:`SHAPINGS`)
+    length_weight, information_weight : float >= 0
+    step_m : float > 0
+        Longest sampled translation (m) along an edge.
+    step_rad : float > 0
+        Longest sampled rotation (rad) along an edge.
+    """
+
+    def __init__(self, space, metric_fn, shaping, length_weight, information_weight, step_m, step_rad):
+        if not (length_weight >= 0 and information_weight >= 0 and length_weight + information_weight > 0):
+            raise ValueError(
+                "objective: length_weight and information_weight must be >= 0 and not both 0, "
+                f"got {length_weight!r}, {information_weight!r}"
+            )
+        if information_weight > 0 and metric_fn is None:
+            raise ValueError("objective: information_weight > 0 needs a metric backend")
+        self.space = space
+        self.metric_fn = metric_fn
+        self.shaping = shaping
+        self.length_weight = float(length_weight)
+        self.information_weight = float(information_weight)
+        self.step_m = float(step_m)
+        self.step_rad = float(step_rad)
+        self.metric_calls = 0
+        self.metric_samples = 0
+
+    # -- segmentation -------------------------------------------------------------------
+    def segment_counts(self, ca, cb):
+        """Segments ``(E,) int >= 1`` of each motion at the validity resolution."""
+        return self.space.segment_counts(ca, cb, self.step_m, self.step_rad)
+
+    def metric(self, coords):
+        """Metric ``(N,)`` at coords rows ``(N, D)`` (one batched backend call)."""
+        p, R = self.space.poses(coords)
+        self.metric_calls += 1
+        self.metric_samples += len(p)
+        m = np.asarray(self.metric_fn(p, R), dtype=np.float64)
+        return m
+
+    # -- batched edges ------------------------------------------------------------------
+    def edge_costs(self, ca, cb):
+        """:class:`EdgeCosts` of the edges ``ca[e] -> cb[e]`` (``(E, D)`` each), one metric call."""
+        ca = np.atleast_2d(np.asarray(ca, dtype=np.float64))
+        cb = np.atleast_2d(np.asarray(cb, dtype=np.float64))
+        E = len(ca)
+        length = np.linalg.norm(cb[:, :3] - ca[:, :3], axis=1)
+        if E == 0:
+            z = np.zeros(0)
+            return EdgeCosts(z, z, z, z)
+        if self.information_weight == 0.0 or self.metric_fn is None:
+            info = np.zeros(E)
+            mmin = np.full(E, np.nan)
+        else:
+            counts = self.segment_counts(ca, cb)
+            coords, _ = self.space.interpolate_many(ca, cb, counts)
+            m = self.metric(coords)
+            c = self.shaping(m)
+            ns = counts + 1
+            start = np.cumsum(ns) - ns
+            # trapezoid: sum of the samples minus half of both ends, times the segment length
+            total = np.add.reduceat(c, start)
+            ends = 0.5 * (c[start] + c[start + ns - 1])
+            info = (total - ends) * (length / counts)
+            mmin = np.minimum.reduceat(np.nan_to_num(m, nan=-np.inf), start)
+        cost = self.length_weight * length + self.information_weight * info
+        return EdgeCosts(length, info, cost, mmin)
+
+    # -- one edge, thin and fast (OMPL callback path) ----------------------------------------
+    def edge_cost(self, ka, kb):
+        """Cost (float) of one edge between coordinate tuples ``ka``, ``kb``."""
+        a = np.asarray(ka, dtype=np.float64)
+        b = np.asarray(kb, dtype=np.float64)
+        d = b[:3] - a[:3]
+        length = math.sqrt(float(d @ d))
+        cost = self.length_weight * length
+        if self.information_weight == 0.0 or length == 0.0:
+            return cost
+        ang = float(self.space.angle_many(a[None], b[None])[0])
+        n = max(1, math.ceil(length / self.step_m), math.ceil(ang / self.step_rad))
+        t = np.arange(n + 1, dtype=np.float64) / n
+        coords = self.space._interp_rows(np.broadcast_to(a, (n + 1, a.size)), np.broadcast_to(b, (n + 1, b.size)), t)
+        c = self.shaping(self.metric(coords))
+        info = (float(c.sum()) - 0.5 * float(c[0] + c[-1])) * (length / n)
+        return cost + self.information_weight * info
+
+
+class InformationObjective(ob.OptimizationObjective):
+    """OMPL objective whose ``motionCost`` is :meth:`EdgeEvaluator.edge_cost`.
+
+    OMPL sees the cost divided by ``length_weight`` (when > 0), so that it is always at least
+    the translational length: the ``motionCostHeuristic`` (straight-line distance) is then
+    admissible and informed samplers prune correctly. :attr:`cost_scale` converts back.
+    Edge costs are memoized (LRU, keyed on the unordered pair of coordinate tuples: the cost
+    is symmetric).
+
+    Parameters
+    ----------
+    si : ompl.base.SpaceInformation
+    evaluator : EdgeEvaluator
+    read : callable ``state -> tuple`` (the space adapter's ``read``)
+    cache_size : int
+    """
+
+    def __init__(self, si, evaluator, read, cache_size=200_000):
+        super().__init__(si)
+        self.evaluator = evaluator
+        self.read = read
+        lw = evaluator.length_weight
+        self.cost_scale = lw if lw > 0 else 1.0
+        self._heuristic_weight = 1.0 if lw > 0 else 0.0
+        scale = self.cost_scale
+        edge_cost = evaluator.edge_cost
+
+        @functools.lru_cache(maxsize=cache_size)
+        def _cost(ka, kb):
+            return edge_cost(ka, kb) / scale
+
+        self._cost = _cost
+        self.calls = 0
+
+    def stateCost(self, s):  # noqa: N802 (OMPL name)
+        return ob.Cost(0.0)
+
+    def motionCost(self, s1, s2):  # noqa: N802
+        self.calls += 1
+        ka = self.read(s1)
+        kb = self.read(s2)
+        if kb < ka:
+            ka, kb = kb, ka
+        return ob.Cost(self._cost(ka, kb))
+
+    def motionCostHeuristic(self, s1, s2):  # noqa: N802
+        if self._heuristic_weight == 0.0:
+            return ob.Cost(0.0)
+        a = self.read(s1)
+        b = self.read(s2)
+        return ob.Cost(math.dist(a[:3], b[:3]))
+
+    def cache_info(self):
+        return self._cost.cache_info()

@@ -1,0 +1,161 @@
+"""Planner registry and the sliced, iteration-limited driver of OMPL's tree planners.
+
+OMPL's ``solve`` is driven by a :class:`ompl.base.PlannerTerminationCondition` built from a
+Python function that OMPL evaluates **in the calling thread** once per planner iteration
+(no ``period`` argument: a periodic condition would evaluate on a helper thread). That
+function enforces the time limit and ``max_iterations`` (OMPL's own ``numIterations()``
+where the planner has it, else the number of evaluations), and samples the best cost over
+time for the progress callback and the cost trace. Sampling only reads planner state, so a
+run with an iteration limit is reproducible for a fixed seed.
+
+PRM* is not driven by ``solve`` (its roadmap thread calls back into Python and deadlocks):
+see :mod:`planner.roadmap`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import ompl.base as ob
+import ompl.geometric as og
+
+__all__ = ["PlannerSpec", "PLANNERS", "get_planner", "TreeRun", "run_tree_planner", "Progress"]
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """A planner of the registry.
+
+    Attributes
+    ----------
+    name : str
+    factory : callable ``SpaceInformation -> ompl planner`` (None for the roadmap planner)
+    optimizing : bool
+        Whether the planner optimizes the objective (RRTConnect only finds a feasible path).
+    kind : str
+        ``"tree"`` (driven by ``solve``) or ``"roadmap"`` (PRM*, driven by
+        :func:`planner.roadmap.run_prmstar`).
+    needs_length_weight : bool
+        Informed samplers need the cost to bound the path length (``length_weight > 0``).
+    description : str
+    """
+
+    name: str
+    factory: Callable | None
+    optimizing: bool
+    kind: str
+    needs_length_weight: bool
+    description: str
+
+
+#: Planners by the scenario's ``planner.name``.
+PLANNERS = {
+    "rrtstar": PlannerSpec("rrtstar", og.RRTstar, True, "tree", False, "RRT* (asymptotically optimal tree)"),
+    "informed_rrtstar": PlannerSpec(
+        "informed_rrtstar", og.InformedRRTstar, True, "tree", True, "Informed RRT* (informed sampling + pruning)"
+    ),
+    "bitstar": PlannerSpec("bitstar", og.BITstar, True, "tree", True, "BIT* (batch informed trees)"),
+    "rrtconnect": PlannerSpec("rrtconnect", og.RRTConnect, False, "tree", False, "RRTConnect (feasibility only)"),
+    "prmstar": PlannerSpec(
+        "prmstar", None, True, "roadmap", False, "PRM* roadmap (grown by OMPL) + information-cost Dijkstra"
+    ),
+}
+
+
+def get_planner(name):
+    try:
+        return PLANNERS[name]
+    except KeyError:
+        raise ValueError(f"planner.name: unknown planner {name!r}; choose from {sorted(PLANNERS)}") from None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """One progress sample: ``elapsed`` s, ``iterations``, ``best_cost`` (inf = none yet)."""
+
+    elapsed: float
+    iterations: int
+    best_cost: float
+
+
+@dataclass(frozen=True)
+class TreeRun:
+    """Outcome of :func:`run_tree_planner`.
+
+    ``status`` is OMPL's status string; ``trace`` is ``(T, 3)``: elapsed s, iterations, best
+    cost (user units, inf before the first solution).
+    """
+
+    status: str
+    exact: bool
+    approximate: bool
+    iterations: int
+    elapsed: float
+    trace: np.ndarray
+    stopped_by: str
+
+
+def run_tree_planner(planner, pdef, time_limit, max_iterations=None, cost_scale=1.0, on_progress=None,
+                     trace_interval=0.05):
+    """Run ``planner.solve`` until ``time_limit`` (s) or ``max_iterations``.
+
+    Parameters
+    ----------
+    planner : an OMPL planner whose problem definition is ``pdef`` and that is set up
+    pdef : ompl.base.ProblemDefinition
+    time_limit : float >= 0, s
+    max_iterations : int > 0 or None
+    cost_scale : float
+        Multiplies OMPL's best cost into user units (see ``InformationObjective.cost_scale``).
+    on_progress : callable ``Progress -> None`` or None, called every ``trace_interval`` s.
+    """
+    has_iter = hasattr(planner, "numIterations")
+    has_best = hasattr(planner, "bestCost")
+    t0 = time.perf_counter()
+    state = {"calls": 0, "next": 0.0, "by": "planner"}
+    trace = []
+
+    def best():
+        if has_best:
+            return float(planner.bestCost().value()) * cost_scale
+        return 0.0 if pdef.hasExactSolution() else math.inf
+
+    def sample(t, it):
+        p = Progress(t, int(it), best())
+        trace.append((p.elapsed, p.iterations, p.best_cost))
+        if on_progress is not None:
+            on_progress(p)
+
+    def terminate():
+        state["calls"] += 1
+        it = planner.numIterations() if has_iter else state["calls"] - 1
+        t = time.perf_counter() - t0
+        if t >= state["next"]:
+            sample(t, it)
+            state["next"] = t + trace_interval
+        if max_iterations is not None and it >= max_iterations:
+            state["by"] = "max_iterations"
+            return True
+        if t >= time_limit:
+            state["by"] = "time_limit"
+            return True
+        return False
+
+    if time_limit <= 0:
+        status_str, exact, approx = "Timeout", False, False
+        state["by"] = "time_limit"
+    else:
+        status = planner.solve(ob.PlannerTerminationCondition(terminate))
+        status_str = status.asString()
+        kind = status.getStatus()
+        exact = kind == ob.PlannerStatus.PlannerStatusType.EXACT_SOLUTION
+        approx = kind == ob.PlannerStatus.PlannerStatusType.APPROXIMATE_SOLUTION
+    elapsed = time.perf_counter() - t0
+    it = planner.numIterations() if has_iter else max(state["calls"] - 1, 0)
+    trace.append((elapsed, int(it), best()))
+    return TreeRun(status_str, bool(exact), bool(approx), int(it), elapsed, np.asarray(trace, dtype=np.float64),
+                   state["by"])

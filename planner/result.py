@@ -1,0 +1,273 @@
+"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from field.rotations import matrix_to_quat_wxyz
+
+__all__ = ["PlanResult", "PlotContext", "atomic_write_bytes"]
+
+
+@dataclass(frozen=True)
+class PlotContext:
+    """What the top-view picture needs besides the path (not saved in ``result.json``).
+
+    ``landmarks`` (M, 3) m; ``triangles`` (T, 3, 3) m or None (the scene mesh, world
+    frame); ``lower``, ``upper`` (3,) m (the planning bounds); ``start``, ``goal`` (3,) m.
+    """
+
+    landmarks: np.ndarray
+    triangles: np.ndarray | None
+    lower: np.ndarray
+    upper: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Result of :func:`planner.plan`.
+
+    Frames and units: world frame, metres, seconds. Poses are sampled along the final path
+    at the validity resolution (not only the planner's waypoints).
+
+    Attributes
+    ----------
+    solved : bool
+        An exact solution (reaching the goal) was found.
+    exact : bool
+        Same as ``solved`` (OMPL's wording); ``status`` tells approximate solutions apart.
+    status : str
+        ``exact`` | ``approximate`` | ``no_solution`` | ``invalid_start`` | ``invalid_goal``.
+    message : str
+        Human-readable reason (empty when solved).
+    positions : (K, 3) float64
+        Camera/body positions along the path (m). ``(0, 3)`` when there is no path.
+    rotations : (K, 3, 3) float64
+        Camera attitudes ``R_world_cam`` (camera-to-world; what the information metric uses).
+    body_rotations : (K, 3, 3) float64
+        Body attitudes ``R_world_body`` (``rotations = body_rotations @ R_body_cam``).
+    waypoints : (W, 3) float64
+        The planner's waypoint positions (m).
+    information : (K,) float64
+        Information metric (``metric``) at each pose.
+    information_min, information_mean : float
+        (NaN without a path.)
+    path_length : float
+        Translational length (m).
+    cost : float
+        ``length_weight * path_length + information_weight * information_cost``.
+    information_cost : float
+        The shaped information integral along the path (m x shaping units).
+    planning_time : float
+        Seconds spent in the planner (excludes setup and post-processing).
+    iterations : int
+        Planner iterations (OMPL's count; RRTConnect: loop evaluations; PRM*: milestones).
+    planner, space, metric, shaping, backend : str
+    threshold : float or None
+        The threshold of the threshold shaping (after defaulting).
+    length_weight, information_weight : float
+    seed : int
+    cost_trace : (T, 3) float64
+        Best cost over time: elapsed s, iterations, best cost (inf before a solution).
+    versions : dict
+        Library versions (numpy, scipy, numba, ompl, ...).
+    options : dict
+        The effective planning options.
+    name : str
+        Scenario name.
+    stats : dict
+        Extra counters (motion cost calls, cache hits, checks, stop reason, ...).
+    """
+
+    solved: bool
+    exact: bool
+    status: str
+    message: str
+    positions: np.ndarray
+    rotations: np.ndarray
+    body_rotations: np.ndarray
+    waypoints: np.ndarray
+    information: np.ndarray
+    information_min: float
+    information_mean: float
+    path_length: float
+    cost: float
+    information_cost: float
+    planning_time: float
+    iterations: int
+    planner: str
+    space: str
+    metric: str
+    shaping: str
+    backend: str
+    threshold: float | None
+    length_weight: float
+    information_weight: float
+    seed: int
+    cost_trace: np.ndarray
+    versions: dict
+    options: dict
+    name: str = ""
+    stats: dict = field(default_factory=dict)
+    plot_context: PlotContext | None = field(default=None, repr=False, compare=False)
+
+    # -- serialization ------------------------------------------------------------------
+    def summary(self):
+        """One-line summary."""
+        if self.solved:
+            return (
+                f"{self.name or 'plan'}: solved by {self.planner} in {self.planning_time:.2f} s, "
+                f"{self.iterations} iterations, length {self.path_length:.2f} m, cost {self.cost:.3f}, "
+                f"{self.metric} min {self.information_min:.4g} mean {self.information_mean:.4g} (seed {self.seed})"
+            )
+        return f"{self.name or 'plan'}: not solved ({self.status}): {self.message} (seed {self.seed})"
+
+    def to_dict(self):
+        """JSON-ready dict (arrays as lists; ``inf``/``nan`` as ``null``)."""
+        out = {}
+        for key in (
+            "name", "solved", "exact", "status", "message", "planner", "space", "metric", "shaping",
+            "backend", "threshold", "length_weight", "information_weight", "seed", "path_length", "cost",
+            "information_cost", "information_min", "information_mean", "planning_time", "iterations",
+        ):
+            out[key] = _json_value(getattr(self, key))
+        out["n_poses"] = int(len(self.positions))
+        out["waypoints"] = _json_value(self.waypoints)
+        out["cost_trace"] = {
+            "columns": ["elapsed_s", "iterations", "best_cost"],
+            "rows": _json_value(self.cost_trace),
+        }
+        out["versions"] = dict(self.versions)
+        out["options"] = _json_value(self.options)
+        out["stats"] = _json_value(self.stats)
+        return out
+
+    def path_csv(self):
+        """CSV text: ``x y z`` (m), camera quaternion ``qw qx qy qz`` (R_world_cam, scalar
+        first), body quaternion ``bw bx by bz``, ``information``."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"])
+        if len(self.positions):
+            qc = matrix_to_quat_wxyz(self.rotations).reshape(-1, 4)
+            qb = matrix_to_quat_wxyz(self.body_rotations).reshape(-1, 4)
+            for p, a, b, m in zip(self.positions, qc, qb, self.information):
+                w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
+        return buf.getvalue()
+
+    def save(self, directory, plot=True):
+        """Write ``result.json``, ``path.csv`` and (``plot=True``) ``plan.png`` into
+        ``directory`` (created). Each file is written to a temporary file and renamed.
+
+        Returns the directory as a :class:`pathlib.Path`.
+        """
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(d / "result.json", (json.dumps(self.to_dict(), indent=2) + "\n").encode())
+        atomic_write_bytes(d / "path.csv", self.path_csv().encode())
+        if plot:
+            atomic_write_bytes(d / "plan.png", self.render_png())
+        return d
+
+    # -- picture ------------------------------------------------------------------------
+    def render_png(self, dpi=110):
+        """Top view (PNG bytes): scene, landmarks, path coloured by information, view directions."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7.5, 6.5), dpi=dpi)
+        ax = fig.add_subplot(1, 1, 1)
+        ctx = self.plot_context
+        if ctx is not None:
+            if ctx.triangles is not None and len(ctx.triangles):
+                polys = np.asarray(ctx.triangles)[:, :, :2]
+                ax.add_collection(PolyCollection(polys, facecolors="0.6", edgecolors="none", alpha=0.25))
+            if len(ctx.landmarks):
+                lm = np.asarray(ctx.landmarks)
+                ax.scatter(lm[:, 0], lm[:, 1], s=1.0, c="0.35", alpha=0.5, label="landmarks", rasterized=True)
+            lo, hi = np.asarray(ctx.lower), np.asarray(ctx.upper)
+            ax.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k--", lw=0.8)
+            ax.plot(*ctx.start[:2], "go", ms=9, label="start")
+            ax.plot(*ctx.goal[:2], "r*", ms=13, label="goal")
+            ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
+            ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
+        if len(self.positions) >= 2:
+            p = self.positions
+            seg = np.stack([p[:-1, :2], p[1:, :2]], axis=1)
+            info = np.asarray(self.information, dtype=np.float64)
+            val = 0.5 * (info[:-1] + info[1:])
+            finite = np.isfinite(val)
+            lc = LineCollection(seg, cmap="viridis", linewidths=3.0)
+            lc.set_array(np.where(finite, val, np.nanmin(val[finite]) if finite.any() else 0.0))
+            ax.add_collection(lc)
+            fig.colorbar(lc, ax=ax, label=f"information ({self.metric})")
+            step = max(1, len(p) // 25)
+            axis = self.rotations[::step, :, 2]  # optical axes
+            ax.quiver(p[::step, 0], p[::step, 1], axis[:, 0], axis[:, 1], angles="xy", scale_units="xy",
+                      scale=2.5, width=0.003, color="tab:orange", label="view direction")
+            if len(self.waypoints):
+                ax.plot(self.waypoints[:, 0], self.waypoints[:, 1], "k.", ms=3)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        title = f"{self.name or 'plan'} - {self.planner}, w_info={self.information_weight:g}"
+        if self.solved:
+            title += f"\nlength {self.path_length:.2f} m, min {self.metric} {self.information_min:.3g}"
+        else:
+            title += f"\nnot solved: {self.status}"
+        ax.set_title(title, fontsize=10)
+        ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", bbox_inches="tight")
+        return buf.getvalue()
+
+
+def atomic_write_bytes(path, data):
+    """Write ``data`` to ``path`` through a temporary file in the same folder + rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _json_value(v):
+    if isinstance(v, np.ndarray):
+        return _json_value(v.tolist())
+    if isinstance(v, (list, tuple)):
+        return [_json_value(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _json_value(x) for k, x in v.items()}
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, (str, int, bool)) or v is None:
+        return v
+    return str(v)

@@ -1,0 +1,299 @@
+"""OMPL state spaces and the pose conversions at their boundary.
+
+A planning *state* is the pose of the robot **body** in the world. The camera attitude used
+by the information metric is ``R_world_cam = R_world_body @ R_body_cam`` with the fixed camera
+mounting ``R_body_cam`` (see :data:`field.rotations.CAMERA_FORWARD_MOUNT`).
+
+Two spaces are offered (registry :data:`SPACES`):
+
+``se3``
+    ``ompl.base.SE3StateSpace``: position (m) + full attitude. OMPL stores the attitude as a
+    quaternion in **x, y, z, w** order; the project's internal order is scalar first
+    (w, x, y, z). The conversion happens only in :meth:`SE3Space.set_state` /
+    :meth:`SE3Space.read` through :func:`field.rotations.wxyz_to_xyzw` /
+    :func:`field.rotations.xyzw_to_wxyz`.
+``xyz_yaw``
+    ``RealVectorStateSpace(3)`` + ``SO2StateSpace`` (yaw, rad, about world +z) for
+    quadrotor-like robots whose body stays level.
+
+Every adapter has the same numpy-side interface, batch first:
+
+- ``coords``: ``(N, D)`` float64 rows, the state's coordinates in OMPL order
+  (se3: ``x y z qx qy qz qw``; xyz_yaw: ``x y z yaw``).
+- :meth:`poses` turns coords into positions ``(N, 3)`` (m, world) and **camera** rotations
+  ``R_world_cam`` ``(N, 3, 3)``.
+- :meth:`interpolate` samples the straight OMPL motion between two coords rows exactly as
+  OMPL's ``interpolate`` does (linear position; slerp on the shortest arc / shortest yaw
+  arc), so validity and cost are evaluated on the motion OMPL executes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import ompl.base as ob
+
+from field.rotations import (
+    CAMERA_FORWARD_MOUNT,
+    matrix_to_quat_wxyz,
+    quat_wxyz_to_matrix,
+    wxyz_to_xyzw,
+    xyzw_to_wxyz,
+    yaw_to_matrix,
+)
+
+__all__ = [
+    "SE3Space",
+    "XYZYawSpace",
+    "SPACES",
+    "MOUNTINGS",
+    "make_space",
+    "slerp_xyzw",
+]
+
+#: Camera mountings ``R_body_cam`` by the scenario's ``camera.mounting`` name.
+MOUNTINGS = {
+    "forward": CAMERA_FORWARD_MOUNT,
+    # optical axis = body -z (looking down), image x = body -y, image y = body -x
+    "down": np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
+    "identity": np.eye(3),
+}
+
+
+def _bounds(lower, upper):
+    lower = np.asarray(lower, dtype=np.float64).reshape(3)
+    upper = np.asarray(upper, dtype=np.float64).reshape(3)
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(upper > lower)):
+        raise ValueError(f"space bounds: need finite lower < upper, got lower={lower}, upper={upper}")
+    b = ob.RealVectorBounds(3)
+    for i in range(3):
+        b.setLow(i, float(lower[i]))
+        b.setHigh(i, float(upper[i]))
+    return lower, upper, b
+
+
+def slerp_xyzw(qa, qb, t):
+    """Shortest-arc slerp of two ``(4,)`` quaternions (any order, same for both) at ``t (M,)``.
+
+    Returns ``(M, 4)``. Matches OMPL's ``SO3StateSpace::interpolate``.
+    """
+    qa = np.asarray(qa, dtype=np.float64)
+    qb = np.asarray(qb, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)[:, None]
+    d = float(np.dot(qa, qb))
+    if d < 0.0:
+        qb = -qb
+        d = -d
+    if d > 1.0 - 1e-9:
+        q = qa + t * (qb - qa)
+    else:
+        theta = math.acos(min(d, 1.0))
+        s = math.sin(theta)
+        q = (np.sin((1.0 - t) * theta) * qa + np.sin(t * theta) * qb) / s
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+@dataclass
+class _SpaceBase:
+    lower: np.ndarray
+    upper: np.ndarray
+    R_body_cam: np.ndarray
+    space: object  # the OMPL state space
+    name: str = ""
+    dim: int = 0
+
+    def segment_counts(self, ca, cb, step_m, step_rad):
+        """Segments ``(E,) int >= 1`` of each motion ``ca[e] -> cb[e]`` so that no segment
+        translates more than ``step_m`` (m) nor rotates more than ``step_rad`` (rad)."""
+        ca = np.atleast_2d(ca)
+        cb = np.atleast_2d(cb)
+        dp = np.linalg.norm(cb[:, :3] - ca[:, :3], axis=1)
+        n = np.maximum(np.ceil(dp / step_m), np.ceil(self.angle_many(ca, cb) / step_rad))
+        return np.maximum(n, 1).astype(np.int64)
+
+    def interpolate_many(self, ca, cb, counts):
+        """Samples of many motions at once.
+
+        Parameters
+        ----------
+        ca, cb : (E, D) float64
+            Coordinates of the motions' end states.
+        counts : (E,) int >= 1
+            Number of segments of each motion; ``counts[e] + 1`` samples at ``t = i / n``.
+
+        Returns
+        -------
+        coords : (sum(counts + 1), D) float64, the samples of motion 0, then 1, ...
+        t : same length, the parameter of each sample in [0, 1]
+        """
+        ca = np.asarray(ca, dtype=np.float64)
+        cb = np.asarray(cb, dtype=np.float64)
+        counts = np.asarray(counts, dtype=np.int64)
+        n_samples = counts + 1
+        edge = np.repeat(np.arange(len(counts)), n_samples)
+        start = np.cumsum(n_samples) - n_samples
+        i = np.arange(int(n_samples.sum())) - np.repeat(start, n_samples)
+        t = i / counts[edge]
+        return self._interp_rows(ca[edge], cb[edge], t), t
+
+
+class SE3Space(_SpaceBase):
+    """Bounded ``SE3StateSpace``; coords ``x y z qx qy qz qw`` (OMPL order)."""
+
+    def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, rotation_weight=1.0):
+        lower, upper, b = _bounds(lower, upper)
+        space = ob.SE3StateSpace()
+        space.setBounds(b)
+        space.setSubspaceWeight(1, float(rotation_weight))
+        super().__init__(lower, upper, np.asarray(R_body_cam, dtype=np.float64), space, "se3", 7)
+
+    def set_state(self, state, position, R_world_body=None, quaternion_wxyz=None):
+        """Write a body pose into an OMPL ``SE3State`` (converts w,x,y,z -> x,y,z,w)."""
+        if quaternion_wxyz is None:
+            quaternion_wxyz = matrix_to_quat_wxyz(np.asarray(R_world_body, dtype=np.float64))
+        q = np.asarray(quaternion_wxyz, dtype=np.float64)
+        q = q / np.linalg.norm(q)
+        qx, qy, qz, qw = wxyz_to_xyzw(q)
+        p = np.asarray(position, dtype=np.float64).reshape(3)
+        state.setXYZ(float(p[0]), float(p[1]), float(p[2]))
+        r = state.rotation()
+        r.x, r.y, r.z, r.w = float(qx), float(qy), float(qz), float(qw)
+        return state
+
+    @staticmethod
+    def read(state):
+        """Coordinates tuple ``(x, y, z, qx, qy, qz, qw)`` of an OMPL ``SE3State``."""
+        r = state.rotation()
+        return (state.getX(), state.getY(), state.getZ(), r.x, r.y, r.z, r.w)
+
+    def body_rotations(self, coords):
+        """``R_world_body (N, 3, 3)`` from coords rows (converts x,y,z,w -> w,x,y,z)."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        return quat_wxyz_to_matrix(xyzw_to_wxyz(coords[:, 3:7]))
+
+    def poses(self, coords):
+        """Positions ``(N, 3)`` m and camera rotations ``R_world_cam (N, 3, 3)``."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        return coords[:, :3].copy(), self.body_rotations(coords) @ self.R_body_cam
+
+    def _interp_rows(self, a, b, t):
+        out = np.empty_like(a)
+        out[:, :3] = a[:, :3] + t[:, None] * (b[:, :3] - a[:, :3])
+        qa, qb = a[:, 3:7], b[:, 3:7]
+        d = np.sum(qa * qb, axis=1)
+        sign = np.where(d < 0.0, -1.0, 1.0)
+        qb = qb * sign[:, None]
+        d = np.clip(np.abs(d), 0.0, 1.0)
+        theta = np.arccos(d)
+        s = np.sin(theta)
+        lin = s < 1e-9
+        safe = np.where(lin, 1.0, s)
+        wa = np.where(lin, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+        wb = np.where(lin, t, np.sin(t * theta) / safe)
+        q = wa[:, None] * qa + wb[:, None] * qb
+        out[:, 3:7] = q / np.linalg.norm(q, axis=1, keepdims=True)
+        return out
+
+    @staticmethod
+    def angle_many(ca, cb):
+        """Rotation angle (rad) between the attitudes of coords rows ``(E, D)``."""
+        d = np.abs(np.sum(ca[:, 3:7] * cb[:, 3:7], axis=1))
+        return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+    def coords_from_pose(self, position, quaternion_wxyz):
+        q = np.asarray(quaternion_wxyz, dtype=np.float64)
+        q = q / np.linalg.norm(q)
+        return np.concatenate([np.asarray(position, dtype=np.float64).reshape(3), wxyz_to_xyzw(q)])
+
+    def random_coords(self, rng, n):
+        """``(n, D)`` uniform coords: positions in the bounds, uniform attitudes."""
+        p = rng.uniform(self.lower, self.upper, size=(n, 3))
+        q = rng.normal(size=(n, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        return np.concatenate([p, q], axis=1)
+
+
+class XYZYawSpace(_SpaceBase):
+    """``RealVectorStateSpace(3) + SO2StateSpace``; coords ``x y z yaw`` (yaw in rad)."""
+
+    def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, yaw_weight=0.5):
+        lower, upper, b = _bounds(lower, upper)
+        space = ob.CompoundStateSpace()
+        r3 = ob.RealVectorStateSpace(3)
+        r3.setBounds(b)
+        space.addSubspace(r3, 1.0)
+        space.addSubspace(ob.SO2StateSpace(), float(yaw_weight))
+        space.lock()
+        super().__init__(lower, upper, np.asarray(R_body_cam, dtype=np.float64), space, "xyz_yaw", 4)
+        self._keep = (r3,)
+
+    def set_state(self, state, position, R_world_body=None, quaternion_wxyz=None, yaw=None):
+        """Write a body pose. ``yaw`` (rad) wins; else the yaw of the given attitude."""
+        if yaw is None:
+            if R_world_body is None:
+                R_world_body = quat_wxyz_to_matrix(quaternion_wxyz)
+            R_world_body = np.asarray(R_world_body, dtype=np.float64)
+            yaw = math.atan2(R_world_body[1, 0], R_world_body[0, 0])
+        p = np.asarray(position, dtype=np.float64).reshape(3)
+        r = state[0]
+        r[0], r[1], r[2] = float(p[0]), float(p[1]), float(p[2])
+        state[1].value = float(_wrap(yaw))
+        return state
+
+    @staticmethod
+    def read(state):
+        """Coordinates tuple ``(x, y, z, yaw)`` of an OMPL compound state."""
+        r = state[0]
+        return (r[0], r[1], r[2], state[1].value)
+
+    def body_rotations(self, coords):
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        return yaw_to_matrix(coords[:, 3], np.eye(3))
+
+    def poses(self, coords):
+        """Positions ``(N, 3)`` m and camera rotations ``R_world_cam (N, 3, 3)``."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        return coords[:, :3].copy(), yaw_to_matrix(coords[:, 3], self.R_body_cam)
+
+    def _interp_rows(self, a, b, t):
+        out = np.empty_like(a)
+        out[:, :3] = a[:, :3] + t[:, None] * (b[:, :3] - a[:, :3])
+        d = _wrap(b[:, 3] - a[:, 3])
+        out[:, 3] = _wrap(a[:, 3] + t * d)
+        return out
+
+    @staticmethod
+    def angle_many(ca, cb):
+        """Yaw difference (rad, shortest arc) between coords rows ``(E, D)``."""
+        return np.abs(_wrap(cb[:, 3] - ca[:, 3]))
+
+    def coords_from_pose(self, position, quaternion_wxyz=None, yaw=None):
+        if yaw is None:
+            R = quat_wxyz_to_matrix(quaternion_wxyz)
+            yaw = math.atan2(R[1, 0], R[0, 0])
+        return np.concatenate([np.asarray(position, dtype=np.float64).reshape(3), [_wrap(yaw)]])
+
+    def random_coords(self, rng, n):
+        p = rng.uniform(self.lower, self.upper, size=(n, 3))
+        yaw = rng.uniform(-math.pi, math.pi, size=(n, 1))
+        return np.concatenate([p, yaw], axis=1)
+
+
+def _wrap(a):
+    """Angles to ``[-pi, pi)`` (OMPL SO2 convention, up to the endpoint)."""
+    return (np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+#: Planning spaces by the scenario's ``planner.space`` name.
+SPACES = {"se3": SE3Space, "xyz_yaw": XYZYawSpace}
+
+
+def make_space(name, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT):
+    """Build the space adapter ``name`` (a key of :data:`SPACES`)."""
+    try:
+        cls = SPACES[name]
+    except KeyError:
+        raise ValueError(f"planner.space: unknown space {name!r}; choose from {sorted(SPACES)}") from None
+    return cls(lower, upper, R_body_cam)

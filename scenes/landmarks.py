@@ -1,0 +1,230 @@
+"""Landmarks: sampled on scene surfaces, or loaded from a file; rejected inside solids.
+
+Landmarks are ``(M, 3)`` float64 positions in the world frame, metres.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import points_in_boxes
+from .tolerances import BOUNDS_TOL, INSIDE_TOL, MAX_LANDMARKS, SAMPLE_OVERSAMPLE
+
+__all__ = ["sample_landmarks", "load_landmarks", "reject_inside", "select_min_spacing"]
+
+log = logging.getLogger(__name__)
+
+_HEADER = re.compile(r"^#\s*(\d+)\s*$")
+
+
+def _rng(seed):
+    if isinstance(seed, np.random.Generator):
+        return seed
+    return np.random.default_rng(seed)
+
+
+def select_min_spacing(points, min_spacing, seed=0):
+    """Indices of a maximal subset of ``points`` whose pairwise distances are ``>= min_spacing``.
+
+    Luby's parallel maximal-independent-set rounds on the ``min_spacing`` neighbour graph
+    (random priorities, vectorized per round).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, m
+    min_spacing : float, m, >= 0 (0 keeps everything)
+    seed : int or numpy.random.Generator
+
+    Returns
+    -------
+    index : (K,) int64, sorted
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    n = len(pts)
+    if min_spacing <= 0 or n < 2:
+        return np.arange(n)
+    pairs = cKDTree(pts).query_pairs(float(min_spacing) * (1 - 1e-12), output_type="ndarray")
+    prio = _rng(seed).permutation(n)
+    alive = np.ones(n, dtype=bool)
+    selected = np.zeros(n, dtype=bool)
+    while alive.any():
+        i, j = pairs[:, 0], pairs[:, 1]
+        nb_max = np.full(n, -1)
+        np.maximum.at(nb_max, i, prio[j])
+        np.maximum.at(nb_max, j, prio[i])
+        win = alive & (prio > nb_max)
+        selected |= win
+        alive &= ~win
+        alive[j[win[i]]] = False
+        alive[i[win[j]]] = False
+        pairs = pairs[alive[i] & alive[j]]
+    return np.flatnonzero(selected)
+
+
+def reject_inside(points, solids, what="landmarks"):
+    """Drop points that lie strictly inside a solid box, with a warning count.
+
+    Parameters
+    ----------
+    points : (M, 3) float64, m
+    solids : sequence of :class:`~scenes.geometry.Box`
+
+    Returns
+    -------
+    kept : (K, 3) float64
+    keep : (M,) bool
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    keep = ~points_in_boxes(pts, solids, INSIDE_TOL)
+    n_bad = int((~keep).sum())
+    if n_bad:
+        log.warning("%s: rejected %d of %d inside solid obstacles", what, n_bad, len(pts))
+    return pts[keep], keep
+
+
+def _in_region(points, region):
+    if region is None:
+        return np.ones(len(points), dtype=bool)
+    lo, hi = np.asarray(region, dtype=np.float64)
+    return np.all((points >= lo - BOUNDS_TOL) & (points <= hi + BOUNDS_TOL), axis=1)
+
+
+def sample_landmarks(geometry, count, seed=0, min_spacing=0.0, textured_only=False, density=None, region=None):
+    """Sample landmarks on the surfaces of a scene, area-weighted.
+
+    Candidates are drawn on the faces with probability ``area * density[label]`` (times the
+    face's "textured" tag if ``textured_only``), then dropped if they lie inside a solid or
+    outside ``region``, then thinned to ``min_spacing``; ``count`` of the survivors are kept.
+
+    Parameters
+    ----------
+    geometry : :class:`~scenes.geometry.SceneGeometry`
+    count : int, > 0
+    seed : int or numpy.random.Generator
+    min_spacing : float, m, >= 0
+    textured_only : bool
+    density : dict str -> float >= 0, or None
+        Relative density per surface label; labels not listed get 1.0.
+    region : (2, 3) array-like or None, m
+        Keep only landmarks inside this box (default: the scene's bounds, which excludes the
+        outside faces of the built-in scenes' walls).
+
+    Returns
+    -------
+    points : (M, 3) float64, m, ``M <= count`` (a warning is logged when ``M < count``)
+    faces : (M,) int64, the face each landmark lies on
+    """
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 0 < count <= MAX_LANDMARKS:
+        raise ValueError(f"count: must be an int in (0, {MAX_LANDMARKS}], got {count!r}")
+    if not np.isfinite(min_spacing) or min_spacing < 0:
+        raise ValueError(f"min_spacing: must be a finite number >= 0 (m), got {min_spacing!r}")
+    rng = _rng(seed)
+    region = geometry.bounds if region is None else region
+    mesh = geometry.mesh
+    area = np.asarray(mesh.area_faces, dtype=np.float64)
+    weight = area.copy()
+    density = dict(density or {})
+    for label, w in density.items():
+        if label not in geometry.labels:
+            raise ValueError(f"density.{label}: unknown surface label; the scene has {list(geometry.labels)}")
+        if not (np.isfinite(w) and w >= 0):
+            raise ValueError(f"density.{label}: must be a finite number >= 0, got {w!r}")
+        weight[geometry.face_labels == label] *= float(w)
+    if textured_only:
+        weight = weight * geometry.textured
+    if not np.any(weight > 0):
+        raise ValueError("no surface to sample landmarks on (all weights are zero)")
+    p = weight / weight.sum()
+    tri = np.asarray(mesh.triangles, dtype=np.float64)
+    n_max = 50 * count
+    if min_spacing > 0:  # more candidates than ~12 per spacing disc only add neighbour pairs
+        n_max = int(min(n_max, max(count, np.ceil(12.0 * area[weight > 0].sum() / min_spacing**2))))
+    n_cand = min(count * SAMPLE_OVERSAMPLE, n_max)
+    points = np.zeros((0, 3))
+    faces = np.zeros(0, dtype=np.int64)
+    for _ in range(4):  # grow the candidate set when rejection or spacing thins it too much
+        f = rng.choice(len(p), size=n_cand, p=p)
+        r1 = np.sqrt(rng.random(n_cand))
+        r2 = rng.random(n_cand)
+        a, b, c = tri[f, 0], tri[f, 1], tri[f, 2]
+        pts = (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
+        ok = _in_region(pts, region) & ~points_in_boxes(pts, geometry.solids, INSIDE_TOL)
+        points = np.concatenate([points, pts[ok]])
+        faces = np.concatenate([faces, f[ok]])
+        keep = select_min_spacing(points, min_spacing, rng)
+        points, faces = points[keep], faces[keep]
+        if len(points) >= count or n_cand >= n_max:
+            break
+        n_cand = min(n_cand * 4, n_max)
+    if len(points) > count:
+        pick = np.sort(rng.choice(len(points), size=count, replace=False))
+        points, faces = points[pick], faces[pick]
+    if len(points) < count:
+        log.warning("sample_landmarks: only %d of %d landmarks fit (min_spacing %.3g m)", len(points), count, min_spacing)
+    return points, faces
+
+
+def load_landmarks(path):
+    """Landmarks from a text file of ``x y z`` rows or a NumPy ``.npy`` file.
+
+    A text file may start with a ``# N`` header line (N = number of rows, checked); other lines
+    starting with ``#`` are comments. Values are metres in the world frame.
+
+    Returns
+    -------
+    points : (M, 3) float64
+
+    Raises
+    ------
+    FileNotFoundError, ValueError (malformed file, wrong shape, non-finite values, bad header)
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"landmark file not found: {path}")
+    expected = None
+    if path.lower().endswith(".npy"):
+        try:
+            pts = np.load(path, allow_pickle=False)
+        except Exception as exc:  # numpy raises several types for corrupt files
+            raise ValueError(f"cannot read landmark file {path}: {exc}") from None
+    else:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                lines = fh.read().splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"cannot read landmark file {path}: {exc}") from None
+        rows = []
+        for k, line in enumerate(lines):
+            s = line.strip()
+            if not s:
+                continue
+            if s.startswith("#"):
+                m = _HEADER.match(s)
+                if m and expected is None and not rows:
+                    expected = int(m.group(1))
+                continue
+            parts = s.split()
+            if len(parts) != 3:
+                raise ValueError(f"landmark file {path}, line {k + 1}: expected 3 numbers 'x y z', got {s!r}")
+            try:
+                rows.append([float(v) for v in parts])
+            except ValueError:
+                raise ValueError(f"landmark file {path}, line {k + 1}: not numbers: {s!r}") from None
+        pts = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
+        raise ValueError(f"landmark file {path}: expected an (M, 3) array with M > 0, got shape {pts.shape}")
+    if not np.issubdtype(pts.dtype, np.number):
+        raise ValueError(f"landmark file {path}: expected numbers, got dtype {pts.dtype}")
+    pts = pts.astype(np.float64)
+    if not np.all(np.isfinite(pts)):
+        raise ValueError(f"landmark file {path}: non-finite values")
+    if expected is not None and expected != len(pts):
+        raise ValueError(f"landmark file {path}: header says {expected} landmarks, found {len(pts)}")
+    if len(pts) > MAX_LANDMARKS:
+        raise ValueError(f"landmark file {path}: more than {MAX_LANDMARKS} landmarks")
+    return pts

@@ -1,0 +1,109 @@
+"""Scenes from mesh files (any format trimesh reads: OBJ, STL, PLY, GLB/GLTF, OFF, ...)."""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import numpy as np
+import trimesh
+
+from .geometry import Box, assemble
+
+__all__ = ["load_mesh", "mesh_scene", "check_transform"]
+
+log = logging.getLogger(__name__)
+
+
+def check_transform(transform, name="transform"):
+    """(4, 4) float64 affine transform from a 4x4 nested list; raises ``ValueError`` naming it.
+
+    The last row must be ``[0, 0, 0, 1]`` and the 3x3 block invertible.
+    """
+    try:
+        T = np.asarray(transform, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a 4x4 list of numbers, got {transform!r}") from None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name}: expected a 4x4 list of finite numbers, got shape {T.shape}")
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {T[3].tolist()}")
+    if abs(np.linalg.det(T[:3, :3])) < 1e-12:
+        raise ValueError(f"{name}: the 3x3 block is singular")
+    return T
+
+
+def load_mesh(path, scale=1.0, transform=None):
+    """Load a mesh file as one triangle mesh, scaled then transformed.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Any file trimesh reads; multi-mesh files (GLB/GLTF scenes) are flattened into one mesh.
+    scale : float, > 0
+        Uniform scale applied first (e.g. 0.01 for a file in centimetres).
+    transform : (4, 4) array-like or None
+        Affine transform (row-major) applied after the scale, mapping file to world frame.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValueError
+        Unreadable or empty file, bad ``scale`` or ``transform``.
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"mesh file not found: {path}")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
+        raise ValueError(f"scale: must be a finite number > 0, got {scale!r}")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for malformed files
+        raise ValueError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"mesh file {path}: no triangles")
+    mesh = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), process=False)
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"mesh file {path}: non-finite vertices")
+    mesh.apply_scale(float(scale))
+    if transform is not None:
+        mesh.apply_transform(check_transform(transform))
+    log.info("loaded %s: %d vertices, %d faces", path, len(mesh.vertices), len(mesh.faces))
+    return mesh
+
+
+def mesh_scene(path, scale=1.0, transform=None, solids=(), name=None):
+    """:class:`~scenes.geometry.SceneGeometry` of a mesh file plus optional solid boxes.
+
+    All mesh faces get the label ``"mesh"`` and the "textured" tag; the extra ``solids`` (boxes
+    of :class:`~scenes.geometry.Box`) add their triangles and are the only solids of the inside
+    test (a loaded mesh is not assumed closed). The bounds are the bounding box of everything.
+    """
+    mesh = load_mesh(path, scale, transform)
+    boxes = list(solids)
+    lo = mesh.bounds[0].copy()
+    hi = mesh.bounds[1].copy()
+    for b in boxes:
+        lo = np.minimum(lo, b.lower)
+        hi = np.maximum(hi, b.upper)
+    flat = hi - lo <= 0
+    hi[flat] = lo[flat] + 1e-3  # a flat mesh (a single plane) still gets a volume
+    n = len(mesh.faces)
+    return assemble(
+        name or os.path.splitext(os.path.basename(os.fspath(path)))[0],
+        boxes,
+        [lo, hi],
+        extra_mesh=mesh,
+        extra_labels=np.full(n, "mesh", dtype=object),
+        extra_textured=np.ones(n, dtype=bool),
+    )
+
+
+def solids_from_bounds(pairs, label="solid", textured=True):
+    """Boxes from ``[[lower, upper], ...]`` pairs ((3,) m each)."""
+    return [Box.from_bounds(lo, hi, label, textured) for lo, hi in pairs]
