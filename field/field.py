@@ -36,6 +36,11 @@ INTERPOLATIONS = {"nearest": False, "trilinear": True}
 #: ``clip`` the position into the box.
 OUTSIDE_POLICIES = ("raise", "nan", "clip")
 
+#: Batches at least this large, on fields at least this large, are queried in voxel order
+#: (a counting sort): the kernels then come from cache instead of memory. Results are the same.
+SORT_MIN_BATCH = 16384
+SORT_MIN_FIELD_BYTES = 8 * 2**20
+
 _FORMAT = "fisher-information-field"
 _FORMAT_VERSION = 1
 
@@ -80,6 +85,7 @@ class InformationField:
         self._params = np.ascontiguousarray(visibility.query_params(), dtype=np.float64)
         self._kind = int(visibility.basis_kind)
         self._degree = int(visibility.degree)
+        self._upper = self.lower + np.array(self.shape) * self.voxel_size
 
     # ------------------------------------------------------------------------------------------
     # construction
@@ -263,16 +269,14 @@ class InformationField:
     # ------------------------------------------------------------------------------------------
 
     def _prepare(self, positions, rotations, interpolation, outside):
-        t, R, single = as_poses(positions, rotations)
         if interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
         if outside not in OUTSIDE_POLICIES:
             raise ValueError(f"outside: must be one of {OUTSIDE_POLICIES}, got {outside!r}")
         lo = self.lower
-        hi = self.upper
-        mask = np.empty(t.shape[0], dtype=np.bool_)
-        n_out = kernels.outside_mask(t, lo, hi, BOUNDS_TOL, mask)
-        if n_out == 0:
+        hi = self._upper
+        t, R, single, mask = as_poses(positions, rotations, box=(lo, hi))
+        if mask is None:
             return t, R, single, None
         if outside == "raise":
             i = int(np.argmax(mask))
@@ -283,6 +287,12 @@ class InformationField:
             )
         t = np.clip(t, lo, hi)
         return t, R, single, (mask if outside == "nan" else None)
+
+    def _order(self, t):
+        """Voxel order for large batches of a large field (cache reuse), else none."""
+        if t.shape[0] >= SORT_MIN_BATCH and self._data.nbytes >= SORT_MIN_FIELD_BYTES:
+            return kernels.voxel_order(t, self.lower, self.voxel_size, self._shape_arr)
+        return kernels.NO_ORDER
 
     def information(self, positions, rotations, interpolation="nearest", outside="raise"):
         """Approximated Fisher information at camera poses (info kernel only).
@@ -303,9 +313,9 @@ class InformationField:
             raise ValueError("kernel: information() needs an 'info' field; this field stores only 'trace'")
         t, R, single, nan_mask = self._prepare(positions, rotations, interpolation, outside)
         out = np.empty((t.shape[0], 6, 6))
-        kernels.query_info(
+        kernels.for_batch(kernels.query_info, t.shape[0])(
             self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
-            self._params, t, R, INTERPOLATIONS[interpolation], out,
+            self._params, t, R, INTERPOLATIONS[interpolation], self._order(t), out,
         )  # fmt: skip
         if nan_mask is not None:
             out[nan_mask] = np.nan
@@ -336,15 +346,19 @@ class InformationField:
         t, R, single, nan_mask = self._prepare(positions, rotations, interpolation, outside)
         out = np.empty(t.shape[0])
         trilinear = INTERPOLATIONS[interpolation]
-        if self.kernel == "trace":
-            kernels.query_trace(
+        if self.kernel == "trace" and self._kind == BASIS_QUADRATIC:
+            kernels.for_batch(kernels.query_trace_quadratic, t.shape[0])(
+                self._data, self.lower, self.voxel_size, self._shape_arr, self._params, t, R, trilinear, self._order(t), out
+            )
+        elif self.kernel == "trace":
+            kernels.for_batch(kernels.query_trace, t.shape[0])(
                 self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
-                self._params, t, R, trilinear, out,
+                self._params, t, R, trilinear, self._order(t), out,
             )  # fmt: skip
         else:
-            kernels.query_info_metric(
+            kernels.for_batch(kernels.query_info_metric, t.shape[0])(
                 self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
-                self._params, t, R, trilinear, m.code, out,
+                self._params, t, R, trilinear, m.code, self._order(t), out,
             )  # fmt: skip
         if nan_mask is not None:
             out[nan_mask] = np.nan

@@ -19,6 +19,7 @@ Conventions (see ``docs`` / the math notes):
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 from numba import njit, prange
@@ -392,52 +393,171 @@ def _trilinear_axis(x, lo, vs, n):
 # ----------------------------------------------------------------------------------------------
 
 
+#: Poses per parallel work item of the query kernels (scratch arrays are allocated per chunk).
+QUERY_CHUNK = 2048
+
+#: Query kernels take ``order``: an (N,) int64 permutation to visit the poses in (voxel order,
+#: so that neighbouring queries share cached kernels), or an empty array for the given order.
+NO_ORDER = np.zeros(0, dtype=np.int64)
+
+
+@njit(cache=True)
+def voxel_order(positions, lower, vs, shape):
+    """Counting sort of the poses by nearest voxel: (N,) int64 permutation, O(N + V)."""
+    N = positions.shape[0]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    counts = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    ids = np.empty(N, dtype=np.int64)
+    for q in range(N):
+        ix = _nearest_index(positions[q, 0], lower[0], vs, nx)
+        iy = _nearest_index(positions[q, 1], lower[1], vs, ny)
+        iz = _nearest_index(positions[q, 2], lower[2], vs, nz)
+        v = (ix * ny + iy) * nz + iz
+        ids[q] = v
+        counts[v + 1] += 1
+    for v in range(1, counts.shape[0]):
+        counts[v] += counts[v - 1]
+    order = np.empty(N, dtype=np.int64)
+    for q in range(N):
+        v = ids[q]
+        order[counts[v]] = q
+        counts[v] += 1
+    return order
+
+
+@njit(cache=True, inline="always")
+def _quadratic_trace_row(kernel, row, a0, a1, a2, zx, zy, zz):
+    lin = zx * kernel[row, 1] + zy * kernel[row, 2] + zz * kernel[row, 3]
+    quad = (
+        zx * (zx * kernel[row, 4] + 2.0 * (zy * kernel[row, 5] + zz * kernel[row, 6]))
+        + zy * (zy * kernel[row, 7] + 2.0 * zz * kernel[row, 8])
+        + zz * zz * kernel[row, 9]
+    )
+    return a0 * kernel[row, 0] + a1 * lin + a2 * quad
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
-def query_trace(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, out):
-    """Trace of the approximated information. kernel : (V, K); out : (N,)."""
+def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out):
+    """Trace query specialised for the quadratic basis (no scratch arrays). kernel : (V, 10)."""
+    N = positions.shape[0]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    a0 = params[0]
+    a1 = params[1]
+    a2 = params[2]
+    inv_vs = 1.0 / vs
+    lx = lower[0]
+    ly = lower[1]
+    lz = lower[2]
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            zx = rotations[q, 0, 2]
+            zy = rotations[q, 1, 2]
+            zz = rotations[q, 2, 2]
+            x = positions[q, 0]
+            y = positions[q, 1]
+            z = positions[q, 2]
+            if not trilinear:
+                ix = min(max(int((x - lx) * inv_vs), 0), nx - 1)
+                iy = min(max(int((y - ly) * inv_vs), 0), ny - 1)
+                iz = min(max(int((z - lz) * inv_vs), 0), nz - 1)
+                out[q] = _quadratic_trace_row(kernel, (ix * ny + iy) * nz + iz, a0, a1, a2, zx, zy, zz)
+            else:
+                ix, fx = _trilinear_axis(x, lx, vs, nx)
+                iy, fy = _trilinear_axis(y, ly, vs, ny)
+                iz, fz = _trilinear_axis(z, lz, vs, nz)
+                # Interpolate the 10 kernel numbers, then contract once (the query is linear).
+                k0 = 0.0
+                k1 = 0.0
+                k2 = 0.0
+                k3 = 0.0
+                k4 = 0.0
+                k5 = 0.0
+                k6 = 0.0
+                k7 = 0.0
+                k8 = 0.0
+                k9 = 0.0
+                dz_ = 1 if iz + 1 < nz else 0
+                dy_ = nz if iy + 1 < ny else 0
+                dx_ = ny * nz if ix + 1 < nx else 0
+                base = (ix * ny + iy) * nz + iz
+                for corner in range(8):
+                    cx = corner >> 2
+                    cy = (corner >> 1) & 1
+                    cz = corner & 1
+                    w = (fx if cx else 1.0 - fx) * (fy if cy else 1.0 - fy) * (fz if cz else 1.0 - fz)
+                    row = base + cx * dx_ + cy * dy_ + cz * dz_
+                    k0 += w * kernel[row, 0]
+                    k1 += w * kernel[row, 1]
+                    k2 += w * kernel[row, 2]
+                    k3 += w * kernel[row, 3]
+                    k4 += w * kernel[row, 4]
+                    k5 += w * kernel[row, 5]
+                    k6 += w * kernel[row, 6]
+                    k7 += w * kernel[row, 7]
+                    k8 += w * kernel[row, 8]
+                    k9 += w * kernel[row, 9]
+                lin = zx * k1 + zy * k2 + zz * k3
+                quad = zx * (zx * k4 + 2.0 * (zy * k5 + zz * k6)) + zy * (zy * k7 + 2.0 * zz * k8) + zz * zz * k9
+                out[q] = a0 * k0 + a1 * lin + a2 * quad
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def query_trace(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, order, out):
+    """Trace of the approximated information, any basis. kernel : (V, K); out : (N,)."""
     N = positions.shape[0]
     K = kernel.shape[1]
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
-    for q in prange(N):
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
         c = np.empty(K)
-        query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
-        x = positions[q, 0]
-        y = positions[q, 1]
-        z = positions[q, 2]
-        if not trilinear:
-            ix = _nearest_index(x, lower[0], vs, nx)
-            iy = _nearest_index(y, lower[1], vs, ny)
-            iz = _nearest_index(z, lower[2], vs, nz)
-            row = (ix * ny + iy) * nz + iz
-            s = 0.0
-            for k in range(K):
-                s += c[k] * kernel[row, k]
-            out[q] = s
-        else:
-            ix, fx = _trilinear_axis(x, lower[0], vs, nx)
-            iy, fy = _trilinear_axis(y, lower[1], vs, ny)
-            iz, fz = _trilinear_axis(z, lower[2], vs, nz)
-            total = 0.0
-            for cx in range(2):
-                wx = fx if cx == 1 else 1.0 - fx
-                if wx == 0.0:
-                    continue
-                for cy in range(2):
-                    wy = fy if cy == 1 else 1.0 - fy
-                    if wy == 0.0:
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+            x = positions[q, 0]
+            y = positions[q, 1]
+            z = positions[q, 2]
+            if not trilinear:
+                ix = _nearest_index(x, lower[0], vs, nx)
+                iy = _nearest_index(y, lower[1], vs, ny)
+                iz = _nearest_index(z, lower[2], vs, nz)
+                row = (ix * ny + iy) * nz + iz
+                s = 0.0
+                for k in range(K):
+                    s += c[k] * kernel[row, k]
+                out[q] = s
+            else:
+                ix, fx = _trilinear_axis(x, lower[0], vs, nx)
+                iy, fy = _trilinear_axis(y, lower[1], vs, ny)
+                iz, fz = _trilinear_axis(z, lower[2], vs, nz)
+                total = 0.0
+                for cx in range(2):
+                    wx = fx if cx == 1 else 1.0 - fx
+                    if wx == 0.0:
                         continue
-                    for cz in range(2):
-                        wz = fz if cz == 1 else 1.0 - fz
-                        if wz == 0.0:
+                    for cy in range(2):
+                        wy = fy if cy == 1 else 1.0 - fy
+                        if wy == 0.0:
                             continue
-                        row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
-                        s = 0.0
-                        for k in range(K):
-                            s += c[k] * kernel[row, k]
-                        total += wx * wy * wz * s
-            out[q] = total
+                        for cz in range(2):
+                            wz = fz if cz == 1 else 1.0 - fz
+                            if wz == 0.0:
+                                continue
+                            row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                            s = 0.0
+                            for k in range(K):
+                                s += c[k] * kernel[row, k]
+                            total += wx * wy * wz * s
+                out[q] = total
 
 
 @njit(cache=True, inline="always")
@@ -482,35 +602,44 @@ def _contract_info_point(kernel, lower, vs, shape, c, x, y, z, trilinear, packed
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def query_info(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, out):
+def query_info(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, order, out):
     """Approximated information matrices. kernel : (V, K, 21); out : (N, 6, 6)."""
     N = positions.shape[0]
     K = kernel.shape[1]
-    for q in prange(N):
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
         c = np.empty(K)
         packed = np.empty(21)
-        query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
-        _contract_info_point(
-            kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
-        )
-        for k in range(21):
-            out[q, PACK_ROW[k], PACK_COL[k]] = packed[k]
-            out[q, PACK_COL[k], PACK_ROW[k]] = packed[k]
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+            _contract_info_point(
+                kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
+            )
+            for k in range(21):
+                out[q, PACK_ROW[k], PACK_COL[k]] = packed[k]
+                out[q, PACK_COL[k], PACK_ROW[k]] = packed[k]
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def query_info_metric(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, metric, out):
+def query_info_metric(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, metric, order, out):
     """A metric of the approximated information matrices. out : (N,)."""
     N = positions.shape[0]
     K = kernel.shape[1]
-    for q in prange(N):
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
         c = np.empty(K)
         packed = np.empty(21)
-        query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
-        _contract_info_point(
-            kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
-        )
-        out[q] = packed_metric(packed, metric)
+        A = np.empty((6, 6))
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+            _contract_info_point(
+                kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
+            )
+            out[q] = packed_metric_into(packed, metric, A)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -630,9 +759,14 @@ def min_eig_jacobi(A):
 
 @njit(cache=True)
 def packed_metric(packed, metric):
+    return packed_metric_into(packed, metric, np.empty((6, 6)))
+
+
+@njit(cache=True)
+def packed_metric_into(packed, metric, A):
+    """Metric of a packed symmetric 6x6 using the scratch matrix ``A`` (6, 6)."""
     if metric == METRIC_TRACE:
         return packed[0] + packed[6] + packed[11] + packed[15] + packed[18] + packed[20]
-    A = np.empty((6, 6))
     _unpack(packed, A)
     if metric == METRIC_DET:
         return det_lu(A)
@@ -790,35 +924,119 @@ POSE_NONFINITE_ROTATION = 2
 POSE_NOT_ORTHONORMAL = 3
 
 
+@njit(cache=True, inline="always")
+def _pose_code(positions, rotations, q, tol):
+    for a in range(3):
+        if not math.isfinite(positions[q, a]):
+            return POSE_NONFINITE_POSITION
+    for a in range(3):
+        for b in range(3):
+            if not math.isfinite(rotations[q, a, b]):
+                return POSE_NONFINITE_ROTATION
+    for a in range(3):
+        for b in range(a, 3):
+            s = rotations[q, 0, a] * rotations[q, 0, b] + rotations[q, 1, a] * rotations[q, 1, b]
+            s += rotations[q, 2, a] * rotations[q, 2, b]
+            target = 1.0 if a == b else 0.0
+            if abs(s - target) > tol:
+                return POSE_NOT_ORTHONORMAL
+    r00 = rotations[q, 0, 0]
+    r01 = rotations[q, 0, 1]
+    r02 = rotations[q, 0, 2]
+    r10 = rotations[q, 1, 0]
+    r11 = rotations[q, 1, 1]
+    r12 = rotations[q, 1, 2]
+    r20 = rotations[q, 2, 0]
+    r21 = rotations[q, 2, 1]
+    r22 = rotations[q, 2, 2]
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    if abs(det - 1.0) > tol:
+        return POSE_NOT_ORTHONORMAL
+    return POSE_OK
+
+
 @njit(cache=True)
-def check_poses(positions, rotations, tol):
-    """Index of the first bad pose and its problem code, or ``(-1, POSE_OK)``."""
-    N = positions.shape[0]
-    for q in range(N):
-        for a in range(3):
-            if not math.isfinite(positions[q, a]):
-                return q, POSE_NONFINITE_POSITION
-        for a in range(3):
-            for b in range(3):
-                if not math.isfinite(rotations[q, a, b]):
-                    return q, POSE_NONFINITE_ROTATION
-        for a in range(3):
-            for b in range(a, 3):
-                s = 0.0
-                for k in range(3):
-                    s += rotations[q, k, a] * rotations[q, k, b]
-                target = 1.0 if a == b else 0.0
-                if abs(s - target) > tol:
-                    return q, POSE_NOT_ORTHONORMAL
-        R = rotations[q]
-        det = (
-            R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-            - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-            + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-        )
-        if abs(det - 1.0) > tol:
-            return q, POSE_NOT_ORTHONORMAL
+def check_poses_serial(positions, rotations, tol):
+    """Index of the first bad pose and its problem code, or ``(-1, POSE_OK)`` (small batches)."""
+    for q in range(positions.shape[0]):
+        code = _pose_code(positions, rotations, q, tol)
+        if code != POSE_OK:
+            return q, code
     return -1, POSE_OK
+
+
+@njit(cache=True, parallel=True)
+def check_poses_parallel(positions, rotations, tol):
+    """As :func:`check_poses_serial`, parallel over chunks (large batches)."""
+    N = positions.shape[0]
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    first = np.full(n_chunks, -1, dtype=np.int64)
+    codes = np.zeros(n_chunks, dtype=np.int64)
+    for ch in prange(n_chunks):
+        for q in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            code = _pose_code(positions, rotations, q, tol)
+            if code != POSE_OK:
+                first[ch] = q
+                codes[ch] = code
+                break
+    for ch in range(n_chunks):
+        if first[ch] >= 0:
+            return first[ch], codes[ch]
+    return -1, POSE_OK
+
+
+@njit(cache=True, parallel=True, fastmath={"contract", "reassoc", "nsz", "arcp"})
+def scan_poses(positions, rotations, tol, lower, upper, bounds_tol, outside):
+    """One branch-free pass over a batch: is any pose bad, and which lie outside the box.
+
+    Returns ``(any_bad, n_outside)``; ``outside[q]`` is set for every pose. A NaN or inf
+    anywhere makes the deviation NaN, which fails the ``dev <= tol`` test, so non-finite
+    input is caught without a per-entry branch. Callers locate a bad pose with
+    :func:`check_poses_serial`.
+    """
+    N = positions.shape[0]
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    bad = np.zeros(n_chunks, dtype=np.int64)
+    n_out = np.zeros(n_chunks, dtype=np.int64)
+    lx = lower[0] - bounds_tol
+    ly = lower[1] - bounds_tol
+    lz = lower[2] - bounds_tol
+    ux = upper[0] + bounds_tol
+    uy = upper[1] + bounds_tol
+    uz = upper[2] + bounds_tol
+    for ch in prange(n_chunks):
+        nb = 0
+        no = 0
+        for q in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            r00 = rotations[q, 0, 0]
+            r01 = rotations[q, 0, 1]
+            r02 = rotations[q, 0, 2]
+            r10 = rotations[q, 1, 0]
+            r11 = rotations[q, 1, 1]
+            r12 = rotations[q, 1, 2]
+            r20 = rotations[q, 2, 0]
+            r21 = rotations[q, 2, 1]
+            r22 = rotations[q, 2, 2]
+            e0 = abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0)
+            e1 = abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0)
+            e2 = abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0)
+            e3 = abs(r00 * r01 + r10 * r11 + r20 * r21)
+            e4 = abs(r00 * r02 + r10 * r12 + r20 * r22)
+            e5 = abs(r01 * r02 + r11 * r12 + r21 * r22)
+            det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+            e6 = abs(det - 1.0)
+            x = positions[q, 0]
+            y = positions[q, 1]
+            z = positions[q, 2]
+            e7 = abs(x - x) + abs(y - y) + abs(z - z)  # NaN for NaN or inf
+            dev = max(max(max(e0, e1), max(e2, e3)), max(max(e4, e5), e6)) + e7
+            nb += 0 if dev <= tol else 1
+            o = (x < lx) | (x > ux) | (y < ly) | (y > uy) | (z < lz) | (z > uz)
+            outside[q] = o
+            no += 1 if o else 0
+        bad[ch] = nb
+        n_out[ch] = no
+    return bad.sum() > 0, n_out.sum()
 
 
 @njit(cache=True)
@@ -835,3 +1053,41 @@ def outside_mask(positions, lower, upper, tol, out):
         if o:
             count += 1
     return count
+
+
+# ----------------------------------------------------------------------------------------------
+# Serial twins for small batches
+# ----------------------------------------------------------------------------------------------
+
+#: Batches smaller than this run the serial twin of a parallel kernel: waking the thread pool
+#: costs microseconds, which is what a single-pose query from an OMPL callback must not pay.
+PARALLEL_MIN_BATCH = 1024
+
+
+def _serial_twin(dispatcher):
+    """A serial (``parallel=False``) copy of a parallel kernel, with its own cache entry."""
+    f = dispatcher.py_func
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
+    g.__qualname__ = f.__qualname__ + "_serial"
+    options = {k: v for k, v in dispatcher.targetoptions.items() if k not in ("parallel", "nopython")}
+    return njit(**options)(g)
+
+
+_PARALLEL_KERNELS = (
+    query_trace_quadratic,
+    query_trace,
+    query_info,
+    query_info_metric,
+    scan_poses,
+    pointcloud_trace,
+    pointcloud_info,
+    unpack_many,
+    packed_metric_many,
+    matrices_metric,
+)
+_SERIAL = {k: _serial_twin(k) for k in _PARALLEL_KERNELS}
+
+
+def for_batch(kernel, n):
+    """``kernel`` itself for large batches, its serial twin below :data:`PARALLEL_MIN_BATCH`."""
+    return _SERIAL[kernel] if n < PARALLEL_MIN_BATCH else kernel

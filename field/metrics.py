@@ -78,5 +78,5 @@ def metric_of_matrices(matrices, metric="trace"):
     if A.shape[1:] != (6, 6):
         raise ValueError(f"matrices: expected shape (N, 6, 6), got {np.shape(matrices)}")
     out = np.empty(A.shape[0])
-    kernels.matrices_metric(A, m.code, out)
+    kernels.for_batch(kernels.matrices_metric, A.shape[0])(A, m.code, out)
     return float(out[0]) if single else out

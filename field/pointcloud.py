@@ -86,16 +86,16 @@ class PointCloudInformation:
         -------
         information : (N, 6, 6) or (6, 6) float64, order ``[translation, rotation]``
         """
-        t, R, single = as_poses(positions, rotations)
+        t, R, single, _ = as_poses(positions, rotations)
         kind, params, poly, lo, hi = self._visibility_args(visibility, min_range, max_range)
         mask, use_mask = self._mask(visible_mask, t.shape[0])
         packed = np.empty((t.shape[0], 21))
         inv_s2 = 1.0 / (self.sigma * self.sigma)
-        kernels.pointcloud_info(
+        kernels.for_batch(kernels.pointcloud_info, t.shape[0])(
             self._lm, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
         )
         out = np.empty((t.shape[0], 6, 6))
-        kernels.unpack_many(packed, out)
+        kernels.for_batch(kernels.unpack_many, t.shape[0])(packed, out)
         return out[0] if single else out
 
     def metric(self, positions, rotations, visibility, metric="trace", min_range=0.0, max_range=None,
@@ -107,21 +107,21 @@ class PointCloudInformation:
         values : (N,) float64, or a float for a single pose
         """
         m = get_metric(metric)
-        t, R, single = as_poses(positions, rotations)
+        t, R, single, _ = as_poses(positions, rotations)
         kind, params, poly, lo, hi = self._visibility_args(visibility, min_range, max_range)
         mask, use_mask = self._mask(visible_mask, t.shape[0])
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         out = np.empty(t.shape[0])
         if m.name == "trace":
-            kernels.pointcloud_trace(
+            kernels.for_batch(kernels.pointcloud_trace, t.shape[0])(
                 self._lm, self._pp, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, out
             )
         else:
             packed = np.empty((t.shape[0], 21))
-            kernels.pointcloud_info(
+            kernels.for_batch(kernels.pointcloud_info, t.shape[0])(
                 self._lm, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
             )
-            kernels.packed_metric_many(packed, m.code, out)
+            kernels.for_batch(kernels.packed_metric_many, t.shape[0])(packed, m.code, out)
         return float(out[0]) if single else out
 
 

@@ -11,7 +11,9 @@ import math
 import numpy as np
 
 from . import kernels
-from .tolerances import ORTHONORMAL_TOL
+from .tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
+
+_NO_BOX = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, np.inf])
 
 __all__ = ["as_points", "as_poses", "as_bounds", "positive_number", "optional_range"]
 
@@ -44,7 +46,7 @@ def as_points(points, name="landmarks", allow_empty=False):
     return np.ascontiguousarray(arr)
 
 
-def as_poses(positions, rotations):
+def as_poses(positions, rotations, box=None):
     """Validate a batch (or a single pose) of camera poses.
 
     Parameters
@@ -52,12 +54,18 @@ def as_poses(positions, rotations):
     positions : (N, 3) or (3,) float64, world frame, m
     rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
 
+    box : ((3,), (3,)) float64 or None
+        If given, also report which positions lie outside ``[lower, upper]`` (within
+        ``BOUNDS_TOL``), in the same pass over the batch.
+
     Returns
     -------
     positions : (N, 3) float64, C-contiguous
     rotations : (N, 3, 3) float64, C-contiguous
     single : bool
         True if a single pose was given (results are returned without the batch axis).
+    outside : (N,) bool or None
+        The outside mask, or None if every position is inside (always None without ``box``).
     """
     try:
         t = np.asarray(positions, dtype=np.float64)
@@ -82,13 +90,19 @@ def as_poses(positions, rotations):
             raise ValueError(f"rotations: expected shape ({t.shape[0]}, 3, 3) to match positions, got {R.shape}")
     t = np.ascontiguousarray(t)
     R = np.ascontiguousarray(R)
-    idx, code = kernels.check_poses(t, R, ORTHONORMAL_TOL)
-    if idx >= 0:
+    if box is None:
+        lower, upper = _NO_BOX
+    else:
+        lower, upper = box
+    outside = np.empty(t.shape[0], dtype=np.bool_)
+    any_bad, n_outside = kernels.for_batch(kernels.scan_poses, t.shape[0])(t, R, ORTHONORMAL_TOL, lower, upper, BOUNDS_TOL, outside)
+    if any_bad:
+        idx, code = kernels.check_poses_serial(t, R, ORTHONORMAL_TOL)
         name, problem = _POSE_PROBLEMS[code]
         value = t[idx] if name == "positions" else R[idx]
         where = f"{name}" if single else f"{name}[{idx}]"
         raise ValueError(f"{where}: {problem}, got {np.array2string(value, precision=6)}")
-    return t, R, single
+    return t, R, single, (outside if (box is not None and n_outside) else None)
 
 
 def as_bounds(lower, upper):
