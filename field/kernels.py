@@ -322,9 +322,76 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2
             kernel[v, k] += sign * acc[k]
 
 
+@njit(cache=True)
+def moments_to_packed(acc, tx, ty, tz, inv_sigma2, out):
+    """Packed information (21,) of one basis row from its 16 moments, at voxel center ``t``.
+
+    With ``d = p - t = n u`` and ``t`` fixed per voxel, ``p = d + t`` and ``m = [-d, d x t]``,
+    so every entry of ``sum_i B_k(u_i) I_i`` is a linear combination of the moments
+    ``A0 = sum B/n^2``, ``A1 = sum B u/n``, ``A2 = sum B u u^T``, ``C = sum B u u^T/n^2``
+    (``acc[0]``, ``acc[1:4]``, ``acc[4:10]``, ``acc[10:16]``; 3x3 packed xx, xy, xz, yy, yz, zz)::
+
+        TT = A0 I - C
+        TR = -[A1]x - A0 [t]x + C [t]x
+        RR = (tr A2 + 2 A1.t + A0 |t|^2) I - (A2 + A1 t^T + t A1^T + A0 t t^T) + [t]x C [t]x
+
+    times ``1/sigma^2``. This needs 16 accumulators per basis function instead of 21.
+    """
+    A0 = acc[0]
+    A1 = acc[1:4]
+    t = np.empty(3)
+    t[0] = tx
+    t[1] = ty
+    t[2] = tz
+    T = np.zeros((3, 3))
+    T[0, 1] = -tz
+    T[0, 2] = ty
+    T[1, 0] = tz
+    T[1, 2] = -tx
+    T[2, 0] = -ty
+    T[2, 1] = tx
+    S1 = np.zeros((3, 3))
+    S1[0, 1] = -A1[2]
+    S1[0, 2] = A1[1]
+    S1[1, 0] = A1[2]
+    S1[1, 2] = -A1[0]
+    S1[2, 0] = -A1[1]
+    S1[2, 1] = A1[0]
+    A2 = np.empty((3, 3))
+    C = np.empty((3, 3))
+    k = 0
+    for a in range(3):
+        for b in range(a, 3):
+            A2[a, b] = acc[4 + k]
+            A2[b, a] = acc[4 + k]
+            C[a, b] = acc[10 + k]
+            C[b, a] = acc[10 + k]
+            k += 1
+    CT = C @ T
+    TCT = T @ CT
+    diag = A2[0, 0] + A2[1, 1] + A2[2, 2] + 2.0 * (A1[0] * tx + A1[1] * ty + A1[2] * tz) + A0 * (tx * tx + ty * ty + tz * tz)
+    M = np.empty((6, 6))
+    for a in range(3):
+        for b in range(3):
+            M[a, b] = (A0 if a == b else 0.0) - C[a, b]
+            M[a, 3 + b] = -S1[a, b] - A0 * T[a, b] + CT[a, b]
+            M[3 + a, 3 + b] = (
+                (diag if a == b else 0.0) - (A2[a, b] + A1[a] * t[b] + t[a] * A1[b] + A0 * t[a] * t[b]) + TCT[a, b]
+            )
+    k = 0
+    for a in range(6):
+        for b in range(a, 6):
+            out[k] = M[a, b] * inv_sigma2
+            k += 1
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
 def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L):
-    """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21)."""
+    """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21).
+
+    Accumulates 16 moments per basis function (see :func:`moments_to_packed`) and turns
+    them into the 21 packed entries once per voxel.
+    """
     V = centers.shape[0]
     M = lm.shape[1]
     K = kernel.shape[1]
@@ -332,29 +399,43 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
-        acc = np.zeros((K, 21))
-        info = np.empty(21)
+        acc = np.zeros((K, 16))
         b = np.empty(K)
+        r = np.empty(16)
         for i in range(M):
-            px = lm[0, i]
-            py = lm[1, i]
-            pz = lm[2, i]
-            dx = px - tx
-            dy = py - ty
-            dz = pz - tz
+            dx = lm[0, i] - tx
+            dy = lm[1, i] - ty
+            dz = lm[2, i] - tz
             n2 = dx * dx + dy * dy + dz * dz
             if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
                 continue
-            landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, info)
-            inv_n = 1.0 / math.sqrt(n2)
-            basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
+            inv_n2 = 1.0 / n2
+            inv_n = math.sqrt(inv_n2)
+            ux = dx * inv_n
+            uy = dy * inv_n
+            uz = dz * inv_n
+            basis_values(kind, L, ux, uy, uz, b)
+            r[0] = inv_n2
+            r[1] = ux * inv_n
+            r[2] = uy * inv_n
+            r[3] = uz * inv_n
+            r[4] = ux * ux
+            r[5] = ux * uy
+            r[6] = ux * uz
+            r[7] = uy * uy
+            r[8] = uy * uz
+            r[9] = uz * uz
+            for j in range(6):
+                r[10 + j] = r[4 + j] * inv_n2
             for k in range(K):
                 bk = b[k]
-                for j in range(21):
-                    acc[k, j] += bk * info[j]
+                for j in range(16):
+                    acc[k, j] += bk * r[j]
+        out = np.empty(21)
         for k in range(K):
+            moments_to_packed(acc[k], tx, ty, tz, inv_sigma2, out)
             for j in range(21):
-                kernel[v, k, j] += sign * acc[k, j]
+                kernel[v, k, j] += sign * out[j]
 
 
 # ----------------------------------------------------------------------------------------------
