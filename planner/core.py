@@ -71,6 +71,10 @@ class PlanOptions:
     interpolation: str = "trilinear"
     cache_size: int = 200_000
     progress_interval: float = 0.5
+    #: numba threads while planning. OMPL queries the metric with small batches (one edge),
+    #: where parallel kernels only add latency (badly so on a busy machine): default 1.
+    #: 0 leaves numba's setting alone.
+    numba_threads: int = 1
 
     def __post_init__(self):
         get_planner(self.planner)
@@ -79,8 +83,10 @@ class PlanOptions:
             raise ValueError(f"planner.space: unknown space {self.space!r}; choose from {sorted(SPACES)}")
         if self.shaping not in SHAPINGS:
             raise ValueError(f"objective.shaping: unknown shaping {self.shaping!r}; choose from {sorted(SHAPINGS)}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"objective.backend: unknown backend {self.backend!r}; choose from {list(BACKENDS)}")
+        if not isinstance(self.backend, str) or not self.backend:
+            raise ValueError(f"objective.backend: must be a backend name such as {list(BACKENDS)}, got {self.backend!r}")
+        if isinstance(self.numba_threads, bool) or not isinstance(self.numba_threads, int) or self.numba_threads < 0:
+            raise ValueError(f"numba_threads: must be an integer >= 0 (0 = numba's default), got {self.numba_threads!r}")
         _number("planner.time_limit", self.time_limit, lo=0.0)
         if self.max_iterations is not None and (
             isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
@@ -233,7 +239,31 @@ def _unsolved(status, message, options, problem, t_setup, vers, extra_stats=None
     )  # fmt: skip
 
 
+@contextlib.contextmanager
+def _numba_threads(n):
+    if not n:
+        yield
+        return
+    try:
+        import numba
+    except ImportError:  # pragma: no cover
+        yield
+        return
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(int(n), numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
 def plan_problem(problem, options, on_progress=None):
+    """Plan ``problem`` with ``options`` (see :func:`_plan_problem`)."""
+    with _numba_threads(options.numba_threads):
+        return _plan_problem(problem, options, on_progress)
+
+
+def _plan_problem(problem, options, on_progress=None):
     """Plan ``problem`` with ``options``.
 
     Parameters
@@ -303,6 +333,16 @@ def plan_problem(problem, options, on_progress=None):
     pdef = ob.ProblemDefinition(si)
     pdef.setStartAndGoalStates(s_state, g_state)
     objective = InformationObjective(si, evaluator, read, options.cache_size)
+
+    # Warm-up outside the planning clock: numba compiles (or loads) the kernels of the edge,
+    # metric and collision paths on their first call.
+    t_w = time.perf_counter()
+    evaluator.edge_cost(tuple(start), tuple(goal))
+    validity.motion_valid(tuple(start), tuple(goal))
+    validity.state_valid(tuple(goal))
+    log.debug("warm-up %.3f s", time.perf_counter() - t_w)
+    evaluator.metric_calls = evaluator.metric_samples = 0
+    validity.state_checks = validity.motion_checks = 0
 
     last = {"t": -math.inf}
 

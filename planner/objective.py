@@ -96,8 +96,8 @@ class ThresholdShaping:
         return abs(self.threshold) if self.threshold != 0.0 else 1.0
 
     def __call__(self, m):
-        m = np.nan_to_num(np.asarray(m, dtype=np.float64), nan=-np.inf)
-        d = np.clip((self.threshold - m) / self.scale, 0.0, 10.0)
+        # fmax maps NaN (no information / outside) to the cap
+        d = np.clip((self.threshold - np.fmax(m, -1e300)) / self.scale, 0.0, 10.0)
         return d * d
 
 
@@ -112,8 +112,8 @@ class InverseShaping:
             raise ValueError(f"objective.eps: must be a finite number > 0, got {self.eps!r}")
 
     def __call__(self, m):
-        m = np.nan_to_num(np.asarray(m, dtype=np.float64), nan=0.0)
-        return 1.0 / (np.maximum(m, 0.0) + self.eps)
+        # fmax maps NaN and negative values to 0
+        return 1.0 / (np.fmax(m, 0.0) + self.eps)
 
 
 #: Shapings by the scenario's ``objective.shaping`` name: ``builder(threshold, eps)``.
@@ -228,19 +228,20 @@ class EdgeEvaluator:
 
     # -- one edge, thin and fast (OMPL callback path) ----------------------------------------
     def edge_cost(self, ka, kb):
-        """Cost (float) of one edge between coordinate tuples ``ka``, ``kb``."""
-        a = np.asarray(ka, dtype=np.float64)
-        b = np.asarray(kb, dtype=np.float64)
-        d = b[:3] - a[:3]
-        length = math.sqrt(float(d @ d))
+        """Cost (float) of one edge between coordinate tuples ``ka``, ``kb``.
+
+        Same value as :meth:`edge_costs` on that edge (tested); the thin path OMPL's
+        ``motionCost`` takes: one numba call for the poses, one metric call.
+        """
+        length = math.dist(ka[:3], kb[:3])
         cost = self.length_weight * length
         if self.information_weight == 0.0 or length == 0.0:
             return cost
-        ang = float(self.space.angle_many(a[None], b[None])[0])
-        n = max(1, math.ceil(length / self.step_m), math.ceil(ang / self.step_rad))
-        t = np.arange(n + 1, dtype=np.float64) / n
-        coords = self.space._interp_rows(np.broadcast_to(a, (n + 1, a.size)), np.broadcast_to(b, (n + 1, b.size)), t)
-        c = self.shaping(self.metric(coords))
+        n = max(1, math.ceil(length / self.step_m), math.ceil(self.space.angle_scalar(ka, kb) / self.step_rad))
+        p, R = self.space.edge_poses(np.array(ka), np.array(kb), n)
+        self.metric_calls += 1
+        self.metric_samples += n + 1
+        c = self.shaping(self.metric_fn(p, R))
         info = (float(c.sum()) - 0.5 * float(c[0] + c[-1])) * (length / n)
         return cost + self.information_weight * info
 

@@ -194,11 +194,24 @@ class PlanResult:
         ctx = self.plot_context
         if ctx is not None:
             if ctx.triangles is not None and len(ctx.triangles):
-                polys = np.asarray(ctx.triangles)[:, :, :2]
-                ax.add_collection(PolyCollection(polys, facecolors="0.6", edgecolors="none", alpha=0.25))
+                tri = np.asarray(ctx.triangles, dtype=np.float64)
+                # drop floor and ceiling (horizontal faces at the bounds' bottom/top): they would
+                # cover the whole picture
+                n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                horiz = np.abs(n[:, 2]) > 0.9 * np.linalg.norm(n, axis=1)
+                z = tri[:, :, 2].mean(axis=1)
+                span = float(ctx.upper[2] - ctx.lower[2])
+                floor_ceiling = horiz & ((z <= ctx.lower[2] + 0.05 * span) | (z >= ctx.upper[2] - 0.05 * span))
+                tri = tri[~floor_ceiling & ~horiz]  # vertical faces project to their footprint lines
+                tops = np.asarray(ctx.triangles, dtype=np.float64)[horiz & ~floor_ceiling]
+                if len(tops):
+                    ax.add_collection(PolyCollection(tops[:, :, :2], facecolors="0.45", edgecolors="none", alpha=0.6))
+                if len(tri):
+                    seg = np.concatenate([tri[:, [0, 1], :2], tri[:, [1, 2], :2], tri[:, [2, 0], :2]], axis=0)
+                    ax.add_collection(LineCollection(seg, colors="0.3", linewidths=0.8))
             if len(ctx.landmarks):
                 lm = np.asarray(ctx.landmarks)
-                ax.scatter(lm[:, 0], lm[:, 1], s=1.0, c="0.35", alpha=0.5, label="landmarks", rasterized=True)
+                ax.scatter(lm[:, 0], lm[:, 1], s=3.0, c="tab:blue", alpha=0.5, label="landmarks", rasterized=True)
             lo, hi = np.asarray(ctx.lower), np.asarray(ctx.upper)
             ax.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k--", lw=0.8)
             ax.plot(*ctx.start[:2], "go", ms=9, label="start")

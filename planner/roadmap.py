@@ -164,8 +164,13 @@ def run_prmstar(si, pdef, space, validity, evaluator, read, start, goal, time_li
         if max_iterations is not None and prm.milestoneCount() >= max_iterations:
             stopped_by = "max_iterations"
             break
-        # slices lengthen with elapsed time so that queries stay a small share of the work
-        state["slice_end"] = min(time_limit, t + max(slice_s, 0.5 * t))
+        # slices lengthen with elapsed time so that queries stay a small share of the work;
+        # growth stops early enough to leave time for the query that follows it
+        reserve = state.get("query_s", 0.0) * 1.5
+        if t + reserve >= time_limit and trace:
+            stopped_by = "time_limit"
+            break
+        state["slice_end"] = min(time_limit - reserve, t + max(slice_s, 0.5 * t))
         m = prm.milestoneCount()
         if max_iterations is not None:
             state["target"] = min(max_iterations, m + max(50, m // 2))
@@ -174,8 +179,10 @@ def run_prmstar(si, pdef, space, validity, evaluator, read, start, goal, time_li
         else:
             prm.expandRoadmapPtc(ptc)
         grow = not grow
+        tq = time.perf_counter()
         coords, ii, jj = _extract(prm, si, read)
         path, cost = roadmap_query(coords, ii, jj, start, goal, space, validity, evaluator, cache)
+        state["query_s"] = time.perf_counter() - tq
         if cost < best_cost:
             best_cost, best_path = cost, path
         p = Progress(time.perf_counter() - t0, int(prm.milestoneCount()), best_cost)

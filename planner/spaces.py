@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import ompl.base as ob
 
+from ._kernels import edge_poses_se3, edge_poses_yaw
 from field.rotations import (
     CAMERA_FORWARD_MOUNT,
     matrix_to_quat_wxyz,
@@ -147,7 +148,7 @@ class SE3Space(_SpaceBase):
         space = ob.SE3StateSpace()
         space.setBounds(b)
         space.setSubspaceWeight(1, float(rotation_weight))
-        super().__init__(lower, upper, np.asarray(R_body_cam, dtype=np.float64), space, "se3", 7)
+        super().__init__(lower, upper, np.ascontiguousarray(R_body_cam, dtype=np.float64), space, "se3", 7)
 
     def set_state(self, state, position, R_world_body=None, quaternion_wxyz=None):
         """Write a body pose into an OMPL ``SE3State`` (converts w,x,y,z -> x,y,z,w)."""
@@ -196,6 +197,17 @@ class SE3Space(_SpaceBase):
         out[:, 3:7] = q / np.linalg.norm(q, axis=1, keepdims=True)
         return out
 
+    def edge_poses(self, a, b, n):
+        """Positions ``(n + 1, 3)`` and ``R_world_cam (n + 1, 3, 3)`` at ``t = i / n`` of the
+        motion between coords ``a``, ``b`` (``(D,)`` arrays); one numba call."""
+        return edge_poses_se3(a, b, n, self.R_body_cam)
+
+    @staticmethod
+    def angle_scalar(a, b):
+        """Rotation angle (rad) between two coords tuples."""
+        d = abs(a[3] * b[3] + a[4] * b[4] + a[5] * b[5] + a[6] * b[6])
+        return 2.0 * math.acos(min(d, 1.0))
+
     @staticmethod
     def angle_many(ca, cb):
         """Rotation angle (rad) between the attitudes of coords rows ``(E, D)``."""
@@ -226,7 +238,7 @@ class XYZYawSpace(_SpaceBase):
         space.addSubspace(r3, 1.0)
         space.addSubspace(ob.SO2StateSpace(), float(yaw_weight))
         space.lock()
-        super().__init__(lower, upper, np.asarray(R_body_cam, dtype=np.float64), space, "xyz_yaw", 4)
+        super().__init__(lower, upper, np.ascontiguousarray(R_body_cam, dtype=np.float64), space, "xyz_yaw", 4)
         self._keep = (r3,)
 
     def set_state(self, state, position, R_world_body=None, quaternion_wxyz=None, yaw=None):
@@ -263,6 +275,16 @@ class XYZYawSpace(_SpaceBase):
         d = _wrap(b[:, 3] - a[:, 3])
         out[:, 3] = _wrap(a[:, 3] + t * d)
         return out
+
+    def edge_poses(self, a, b, n):
+        """Positions ``(n + 1, 3)`` and ``R_world_cam (n + 1, 3, 3)`` at ``t = i / n`` of the
+        motion between coords ``a``, ``b`` (``(D,)`` arrays); one numba call."""
+        return edge_poses_yaw(a, b, n, self.R_body_cam)
+
+    @staticmethod
+    def angle_scalar(a, b):
+        """Yaw difference (rad, shortest arc) between two coords tuples."""
+        return abs((b[3] - a[3] + math.pi) % (2.0 * math.pi) - math.pi)
 
     @staticmethod
     def angle_many(ca, cb):

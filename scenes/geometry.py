@@ -5,8 +5,7 @@ Frames and units: world frame, metres, +z up, floor at ``z = 0`` for the built-i
 
 from __future__ import annotations
 
-import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -14,9 +13,7 @@ import trimesh
 
 from .tolerances import INSIDE_TOL
 
-__all__ = ["Box", "BoxArrays", "SceneGeometry", "assemble", "points_in_boxes", "box_arrays"]
-
-log = logging.getLogger(__name__)
+__all__ = ["Box", "BoxArrays", "SceneGeometry", "assemble", "points_in_boxes", "box_arrays", "box_local_abs"]
 
 # Vertices and outward-wound triangles of the unit cube [-1, 1]^3 (12 faces).
 _CUBE_V = np.array(
@@ -139,7 +136,21 @@ def box_arrays(boxes):
     )
 
 
-def points_in_boxes(points, boxes, tol=INSIDE_TOL, chunk=200_000):
+def box_local_abs(points, arrays):
+    """``|R_box^T (p - c_box)|`` for every point and box: (N, B, 3) float64, m.
+
+    Axis-aligned boxes skip the rotation; rotated ones use one batched matmul.
+    """
+    centers, rots, half = arrays
+    d = points[:, None, :] - centers[None]  # (N, B, 3)
+    rotated = ~np.all(np.abs(rots - np.eye(3)) == 0.0, axis=(1, 2))
+    if np.any(rotated):
+        k = np.flatnonzero(rotated)
+        d[:, k] = np.matmul(d[:, k].transpose(1, 0, 2), rots[k]).transpose(1, 0, 2)
+    return np.abs(d, out=d)
+
+
+def points_in_boxes(points, boxes, tol=INSIDE_TOL, chunk=400_000):
     """Which points lie strictly inside any of the solid boxes.
 
     Parameters
@@ -154,15 +165,15 @@ def points_in_boxes(points, boxes, tol=INSIDE_TOL, chunk=200_000):
     inside : (N,) bool
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    centers, rots, half = boxes if isinstance(boxes, BoxArrays) else box_arrays(boxes)
+    arrays = boxes if isinstance(boxes, BoxArrays) else box_arrays(boxes)
     out = np.zeros(len(pts), dtype=bool)
-    if len(centers) == 0 or len(pts) == 0:
+    if len(arrays.centers) == 0 or len(pts) == 0:
         return out
-    step = max(1, chunk // len(centers))
+    step = max(1, chunk // len(arrays.centers))
+    limit = arrays.half[None] - tol
     for i in range(0, len(pts), step):  # chunks bound memory; vectorized within a chunk
-        d = pts[i : i + step, None, :] - centers[None]  # (n, B, 3)
-        local = np.einsum("nbi,bij->nbj", d, rots)  # R^T d for each box
-        out[i : i + step] = np.any(np.all(np.abs(local) < half[None] - tol, axis=2), axis=1)
+        local = box_local_abs(pts[i : i + step], arrays)
+        out[i : i + step] = np.any(np.all(local < limit, axis=2), axis=1)
     return out
 
 
@@ -183,6 +194,8 @@ class SceneGeometry:
         "textured" tag of every mesh face.
     bounds : (2, 3) float64, m
         Free interior of the scene (the default planning and field bounds).
+    solids_cover_mesh : bool
+        True when the mesh is exactly the solids' surfaces (exact box distances apply).
     """
 
     name: str
@@ -191,7 +204,7 @@ class SceneGeometry:
     face_labels: np.ndarray
     textured: np.ndarray
     bounds: np.ndarray
-    extra: dict = field(default_factory=dict)
+    solids_cover_mesh: bool = False
 
     @property
     def labels(self):
@@ -241,4 +254,5 @@ def assemble(name, boxes, bounds, extra_mesh=None, extra_labels=None, extra_text
         face_labels=np.concatenate(labels),
         textured=np.concatenate(textured),
         bounds=b,
+        solids_cover_mesh=extra_mesh is None,
     )

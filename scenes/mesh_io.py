@@ -8,7 +8,7 @@ import os
 import numpy as np
 import trimesh
 
-from .geometry import Box, assemble
+from .geometry import assemble
 
 __all__ = ["load_mesh", "mesh_scene", "check_transform"]
 
@@ -103,7 +103,3 @@ def mesh_scene(path, scale=1.0, transform=None, solids=(), name=None):
         extra_textured=np.ones(n, dtype=bool),
     )
 
-
-def solids_from_bounds(pairs, label="solid", textured=True):
-    """Boxes from ``[[lower, upper], ...]`` pairs ((3,) m each)."""
-    return [Box.from_bounds(lo, hi, label, textured) for lo, hi in pairs]

@@ -1,0 +1,1 @@
+"""Benchmarks of the field, the planner and localization (scripts; importable for tests)."""

@@ -1,0 +1,95 @@
+"""Planning time with the field-backed objective vs the exact point-cloud-backed objective.
+
+Same scenario, planner, seed and iteration limit; only ``objective.backend`` changes. Prints
+planning times, their ratio, and the cost of one ``motionCost`` call (planning time / calls)
+per backend. The field build time is reported separately (it is paid once per scene).
+
+    python -m benchmarks.planner_backends            # 5000 landmarks, 300 RRT* iterations
+    python -m benchmarks.planner_backends --quick    # 5000 landmarks, 60 iterations
+    python -m benchmarks.planner_backends --occlusion   # point cloud with ray-cast occlusion too
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+
+
+def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrtstar", seed=0, occlusion=False):
+    from planner.scenario import load, options_from_scenario, plan_problem, problem_from_scenario
+
+    sc = load(scenario_name)
+    sc = dataclasses.replace(sc, landmarks=dataclasses.replace(sc.landmarks, count=int(landmarks), min_spacing=0.0))
+    problem = problem_from_scenario(sc)
+    t0 = time.perf_counter()
+    problem.metric_backends["field"]("trace", options_from_scenario(sc))  # builds (and caches) the field
+    build = time.perf_counter() - t0
+    rows = {}
+    backends = [("field", False), ("pointcloud", False)] + ([("pointcloud", True)] if occlusion else [])
+    for backend, occ in backends:
+        opts = options_from_scenario(sc, planner=planner, backend=backend, occlusion=occ, seed=seed,
+                                     max_iterations=int(iterations), time_limit=3600.0, threshold=None)
+        plan_problem(problem, opts.replace(max_iterations=5))  # warm-up: numba compilation, caches
+        r = plan_problem(problem, opts)
+        calls = max(int(r.stats.get("motion_cost_calls", 0)), 1)
+        evals = max(int(r.stats.get("motion_cost_evaluations", 0)), 1)
+        key = backend + ("+occlusion" if occ else "")
+        rows[key] = {
+            "planning_time_s": r.planning_time,
+            "iterations": r.iterations,
+            "motion_cost_calls": calls,
+            "motion_cost_evaluations": evals,
+            "us_per_motion_cost_call": 1e6 * r.planning_time / calls,
+            "us_per_edge_evaluation": 1e6 * r.planning_time / evals,
+            "metric_samples": r.stats.get("metric_samples"),
+            "solved": r.solved,
+            "path_length": r.path_length,
+            "information_min": r.information_min,
+        }
+    n_landmarks = len(problem.plot.landmarks)
+    out = {"scenario": scenario_name, "landmarks": n_landmarks, "planner": planner, "iterations": iterations,
+           "seed": seed, "field_build_s": build, "backends": rows}
+    f, p = rows["field"], rows["pointcloud"]
+    out["planning_time_ratio"] = p["planning_time_s"] / f["planning_time_s"]
+    out["per_call_ratio"] = p["us_per_motion_cost_call"] / f["us_per_motion_cost_call"]
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="60 iterations")
+    ap.add_argument("--scenario", default="two_walls")
+    ap.add_argument("--landmarks", type=int, default=5000)
+    ap.add_argument("--iterations", type=int, default=None)
+    ap.add_argument("--planner", default="rrtstar")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--occlusion", action="store_true", help="also the point cloud with occlusion")
+    ap.add_argument("--json", action="store_true", help="print JSON only")
+    a = ap.parse_args(argv)
+    its = a.iterations if a.iterations is not None else (60 if a.quick else 300)
+    out = run(a.scenario, a.landmarks, its, a.planner, a.seed, a.occlusion)
+    if a.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"scenario {out['scenario']}, {out['landmarks']} landmarks, {out['planner']}, {its} iterations, "
+          f"seed {out['seed']} (field build {out['field_build_s']:.2f} s, not included)")
+    for k, r in out["backends"].items():
+        print(f"  {k:22s} planning {r['planning_time_s']:8.3f} s  {r['motion_cost_calls']:8d} motionCost calls  "
+              f"{r['us_per_motion_cost_call']:9.1f} us/call  {r['us_per_edge_evaluation']:9.1f} us/edge eval  "
+              f"solved {r['solved']}")
+    print(f"  planning-time ratio pointcloud/field: {out['planning_time_ratio']:.1f}x "
+          f"(per motionCost call: {out['per_call_ratio']:.1f}x)")
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)  # skip nanobind's leak report at interpreter teardown

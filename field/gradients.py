@@ -1,0 +1,220 @@
+"""Analytic gradients of the field's metrics with respect to the camera pose (issue 7, part 3).
+
+A query is ``F(I(t, z))`` with ``I(t, z) = sum_k c_k(z) kernel_k(t)``: the metric ``F``
+(trace, det, logdet, min_eig) of the information interpolated at position ``t`` and
+contracted with the visibility coefficients ``c(z)`` of the optical axis
+``z = R_world_cam[:, 2]``. Everything is differentiated in closed form, in batched numba
+kernels (:mod:`field._gradient_kernels`):
+
+Position (world frame, per m)
+    Trilinear interpolation is piecewise linear in each coordinate, so ``d/dt`` is the
+    gradient of the trilinear interpolant of the cell that the query uses:
+
+    - *Cell faces* (a coordinate exactly on a plane of voxel centers): the cell above is
+      used (the query's ``floor`` convention), i.e. the one-sided derivative from the
+      ``+`` side. The interpolant is continuous there but its gradient jumps.
+    - *Border half-voxels* (between the box boundary and the outermost voxel centers, where
+      the query clamps): the field is constant along that axis and its derivative is 0
+      (also at the exact plane of the outermost centers).
+    - ``interpolation="nearest"``: piecewise constant, ``d_position = 0`` (the jumps at voxel
+      faces have no derivative).
+
+Rotation (world frame, per rad)
+    Left (global) perturbation ``R' = Exp(phi) R``, the project's convention; then
+    ``dz = phi x z`` and ``dF = (dF/dz) . (phi x z) = phi . (z x dF/dz)``, so
+    ``d_rotation = z x dF/dz`` (always orthogonal to ``z``: roll about the optical axis
+    changes nothing). ``dF/dz`` uses ``dc/dz`` in closed form: by hand for the quadratic
+    basis, by differentiating the spherical-harmonic recurrence (Legendre recurrence in
+    ``z`` and ``(x + i y)^m``) for the harmonic basis.
+
+Metrics (``dI`` the symmetric derivative of the information)
+    ``trace``: ``tr dI``. ``logdet``: ``tr(I^-1 dI)``. ``det``: ``tr(adj(I) dI)`` (the
+    adjugate from the eigendecomposition, ``adj I = sum_i prod_{m != i} lam_m v_i v_i^T``;
+    valid for singular and indefinite ``I``). ``min_eig``: ``v^T dI v`` with ``v`` the unit
+    eigenvector of the smallest eigenvalue: exact where that eigenvalue is simple; where it
+    is repeated, ``min_eig`` is not differentiable and the result is the directional
+    derivative for one (arbitrary) eigenvector of the repeated eigenvalue.
+    Where ``logdet`` is ``-inf`` (not positive definite), its gradients are NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _gradient_kernels as gk
+from .field import INTERPOLATIONS, OUTSIDE_POLICIES
+from .metrics import get_metric
+from .validation import as_poses
+from .visibility import BASIS_QUADRATIC
+
+__all__ = ["Gradient", "field_gradient", "GRADIENT_METRICS"]
+
+#: Metrics with an analytic gradient, and the kernels' codes for them.
+_METRIC_CODES = {"trace": gk.M_TRACE, "det": gk.M_DET, "logdet": gk.M_LOGDET, "min_eig": gk.M_MIN_EIG}
+GRADIENT_METRICS = tuple(_METRIC_CODES)
+
+
+@dataclass(frozen=True)
+class Gradient:
+    """A metric and its pose gradient, per pose.
+
+    Attributes
+    ----------
+    value : (N,) float64 (a float for a single pose)
+        The metric, as :meth:`InformationField.metric` returns it (to rounding).
+    d_position : (N, 3) float64, world frame, metric units per m
+        ``dF/dt`` (see the module docstring for cell faces, borders and ``nearest``).
+    d_rotation : (N, 3) float64, world frame, metric units per rad
+        ``dF/dphi`` at ``phi = 0`` for ``R' = Exp(phi) R_world_cam``; orthogonal to the
+        optical axis.
+    """
+
+    value: np.ndarray
+    d_position: np.ndarray
+    d_rotation: np.ndarray
+
+
+# ----------------------------------------------------------------------------------------------
+# shared with field.bestview
+# ----------------------------------------------------------------------------------------------
+
+
+def _harmonic_scale(params, L):
+    """(K,) ``h_l * sqrt((2l+1)/(4 pi) (l-|m|)!/(l+|m|)!) * (sqrt 2 if m != 0)``."""
+    scale = np.empty((L + 1) ** 2)
+    for l in range(L + 1):
+        for m in range(-l, l + 1):
+            am = abs(m)
+            norm = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - am) / math.factorial(l + am))
+            if am:
+                norm *= math.sqrt(2.0)
+            scale[l * l + l + m] = params[l] * norm
+    return scale
+
+
+def _field_arrays(field):
+    """The field's kernel as (V, K, J) plus the grid and basis arguments of the kernels."""
+    data = field.kernel_data
+    kernel = data.reshape(data.shape[0], data.shape[1], 1) if data.ndim == 2 else data
+    vis = field.visibility
+    params = np.ascontiguousarray(vis.query_params(), dtype=np.float64)
+    kind = int(vis.basis_kind)
+    L = int(vis.degree)
+    scale = np.ones(kernel.shape[1]) if kind == BASIS_QUADRATIC else _harmonic_scale(params, L)
+    lower = np.ascontiguousarray(field.lower, dtype=np.float64)
+    shape = np.array(field.shape, dtype=np.int64)
+    return kernel, lower, float(field.voxel_size), shape, kind, L, params, scale
+
+
+def _metric_code(field, metric):
+    m = get_metric(metric)  # ValueError naming `metric` if unknown
+    if field.kernel == "trace" and m.needs_full_information:
+        raise ValueError(
+            f"metric: {metric!r} needs the full information matrix; this field stores only the "
+            "'trace' kernel (build it with kernel='info')"
+        )
+    if m.name not in _METRIC_CODES:
+        raise ValueError(f"metric: {metric!r} has no analytic gradient; supported: {GRADIENT_METRICS}")
+    return _METRIC_CODES[m.name]
+
+
+def _check_interpolation(interpolation):
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
+    return INTERPOLATIONS[interpolation]
+
+
+def _check_field(field):
+    if not all(hasattr(field, a) for a in ("kernel_data", "visibility", "lower", "voxel_size", "shape", "kernel")):
+        raise ValueError(f"field: expected an InformationField, got {type(field).__name__}")
+
+
+def _apply_outside(field, t, single, mask, outside):
+    """Outside policy on validated positions: returns (positions, nan_mask or None)."""
+    if outside not in OUTSIDE_POLICIES:
+        raise ValueError(f"outside: must be one of {OUTSIDE_POLICIES}, got {outside!r}")
+    if mask is None:
+        return t, None
+    lo = np.asarray(field.lower, dtype=np.float64)
+    hi = np.asarray(field.upper, dtype=np.float64)
+    if outside == "raise":
+        i = int(np.argmax(mask))
+        where = "positions" if single else f"positions[{i}]"
+        raise ValueError(
+            f"{where}: {t[i].tolist()} lies outside the field [{lo.tolist()}, {hi.tolist()}] "
+            "(pass outside='clip' or outside='nan' to allow it)"
+        )
+    t = np.clip(t, lo, hi)
+    return t, (mask if outside == "nan" else None)
+
+
+# ----------------------------------------------------------------------------------------------
+# public
+# ----------------------------------------------------------------------------------------------
+
+
+def field_gradient(field, positions, rotations, metric="trace", interpolation="trilinear", outside="raise"):
+    """A metric of the field and its analytic gradient with respect to the camera pose.
+
+    Parameters
+    ----------
+    field : InformationField
+    positions : (N, 3) or (3,) float64, world frame, m
+    rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
+    metric : {"trace", "det", "logdet", "min_eig"}
+        A trace field answers only ``trace``.
+    interpolation : {"trilinear", "nearest"}
+        Must match the interpolation of the queries being differentiated. ``nearest`` gives
+        ``d_position = 0``.
+    outside : {"raise", "nan", "clip"}
+        As :meth:`InformationField.metric`. ``clip``: the position is clipped into the box,
+        where the field is constant along the clipped axes (their derivative is 0).
+
+    Returns
+    -------
+    Gradient
+        ``value (N,)``, ``d_position (N, 3)``, ``d_rotation (N, 3)`` (unbatched for a single
+        pose). See the module docstring for the conventions.
+    """
+    _check_field(field)
+    code = _metric_code(field, metric)
+    trilinear = _check_interpolation(interpolation)
+    box = (np.asarray(field.lower, dtype=np.float64), np.asarray(field.upper, dtype=np.float64))
+    t, R, single, mask = as_poses(positions, rotations, box=box)
+    t, nan_mask = _apply_outside(field, t, single, mask, outside)
+    kernel, lower, vs, shape, kind, L, params, scale = _field_arrays(field)
+    n = t.shape[0]
+    value = np.empty(n)
+    d_position = np.empty((n, 3))
+    d_rotation = np.empty((n, 3))
+    gk.for_batch(gk.gradient_query, n)(
+        kernel, lower, vs, shape, kind, L, params, scale, t, R, trilinear, code, value, d_position, d_rotation
+    )
+    if nan_mask is not None:
+        value[nan_mask] = np.nan
+        d_position[nan_mask] = np.nan
+        d_rotation[nan_mask] = np.nan
+    if single:
+        return Gradient(float(value[0]), d_position[0], d_rotation[0])
+    return Gradient(value, d_position, d_rotation)
+
+
+def axis_gradient(d_rotation, rotations):
+    """Tangential gradient with respect to the optical axis from a rotation gradient.
+
+    ``dF/dz`` projected onto the tangent plane at ``z`` equals ``d_rotation x z``.
+
+    Parameters
+    ----------
+    d_rotation : (N, 3) float64
+    rotations : (N, 3, 3) float64, ``R_world_cam``
+
+    Returns
+    -------
+    (N, 3) float64, orthogonal to ``z``.
+    """
+    R = np.asarray(rotations, dtype=np.float64)
+    return np.cross(np.asarray(d_rotation, dtype=np.float64), R[..., :, 2])

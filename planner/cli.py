@@ -1,0 +1,158 @@
+"""Command line: ``python -m planner run SCENARIO.yaml --out DIR`` and ``python -m planner list``.
+
+Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
+Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
+one-line summary goes to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import logging
+import math
+import os
+import sys
+
+__all__ = ["main", "build_parser"]
+
+EXIT_SOLVED, EXIT_ERROR, EXIT_UNSOLVED = 0, 1, 2
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="python -m planner", description="Perception-aware motion planning.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="plan a scenario and write result.json, path.csv, plan.png")
+    r.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
+    r.add_argument("--out", required=True, help="output folder (created)")
+    r.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    r.add_argument("--time-limit", type=float, default=None, help="planning time limit, s")
+    r.add_argument("--max-iterations", type=int, default=None, help="planner iteration limit")
+    r.add_argument("--information-weight", type=float, default=None, help="0 = shortest path only")
+    r.add_argument("--planner", default=None, help="planner name (see `list`)")
+    r.add_argument("--metric", default=None, help="information metric (see `list`)")
+    r.add_argument("--backend", default=None, help="field | pointcloud")
+    r.add_argument("--simplify", action="store_true", default=None, help="information-aware shortcutting")
+    r.add_argument("--no-plot", action="store_true", help="do not write plan.png")
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    sub.add_parser("list", help="list built-in scenes, example scenarios, planners, metrics")
+    return p
+
+
+def _silence_nanobind_leak_report():
+    """Drop nanobind's "leaked ..." report, printed during interpreter teardown.
+
+    Registered by the CLI only. At exit it flushes the Python streams and points fd 2 at
+    /dev/null. Real errors are not hidden: an uncaught exception's traceback and every log
+    record are written before atexit handlers run; only teardown output is dropped.
+    """
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except Exception:  # pragma: no cover
+        pass
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except OSError:  # pragma: no cover
+        pass
+
+
+class _ProgressPrinter:
+    def __init__(self, stream):
+        self.stream = stream
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.any = False
+
+    def __call__(self, p):
+        best = "none yet" if not math.isfinite(p.best_cost) else f"{p.best_cost:.4f}"
+        line = f"[planner] {p.elapsed:7.2f} s  iterations {p.iterations:8d}  best cost {best}"
+        if self.tty:
+            self.stream.write("\r" + line)
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+        self.any = True
+
+    def close(self):
+        if self.tty and self.any:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _cmd_list(out):
+    from planner.objective import METRICS, SHAPINGS
+    from planner.planners import PLANNERS
+    from planner.spaces import SPACES
+
+    try:
+        from scenes import BUILTIN_SCENES as scenes_reg  # type: ignore[attr-defined]
+        scene_names = sorted(scenes_reg)
+    except Exception:
+        scene_names = ["room", "two_walls", "four_walls", "corridor", "warehouse"]
+    from planner.scenario import example_scenarios
+
+    out.write("built-in scenes:  " + ", ".join(scene_names) + "\n")
+    ex = example_scenarios()
+    out.write("example scenarios: " + (", ".join(sorted(ex)) if ex else "(none)") + "\n")
+    out.write("planners:\n")
+    for name, spec in PLANNERS.items():
+        out.write(f"  {name:18s} {spec.description}\n")
+    out.write("metrics:\n")
+    for name, spec in METRICS.items():
+        out.write(f"  {name:18s} {spec.description}\n")
+    out.write("shapings: " + ", ".join(SHAPINGS) + "\n")
+    out.write("spaces:   " + ", ".join(SPACES) + "\n")
+    return EXIT_SOLVED
+
+
+def _known_errors():
+    errs = [ValueError, FileNotFoundError, IsADirectoryError, PermissionError]
+    try:
+        from scenes import ScenarioError
+
+        errs.insert(0, ScenarioError)
+    except Exception:
+        pass
+    return tuple(errs)
+
+
+def main(argv=None):
+    """Entry point; returns the exit status (0 solved, 1 error, 2 not solved)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if argv is None:
+        atexit.register(_silence_nanobind_leak_report)
+    logging.basicConfig(
+        level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    if args.command == "list":
+        return _cmd_list(sys.stdout)
+
+    overrides = {}
+    for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),
+                      ("information_weight", "information_weight"), ("planner", "planner"),
+                      ("metric", "metric"), ("backend", "backend"), ("simplify", "simplify")):
+        v = getattr(args, attr)
+        if v is not None:
+            overrides[key] = v
+    progress = None if args.quiet else _ProgressPrinter(sys.stderr)
+    try:
+        from planner.scenario import plan
+
+        result = plan(args.scenario, on_progress=progress, **overrides)
+        if progress is not None:
+            progress.close()
+        result.save(args.out, plot=not args.no_plot)
+    except _known_errors() as exc:
+        if progress is not None:
+            progress.close()
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        sys.stderr.write(f"error: {msg}\n")
+        return EXIT_ERROR
+    sys.stdout.write(result.summary() + f" -> {args.out}\n")
+    return EXIT_SOLVED if result.solved else EXIT_UNSOLVED

@@ -1,0 +1,30 @@
+# Paper Fig. 3, two walls: textured walls at y = 0 and y = 8, camera range 3 m.
+# The straight line down the middle (4 m from both walls) sees nothing; a detour near a wall does.
+name: two_walls
+seed: 0
+scene:
+  builtin: two_walls
+  params:
+    length: 12.0
+    width: 8.0
+    height: 3.0
+landmarks:
+  count: 2000
+  min_spacing: 0.08
+  textured_only: true
+camera:
+  model: cone
+  half_fov_deg: 45.0
+  max_range: 3.0
+field:
+  voxel_size: 0.5
+robot:
+  shape: sphere
+  radius: 0.2
+start:
+  position: [1.0, 4.0, 1.5]
+goal:
+  position: [11.0, 4.0, 1.5]
+planner:
+  name: rrtstar
+  time_limit: 2.0

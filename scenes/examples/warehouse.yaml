@@ -1,0 +1,37 @@
+# Warehouse hall 25 x 50 x 6 m, six rows of shelves (three segments each), half of the shelf
+# segments textured (seeded), bare walls, camera range 5 m, 1 m field voxels.
+# Start and goal lie in the open end aisles; the straight line crosses the shelf rows, and the
+# aisles next to textured shelves are better covered than the bare end aisles.
+name: warehouse
+seed: 0
+scene:
+  builtin: warehouse
+  params:
+    size: [25.0, 50.0, 6.0]
+    rows: 6
+    segments: 3
+    textured_fraction: 0.5
+    seed: 3
+landmarks:
+  count: 3000
+  min_spacing: 0.1
+  textured_only: true
+camera:
+  model: cone
+  half_fov_deg: 45.0
+  max_range: 5.0
+field:
+  voxel_size: 1.0
+robot:
+  shape: sphere
+  radius: 0.3
+  margin: 0.1
+start:
+  position: [4.17, 1.5, 1.5]
+  yaw_deg: 90.0
+goal:
+  position: [20.83, 48.5, 1.5]
+  yaw_deg: 90.0
+planner:
+  name: rrtstar
+  time_limit: 3.0

@@ -1,0 +1,119 @@
+"""Occlusion of landmarks by the scene, by ray casting (trimesh; Embree via ``embreex`` if present).
+
+Landmarks lie *on* surfaces, so a ray is cast from the camera centre towards each landmark and
+the landmark counts as visible if the ray's first hit is no closer than the landmark distance
+minus a small tolerance (``OCCLUSION_ABS_TOL + OCCLUSION_REL_TOL * distance``), or if it hits
+nothing. Occlusion only: field of view and range are the camera model's business.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import trimesh
+
+from .tolerances import OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, RAY_CHUNK
+
+__all__ = ["Occlusion", "make_intersector", "HAS_EMBREE"]
+
+log = logging.getLogger(__name__)
+
+try:  # trimesh's Embree backend needs embreex
+    from trimesh.ray.ray_pyembree import RayMeshIntersector as _EmbreeIntersector
+
+    HAS_EMBREE = bool(trimesh.ray.has_embree)
+except Exception:  # noqa: BLE001 - any import problem means "no Embree"
+    _EmbreeIntersector = None
+    HAS_EMBREE = False
+
+
+def make_intersector(mesh, engine="auto"):
+    """A trimesh ray intersector for ``mesh``.
+
+    Parameters
+    ----------
+    engine : "auto" | "embree" | "triangle"
+        ``auto`` picks Embree when ``embreex`` is installed, else trimesh's pure-numpy engine.
+    """
+    if engine not in ("auto", "embree", "triangle"):
+        raise ValueError(f"engine: expected 'auto', 'embree' or 'triangle', got {engine!r}")
+    if engine == "embree" and not HAS_EMBREE:
+        raise ValueError("engine: 'embree' requested but embreex is not installed")
+    if engine == "embree" or (engine == "auto" and HAS_EMBREE):
+        return _EmbreeIntersector(mesh)
+    return trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+
+
+class Occlusion:
+    """Line-of-sight tests against a scene mesh.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Occluding scene, world frame, m.
+    engine : "auto" | "embree" | "triangle"
+    abs_tol, rel_tol : float
+        Visibility tolerance ``abs_tol + rel_tol * distance`` (m).
+    """
+
+    def __init__(self, mesh, engine="auto", abs_tol=OCCLUSION_ABS_TOL, rel_tol=OCCLUSION_REL_TOL):
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            raise ValueError("mesh: expected a trimesh.Trimesh with at least one face")
+        self.mesh = mesh
+        self.intersector = make_intersector(mesh, engine)
+        self.engine = "embree" if isinstance(self.intersector, _EmbreeIntersector or ()) else "triangle"
+        self.abs_tol = float(abs_tol)
+        self.rel_tol = float(rel_tol)
+
+    def first_hit_distance(self, origins, directions):
+        """Distance (m) along unit ``directions`` ((R, 3)) from ``origins`` ((R, 3)) to the
+        first surface hit; ``inf`` where the ray hits nothing. Returns (R,) float64."""
+        o = np.ascontiguousarray(origins, dtype=np.float64)
+        d = np.ascontiguousarray(directions, dtype=np.float64)
+        out = np.full(len(o), np.inf)
+        for k in range(0, len(o), RAY_CHUNK):
+            oc, dc = o[k : k + RAY_CHUNK], d[k : k + RAY_CHUNK]
+            loc, ray, _ = self.intersector.intersects_location(oc, dc, multiple_hits=False)
+            if len(ray):
+                t = np.einsum("ij,ij->i", loc - oc[ray], dc[ray])
+                # the triangle engine may return several hits per ray: keep the nearest
+                np.minimum.at(out, k + ray, t)
+        return out
+
+    def visible(self, positions, landmarks):
+        """Line of sight from camera centres to landmarks.
+
+        Parameters
+        ----------
+        positions : (N, 3) float64, m, camera centres in the world frame
+        landmarks : (M, 3) float64, m, world frame
+
+        Returns
+        -------
+        visible : (N, M) bool
+            True where nothing in the scene lies between the camera and the landmark. A landmark
+            at (numerically) the camera centre counts as visible.
+        """
+        p = np.asarray(positions, dtype=np.float64)
+        lm = np.asarray(landmarks, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"positions: expected shape (N, 3), got {p.shape}")
+        if lm.ndim != 2 or lm.shape[1] != 3:
+            raise ValueError(f"landmarks: expected shape (M, 3), got {lm.shape}")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(lm))):
+            raise ValueError("positions, landmarks: must be finite")
+        n, m = len(p), len(lm)
+        if n == 0 or m == 0:
+            return np.zeros((n, m), dtype=bool)
+        vec = (lm[None, :, :] - p[:, None, :]).reshape(-1, 3)
+        dist = np.linalg.norm(vec, axis=1)
+        tiny = dist < self.abs_tol
+        dirs = vec / np.where(tiny, 1.0, dist)[:, None]
+        dirs[tiny] = (0.0, 0.0, 1.0)
+        origins = np.repeat(p, m, axis=0)
+        hit = self.first_hit_distance(origins[~tiny], dirs[~tiny])
+        vis = np.ones(n * m, dtype=bool)
+        d = dist[~tiny]
+        vis[~tiny] = hit >= d - (self.abs_tol + self.rel_tol * d)
+        return vis.reshape(n, m)

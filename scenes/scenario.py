@@ -1,0 +1,728 @@
+"""Scenario files (YAML): one file describes a whole run.
+
+:func:`load_scenario` reads a YAML file into frozen dataclasses, validating every key; any
+problem raises :class:`ScenarioError` whose message starts with the YAML path of the offending
+key (``planner.time_limit: must be > 0, got -3``). :func:`dump_scenario` /
+:func:`scenario_to_dict` write it back (load -> dump -> load gives equal dataclasses).
+
+The schema is the dataclasses below: every field has a default or is required, and carries its
+documentation and unit in ``dataclasses.field(metadata=...)`` (``scenes/README.md`` lists them).
+Relative paths resolve against the scenario file's folder and are stored absolute.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import os
+import typing
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass
+
+import numpy as np
+import yaml
+
+from .tolerances import MAX_BOXES, MAX_LANDMARKS
+
+__all__ = [
+    "ScenarioError",
+    "Scenario",
+    "SceneSpec",
+    "LandmarkSpec",
+    "CameraSpec",
+    "FieldSpec",
+    "VisibilitySpec",
+    "RobotSpec",
+    "PoseSpec",
+    "PlannerSpec",
+    "ObjectiveSpec",
+    "LocalizationSpec",
+    "FrozenDict",
+    "load_scenario",
+    "parse_scenario",
+    "scenario_from_dict",
+    "scenario_to_dict",
+    "dump_scenario",
+    "iter_schema",
+    "BUILTIN_NAMES",
+    "PLANNER_NAMES",
+    "METRIC_NAMES",
+]
+
+BUILTIN_NAMES = ("room", "two_walls", "four_walls", "corridor", "warehouse")
+PLANNER_NAMES = ("rrtstar", "informed_rrtstar", "bitstar", "rrtconnect", "prmstar")
+METRIC_NAMES = ("trace", "logdet", "min_eig", "det")
+MOUNTINGS = ("forward", "down", "identity")
+
+_MAX_INT = 2**63 - 1
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario file. ``path`` is the dotted YAML path of the offending key."""
+
+    def __init__(self, path, message):
+        self.path = path
+        self.reason = message
+        super().__init__(f"{path}: {message}" if path else message)
+
+
+class FrozenDict(Mapping):
+    """Immutable, hashable mapping (YAML mappings inside the frozen dataclasses)."""
+
+    __slots__ = ("_d", "_h")
+
+    def __init__(self, *args, **kwargs):
+        self._d = dict(*args, **kwargs)
+        self._h = None
+
+    def __getitem__(self, key):
+        return self._d[key]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self):
+        return len(self._d)
+
+    def __hash__(self):
+        if self._h is None:
+            self._h = hash(tuple(sorted(self._d.items(), key=lambda kv: kv[0])))
+        return self._h
+
+    def __eq__(self, other):
+        if isinstance(other, Mapping):
+            return dict(self._d) == dict(other)
+        return NotImplemented
+
+    def __repr__(self):
+        return f"FrozenDict({self._d!r})"
+
+
+# --------------------------------------------------------------------------- field declarations
+def _f(default=MISSING, *, doc, kind, unit=None, nullable=False, choices=None, gt=None, ge=None, lt=None,
+       le=None, spec=None, required=False):
+    """A dataclass field with its schema: ``kind`` is one of str, int, float, bool, path, vec3,
+    vec4, mat4, mapping, boxes, spec (nested dataclass ``spec``)."""
+    meta = dict(doc=doc, kind=kind, unit=unit, nullable=nullable, choices=choices, gt=gt, ge=ge, lt=lt, le=le,
+                spec=spec)
+    if kind == "spec":
+        if required:
+            return dataclasses.field(metadata=meta)
+        return dataclasses.field(default_factory=spec, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _freeze(value, depth=0):
+    if depth > 50:
+        raise RecursionError
+    if isinstance(value, dict):
+        return FrozenDict({k: _freeze(v, depth + 1) for k, v in value.items()})
+    if isinstance(value, (list, tuple)):
+        return tuple(_freeze(v, depth + 1) for v in value)
+    return value
+
+
+def _thaw(value):
+    if isinstance(value, Mapping):
+        return {k: _thaw(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_thaw(v) for v in value]
+    return value
+
+
+def _type_name(value):
+    return "null" if value is None else type(value).__name__
+
+
+def _number(path, value):
+    if isinstance(value, bool) or value is None:
+        raise ScenarioError(path, f"expected a number, got {_type_name(value)} {value!r}")
+    if isinstance(value, str):  # PyYAML reads 1e-6 (no dot) as a string
+        try:
+            value = float(value)
+        except ValueError:
+            raise ScenarioError(path, f"expected a number, got str {value!r}") from None
+    if not isinstance(value, (int, float)):
+        raise ScenarioError(path, f"expected a number, got {_type_name(value)} {value!r}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ScenarioError(path, f"number too large: {value!r}") from None
+    if not math.isfinite(v):
+        raise ScenarioError(path, f"must be finite, got {value!r}")
+    return v
+
+
+def _check_range(path, v, m):
+    if m["gt"] is not None and not v > m["gt"]:
+        raise ScenarioError(path, f"must be > {m['gt']}, got {v!r}")
+    if m["ge"] is not None and not v >= m["ge"]:
+        raise ScenarioError(path, f"must be >= {m['ge']}, got {v!r}")
+    if m["lt"] is not None and not v < m["lt"]:
+        raise ScenarioError(path, f"must be < {m['lt']}, got {v!r}")
+    if m["le"] is not None and not v <= m["le"]:
+        raise ScenarioError(path, f"must be <= {m['le']}, got {v!r}")
+
+
+def _vector(path, value, n):
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ScenarioError(path, f"expected a list of {n} numbers, got {_type_name(value)} {value!r}")
+    return tuple(_number(f"{path}[{i}]", v) for i, v in enumerate(value))
+
+
+def _parse_value(path, value, m, base_dir):
+    kind = m["kind"]
+    if value is None:
+        if m["nullable"]:
+            return None
+        raise ScenarioError(path, "must not be null")
+    if kind == "str":
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(path, f"expected a non-empty string, got {_type_name(value)} {value!r}")
+        if m["choices"] is not None and value not in m["choices"]:
+            raise ScenarioError(path, f"expected one of {list(m['choices'])}, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(path, f"expected true or false, got {_type_name(value)} {value!r}")
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(path, f"expected an integer, got {_type_name(value)} {value!r}")
+        if abs(value) > _MAX_INT:
+            raise ScenarioError(path, f"integer too large: {value!r}")
+        _check_range(path, value, m)
+        return value
+    if kind == "float":
+        v = _number(path, value)
+        _check_range(path, v, m)
+        return v
+    if kind in ("vec3", "vec4"):
+        vec = _vector(path, value, 3 if kind == "vec3" else 4)
+        for i, v in enumerate(vec):
+            _check_range(f"{path}[{i}]", v, m)
+        return vec
+    if kind == "mat4":
+        if not isinstance(value, (list, tuple)) or len(value) != 4:
+            raise ScenarioError(path, f"expected a 4x4 list of lists, got {_type_name(value)} {value!r}")
+        return tuple(_vector(f"{path}[{i}]", row, 4) for i, row in enumerate(value))
+    if kind == "path":
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(path, f"expected a file path string, got {_type_name(value)} {value!r}")
+        p = os.path.expanduser(value)
+        if not os.path.isabs(p):
+            p = os.path.join(base_dir, p)
+        p = os.path.normpath(os.path.abspath(p))
+        if not os.path.isfile(p):
+            raise ScenarioError(path, f"file not found: {value!r} (resolved to {p})")
+        return p
+    if kind == "mapping":
+        if not isinstance(value, dict):
+            raise ScenarioError(path, f"expected a mapping, got {_type_name(value)} {value!r}")
+        for k in value:
+            if not isinstance(k, str):
+                raise ScenarioError(f"{path}.{k}", f"keys must be strings, got {_type_name(k)}")
+        try:
+            return _freeze(value)
+        except (RecursionError, TypeError):
+            raise ScenarioError(path, "nested too deeply or not hashable (recursive YAML alias?)") from None
+    if kind == "boxes":
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(path, f"expected a list of [lower, upper] pairs, got {_type_name(value)}")
+        if len(value) > MAX_BOXES:
+            raise ScenarioError(path, f"at most {MAX_BOXES} boxes, got {len(value)}")
+        out = []
+        for i, pair in enumerate(value):
+            if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+                raise ScenarioError(f"{path}[{i}]", f"expected [lower, upper] (two lists of 3 numbers), got {pair!r}")
+            lo = _vector(f"{path}[{i}][0]", pair[0], 3)
+            hi = _vector(f"{path}[{i}][1]", pair[1], 3)
+            if not all(h > lo_ for lo_, h in zip(lo, hi)):
+                raise ScenarioError(f"{path}[{i}]", f"upper must exceed lower on every axis, got {lo} {hi}")
+            out.append((lo, hi))
+        return tuple(out)
+    raise AssertionError(kind)  # pragma: no cover - schema bug
+
+
+def _parse_spec(cls, data, path, base_dir):
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(path, f"expected a mapping, got {_type_name(data)} {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and f.metadata}
+    for key in data:
+        if key not in fields:
+            raise ScenarioError(f"{path}.{key}" if path else str(key),
+                                f"unknown key; expected one of {sorted(fields)}")
+    kwargs = {}
+    for name, f in fields.items():
+        sub = f"{path}.{name}" if path else name
+        m = f.metadata
+        if name not in data:
+            if f.default is MISSING and f.default_factory is MISSING:  # required
+                raise ScenarioError(sub, "required key is missing")
+            if m["kind"] == "spec":
+                kwargs[name] = _parse_spec(m["spec"], None, sub, base_dir)
+            continue
+        if m["kind"] == "spec":
+            kwargs[name] = _parse_spec(m["spec"], data[name], sub, base_dir)
+        else:
+            kwargs[name] = _parse_value(sub, data[name], m, base_dir)
+    obj = cls(**kwargs)
+    check = getattr(obj, "_check", None)
+    if check is not None:
+        check(path, data)
+    return obj
+
+
+# --------------------------------------------------------------------------- the schema
+@dataclass(frozen=True)
+class SceneSpec:
+    """Which geometry to load (``scene:``). Exactly one of ``builtin`` and ``mesh``."""
+
+    builtin: typing.Optional[str] = _f(
+        None, kind="str", nullable=True, choices=BUILTIN_NAMES,
+        doc="Built-in scene function: room, two_walls, four_walls, corridor, warehouse; null with `mesh`.")
+    params: FrozenDict = _f(
+        FrozenDict(), kind="mapping",
+        doc="Keyword arguments of the built-in scene function (see scenes/builtin.py); unknown names are rejected.")
+    mesh: typing.Optional[str] = _f(
+        None, kind="path", nullable=True,
+        doc="Mesh file (OBJ/STL/PLY/GLB/GLTF/OFF, anything trimesh reads), relative to the YAML file.")
+    scale: float = _f(1.0, kind="float", gt=0.0, doc="Uniform scale of the mesh file, applied first (mesh only).")
+    transform: typing.Optional[tuple] = _f(
+        None, kind="mat4", nullable=True,
+        doc="4x4 row-major affine matrix (last row 0 0 0 1) applied after the scale, file to world (mesh only).")
+    solids: tuple = _f(
+        (), kind="boxes", unit="m",
+        doc="Extra solid axis-aligned boxes `[[x0, y0, z0], [x1, y1, z1]]` added to the scene (mesh and inside test).")
+
+    def _check(self, path, raw):
+        if (self.builtin is None) == (self.mesh is None):
+            raise ScenarioError(f"{path}.builtin", "set exactly one of scene.builtin and scene.mesh")
+        if self.mesh is not None and len(self.params):
+            raise ScenarioError(f"{path}.params", "only used with scene.builtin")
+        if self.builtin is not None:
+            if self.scale != 1.0:
+                raise ScenarioError(f"{path}.scale", "only used with scene.mesh")
+            if self.transform is not None:
+                raise ScenarioError(f"{path}.transform", "only used with scene.mesh")
+            from .builtin import BUILTIN_SCENES
+
+            names = list(inspect.signature(BUILTIN_SCENES[self.builtin]).parameters)
+            for k in self.params:
+                if k not in names:
+                    raise ScenarioError(f"{path}.params.{k}",
+                                        f"unknown parameter of builtin {self.builtin!r}; expected one of {names}")
+        if self.transform is not None:
+            from .mesh_io import check_transform
+
+            try:
+                check_transform(self.transform)
+            except ValueError as exc:
+                raise ScenarioError(f"{path}.transform", str(exc).split(": ", 1)[-1]) from None
+
+
+@dataclass(frozen=True)
+class LandmarkSpec:
+    """Where the landmarks come from (``landmarks:``)."""
+
+    source: str = _f("surface", kind="str", choices=("surface", "file"),
+                     doc="`surface`: sample on scene surfaces; `file`: read `file`.")
+    count: int = _f(2000, kind="int", gt=0, le=MAX_LANDMARKS, doc="Number of landmarks sampled on surfaces.")
+    min_spacing: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Minimum distance between sampled landmarks.")
+    textured_only: bool = _f(False, kind="bool", doc="Sample only on faces tagged \"textured\".")
+    density: typing.Optional[FrozenDict] = _f(
+        None, kind="mapping", nullable=True,
+        doc="Relative sampling density per surface label (floor, ceiling, wall, furniture, shelf, mesh, solid); "
+            "labels not listed get 1.")
+    file: typing.Optional[str] = _f(
+        None, kind="path", nullable=True,
+        doc="Landmark file: text `x y z` rows (optional `# N` header) or `.npy` (M, 3), metres, relative to the "
+            "YAML file.")
+
+    def _check(self, path, raw):
+        if self.source == "file" and self.file is None:
+            raise ScenarioError(f"{path}.file", "required when landmarks.source is file")
+        if self.source == "surface" and self.file is not None:
+            raise ScenarioError(f"{path}.file", "only used with landmarks.source: file")
+        if self.density is not None:
+            for k, v in self.density.items():
+                w = _number(f"{path}.density.{k}", v)
+                if w < 0:
+                    raise ScenarioError(f"{path}.density.{k}", f"must be >= 0, got {v!r}")
+        if self.file is not None:
+            from .landmarks import load_landmarks
+
+            try:
+                load_landmarks(self.file)
+            except (OSError, ValueError) as exc:
+                raise ScenarioError(f"{path}.file", str(exc)) from None
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """The camera (``camera:``): exact visibility model, noise and mounting."""
+
+    model: str = _f("cone", kind="str", choices=("cone", "pinhole"),
+                    doc="Exact visibility: `cone` (half-angle `half_fov_deg`) or `pinhole` (image rectangle).")
+    half_fov_deg: float = _f(45.0, kind="float", gt=0.0, lt=180.0, unit="deg", doc="Cone half-angle (cone model).")
+    fx: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
+                                    doc="Focal length x (pinhole model, required there).")
+    fy: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
+                                    doc="Focal length y (pinhole model, required there).")
+    cx: typing.Optional[float] = _f(None, kind="float", nullable=True, unit="px",
+                                    doc="Principal point x (pinhole model, required there).")
+    cy: typing.Optional[float] = _f(None, kind="float", nullable=True, unit="px",
+                                    doc="Principal point y (pinhole model, required there).")
+    width: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
+                                     doc="Image width (pinhole model, required there).")
+    height: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
+                                      doc="Image height (pinhole model, required there).")
+    pixel_noise: float = _f(1.0, kind="float", gt=0.0, unit="px", doc="Standard deviation of an image measurement.")
+    focal_length_px: float = _f(300.0, kind="float", gt=0.0, unit="px",
+                                doc="Focal length turning pixel noise into bearing noise (cone model).")
+    min_range: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Landmarks closer than this are not seen.")
+    max_range: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+                                           doc="Landmarks further than this are not seen; null = unlimited.")
+    mounting: str = _f("forward", kind="str", choices=MOUNTINGS,
+                       doc="`R_body_cam`: `forward` (optical axis = body +x, field.rotations.CAMERA_FORWARD_MOUNT), "
+                           "`down` (optical axis = body -z, image up = body +x) or `identity`.")
+
+    def _check(self, path, raw):
+        if self.model == "pinhole":
+            for k in ("fx", "fy", "cx", "cy", "width", "height"):
+                if getattr(self, k) is None:
+                    raise ScenarioError(f"{path}.{k}", "required when camera.model is pinhole")
+        if self.max_range is not None and self.max_range <= self.min_range:
+            raise ScenarioError(f"{path}.max_range", f"must be > camera.min_range ({self.min_range}), got {self.max_range}")
+
+    def mount(self):
+        """(3, 3) float64 ``R_body_cam`` of the mounting."""
+        from field.rotations import CAMERA_FORWARD_MOUNT
+
+        if self.mounting == "forward":
+            return CAMERA_FORWARD_MOUNT.copy()
+        if self.mounting == "down":
+            return np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        return np.eye(3)
+
+    def half_fov(self):
+        """Half field of view in radians: the cone's, or for a pinhole the half-angle of the
+        widest image half-extent (``max over axes of atan(max(c, size - c) / f)``)."""
+        if self.model == "cone":
+            return math.radians(self.half_fov_deg)
+        hx = math.atan(max(abs(self.cx), abs(self.width - self.cx)) / self.fx)
+        hy = math.atan(max(abs(self.cy), abs(self.height - self.cy)) / self.fy)
+        return max(hx, hy)
+
+    def sigma(self):
+        """Bearing noise (rad): ``pixel_noise / focal_length_px`` (cone) or
+        ``pixel_noise / sqrt(fx fy)`` (pinhole)."""
+        if self.model == "cone":
+            return self.pixel_noise / self.focal_length_px
+        return self.pixel_noise / math.sqrt(self.fx * self.fy)
+
+
+@dataclass(frozen=True)
+class VisibilitySpec:
+    """The field's smooth visibility model (``field.visibility:``)."""
+
+    model: str = _f("quadratic", kind="str", choices=("quadratic", "harmonic"),
+                    doc="`quadratic` (the paper's eq. 13, QuadraticVisibility.from_fov) or `harmonic` "
+                        "(HarmonicVisibility.fit_cone of degree `degree`).")
+    boundary_value: float = _f(0.6, kind="float", gt=0.0, le=1.0,
+                               doc="Quadratic: visibility value at the FoV boundary.")
+    boundary_to_center_ratio: float = _f(0.6, kind="float", gt=0.0, le=1.0,
+                                         doc="Quadratic: v(boundary) / v(optical axis).")
+    degree: int = _f(6, kind="int", ge=1, le=20, doc="Harmonic: Legendre degree L.")
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """The Fisher information field (``field:``). Its box also bounds the planner's states."""
+
+    voxel_size: float = _f(0.25, kind="float", gt=0.0, le=100.0, unit="m", doc="Edge of a field voxel.")
+    lower: typing.Optional[tuple] = _f(None, kind="vec3", nullable=True, unit="m",
+                                       doc="Lower corner of the field and planning box; null = scene bounds.")
+    upper: typing.Optional[tuple] = _f(None, kind="vec3", nullable=True, unit="m",
+                                       doc="Upper corner of the field and planning box; null = scene bounds.")
+    kernel: str = _f("trace", kind="str", choices=("trace", "info"),
+                     doc="`trace`: trace kernel only (trace metric); `info`: full 6x6 information kernels.")
+    visibility: VisibilitySpec = _f(kind="spec", spec=VisibilitySpec, doc="Smooth visibility model of the field.")
+    max_range: typing.Optional[float] = _f(
+        None, kind="float", nullable=True, gt=0.0, unit="m",
+        doc="Landmarks further from a voxel add nothing; null = camera.max_range.")
+
+    def _check(self, path, raw):
+        if (self.lower is None) != (self.upper is None):
+            missing = "lower" if self.lower is None else "upper"
+            raise ScenarioError(f"{path}.{missing}", "set both field.lower and field.upper, or neither")
+        if self.lower is not None and not all(u > lo for lo, u in zip(self.lower, self.upper)):
+            raise ScenarioError(f"{path}.upper", f"must exceed field.lower on every axis, got {self.upper}")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The robot body for collision checking (``robot:``), centred at the body origin."""
+
+    shape: str = _f("sphere", kind="str", choices=("sphere", "box", "capsule"),
+                    doc="Body shape; the capsule's axis is body +z, the box's edges the body axes.")
+    radius: typing.Optional[float] = _f(0.2, kind="float", nullable=True, gt=0.0, unit="m",
+                                        doc="Sphere or capsule radius.")
+    size: typing.Optional[tuple] = _f(None, kind="vec3", nullable=True, gt=0.0, unit="m",
+                                      doc="Box edge lengths along body x, y, z (box only, required there).")
+    length: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+                                        doc="Capsule length between its cap centres (capsule only, required there).")
+    margin: float = _f(0.05, kind="float", ge=0.0, unit="m", doc="Clearance added around the body.")
+
+    def _check(self, path, raw):
+        if self.shape in ("sphere", "capsule") and self.radius is None:
+            raise ScenarioError(f"{path}.radius", f"required for robot.shape {self.shape}")
+        if self.shape == "box" and self.size is None:
+            raise ScenarioError(f"{path}.size", "required for robot.shape box")
+        if self.shape == "capsule" and self.length is None:
+            raise ScenarioError(f"{path}.length", "required for robot.shape capsule")
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """A body pose (``start:``, ``goal:``): position plus either a yaw or a quaternion."""
+
+    position: tuple = _f(kind="vec3", unit="m", doc="Body origin in the world frame (required).")
+    yaw_deg: float = _f(0.0, kind="float", unit="deg", doc="Rotation of the body about world +z (body x = forward).")
+    quaternion_wxyz: typing.Optional[tuple] = _f(
+        None, kind="vec4", nullable=True,
+        doc="Scalar-first quaternion of R_world_body (normalized on use); replaces yaw_deg (give only one).")
+
+    def _check(self, path, raw):
+        if self.quaternion_wxyz is not None:
+            if "yaw_deg" in raw:
+                raise ScenarioError(f"{path}.quaternion_wxyz", "give either yaw_deg or quaternion_wxyz, not both")
+            if math.sqrt(sum(q * q for q in self.quaternion_wxyz)) < 1e-9:
+                raise ScenarioError(f"{path}.quaternion_wxyz", "must be a non-zero quaternion")
+
+    def rotation(self):
+        """(3, 3) float64 ``R_world_body``."""
+        from field.rotations import quat_wxyz_to_matrix, yaw_to_matrix
+
+        if self.quaternion_wxyz is not None:
+            return quat_wxyz_to_matrix(np.array(self.quaternion_wxyz))
+        return yaw_to_matrix(math.radians(self.yaw_deg), np.eye(3))
+
+    def camera_rotation(self, camera):
+        """(3, 3) float64 ``R_world_cam = R_world_body @ R_body_cam`` for a :class:`CameraSpec`."""
+        return self.rotation() @ camera.mount()
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """The sampling-based planner (``planner:``)."""
+
+    name: str = _f("rrtstar", kind="str", choices=PLANNER_NAMES, doc="OMPL planner.")
+    space: str = _f("xyz_yaw", kind="str", choices=("se3", "xyz_yaw"),
+                    doc="State space: `se3` (position + quaternion) or `xyz_yaw` (position + yaw).")
+    time_limit: float = _f(5.0, kind="float", gt=0.0, le=86400.0, unit="s", doc="Planning time budget.")
+    max_iterations: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0,
+                                              doc="Stop after this many iterations; null = time limit only.")
+    seed: typing.Optional[int] = _f(None, kind="int", nullable=True, ge=0, doc="Planner seed; null = top-level seed.")
+    validity_resolution: float = _f(0.01, kind="float", gt=0.0, le=1.0,
+                                    doc="Fraction of the space extent between motion checks (OMPL's longest "
+                                        "valid segment fraction).")
+    range: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+                                       doc="Planner step (OMPL range); null = OMPL default.")
+    simplify: bool = _f(False, kind="bool", doc="Information-aware shortcutting of the solution.")
+    min_information: typing.Optional[float] = _f(
+        None, kind="float", nullable=True,
+        doc="States whose information metric is below this are invalid; null = no such test.")
+
+
+@dataclass(frozen=True)
+class ObjectiveSpec:
+    """The optimization objective (``objective:``)."""
+
+    information_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the information cost (0 = length only).")
+    length_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the path length (per m).")
+    metric: str = _f("trace", kind="str", choices=METRIC_NAMES, doc="Information metric of the 6x6 matrix.")
+    shaping: str = _f("threshold", kind="str", choices=("threshold", "inverse"),
+                      doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
+    threshold: typing.Optional[float] = _f(None, kind="float", nullable=True,
+                                           doc="Metric value of the threshold shaping; null = planner default.")
+    eps: float = _f(1e-6, kind="float", gt=0.0, doc="Regularizer of the inverse shaping.")
+    backend: str = _f("field", kind="str", choices=("field", "pointcloud"),
+                      doc="Information from the `field` or from the exact landmark `pointcloud`.")
+    occlusion: bool = _f(True, kind="bool", doc="Drop occluded landmarks (pointcloud backend only).")
+
+    def _check(self, path, raw):
+        if self.information_weight == 0.0 and self.length_weight == 0.0:
+            raise ScenarioError(f"{path}.length_weight", "information_weight and length_weight cannot both be 0")
+
+
+@dataclass(frozen=True)
+class LocalizationSpec:
+    """The localization evaluation along the planned path (``localization:``)."""
+
+    min_landmarks: int = _f(6, kind="int", ge=3, le=MAX_LANDMARKS,
+                            doc="Fewer visible landmarks than this = localization failure.")
+    init: str = _f("previous", kind="str", choices=("previous", "truth_noise"),
+                   doc="Pose initial guess: the `previous` estimate or the truth plus noise.")
+    init_noise_position: float = _f(0.05, kind="float", ge=0.0, unit="m", doc="Position noise of truth_noise (std).")
+    init_noise_rotation_deg: float = _f(2.0, kind="float", ge=0.0, le=180.0, unit="deg",
+                                        doc="Rotation noise of truth_noise (std).")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A whole run: scene, landmarks, camera, field, robot, start/goal, planner, objective."""
+
+    name: str = _f(kind="str", doc="Scenario name (required).")
+    seed: int = _f(0, kind="int", ge=0, doc="Master seed: landmark sampling, and the planner unless planner.seed.")
+    scene: SceneSpec = _f(kind="spec", spec=SceneSpec, required=True, doc="Geometry (required).")
+    landmarks: LandmarkSpec = _f(kind="spec", spec=LandmarkSpec, doc="Landmarks.")
+    camera: CameraSpec = _f(kind="spec", spec=CameraSpec, doc="Camera.")
+    field: FieldSpec = _f(kind="spec", spec=FieldSpec, doc="Information field.")
+    robot: RobotSpec = _f(kind="spec", spec=RobotSpec, doc="Robot body.")
+    start: PoseSpec = _f(kind="spec", spec=PoseSpec, required=True, doc="Start pose (required).")
+    goal: PoseSpec = _f(kind="spec", spec=PoseSpec, required=True, doc="Goal pose (required).")
+    planner: PlannerSpec = _f(kind="spec", spec=PlannerSpec, doc="Planner.")
+    objective: ObjectiveSpec = _f(kind="spec", spec=ObjectiveSpec, doc="Objective.")
+    localization: LocalizationSpec = _f(kind="spec", spec=LocalizationSpec, doc="Localization evaluation.")
+    base_dir: str = dataclasses.field(default=".", compare=False,
+                                      metadata={})  # folder of the YAML file (not a YAML key)
+
+    def _check(self, path, raw):
+        if self.field.max_range is not None and self.field.max_range <= self.camera.min_range:
+            raise ScenarioError("field.max_range", f"must be > camera.min_range ({self.camera.min_range})")
+
+    @property
+    def planner_seed(self):
+        """The planner's seed: ``planner.seed`` or the top-level ``seed``."""
+        return self.seed if self.planner.seed is None else self.planner.seed
+
+
+# --------------------------------------------------------------------------- public functions
+def scenario_from_dict(data, base_dir=".", check_world=True):
+    """Validate a plain dict (parsed YAML) into a :class:`Scenario`.
+
+    Parameters
+    ----------
+    data : dict
+    base_dir : str
+        Folder against which relative paths resolve.
+    check_world : bool
+        Also build the scene geometry and check that start and goal lie in the bounds and are
+        collision-free (and that builtin parameters and the mesh file are valid).
+
+    Raises
+    ------
+    ScenarioError
+    """
+    base_dir = os.path.abspath(os.fspath(base_dir))
+    if not isinstance(data, dict):
+        raise ScenarioError("", f"top level: expected a mapping, got {_type_name(data)}")
+    for key in ("scene", "start", "goal"):
+        if key in data and data[key] is None:
+            raise ScenarioError(key, "must not be null")
+    scenario = _parse_spec(Scenario, data, "", base_dir)
+    scenario = dataclasses.replace(scenario, base_dir=base_dir)
+    if check_world:
+        from .world import check_scenario_world
+
+        check_scenario_world(scenario)
+    return scenario
+
+
+def parse_scenario(text, base_dir=".", check_world=True):
+    """:class:`Scenario` from YAML text (see :func:`scenario_from_dict`)."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError("", f"invalid YAML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError("", "invalid YAML: nested too deeply") from None
+    return scenario_from_dict(data, base_dir, check_world)
+
+
+def load_scenario(path, check_world=True):
+    """Load and validate a scenario YAML file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    check_world : bool
+        Build the scene and check start/goal (bounds, collisions); default True.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Any problem with the file; the message starts with the YAML path of the key.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError("", f"cannot read scenario file {path}: {exc}") from None
+    return parse_scenario(text, os.path.dirname(os.path.abspath(path)), check_world)
+
+
+def _dump_value(value, m, relative_to):
+    if value is None:
+        return None
+    kind = m["kind"]
+    if kind == "path":
+        if relative_to is not None:
+            rel = os.path.relpath(value, relative_to)
+            return rel if not rel.startswith("..") else value
+        return value
+    if kind in ("vec3", "vec4", "mat4", "boxes", "mapping"):
+        return _thaw(value)
+    return value
+
+
+def _spec_to_dict(obj, relative_to):
+    out = {}
+    for f in dataclasses.fields(obj):
+        if not f.metadata:
+            continue
+        v = getattr(obj, f.name)
+        out[f.name] = _spec_to_dict(v, relative_to) if f.metadata["kind"] == "spec" else _dump_value(v, f.metadata, relative_to)
+    return out
+
+
+def scenario_to_dict(scenario, relative_to=None):
+    """Plain dict (YAML-ready: lists, dicts, scalars) of a :class:`Scenario`, every key present.
+
+    Parameters
+    ----------
+    relative_to : str or None
+        Write file paths relative to this folder when they lie inside it (else absolute).
+    """
+    return _spec_to_dict(scenario, None if relative_to is None else os.path.abspath(relative_to))
+
+
+def dump_scenario(scenario, path):
+    """Write a :class:`Scenario` to a YAML file (paths relative to the file's folder when inside)."""
+    path = os.fspath(path)
+    d = scenario_to_dict(scenario, relative_to=os.path.dirname(os.path.abspath(path)))
+    with open(path, "w", encoding="utf-8") as fh:
+        yaml.safe_dump(d, fh, sort_keys=False, default_flow_style=None)
+
+
+def iter_schema(cls=Scenario, prefix=""):
+    """Yield ``(dotted_key, metadata, default)`` for every YAML key of the schema (docs, tests)."""
+    for f in dataclasses.fields(cls):
+        if not f.metadata:
+            continue
+        key = f"{prefix}{f.name}"
+        m = f.metadata
+        if m["kind"] == "spec":
+            yield key, m, None
+            yield from iter_schema(m["spec"], key + ".")
+        else:
+            yield key, m, f.default

@@ -1,0 +1,317 @@
+"""The :class:`World` of a scenario: geometry, landmarks, collision and occlusion, and the
+field / camera objects built from the scenario.
+
+``build_world(scenario)`` is the one entry point the planner and the evaluation need; the
+scene geometry is cached per scene spec (do not mutate ``world.mesh``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from .builtin import BUILTIN_SCENES
+from .collision import CollisionChecker
+from .geometry import Box, assemble
+from .landmarks import load_landmarks, reject_inside, sample_landmarks
+from .mesh_io import mesh_scene
+from .occlusion import Occlusion
+from .scenario import ScenarioError, _thaw
+
+__all__ = [
+    "World",
+    "build_world",
+    "build_scene",
+    "build_field",
+    "camera_visibility",
+    "field_visibility",
+    "field_max_range",
+    "scenario_bounds",
+    "make_collision_checker",
+    "check_scenario_world",
+    "MAX_FIELD_VOXELS",
+]
+
+log = logging.getLogger(__name__)
+
+#: Largest number of field voxels a scenario may ask for (keeps a typo from eating the RAM).
+MAX_FIELD_VOXELS = 50_000_000
+
+_SCENE_CACHE = OrderedDict()
+_SCENE_CACHE_SIZE = 8
+
+
+@dataclass
+class World:
+    """Everything geometric a run needs, built from a scenario by :func:`build_world`.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    geometry : SceneGeometry
+    mesh : trimesh.Trimesh
+        Whole scene, world frame, m.
+    landmarks : (M, 3) float64, m, world frame
+    landmark_faces : (M,) int64 or None
+        Mesh face each sampled landmark lies on (None for landmarks read from a file).
+    bounds : (2, 3) float64, m
+        Planning and field bounds (``field.lower/upper``, else the scene's free interior).
+    collision : CollisionChecker
+    occlusion : Occlusion
+        ``visible(positions (N, 3), landmarks (M, 3)) -> (N, M) bool``.
+    solids : tuple of Box
+        Solid obstacles of the inside test (axis-aligned except the Y corridor's rotated walls).
+    textured : (F,) bool
+        "textured" tag per mesh face.
+    face_labels : (F,) object array of str
+        Surface label per mesh face.
+    camera_sigma : float, rad
+        Bearing noise: ``pixel_noise / focal length``.
+    n_rejected_landmarks : int
+        File landmarks dropped because they lie inside a solid.
+    """
+
+    scenario: object
+    geometry: object
+    mesh: object
+    landmarks: np.ndarray
+    landmark_faces: object
+    bounds: np.ndarray
+    collision: CollisionChecker
+    occlusion: Occlusion
+    solids: tuple
+    textured: np.ndarray
+    face_labels: np.ndarray
+    camera_sigma: float
+    n_rejected_landmarks: int = 0
+
+    def visible(self, positions, landmarks=None):
+        """(N, M) bool occlusion test of ``landmarks`` (default: the world's) from camera centres."""
+        return self.occlusion.visible(positions, self.landmarks if landmarks is None else landmarks)
+
+
+def _split_error(prefix, exc):
+    """ScenarioError from a ``"name: reason"`` ValueError raised by a scene function."""
+    msg = str(exc)
+    head, sep, tail = msg.partition(": ")
+    if sep and head and " " not in head:
+        return ScenarioError(f"{prefix}.{head}", tail)
+    return ScenarioError(prefix, msg)
+
+
+def build_scene(scene_spec):
+    """:class:`~scenes.geometry.SceneGeometry` of a :class:`~scenes.scenario.SceneSpec` (cached).
+
+    Raises
+    ------
+    ScenarioError
+        Bad builtin parameters (``scene.params.<name>``) or an unreadable mesh (``scene.mesh``).
+    """
+    key = scene_spec
+    if scene_spec.mesh is not None:
+        try:
+            key = (scene_spec, os.path.getmtime(scene_spec.mesh))
+        except OSError as exc:
+            raise ScenarioError("scene.mesh", f"file not found: {exc}") from None
+    if key in _SCENE_CACHE:
+        _SCENE_CACHE.move_to_end(key)
+        return _SCENE_CACHE[key]
+    try:
+        extra = [Box.from_bounds(lo, hi, "solid", True) for lo, hi in scene_spec.solids]
+    except ValueError as exc:
+        raise ScenarioError("scene.solids", str(exc)) from None
+    if scene_spec.builtin is not None:
+        fn = BUILTIN_SCENES[scene_spec.builtin]
+        try:
+            geometry = fn(**_thaw(scene_spec.params))
+        except (ValueError, TypeError) as exc:
+            raise _split_error("scene.params", exc) from None
+        if extra:
+            geometry = assemble(geometry.name, list(geometry.solids) + extra, geometry.bounds)
+    else:
+        try:
+            geometry = mesh_scene(scene_spec.mesh, scene_spec.scale, scene_spec.transform, extra)
+        except FileNotFoundError as exc:
+            raise ScenarioError("scene.mesh", str(exc)) from None
+        except ValueError as exc:
+            raise ScenarioError("scene.mesh", str(exc)) from None
+    _SCENE_CACHE[key] = geometry
+    while len(_SCENE_CACHE) > _SCENE_CACHE_SIZE:
+        _SCENE_CACHE.popitem(last=False)
+    return geometry
+
+
+def scenario_bounds(scenario, geometry):
+    """(2, 3) float64 planning/field bounds: ``field.lower/upper`` or the scene's bounds."""
+    if scenario.field.lower is not None:
+        return np.array([scenario.field.lower, scenario.field.upper], dtype=np.float64)
+    return np.asarray(geometry.bounds, dtype=np.float64).copy()
+
+
+def make_collision_checker(scenario, geometry, bounds):
+    """:class:`CollisionChecker` of the scenario's robot in ``geometry`` within ``bounds``."""
+    r = scenario.robot
+    return CollisionChecker(
+        geometry.mesh,
+        geometry.solids,
+        shape=r.shape,
+        radius=r.radius,
+        size=r.size,
+        length=r.length,
+        margin=r.margin,
+        bounds=bounds,
+        solids_cover_mesh=geometry.solids_cover_mesh,
+    )
+
+
+def check_scenario_world(scenario):
+    """Checks that need the geometry: builtin parameters, mesh file, landmark density labels,
+    field size, and start/goal inside the bounds and collision-free.
+
+    Returns
+    -------
+    geometry, bounds, checker
+
+    Raises
+    ------
+    ScenarioError
+    """
+    geometry = build_scene(scenario.scene)
+    bounds = scenario_bounds(scenario, geometry)
+    extent = bounds[1] - bounds[0]
+    n_vox = float(np.prod(np.ceil(extent / scenario.field.voxel_size)))
+    if n_vox > MAX_FIELD_VOXELS:
+        raise ScenarioError("field.voxel_size", f"gives {n_vox:.3g} voxels over the bounds, more than {MAX_FIELD_VOXELS}")
+    lm = scenario.landmarks
+    if lm.source == "surface":
+        if lm.density is not None:
+            for label in lm.density:
+                if label not in geometry.labels:
+                    raise ScenarioError(f"landmarks.density.{label}",
+                                        f"unknown surface label; the scene has {list(geometry.labels)}")
+        if lm.textured_only and not np.any(geometry.textured):
+            raise ScenarioError("landmarks.textured_only", "the scene has no textured surface")
+    checker = make_collision_checker(scenario, geometry, bounds)
+    for key in ("start", "goal"):
+        pose = getattr(scenario, key)
+        p = np.asarray(pose.position, dtype=np.float64)
+        if not checker.in_bounds(p)[0]:
+            raise ScenarioError(f"{key}.position",
+                                f"outside the bounds {bounds[0].tolist()} .. {bounds[1].tolist()}, got {list(pose.position)}")
+        if checker.inside_solid(p)[0]:
+            raise ScenarioError(f"{key}.position", f"inside a solid obstacle, got {list(pose.position)}")
+        if not checker.is_valid(p, pose.rotation()):
+            c = checker.clearance(p)
+            raise ScenarioError(
+                f"{key}.position",
+                f"in collision with the scene at {list(pose.position)} (clearance {c:.3g} m; robot "
+                f"{scenario.robot.shape} with margin {scenario.robot.margin} m)",
+            )
+    return geometry, bounds, checker
+
+
+def build_world(scenario):
+    """:class:`World` of a :class:`~scenes.scenario.Scenario`.
+
+    Surface landmarks are sampled with ``numpy.random.default_rng(scenario.seed)`` inside the
+    scene's free interior; file landmarks inside solids are dropped with a warning.
+
+    Raises
+    ------
+    ScenarioError
+    """
+    geometry, bounds, checker = check_scenario_world(scenario)
+    lm = scenario.landmarks
+    n_rejected = 0
+    faces = None
+    try:
+        if lm.source == "surface":
+            points, faces = sample_landmarks(
+                geometry, lm.count, seed=np.random.default_rng(scenario.seed), min_spacing=lm.min_spacing,
+                textured_only=lm.textured_only, density=None if lm.density is None else dict(lm.density),
+            )
+        else:
+            raw = load_landmarks(lm.file)
+            points, keep = reject_inside(raw, geometry.solids, what=f"landmarks from {lm.file}")
+            n_rejected = int((~keep).sum())
+    except (OSError, ValueError) as exc:
+        raise ScenarioError("landmarks", str(exc)) from None
+    if len(points) == 0:
+        raise ScenarioError("landmarks", "no landmark left (all rejected)")
+    log.info("world %s: %d landmarks, %d faces, %d solids", scenario.name, len(points), len(geometry.mesh.faces),
+             len(geometry.solids))
+    return World(
+        scenario=scenario,
+        geometry=geometry,
+        mesh=geometry.mesh,
+        landmarks=points,
+        landmark_faces=faces,
+        bounds=bounds,
+        collision=checker,
+        occlusion=Occlusion(geometry.mesh),
+        solids=geometry.solids,
+        textured=geometry.textured,
+        face_labels=geometry.face_labels,
+        camera_sigma=float(scenario.camera.sigma()),
+        n_rejected_landmarks=n_rejected,
+    )
+
+
+def camera_visibility(scenario):
+    """The exact visibility model of the scenario's camera: ``field.ConeVisibility`` or
+    ``field.PinholeCamera`` (with ``camera.min_range`` / ``camera.max_range``)."""
+    from field import ConeVisibility, PinholeCamera
+
+    c = scenario.camera
+    if c.model == "cone":
+        return ConeVisibility(half_fov=math.radians(c.half_fov_deg), min_range=c.min_range, max_range=c.max_range)
+    return PinholeCamera(c.fx, c.fy, c.cx, c.cy, c.width, c.height, min_range=c.min_range, max_range=c.max_range)
+
+
+def field_visibility(scenario):
+    """The field's smooth visibility: ``field.QuadraticVisibility.from_fov`` or
+    ``field.HarmonicVisibility.fit_cone`` for the camera's half field of view."""
+    v = scenario.field.visibility
+    half_fov = scenario.camera.half_fov()
+    try:
+        if v.model == "quadratic":
+            from field import QuadraticVisibility
+
+            return QuadraticVisibility.from_fov(half_fov=half_fov, boundary_value=v.boundary_value,
+                                                boundary_to_center_ratio=v.boundary_to_center_ratio)
+        from field import HarmonicVisibility
+
+        return HarmonicVisibility.fit_cone(half_fov=half_fov, degree=v.degree)
+    except ValueError as exc:
+        raise _split_error("field.visibility", exc) from None
+
+
+def field_max_range(scenario):
+    """Range cut-off (m) of the field: ``field.max_range``, else ``camera.max_range`` (None = none)."""
+    return scenario.field.max_range if scenario.field.max_range is not None else scenario.camera.max_range
+
+
+def build_field(scenario, world):
+    """``field.InformationField`` of the world's landmarks over ``world.bounds``.
+
+    Uses ``field.voxel_size``, ``field.kernel``, :func:`field_visibility`, ``sigma =
+    world.camera_sigma``, ``camera.min_range`` and :func:`field_max_range`.
+    """
+    from field import InformationField
+
+    return InformationField.build(
+        world.landmarks,
+        lower=world.bounds[0],
+        upper=world.bounds[1],
+        voxel_size=scenario.field.voxel_size,
+        visibility=field_visibility(scenario),
+        kernel=scenario.field.kernel,
+        sigma=world.camera_sigma,
+        min_range=scenario.camera.min_range,
+        max_range=field_max_range(scenario),
+    )

@@ -1,0 +1,143 @@
+"""Planner on real scenes scenarios (scenes + field) and the command line."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+scenes = pytest.importorskip("scenes")
+
+from planner import plan  # noqa: E402
+from planner.cli import main  # noqa: E402
+from planner.scenario import example_scenarios  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = """
+name: small_two_walls
+seed: 0
+scene:
+  builtin: two_walls
+  params: {length: 8.0, width: 5.0, height: 2.5}
+landmarks: {count: 600, textured_only: true}
+camera: {model: cone, half_fov_deg: 45.0, max_range: 3.0}
+field: {voxel_size: 0.5}
+robot: {shape: sphere, radius: 0.2, margin: 0.05}
+start: {position: [1.0, 1.0, 1.2], yaw_deg: -90.0}
+goal: {position: [7.0, 1.0, 1.2], yaw_deg: -90.0}
+planner: {name: rrtstar, space: xyz_yaw, time_limit: 20.0, max_iterations: 150, validity_resolution: 0.02}
+objective: {information_weight: 1.0, metric: trace}
+"""
+
+
+@pytest.fixture(scope="module")
+def small_yaml(tmp_path_factory):
+    p = tmp_path_factory.mktemp("scn") / "small.yaml"
+    p.write_text(SMALL)
+    return p
+
+
+def test_plan_yaml_path_and_overrides(small_yaml):
+    r = plan(small_yaml, seed=4, max_iterations=80)
+    assert r.solved and r.seed == 4 and r.iterations == 80 and r.name == "small_two_walls"
+    K = len(r.positions)
+    assert r.positions.shape == (K, 3) and r.rotations.shape == (K, 3, 3) and r.information.shape == (K,)
+    assert r.path_length > 6.0 - 1e-9 and r.planning_time > 0
+    # reproducible: same seed + iteration limit
+    again = plan(small_yaml, seed=4, max_iterations=80)
+    np.testing.assert_array_equal(r.positions, again.positions)
+    # information metric matches the scenario's field at the returned poses
+    from scenes import build_field, build_world, load_scenario
+
+    sc = load_scenario(small_yaml)
+    world = build_world(sc)
+    f = build_field(sc, world)
+    np.testing.assert_allclose(f.metric(r.positions, r.rotations, interpolation="trilinear", outside="clip"),
+                               r.information, rtol=1e-9, atol=1e-9)
+    assert np.all(world.collision.is_valid_many(r.positions, r.body_rotations))
+
+
+def test_perception_aware_on_scene(small_yaml):
+    """Start and goal see the south wall; the straight path is fine for length, the camera not."""
+    base = plan(small_yaml, information_weight=0.0, seed=3)
+    aware = plan(small_yaml, information_weight=1.0, seed=3)
+    assert base.solved and aware.solved
+    assert aware.information_min >= 2.0 * base.information_min
+    assert aware.path_length <= 1.5 * base.path_length
+
+
+def test_pointcloud_backend_with_occlusion(small_yaml):
+    r = plan(small_yaml, backend="pointcloud", occlusion=True, max_iterations=20, information_weight=1.0)
+    assert r.solved and r.backend == "pointcloud" and np.all(np.isfinite(r.information))
+
+
+def test_bad_overrides_raise(small_yaml):
+    with pytest.raises(ValueError, match="planner.name"):
+        plan(small_yaml, planner="dijkstra")
+    with pytest.raises(ValueError, match="objective.metric"):
+        plan(small_yaml, metric="volume")
+    with pytest.raises(ValueError, match="field.kernel"):  # a trace field cannot answer logdet
+        plan(small_yaml, metric="logdet")
+    with pytest.raises(ValueError, match="unknown override"):
+        plan(small_yaml, colour="red")
+
+
+def test_examples_are_listed():
+    ex = example_scenarios()
+    assert {"room", "two_walls"} <= set(ex)
+
+
+def test_cli_run_writes_results(small_yaml, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["run", str(small_yaml), "--out", str(out), "--seed", "2", "--time-limit", "10",
+                 "--max-iterations", "60", "--information-weight", "0.5"])
+    cap = capsys.readouterr()
+    assert code == 0
+    assert "solved by rrtstar" in cap.out and cap.out.count("\n") == 1
+    assert "[planner]" in cap.err and "best cost" in cap.err
+    data = json.loads((out / "result.json").read_text())
+    assert data["seed"] == 2 and data["information_weight"] == 0.5 and data["iterations"] == 60
+    assert (out / "path.csv").exists() and (out / "plan.png").exists()
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_cli_errors_and_unsolved(small_yaml, tmp_path, capsys):
+    assert main(["run", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SMALL.replace("time_limit: 20.0", "time_limit: -3"))
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "time_limit" in err[0]
+    assert main(["run", str(small_yaml), "--out", str(tmp_path / "o"), "--planner", "astar"]) == 1
+    assert "planner.name" in capsys.readouterr().err
+    # start in collision (inside the south wall): the scenario check names the field
+    coll = tmp_path / "coll.yaml"
+    coll.write_text(SMALL.replace("position: [1.0, 1.0, 1.2]", "position: [1.0, 0.0, 1.2]"))
+    assert main(["run", str(coll), "--out", str(tmp_path / "o")]) == 1
+    assert "start" in capsys.readouterr().err
+    # zero time limit: planner does not run, unsolved (exit 2), reason on stdout
+    assert main(["run", str(small_yaml), "--out", str(tmp_path / "z"), "--time-limit", "0", "--quiet"]) == 2
+    assert "time limit" in capsys.readouterr().out
+
+
+def test_cli_subprocess_list_and_clean_output(small_yaml, tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-m", "planner", "list"], capture_output=True, text=True, timeout=120,
+                         env=env, cwd=ROOT)
+    assert out.returncode == 0
+    for word in ("rrtstar", "prmstar", "bitstar", "trace", "logdet", "min_eig", "room", "two_walls"):
+        assert word in out.stdout
+    out = subprocess.run([sys.executable, "-m", "planner", "run", str(small_yaml), "--out", str(tmp_path / "r"),
+                          "--max-iterations", "40", "--quiet"], capture_output=True, text=True, timeout=120, env=env,
+                         cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "leaked" not in out.stderr and "nanobind" not in out.stderr
+    assert out.stdout.count("\n") == 1

@@ -1,0 +1,419 @@
+"""Tests of scenes/ scenario files: loading, validation errors, round trip, fuzzing, examples,
+and the World / field objects built from a scenario."""
+
+import copy
+import dataclasses
+import glob
+import math
+import os
+import re
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import scenes
+from scenes import (
+    EXAMPLES_DIR,
+    Scenario,
+    ScenarioError,
+    build_field,
+    build_world,
+    camera_visibility,
+    dump_scenario,
+    field_visibility,
+    load_scenario,
+    parse_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+)
+from scenes.scenario import iter_schema
+
+README = os.path.join(os.path.dirname(scenes.__file__), "README.md")
+EXAMPLES = sorted(glob.glob(os.path.join(EXAMPLES_DIR, "*.yaml")))
+
+MINIMAL = {
+    "name": "t",
+    "scene": {"builtin": "room", "params": {"size": [6.0, 6.0, 3.0]}},
+    "start": {"position": [1.0, 1.0, 1.5]},
+    "goal": {"position": [5.0, 5.0, 1.5], "yaw_deg": 90.0},
+}
+
+
+def _with(base, dotted, value):
+    d = copy.deepcopy(base)
+    keys = dotted.split(".")
+    node = d
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+    if value is _DELETE:
+        del node[keys[-1]]
+    else:
+        node[keys[-1]] = value
+    return d
+
+
+_DELETE = object()
+
+
+def _readme_example():
+    text = open(README, encoding="utf-8").read()
+    return text.split("### Complete example")[1].split("```yaml")[1].split("```")[0]
+
+
+# ----------------------------------------------------------------------------- loading
+def test_minimal_scenario_defaults():
+    s = scenario_from_dict(MINIMAL)
+    assert isinstance(s, Scenario)
+    assert s.seed == 0 and s.landmarks.count == 2000 and s.camera.model == "cone"
+    assert s.field.visibility.model == "quadratic" and s.planner.time_limit == 5.0
+    assert s.objective.eps == 1e-6 and s.localization.min_landmarks == 6
+    assert s.planner_seed == 0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.seed = 3
+    with pytest.raises(TypeError):
+        s.scene.params["size"] = 1
+
+
+def test_pose_rotations_follow_the_mounting():
+    s = scenario_from_dict(MINIMAL)
+    R_body = s.goal.rotation()
+    np.testing.assert_allclose(R_body @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)  # yaw 90: forward = +y
+    R_cam = s.goal.camera_rotation(s.camera)
+    np.testing.assert_allclose(R_cam[:, 2], [0.0, 1.0, 0.0], atol=1e-12)  # optical axis = body forward
+    d = _with(MINIMAL, "camera.mounting", "down")
+    np.testing.assert_allclose(scenario_from_dict(d).start.camera_rotation(scenario_from_dict(d).camera)[:, 2],
+                               [0.0, 0.0, -1.0])
+    q = _with(MINIMAL, "start", {"position": [1.0, 1.0, 1.5], "quaternion_wxyz": [math.cos(0.5), 0, 0, math.sin(0.5)]})
+    np.testing.assert_allclose(scenario_from_dict(q).start.rotation()[:2, 0], [math.cos(1.0), math.sin(1.0)])
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=os.path.basename)
+def test_examples_load_build_and_round_trip(tmp_path, path):
+    s = load_scenario(path)
+    assert s.scene.builtin is not None
+    out = tmp_path / "copy.yaml"
+    dump_scenario(s, out)
+    s2 = load_scenario(out)
+    assert s2 == s
+    assert scenario_to_dict(s2) == scenario_to_dict(s)
+    w = build_world(s)
+    assert 0 < len(w.landmarks) <= 3000
+    assert w.landmarks.shape[1] == 3 and w.landmarks.dtype == np.float64
+    assert w.bounds.shape == (2, 3)
+    n_vox = np.prod(np.ceil((w.bounds[1] - w.bounds[0]) / s.field.voxel_size))
+    assert n_vox <= 20_000
+    assert 0.25 <= s.field.voxel_size <= 1.0
+    for pose in (s.start, s.goal):
+        assert w.collision.is_valid(np.array(pose.position), pose.rotation())
+
+
+def test_examples_cover_every_builtin():
+    names = {load_scenario(p, check_world=False).scene.builtin for p in EXAMPLES}
+    assert names == set(scenes.BUILTIN_SCENES)
+
+
+# For each example: a detour waypoint. The straight start-goal line must either cross a solid
+# or have a stretch that sees no landmark in camera range, while the detour point sees many.
+DETOURS = {
+    "room.yaml": [4.0, 4.5, 1.2],
+    "two_walls.yaml": [6.0, 1.5, 1.5],
+    "four_walls.yaml": [2.0, 8.0, 1.5],
+    "corridor_l.yaml": [10.5, 1.0, 1.5],
+    "corridor_y.yaml": [-0.5, 1.5, 1.5],
+    "warehouse.yaml": [6.25 - 1.5, 25.0, 1.5],
+}
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=os.path.basename)
+def test_examples_straight_line_is_poorly_covered_and_detour_is_not(path):
+    s = load_scenario(path)
+    w = build_world(s)
+    a, b = np.array(s.start.position), np.array(s.goal.position)
+    line = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
+    detour = np.array([DETOURS[os.path.basename(path)]])
+    assert w.collision.is_valid_many(detour)[0]
+
+    def in_range_visible(points):
+        d = np.linalg.norm(w.landmarks[None] - points[:, None], axis=2)
+        return (w.occlusion.visible(points, w.landmarks) & (d <= s.camera.max_range)).sum(axis=1)
+
+    free = w.collision.is_valid_many(line)
+    blind = in_range_visible(line) == 0
+    assert (~free).any() or blind.sum() >= 5
+    assert in_range_visible(detour)[0] >= 50
+
+
+def test_relative_paths_resolve_against_the_yaml_folder(tmp_path):
+    sub = tmp_path / "data"
+    sub.mkdir()
+    scenes.room(size=(6.0, 6.0, 3.0)).mesh.export(sub / "room.obj")
+    np.savetxt(sub / "lm.txt", [[0.0, 3.0, 1.0], [6.0, 3.0, 1.0], [3.0, 3.0, 1.5]], header="3", comments="# ")
+    d = _with(MINIMAL, "scene", {"mesh": "data/room.obj", "solids": [[[2.5, 2.5, 0.0], [3.5, 3.5, 2.0]]]})
+    d["landmarks"] = {"source": "file", "file": "data/lm.txt"}
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(d))
+    s = load_scenario(tmp_path / "s.yaml")
+    assert s.scene.mesh == str(sub / "room.obj") and s.landmarks.file == str(sub / "lm.txt")
+    w = build_world(s)
+    # the landmark at the room centre lies inside the extra solid box and is rejected
+    assert w.n_rejected_landmarks == 1 and len(w.landmarks) == 2
+    assert not w.geometry.solids_cover_mesh
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    dump_scenario(s, other / "s.yaml")  # outside the data folder's parent: paths written absolute
+    assert load_scenario(other / "s.yaml") == s
+    dump_scenario(s, tmp_path / "again.yaml")
+    raw = yaml.safe_load((tmp_path / "again.yaml").read_text())
+    assert raw["scene"]["mesh"] == os.path.join("data", "room.obj")
+    assert load_scenario(tmp_path / "again.yaml") == s
+
+
+def test_readme_documents_every_key_and_its_example_loads(tmp_path):
+    text = open(README, encoding="utf-8").read()
+    for key, meta, _ in iter_schema():
+        if meta["kind"] != "spec":
+            assert f"`{key}`" in text, key
+    p = tmp_path / "readme.yaml"
+    p.write_text(_readme_example())
+    s = load_scenario(p)
+    raw = yaml.safe_load(_readme_example())
+    # the example really is complete: every schema key appears in it (the goal shows the
+    # quaternion alternative to yaw_deg, the start shows yaw_deg)
+    for key, _, _ in iter_schema():
+        if key == "goal.yaw_deg":
+            continue
+        node = raw
+        for k in key.split("."):
+            assert k in node, key
+            node = node[k]
+    assert s.goal.quaternion_wxyz is not None and s.landmarks.density == {"floor": 0.2, "ceiling": 0.0}
+
+
+def test_schema_doc_lists_the_same_keys():
+    doc = open(os.path.join(os.path.dirname(README), "..", "docs", "scenario_schema.md"), encoding="utf-8").read()
+    block = doc.split("```yaml")[1].split("```")[0]
+    raw = yaml.safe_load(block)
+    keys = set()
+
+    def walk(node, prefix):
+        for k, v in node.items():
+            keys.add(prefix + k)
+            if isinstance(v, dict) and not (prefix + k).endswith("params") and not (prefix + k).endswith("density"):
+                walk(v, prefix + k + ".")
+
+    walk(raw, "")
+    assert keys == {k for k, _, _ in iter_schema()}
+    s = scenario_from_dict(raw)  # the draft block is also a valid scenario
+    assert s.name == raw["name"]
+
+
+# ----------------------------------------------------------------------------- errors
+ERROR_CASES = [
+    ("planner.time_limit", -3, r"^planner\.time_limit: must be > 0"),
+    ("planner.time_limit", "fast", r"^planner\.time_limit: expected a number"),
+    ("planner.name", "astar", r"^planner\.name: expected one of"),
+    ("planner.bogus", 1, r"^planner\.bogus: unknown key"),
+    ("bogus", 1, r"^bogus: unknown key"),
+    ("seed", 1.5, r"^seed: expected an integer"),
+    ("seed", True, r"^seed: expected an integer"),
+    ("landmarks.count", 0, r"^landmarks\.count: must be > 0"),
+    ("landmarks.min_spacing", float("nan"), r"^landmarks\.min_spacing: must be finite"),
+    ("landmarks.source", "file", r"^landmarks\.file: required"),
+    ("landmarks.density", {"roof": 1.0}, r"^landmarks\.density\.roof: unknown surface label"),
+    ("landmarks.density", {"floor": -1.0}, r"^landmarks\.density\.floor: must be >= 0"),
+    ("camera.model", "pinhole", r"^camera\.fx: required when camera\.model is pinhole"),
+    ("camera.max_range", 0.0, r"^camera\.max_range: must be > 0"),
+    ("camera.half_fov_deg", 180.0, r"^camera\.half_fov_deg: must be < 180"),
+    ("field.voxel_size", 0.0, r"^field\.voxel_size: must be > 0"),
+    ("field.voxel_size", 0.005, r"^field\.voxel_size: gives"),
+    ("field.lower", [0.0, 0.0, 0.0], r"^field\.upper: set both"),
+    ("field.visibility.model", "cubic", r"^field\.visibility\.model: expected one of"),
+    ("field.visibility.boundary_value", 1.5, r"^field\.visibility\.boundary_value: must be <= 1"),
+    ("robot.shape", "box", r"^robot\.size: required"),
+    ("robot.radius", None, r"^robot\.radius: required"),
+    ("robot.margin", -0.1, r"^robot\.margin: must be >= 0"),
+    ("start.position", [1.0, 1.0], r"^start\.position: expected a list of 3 numbers"),
+    ("start.position", [1.0, 1.0, 5.0], r"^start\.position: outside the bounds"),
+    ("goal.position", [5.0, 5.0, 0.1], r"^goal\.position: in collision"),
+    ("goal.position", [5.0, 5.0, -0.05], r"^goal\.position: outside the bounds"),
+    ("start.quaternion_wxyz", [0, 0, 0, 0], r"^start\.quaternion_wxyz: must be a non-zero"),
+    ("goal.quaternion_wxyz", [1, 0, 0, 0], r"^goal\.quaternion_wxyz: give either yaw_deg or"),
+    ("start", _DELETE, r"^start: required key is missing"),
+    ("name", _DELETE, r"^name: required key is missing"),
+    ("name", "", r"^name: expected a non-empty string"),
+    ("scene.builtin", None, r"^scene\.builtin: set exactly one"),
+    ("scene.builtin", "castle", r"^scene\.builtin: expected one of"),
+    ("scene.params", {"colour": "red"}, r"^scene\.params\.colour: unknown parameter of builtin 'room'"),
+    ("scene.params", {"size": [6.0, -1.0, 3.0]}, r"^scene\.params\.size\[1\]: must be > 0.2"),
+    ("scene.params", [1, 2], r"^scene\.params: expected a mapping"),
+    ("scene.mesh", "missing.obj", r"^scene\.mesh: file not found"),
+    ("scene.scale", 2.0, r"^scene\.scale: only used with scene\.mesh"),
+    ("scene.solids", [[[4.0, 4.0, 0.0], [6.0, 6.0, 3.0]]], r"^goal\.position: inside a solid"),
+    ("scene.solids", [[[1.0, 1.0, 1.0], [0.0, 2.0, 2.0]]], r"^scene\.solids\[0\]: upper must exceed"),
+    ("objective.information_weight", 0.0, None),  # fine alone ...
+    ("objective.metric", "entropy", r"^objective\.metric: expected one of"),
+    ("localization.min_landmarks", 2, r"^localization\.min_landmarks: must be >= 3"),
+    ("localization.init", "random", r"^localization\.init: expected one of"),
+]
+
+
+@pytest.mark.parametrize("key, value, pattern", ERROR_CASES, ids=[f"{k}={v!r}"[:60] for k, v, _ in ERROR_CASES])
+def test_errors_name_the_yaml_path(tmp_path, key, value, pattern):
+    d = _with(MINIMAL, key, value)
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(d))
+    if pattern is None:
+        assert isinstance(load_scenario(path), Scenario)
+        return
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(path)
+    assert re.search(pattern, str(exc.value)), str(exc.value)
+    assert str(exc.value).startswith(exc.value.path)
+
+
+def test_error_message_format_from_the_issue(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(_with(MINIMAL, "planner.time_limit", -3)))
+    with pytest.raises(ScenarioError, match=r"^planner\.time_limit: must be > 0\.0, got -3\.0$"):
+        load_scenario(path)
+
+
+def test_both_weights_zero_and_yaml_syntax_errors(tmp_path):
+    d = _with(_with(MINIMAL, "objective.information_weight", 0.0), "objective.length_weight", 0.0)
+    with pytest.raises(ScenarioError, match=r"^objective\.length_weight"):
+        scenario_from_dict(d)
+    with pytest.raises(ScenarioError, match="invalid YAML"):
+        parse_scenario("name: [unclosed\n")
+    with pytest.raises(ScenarioError, match="top level"):
+        parse_scenario("- 1\n- 2\n")
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "nope.yaml")
+    # YAML 1.1 reads 1e-6 as a string: accepted as a number
+    text = yaml.safe_dump(MINIMAL) + "objective:\n  eps: 1e-6\n"
+    assert parse_scenario(text).objective.eps == 1e-6
+
+
+def test_landmark_file_errors_name_the_key(tmp_path):
+    (tmp_path / "lm.txt").write_text("1 2 3\n4 5\n")
+    d = _with(MINIMAL, "landmarks", {"source": "file", "file": "lm.txt"})
+    with pytest.raises(ScenarioError, match=r"^landmarks\.file: .*line 2"):
+        scenario_from_dict(d, base_dir=tmp_path)
+    d = _with(MINIMAL, "landmarks", {"source": "file", "file": "absent.npy"})
+    with pytest.raises(ScenarioError, match=r"^landmarks\.file: file not found"):
+        scenario_from_dict(d, base_dir=tmp_path)
+
+
+# ----------------------------------------------------------------------------- fuzzing
+BASE_TEXT = open(os.path.join(EXAMPLES_DIR, "room.yaml"), encoding="utf-8").read()
+BASE = yaml.safe_load(BASE_TEXT)
+
+
+def _paths(node, prefix=()):
+    out = [prefix] if prefix else []
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out += _paths(v, prefix + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            out += _paths(v, prefix + (i,))
+    return out
+
+
+PATHS = _paths(BASE)
+
+values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**20) | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8) | st.sampled_from(["room", "file", "pinhole", "box", "capsule", "Y", "harmonic", "1e-3"]),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=3),
+    max_leaves=6,
+)
+mutation = st.tuples(st.sampled_from(["set", "delete", "add", "perturb"]), st.sampled_from(PATHS), values,
+                     st.text(min_size=1, max_size=10))
+
+
+def _apply(doc, op, path, value, newkey):
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    last = path[-1]
+    if op == "set":
+        node[last] = value
+    elif op == "delete":
+        del node[last]
+    elif op == "add":
+        target = node[last]
+        if isinstance(target, dict):
+            target[newkey] = value
+        else:
+            node[last] = value
+    else:  # perturb a number: sign flip, scaling, zero
+        old = node[last]
+        if isinstance(old, (int, float)) and not isinstance(old, bool):
+            node[last] = type(old)(-old) if isinstance(value, bool) and value else (old * 1000 if value else 0)
+        else:
+            node[last] = value
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(mutation, min_size=1, max_size=3))
+def test_fuzz_mutated_scenarios_load_or_raise_scenario_error(mutations):
+    doc = copy.deepcopy(BASE)
+    for op, path, value, newkey in mutations:
+        try:
+            _apply(doc, op, path, value, newkey)
+        except (KeyError, IndexError, TypeError):
+            pass  # an earlier mutation removed or replaced this path
+    try:
+        s = scenario_from_dict(doc, base_dir=EXAMPLES_DIR)
+    except ScenarioError as exc:
+        assert str(exc).startswith(exc.path)
+        return
+    assert isinstance(s, Scenario)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, len(BASE_TEXT) - 1), st.integers(1, 20), st.text(max_size=5))
+def test_fuzz_mutated_yaml_text_loads_or_raises_scenario_error(pos, length, insert):
+    text = BASE_TEXT[:pos] + insert + BASE_TEXT[pos + length:]
+    try:
+        s = parse_scenario(text, base_dir=EXAMPLES_DIR)
+    except ScenarioError:
+        return
+    assert isinstance(s, Scenario)
+
+
+# ----------------------------------------------------------------------------- world and field
+def test_camera_and_field_visibility_objects():
+    from field import ConeVisibility, HarmonicVisibility, PinholeCamera, QuadraticVisibility
+
+    s = scenario_from_dict(_with(MINIMAL, "camera.max_range", 4.0))
+    cone = camera_visibility(s)
+    assert isinstance(cone, ConeVisibility) and cone.half_fov == pytest.approx(math.pi / 4)
+    quad = field_visibility(s)
+    assert isinstance(quad, QuadraticVisibility)
+    assert quad(math.cos(math.pi / 4)) == pytest.approx(0.6) and quad(1.0) == pytest.approx(1.0)
+    assert quad(-1.0) == pytest.approx(0.0, abs=1e-12)
+    d = _with(MINIMAL, "camera", {"model": "pinhole", "fx": 200.0, "fy": 200.0, "cx": 160.0, "cy": 120.0,
+                                  "width": 320, "height": 240, "pixel_noise": 2.0})
+    d = _with(d, "field.visibility", {"model": "harmonic", "degree": 4})
+    s = scenario_from_dict(d)
+    assert isinstance(camera_visibility(s), PinholeCamera)
+    assert isinstance(field_visibility(s), HarmonicVisibility)
+    assert s.camera.half_fov() == pytest.approx(math.atan(160.0 / 200.0))
+    assert s.camera.sigma() == pytest.approx(0.01)
+
+
+def test_world_attributes_and_field_prefers_the_detour():
+    s = load_scenario(os.path.join(EXAMPLES_DIR, "two_walls.yaml"))
+    w = build_world(s)
+    assert w.camera_sigma == pytest.approx(1.0 / 300.0)
+    assert w.textured.shape == (len(w.mesh.faces),) and w.face_labels.shape == (len(w.mesh.faces),)
+    assert len(w.solids) == 3 and np.all(w.textured[w.landmark_faces])
+    f = build_field(s, w)
+    R = np.broadcast_to(scenes.PoseSpec(position=(0, 0, 0), yaw_deg=-90.0).camera_rotation(s.camera), (2, 3, 3))
+    # looking at the south wall (y = 0) from the middle line (4 m away) vs from 1.5 m away
+    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5]])
+    trace = f.metric(P, R, metric="trace")
+    assert trace[0] == pytest.approx(0.0, abs=1e-12) and trace[1] > 0.0
