@@ -27,8 +27,6 @@ MAX_HARMONIC_DEGREE = 20
 
 #: Samples of ``c`` on [-1, 1] used by the least-squares fits (uniform in c = uniform on the sphere).
 FIT_SAMPLES = 8001
-#: Samples at which the non-negativity constraint is imposed.
-NONNEG_SAMPLES = 401
 
 
 @dataclass(frozen=True)
@@ -80,7 +78,8 @@ class HarmonicVisibility:
         weight : callable or None
             Weight ``w(c) >= 0`` of the squared error (None: uniform, i.e. uniform on the sphere).
         nonnegative : bool
-            Constrain ``v(c) >= 0`` on [-1, 1] (no landmark ever removes information).
+            Constrain ``v(c) >= 0`` on [-1, 1] (no landmark ever removes information), by
+            requiring non-negative Bernstein coefficients (sufficient, slightly conservative).
         """
         L = _check_degree(degree)
         c = np.linspace(-1.0, 1.0, FIT_SAMPLES)
@@ -90,11 +89,11 @@ class HarmonicVisibility:
             raise ValueError("target/weight: must map (S,) cosines to (S,) finite values")
         if np.any(w < 0):
             raise ValueError("weight: must be >= 0")
-        A = npleg.legvander(c, L)
         sw = np.sqrt(w)
-        g, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
         if nonnegative:
-            g = _nonnegative_fit(A * sw[:, None], y * sw, g, L)
+            return cls(tuple(_nonnegative_fit(c, y, sw, L)))
+        A = npleg.legvander(c, L)
+        g, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
         return cls(tuple(g))
 
     @classmethod
@@ -175,25 +174,30 @@ def _check_degree(degree):
     return int(degree)
 
 
-def _nonnegative_fit(A, y, g0, L):
-    from scipy.optimize import minimize
+def _nonnegative_fit(c, y, sw, L):
+    """Least squares over polynomials with non-negative Bernstein coefficients on [-1, 1].
 
-    cc = np.linspace(-1.0, 1.0, NONNEG_SAMPLES)
-    C = npleg.legvander(cc, L)
-    AtA = A.T @ A
-    Aty = A.T @ y
+    Non-negative Bernstein coefficients are a sufficient condition for ``v >= 0`` on the whole
+    interval, and the problem becomes a non-negative least squares (``scipy.optimize.nnls``),
+    which always converges. The result is converted to Legendre coefficients exactly.
+    """
+    from math import comb
 
-    res = minimize(
-        lambda g: 0.5 * g @ AtA @ g - Aty @ g,
-        g0,
-        jac=lambda g: AtA @ g - Aty,
-        constraints=[{"type": "ineq", "fun": lambda g: C @ g, "jac": lambda g: C}],
-        method="SLSQP",
-        options={"maxiter": 500, "ftol": 1e-12},
-    )
-    if not res.success:
-        raise ValueError(f"nonnegative: the constrained fit failed ({res.message})")
-    return res.x
+    from scipy.optimize import nnls
+
+    x = 0.5 * (1.0 + c)
+    k = np.arange(L + 1)
+    binom = np.array([comb(L, int(i)) for i in k], dtype=np.float64)
+    B = binom * x[:, None] ** k * (1.0 - x[:, None]) ** (L - k)
+    beta, _ = nnls(B * sw[:, None], y * sw, maxiter=50 * (L + 1))
+    values = B @ beta
+    # Exact conversion: a degree-L polynomial is determined by its values; fit at Chebyshev nodes.
+    nodes = np.cos(np.pi * (np.arange(L + 1) + 0.5) / (L + 1))
+    xn = 0.5 * (1.0 + nodes)
+    Bn = binom * xn[:, None] ** k * (1.0 - xn[:, None]) ** (L - k)
+    g = np.linalg.solve(npleg.legvander(nodes, L), Bn @ beta)
+    assert values.shape == c.shape
+    return g
 
 
 VISIBILITY_TYPES["harmonic"] = HarmonicVisibility
