@@ -1,4 +1,5 @@
-"""Command line: ``python -m planner run SCENARIO.yaml --out DIR`` and ``python -m planner list``.
+"""Command line: ``python -m planner run SCENARIO.yaml --out DIR``, ``python -m planner list`` and
+``python -m planner evaluate RESULT_DIR``.
 
 Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
@@ -37,6 +38,13 @@ def build_parser():
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub.add_parser("list", help="list built-in scenes, example scenarios, planners, metrics")
+    e = sub.add_parser("evaluate", help="simulate localization along a saved plan (writes localization.json)")
+    e.add_argument("result_dir", help="folder written by `run`")
+    e.add_argument("--seed", type=int, default=None, help="simulation seed (default: the plan's)")
+    e.add_argument("--spacing", type=float, default=0.1, help="pose spacing along the path, m")
+    e.add_argument("--no-occlusion", action="store_true", help="ignore occlusion by the scene")
+    e.add_argument("--init", choices=("previous", "truth_noise"), default=None, help="initial guess mode")
+    e.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     return p
 
 
@@ -108,6 +116,29 @@ def _cmd_list(out):
     return EXIT_SOLVED
 
 
+def _cmd_evaluate(args):
+    from planner.evaluate import evaluate_result_dir
+
+    if not args.spacing > 0:
+        sys.stderr.write(f"error: --spacing: must be > 0 m, got {args.spacing}\n")
+        return EXIT_ERROR
+    overrides = {} if args.init is None else {"init": args.init}
+    try:
+        ev = evaluate_result_dir(args.result_dir, seed=args.seed, spacing=args.spacing,
+                                 occlusion=not args.no_occlusion, **overrides)  # fmt: skip
+    except _known_errors() as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        sys.stderr.write(f"error: {msg}\n")
+        return EXIT_ERROR
+    s = ev.summary()
+    sys.stdout.write(
+        f"{args.result_dir}: {s['poses']} poses, failure rate {100 * s['failure_rate']:.1f} %, "
+        f"position error median {s['median_position_error_m']:.4f} m / p90 {s['p90_position_error_m']:.4f} m, "
+        f"rotation error median {s['median_rotation_error_deg']:.3f} deg -> localization.json\n"
+    )
+    return EXIT_SOLVED
+
+
 def _known_errors():
     errs = [ValueError, FileNotFoundError, IsADirectoryError, PermissionError]
     try:
@@ -132,6 +163,8 @@ def main(argv=None):
     )
     if args.command == "list":
         return _cmd_list(sys.stdout)
+    if args.command == "evaluate":
+        return _cmd_evaluate(args)
 
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),

@@ -121,6 +121,9 @@ class PlanResult:
     name: str = ""
     stats: dict = field(default_factory=dict)
     plot_context: PlotContext | None = field(default=None, repr=False, compare=False)
+    #: The scenario that was planned (``scenes.scenario_to_dict``); saved as ``scenario.yaml``
+    #: so that ``python -m planner evaluate`` can rebuild the world.
+    scenario: dict | None = field(default=None, repr=False, compare=False)
 
     # -- serialization ------------------------------------------------------------------
     def summary(self):
@@ -167,7 +170,7 @@ class PlanResult:
         return buf.getvalue()
 
     def save(self, directory, plot=True):
-        """Write ``result.json``, ``path.csv`` and (``plot=True``) ``plan.png`` into
+        """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
         ``directory`` (created). Each file is written to a temporary file and renamed.
 
         Returns the directory as a :class:`pathlib.Path`.
@@ -176,6 +179,11 @@ class PlanResult:
         d.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(d / "result.json", (json.dumps(self.to_dict(), indent=2) + "\n").encode())
         atomic_write_bytes(d / "path.csv", self.path_csv().encode())
+        if self.scenario is not None:
+            import yaml
+
+            text = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None)
+            atomic_write_bytes(d / "scenario.yaml", text.encode())
         if plot:
             atomic_write_bytes(d / "plan.png", self.render_png())
         return d

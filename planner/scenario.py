@@ -12,6 +12,8 @@ rebuild them.
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 import os
 from collections import OrderedDict
@@ -178,5 +180,8 @@ def plan(scenario, on_progress=None, **overrides):
     options = options_from_scenario(sc, **overrides)
     problem = problem_from_scenario(sc)
     result = plan_problem(problem, options, on_progress=on_progress)
+    from scenes import scenario_to_dict
+
+    result = dataclasses.replace(result, scenario=scenario_to_dict(sc))
     log.info(result.summary())
     return result

@@ -16,6 +16,7 @@ import dataclasses
 import inspect
 import math
 import os
+import tempfile
 import typing
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass
@@ -707,11 +708,19 @@ def scenario_to_dict(scenario, relative_to=None):
 
 
 def dump_scenario(scenario, path):
-    """Write a :class:`Scenario` to a YAML file (paths relative to the file's folder when inside)."""
+    """Write a :class:`Scenario` to a YAML file (paths relative to the file's folder when inside),
+    atomically (temporary file, then rename)."""
     path = os.fspath(path)
-    d = scenario_to_dict(scenario, relative_to=os.path.dirname(os.path.abspath(path)))
-    with open(path, "w", encoding="utf-8") as fh:
-        yaml.safe_dump(d, fh, sort_keys=False, default_flow_style=None)
+    folder = os.path.dirname(os.path.abspath(path))
+    d = scenario_to_dict(scenario, relative_to=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".scenario-", suffix=".yaml", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            yaml.safe_dump(d, fh, sort_keys=False, default_flow_style=None)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def iter_schema(cls=Scenario, prefix=""):

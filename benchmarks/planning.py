@@ -1,0 +1,470 @@
+"""Does it localize better? Planning benchmark with simulated localization (issue 6).
+
+For a set of scenarios (the examples, warehouse included), planners and objective settings
+(length only; field-backed information with trace / logdet / min_eig; point-cloud-backed
+information), several seeds each, this script plans, simulates a camera localizing along every
+path (:mod:`planner.localization`, occlusion by the scene included) and reports:
+
+- planning time, iterations, path length, min / mean information (the setting's own metric)
+  and the exact information along the path (point-cloud trace with the true cone FoV and
+  occlusion, the same yardstick for every setting),
+- localization error (median, 90th percentile) and failure rate,
+- an OMPL benchmark log per scenario (``<scenario>.log``, OMPL's own format: OMPL's
+  ``ompl_benchmark_statistics`` turns it into its SQLite database, Planner Arena plots it),
+- a summary table (``summary.md``, ``summary.csv``) and plots (``localization_cdf.png``,
+  ``information_along_path.png``, ``cost_over_time.png``).
+
+Runs execute in parallel processes (``--jobs``). ``--quick`` is a smoke run for the tests.
+
+    python benchmarks/planning.py --out benchmarks/results/planning --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import logging
+import math
+import os
+import platform
+import socket
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("benchmarks.planning")
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "scenes" / "examples"
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One objective setting of the comparison.
+
+    Attributes
+    ----------
+    overrides : dict
+        ``planner.plan`` overrides.
+    kernel : str or None
+        Field kernel to use (``info`` for matrix metrics), None: the scenario's.
+    description : str
+    """
+
+    overrides: dict
+    kernel: str | None = None
+    description: str = ""
+
+
+#: Registry of objective settings.
+SETTINGS = {
+    "length_only": Setting({"information_weight": 0.0}, None, "path length only"),
+    "field_trace": Setting({"metric": "trace", "backend": "field"}, "trace", "field, trace"),
+    "field_logdet": Setting({"metric": "logdet", "backend": "field"}, "info", "field, log-determinant"),
+    "field_min_eig": Setting({"metric": "min_eig", "backend": "field"}, "info", "field, smallest eigenvalue"),
+    "pointcloud_trace": Setting({"metric": "trace", "backend": "pointcloud", "occlusion": True}, "trace",
+                                "exact point cloud with occlusion, trace"),  # fmt: skip
+}
+
+DEFAULT_SCENARIOS = ("room", "two_walls", "four_walls", "corridor_l", "corridor_y", "warehouse")
+QUICK_SCENARIOS = ("room", "two_walls")
+
+
+def _scenario(name, kernel):
+    from scenes import load_scenario
+
+    sc = load_scenario(EXAMPLES / f"{name}.yaml")
+    if kernel is not None and sc.field.kernel != kernel:
+        sc = replace(sc, field=replace(sc.field, kernel=kernel))
+    return sc
+
+
+_WORLDS = {}
+
+
+def _world(sc):
+    from scenes import build_world
+
+    key = sc.name
+    if key not in _WORLDS:
+        _WORLDS[key] = build_world(sc)
+    return _WORLDS[key]
+
+
+def run_one(task):
+    """Plan one (scenario, setting, planner, seed) and evaluate it. Runs in a worker process."""
+    from field import PointCloudInformation
+    from planner import plan
+    from planner.evaluate import DEFAULT_SPACING, evaluate_path
+    from scenes import camera_visibility
+
+    name, setting_name, planner_name, seed, time_limit = task
+    setting = SETTINGS[setting_name]
+    sc = _scenario(name, setting.kernel)
+    t0 = time.perf_counter()
+    res = plan(sc, seed=seed, planner=planner_name, time_limit=time_limit, **setting.overrides)
+    wall = time.perf_counter() - t0
+    out = {
+        "scenario": name, "setting": setting_name, "planner": planner_name, "seed": seed, "time_limit": time_limit,
+        "solved": bool(res.solved), "exact": bool(res.exact), "status": res.status,
+        "planning_time": float(res.planning_time), "wall_time": wall, "iterations": int(res.iterations),
+        "path_length": float(res.path_length) if res.solved else float("nan"),
+        "cost": float(res.cost) if res.solved else float("nan"),
+        "information_min": float(res.information_min) if res.solved else float("nan"),
+        "information_mean": float(res.information_mean) if res.solved else float("nan"),
+        "metric": res.metric, "cost_trace": np.asarray(res.cost_trace, dtype=float).tolist(),
+    }  # fmt: skip
+    if not res.solved or len(res.positions) < 2:
+        out.update({"loc_errors": [], "loc_failure_rate": float("nan"), "loc_median": float("nan"),
+                    "loc_p90": float("nan"), "exact_trace": [], "exact_trace_min": float("nan")})  # fmt: skip
+        return out
+    world = _world(sc)
+    ev = evaluate_path(sc, world, res.positions, res.rotations, seed=seed, spacing=DEFAULT_SPACING)
+    loc = ev.localization
+    cone = camera_visibility(sc)
+    mask = world.occlusion.visible(ev.positions, world.landmarks)
+    exact = PointCloudInformation(world.landmarks, sigma=world.camera_sigma).metric(
+        ev.positions, ev.rotations, visibility=cone, metric="trace", visible_mask=mask
+    )
+    # Failed poses count as an infinite error for the pooled error distribution.
+    err = np.where(loc.success, loc.position_error, np.inf)
+    out.update({
+        "loc_errors": [None if not math.isfinite(e) else float(e) for e in err],
+        "loc_failure_rate": loc.failure_rate, "loc_median": loc.median_position_error,
+        "loc_p90": loc.p90_position_error, "loc_rotation_median_deg": math.degrees(loc.median_rotation_error),
+        "exact_trace": exact.tolist(), "exact_trace_min": float(exact.min()), "exact_trace_mean": float(exact.mean()),
+    })  # fmt: skip
+    return out
+
+
+def run(scenarios, settings, planners, seeds, time_limit, jobs):
+    tasks = [(s, k, p, seed, time_limit) for s in scenarios for k in settings for p in planners for seed in seeds]
+    t0 = time.perf_counter()
+    if jobs <= 1:
+        rows = [run_one(t) for t in tasks]
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            rows = list(pool.map(run_one, tasks))
+    return rows, time.perf_counter() - t0
+
+
+# ------------------------------------------------------------------------------------------------
+# Aggregation
+# ------------------------------------------------------------------------------------------------
+
+
+def _pooled_errors(rows):
+    e = [np.inf if v is None else v for r in rows for v in r["loc_errors"]]
+    return np.array(e, dtype=float)
+
+
+def summarize(rows):
+    """Per (scenario, setting, planner): means over seeds; errors pooled over all poses of all seeds."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["scenario"], r["setting"], r["planner"]), []).append(r)
+    table = []
+    for (sname, setting, planner), rs in groups.items():
+        solved = [r for r in rs if r["solved"]]
+        e = _pooled_errors(solved)
+        ok = e[np.isfinite(e)]
+        table.append({
+            "scenario": sname, "setting": setting, "planner": planner, "runs": len(rs), "solved": len(solved),
+            "planning_time_s": _mean([r["planning_time"] for r in rs]),
+            "iterations": _mean([r["iterations"] for r in rs]),
+            "path_length_m": _mean([r["path_length"] for r in solved]),
+            "information_min": _mean([r["information_min"] for r in solved]),
+            "information_mean": _mean([r["information_mean"] for r in solved]),
+            "exact_trace_min": _mean([r["exact_trace_min"] for r in solved]),
+            "exact_trace_mean": _mean([r.get("exact_trace_mean", float("nan")) for r in solved]),
+            "loc_median_m": float(np.median(ok)) if ok.size else float("nan"),
+            "loc_p90_m": float(np.percentile(ok, 90)) if ok.size else float("nan"),
+            "loc_median_all_m": float(np.median(e)) if e.size else float("nan"),
+            "failure_rate": float(np.mean(~np.isfinite(e))) if e.size else float("nan"),
+        })  # fmt: skip
+    return table
+
+
+def _mean(values):
+    v = np.array([x for x in values if x is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
+def compare_to_length_only(table):
+    """Per scenario and information setting: error reduction, failure ratio, length ratio vs length-only."""
+    base = {(r["scenario"], r["planner"]): r for r in table if r["setting"] == "length_only"}
+    out = []
+    for r in table:
+        b = base.get((r["scenario"], r["planner"]))
+        if b is None or r["setting"] == "length_only":
+            continue
+        # Errors pooled with failures as infinite: the median over all poses is the honest
+        # comparison when the length-only path loses localization entirely.
+        bm, rm = b["loc_median_all_m"], r["loc_median_all_m"]
+        reduction = (1.0 - rm / bm) if (math.isfinite(bm) and bm > 0) else (1.0 if math.isfinite(rm) else float("nan"))
+        fail_ratio = r["failure_rate"] / b["failure_rate"] if b["failure_rate"] > 0 else (
+            0.0 if r["failure_rate"] == 0 else float("inf"))  # fmt: skip
+        length_ratio = r["path_length_m"] / b["path_length_m"] if b["path_length_m"] > 0 else float("nan")
+        info_ratio = (r["exact_trace_min"] / b["exact_trace_min"]) if b["exact_trace_min"] > 0 else (
+            float("inf") if r["exact_trace_min"] > 0 else float("nan"))  # fmt: skip
+        out.append({
+            "scenario": r["scenario"], "setting": r["setting"], "planner": r["planner"],
+            "median_error_reduction": reduction, "failure_rate_ratio": fail_ratio, "length_ratio": length_ratio,
+            "exact_min_information_ratio": info_ratio,
+            "pass": bool(reduction >= 0.30 and fail_ratio <= 0.5 and length_ratio <= 1.5),
+        })  # fmt: skip
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Outputs
+# ------------------------------------------------------------------------------------------------
+
+
+def _atomic_write(path, data, mode="w"):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _cpuinfo():
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip() + f" x {os.cpu_count()}"
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def ompl_log(scenario, rows, time_limit, seeds, total_time, versions):
+    """Text of an OMPL benchmark log for one scenario (one "planner" per setting+planner)."""
+    props = [("time", "REAL", "planning_time"), ("solved", "BOOLEAN", "solved"),
+             ("approximate solution", "BOOLEAN", None), ("solution length", "REAL", "path_length"),
+             ("best cost", "REAL", "cost"), ("iterations", "INTEGER", "iterations"),
+             ("information min", "REAL", "information_min"), ("information mean", "REAL", "information_mean"),
+             ("exact information min", "REAL", "exact_trace_min"),
+             ("localization median error", "REAL", "loc_median"), ("localization p90 error", "REAL", "loc_p90"),
+             ("localization failure rate", "REAL", "loc_failure_rate")]  # fmt: skip
+    groups = {}
+    for r in rows:
+        if r["scenario"] == scenario:
+            groups.setdefault(f"{r['planner']}_{r['setting']}", []).append(r)
+    buf = io.StringIO()
+    w = buf.write
+    w(f"OMPL version {versions.get('ompl', 'unknown')}\n")
+    w(f"Experiment {scenario}\n")
+    w("0 experiment properties\n")
+    w(f"Running on {socket.gethostname() or 'localhost'}\n")
+    w(f"Starting at {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M:%S')}\n")
+    w("<<<|\n")
+    w(f"fisher-field-planner benchmark: scenario {scenario}, seeds {list(seeds)}\n")
+    w("|>>>\n<<<|\n")
+    w(_cpuinfo() + "\n")
+    w("|>>>\n")
+    w(f"{seeds[0] if seeds else 0} is the random seed\n")
+    w(f"{time_limit:g} seconds per run\n")
+    w("0 MB per run\n")
+    w(f"{len(seeds)} runs per planner\n")
+    w(f"{total_time:.3f} seconds spent to collect the data\n")
+    w("0 enum types\n")
+    w(f"{len(groups)} planners\n")
+    for pname, rs in groups.items():
+        w(f"{pname}\n")
+        w("0 common properties\n")
+        w(f"{len(props)} properties for each run\n")
+        for label, typ, _ in props:
+            w(f"{label} {typ}\n")
+        w(f"{len(rs)} runs\n")
+        for r in rs:
+            vals = []
+            for label, typ, key in props:
+                v = (r["solved"] and not r["exact"]) if key is None else r.get(key)
+                if typ == "BOOLEAN":
+                    vals.append("1" if v else "0")
+                elif v is None or (isinstance(v, float) and not math.isfinite(v)):
+                    vals.append("nan")
+                elif typ == "INTEGER":
+                    vals.append(str(int(v)))
+                else:
+                    vals.append(repr(float(v)))
+            w("; ".join(vals) + "; \n")
+        w("3 progress properties for each run\n")
+        w("time REAL\nbest cost REAL\niterations INTEGER\n")
+        w(f"{len(rs)} runs\n")
+        for r in rs:
+            samples = []
+            seen = set()
+            for t, it, c in r["cost_trace"]:
+                key = round(float(t), 6)
+                if key in seen:  # the progress table's key is (run, time)
+                    continue
+                seen.add(key)
+                cs = "nan" if c is None or not math.isfinite(c) else repr(float(c))
+                samples.append(f"{key!r},{cs},{int(it)},")
+            w(";".join(samples) + ";\n")
+        w(".\n")
+    return buf.getvalue()
+
+
+def markdown_table(table, comparison):
+    cols = ["scenario", "setting", "planner", "solved", "planning_time_s", "iterations", "path_length_m",
+            "exact_trace_min", "loc_median_m", "loc_p90_m", "failure_rate"]  # fmt: skip
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in table:
+        cells = []
+        for c in cols:
+            v = r[c]
+            if c == "solved":
+                cells.append(f"{r['solved']}/{r['runs']}")
+            elif isinstance(v, float):
+                cells.append("nan" if not math.isfinite(v) else (f"{100 * v:.0f} %" if c == "failure_rate" else f"{v:.4g}"))
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append("| scenario | setting | planner | median error reduction | failure-rate ratio | length ratio | "
+                 "exact min-information ratio | target (>=30 %, <=0.5, <=1.5x) |")  # fmt: skip
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for c in comparison:
+        lines.append(
+            f"| {c['scenario']} | {c['setting']} | {c['planner']} | {100 * c['median_error_reduction']:.0f} % | "
+            f"{c['failure_rate_ratio']:.2f} | {c['length_ratio']:.2f} | {c['exact_min_information_ratio']:.3g} | "
+            f"{'PASS' if c['pass'] else 'MISS'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def csv_table(table):
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(table[0].keys()), lineterminator="\n")
+    w.writeheader()
+    for r in table:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def plots(rows, outdir):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scen = sorted({r["scenario"] for r in rows})
+    settings = [s for s in SETTINGS if any(r["setting"] == s for r in rows)]
+    n = len(scen)
+    specs = {
+        "localization_cdf.png": "cdf",
+        "information_along_path.png": "info",
+        "cost_over_time.png": "cost",
+    }
+    for fname, kind in specs.items():
+        fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 3.8), squeeze=False)
+        for ax, s in zip(axes[0], scen):
+            for k in settings:
+                rs = [r for r in rows if r["scenario"] == s and r["setting"] == k and r["solved"]]
+                if not rs:
+                    continue
+                if kind == "cdf":
+                    e = np.sort(_pooled_errors(rs))
+                    if e.size:
+                        y = np.arange(1, e.size + 1) / e.size
+                        fin = np.isfinite(e)
+                        ax.step(np.where(fin, e, np.nan), y, where="post", label=k)
+                elif kind == "info":
+                    for j, r in enumerate(rs):
+                        v = np.asarray(r["exact_trace"])
+                        if v.size:
+                            ax.plot(np.linspace(0, 1, v.size), v, lw=1, color=f"C{settings.index(k)}",
+                                    label=k if j == 0 else None, alpha=0.8)  # fmt: skip
+                else:
+                    for j, r in enumerate(rs):
+                        ct = np.array(r["cost_trace"], dtype=float)
+                        if ct.size:
+                            ax.step(ct[:, 0], ct[:, 2], where="post", color=f"C{settings.index(k)}",
+                                    label=k if j == 0 else None, alpha=0.8)  # fmt: skip
+            ax.set_title(s)
+            ax.grid(alpha=0.3)
+            if kind == "cdf":
+                ax.set(xscale="log", xlabel="position error (m)", ylabel="fraction of poses (failures never reach 1)")
+            elif kind == "info":
+                ax.set(yscale="symlog", xlabel="fraction of path", ylabel="exact trace (cone + occlusion)")
+            else:
+                ax.set(xlabel="planning time (s)", ylabel="best cost")
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        fd, tmp = tempfile.mkstemp(suffix=".png", dir=outdir)
+        os.close(fd)
+        fig.savefig(tmp, dpi=100)
+        os.replace(tmp, Path(outdir) / fname)
+        plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description="planning + localization benchmark")
+    parser.add_argument("--out", default="benchmarks/results/planning", help="output folder")
+    parser.add_argument("--scenarios", nargs="*", default=None, help=f"example names (default: {DEFAULT_SCENARIOS})")
+    parser.add_argument("--settings", nargs="*", default=None, help=f"objective settings ({list(SETTINGS)})")
+    parser.add_argument("--planners", nargs="*", default=["rrtstar"])
+    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
+    parser.add_argument("--time-limit", type=float, default=3.0, help="planning time per run, s")
+    parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
+    parser.add_argument("--quick", action="store_true", help="smoke run: 2 scenarios, 2 settings, 1 seed")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.quick:
+        scenarios = args.scenarios or list(QUICK_SCENARIOS)
+        settings = args.settings or ["length_only", "field_trace"]
+        seeds = list(range(1))
+        time_limit = min(args.time_limit, 0.5)
+    else:
+        scenarios = args.scenarios or list(DEFAULT_SCENARIOS)
+        settings = args.settings or list(SETTINGS)
+        seeds = list(range(args.seeds))
+        time_limit = args.time_limit
+    unknown = [s for s in settings if s not in SETTINGS]
+    if unknown:
+        parser.error(f"--settings: unknown {unknown}; known: {list(SETTINGS)}")
+    from planner import versions
+
+    vers = versions()
+    rows, total = run(scenarios, settings, args.planners, seeds, time_limit, args.jobs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = summarize(rows)
+    comparison = compare_to_length_only(table)
+    for s in scenarios:
+        _atomic_write(out / f"{s}.log", ompl_log(s, rows, time_limit, seeds, total, vers))
+    _atomic_write(out / "summary.md", markdown_table(table, comparison))
+    _atomic_write(out / "summary.csv", csv_table(table))
+    meta = {"settings": {"scenarios": scenarios, "objective_settings": settings, "planners": args.planners,
+                         "seeds": seeds, "time_limit_s": time_limit, "jobs": args.jobs, "quick": args.quick},
+            "versions": vers, "machine": {"platform": platform.platform(), "cpu": _cpuinfo()},
+            "total_time_s": total, "summary": table, "comparison": comparison, "runs": rows}  # fmt: skip
+    _atomic_write(out / "results.json", json.dumps(meta, indent=1, default=lambda o: None))
+    plots(rows, out)
+    print(markdown_table(table, comparison))
+    print(f"wrote {out}/ ({total:.1f} s)")
+    return meta
+
+
+if __name__ == "__main__":
+    main()

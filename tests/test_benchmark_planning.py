@@ -1,0 +1,55 @@
+"""Planning benchmark smoke run; its OMPL log parses with OMPL's own statistics script."""
+
+import json
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmarks import planning
+
+
+@pytest.mark.timeout(240)
+def test_quick_run_and_ompl_log(tmp_path):
+    out = tmp_path / "bench"
+    meta = planning.main(["--quick", "--out", str(out), "--jobs", "2", "--scenarios", "two_walls",
+                          "--settings", "length_only", "field_trace"])  # fmt: skip
+    for name in ("summary.md", "summary.csv", "results.json", "two_walls.log", "localization_cdf.png",
+                 "information_along_path.png", "cost_over_time.png"):  # fmt: skip
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not list(out.glob(".*")), "temporary files left behind"
+    runs = meta["runs"]
+    assert len(runs) == 2 and all(r["solved"] for r in runs)
+    res = json.loads((out / "results.json").read_text())
+    assert res["versions"]["ompl"] and res["settings"]["seeds"] == [0]
+    # Every solved run was localized along its path.
+    for r in runs:
+        assert len(r["loc_errors"]) > 5 and 0.0 <= r["loc_failure_rate"] <= 1.0
+    # OMPL's own script builds its database: one row per run in the runs table.
+    db = tmp_path / "bench.db"
+    script = Path(sys.executable).parent / "ompl_benchmark_statistics"
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "ompl.ompl_benchmark_statistics"]
+    subprocess.run(cmd + [str(out / "two_walls.log"), "-d", str(db)], check=True, capture_output=True, timeout=60)
+    con = sqlite3.connect(db)
+    assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2
+    names = {n for (n,) in con.execute("SELECT name FROM plannerConfigs")}
+    assert names == {"rrtstar_length_only", "rrtstar_field_trace"}
+    cols = [c[1] for c in con.execute("PRAGMA table_info(runs)")]
+    assert "localization_median_error" in cols and "solution_length" in cols
+    lengths = sorted(v for (v,) in con.execute("SELECT solution_length FROM runs"))
+    assert lengths == sorted(r["path_length"] for r in runs)
+    assert con.execute("SELECT COUNT(*) FROM progress").fetchone()[0] > 0
+
+
+def test_compare_to_length_only_logic():
+    base = {"scenario": "s", "setting": "length_only", "planner": "p", "loc_median_all_m": 0.1,
+            "failure_rate": 0.4, "path_length_m": 10.0, "exact_trace_min": 1.0}  # fmt: skip
+    good = dict(base, setting="field_trace", loc_median_all_m=0.05, failure_rate=0.1, path_length_m=12.0,
+                exact_trace_min=3.0)  # fmt: skip
+    long = dict(good, setting="field_logdet", path_length_m=16.0)
+    cmp = {c["setting"]: c for c in planning.compare_to_length_only([base, good, long])}
+    assert cmp["field_trace"]["pass"] and cmp["field_trace"]["median_error_reduction"] == pytest.approx(0.5)
+    assert cmp["field_trace"]["failure_rate_ratio"] == pytest.approx(0.25)
+    assert not cmp["field_logdet"]["pass"] and cmp["field_logdet"]["length_ratio"] == pytest.approx(1.6)
