@@ -25,6 +25,7 @@ robot:
   radius: 0.2
 start:
   position: [1.0, 2.0, 1.5]
+  yaw_deg: 90.0
 goal:
   position: [10.0, 11.0, 1.5]
   yaw_deg: 90.0

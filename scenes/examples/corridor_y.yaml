@@ -26,7 +26,7 @@ robot:
   radius: 0.2
 start:
   position: [-8.0, 0.0, 1.5]
-  yaw_deg: 0.0
+  yaw_deg: 150.0
 goal:
   position: [4.0, 6.9, 1.5]
   yaw_deg: 60.0

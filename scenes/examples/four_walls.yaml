@@ -22,7 +22,7 @@ robot:
   radius: 0.2
 start:
   position: [2.0, 2.0, 1.5]
-  yaw_deg: 45.0
+  yaw_deg: 200.0
 goal:
   position: [8.0, 8.0, 1.5]
   yaw_deg: 45.0

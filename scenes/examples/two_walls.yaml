@@ -22,9 +22,11 @@ robot:
   shape: sphere
   radius: 0.2
 start:
-  position: [1.0, 4.0, 1.5]
+  position: [1.0, 2.0, 1.5]
+  yaw_deg: -60.0
 goal:
-  position: [11.0, 4.0, 1.5]
+  position: [11.0, 6.0, 1.5]
+  yaw_deg: 60.0
 planner:
   name: rrtstar
   time_limit: 2.0

@@ -28,10 +28,10 @@ robot:
   margin: 0.1
 start:
   position: [4.17, 1.5, 1.5]
-  yaw_deg: 90.0
+  yaw_deg: 150.0
 goal:
-  position: [20.83, 48.5, 1.5]
-  yaw_deg: 90.0
+  position: [20.83, 26.0, 1.5]
+  yaw_deg: 0.0
 planner:
   name: rrtstar
   time_limit: 3.0
