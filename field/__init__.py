@@ -3,10 +3,13 @@
 Public API::
 
     from field import (QuadraticVisibility, HarmonicVisibility, ConeVisibility, PinholeCamera,
-                       InformationField, PointCloudInformation, METRICS)
+                       InformationField, PointCloudInformation, METRICS,
+                       field_gradient, best_view, best_yaw)
 """
 
+from .bestview import BestView, best_view, best_yaw
 from .field import INTERPOLATIONS, KERNELS, OUTSIDE_POLICIES, InformationField
+from .gradients import Gradient, field_gradient
 from .harmonic import HarmonicVisibility
 from .metrics import METRICS, get_metric, metric_of_matrices
 from .pointcloud import PointCloudInformation
@@ -25,4 +28,9 @@ __all__ = [
     "OUTSIDE_POLICIES",
     "get_metric",
     "metric_of_matrices",
+    "field_gradient",
+    "Gradient",
+    "best_view",
+    "best_yaw",
+    "BestView",
 ]

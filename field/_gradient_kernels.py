@@ -49,6 +49,12 @@ PACK_DIAG = np.array([k for k in range(21) if PACK_ROW[k] == PACK_COL[k]], dtype
 #: Poses per parallel work item (scratch arrays are allocated once per chunk).
 CHUNK = 256
 
+#: Exact yaw: polynomial coefficients below this fraction of the trigonometric coefficients'
+#: size count as zero (the quartic's degree drops), and a Newton polish step longer than
+#: ``YAW_NEWTON_MAX_STEP`` rad is not taken (the root was not near a critical point).
+YAW_LEADING_COEFF_RTOL = 1e-15
+YAW_NEWTON_MAX_STEP = 0.1
+
 
 # ----------------------------------------------------------------------------------------------
 # Grid: interpolation weights and their derivatives
@@ -565,8 +571,10 @@ def sphere_ascent(kp, kind, L, params, scale, metric, z0, max_iter, angle_tol, m
 
     Step: along the great circle in the direction of the tangential gradient ``g``, angle
     ``theta = alpha |g|`` (at most ``max_step``), accepted when the Armijo condition
-    ``F(z') >= F(z) + armijo * theta * |g|`` holds; ``alpha`` halves on rejection and doubles
-    after acceptance. Stops when the attempted angle drops below ``angle_tol`` (rad), when
+    ``F(z') >= F(z) + armijo * theta * |g|`` holds; ``alpha`` halves on rejection; after an
+    accepted step the next trial ``alpha`` is the Barzilai-Borwein step ``s.s / s.y`` (``s``
+    the step, ``y`` the decrease of the tangential gradient), or twice the last one if
+    ``s.y <= 0``. Stops when the attempted angle drops below ``angle_tol`` (rad), when
     the gradient vanishes or is undefined, or after ``max_iter`` accepted steps.
     """
     g = np.empty(3)
@@ -614,11 +622,23 @@ def sphere_ascent(kp, kind, L, params, scale, metric, z0, max_iter, angle_tol, m
                 alpha *= 0.5
             if not accepted:
                 break
+            sx = nx_ - zx
+            sy = ny_ - zy
+            sz = nz_ - zz
             zx = nx_
             zy = ny_
             zz = nz_
             F = objective_grad(kp, kind, L, params, scale, metric, zx, zy, zz, c, dc, packed, Gw, A, V, lam, g)
-            alpha *= 2.0
+            # Barzilai-Borwein trial step from the change of the tangential gradient.
+            gd = g[0] * zx + g[1] * zy + g[2] * zz
+            yx = tx - (g[0] - gd * zx)
+            yy = ty - (g[1] - gd * zy)
+            yz = tz - (g[2] - gd * zz)
+            sty = sx * yx + sy * yy + sz * yz
+            if sty > 0.0:
+                alpha = (sx * sx + sy * sy + sz * sz) / sty
+            else:
+                alpha *= 2.0
     out_z[0] = zx
     out_z[1] = zy
     out_z[2] = zz
@@ -853,6 +873,15 @@ def _trig_eval(A0, A1, B1, A2, B2, t):
     return A0 + A1 * math.cos(t) + B1 * math.sin(t) + A2 * math.cos(2.0 * t) + B2 * math.sin(2.0 * t)
 
 
+@njit(cache=True, inline="always")
+def _trig_derivatives(A1, B1, A2, B2, t):
+    c1 = math.cos(t)
+    s1 = math.sin(t)
+    c2 = math.cos(2.0 * t)
+    s2 = math.sin(2.0 * t)
+    return -A1 * s1 + B1 * c1 - 2.0 * A2 * s2 + 2.0 * B2 * c2, -A1 * c1 - B1 * s1 - 4.0 * A2 * c2 - 4.0 * B2 * s2
+
+
 @njit(cache=True, parallel=True)
 def best_yaw_quadratic_trace(kernel, lower, vs, shape, params, positions, trilinear, w, n_guard, unit_tol,
                              newton_iter, out_yaw, out_value):  # fmt: skip
@@ -936,7 +965,7 @@ def best_yaw_quadratic_trace(kernel, lower, vs, shape, params, positions, trilin
             if scale > 0.0:
                 # strip leading zeros (np.roots needs a non-zero leading coefficient)
                 start = 0
-                while start < 4 and abs(poly[start]) <= 1e-300 + 1e-15 * scale:
+                while start < 4 and abs(poly[start]) <= YAW_LEADING_COEFF_RTOL * scale:
                     start += 1
                 if start < 4:
                     roots = np.roots(poly[start:])
@@ -946,12 +975,11 @@ def best_yaw_quadratic_trace(kernel, lower, vs, shape, params, positions, trilin
                             continue
                         t = math.atan2(r.imag, r.real)
                         for it in range(newton_iter):
-                            d1 = -A1 * math.sin(t) + B1 * math.cos(t) - 2.0 * A2 * math.sin(2.0 * t) + 2.0 * B2 * math.cos(2.0 * t)
-                            d2 = -A1 * math.cos(t) - B1 * math.sin(t) - 4.0 * A2 * math.cos(2.0 * t) - 4.0 * B2 * math.sin(2.0 * t)
+                            d1, d2 = _trig_derivatives(A1, B1, A2, B2, t)
                             if d2 == 0.0:
                                 break
                             step = d1 / d2
-                            if abs(step) > 0.1:
+                            if abs(step) > YAW_NEWTON_MAX_STEP:
                                 break
                             t -= step
                         f = _trig_eval(A0, A1, B1, A2, B2, t)
@@ -961,6 +989,14 @@ def best_yaw_quadratic_trace(kernel, lower, vs, shape, params, positions, trilin
             best_t = math.atan2(math.sin(best_t), math.cos(best_t))
             out_yaw[p] = best_t
             out_value[p] = best_f
+
+
+@njit(cache=True, inline="always")
+def _yaw_objective(kp, kind, L, params, scale, metric, w, t, c, dc, packed, A, V, lam):
+    ct = math.cos(t)
+    st = math.sin(t)
+    return objective(kp, kind, L, params, scale, metric, ct * w[0] - st * w[1], st * w[0] + ct * w[1], w[2],
+                     c, dc, packed, A, V, lam)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
@@ -990,11 +1026,7 @@ def best_yaw_search(kernel, lower, vs, shape, kind, L, params, scale, positions,
             interpolate_kernel(kernel, lower, vs, shape, positions[p, 0], positions[p, 1], positions[p, 2],
                                trilinear, kp)  # fmt: skip
             for i in range(n_yaw):
-                t = -math.pi + h * i
-                ct = math.cos(t)
-                st = math.sin(t)
-                v = objective(kp, kind, L, params, scale, metric, ct * w[0] - st * w[1], st * w[0] + ct * w[1], w[2],
-                              c, dc, packed, A, V, lam)  # fmt: skip
+                v = _yaw_objective(kp, kind, L, params, scale, metric, w, -math.pi + h * i, c, dc, packed, A, V, lam)
                 vals[i] = v if v == v else -np.inf
             # local maxima of the cyclic samples first, by value
             for i in range(n_yaw):
@@ -1014,10 +1046,8 @@ def best_yaw_search(kernel, lower, vs, shape, kind, L, params, scale, positions,
                 b = -math.pi + h * (i + 1)
                 x1 = b - invphi * (b - a)
                 x2 = a + invphi * (b - a)
-                f1 = objective(kp, kind, L, params, scale, metric, math.cos(x1) * w[0] - math.sin(x1) * w[1],
-                               math.sin(x1) * w[0] + math.cos(x1) * w[1], w[2], c, dc, packed, A, V, lam)  # fmt: skip
-                f2 = objective(kp, kind, L, params, scale, metric, math.cos(x2) * w[0] - math.sin(x2) * w[1],
-                               math.sin(x2) * w[0] + math.cos(x2) * w[1], w[2], c, dc, packed, A, V, lam)  # fmt: skip
+                f1 = _yaw_objective(kp, kind, L, params, scale, metric, w, x1, c, dc, packed, A, V, lam)
+                f2 = _yaw_objective(kp, kind, L, params, scale, metric, w, x2, c, dc, packed, A, V, lam)
                 while b - a > yaw_tol:
                     if f1 >= f2:
                         if f1 > best_f:
@@ -1027,8 +1057,7 @@ def best_yaw_search(kernel, lower, vs, shape, kind, L, params, scale, positions,
                         x2 = x1
                         f2 = f1
                         x1 = b - invphi * (b - a)
-                        f1 = objective(kp, kind, L, params, scale, metric, math.cos(x1) * w[0] - math.sin(x1) * w[1],
-                                       math.sin(x1) * w[0] + math.cos(x1) * w[1], w[2], c, dc, packed, A, V, lam)  # fmt: skip
+                        f1 = _yaw_objective(kp, kind, L, params, scale, metric, w, x1, c, dc, packed, A, V, lam)
                     else:
                         if f2 > best_f:
                             best_f = f2
@@ -1037,8 +1066,7 @@ def best_yaw_search(kernel, lower, vs, shape, kind, L, params, scale, positions,
                         x1 = x2
                         f1 = f2
                         x2 = a + invphi * (b - a)
-                        f2 = objective(kp, kind, L, params, scale, metric, math.cos(x2) * w[0] - math.sin(x2) * w[1],
-                                       math.sin(x2) * w[0] + math.cos(x2) * w[1], w[2], c, dc, packed, A, V, lam)  # fmt: skip
+                        f2 = _yaw_objective(kp, kind, L, params, scale, metric, w, x2, c, dc, packed, A, V, lam)
                 for x, f in ((x1, f1), (x2, f2)):
                     if f > best_f:
                         best_f = f
@@ -1061,7 +1089,9 @@ def _serial_twin(dispatcher):
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
     g.__qualname__ = f.__qualname__ + "_serial"
     options = {k: v for k, v in dispatcher.targetoptions.items() if k not in ("parallel", "nopython")}
-    return njit(**options)(g)
+    # ``cache`` is not among ``targetoptions`` (njit turns it into enable_caching()): without
+    # passing it again the twin would recompile in every process.
+    return njit(cache=True, **options)(g)
 
 
 _PARALLEL = (gradient_query, best_view_ascent, best_view_quadratic_trace, best_yaw_quadratic_trace, best_yaw_search)

@@ -129,7 +129,7 @@ def _is_quadratic_trace(field, metric):
     return metric == "trace" and int(field.visibility.basis_kind) == BASIS_QUADRATIC
 
 
-def best_view(field, positions, metric="trace", interpolation="trilinear", outside="raise", n_starts=64, n_ascend=6,
+def best_view(field, positions, metric="trace", interpolation="trilinear", outside="raise", n_starts=128, n_ascend=8,
               method="auto"):  # fmt: skip
     """The optical axis that maximizes ``metric`` at each position.
 
@@ -143,7 +143,9 @@ def best_view(field, positions, metric="trace", interpolation="trilinear", outsi
     n_starts : int
         Fibonacci starting directions of the ascent (the 6 axis directions are added).
     n_ascend : int
-        Ascents per position, from the best starting directions.
+        Ascents per position, from the best starting directions. The defaults (128, 8) found
+        the grid maximum at every tested position; 64/6 missed it at 1 of 30 positions for the
+        very multimodal ``min_eig`` of a degree-5 harmonic cone fit (12 local maxima).
     method : {"auto", "exact", "ascent"}
         ``auto``: ``exact`` for the quadratic trace objective, else ``ascent``. ``exact`` on
         any other objective raises.

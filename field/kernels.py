@@ -1151,7 +1151,7 @@ def _serial_twin(dispatcher):
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
     g.__qualname__ = f.__qualname__ + "_serial"
     options = {k: v for k, v in dispatcher.targetoptions.items() if k not in ("parallel", "nopython")}
-    return njit(**options)(g)
+    return njit(cache=True, **options)(g)
 
 
 _PARALLEL_KERNELS = (
