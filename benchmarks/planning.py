@@ -31,7 +31,6 @@ import os
 import platform
 import socket
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -39,6 +38,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+
+from field.atomic import atomic_path, atomic_write
 
 log = logging.getLogger("benchmarks.planning")
 
@@ -231,17 +232,8 @@ def compare_to_length_only(table):
 # ------------------------------------------------------------------------------------------------
 
 
-def _atomic_write(path, data, mode="w"):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+def _atomic_write(path, data):
+    atomic_write(path, data)
 
 
 def _cpuinfo():
@@ -411,10 +403,8 @@ def plots(rows, outdir):
                 ax.set(xlabel="planning time (s)", ylabel="best cost")
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()
-        fd, tmp = tempfile.mkstemp(suffix=".png", dir=outdir)
-        os.close(fd)
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, Path(outdir) / fname)
+        with atomic_path(Path(outdir) / fname, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
         plt.close(fig)
 
 

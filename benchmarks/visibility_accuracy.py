@@ -28,10 +28,11 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 
 import numpy as np
+
+from field.atomic import atomic_path, atomic_write
 
 log = logging.getLogger("visibility_accuracy")
 
@@ -143,18 +144,17 @@ def fim_error(I_field, I_exact):
     return float(np.median(err)), float(np.percentile(err, 90))
 
 
-def run(quick=False, seed=0, scene_names=None, out_plot=None):
+def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, margin=0.5, degrees=None):
     from field import ConeVisibility, InformationField, PinholeCamera, PointCloudInformation
     from field.rotations import look_at
     import scenes
 
     rng = np.random.default_rng(seed)
     scene_names = scene_names or (["four_walls", "room"] if quick else ["two_walls", "four_walls", "room", "warehouse"])
-    degrees = [2, 4, 6] if quick else list(range(2, 11))
+    degrees = degrees or ([2, 4, 6] if quick else list(range(2, 11)))
     n_landmarks = 300 if quick else 1000
     n_positions = 8 if quick else 40
     n_dirs = 400 if quick else 2000
-    max_range = 5.0
     sigma = 1.0 / 300.0
     dirs = fibonacci_sphere(n_dirs)
     R_dirs = look_at(dirs)
@@ -163,12 +163,13 @@ def run(quick=False, seed=0, scene_names=None, out_plot=None):
     pinhole = PinholeCamera(fx=f_px, fy=f_px, cx=320.0, cy=320.0, width=640, height=640, max_range=max_range)
     models = visibility_models(degrees, quick)
     results = {"settings": {"half_fov_deg": math.degrees(HALF_FOV), "landmarks": n_landmarks, "positions": n_positions,
-                            "directions": n_dirs, "max_range_m": max_range, "seed": seed, "quick": quick},
+                            "directions": n_dirs, "max_range_m": max_range, "margin_m": margin, "seed": seed,
+                            "quick": quick, "degrees": degrees},
                "scenes": {}}  # fmt: skip
     for sname in scene_names:
         t0 = time.perf_counter()
         geometry, lm = make_scene(sname, n_landmarks, seed)
-        pos = free_positions(geometry, n_positions, rng)
+        pos = free_positions(geometry, n_positions, rng, margin=margin)
         P = np.repeat(pos, n_dirs, axis=0)
         R = np.tile(R_dirs, (n_positions, 1, 1))
         pc = PointCloudInformation(lm, sigma=sigma)
@@ -299,29 +300,12 @@ def plot(results, path):
 
 
 def _atomic_savefig(fig, path):
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
 
 
 def write_json(obj, path):
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, json.dumps(obj, indent=2))
 
 
 def table(results):
@@ -352,11 +336,15 @@ def main(argv=None):
     parser.add_argument("--out", default="benchmarks/results/visibility_accuracy.json")
     parser.add_argument("--plot", default="benchmarks/results/visibility_accuracy.png")
     parser.add_argument("--scenes", nargs="*", default=None)
+    parser.add_argument("--max-range", type=float, default=5.0, help="camera range, m (0: unlimited)")
+    parser.add_argument("--margin", type=float, default=0.5, help="sample positions keep this clearance, m")
+    parser.add_argument("--degrees", type=int, nargs="*", default=None, help="harmonic degrees (default 2..10)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     import numba
 
-    results = run(quick=args.quick, seed=args.seed, scene_names=args.scenes, out_plot=args.plot)
+    results = run(quick=args.quick, seed=args.seed, scene_names=args.scenes, out_plot=args.plot,
+                  max_range=args.max_range or None, margin=args.margin, degrees=args.degrees)
     results["machine"] = {"platform": platform.platform(), "python": sys.version.split()[0],
                           "numpy": np.__version__, "numba": numba.__version__, "threads": numba.get_num_threads()}  # fmt: skip
     write_json(results, args.out)

@@ -14,11 +14,11 @@ import json
 import logging
 import math
 import os
-import tempfile
 
 import numpy as np
 
 from . import kernels
+from .atomic import atomic_path
 from .metrics import METRICS, get_metric
 from .tolerances import BOUNDS_TOL, LANDMARK_MATCH_TOL
 from .validation import as_bounds, as_points, as_poses, optional_range, positive_number
@@ -383,16 +383,9 @@ class InformationField:
             "min_range": self.min_range,
             "max_range": self.max_range,
         }
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".field-", suffix=".npz", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as fh:
+        with atomic_path(path, suffix=".npz") as tmp:
+            with open(tmp, "wb") as fh:
                 np.savez(fh, meta=np.array(json.dumps(meta)), data=self._data, landmarks=self._landmarks)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
 
     @classmethod
     def load(cls, path):

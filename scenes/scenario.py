@@ -16,13 +16,14 @@ import dataclasses
 import inspect
 import math
 import os
-import tempfile
 import typing
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass
 
 import numpy as np
 import yaml
+
+from field.atomic import atomic_write
 
 from .tolerances import MAX_BOXES, MAX_LANDMARKS
 
@@ -713,14 +714,7 @@ def dump_scenario(scenario, path):
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     d = scenario_to_dict(scenario, relative_to=folder)
-    fd, tmp = tempfile.mkstemp(prefix=".scenario-", suffix=".yaml", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            yaml.safe_dump(d, fh, sort_keys=False, default_flow_style=None)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, yaml.safe_dump(d, sort_keys=False, default_flow_style=None))
 
 
 def iter_schema(cls=Scenario, prefix=""):
