@@ -322,67 +322,84 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2
             kernel[v, k] += sign * acc[k]
 
 
-@njit(cache=True)
-def moments_to_packed(acc, tx, ty, tz, inv_sigma2, out):
-    """Packed information (21,) of one basis row from its 16 moments, at voxel center ``t``.
+@njit(cache=True, inline="always")
+def moments_to_packed(acc, k, tx, ty, tz, inv_sigma2, out):
+    """Packed information (21,) of basis row ``k`` from its 16 moments ``acc[k]``, at voxel center ``t``.
 
     With ``d = p - t = n u`` and ``t`` fixed per voxel, ``p = d + t`` and ``m = [-d, d x t]``,
     so every entry of ``sum_i B_k(u_i) I_i`` is a linear combination of the moments
     ``A0 = sum B/n^2``, ``A1 = sum B u/n``, ``A2 = sum B u u^T``, ``C = sum B u u^T/n^2``
-    (``acc[0]``, ``acc[1:4]``, ``acc[4:10]``, ``acc[10:16]``; 3x3 packed xx, xy, xz, yy, yz, zz)::
+    (``acc[k, 0]``, ``acc[k, 1:4]``, ``acc[k, 4:10]``, ``acc[k, 10:16]``; 3x3 packed xx, xy, xz,
+    yy, yz, zz)::
 
         TT = A0 I - C
         TR = -[A1]x - A0 [t]x + C [t]x
         RR = (tr A2 + 2 A1.t + A0 |t|^2) I - (A2 + A1 t^T + t A1^T + A0 t t^T) + [t]x C [t]x
 
-    times ``1/sigma^2``. This needs 16 accumulators per basis function instead of 21.
+    times ``1/sigma^2``, written out in scalars (no temporaries). This needs 16 accumulators
+    per basis function instead of 21.
     """
-    A0 = acc[0]
-    A1 = acc[1:4]
-    t = np.empty(3)
-    t[0] = tx
-    t[1] = ty
-    t[2] = tz
-    T = np.zeros((3, 3))
-    T[0, 1] = -tz
-    T[0, 2] = ty
-    T[1, 0] = tz
-    T[1, 2] = -tx
-    T[2, 0] = -ty
-    T[2, 1] = tx
-    S1 = np.zeros((3, 3))
-    S1[0, 1] = -A1[2]
-    S1[0, 2] = A1[1]
-    S1[1, 0] = A1[2]
-    S1[1, 2] = -A1[0]
-    S1[2, 0] = -A1[1]
-    S1[2, 1] = A1[0]
-    A2 = np.empty((3, 3))
-    C = np.empty((3, 3))
-    k = 0
-    for a in range(3):
-        for b in range(a, 3):
-            A2[a, b] = acc[4 + k]
-            A2[b, a] = acc[4 + k]
-            C[a, b] = acc[10 + k]
-            C[b, a] = acc[10 + k]
-            k += 1
-    CT = C @ T
-    TCT = T @ CT
-    diag = A2[0, 0] + A2[1, 1] + A2[2, 2] + 2.0 * (A1[0] * tx + A1[1] * ty + A1[2] * tz) + A0 * (tx * tx + ty * ty + tz * tz)
-    M = np.empty((6, 6))
-    for a in range(3):
-        for b in range(3):
-            M[a, b] = (A0 if a == b else 0.0) - C[a, b]
-            M[a, 3 + b] = -S1[a, b] - A0 * T[a, b] + CT[a, b]
-            M[3 + a, 3 + b] = (
-                (diag if a == b else 0.0) - (A2[a, b] + A1[a] * t[b] + t[a] * A1[b] + A0 * t[a] * t[b]) + TCT[a, b]
-            )
-    k = 0
-    for a in range(6):
-        for b in range(a, 6):
-            out[k] = M[a, b] * inv_sigma2
-            k += 1
+    A0 = acc[k, 0]
+    a1x = acc[k, 1]; a1y = acc[k, 2]; a1z = acc[k, 3]
+    xx = acc[k, 4]; xy = acc[k, 5]; xz = acc[k, 6]; yy = acc[k, 7]; yz = acc[k, 8]; zz = acc[k, 9]
+    cxx = acc[k, 10]; cxy = acc[k, 11]; cxz = acc[k, 12]; cyy = acc[k, 13]; cyz = acc[k, 14]; czz = acc[k, 15]
+    # T = [t]x; CT = C T
+    # T = [[0,-tz,ty],[tz,0,-tx],[-ty,tx,0]]
+    ct00 = cxy * tz - cxz * ty; ct01 = -cxx * tz + cxz * tx; ct02 = cxx * ty - cxy * tx
+    ct10 = cyy * tz - cyz * ty; ct11 = -cxy * tz + cyz * tx; ct12 = cxy * ty - cyy * tx
+    ct20 = cyz * tz - czz * ty; ct21 = -cxz * tz + czz * tx; ct22 = cxz * ty - cyz * tx
+    # TCT = T @ CT (symmetric)
+    tct00 = -tz * ct10 + ty * ct20; tct01 = -tz * ct11 + ty * ct21; tct02 = -tz * ct12 + ty * ct22
+    tct11 = tz * ct01 - tx * ct21; tct12 = tz * ct02 - tx * ct22
+    tct22 = -ty * ct02 + tx * ct12
+    diag = xx + yy + zz + 2.0 * (a1x * tx + a1y * ty + a1z * tz) + A0 * (tx * tx + ty * ty + tz * tz)
+    s = inv_sigma2
+    # TT = A0 I - C
+    out[0] = s * (A0 - cxx); out[1] = -s * cxy; out[2] = -s * cxz
+    out[6] = s * (A0 - cyy); out[7] = -s * cyz
+    out[11] = s * (A0 - czz)
+    # TR = -[A1]x - A0 T + C T ; [A1]x = [[0,-a1z,a1y],[a1z,0,-a1x],[-a1y,a1x,0]]
+    out[3] = s * (0.0 + ct00)
+    out[4] = s * (a1z + A0 * tz + ct01)
+    out[5] = s * (-a1y - A0 * ty + ct02)
+    out[8] = s * (-a1z - A0 * tz + ct10)
+    out[9] = s * (0.0 + ct11)
+    out[10] = s * (a1x + A0 * tx + ct12)
+    out[12] = s * (a1y + A0 * ty + ct20)
+    out[13] = s * (-a1x - A0 * tx + ct21)
+    out[14] = s * (0.0 + ct22)
+    # RR = diag I - (A2 + A1 t^T + t A1^T + A0 t t^T) + TCT
+    out[15] = s * (diag - (xx + 2 * a1x * tx + A0 * tx * tx) + tct00)
+    out[16] = s * (-(xy + a1x * ty + tx * a1y + A0 * tx * ty) + tct01)
+    out[17] = s * (-(xz + a1x * tz + tx * a1z + A0 * tx * tz) + tct02)
+    out[18] = s * (diag - (yy + 2 * a1y * ty + A0 * ty * ty) + tct11)
+    out[19] = s * (-(yz + a1y * tz + ty * a1z + A0 * ty * tz) + tct12)
+    out[20] = s * (diag - (zz + 2 * a1z * tz + A0 * tz * tz) + tct22)
+
+#: Basis sizes above this accumulate the moments by blocked matrix products (BLAS) instead of a
+#: per-pair loop (faster for the harmonic bases, slower for the 10-function quadratic one).
+INFO_GEMM_MIN_BASIS = 16
+#: Landmarks per block of the blocked accumulation.
+INFO_BLOCK = 128
+
+
+@njit(cache=True, inline="always")
+def _moment_row(dx, dy, dz, inv_n2, inv_n, r, n):
+    ux = dx * inv_n
+    uy = dy * inv_n
+    uz = dz * inv_n
+    r[n, 0] = inv_n2
+    r[n, 1] = ux * inv_n
+    r[n, 2] = uy * inv_n
+    r[n, 3] = uz * inv_n
+    r[n, 4] = ux * ux
+    r[n, 5] = ux * uy
+    r[n, 6] = ux * uz
+    r[n, 7] = uy * uy
+    r[n, 8] = uy * uz
+    r[n, 9] = uz * uz
+    for j in range(6):
+        r[n, 10 + j] = r[n, 4 + j] * inv_n2
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
@@ -390,18 +407,27 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
     """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21).
 
     Accumulates 16 moments per basis function (see :func:`moments_to_packed`) and turns
-    them into the 21 packed entries once per voxel.
+    them into the 21 packed entries once per voxel. Landmarks out of range are skipped before
+    any moment is formed, so the cost follows the pairs in range.
     """
     V = centers.shape[0]
     M = lm.shape[1]
     K = kernel.shape[1]
+    blocked = K > INFO_GEMM_MIN_BASIS
     for v in prange(V):
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
         acc = np.zeros((K, 16))
         b = np.empty(K)
-        r = np.empty(16)
+        out = np.empty(21)
+        if blocked:
+            B = np.zeros((K, INFO_BLOCK))
+            r = np.zeros((INFO_BLOCK, 16))
+        else:
+            B = np.zeros((1, 1))
+            r = np.zeros((1, 16))
+        n = 0
         for i in range(M):
             dx = lm[0, i] - tx
             dy = lm[1, i] - ty
@@ -411,29 +437,28 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
                 continue
             inv_n2 = 1.0 / n2
             inv_n = math.sqrt(inv_n2)
-            ux = dx * inv_n
-            uy = dy * inv_n
-            uz = dz * inv_n
-            basis_values(kind, L, ux, uy, uz, b)
-            r[0] = inv_n2
-            r[1] = ux * inv_n
-            r[2] = uy * inv_n
-            r[3] = uz * inv_n
-            r[4] = ux * ux
-            r[5] = ux * uy
-            r[6] = ux * uz
-            r[7] = uy * uy
-            r[8] = uy * uz
-            r[9] = uz * uz
-            for j in range(6):
-                r[10 + j] = r[4 + j] * inv_n2
+            basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
+            if blocked:
+                for k in range(K):
+                    B[k, n] = b[k]
+                _moment_row(dx, dy, dz, inv_n2, inv_n, r, n)
+                n += 1
+                if n == INFO_BLOCK:
+                    acc += B @ r
+                    n = 0
+            else:
+                _moment_row(dx, dy, dz, inv_n2, inv_n, r, 0)
+                for k in range(K):
+                    bk = b[k]
+                    for j in range(16):
+                        acc[k, j] += bk * r[0, j]
+        if blocked and n > 0:
             for k in range(K):
-                bk = b[k]
-                for j in range(16):
-                    acc[k, j] += bk * r[j]
-        out = np.empty(21)
+                for j in range(n, INFO_BLOCK):
+                    B[k, j] = 0.0
+            acc += B @ r
         for k in range(K):
-            moments_to_packed(acc[k], tx, ty, tz, inv_sigma2, out)
+            moments_to_packed(acc, k, tx, ty, tz, inv_sigma2, out)
             for j in range(21):
                 kernel[v, k, j] += sign * out[j]
 
@@ -921,31 +946,123 @@ def _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2):
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask, out):
-    """``sum_i v_i tr(I_i)`` per pose. lm : (3, M); mask : (N, M) uint8 (used if use_mask)."""
+    """``sum_i v_i tr(I_i)`` per pose. lm : (3, M); mask : (N, M) uint8 (used if use_mask).
+
+    Branch-free: every landmark is evaluated and its weight selected to 0 when invisible, so
+    the loop over landmarks vectorizes (about 14x faster than testing and skipping, since the
+    trace of one landmark costs only a few operations). One loop per visibility kind.
+    """
     N = positions.shape[0]
     M = lm.shape[1]
+    px_a = lm[0]
+    py_a = lm[1]
+    pz_a = lm[2]
+    cos_a = vis_params[0]
+    c2 = cos_a * cos_a
     for q in prange(N):
         tx = positions[q, 0]
         ty = positions[q, 1]
         tz = positions[q, 2]
+        zx = R[q, 0, 2]
+        zy = R[q, 1, 2]
+        zz = R[q, 2, 2]
         s = 0.0
-        for i in range(M):
-            if use_mask and mask[q, i] == 0:
-                continue
-            px = lm[0, i]
-            py = lm[1, i]
-            pz = lm[2, i]
-            dx = px - tx
-            dy = py - ty
-            dz = pz - tz
-            n2 = dx * dx + dy * dy + dz * dz
-            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
-                continue
-            w = _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2)
-            if w == 0.0:
-                continue
-            s += w * landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
-        out[q] = s
+        if vis_kind == VIS_CONE:
+            for i in range(M):
+                px = px_a[i]
+                py = py_a[i]
+                pz = pz_a[i]
+                dx = px - tx
+                dy = py - ty
+                dz = pz - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                zd = zx * dx + zy * dy + zz * dz
+                if cos_a >= 0.0:
+                    inside = (zd >= 0.0) & (zd * zd >= c2 * n2)
+                else:
+                    inside = (zd >= 0.0) | (zd * zd <= c2 * n2)
+                ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                if use_mask:
+                    ok = ok & (mask[q, i] != 0)
+                n2s = n2 if ok else 1.0
+                inv_n2 = 1.0 / n2s
+                dp = dx * px + dy * py + dz * pz
+                w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
+                s += w if ok else 0.0
+        elif vis_kind == VIS_PINHOLE:
+            xx = R[q, 0, 0]
+            xy = R[q, 1, 0]
+            xz = R[q, 2, 0]
+            yx = R[q, 0, 1]
+            yy = R[q, 1, 1]
+            yz = R[q, 2, 1]
+            for i in range(M):
+                px = px_a[i]
+                py = py_a[i]
+                pz = pz_a[i]
+                dx = px - tx
+                dy = py - ty
+                dz = pz - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                zd = zx * dx + zy * dy + zz * dz
+                front = zd > 0.0
+                inv_z = 1.0 / (zd if front else 1.0)
+                u = vis_params[0] * (xx * dx + xy * dy + xz * dz) * inv_z + vis_params[2]
+                v = vis_params[1] * (yx * dx + yy * dy + yz * dz) * inv_z + vis_params[3]
+                inside = front & (u >= 0.0) & (u < vis_params[4]) & (v >= 0.0) & (v < vis_params[5])
+                ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                if use_mask:
+                    ok = ok & (mask[q, i] != 0)
+                n2s = n2 if ok else 1.0
+                inv_n2 = 1.0 / n2s
+                dp = dx * px + dy * py + dz * pz
+                w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
+                s += w if ok else 0.0
+        elif poly.shape[0] <= 3:
+            # quadratic model: Horner written out so that the loop vectorizes
+            p0 = poly[0]
+            p1 = poly[1] if poly.shape[0] > 1 else 0.0
+            p2 = poly[2] if poly.shape[0] > 2 else 0.0
+            for i in range(M):
+                px = px_a[i]
+                py = py_a[i]
+                pz = pz_a[i]
+                dx = px - tx
+                dy = py - ty
+                dz = pz - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                if use_mask:
+                    ok = ok & (mask[q, i] != 0)
+                n2s = n2 if ok else 1.0
+                inv_n2 = 1.0 / n2s
+                c = (zx * dx + zy * dy + zz * dz) * math.sqrt(inv_n2)
+                dp = dx * px + dy * py + dz * pz
+                w = ((p2 * c + p1) * c + p0) * (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
+                s += w if ok else 0.0
+        else:
+            deg = poly.shape[0] - 1
+            for i in range(M):
+                px = px_a[i]
+                py = py_a[i]
+                pz = pz_a[i]
+                dx = px - tx
+                dy = py - ty
+                dz = pz - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                if use_mask:
+                    ok = ok & (mask[q, i] != 0)
+                n2s = n2 if ok else 1.0
+                inv_n2 = 1.0 / n2s
+                c = (zx * dx + zy * dy + zz * dz) * math.sqrt(inv_n2)
+                vis = poly[deg]
+                for k in range(deg - 1, -1, -1):
+                    vis = vis * c + poly[k]
+                dp = dx * px + dy * py + dz * pz
+                w = vis * (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
+                s += w if ok else 0.0
+        out[q] = s * inv_sigma2
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)

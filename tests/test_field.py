@@ -578,3 +578,36 @@ def test_field_owns_its_visibility():
     b.metric([0.5, 0.5, 0.5], R)
     assert a.metric([0.5, 0.5, 0.5], R) == va
     assert a.visibility is VIS and b.visibility is vis_b
+
+
+# --------------------------------------------------------------------------------------------
+# Parallel kernels and their serial twins (batches above and below PARALLEL_MIN_BATCH)
+# --------------------------------------------------------------------------------------------
+
+
+def test_parallel_and_serial_kernels_agree():
+    from field.kernels import PARALLEL_MIN_BATCH
+
+    rng, lm = _scene(21, 150)
+    n = PARALLEL_MIN_BATCH + 37
+    t = rng.uniform(0, [2, 2, 1], (n, 3))
+    R = random_rotations(rng, n)
+    fi = InformationField.build(lm, (0, 0, 0), (2, 2, 1), 0.25, VIS, kernel="info")
+    ft = InformationField.build(lm, (0, 0, 0), (2, 2, 1), 0.25, VIS, kernel="trace")
+    pc = PointCloudInformation(lm, sigma=0.5)
+    cone = ConeVisibility(half_fov=0.8, max_range=2.5)
+    cam = PinholeCamera(fx=300, fy=300, cx=320, cy=240, width=640, height=480)
+    mask = rng.random((n, len(lm))) < 0.7
+    for interp in ("nearest", "trilinear"):
+        big = ft.metric(t, R, "trace", interp)
+        small = np.concatenate([ft.metric(t[i : i + 100], R[i : i + 100], "trace", interp) for i in range(0, n, 100)])
+        np.testing.assert_allclose(big, small, rtol=1e-13)
+        bigi = fi.metric(t, R, "logdet", interp)
+        smalli = np.concatenate([fi.metric(t[i : i + 100], R[i : i + 100], "logdet", interp) for i in range(0, n, 100)])
+        np.testing.assert_allclose(bigi, smalli, rtol=1e-12)
+    for vis in (cone, cam, VIS):
+        tr = pc.metric(t, R, visibility=vis, visible_mask=mask)  # branch-free trace kernel
+        tr_info = np.trace(pc.information(t, R, visibility=vis, visible_mask=mask), axis1=1, axis2=2)
+        np.testing.assert_allclose(tr, tr_info, rtol=1e-11, atol=1e-12 * np.abs(tr_info).max())
+        tr_small = pc.metric(t[:50], R[:50], visibility=vis, visible_mask=mask[:50])
+        np.testing.assert_allclose(tr[:50], tr_small, rtol=1e-13)
