@@ -155,24 +155,23 @@ class InformationField:
         return field
 
     def _accumulate(self, points, sign, centers):
-        lm = np.ascontiguousarray(points.T)
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         rmin2 = self.min_range**2
         rmax2 = math.inf if self.max_range is None else self.max_range**2
+        lm, pp, buckets = landmark_buckets(points, self.max_range)
         data = self._data
         to32 = data.dtype == np.float32
         if to32:
             data = data.astype(np.float64)
         if self.kernel == "trace":
-            pp = np.einsum("ij,ij->j", lm, lm)
             if self._kind == BASIS_QUADRATIC:
-                kernels.accumulate_trace_quadratic(data, centers, lm, pp, sign, inv_s2, rmin2, rmax2)
+                kernels.accumulate_trace_quadratic(data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, *buckets)
             else:
                 kernels.accumulate_trace_generic(
-                    data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, self._kind, self._degree
+                    data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets
                 )
         else:
-            kernels.accumulate_info(data, centers, lm, sign, inv_s2, rmin2, rmax2, self._kind, self._degree)
+            kernels.accumulate_info(data, centers, lm, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets)
         if to32:
             self._data = data.astype(np.float32)
 
@@ -412,6 +411,49 @@ class InformationField:
             f"InformationField(kernel={self.kernel!r}, shape={self.shape}, voxel_size={self.voxel_size}, "
             f"landmarks={self._landmarks.shape[0]}, visibility={self.visibility!r})"
         )
+
+
+#: Buckets per landmark-bucket edge of ``max_range`` (cells of ``max_range / BUCKETS_PER_RANGE``).
+BUCKETS_PER_RANGE = 2
+#: Upper bound on the number of landmark buckets (coarser cells beyond it).
+MAX_BUCKETS = 2_000_000
+
+
+def landmark_buckets(points, max_range):
+    """Landmarks sorted into cubic buckets so a voxel visits only those that can be in range.
+
+    Parameters
+    ----------
+    points : (M, 3) float64
+    max_range : float or None, m. None: one bucket holding every landmark.
+
+    Returns
+    -------
+    lm : (3, M) float64, sorted by bucket (SoA); pp : (M,) float64, ``|p|^2``;
+    buckets : tuple ``(bstart (B+1,) int64, bdims (3,) int64, borigin (3,), bcell float, reach int)``
+        for :func:`field.kernels.voxel_landmark_ranges`.
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if max_range is None or not math.isfinite(max_range):
+        lm = np.ascontiguousarray(pts.T)
+        buckets = (np.array([0, pts.shape[0]], dtype=np.int64), np.ones(3, dtype=np.int64), np.zeros(3), math.inf, 0)
+        return lm, np.einsum("ij,ij->j", lm, lm), buckets
+    reach = BUCKETS_PER_RANGE
+    cell = float(max_range) / reach
+    origin = pts.min(axis=0)
+    extent = pts.max(axis=0) - origin
+    dims = np.floor(extent / cell).astype(np.int64) + 1
+    while int(np.prod(dims)) > MAX_BUCKETS:
+        cell *= 2.0
+        reach = max(1, int(math.ceil(max_range / cell)))
+        dims = np.floor(extent / cell).astype(np.int64) + 1
+    idx = np.minimum(np.floor((pts - origin) / cell).astype(np.int64), dims - 1)
+    flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=int(np.prod(dims)))
+    bstart = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    lm = np.ascontiguousarray(pts[order].T)
+    return lm, np.einsum("ij,ij->j", lm, lm), (bstart, dims, origin, cell, int(reach))
 
 
 def _check_visibility(visibility):

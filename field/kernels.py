@@ -225,8 +225,64 @@ def query_coeffs(kind, L, params, zx, zy, zz, out):
 # ----------------------------------------------------------------------------------------------
 
 
+@njit(cache=True, inline="always")
+def _bucket_coord(x, origin, cell):
+    if not cell < np.inf:
+        return 0
+    g = (x - origin) / cell
+    if g < -1e9:
+        return -1000000000
+    if g > 1e9:
+        return 1000000000
+    return int(math.floor(g))
+
+
+@njit(cache=True, inline="always")
+def _gap2(c, lo, width):
+    """Squared distance from ``c`` to the interval ``[lo, lo + width]``."""
+    if c < lo:
+        return (lo - c) * (lo - c)
+    if c > lo + width:
+        return (c - lo - width) * (c - lo - width)
+    return 0.0
+
+
+@njit(cache=True)
+def voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges):
+    """Index ranges ``[lo, hi)`` of the bucketed landmarks that can lie within range of ``t``.
+
+    Landmarks are sorted by bucket (cubes of edge ``bcell``); the buckets within ``reach`` cells
+    whose box is closer than ``sqrt(rmax2)`` to ``t`` are kept. Writes ``ranges`` ((R, 2) int64)
+    and returns how many. With an infinite range there is one bucket holding every landmark.
+    """
+    bx = _bucket_coord(tx, borigin[0], bcell)
+    by = _bucket_coord(ty, borigin[1], bcell)
+    bz = _bucket_coord(tz, borigin[2], bcell)
+    finite = bcell < np.inf
+    count = 0
+    for ix in range(max(bx - reach, 0), min(bx + reach, bdims[0] - 1) + 1):
+        for iy in range(max(by - reach, 0), min(by + reach, bdims[1] - 1) + 1):
+            for iz in range(max(bz - reach, 0), min(bz + reach, bdims[2] - 1) + 1):
+                b = (ix * bdims[1] + iy) * bdims[2] + iz
+                lo = bstart[b]
+                hi = bstart[b + 1]
+                if hi <= lo:
+                    continue
+                if finite:
+                    d2 = _gap2(tx, borigin[0] + ix * bcell, bcell)
+                    d2 += _gap2(ty, borigin[1] + iy * bcell, bcell)
+                    d2 += _gap2(tz, borigin[2] + iz * bcell, bcell)
+                    if d2 > rmax2:
+                        continue
+                ranges[count, 0] = lo
+                ranges[count, 1] = hi
+                count += 1
+    return count
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2):
+def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, bstart, bdims, borigin,
+                               bcell, reach):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for the quadratic basis.
 
     kernel : (V, 10) float64; centers : (V, 3); lm : (3, M) SoA landmarks; lm_pp : (M,) |p|^2.
@@ -238,6 +294,7 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
     py_a = lm[1]
     pz_a = lm[2]
     for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
@@ -251,34 +308,36 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
         s7 = 0.0
         s8 = 0.0
         s9 = 0.0
-        for i in range(M):
-            px = px_a[i]
-            py = py_a[i]
-            pz = pz_a[i]
-            dx = px - tx
-            dy = py - ty
-            dz = pz - tz
-            n2 = dx * dx + dy * dy + dz * dz
-            ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
-            n2s = n2 if ok else 1.0
-            inv_n2 = 1.0 / n2s
-            dp = dx * px + dy * py + dz * pz
-            w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2 * inv_sigma2
-            w = w if ok else 0.0
-            inv_n = math.sqrt(inv_n2)
-            wx = w * dx * inv_n
-            wy = w * dy * inv_n
-            wz = w * dz * inv_n
-            s0 += w
-            s1 += wx
-            s2 += wy
-            s3 += wz
-            s4 += wx * dx * inv_n
-            s5 += wx * dy * inv_n
-            s6 += wx * dz * inv_n
-            s7 += wy * dy * inv_n
-            s8 += wy * dz * inv_n
-            s9 += wz * dz * inv_n
+        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        for rr in range(n_ranges):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
+                px = px_a[i]
+                py = py_a[i]
+                pz = pz_a[i]
+                dx = px - tx
+                dy = py - ty
+                dz = pz - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                n2s = n2 if ok else 1.0
+                inv_n2 = 1.0 / n2s
+                dp = dx * px + dy * py + dz * pz
+                w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2 * inv_sigma2
+                w = w if ok else 0.0
+                inv_n = math.sqrt(inv_n2)
+                wx = w * dx * inv_n
+                wy = w * dy * inv_n
+                wz = w * dz * inv_n
+                s0 += w
+                s1 += wx
+                s2 += wy
+                s3 += wz
+                s4 += wx * dx * inv_n
+                s5 += wx * dy * inv_n
+                s6 += wx * dz * inv_n
+                s7 += wy * dy * inv_n
+                s8 += wy * dz * inv_n
+                s9 += wz * dz * inv_n
         kernel[v, 0] += sign * s0
         kernel[v, 1] += sign * s1
         kernel[v, 2] += sign * s2
@@ -292,32 +351,36 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, kind, L):
+def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, kind, L, bstart, bdims,
+                             borigin, bcell, reach):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for any basis. kernel : (V, K)."""
     V = centers.shape[0]
     M = lm.shape[1]
     K = kernel.shape[1]
     for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
         acc = np.zeros(K)
         b = np.empty(K)
-        for i in range(M):
-            px = lm[0, i]
-            py = lm[1, i]
-            pz = lm[2, i]
-            dx = px - tx
-            dy = py - ty
-            dz = pz - tz
-            n2 = dx * dx + dy * dy + dz * dz
-            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
-                continue
-            w = landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
-            inv_n = 1.0 / math.sqrt(n2)
-            basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
-            for k in range(K):
-                acc[k] += w * b[k]
+        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        for rr in range(n_ranges):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
+                px = lm[0, i]
+                py = lm[1, i]
+                pz = lm[2, i]
+                dx = px - tx
+                dy = py - ty
+                dz = pz - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                    continue
+                w = landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
+                inv_n = 1.0 / math.sqrt(n2)
+                basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
+                for k in range(K):
+                    acc[k] += w * b[k]
         for k in range(K):
             kernel[v, k] += sign * acc[k]
 
@@ -403,7 +466,8 @@ def _moment_row(dx, dy, dz, inv_n2, inv_n, r, n):
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L):
+def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L, bstart, bdims, borigin, bcell,
+                    reach):
     """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21).
 
     Accumulates 16 moments per basis function (see :func:`moments_to_packed`) and turns
@@ -415,6 +479,7 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
     K = kernel.shape[1]
     blocked = K > INFO_GEMM_MIN_BASIS
     for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
@@ -428,30 +493,32 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
             B = np.zeros((1, 1))
             r = np.zeros((1, 16))
         n = 0
-        for i in range(M):
-            dx = lm[0, i] - tx
-            dy = lm[1, i] - ty
-            dz = lm[2, i] - tz
-            n2 = dx * dx + dy * dy + dz * dz
-            if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
-                continue
-            inv_n2 = 1.0 / n2
-            inv_n = math.sqrt(inv_n2)
-            basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
-            if blocked:
-                for k in range(K):
-                    B[k, n] = b[k]
-                _moment_row(dx, dy, dz, inv_n2, inv_n, r, n)
-                n += 1
-                if n == INFO_BLOCK:
-                    acc += B @ r
-                    n = 0
-            else:
-                _moment_row(dx, dy, dz, inv_n2, inv_n, r, 0)
-                for k in range(K):
-                    bk = b[k]
-                    for j in range(16):
-                        acc[k, j] += bk * r[0, j]
+        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        for rr in range(n_ranges):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
+                dx = lm[0, i] - tx
+                dy = lm[1, i] - ty
+                dz = lm[2, i] - tz
+                n2 = dx * dx + dy * dy + dz * dz
+                if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                    continue
+                inv_n2 = 1.0 / n2
+                inv_n = math.sqrt(inv_n2)
+                basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
+                if blocked:
+                    for k in range(K):
+                        B[k, n] = b[k]
+                    _moment_row(dx, dy, dz, inv_n2, inv_n, r, n)
+                    n += 1
+                    if n == INFO_BLOCK:
+                        acc += B @ r
+                        n = 0
+                else:
+                    _moment_row(dx, dy, dz, inv_n2, inv_n, r, 0)
+                    for k in range(K):
+                        bk = b[k]
+                        for j in range(16):
+                            acc[k, j] += bk * r[0, j]
         if blocked and n > 0:
             for k in range(K):
                 for j in range(n, INFO_BLOCK):

@@ -611,3 +611,23 @@ def test_parallel_and_serial_kernels_agree():
         np.testing.assert_allclose(tr, tr_info, rtol=1e-11, atol=1e-12 * np.abs(tr_info).max())
         tr_small = pc.metric(t[:50], R[:50], visibility=vis, visible_mask=mask[:50])
         np.testing.assert_allclose(tr[:50], tr_small, rtol=1e-13)
+
+
+@given(seed=st.integers(0, 2**31), max_range=st.floats(0.2, 3.0), kernel=st.sampled_from(["trace", "info"]))
+@HYP
+def test_property_max_range_buckets_match_pointcloud(seed, max_range, kernel):
+    """Range culling by landmark buckets never drops a landmark in range (nor keeps one outside)."""
+    rng = np.random.default_rng(seed)
+    lm = rng.uniform([-0.5, -0.5, -0.5], [3.5, 2.5, 1.5], (80, 3))
+    f = InformationField.build(lm, (0, 0, 0), (3, 2, 1), 0.25, VIS, kernel=kernel, max_range=max_range)
+    c = f.voxel_centers
+    R = random_rotations(rng, len(c))
+    pc = PointCloudInformation(lm)
+    ref = pc.metric(c, R, visibility=VIS, max_range=max_range)
+    got = f.metric(c, R, "trace")
+    assert np.abs(got - ref).max() <= FIELD_VS_POINTCLOUD_RTOL * max(np.abs(ref).max(), 1e-300)
+    extra = rng.uniform(-0.5, 3.5, (5, 3))
+    before = f.kernel_data.copy()
+    f.add_landmarks(extra)
+    f.remove_landmarks(extra)
+    assert np.abs(f.kernel_data - before).max() <= 1e-12 * max(np.abs(before).max(), 1e-300)
