@@ -37,7 +37,7 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
+
 import time
 
 import numpy as np
@@ -56,6 +56,7 @@ from field import (  # noqa: E402
     QuadraticVisibility,
 )
 from field import kernels as _kernels  # noqa: E402  (warm-up of the voxel-order sort only)
+from field.atomic import atomic_path, atomic_write  # noqa: E402
 from field.rotations import quat_wxyz_to_matrix  # noqa: E402
 from field.tolerances import FIELD_VS_POINTCLOUD_RTOL  # noqa: E402
 
@@ -260,47 +261,6 @@ def _rate(n, timing):
     return n / timing["min_s"]
 
 
-#: fastmath flags of the field's kernels (no nnan / ninf).
-_FM = {"reassoc", "contract", "nsz", "arcp"}
-
-
-@numba.njit(cache=True, parallel=True, fastmath=_FM)
-def pc_trace_cone_branchless(lm, lm_pp, positions, rotations, inv_sigma2, cos_half_fov, out):
-    """Prototype of a faster exact baseline (not in ``field/``): cone + trace, branch-free.
-
-    Same sum as ``PointCloudInformation.metric(..., ConeVisibility(a), metric="trace")`` (no
-    range limits, ``0 < a < pi/2``), but every landmark is evaluated and masked with a select
-    instead of a data-dependent branch, so LLVM vectorizes the landmark loop. Measured next
-    to the library's kernel to show how far the baseline can still be pushed.
-    """
-    N = positions.shape[0]
-    M = lm.shape[1]
-    px = lm[0]
-    py = lm[1]
-    pz = lm[2]
-    c2 = cos_half_fov * cos_half_fov
-    for q in numba.prange(N):
-        tx = positions[q, 0]
-        ty = positions[q, 1]
-        tz = positions[q, 2]
-        zx = rotations[q, 0, 2]
-        zy = rotations[q, 1, 2]
-        zz = rotations[q, 2, 2]
-        s = 0.0
-        for i in range(M):
-            dx = px[i] - tx
-            dy = py[i] - ty
-            dz = pz[i] - tz
-            n2 = dx * dx + dy * dy + dz * dz
-            zd = zx * dx + zy * dy + zz * dz
-            ok = (zd >= 0.0) & (zd * zd >= c2 * n2) & (n2 >= 1e-12)
-            inv_n2 = 1.0 / n2
-            dp = dx * px[i] + dy * py[i] + dz * pz[i]
-            w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
-            s += w if ok else 0.0
-        out[q] = s * inv_sigma2
-
-
 def _visibility(cfg):
     return QuadraticVisibility.from_fov(
         half_fov=cfg["half_fov"], boundary_value=cfg["boundary_value"],
@@ -337,7 +297,6 @@ def warmup(vis, sigma):
                 pc.metric(t, R, vis, metric="logdet")
                 pc.information(t, R, vis)
     t, R = random_poses(rng, 64, (0, 0, 0), (2, 2, 2))
-    pc_trace_cone_branchless(pc._lm, pc._pp, t, R, 1.0, math.cos(math.pi / 4), np.empty(64))
     _kernels.voxel_order(t, np.zeros(3), 0.5, np.array([4, 4, 4], dtype=np.int64))
 
 
@@ -437,17 +396,6 @@ def bench_table1(cfg, vis, rng, log):
     pcq = {}
     t, pc_cone_vals = best_of(lambda: pc.metric(positions[:nt], rotations[:nt], cone, metric="trace"), k)
     pcq["trace_cone"] = dict(t, n_poses=nt, poses_per_s=_rate(nt, t), pairs_per_s=_rate(nt * M, t))
-    lm_soa = np.ascontiguousarray(landmarks.T)
-    lm_pp = np.einsum("ij,ij->j", lm_soa, lm_soa)
-    proto = np.empty(nt)
-    inv_s2 = 1.0 / (sigma * sigma)
-    t, _ = best_of(lambda: pc_trace_cone_branchless(lm_soa, lm_pp, positions[:nt], rotations[:nt], inv_s2,
-                                                    math.cos(cfg["half_fov"]), proto), k)  # fmt: skip
-    pcq["trace_cone_branchless_prototype"] = dict(
-        t, n_poses=nt, poses_per_s=_rate(nt, t), pairs_per_s=_rate(nt * M, t),
-        max_rel_diff_vs_library=float(np.max(np.abs(proto - pc_cone_vals)) / np.max(np.abs(pc_cone_vals))),
-        note="benchmark-local prototype of a faster baseline (branch-free, vectorized); not the library's kernel",
-    )  # fmt: skip
     t, pc_smooth_vals = best_of(lambda: pc.metric(positions[:nt], rotations[:nt], vis, metric="trace"), k)
     pcq["trace_smooth"] = dict(t, n_poses=nt, poses_per_s=_rate(nt, t), pairs_per_s=_rate(nt * M, t))
     t, _ = best_of(lambda: pc.metric(positions[:ni], rotations[:ni], vis, metric="logdet"), k)
@@ -463,8 +411,6 @@ def bench_table1(cfg, vis, rng, log):
     res["speedup_field_vs_pointcloud"] = {
         "trace_nearest_vs_cone": fq["trace_nearest"]["poses_per_s"] / pq["trace_cone"]["poses_per_s"],
         "trace_trilinear_vs_cone": fq["trace_trilinear"]["poses_per_s"] / pq["trace_cone"]["poses_per_s"],
-        "trace_nearest_vs_cone_branchless_prototype": fq["trace_nearest"]["poses_per_s"]
-        / pq["trace_cone_branchless_prototype"]["poses_per_s"],
         "trace_nearest_vs_smooth": fq["trace_nearest"]["poses_per_s"] / pq["trace_smooth"]["poses_per_s"],
         "info_logdet_trilinear_vs_smooth": fq["info_logdet_trilinear"]["poses_per_s"] / pq["info_logdet_smooth"]["poses_per_s"],
         "info_logdet_trilinear_vs_cone": fq["info_logdet_trilinear"]["poses_per_s"] / pq["info_logdet_cone"]["poses_per_s"],
@@ -605,11 +551,6 @@ def bench_sweeps(cfg, vis, rng, log, table1):
             n = pc_poses(budget, M)
             t, _ = best_of(lambda n=n, v=visib, m=metric: pc.metric(positions[:n], rotations[:n], v, metric=m), k)
             row[name] = dict(t, n_poses=n, s_per_pose=t["min_s"] / n)
-        n = pc_poses(cfg["pc_pairs_trace"], M)
-        proto = np.empty(n)
-        t, _ = best_of(lambda n=n, proto=proto: pc_trace_cone_branchless(
-            pc._lm, pc._pp, positions[:n], rotations[:n], 1.0 / sigma**2, math.cos(cfg["half_fov"]), proto), k)  # fmt: skip
-        row["pc_trace_cone_branchless_prototype"] = dict(t, n_poses=n, s_per_pose=t["min_s"] / n)
         row["speedup_trace_nearest_vs_cone"] = row["pc_trace_cone"]["s_per_pose"] / row["trace_query_nearest"]["s_per_pose"]
         rows.append(row)
     Ms = np.array([r["n_landmarks"] for r in rows], dtype=float)
@@ -770,19 +711,7 @@ def run_benchmark(quick=False, repeats=None, log=print):
 
 
 def write_json_atomic(obj, path):
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".bench-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=1, allow_nan=True)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, json.dumps(obj, indent=1, allow_nan=True) + "\n")
 
 
 def _fmt_rate(x):
@@ -899,8 +828,6 @@ def plot_results(res, path):
     a.loglog(M, [info_pp] * len(M), "s--", label="info field logdet trilinear (Table I)")
     a.loglog(M, [r["pc_trace_cone"]["s_per_pose"] for r in lr], "^-", label="point cloud trace, cone")
     a.loglog(M, [r["pc_trace_smooth"]["s_per_pose"] for r in lr], "v-", label="point cloud trace, smooth")
-    a.loglog(M, [r["pc_trace_cone_branchless_prototype"]["s_per_pose"] for r in lr], "^:",
-             label="point cloud trace, cone (branch-free prototype)")
     a.loglog(M, [r["pc_info_logdet_smooth"]["s_per_pose"] for r in lr], "d-", label="point cloud logdet, smooth")
     a.set(xlabel="landmarks", ylabel="query time per pose, s", title="query vs landmarks")
     a = ax[1, 0]
@@ -921,17 +848,11 @@ def plot_results(res, path):
     fig.suptitle(f"Fisher information field vs point cloud ({res['settings']['mode']}); {m['cpu_model']}, "
                  f"{m['numba_num_threads']} numba threads", fontsize=10)  # fmt: skip
     fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".plot-", suffix=".png", dir=folder)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def main(argv=None):
