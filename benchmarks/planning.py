@@ -30,7 +30,6 @@ import math
 import os
 import platform
 import socket
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace

@@ -411,7 +411,6 @@ def gradient_query(kernel, lower, vs, shape, kind, L, params, scale, positions, 
     for ch in prange(n_chunks):
         c = np.empty(K)
         dc = np.empty((3, K))
-        corner_val = np.empty((8, J))
         corner_w = np.empty(8)
         corner_row = np.empty(8, dtype=np.int64)
         packed = np.empty(J)

@@ -20,8 +20,17 @@ import numpy as np
 from . import kernels
 from .atomic import atomic_path
 from .metrics import METRICS, get_metric
-from .tolerances import BOUNDS_TOL, LANDMARK_MATCH_TOL
-from .validation import as_bounds, as_points, as_poses, optional_range, positive_number
+from .tolerances import LANDMARK_MATCH_TOL
+from .validation import (
+    OUTSIDE_POLICIES,
+    apply_outside_policy,
+    as_bounds,
+    as_points,
+    as_poses,
+    check_outside_policy,
+    optional_range,
+    positive_number,
+)
 from .visibility import BASIS_QUADRATIC, visibility_from_dict
 
 __all__ = ["InformationField", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
@@ -32,9 +41,6 @@ log = logging.getLogger(__name__)
 KERNELS = ("trace", "info")
 #: Interpolation modes of a query.
 INTERPOLATIONS = {"nearest": False, "trilinear": True}
-#: What a query outside ``[lower, upper]`` does: ``raise`` a ValueError, ``nan`` results, or
-#: ``clip`` the position into the box.
-OUTSIDE_POLICIES = ("raise", "nan", "clip")
 
 #: Batches at least this large, on fields at least this large, are queried in voxel order
 #: (a counting sort): the kernels then come from cache instead of memory. Results are the same.
@@ -270,22 +276,10 @@ class InformationField:
     def _prepare(self, positions, rotations, interpolation, outside):
         if interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
-        if outside not in OUTSIDE_POLICIES:
-            raise ValueError(f"outside: must be one of {OUTSIDE_POLICIES}, got {outside!r}")
-        lo = self.lower
-        hi = self._upper
-        t, R, single, mask = as_poses(positions, rotations, box=(lo, hi))
-        if mask is None:
-            return t, R, single, None
-        if outside == "raise":
-            i = int(np.argmax(mask))
-            where = "positions" if single else f"positions[{i}]"
-            raise ValueError(
-                f"{where}: {t[i].tolist()} lies outside the field [{lo.tolist()}, {hi.tolist()}] "
-                "(pass outside='clip' or outside='nan' to allow it)"
-            )
-        t = np.clip(t, lo, hi)
-        return t, R, single, (mask if outside == "nan" else None)
+        check_outside_policy(outside)
+        t, R, single, mask = as_poses(positions, rotations, box=(self.lower, self._upper))
+        t, nan_mask = apply_outside_policy(t, single, mask, outside, self.lower, self._upper)
+        return t, R, single, nan_mask
 
     def _order(self, t):
         """Voxel order for large batches of a large field (cache reuse), else none."""

@@ -45,9 +45,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _gradient_kernels as gk
-from .field import INTERPOLATIONS, OUTSIDE_POLICIES
+from .field import INTERPOLATIONS
 from .metrics import get_metric
-from .validation import as_poses
+from .validation import apply_outside_policy, as_poses
 from .visibility import BASIS_QUADRATIC
 
 __all__ = ["Gradient", "field_gradient", "GRADIENT_METRICS"]
@@ -134,21 +134,9 @@ def _check_field(field):
 
 def _apply_outside(field, t, single, mask, outside):
     """Outside policy on validated positions: returns (positions, nan_mask or None)."""
-    if outside not in OUTSIDE_POLICIES:
-        raise ValueError(f"outside: must be one of {OUTSIDE_POLICIES}, got {outside!r}")
-    if mask is None:
-        return t, None
     lo = np.asarray(field.lower, dtype=np.float64)
     hi = np.asarray(field.upper, dtype=np.float64)
-    if outside == "raise":
-        i = int(np.argmax(mask))
-        where = "positions" if single else f"positions[{i}]"
-        raise ValueError(
-            f"{where}: {t[i].tolist()} lies outside the field [{lo.tolist()}, {hi.tolist()}] "
-            "(pass outside='clip' or outside='nan' to allow it)"
-        )
-    t = np.clip(t, lo, hi)
-    return t, (mask if outside == "nan" else None)
+    return apply_outside_policy(t, single, mask, outside, lo, hi)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -289,7 +289,6 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
     Written as a branch-free reduction over landmarks so that LLVM vectorizes it.
     """
     V = centers.shape[0]
-    M = lm.shape[1]
     px_a = lm[0]
     py_a = lm[1]
     pz_a = lm[2]
@@ -355,7 +354,6 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2
                              borigin, bcell, reach):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for any basis. kernel : (V, K)."""
     V = centers.shape[0]
-    M = lm.shape[1]
     K = kernel.shape[1]
     for v in prange(V):
         ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
@@ -475,7 +473,6 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
     any moment is formed, so the cost follows the pairs in range.
     """
     V = centers.shape[0]
-    M = lm.shape[1]
     K = kernel.shape[1]
     blocked = K > INFO_GEMM_MIN_BASIS
     for v in prange(V):
@@ -1011,6 +1008,16 @@ def _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2):
     return s
 
 
+@njit(cache=True, inline="always")
+def _masked_trace_weight(ok, n2, dx, dy, dz, px, py, pz, pp):
+    """``sigma^2 tr(I_i)`` of one landmark if ``ok``, else 0, without a branch (vectorizes)."""
+    n2s = n2 if ok else 1.0
+    inv_n2 = 1.0 / n2s
+    dp = dx * px + dy * py + dz * pz
+    w = (2.0 + pp + dp * dp * inv_n2) * inv_n2
+    return w if ok else 0.0
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
 def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask, out):
     """``sum_i v_i tr(I_i)`` per pose. lm : (3, M); mask : (N, M) uint8 (used if use_mask).
@@ -1051,11 +1058,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
-                n2s = n2 if ok else 1.0
-                inv_n2 = 1.0 / n2s
-                dp = dx * px + dy * py + dz * pz
-                w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
-                s += w if ok else 0.0
+                s += _masked_trace_weight(ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
         elif vis_kind == VIS_PINHOLE:
             xx = R[q, 0, 0]
             xy = R[q, 1, 0]
@@ -1080,11 +1083,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
-                n2s = n2 if ok else 1.0
-                inv_n2 = 1.0 / n2s
-                dp = dx * px + dy * py + dz * pz
-                w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
-                s += w if ok else 0.0
+                s += _masked_trace_weight(ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
         elif poly.shape[0] <= 3:
             # quadratic model: Horner written out so that the loop vectorizes
             p0 = poly[0]

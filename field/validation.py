@@ -15,7 +15,8 @@ from .tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
 
 _NO_BOX = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, np.inf])
 
-__all__ = ["as_points", "as_poses", "as_bounds", "positive_number", "optional_range"]
+__all__ = ["as_points", "as_poses", "as_bounds", "positive_number", "optional_range", "apply_outside_policy",
+           "check_outside_policy", "OUTSIDE_POLICIES"]
 
 _POSE_PROBLEMS = {
     kernels.POSE_NONFINITE_POSITION: ("positions", "is not finite"),
@@ -155,3 +156,40 @@ def optional_range(min_range, max_range):
     if math.isnan(hi) or hi <= lo:
         raise ValueError(f"max_range: must be > min_range={lo} (m) or None, got {max_range!r}")
     return lo, hi
+
+
+#: What a query outside the field's box does: ``raise`` a ValueError, ``nan`` results, or
+#: ``clip`` the position into the box.
+OUTSIDE_POLICIES = ("raise", "nan", "clip")
+
+
+def check_outside_policy(outside):
+    if outside not in OUTSIDE_POLICIES:
+        raise ValueError(f"outside: must be one of {OUTSIDE_POLICIES}, got {outside!r}")
+
+
+def apply_outside_policy(t, single, mask, outside, lower, upper):
+    """Apply an outside policy to validated positions.
+
+    Parameters
+    ----------
+    t : (N, 3) float64; single : bool; mask : (N,) bool or None (True: outside the box)
+    outside : one of :data:`OUTSIDE_POLICIES`
+    lower, upper : (3,) float64, the box
+
+    Returns
+    -------
+    positions : (N, 3) float64 (clipped into the box where needed)
+    nan_mask : (N,) bool or None, the results to set to NaN (policy ``nan``)
+    """
+    check_outside_policy(outside)
+    if mask is None:
+        return t, None
+    if outside == "raise":
+        i = int(np.argmax(mask))
+        where = "positions" if single else f"positions[{i}]"
+        raise ValueError(
+            f"{where}: {t[i].tolist()} lies outside the field [{np.asarray(lower).tolist()}, "
+            f"{np.asarray(upper).tolist()}] (pass outside='clip' or outside='nan' to allow it)"
+        )
+    return np.clip(t, lower, upper), (mask if outside == "nan" else None)

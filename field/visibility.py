@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import optional_range
+
 __all__ = [
     "QuadraticVisibility",
     "ConeVisibility",
@@ -47,24 +49,6 @@ def _check_half_fov(half_fov, name="half_fov"):
     if not (0.0 < value < math.pi):
         raise ValueError(f"{name}: must be in (0, pi) radians, got {half_fov!r}")
     return value
-
-
-def _check_ranges(min_range, max_range):
-    try:
-        lo = float(min_range)
-    except (TypeError, ValueError):
-        raise ValueError(f"min_range: must be a number >= 0 (m), got {min_range!r}") from None
-    if not (math.isfinite(lo) and lo >= 0.0):
-        raise ValueError(f"min_range: must be a finite number >= 0 (m), got {min_range!r}")
-    if max_range is None:
-        return lo, math.inf
-    try:
-        hi = float(max_range)
-    except (TypeError, ValueError):
-        raise ValueError(f"max_range: must be a number > min_range (m) or None, got {max_range!r}") from None
-    if math.isnan(hi) or hi <= lo:
-        raise ValueError(f"max_range: must be > min_range={lo} (m) or None, got {max_range!r}")
-    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -176,7 +160,7 @@ class ConeVisibility:
 
     def __post_init__(self):
         object.__setattr__(self, "half_fov", _check_half_fov(self.half_fov))
-        lo, hi = _check_ranges(self.min_range, self.max_range)
+        lo, hi = optional_range(self.min_range, self.max_range)
         object.__setattr__(self, "min_range", lo)
         object.__setattr__(self, "max_range", None if math.isinf(hi) else hi)
 
@@ -223,7 +207,7 @@ class PinholeCamera:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ValueError(f"{name}: must be a positive integer (px), got {v!r}")
             object.__setattr__(self, name, int(v))
-        lo, hi = _check_ranges(self.min_range, self.max_range)
+        lo, hi = optional_range(self.min_range, self.max_range)
         object.__setattr__(self, "min_range", lo)
         object.__setattr__(self, "max_range", None if math.isinf(hi) else hi)
 

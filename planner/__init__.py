@@ -4,15 +4,24 @@ Public API::
 
     from planner import plan, PlanResult, PlanOptions, Problem, plan_problem
     from planner import PLANNERS, METRICS, SHAPINGS, SPACES
+    from planner import plot_field_top_view, save_field_top_view, OrientationTable
 
 ``plan(scenario_or_yaml_path, **overrides) -> PlanResult``; overrides are
 :class:`PlanOptions` fields (``seed``, ``time_limit``, ``information_weight``, ``planner``,
 ``max_iterations``, ``metric``, ...).
+
+Orientation-optimal planning: ``plan(..., space="xyz_best_yaw")`` plans positions only, with
+the body yaw at each position the field's best yaw there (solved at the voxel centers,
+interpolated; :mod:`planner.bestview`); ``space="xyz_best_view"`` the same for a freely
+rotating camera. :func:`plot_field_top_view` draws the best view direction per voxel cell
+(paper Fig. 3); ``python -m planner field SCENARIO --out FILE.png`` writes it.
 """
 
+from .bestview import OrientationTable
 from .core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem, versions
 from .objective import METRICS, SHAPINGS, EdgeEvaluator, InformationObjective
 from .planners import PLANNERS
+from .plots import plot_field_top_view, save_field_top_view
 from .result import PlanResult, PlotContext
 from .spaces import SPACES
 
@@ -31,6 +40,9 @@ __all__ = [
     "EdgeEvaluator",
     "InformationObjective",
     "versions",
+    "OrientationTable",
+    "plot_field_top_view",
+    "save_field_top_view",
 ]
 
 

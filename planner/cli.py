@@ -1,5 +1,6 @@
-"""Command line: ``python -m planner run SCENARIO.yaml --out DIR``, ``python -m planner list`` and
-``python -m planner evaluate RESULT_DIR``.
+"""Command line: ``python -m planner run SCENARIO.yaml --out DIR``, ``python -m planner list``,
+``python -m planner evaluate RESULT_DIR`` and ``python -m planner field SCENARIO --out FILE.png``
+(top view of the field's best view direction).
 
 Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
@@ -33,6 +34,8 @@ def build_parser():
     r.add_argument("--planner", default=None, help="planner name (see `list`)")
     r.add_argument("--metric", default=None, help="information metric (see `list`)")
     r.add_argument("--backend", default=None, help="field | pointcloud")
+    r.add_argument("--space", default=None,
+                   help="state space: se3 | xyz_yaw | xyz_best_yaw | xyz_best_view (see `list`)")
     r.add_argument("--simplify", action="store_true", default=None, help="information-aware shortcutting")
     r.add_argument("--no-plot", action="store_true", help="do not write plan.png")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -45,6 +48,16 @@ def build_parser():
     e.add_argument("--no-occlusion", action="store_true", help="ignore occlusion by the scene")
     e.add_argument("--init", choices=("previous", "truth_noise"), default=None, help="initial guess mode")
     e.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    f = sub.add_parser("field", help="top view of the field: best view direction and information per cell (PNG)")
+    f.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
+    f.add_argument("--out", required=True, help="PNG file to write")
+    f.add_argument("--metric", default="trace", help="information metric (default trace)")
+    f.add_argument("--z", type=float, default=None, help="height, m (nearest voxel layer; default: the middle one)")
+    f.add_argument("--stride", type=int, default=1, help="draw every n-th cell along x and y")
+    f.add_argument("--kind", choices=("best_view", "best_yaw"), default="best_view",
+                   help="best optical axis (free camera) or best yaw of the scenario's mounting")
+    f.add_argument("--linear", action="store_true", help="linear colour scale (default: log when the range is wide)")
+    f.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     return p
 
 
@@ -139,6 +152,29 @@ def _cmd_evaluate(args):
     return EXIT_SOLVED
 
 
+def _cmd_field(args):
+    try:
+        import numpy as np
+
+        from planner.plots import save_field_top_view
+        from planner.scenario import _world_and_field, load
+
+        sc = load(args.scenario)
+        world, fld = _world_and_field(sc, need_field=True)
+        tris = np.asarray(world.mesh.triangles) if world.mesh is not None else None
+        if not str(args.out).lower().endswith(".png"):
+            raise ValueError(f"--out: must be a .png file, got {args.out!r}")
+        save_field_top_view(fld, args.out, metric=args.metric, z=args.z, stride=args.stride, landmarks=world.landmarks,
+                            triangles=tris, kind=args.kind, R_body_cam=sc.camera.mount(), start=sc.start.position,
+                            goal=sc.goal.position, log_scale=False if args.linear else "auto")  # fmt: skip
+    except _known_errors() as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        sys.stderr.write(f"error: {msg}\n")
+        return EXIT_ERROR
+    sys.stdout.write(f"{sc.name}: field top view ({args.kind}, {args.metric}) -> {args.out}\n")
+    return EXIT_SOLVED
+
+
 def _known_errors():
     errs = [ValueError, FileNotFoundError, IsADirectoryError, PermissionError]
     try:
@@ -165,11 +201,13 @@ def main(argv=None):
         return _cmd_list(sys.stdout)
     if args.command == "evaluate":
         return _cmd_evaluate(args)
+    if args.command == "field":
+        return _cmd_field(args)
 
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),
                       ("information_weight", "information_weight"), ("planner", "planner"),
-                      ("metric", "metric"), ("backend", "backend"), ("simplify", "simplify")):
+                      ("metric", "metric"), ("backend", "backend"), ("simplify", "simplify"), ("space", "space")):
         v = getattr(args, attr)
         if v is not None:
             overrides[key] = v

@@ -25,9 +25,9 @@ import numpy as np
 import ompl.base as ob
 import ompl.util as ou
 
-from field.rotations import CAMERA_FORWARD_MOUNT, quat_wxyz_to_matrix
+from field.rotations import CAMERA_FORWARD_MOUNT
 
-from .objective import METRICS, EdgeEvaluator, InformationObjective, get_metric, make_shaping, SHAPINGS
+from .objective import EdgeEvaluator, InformationObjective, get_metric, make_shaping, SHAPINGS
 from .planners import get_planner, run_tree_planner
 from .result import PlanResult, PlotContext
 from .roadmap import run_prmstar
@@ -158,6 +158,11 @@ class Problem:
         Camera mounting.
     name : str
     plot : PlotContext or None
+    field_fn : callable ``() -> field.InformationField`` or None
+        The information field (built lazily). The orientation-optimal spaces
+        (``xyz_best_yaw``, ``xyz_best_view``) take their best orientations from it.
+    cache : dict
+        Per-problem cache (the orientation tables of :mod:`planner.bestview`).
     """
 
     lower: np.ndarray
@@ -171,6 +176,8 @@ class Problem:
     R_body_cam: np.ndarray = field(default_factory=lambda: CAMERA_FORWARD_MOUNT.copy())
     name: str = ""
     plot: PlotContext | None = None
+    field_fn: Callable | None = None
+    cache: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 def yaw_quaternion_wxyz(yaw):
@@ -259,11 +266,22 @@ def _numba_threads(n):
 
 def plan_problem(problem, options, on_progress=None):
     """Plan ``problem`` with ``options`` (see :func:`_plan_problem`)."""
+    table, table_time = None, 0.0
+    kind = SPACES[options.space].table_kind
+    if kind is not None:
+        # solved on all voxel centers in one batched call: with numba's own thread count
+        from .bestview import orientation_table
+
+        t0 = time.perf_counter()
+        table = orientation_table(problem, kind, options.metric, options.interpolation)
+        table_time = time.perf_counter() - t0
+        log.info("%s table of %s: %d voxel centers, %.3f s", kind, options.metric, int(np.prod(table.shape)),
+                 table_time)
     with _numba_threads(options.numba_threads):
-        return _plan_problem(problem, options, on_progress)
+        return _plan_problem(problem, options, on_progress, table, table_time)
 
 
-def _plan_problem(problem, options, on_progress=None):
+def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0):
     """Plan ``problem`` with ``options``.
 
     Parameters
@@ -282,7 +300,7 @@ def _plan_problem(problem, options, on_progress=None):
     ValueError
         Bad options or inputs (unknown planner / metric / backend, ...).
     """
-    t_setup0 = time.perf_counter()
+    t_setup0 = time.perf_counter() - table_time
     vers = versions()
     spec = get_planner(options.planner)
     if options.backend not in problem.metric_backends:
@@ -292,7 +310,7 @@ def _plan_problem(problem, options, on_progress=None):
         )
     seed_ompl(options.seed)
     rng = np.random.default_rng(options.seed)
-    space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam)
+    space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam, table=table)
     diag = float(np.linalg.norm(space.upper - space.lower))
     step_m = options.validity_resolution * diag
     step_rad = max(options.validity_resolution * 2.0 * math.pi, 1e-4)
@@ -376,6 +394,8 @@ def _plan_problem(problem, options, on_progress=None):
                 path = pdef.getSolutionPath()
                 waypoints = np.array([read(path.getState(i)) for i in range(path.getStateCount())])
             stats = {}
+    if table is not None:
+        stats["orientation_table_time"] = table_time
     planning_time = run.elapsed
     ci = objective.cache_info()
     stats.update(
@@ -401,12 +421,7 @@ def _plan_problem(problem, options, on_progress=None):
 
 
 def _write(space, state, coords):
-    if space.name == "se3":
-        from field.rotations import xyzw_to_wxyz
-
-        space.set_state(state, coords[:3], quaternion_wxyz=xyzw_to_wxyz(coords[3:7]))
-    else:
-        space.set_state(state, coords[:3], yaw=float(coords[3]))
+    space.set_coords(state, coords)
 
 
 def _invalid_reason(space, validity, c):

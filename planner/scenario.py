@@ -107,14 +107,24 @@ def problem_from_scenario(scenario, world=None, field=None):
     """:class:`Problem` of a scenario (world and field built, or cached, when not given)."""
     from scenes import camera_visibility
 
+    # orientation tables (planner.bestview) live with the cached world and field when the
+    # field comes from that cache, so replanning a scenario does not solve them again
+    cache = {}
     if world is None:
         world, _ = _world_and_field(scenario, need_field=False)
+        if field is None:
+            key = _world_key(scenario)
+            if key is not None and key in _WORLD_CACHE:
+                cache = _WORLD_CACHE[key].setdefault("problem_cache", {})
     holder = {"field": field}
 
-    def field_backend(metric, options):
+    def field_fn():
         if holder["field"] is None:
             holder["field"] = _world_and_field(scenario, need_field=True)[1]
-        f = holder["field"]
+        return holder["field"]
+
+    def field_backend(metric, options):
+        f = field_fn()
         if f.kernel == "trace" and metric != "trace":
             raise ValueError(
                 f"objective.metric: {metric!r} needs the full information matrix; the scenario's field stores "
@@ -158,6 +168,7 @@ def problem_from_scenario(scenario, world=None, field=None):
         name=scenario.name,
         plot=PlotContext(np.asarray(world.landmarks), tris, bounds[0].copy(), bounds[1].copy(),
                          np.asarray(start.position, dtype=np.float64), np.asarray(goal.position, dtype=np.float64)),
+        field_fn=field_fn, cache=cache,
     )  # fmt: skip
 
 

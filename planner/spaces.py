@@ -15,11 +15,26 @@ Two spaces are offered (registry :data:`SPACES`):
 ``xyz_yaw``
     ``RealVectorStateSpace(3)`` + ``SO2StateSpace`` (yaw, rad, about world +z) for
     quadrotor-like robots whose body stays level.
+``xyz_best_yaw``
+    Orientation-optimal planning for a level body: ``RealVectorStateSpace(3)``, positions
+    only; the body yaw at a position is the **best yaw** there for the fixed camera mounting
+    (:func:`field.best_yaw` of the planning metric), solved at the field's voxel centers and
+    interpolated between them (:class:`planner.bestview.OrientationTable`). The scenario's
+    start/goal yaw is ignored (their yaw is the best yaw too); path length is the position
+    length (no yaw term).
+``xyz_best_view``
+    Orientation-optimal planning for a **freely rotating** camera (a 3-axis gimbal, or a
+    fully actuated robot): positions only; the camera looks along the best optical axis
+    (:func:`field.best_view`) at the voxel centers, interpolated. A body-fixed camera on a
+    level body can only realize the axes ``Rz(yaw) R_body_cam e_z`` (use ``xyz_best_yaw``);
+    here the body is taken to turn with the camera (``R_world_body = R_world_cam R_body_cam^T``),
+    which matters for collision only for a non-spherical robot.
 
 Every adapter has the same numpy-side interface, batch first:
 
 - ``coords``: ``(N, D)`` float64 rows, the state's coordinates in OMPL order
-  (se3: ``x y z qx qy qz qw``; xyz_yaw: ``x y z yaw``).
+  (se3: ``x y z qx qy qz qw``; xyz_yaw: ``x y z yaw``; xyz_best_yaw / xyz_best_view:
+  ``x y z``).
 - :meth:`poses` turns coords into positions ``(N, 3)`` (m, world) and **camera** rotations
   ``R_world_cam`` ``(N, 3, 3)``.
 - :meth:`interpolate` samples the straight OMPL motion between two coords rows exactly as
@@ -35,7 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 import ompl.base as ob
 
-from ._kernels import edge_poses_se3, edge_poses_yaw
+from . import _kernels
+from ._kernels import edge_poses_se3, edge_poses_table_axis, edge_poses_table_yaw, edge_poses_yaw, look_at_rows
 from field.rotations import (
     CAMERA_FORWARD_MOUNT,
     matrix_to_quat_wxyz,
@@ -48,6 +64,8 @@ from field.rotations import (
 __all__ = [
     "SE3Space",
     "XYZYawSpace",
+    "XYZBestYawSpace",
+    "XYZBestViewSpace",
     "SPACES",
     "MOUNTINGS",
     "make_space",
@@ -104,6 +122,10 @@ class _SpaceBase:
     space: object  # the OMPL state space
     name: str = ""
     dim: int = 0
+
+    #: ``None``, or the :data:`planner.bestview.TABLE_KINDS` entry the space needs (then the
+    #: constructor takes ``table=``).
+    table_kind = None
 
     def segment_counts(self, ca, cb, step_m, step_rad):
         """Segments ``(E,) int >= 1`` of each motion ``ca[e] -> cb[e]`` so that no segment
@@ -162,6 +184,10 @@ class SE3Space(_SpaceBase):
         r = state.rotation()
         r.x, r.y, r.z, r.w = float(qx), float(qy), float(qz), float(qw)
         return state
+
+    def set_coords(self, state, coords):
+        """Write coords ``x y z qx qy qz qw`` into an OMPL state."""
+        return self.set_state(state, coords[:3], quaternion_wxyz=xyzw_to_wxyz(np.asarray(coords[3:7], float)))
 
     @staticmethod
     def read(state):
@@ -254,6 +280,10 @@ class XYZYawSpace(_SpaceBase):
         state[1].value = float(_wrap(yaw))
         return state
 
+    def set_coords(self, state, coords):
+        """Write coords ``x y z yaw`` into an OMPL state."""
+        return self.set_state(state, coords[:3], yaw=float(coords[3]))
+
     @staticmethod
     def read(state):
         """Coordinates tuple ``(x, y, z, yaw)`` of an OMPL compound state."""
@@ -303,19 +333,131 @@ class XYZYawSpace(_SpaceBase):
         return np.concatenate([p, yaw], axis=1)
 
 
+class _TableSpace(_SpaceBase):
+    """Positions only (``RealVectorStateSpace(3)``, coords ``x y z``); the attitude at a
+    position comes from an :class:`planner.bestview.OrientationTable`."""
+
+    def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None, name=""):
+        if table is None:
+            raise ValueError(f"planner.space: {name!r} needs an orientation table (the information field's best "
+                             "orientation at its voxel centers)")
+        if table.kind != self.table_kind:
+            raise ValueError(f"planner.space: {name!r} needs a {self.table_kind!r} table, got {table.kind!r}")
+        lower, upper, b = _bounds(lower, upper)
+        space = ob.RealVectorStateSpace(3)
+        space.setBounds(b)
+        super().__init__(lower, upper, np.ascontiguousarray(R_body_cam, dtype=np.float64), space, name, 3)
+        self.table = table
+        self._targs = (table.table, table.lower, table.voxel_size, table.shape)
+
+    def set_state(self, state, position, R_world_body=None, quaternion_wxyz=None, yaw=None):
+        """Write the position (any given attitude is ignored: the space chooses it)."""
+        p = np.asarray(position, dtype=np.float64).reshape(3)
+        state[0], state[1], state[2] = float(p[0]), float(p[1]), float(p[2])
+        return state
+
+    def set_coords(self, state, coords):
+        return self.set_state(state, coords[:3])
+
+    @staticmethod
+    def read(state):
+        """Coordinates tuple ``(x, y, z)`` of an OMPL ``RealVectorStateSpace(3)`` state."""
+        return (state[0], state[1], state[2])
+
+    def _interp_rows(self, a, b, t):
+        return a + t[:, None] * (b - a)
+
+    def coords_from_pose(self, position, quaternion_wxyz=None, yaw=None):
+        """The position (the attitude is the table's there; ``quaternion_wxyz``/``yaw`` are ignored)."""
+        return np.asarray(position, dtype=np.float64).reshape(3).copy()
+
+    def random_coords(self, rng, n):
+        return rng.uniform(self.lower, self.upper, size=(n, 3))
+
+    def angle_scalar(self, a, b):
+        """Rotation (rad) between the attitudes at the two ends (a lower bound of the turn along
+        the motion, used to refine its sampling)."""
+        return float(self.angle_many(np.asarray(a, float)[None], np.asarray(b, float)[None])[0])
+
+
+class XYZBestYawSpace(_TableSpace):
+    """``xyz_best_yaw``: positions; body yaw = the interpolated best yaw (level body)."""
+
+    table_kind = "best_yaw"
+
+    def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None):
+        super().__init__(lower, upper, R_body_cam, table, "xyz_best_yaw")
+
+    def yaw(self, coords):
+        """Body yaw ``(N,)`` rad at coords rows ``(N, 3)``."""
+        p = np.ascontiguousarray(np.atleast_2d(np.asarray(coords, dtype=np.float64))[:, :3])
+        return _kernels.table_yaw(p, *self._targs)
+
+    def body_rotations(self, coords):
+        return yaw_to_matrix(self.yaw(coords), np.eye(3))
+
+    def poses(self, coords):
+        """Positions ``(N, 3)`` m and camera rotations ``R_world_cam (N, 3, 3)``."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        return coords[:, :3].copy(), yaw_to_matrix(self.yaw(coords), self.R_body_cam)
+
+    def edge_poses(self, a, b, n):
+        return edge_poses_table_yaw(np.asarray(a, float), np.asarray(b, float), n, self.R_body_cam, *self._targs)
+
+    def angle_many(self, ca, cb):
+        """Shortest-arc difference (rad) of the best yaws at coords rows ``(E, 3)``."""
+        return np.abs(_wrap(self.yaw(cb) - self.yaw(ca)))
+
+
+class XYZBestViewSpace(_TableSpace):
+    """``xyz_best_view``: positions; the camera looks along the interpolated best optical axis
+    (free-rotating camera; the body turns with it)."""
+
+    table_kind = "best_view"
+
+    def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None):
+        super().__init__(lower, upper, R_body_cam, table, "xyz_best_view")
+
+    def axes(self, coords):
+        """Unit optical axes ``(N, 3)`` at coords rows ``(N, 3)``."""
+        p = np.ascontiguousarray(np.atleast_2d(np.asarray(coords, dtype=np.float64))[:, :3])
+        return _kernels.table_axis(p, *self._targs)
+
+    def poses(self, coords):
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        return coords[:, :3].copy(), look_at_rows(self.axes(coords))
+
+    def body_rotations(self, coords):
+        return self.poses(coords)[1] @ self.R_body_cam.T
+
+    def edge_poses(self, a, b, n):
+        return edge_poses_table_axis(np.asarray(a, float), np.asarray(b, float), n, *self._targs)
+
+    def angle_many(self, ca, cb):
+        """Angle (rad) between the optical axes at coords rows ``(E, 3)``."""
+        d = np.sum(self.axes(ca) * self.axes(cb), axis=1)
+        return np.arccos(np.clip(d, -1.0, 1.0))
+
+
 def _wrap(a):
     """Angles to ``[-pi, pi)`` (OMPL SO2 convention, up to the endpoint)."""
     return (np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 #: Planning spaces by the scenario's ``planner.space`` name.
-SPACES = {"se3": SE3Space, "xyz_yaw": XYZYawSpace}
+SPACES = {"se3": SE3Space, "xyz_yaw": XYZYawSpace, "xyz_best_yaw": XYZBestYawSpace, "xyz_best_view": XYZBestViewSpace}
 
 
-def make_space(name, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT):
-    """Build the space adapter ``name`` (a key of :data:`SPACES`)."""
+def make_space(name, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None):
+    """Build the space adapter ``name`` (a key of :data:`SPACES`).
+
+    ``table``: the :class:`planner.bestview.OrientationTable` of the orientation-optimal spaces
+    (``SPACES[name].table_kind`` says which kind; ignored by the others).
+    """
     try:
         cls = SPACES[name]
     except KeyError:
         raise ValueError(f"planner.space: unknown space {name!r}; choose from {sorted(SPACES)}") from None
+    if cls.table_kind is not None:
+        return cls(lower, upper, R_body_cam, table=table)
     return cls(lower, upper, R_body_cam)

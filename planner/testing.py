@@ -79,13 +79,16 @@ def toy_problem(n_landmarks=1500, pillar=True, seed=0, voxel_size=0.4, half_fov_
     half_fov = math.radians(half_fov_deg)
     cache = {}
 
-    def field_backend(metric, options=None):
+    def field_fn():
         if "field" not in cache:
             from field import InformationField, QuadraticVisibility
 
             vis = QuadraticVisibility.from_fov(half_fov)
             cache["field"] = InformationField.build(lm, LOWER, UPPER, voxel_size, vis, kernel="info", sigma=sigma)
-        f = cache["field"]
+        return cache["field"]
+
+    def field_backend(metric, options=None):
+        f = field_fn()
         interp = getattr(options, "interpolation", "trilinear")
 
         def metric_fn(p, R):
@@ -134,4 +137,5 @@ def toy_problem(n_landmarks=1500, pillar=True, seed=0, voxel_size=0.4, half_fov_
         metric_backends={"field": field_backend, "pointcloud": pointcloud_backend, "analytic": analytic_backend},
         name=name,
         plot=PlotContext(lm, tris, LOWER.copy(), UPPER.copy(), np.array(start, float), np.array(goal, float)),
+        field_fn=field_fn,
     )  # fmt: skip

@@ -523,8 +523,10 @@ class PlannerSpec:
     """The sampling-based planner (``planner:``)."""
 
     name: str = _f("rrtstar", kind="str", choices=PLANNER_NAMES, doc="OMPL planner.")
-    space: str = _f("xyz_yaw", kind="str", choices=("se3", "xyz_yaw"),
-                    doc="State space: `se3` (position + quaternion) or `xyz_yaw` (position + yaw).")
+    space: str = _f("xyz_yaw", kind="str", choices=("se3", "xyz_yaw", "xyz_best_yaw", "xyz_best_view"),
+                    doc="State space: `se3` (position + quaternion), `xyz_yaw` (position + yaw), "
+                        "`xyz_best_yaw` (position; yaw = the field's best yaw there, start/goal yaw ignored) or "
+                        "`xyz_best_view` (position; free-rotating camera along the field's best view).")
     time_limit: float = _f(5.0, kind="float", gt=0.0, le=86400.0, unit="s", doc="Planning time budget.")
     max_iterations: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0,
                                               doc="Stop after this many iterations; null = time limit only.")
