@@ -354,6 +354,7 @@ def csv_table(table):
 
 
 def plots(rows, outdir):
+    """Write localization_cdf.png, information_along_path.png, cost_over_time.png into ``outdir``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -368,8 +369,12 @@ def plots(rows, outdir):
         "cost_over_time.png": "cost",
     }
     for fname, kind in specs.items():
-        fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 3.8), squeeze=False)
-        for ax, s in zip(axes[0], scen):
+        cols = min(n, 3)
+        nrows = (n + cols - 1) // cols
+        fig, axes = plt.subplots(nrows, cols, figsize=(4.8 * cols, 3.9 * nrows), squeeze=False)
+        for ax in axes.ravel()[n:]:
+            ax.set_visible(False)
+        for ax, s in zip(axes.ravel(), scen):
             for k in settings:
                 rs = [r for r in rows if r["scenario"] == s and r["setting"] == k and r["solved"]]
                 if not rs:
@@ -400,8 +405,12 @@ def plots(rows, outdir):
                 ax.set(yscale="symlog", xlabel="fraction of path", ylabel="exact trace (cone + occlusion)")
             else:
                 ax.set(xlabel="planning time (s)", ylabel="best cost")
-        axes[0][0].legend(fontsize=7)
-        fig.tight_layout()
+        handles = {}
+        for ax in axes.ravel():
+            for h, lab in zip(*ax.get_legend_handles_labels()):
+                handles.setdefault(lab, h)
+        fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=len(handles), fontsize=8)
+        fig.tight_layout(rect=(0, 0.06, 1, 1))
         with atomic_path(Path(outdir) / fname, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=100, format="png")
         plt.close(fig)
@@ -417,6 +426,7 @@ def main(argv=None):
     parser.add_argument("--time-limit", type=float, default=3.0, help="planning time per run, s")
     parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
     parser.add_argument("--quick", action="store_true", help="smoke run: 2 scenarios, 2 settings, 1 seed")
+    parser.add_argument("--replot", action="store_true", help="only redraw the plots from OUT/results.json")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.quick:
@@ -429,6 +439,11 @@ def main(argv=None):
         settings = args.settings or list(SETTINGS)
         seeds = list(range(args.seeds))
         time_limit = args.time_limit
+    if args.replot:
+        import json as _json
+
+        plots(_json.loads((Path(args.out) / "results.json").read_text())["runs"], Path(args.out))
+        return None
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
         parser.error(f"--settings: unknown {unknown}; known: {list(SETTINGS)}")

@@ -1033,6 +1033,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
     pz_a = lm[2]
     cos_a = vis_params[0]
     c2 = cos_a * cos_a
+    narrow = cos_a >= 0.0  # half-FoV below 90 deg
     for q in prange(N):
         tx = positions[q, 0]
         ty = positions[q, 1]
@@ -1051,10 +1052,9 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 dz = pz - tz
                 n2 = dx * dx + dy * dy + dz * dz
                 zd = zx * dx + zy * dy + zz * dz
-                if cos_a >= 0.0:
-                    inside = (zd >= 0.0) & (zd * zd >= c2 * n2)
-                else:
-                    inside = (zd >= 0.0) | (zd * zd <= c2 * n2)
+                front = zd >= 0.0
+                # c >= cos_a without a square root; branch-free in the sign of cos_a
+                inside = (narrow & front & (zd * zd >= c2 * n2)) | (~narrow & (front | (zd * zd <= c2 * n2)))
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
