@@ -141,3 +141,24 @@ def test_cli_subprocess_list_and_clean_output(small_yaml, tmp_path):
     assert out.returncode == 0, out.stderr
     assert "leaked" not in out.stderr and "nanobind" not in out.stderr
     assert out.stdout.count("\n") == 1
+
+
+def test_cli_evaluate_saved_plan(small_yaml, tmp_path, capsys):
+    """run -> evaluate: localization.json from the saved scenario and path; reproducible; errors."""
+    out = tmp_path / "plan"
+    assert main(["run", str(small_yaml), "--out", str(out), "--seed", "1", "--max-iterations", "60", "--quiet",
+                 "--no-plot"]) == 0  # fmt: skip
+    assert (out / "scenario.yaml").is_file()
+    capsys.readouterr()
+    assert main(["evaluate", str(out), "--seed", "3"]) == 0
+    cap = capsys.readouterr()
+    assert "failure rate" in cap.out and cap.out.count("\n") == 1
+    first = json.loads((out / "localization.json").read_text())
+    assert first["seed"] == 3 and first["poses"] > 10 and 0.0 <= first["failure_rate"] <= 1.0
+    assert main(["evaluate", str(out), "--seed", "3"]) == 0
+    assert json.loads((out / "localization.json").read_text()) == first
+    capsys.readouterr()
+    assert main(["evaluate", str(tmp_path / "missing")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: result_dir:") and err.count("\n") == 1
+    assert main(["evaluate", str(out), "--spacing", "0"]) == 1
