@@ -37,7 +37,6 @@ import os
 import platform
 import statistics
 import sys
-
 import time
 
 import numpy as np
@@ -389,7 +388,7 @@ def bench_table1(cfg, vis, rng, log):
         q[f"info_matrix_{interp}"] = dict(t, poses_per_s=_rate(N, t))
     res["field_query"] = q
 
-    log("[table1] point-cloud queries on a subset x{k}".format(k=k))
+    log(f"[table1] point-cloud queries on a subset x{k}")
     pc = PointCloudInformation(landmarks, sigma=sigma)
     cone = ConeVisibility(half_fov=cfg["half_fov"])
     nt, ni = cfg["pc_poses_trace"], cfg["pc_poses_info"]
@@ -540,7 +539,7 @@ def bench_sweeps(cfg, vis, rng, log, table1):
         row["trace_build"], f = _time_build(lm, lo, shape, vs, vis, "trace", sigma, k, cfg["trace_pairs_cap"])
         row["info_build"], _ = _time_build(lm, lo, shape, vs, vis, "info", sigma, k, cfg["info_pairs_cap"])
         fq, n_lm = _query_field(f, lm, lo, shape, vs, vis, "trace", sigma, cfg["query_field_landmarks"])
-        t, _ = best_of(lambda: fq.metric(positions, rotations, metric="trace"), k)
+        t, _ = best_of(lambda fq=fq: fq.metric(positions, rotations, metric="trace"), k)
         row["trace_query_nearest"] = dict(t, n_poses=Nq, s_per_pose=t["min_s"] / Nq, query_field_landmarks=n_lm)
         pc = PointCloudInformation(lm, sigma=sigma)
         for name, visib, metric, budget in (
@@ -549,7 +548,7 @@ def bench_sweeps(cfg, vis, rng, log, table1):
             ("pc_info_logdet_smooth", vis, "logdet", cfg["pc_pairs_info"]),
         ):
             n = pc_poses(budget, M)
-            t, _ = best_of(lambda n=n, v=visib, m=metric: pc.metric(positions[:n], rotations[:n], v, metric=m), k)
+            t, _ = best_of(lambda n=n, v=visib, m=metric, pc=pc: pc.metric(positions[:n], rotations[:n], v, metric=m), k)
             row[name] = dict(t, n_poses=n, s_per_pose=t["min_s"] / n)
         row["speedup_trace_nearest_vs_cone"] = row["pc_trace_cone"]["s_per_pose"] / row["trace_query_nearest"]["s_per_pose"]
         rows.append(row)

@@ -33,7 +33,7 @@ import socket
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -265,7 +265,7 @@ def ompl_log(scenario, rows, time_limit, seeds, total_time, versions):
     w(f"Experiment {scenario}\n")
     w("0 experiment properties\n")
     w(f"Running on {socket.gethostname() or 'localhost'}\n")
-    w(f"Starting at {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M:%S')}\n")
+    w(f"Starting at {datetime.now(UTC).strftime('%Y-%m-%d %H:%M:%S')}\n")
     w("<<<|\n")
     w(f"fisher-field-planner benchmark: scenario {scenario}, seeds {list(seeds)}\n")
     w("|>>>\n<<<|\n")
@@ -287,7 +287,7 @@ def ompl_log(scenario, rows, time_limit, seeds, total_time, versions):
         w(f"{len(rs)} runs\n")
         for r in rs:
             vals = []
-            for label, typ, key in props:
+            for _label, typ, key in props:
                 v = (r["solved"] and not r["exact"]) if key is None else r.get(key)
                 if typ == "BOOLEAN":
                     vals.append("1" if v else "0")

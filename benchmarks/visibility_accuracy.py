@@ -144,9 +144,9 @@ def fim_error(I_field, I_exact):
 
 
 def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, margin=0.5, degrees=None):
+    import scenes
     from field import ConeVisibility, InformationField, PinholeCamera, PointCloudInformation
     from field.rotations import look_at
-    import scenes
 
     rng = np.random.default_rng(seed)
     scene_names = scene_names or (["four_walls", "room"] if quick else ["two_walls", "four_walls", "room", "warehouse"])

@@ -225,7 +225,7 @@ def jacobi_eigh(A, V, lam):
             V[i, j] = 1.0 if i == j else 0.0
             norm += A[i, j] * A[i, j]
     if norm > 0.0:
-        for sweep in range(100):
+        for _sweep in range(100):
             off = 0.0
             for i in range(n):
                 for j in range(i + 1, n):
@@ -584,7 +584,7 @@ def sphere_ascent(kp, kind, L, params, scale, metric, z0, max_iter, angle_tol, m
     theta = max_step
     alpha = -1.0
     if F > -np.inf:
-        for it in range(max_iter):
+        for _it in range(max_iter):
             gd = g[0] * zx + g[1] * zy + g[2] * zz
             tx = g[0] - gd * zx
             ty = g[1] - gd * zy
@@ -776,7 +776,7 @@ def sphere_quadratic_max(Q, q, degenerate_rtol, root_rtol, z):
             lo = btop
             hi = bnorm
             d = hi
-            for it in range(200):
+            for _it in range(200):
                 phi = 0.0
                 dphi = 0.0
                 for i in range(3):
@@ -973,7 +973,7 @@ def best_yaw_quadratic_trace(kernel, lower, vs, shape, params, positions, trilin
                         if abs(mod - 1.0) > unit_tol:
                             continue
                         t = math.atan2(r.imag, r.real)
-                        for it in range(newton_iter):
+                        for _it in range(newton_iter):
                             d1, d2 = _trig_derivatives(A1, B1, A2, B2, t)
                             if d2 == 0.0:
                                 break

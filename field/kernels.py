@@ -390,7 +390,8 @@ def moments_to_packed(acc, k, tx, ty, tz, inv_sigma2, out):
     With ``d = p - t = n u`` and ``t`` fixed per voxel, ``p = d + t`` and ``m = [-d, d x t]``,
     so every entry of ``sum_i B_k(u_i) I_i`` is a linear combination of the moments
     ``A0 = sum B/n^2``, ``A1 = sum B u/n``, ``A2 = sum B u u^T``, ``C = sum B u u^T/n^2``
-    (``acc[k, 0]``, ``acc[k, 1:4]``, ``acc[k, 4:10]``, ``acc[k, 10:16]``; 3x3 packed xx, xy, xz,
+    (``acc[k, 0]``, ``acc[k, 1:4]``, ``acc[k, 4:10]``, ``acc[k, 10:16]``
+    3x3 packed xx, xy, xz,
     yy, yz, zz)::
 
         TT = A0 I - C
@@ -401,23 +402,47 @@ def moments_to_packed(acc, k, tx, ty, tz, inv_sigma2, out):
     per basis function instead of 21.
     """
     A0 = acc[k, 0]
-    a1x = acc[k, 1]; a1y = acc[k, 2]; a1z = acc[k, 3]
-    xx = acc[k, 4]; xy = acc[k, 5]; xz = acc[k, 6]; yy = acc[k, 7]; yz = acc[k, 8]; zz = acc[k, 9]
-    cxx = acc[k, 10]; cxy = acc[k, 11]; cxz = acc[k, 12]; cyy = acc[k, 13]; cyz = acc[k, 14]; czz = acc[k, 15]
+    a1x = acc[k, 1]
+    a1y = acc[k, 2]
+    a1z = acc[k, 3]
+    xx = acc[k, 4]
+    xy = acc[k, 5]
+    xz = acc[k, 6]
+    yy = acc[k, 7]
+    yz = acc[k, 8]
+    zz = acc[k, 9]
+    cxx = acc[k, 10]
+    cxy = acc[k, 11]
+    cxz = acc[k, 12]
+    cyy = acc[k, 13]
+    cyz = acc[k, 14]
+    czz = acc[k, 15]
     # T = [t]x; CT = C T
     # T = [[0,-tz,ty],[tz,0,-tx],[-ty,tx,0]]
-    ct00 = cxy * tz - cxz * ty; ct01 = -cxx * tz + cxz * tx; ct02 = cxx * ty - cxy * tx
-    ct10 = cyy * tz - cyz * ty; ct11 = -cxy * tz + cyz * tx; ct12 = cxy * ty - cyy * tx
-    ct20 = cyz * tz - czz * ty; ct21 = -cxz * tz + czz * tx; ct22 = cxz * ty - cyz * tx
+    ct00 = cxy * tz - cxz * ty
+    ct01 = -cxx * tz + cxz * tx
+    ct02 = cxx * ty - cxy * tx
+    ct10 = cyy * tz - cyz * ty
+    ct11 = -cxy * tz + cyz * tx
+    ct12 = cxy * ty - cyy * tx
+    ct20 = cyz * tz - czz * ty
+    ct21 = -cxz * tz + czz * tx
+    ct22 = cxz * ty - cyz * tx
     # TCT = T @ CT (symmetric)
-    tct00 = -tz * ct10 + ty * ct20; tct01 = -tz * ct11 + ty * ct21; tct02 = -tz * ct12 + ty * ct22
-    tct11 = tz * ct01 - tx * ct21; tct12 = tz * ct02 - tx * ct22
+    tct00 = -tz * ct10 + ty * ct20
+    tct01 = -tz * ct11 + ty * ct21
+    tct02 = -tz * ct12 + ty * ct22
+    tct11 = tz * ct01 - tx * ct21
+    tct12 = tz * ct02 - tx * ct22
     tct22 = -ty * ct02 + tx * ct12
     diag = xx + yy + zz + 2.0 * (a1x * tx + a1y * ty + a1z * tz) + A0 * (tx * tx + ty * ty + tz * tz)
     s = inv_sigma2
     # TT = A0 I - C
-    out[0] = s * (A0 - cxx); out[1] = -s * cxy; out[2] = -s * cxz
-    out[6] = s * (A0 - cyy); out[7] = -s * cyz
+    out[0] = s * (A0 - cxx)
+    out[1] = -s * cxy
+    out[2] = -s * cxz
+    out[6] = s * (A0 - cyy)
+    out[7] = -s * cyz
     out[11] = s * (A0 - czz)
     # TR = -[A1]x - A0 T + C T ; [A1]x = [[0,-a1z,a1y],[a1z,0,-a1x],[-a1y,a1x,0]]
     out[3] = s * (0.0 + ct00)
@@ -894,7 +919,7 @@ def min_eig_jacobi(A):
             norm += A[i, j] * A[i, j]
     if norm == 0.0:
         return 0.0
-    for sweep in range(100):
+    for _sweep in range(100):
         off = 0.0
         for i in range(n):
             for j in range(i + 1, n):

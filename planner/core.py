@@ -17,9 +17,9 @@ import logging
 import math
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
-from typing import Callable
 
 import numpy as np
 import ompl.base as ob
@@ -27,7 +27,7 @@ import ompl.util as ou
 
 from field.rotations import CAMERA_FORWARD_MOUNT
 
-from .objective import EdgeEvaluator, InformationObjective, get_metric, make_shaping, SHAPINGS
+from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
 from .planners import get_planner, run_tree_planner
 from .result import PlanResult, PlotContext
 from .roadmap import run_prmstar

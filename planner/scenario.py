@@ -13,7 +13,6 @@ rebuild them.
 from __future__ import annotations
 
 import dataclasses
-
 import logging
 import os
 from collections import OrderedDict

@@ -50,8 +50,6 @@ from dataclasses import dataclass
 import numpy as np
 import ompl.base as ob
 
-from . import _kernels
-from ._kernels import edge_poses_se3, edge_poses_table_axis, edge_poses_table_yaw, edge_poses_yaw, look_at_rows
 from field.rotations import (
     CAMERA_FORWARD_MOUNT,
     matrix_to_quat_wxyz,
@@ -60,6 +58,9 @@ from field.rotations import (
     xyzw_to_wxyz,
     yaw_to_matrix,
 )
+
+from . import _kernels
+from ._kernels import edge_poses_se3, edge_poses_table_axis, edge_poses_table_yaw, edge_poses_yaw, look_at_rows
 
 __all__ = [
     "SE3Space",

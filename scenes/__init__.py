@@ -10,6 +10,9 @@ Public API::
 See ``scenes/README.md`` for the scenario schema.
 """
 
+#: Folder of the example scenarios (one YAML per built-in scene).
+import os as _os
+
 from .builtin import BUILTIN_SCENES, corridor, four_walls, room, two_walls, warehouse
 from .collision import ROBOT_SHAPES, CollisionChecker
 from .geometry import Box, SceneGeometry, points_in_boxes
@@ -45,9 +48,6 @@ from .world import (
     field_max_range,
     field_visibility,
 )
-
-#: Folder of the example scenarios (one YAML per built-in scene).
-import os as _os
 
 EXAMPLES_DIR = _os.path.join(_os.path.dirname(__file__), "examples")
 

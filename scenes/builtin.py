@@ -40,8 +40,13 @@ def _num(name, value, lo=None, hi=None, lo_open=True, integer=False):
     return v
 
 
+def _is_sequence(value):
+    """True for a list, tuple or 1-D+ array (not a str, bytes or mapping)."""
+    return isinstance(value, (list, tuple, np.ndarray))
+
+
 def _vec(name, value, n=3, lo=0.0, hi=1e4):
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
+    if not _is_sequence(value) or len(value) != n:
         raise ValueError(f"{name}: expected {n} numbers, got {value!r}")
     return np.array([_num(f"{name}[{i}]", v, lo, hi) for i, v in enumerate(value)])
 
@@ -136,12 +141,12 @@ def room(
     xy = rng.random((n, 2)) * (np.array([sx, sy]) - ext[:, :2])
     for e, p in zip(ext, xy):
         boxes.append(Box.from_bounds((p[0], p[1], -t / 2), (p[0] + e[0], p[1] + e[1], e[2]), "furniture", ftex))
-    if isinstance(furniture_boxes, (str, bytes)) or not hasattr(furniture_boxes, "__len__"):
+    if not _is_sequence(furniture_boxes):
         raise ValueError(f"furniture_boxes: expected a list of [lower, upper] pairs, got {furniture_boxes!r}")
     if len(furniture_boxes) > MAX_BOXES:
         raise ValueError(f"furniture_boxes: at most {MAX_BOXES} boxes")
     for i, fb in enumerate(furniture_boxes):
-        if isinstance(fb, (str, bytes)) or not hasattr(fb, "__len__") or len(fb) != 2:
+        if not _is_sequence(fb) or len(fb) != 2:
             raise ValueError(f"furniture_boxes[{i}]: expected [lower, upper], got {fb!r}")
         lo = _vec(f"furniture_boxes[{i}][0]", fb[0], lo=-1e4)
         hi = _vec(f"furniture_boxes[{i}][1]", fb[1], lo=-1e4)

@@ -16,7 +16,6 @@ import dataclasses
 import inspect
 import math
 import os
-import typing
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass
 
@@ -283,17 +282,17 @@ def _parse_spec(cls, data, path, base_dir):
 class SceneSpec:
     """Which geometry to load (``scene:``). Exactly one of ``builtin`` and ``mesh``."""
 
-    builtin: typing.Optional[str] = _f(
+    builtin: str | None = _f(
         None, kind="str", nullable=True, choices=BUILTIN_NAMES,
         doc="Built-in scene function: room, two_walls, four_walls, corridor, warehouse; null with `mesh`.")
     params: FrozenDict = _f(
         FrozenDict(), kind="mapping",
         doc="Keyword arguments of the built-in scene function (see scenes/builtin.py); unknown names are rejected.")
-    mesh: typing.Optional[str] = _f(
+    mesh: str | None = _f(
         None, kind="path", nullable=True,
         doc="Mesh file (OBJ/STL/PLY/GLB/GLTF/OFF, anything trimesh reads), relative to the YAML file.")
     scale: float = _f(1.0, kind="float", gt=0.0, doc="Uniform scale of the mesh file, applied first (mesh only).")
-    transform: typing.Optional[tuple] = _f(
+    transform: tuple | None = _f(
         None, kind="mat4", nullable=True,
         doc="4x4 row-major affine matrix (last row 0 0 0 1) applied after the scale, file to world (mesh only).")
     solids: tuple = _f(
@@ -335,11 +334,11 @@ class LandmarkSpec:
     count: int = _f(2000, kind="int", gt=0, le=MAX_LANDMARKS, doc="Number of landmarks sampled on surfaces.")
     min_spacing: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Minimum distance between sampled landmarks.")
     textured_only: bool = _f(False, kind="bool", doc="Sample only on faces tagged \"textured\".")
-    density: typing.Optional[FrozenDict] = _f(
+    density: FrozenDict | None = _f(
         None, kind="mapping", nullable=True,
         doc="Relative sampling density per surface label (floor, ceiling, wall, furniture, shelf, mesh, solid); "
             "labels not listed get 1.")
-    file: typing.Optional[str] = _f(
+    file: str | None = _f(
         None, kind="path", nullable=True,
         doc="Landmark file: text `x y z` rows (optional `# N` header) or `.npy` (M, 3), metres, relative to the "
             "YAML file.")
@@ -370,23 +369,23 @@ class CameraSpec:
     model: str = _f("cone", kind="str", choices=("cone", "pinhole"),
                     doc="Exact visibility: `cone` (half-angle `half_fov_deg`) or `pinhole` (image rectangle).")
     half_fov_deg: float = _f(45.0, kind="float", gt=0.0, lt=180.0, unit="deg", doc="Cone half-angle (cone model).")
-    fx: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
+    fx: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
                                     doc="Focal length x (pinhole model, required there).")
-    fy: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
+    fy: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
                                     doc="Focal length y (pinhole model, required there).")
-    cx: typing.Optional[float] = _f(None, kind="float", nullable=True, unit="px",
+    cx: float | None = _f(None, kind="float", nullable=True, unit="px",
                                     doc="Principal point x (pinhole model, required there).")
-    cy: typing.Optional[float] = _f(None, kind="float", nullable=True, unit="px",
+    cy: float | None = _f(None, kind="float", nullable=True, unit="px",
                                     doc="Principal point y (pinhole model, required there).")
-    width: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
+    width: int | None = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
                                      doc="Image width (pinhole model, required there).")
-    height: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
+    height: int | None = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
                                       doc="Image height (pinhole model, required there).")
     pixel_noise: float = _f(1.0, kind="float", gt=0.0, unit="px", doc="Standard deviation of an image measurement.")
     focal_length_px: float = _f(300.0, kind="float", gt=0.0, unit="px",
                                 doc="Focal length turning pixel noise into bearing noise (cone model).")
     min_range: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Landmarks closer than this are not seen.")
-    max_range: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+    max_range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
                                            doc="Landmarks further than this are not seen; null = unlimited.")
     mounting: str = _f("forward", kind="str", choices=MOUNTINGS,
                        doc="`R_body_cam`: `forward` (optical axis = body +x, field.rotations.CAMERA_FORWARD_MOUNT), "
@@ -446,14 +445,14 @@ class FieldSpec:
     """The Fisher information field (``field:``). Its box also bounds the planner's states."""
 
     voxel_size: float = _f(0.25, kind="float", gt=0.0, le=100.0, unit="m", doc="Edge of a field voxel.")
-    lower: typing.Optional[tuple] = _f(None, kind="vec3", nullable=True, unit="m",
+    lower: tuple | None = _f(None, kind="vec3", nullable=True, unit="m",
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
-    upper: typing.Optional[tuple] = _f(None, kind="vec3", nullable=True, unit="m",
+    upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m",
                                        doc="Upper corner of the field and planning box; null = scene bounds.")
     kernel: str = _f("trace", kind="str", choices=("trace", "info"),
                      doc="`trace`: trace kernel only (trace metric); `info`: full 6x6 information kernels.")
     visibility: VisibilitySpec = _f(kind="spec", spec=VisibilitySpec, doc="Smooth visibility model of the field.")
-    max_range: typing.Optional[float] = _f(
+    max_range: float | None = _f(
         None, kind="float", nullable=True, gt=0.0, unit="m",
         doc="Landmarks further from a voxel add nothing; null = camera.max_range.")
 
@@ -471,11 +470,11 @@ class RobotSpec:
 
     shape: str = _f("sphere", kind="str", choices=("sphere", "box", "capsule"),
                     doc="Body shape; the capsule's axis is body +z, the box's edges the body axes.")
-    radius: typing.Optional[float] = _f(0.2, kind="float", nullable=True, gt=0.0, unit="m",
+    radius: float | None = _f(0.2, kind="float", nullable=True, gt=0.0, unit="m",
                                         doc="Sphere or capsule radius.")
-    size: typing.Optional[tuple] = _f(None, kind="vec3", nullable=True, gt=0.0, unit="m",
+    size: tuple | None = _f(None, kind="vec3", nullable=True, gt=0.0, unit="m",
                                       doc="Box edge lengths along body x, y, z (box only, required there).")
-    length: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+    length: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
                                         doc="Capsule length between its cap centres (capsule only, required there).")
     margin: float = _f(0.05, kind="float", ge=0.0, unit="m", doc="Clearance added around the body.")
 
@@ -494,7 +493,7 @@ class PoseSpec:
 
     position: tuple = _f(kind="vec3", unit="m", doc="Body origin in the world frame (required).")
     yaw_deg: float = _f(0.0, kind="float", unit="deg", doc="Rotation of the body about world +z (body x = forward).")
-    quaternion_wxyz: typing.Optional[tuple] = _f(
+    quaternion_wxyz: tuple | None = _f(
         None, kind="vec4", nullable=True,
         doc="Scalar-first quaternion of R_world_body (normalized on use); replaces yaw_deg (give only one).")
 
@@ -528,16 +527,16 @@ class PlannerSpec:
                         "`xyz_best_yaw` (position; yaw = the field's best yaw there, start/goal yaw ignored) or "
                         "`xyz_best_view` (position; free-rotating camera along the field's best view).")
     time_limit: float = _f(5.0, kind="float", gt=0.0, le=86400.0, unit="s", doc="Planning time budget.")
-    max_iterations: typing.Optional[int] = _f(None, kind="int", nullable=True, gt=0,
+    max_iterations: int | None = _f(None, kind="int", nullable=True, gt=0,
                                               doc="Stop after this many iterations; null = time limit only.")
-    seed: typing.Optional[int] = _f(None, kind="int", nullable=True, ge=0, doc="Planner seed; null = top-level seed.")
+    seed: int | None = _f(None, kind="int", nullable=True, ge=0, doc="Planner seed; null = top-level seed.")
     validity_resolution: float = _f(0.01, kind="float", gt=0.0, le=1.0,
                                     doc="Fraction of the space extent between motion checks (OMPL's longest "
                                         "valid segment fraction).")
-    range: typing.Optional[float] = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+    range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
                                        doc="Planner step (OMPL range); null = OMPL default.")
     simplify: bool = _f(False, kind="bool", doc="Information-aware shortcutting of the solution.")
-    min_information: typing.Optional[float] = _f(
+    min_information: float | None = _f(
         None, kind="float", nullable=True,
         doc="States whose information metric is below this are invalid; null = no such test.")
 
@@ -551,7 +550,7 @@ class ObjectiveSpec:
     metric: str = _f("trace", kind="str", choices=METRIC_NAMES, doc="Information metric of the 6x6 matrix.")
     shaping: str = _f("threshold", kind="str", choices=("threshold", "inverse"),
                       doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
-    threshold: typing.Optional[float] = _f(None, kind="float", nullable=True,
+    threshold: float | None = _f(None, kind="float", nullable=True,
                                            doc="Metric value of the threshold shaping; null = planner default.")
     eps: float = _f(1e-6, kind="float", gt=0.0, doc="Regularizer of the inverse shaping.")
     backend: str = _f("field", kind="str", choices=("field", "pointcloud"),

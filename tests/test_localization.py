@@ -72,7 +72,7 @@ def test_batched_solver_matches_scipy_least_squares():
     t0 = t + rng2.normal(scale=0.1, size=(3, 3))
     R0 = so3_exp(rng2.normal(scale=math.radians(3), size=(3, 3))) @ R
     for q in range(3):
-        def resid(x):
+        def resid(x, q=q):
             Rq = so3_exp(x[3:]) @ R0[q]
             tq = t0[q] + x[:3]
             p = np.einsum("ji,mj->mi", Rq, lm - tq)

@@ -417,3 +417,12 @@ def test_world_attributes_and_field_prefers_the_detour():
     P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5]])
     trace = f.metric(P, R, metric="trace")
     assert trace[0] == pytest.approx(0.0, abs=1e-12) and trace[1] > 0.0
+
+
+@pytest.mark.parametrize("bad_box", [{"": None, "0": None}, "box", 3, [[0, 0, 0]], {"lower": [0, 0, 0]}])
+def test_regression_non_sequence_furniture_box_is_a_scenario_error(bad_box):
+    """Found by the fuzz test on a fresh CI machine: a mapping in place of a box raised KeyError."""
+    data = yaml.safe_load(open(os.path.join(EXAMPLES_DIR, "room.yaml")).read())
+    data["scene"]["params"]["furniture_boxes"] = [data["scene"]["params"]["furniture_boxes"][0], bad_box]
+    with pytest.raises(ScenarioError, match=r"scene\.params"):
+        scenes.scenario_from_dict(data, base_dir=EXAMPLES_DIR)
