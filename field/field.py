@@ -176,6 +176,8 @@ class InformationField:
                 kernels.accumulate_trace_generic(
                     data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets
                 )
+        elif self._kind == BASIS_QUADRATIC:
+            kernels.accumulate_info_quadratic(data, centers, lm, sign, inv_s2, rmin2, rmax2, *buckets)
         else:
             kernels.accumulate_info(data, centers, lm, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets)
         if to32:

@@ -631,3 +631,21 @@ def test_property_max_range_buckets_match_pointcloud(seed, max_range, kernel):
     f.add_landmarks(extra)
     f.remove_landmarks(extra)
     assert np.abs(f.kernel_data - before).max() <= 1e-12 * max(np.abs(before).max(), 1e-300)
+
+
+@pytest.mark.parametrize("max_range", [None, 1.5])
+def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
+    """The unrolled 85-monomial quadratic info kernel equals the generic 16-moment kernel."""
+    from field import kernels
+    from field.field import landmark_buckets
+
+    rng = np.random.default_rng(31)
+    pts = rng.uniform(-1, 4, (700, 3))
+    centers = rng.uniform(0, 3, (300, 3))
+    lm, _, buckets = landmark_buckets(pts, max_range)
+    r2 = np.inf if max_range is None else max_range**2
+    a = np.zeros((300, 10, 21))
+    b = np.zeros((300, 10, 21))
+    kernels.accumulate_info(a, centers, lm, 1.0, 3.0, 0.04, r2, 0, 2, *buckets)
+    kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, 0.04, r2, *buckets)
+    assert np.abs(a - b).max() <= ROUNDING_RTOL * 100 * np.abs(a).max()
