@@ -1163,12 +1163,36 @@ def query_trace(kernel, lower, vs, shape, kind, L, params, positions, rotations,
 
 @njit(cache=True, inline="always")
 def _contract_info_point(kernel, lower, vs, shape, c, x, y, z, trilinear, packed):
+    """``packed (21,) = sum_k c_k K_k`` at ``(x, y, z)``, nearest or trilinear over 8 voxel corners.
+
+    The 21 sums are scalar locals (written out) so that they stay in registers across the
+    8 x K rows; an array accumulator would be loaded and stored for every row (1.3x slower).
+    """
     K = kernel.shape[1]
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
-    for j in range(21):
-        packed[j] = 0.0
+    p0 = 0.0
+    p1 = 0.0
+    p2 = 0.0
+    p3 = 0.0
+    p4 = 0.0
+    p5 = 0.0
+    p6 = 0.0
+    p7 = 0.0
+    p8 = 0.0
+    p9 = 0.0
+    p10 = 0.0
+    p11 = 0.0
+    p12 = 0.0
+    p13 = 0.0
+    p14 = 0.0
+    p15 = 0.0
+    p16 = 0.0
+    p17 = 0.0
+    p18 = 0.0
+    p19 = 0.0
+    p20 = 0.0
     if not trilinear:
         ix = _nearest_index(x, lower[0], vs, nx)
         iy = _nearest_index(y, lower[1], vs, ny)
@@ -1176,30 +1200,85 @@ def _contract_info_point(kernel, lower, vs, shape, c, x, y, z, trilinear, packed
         row = (ix * ny + iy) * nz + iz
         for k in range(K):
             ck = c[k]
-            for j in range(21):
-                packed[j] += ck * kernel[row, k, j]
+            p0 += ck * kernel[row, k, 0]
+            p1 += ck * kernel[row, k, 1]
+            p2 += ck * kernel[row, k, 2]
+            p3 += ck * kernel[row, k, 3]
+            p4 += ck * kernel[row, k, 4]
+            p5 += ck * kernel[row, k, 5]
+            p6 += ck * kernel[row, k, 6]
+            p7 += ck * kernel[row, k, 7]
+            p8 += ck * kernel[row, k, 8]
+            p9 += ck * kernel[row, k, 9]
+            p10 += ck * kernel[row, k, 10]
+            p11 += ck * kernel[row, k, 11]
+            p12 += ck * kernel[row, k, 12]
+            p13 += ck * kernel[row, k, 13]
+            p14 += ck * kernel[row, k, 14]
+            p15 += ck * kernel[row, k, 15]
+            p16 += ck * kernel[row, k, 16]
+            p17 += ck * kernel[row, k, 17]
+            p18 += ck * kernel[row, k, 18]
+            p19 += ck * kernel[row, k, 19]
+            p20 += ck * kernel[row, k, 20]
     else:
         ix, fx = _trilinear_axis(x, lower[0], vs, nx)
         iy, fy = _trilinear_axis(y, lower[1], vs, ny)
         iz, fz = _trilinear_axis(z, lower[2], vs, nz)
-        for cx in range(2):
-            wx = fx if cx == 1 else 1.0 - fx
-            if wx == 0.0:
-                continue
-            for cy in range(2):
-                wy = fy if cy == 1 else 1.0 - fy
-                if wy == 0.0:
-                    continue
-                for cz in range(2):
-                    wz = fz if cz == 1 else 1.0 - fz
-                    if wz == 0.0:
-                        continue
-                    w = wx * wy * wz
-                    row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
-                    for k in range(K):
-                        ck = w * c[k]
-                        for j in range(21):
-                            packed[j] += ck * kernel[row, k, j]
+        dz_ = 1 if iz + 1 < nz else 0
+        dy_ = nz if iy + 1 < ny else 0
+        dx_ = ny * nz if ix + 1 < nx else 0
+        base = (ix * ny + iy) * nz + iz
+        for corner in range(8):
+            cx = corner >> 2
+            cy = (corner >> 1) & 1
+            cz = corner & 1
+            w = (fx if cx else 1.0 - fx) * (fy if cy else 1.0 - fy) * (fz if cz else 1.0 - fz)
+            row = base + cx * dx_ + cy * dy_ + cz * dz_
+            for k in range(K):
+                ck = w * c[k]
+                p0 += ck * kernel[row, k, 0]
+                p1 += ck * kernel[row, k, 1]
+                p2 += ck * kernel[row, k, 2]
+                p3 += ck * kernel[row, k, 3]
+                p4 += ck * kernel[row, k, 4]
+                p5 += ck * kernel[row, k, 5]
+                p6 += ck * kernel[row, k, 6]
+                p7 += ck * kernel[row, k, 7]
+                p8 += ck * kernel[row, k, 8]
+                p9 += ck * kernel[row, k, 9]
+                p10 += ck * kernel[row, k, 10]
+                p11 += ck * kernel[row, k, 11]
+                p12 += ck * kernel[row, k, 12]
+                p13 += ck * kernel[row, k, 13]
+                p14 += ck * kernel[row, k, 14]
+                p15 += ck * kernel[row, k, 15]
+                p16 += ck * kernel[row, k, 16]
+                p17 += ck * kernel[row, k, 17]
+                p18 += ck * kernel[row, k, 18]
+                p19 += ck * kernel[row, k, 19]
+                p20 += ck * kernel[row, k, 20]
+    packed[0] = p0
+    packed[1] = p1
+    packed[2] = p2
+    packed[3] = p3
+    packed[4] = p4
+    packed[5] = p5
+    packed[6] = p6
+    packed[7] = p7
+    packed[8] = p8
+    packed[9] = p9
+    packed[10] = p10
+    packed[11] = p11
+    packed[12] = p12
+    packed[13] = p13
+    packed[14] = p14
+    packed[15] = p15
+    packed[16] = p16
+    packed[17] = p17
+    packed[18] = p18
+    packed[19] = p19
+    packed[20] = p20
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
