@@ -1162,65 +1162,25 @@ def query_trace(kernel, lower, vs, shape, kind, L, params, positions, rotations,
 
 
 @njit(cache=True, inline="always")
-def _contract_info_point(kernel, lower, vs, shape, c, x, y, z, trilinear, packed):
-    """``packed (21,) = sum_k c_k K_k`` at ``(x, y, z)``, nearest or trilinear over 8 voxel corners.
+def _contract_info_point(flat, lower, vs, shape, K, c, x, y, z, trilinear, tmp, packed):
+    """``packed (21,) = sum_k c_k K_k`` at ``(x, y, z)``, nearest or trilinear.
 
-    The 21 sums are scalar locals (written out) so that they stay in registers across the
-    8 x K rows; an array accumulator would be loaded and stored for every row (1.3x slower).
+    ``flat`` is the info kernel viewed as ``(V, K * 21)``. Trilinear interpolation first blends
+    the 8 corner rows into ``tmp`` (``K * 21`` contiguous numbers: one simple loop that
+    vectorizes), then contracts once with ``c``: the same multiply-adds as contracting every
+    corner, about 1.8x faster.
     """
-    K = kernel.shape[1]
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
-    p0 = 0.0
-    p1 = 0.0
-    p2 = 0.0
-    p3 = 0.0
-    p4 = 0.0
-    p5 = 0.0
-    p6 = 0.0
-    p7 = 0.0
-    p8 = 0.0
-    p9 = 0.0
-    p10 = 0.0
-    p11 = 0.0
-    p12 = 0.0
-    p13 = 0.0
-    p14 = 0.0
-    p15 = 0.0
-    p16 = 0.0
-    p17 = 0.0
-    p18 = 0.0
-    p19 = 0.0
-    p20 = 0.0
+    KJ = K * 21
     if not trilinear:
         ix = _nearest_index(x, lower[0], vs, nx)
         iy = _nearest_index(y, lower[1], vs, ny)
         iz = _nearest_index(z, lower[2], vs, nz)
         row = (ix * ny + iy) * nz + iz
-        for k in range(K):
-            ck = c[k]
-            p0 += ck * kernel[row, k, 0]
-            p1 += ck * kernel[row, k, 1]
-            p2 += ck * kernel[row, k, 2]
-            p3 += ck * kernel[row, k, 3]
-            p4 += ck * kernel[row, k, 4]
-            p5 += ck * kernel[row, k, 5]
-            p6 += ck * kernel[row, k, 6]
-            p7 += ck * kernel[row, k, 7]
-            p8 += ck * kernel[row, k, 8]
-            p9 += ck * kernel[row, k, 9]
-            p10 += ck * kernel[row, k, 10]
-            p11 += ck * kernel[row, k, 11]
-            p12 += ck * kernel[row, k, 12]
-            p13 += ck * kernel[row, k, 13]
-            p14 += ck * kernel[row, k, 14]
-            p15 += ck * kernel[row, k, 15]
-            p16 += ck * kernel[row, k, 16]
-            p17 += ck * kernel[row, k, 17]
-            p18 += ck * kernel[row, k, 18]
-            p19 += ck * kernel[row, k, 19]
-            p20 += ck * kernel[row, k, 20]
+        for t in range(KJ):
+            tmp[t] = flat[row, t]
     else:
         ix, fx = _trilinear_axis(x, lower[0], vs, nx)
         iy, fy = _trilinear_axis(y, lower[1], vs, ny)
@@ -1228,57 +1188,29 @@ def _contract_info_point(kernel, lower, vs, shape, c, x, y, z, trilinear, packed
         dz_ = 1 if iz + 1 < nz else 0
         dy_ = nz if iy + 1 < ny else 0
         dx_ = ny * nz if ix + 1 < nx else 0
-        base = (ix * ny + iy) * nz + iz
-        for corner in range(8):
-            cx = corner >> 2
-            cy = (corner >> 1) & 1
-            cz = corner & 1
-            w = (fx if cx else 1.0 - fx) * (fy if cy else 1.0 - fy) * (fz if cz else 1.0 - fz)
-            row = base + cx * dx_ + cy * dy_ + cz * dz_
-            for k in range(K):
-                ck = w * c[k]
-                p0 += ck * kernel[row, k, 0]
-                p1 += ck * kernel[row, k, 1]
-                p2 += ck * kernel[row, k, 2]
-                p3 += ck * kernel[row, k, 3]
-                p4 += ck * kernel[row, k, 4]
-                p5 += ck * kernel[row, k, 5]
-                p6 += ck * kernel[row, k, 6]
-                p7 += ck * kernel[row, k, 7]
-                p8 += ck * kernel[row, k, 8]
-                p9 += ck * kernel[row, k, 9]
-                p10 += ck * kernel[row, k, 10]
-                p11 += ck * kernel[row, k, 11]
-                p12 += ck * kernel[row, k, 12]
-                p13 += ck * kernel[row, k, 13]
-                p14 += ck * kernel[row, k, 14]
-                p15 += ck * kernel[row, k, 15]
-                p16 += ck * kernel[row, k, 16]
-                p17 += ck * kernel[row, k, 17]
-                p18 += ck * kernel[row, k, 18]
-                p19 += ck * kernel[row, k, 19]
-                p20 += ck * kernel[row, k, 20]
-    packed[0] = p0
-    packed[1] = p1
-    packed[2] = p2
-    packed[3] = p3
-    packed[4] = p4
-    packed[5] = p5
-    packed[6] = p6
-    packed[7] = p7
-    packed[8] = p8
-    packed[9] = p9
-    packed[10] = p10
-    packed[11] = p11
-    packed[12] = p12
-    packed[13] = p13
-    packed[14] = p14
-    packed[15] = p15
-    packed[16] = p16
-    packed[17] = p17
-    packed[18] = p18
-    packed[19] = p19
-    packed[20] = p20
+        r00 = (ix * ny + iy) * nz + iz
+        r01 = r00 + dy_
+        r10 = r00 + dx_
+        r11 = r10 + dy_
+        w00 = (1.0 - fx) * (1.0 - fy)
+        w01 = (1.0 - fx) * fy
+        w10 = fx * (1.0 - fy)
+        w11 = fx * fy
+        gz = 1.0 - fz
+        for t in range(KJ):
+            tmp[t] = (
+                w00 * (gz * flat[r00, t] + fz * flat[r00 + dz_, t])
+                + w01 * (gz * flat[r01, t] + fz * flat[r01 + dz_, t])
+                + w10 * (gz * flat[r10, t] + fz * flat[r10 + dz_, t])
+                + w11 * (gz * flat[r11, t] + fz * flat[r11 + dz_, t])
+            )
+    for j in range(21):
+        packed[j] = 0.0
+    for k in range(K):
+        ck = c[k]
+        off = k * 21
+        for j in range(21):
+            packed[j] += ck * tmp[off + j]
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
@@ -1286,16 +1218,18 @@ def query_info(kernel, lower, vs, shape, kind, L, params, positions, rotations, 
     """Approximated information matrices. kernel : (V, K, 21); out : (N, 6, 6)."""
     N = positions.shape[0]
     K = kernel.shape[1]
+    flat = kernel.reshape(kernel.shape[0], K * 21)
     n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
     has_order = order.shape[0] > 0
     for ch in prange(n_chunks):
         c = np.empty(K)
         packed = np.empty(21)
+        tmp = np.empty(K * 21)
         for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
             q = order[jq] if has_order else jq
             query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
             _contract_info_point(
-                kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
+                flat, lower, vs, shape, K, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, tmp, packed
             )
             for k in range(21):
                 out[q, PACK_ROW[k], PACK_COL[k]] = packed[k]
@@ -1307,17 +1241,19 @@ def query_info_metric(kernel, lower, vs, shape, kind, L, params, positions, rota
     """A metric of the approximated information matrices. out : (N,)."""
     N = positions.shape[0]
     K = kernel.shape[1]
+    flat = kernel.reshape(kernel.shape[0], K * 21)
     n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
     has_order = order.shape[0] > 0
     for ch in prange(n_chunks):
         c = np.empty(K)
         packed = np.empty(21)
+        tmp = np.empty(K * 21)
         A = np.empty((6, 6))
         for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
             q = order[jq] if has_order else jq
             query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
             _contract_info_point(
-                kernel, lower, vs, shape, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, packed
+                flat, lower, vs, shape, K, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, tmp, packed
             )
             out[q] = packed_metric_into(packed, metric, A)
 
