@@ -359,6 +359,61 @@ class InformationField:
             out[nan_mask] = np.nan
         return float(out[0]) if single else out
 
+    def unchecked_metric_function(self, metric="trace", interpolation="trilinear"):
+        """A metric query without input validation, for trusted callers in hot loops.
+
+        The planner's edge sampler produces its own poses (positions inside the planning box,
+        rotations built from yaw or unit quaternions) and calls the field thousands of times a
+        second; validating every call would cost more than the query itself. The returned
+        function skips validation: the caller guarantees its inputs.
+
+        Parameters
+        ----------
+        metric : str, interpolation : str
+            Validated here, once.
+
+        Returns
+        -------
+        fn : callable ``(positions (N, 3) float64 C-contiguous, R_world_cam (N, 3, 3) float64
+            C-contiguous, orthonormal) -> (N,) float64``. Positions outside ``[lower, upper]``
+            are clamped into the box (``outside="clip"`` semantics); nothing else is checked.
+            Equal to :meth:`metric` with ``outside="clip"`` on valid input (tested).
+        """
+        m = get_metric(metric)
+        if self.kernel == "trace" and m.needs_full_information:
+            raise ValueError(f"metric: {metric!r} needs the full information matrix; this field stores only 'trace'")
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
+        tri = INTERPOLATIONS[interpolation]
+        data, lower, vs, shape = self._data, self.lower, self.voxel_size, self._shape_arr
+        params, kind, degree = self._params, self._kind, self._degree
+        order = kernels.NO_ORDER
+        if self.kernel == "trace" and kind == BASIS_QUADRATIC:
+            kern = kernels.query_trace_quadratic
+
+            def call(k, t, R, out):
+                k(data, lower, vs, shape, params, t, R, tri, order, out)
+        elif self.kernel == "trace":
+            kern = kernels.query_trace
+
+            def call(k, t, R, out):
+                k(data, lower, vs, shape, kind, degree, params, t, R, tri, order, out)
+        else:
+            kern = kernels.query_info_metric
+            code = m.code
+
+            def call(k, t, R, out):
+                k(data, lower, vs, shape, kind, degree, params, t, R, tri, code, order, out)
+        serial = kernels.for_batch(kern, 0)
+        small = kernels.PARALLEL_MIN_BATCH
+
+        def fn(positions, rotations):
+            out = np.empty(positions.shape[0])
+            call(serial if positions.shape[0] < small else kern, positions, rotations, out)
+            return out
+
+        return fn
+
     # ------------------------------------------------------------------------------------------
     # persistence
     # ------------------------------------------------------------------------------------------

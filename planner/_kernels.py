@@ -243,3 +243,24 @@ def edge_poses_table_axis(a, b, n, table, lo, vs, shape):
         for k in range(3):
             P[i, k] = a[k] + t * (b[k] - a[k])
     return P, look_at_rows(table_axis(P, table, lo, vs, shape))
+
+
+@njit(cache=True)
+def threshold_cost(m, threshold, scale, cap):
+    """``min(max(threshold - m, 0) / scale, cap) ** 2`` per sample; NaN and ``-inf`` cost ``cap**2``.
+
+    The threshold shaping of :class:`planner.objective.ThresholdShaping` in one call (a numpy
+    expression on the ~10 samples of an edge costs several microseconds of small temporaries).
+    """
+    out = np.empty(m.shape[0])
+    for i in range(m.shape[0]):
+        x = m[i]
+        if not x >= -1e300:  # NaN or -inf
+            x = -1e300
+        d = (threshold - x) / scale
+        if d < 0.0:
+            d = 0.0
+        elif d > cap:
+            d = cap
+        out[i] = d * d
+    return out

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import ompl.base as ob
 
+from ._kernels import threshold_cost
+
 __all__ = [
     "MetricSpec",
     "METRICS",
@@ -75,6 +77,10 @@ def get_metric(name):
         raise ValueError(f"objective.metric: unknown metric {name!r}; choose from {sorted(METRICS)}") from None
 
 
+#: Largest shaped deficit (dimensionless): keeps -inf log-determinants finite.
+THRESHOLD_CAP = 10.0
+
+
 @dataclass(frozen=True)
 class ThresholdShaping:
     """The reference's threshold potential: ``0`` above ``threshold``, quadratic below.
@@ -96,9 +102,9 @@ class ThresholdShaping:
         return abs(self.threshold) if self.threshold != 0.0 else 1.0
 
     def __call__(self, m):
-        # fmax maps NaN (no information / outside) to the cap
-        d = np.clip((self.threshold - np.fmax(m, -1e300)) / self.scale, 0.0, 10.0)
-        return d * d
+        # NaN (no information / outside) and -inf cost the cap
+        m = np.asarray(m, dtype=np.float64)
+        return threshold_cost(m.reshape(-1), self.threshold, self.scale, THRESHOLD_CAP).reshape(m.shape)
 
 
 @dataclass(frozen=True)

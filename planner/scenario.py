@@ -129,10 +129,13 @@ def problem_from_scenario(scenario, world=None, field=None):
                 f"objective.metric: {metric!r} needs the full information matrix; the scenario's field stores "
                 "only the trace kernel (set field.kernel: info)"
             )
-        interp = options.interpolation
+        # The planner builds its own poses (inside the bounds, orthonormal rotations): the field's
+        # unchecked query skips the per-call validation (equal to outside="clip" on such input).
+        query = f.unchecked_metric_function(metric, options.interpolation)
 
         def metric_fn(positions, rotations):
-            return f.metric(positions, rotations, metric=metric, interpolation=interp, outside="clip")
+            return query(np.ascontiguousarray(positions, dtype=np.float64),
+                         np.ascontiguousarray(rotations, dtype=np.float64))
 
         return metric_fn
 

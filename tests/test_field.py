@@ -649,3 +649,27 @@ def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
     kernels.accumulate_info(a, centers, lm, 1.0, 3.0, 0.04, r2, 0, 2, *buckets)
     kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, 0.04, r2, *buckets)
     assert np.abs(a - b).max() <= ROUNDING_RTOL * 100 * np.abs(a).max()
+
+
+@pytest.mark.parametrize("kernel, vis", [("trace", VIS), ("info", VIS), ("trace", HarmonicVisibility.fit_cone(0.8, 4)),
+                                         ("info", HarmonicVisibility.fit_cone(0.8, 3))])  # fmt: skip
+def test_unchecked_metric_function_equals_metric_with_clip(kernel, vis):
+    from field.kernels import PARALLEL_MIN_BATCH
+
+    rng, lm = _scene(41, 60)
+    f = InformationField.build(lm, (0, 0, 0), (2, 2, 1), 0.25, vis, kernel=kernel)
+    metrics = ["trace"] if kernel == "trace" else ["trace", "logdet", "min_eig", "det"]
+    for n in (7, PARALLEL_MIN_BATCH + 5):  # serial twin and parallel kernel
+        t = rng.uniform(-0.5, [2.5, 2.5, 1.5], (n, 3))  # some positions outside the box
+        R = random_rotations(rng, n)
+        for metric in metrics:
+            for interp in ("nearest", "trilinear"):
+                fn = f.unchecked_metric_function(metric, interp)
+                ref = f.metric(t, R, metric, interp, outside="clip")
+                scale = np.abs(ref[np.isfinite(ref)]).max()
+                np.testing.assert_allclose(fn(t, R), ref, rtol=1e-12, atol=1e-12 * scale)
+    with pytest.raises(ValueError, match="interpolation"):
+        f.unchecked_metric_function("trace", "cubic")
+    if kernel == "trace":
+        with pytest.raises(ValueError, match="needs the full information"):
+            f.unchecked_metric_function("logdet")
