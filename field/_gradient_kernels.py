@@ -524,17 +524,21 @@ def interpolate_kernel(kernel, lower, vs, shape, x, y, z, trilinear, kp):
                         kp[k, j] += w * kernel[row, k, j]
 
 
+@njit(cache=True, inline="always")
+def _contract(kp, c, packed):
+    """``packed[j] = sum_k c[k] kp[k, j]`` for the interpolated kernel ``kp`` (K, J)."""
+    for j in range(kp.shape[1]):
+        acc = 0.0
+        for k in range(kp.shape[0]):
+            acc += c[k] * kp[k, j]
+        packed[j] = acc
+
+
 @njit(cache=True)
 def objective(kp, kind, L, params, scale, metric, zx, zy, zz, c, dc, packed, A, V, lam):
     """Metric at optical axis ``z`` for the fixed interpolated kernel ``kp`` (K, J)."""
-    K = kp.shape[0]
-    J = kp.shape[1]
     coeffs_grad(kind, L, params, scale, zx, zy, zz, c, dc)
-    for j in range(J):
-        acc = 0.0
-        for k in range(K):
-            acc += c[k] * kp[k, j]
-        packed[j] = acc
+    _contract(kp, c, packed)
     return metric_value(packed, metric, A, V, lam)
 
 
@@ -544,11 +548,7 @@ def objective_grad(kp, kind, L, params, scale, metric, zx, zy, zz, c, dc, packed
     K = kp.shape[0]
     J = kp.shape[1]
     coeffs_grad(kind, L, params, scale, zx, zy, zz, c, dc)
-    for j in range(J):
-        acc = 0.0
-        for k in range(K):
-            acc += c[k] * kp[k, j]
-        packed[j] = acc
+    _contract(kp, c, packed)
     val = metric_value_weights(packed, metric, Gw, A, V, lam)
     g[0] = 0.0
     g[1] = 0.0

@@ -25,6 +25,17 @@ def _wrap(a):
     return (a + _PI) % _TWO_PI - _PI
 
 
+@njit(cache=True, inline="always")
+def _yaw_rotation(yaw, R_body_cam, R, i):
+    """``R[i] = Rz(yaw) @ R_body_cam`` (camera attitude of a level body at ``yaw``)."""
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    for k in range(3):
+        R[i, 0, k] = c * R_body_cam[0, k] - s * R_body_cam[1, k]
+        R[i, 1, k] = s * R_body_cam[0, k] + c * R_body_cam[1, k]
+        R[i, 2, k] = R_body_cam[2, k]
+
+
 @njit(cache=True)
 def edge_poses_yaw(a, b, n, R_body_cam):
     """Poses at ``t = i / n, i = 0..n`` of the xyz+yaw motion ``a -> b`` (coords ``(4,)``).
@@ -39,12 +50,7 @@ def edge_poses_yaw(a, b, n, R_body_cam):
         for k in range(3):
             P[i, k] = a[k] + t * (b[k] - a[k])
         yaw = _wrap(a[3] + t * d)
-        c = math.cos(yaw)
-        s = math.sin(yaw)
-        for k in range(3):
-            R[i, 0, k] = c * R_body_cam[0, k] - s * R_body_cam[1, k]
-            R[i, 1, k] = s * R_body_cam[0, k] + c * R_body_cam[1, k]
-            R[i, 2, k] = R_body_cam[2, k]
+        _yaw_rotation(yaw, R_body_cam, R, i)
     return P, R
 
 
@@ -177,12 +183,7 @@ def edge_poses_table_yaw(a, b, n, R_body_cam, table, lo, vs, shape):
             P[i, k] = a[k] + t * (b[k] - a[k])
         _table_vector(table, lo, vs, shape, P[i, 0], P[i, 1], P[i, 2], v)
         yaw = math.atan2(v[1], v[0])
-        c = math.cos(yaw)
-        s = math.sin(yaw)
-        for k in range(3):
-            R[i, 0, k] = c * R_body_cam[0, k] - s * R_body_cam[1, k]
-            R[i, 1, k] = s * R_body_cam[0, k] + c * R_body_cam[1, k]
-            R[i, 2, k] = R_body_cam[2, k]
+        _yaw_rotation(yaw, R_body_cam, R, i)
     return P, R
 
 
