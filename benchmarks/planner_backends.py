@@ -7,6 +7,13 @@ per backend. The field build time is reported separately (it is paid once per sc
     python -m benchmarks.planner_backends            # 5000 landmarks, 300 RRT* iterations
     python -m benchmarks.planner_backends --quick    # 5000 landmarks, 60 iterations
     python -m benchmarks.planner_backends --occlusion   # point cloud with ray-cast occlusion too
+
+Each backend is planned ``--repeats`` times (default 3) and the median run is reported: single
+runs of the fast field-backed planner vary by tens of percent on a shared machine. The field's
+edges are evaluated by one fused numba call each (``planner._kernels.edge_cost_*``); the point
+cloud's take the general path (numba edge poses, one point-cloud call, numpy shaping), so the
+script also prints the point cloud's time inside its metric alone over the field's planning
+time: the ratio it would reach at the least had its edges been fused too.
 """
 
 from __future__ import annotations
@@ -17,8 +24,11 @@ import json
 import sys
 import time
 
+import numpy as np
 
-def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrtstar", seed=0, occlusion=False):
+
+def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrtstar", seed=0, occlusion=False,
+        repeats=3):
     from planner.scenario import load, options_from_scenario, plan_problem, problem_from_scenario
 
     sc = load(scenario_name)
@@ -33,28 +43,37 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
         opts = options_from_scenario(sc, planner=planner, backend=backend, occlusion=occ, seed=seed,
                                      max_iterations=int(iterations), time_limit=3600.0, threshold=None)
         plan_problem(problem, opts.replace(max_iterations=5))  # warm-up: numba compilation, caches
-        r = plan_problem(problem, opts)
+        runs = [plan_problem(problem, opts) for _ in range(repeats)]
+        times = [x.planning_time for x in runs]
+        r = runs[int(np.argsort(times)[len(times) // 2])]  # the median run
         calls = max(int(r.stats.get("motion_cost_calls", 0)), 1)
         evals = max(int(r.stats.get("motion_cost_evaluations", 0)), 1)
         key = backend + ("+occlusion" if occ else "")
         rows[key] = {
             "planning_time_s": r.planning_time,
+            "planning_times_s": times,
             "iterations": r.iterations,
             "motion_cost_calls": calls,
             "motion_cost_evaluations": evals,
             "us_per_motion_cost_call": 1e6 * r.planning_time / calls,
             "us_per_edge_evaluation": 1e6 * r.planning_time / evals,
             "metric_samples": r.stats.get("metric_samples"),
+            "metric_time_s": r.stats.get("metric_time"),
+            "fused_edge_costs": r.stats.get("fused_edge_costs"),
             "solved": r.solved,
             "path_length": r.path_length,
             "information_min": r.information_min,
         }
     n_landmarks = len(problem.plot.landmarks)
     out = {"scenario": scenario_name, "landmarks": n_landmarks, "planner": planner, "iterations": iterations,
-           "seed": seed, "field_build_s": build, "backends": rows}
+           "seed": seed, "repeats": repeats, "field_build_s": build, "backends": rows}
     f, p = rows["field"], rows["pointcloud"]
     out["planning_time_ratio"] = p["planning_time_s"] / f["planning_time_s"]
     out["per_call_ratio"] = p["us_per_motion_cost_call"] / f["us_per_motion_cost_call"]
+    # The field's edges are one fused numba call; the point cloud's take the general Python path.
+    # Its time inside the point-cloud metric alone, over the field's whole planning time, bounds
+    # the ratio from below had the point cloud been fused too.
+    out["pointcloud_metric_only_ratio"] = p["metric_time_s"] / f["planning_time_s"]
     return out
 
 
@@ -67,10 +86,18 @@ def main(argv=None):
     ap.add_argument("--planner", default="rrtstar")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--occlusion", action="store_true", help="also the point cloud with occlusion")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per backend; the median is reported (default 3)")
+    ap.add_argument("--out", default=None, help="also write the JSON here")
     ap.add_argument("--json", action="store_true", help="print JSON only")
     a = ap.parse_args(argv)
     its = a.iterations if a.iterations is not None else (60 if a.quick else 300)
-    out = run(a.scenario, a.landmarks, its, a.planner, a.seed, a.occlusion)
+    if a.repeats < 1:
+        ap.error(f"--repeats: must be >= 1, got {a.repeats}")
+    out = run(a.scenario, a.landmarks, its, a.planner, a.seed, a.occlusion, a.repeats)
+    if a.out:
+        from field.atomic import atomic_write
+
+        atomic_write(a.out, json.dumps(out, indent=2) + "\n")
     if a.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -79,9 +106,11 @@ def main(argv=None):
     for k, r in out["backends"].items():
         print(f"  {k:22s} planning {r['planning_time_s']:8.3f} s  {r['motion_cost_calls']:8d} motionCost calls  "
               f"{r['us_per_motion_cost_call']:9.1f} us/call  {r['us_per_edge_evaluation']:9.1f} us/edge eval  "
-              f"solved {r['solved']}")
-    print(f"  planning-time ratio pointcloud/field: {out['planning_time_ratio']:.1f}x "
+              f"solved {r['solved']}  (runs: {', '.join(f'{t:.3f}' for t in r['planning_times_s'])} s)")
+    print(f"  planning-time ratio pointcloud/field (medians of {out['repeats']}): {out['planning_time_ratio']:.1f}x "
           f"(per motionCost call: {out['per_call_ratio']:.1f}x)")
+    print(f"  point-cloud metric time alone / field planning time: {out['pointcloud_metric_only_ratio']:.1f}x "
+          "(the ratio's lower bound had the point-cloud edges been fused like the field's)")
     sys.stdout.flush()
     return 0
 

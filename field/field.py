@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,7 +34,30 @@ from .validation import (
 )
 from .visibility import BASIS_QUADRATIC, visibility_from_dict
 
-__all__ = ["InformationField", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
+__all__ = ["InformationField", "PointQuery", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
+
+
+@dataclass(frozen=True, eq=False)
+class PointQuery:
+    """A field's metric query as arrays for :func:`field.kernels.point_metric`.
+
+    Attributes
+    ----------
+    data : (V, C) float64 or float32
+        The kernel, C-contiguous (the info kernel flattened to ``(V, K * 21)``); a view of
+        the field's storage, so it follows later ``add_landmarks`` / ``remove_landmarks``.
+    spec : (13 + P,) float64
+        Mode, basis, grid and metric header, then the visibility's ``P`` query parameters.
+    n_coefficients : int
+        ``K``, the scratch size the caller allocates for the query coefficients.
+    mode : int
+        ``field.kernels.POINT_TRACE_QUADRATIC`` / ``POINT_TRACE`` / ``POINT_INFO``.
+    """
+
+    data: np.ndarray
+    spec: np.ndarray
+    n_coefficients: int
+    mode: int
 
 log = logging.getLogger(__name__)
 
@@ -181,7 +205,7 @@ class InformationField:
         else:
             kernels.accumulate_info(data, centers, lm, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets)
         if to32:
-            self._data = data.astype(np.float32)
+            self._data[...] = data  # in place: queries made earlier see the update
 
     def add_landmarks(self, points):
         """Add landmarks: their terms are added to every voxel (within ``max_range``).
@@ -359,6 +383,49 @@ class InformationField:
             out[nan_mask] = np.nan
         return float(out[0]) if single else out
 
+    def _check_query(self, metric, interpolation):
+        m = get_metric(metric)
+        if self.kernel == "trace" and m.needs_full_information:
+            raise ValueError(f"metric: {metric!r} needs the full information matrix; this field stores only 'trace'")
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
+        return m, INTERPOLATIONS[interpolation]
+
+    def point_query(self, metric="trace", interpolation="trilinear"):
+        """The field's metric query as plain arrays, for numba callers that fuse it into a loop.
+
+        :func:`field.kernels.point_metric` ``(query.data, query.spec, 0, x, y, z, zx, zy, zz,
+        c, tmp, packed, A)`` then evaluates the metric at one pose from inside a numba kernel
+        (the planner's edge costs), with no Python call per pose. Same values as
+        :meth:`unchecked_metric_function` (tested).
+
+        Returns
+        -------
+        PointQuery
+        """
+        m, tri = self._check_query(metric, interpolation)
+        if self.kernel == "trace":
+            mode = kernels.POINT_TRACE_QUADRATIC if self._kind == BASIS_QUADRATIC else kernels.POINT_TRACE
+            K = self._data.shape[1]
+            data = self._data
+        else:
+            mode = kernels.POINT_INFO
+            K = self._data.shape[1]
+            data = self._data.reshape(self._data.shape[0], K * 21)
+        header = np.zeros(kernels.SPEC_PARAMS)
+        header[kernels.SPEC_MODE] = mode
+        header[kernels.SPEC_KIND] = self._kind
+        header[kernels.SPEC_L] = self._degree
+        header[kernels.SPEC_K] = K
+        header[kernels.SPEC_LX : kernels.SPEC_LX + 3] = self.lower
+        header[kernels.SPEC_VS] = self.voxel_size
+        header[kernels.SPEC_NX : kernels.SPEC_NX + 3] = self.shape
+        header[kernels.SPEC_TRI] = 1.0 if tri else 0.0
+        header[kernels.SPEC_METRIC] = m.code
+        spec = np.concatenate([header, self._params])
+        spec.setflags(write=False)
+        return PointQuery(np.ascontiguousarray(data), spec, K, mode)
+
     def unchecked_metric_function(self, metric="trace", interpolation="trilinear"):
         """A metric query without input validation, for trusted callers in hot loops.
 
@@ -379,12 +446,7 @@ class InformationField:
             are clamped into the box (``outside="clip"`` semantics); nothing else is checked.
             Equal to :meth:`metric` with ``outside="clip"`` on valid input (tested).
         """
-        m = get_metric(metric)
-        if self.kernel == "trace" and m.needs_full_information:
-            raise ValueError(f"metric: {metric!r} needs the full information matrix; this field stores only 'trace'")
-        if interpolation not in INTERPOLATIONS:
-            raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
-        tri = INTERPOLATIONS[interpolation]
+        m, tri = self._check_query(metric, interpolation)
         data, lower, vs, shape = self._data, self.lower, self.voxel_size, self._shape_arr
         params, kind, degree = self._params, self._kind, self._degree
         order = kernels.NO_ORDER

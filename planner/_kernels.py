@@ -11,13 +11,17 @@ import math
 import numpy as np
 from numba import njit
 
+from field.kernels import points_metric
+
 __all__ = ["edge_poses_se3", "edge_poses_yaw", "table_yaw", "edge_poses_table_yaw", "table_axis",
-           "look_at_rows", "edge_poses_table_axis"]
+           "look_at_rows", "edge_poses_table_axis", "threshold_cost", "edge_cost_yaw", "edge_cost_se3"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 #: Orientation tables: interpolation fractions (in voxels) this close to 0 or 1 are snapped.
 _SNAP = 1e-9
+#: Fast math without nnan / ninf (NaN and -inf metrics keep their meaning in the shaping).
+_FM = {"reassoc", "contract", "nsz", "arcp"}
 
 
 @njit(cache=True)
@@ -246,6 +250,18 @@ def edge_poses_table_axis(a, b, n, table, lo, vs, shape):
     return P, look_at_rows(table_axis(P, table, lo, vs, shape))
 
 
+@njit(cache=True, inline="always")
+def _threshold_one(x, threshold, scale, cap):
+    if not x >= -1e300:  # NaN or -inf
+        x = -1e300
+    d = (threshold - x) / scale
+    if d < 0.0:
+        d = 0.0
+    elif d > cap:
+        d = cap
+    return d * d
+
+
 @njit(cache=True)
 def threshold_cost(m, threshold, scale, cap):
     """``min(max(threshold - m, 0) / scale, cap) ** 2`` per sample; NaN and ``-inf`` cost ``cap**2``.
@@ -255,13 +271,137 @@ def threshold_cost(m, threshold, scale, cap):
     """
     out = np.empty(m.shape[0])
     for i in range(m.shape[0]):
-        x = m[i]
-        if not x >= -1e300:  # NaN or -inf
-            x = -1e300
-        d = (threshold - x) / scale
-        if d < 0.0:
-            d = 0.0
-        elif d > cap:
-            d = cap
-        out[i] = d * d
+        out[i] = _threshold_one(m[i], threshold, scale, cap)
     return out
+
+
+# -- fused edge costs: poses, field metric, shaping and trapezoid in one call -------------------
+
+#: Shaping codes of the fused edge-cost kernels.
+SHAPING_THRESHOLD = 0
+SHAPING_INVERSE = 1
+
+#: Layout of the planner part of a fused edge-cost config (float64), followed by a field
+#: point-query spec (``field.kernels.SPEC_*``): weights, sampling steps (m, rad), shaping code
+#: and parameters, the divisor OMPL's costs are scaled by, the camera's optical axis in the
+#: body frame (``R_body_cam[:, 2]``), and ``K`` (query coefficients).
+(CFG_LW, CFG_IW, CFG_STEP_M, CFG_STEP_RAD, CFG_SHAPING, CFG_THRESHOLD, CFG_SCALE, CFG_CAP, CFG_EPS,
+ CFG_COST_SCALE, CFG_AXIS, CFG_K) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 13)
+CFG_SIZE = 14
+
+
+@njit(cache=True, inline="always")
+def _shaped(m, cfg):
+    if cfg[CFG_SHAPING] == SHAPING_THRESHOLD:
+        return _threshold_one(m, cfg[CFG_THRESHOLD], cfg[CFG_SCALE], cfg[CFG_CAP])
+    if not m > 0.0:  # NaN and negative values count as no information
+        m = 0.0
+    return 1.0 / (m + cfg[CFG_EPS])
+
+
+@njit(cache=True, inline="always")
+def _segments(length, angle, cfg):
+    return max(1, math.ceil(length / cfg[CFG_STEP_M]), math.ceil(angle / cfg[CFG_STEP_RAD]))
+
+
+@njit(cache=True, inline="always")
+def _integrate(P, Z, n, length, cost, cfg, data):
+    """Field metric at the ``n + 1`` sampled poses, shaped, trapezoid over the edge; the
+    weighted, scaled edge cost."""
+    m = np.empty(n + 1)
+    points_metric(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+    total = 0.0
+    for i in range(n + 1):
+        m[i] = _shaped(m[i], cfg)
+        total += m[i]
+    info = (total - 0.5 * (m[0] + m[n])) * (length / n)
+    return (cost + cfg[CFG_IW] * info) / cfg[CFG_COST_SCALE]
+
+
+@njit(cache=True, fastmath=_FM)
+def edge_cost_yaw(a, b, cfg, data):
+    """Cost of the xyz+yaw motion ``a -> b`` (coords tuples ``(x, y, z, yaw)``), divided by
+    ``cfg[CFG_COST_SCALE]``: :meth:`planner.objective.EdgeEvaluator.edge_cost` in one call.
+
+    The ``n + 1`` poses of :func:`edge_poses_yaw` (the yaw's cosine and sine by the rotation
+    recurrence, equal to rounding), the field metric at each
+    (:func:`field.kernels.points_metric`), the shaping, and the trapezoid rule.
+    """
+    dx = b[0] - a[0]
+    dy = b[1] - a[1]
+    dz = b[2] - a[2]
+    length = math.hypot(math.hypot(dx, dy), dz)  # no underflow for tiny motions (as math.dist)
+    cost = cfg[CFG_LW] * length
+    if cfg[CFG_IW] == 0.0 or length == 0.0:
+        return cost / cfg[CFG_COST_SCALE]
+    d = _wrap(b[3] - a[3])
+    n = _segments(length, abs(d), cfg)
+    bx = cfg[CFG_AXIS]
+    by = cfg[CFG_AXIS + 1]
+    bz = cfg[CFG_AXIS + 2]
+    cy = math.cos(a[3])
+    sy = math.sin(a[3])
+    c_step = math.cos(d / n)
+    s_step = math.sin(d / n)
+    P = np.empty((n + 1, 3))
+    Z = np.empty((n + 1, 3))
+    for i in range(n + 1):
+        t = i / n
+        P[i, 0] = a[0] + t * dx
+        P[i, 1] = a[1] + t * dy
+        P[i, 2] = a[2] + t * dz
+        Z[i, 0] = cy * bx - sy * by
+        Z[i, 1] = sy * bx + cy * by
+        Z[i, 2] = bz
+        cy, sy = cy * c_step - sy * s_step, sy * c_step + cy * s_step
+    return _integrate(P, Z, n, length, cost, cfg, data)
+
+
+@njit(cache=True, fastmath=_FM)
+def edge_cost_se3(a, b, cfg, data):
+    """Cost of the SE(3) motion ``a -> b`` (coords tuples ``x y z qx qy qz qw``), divided by
+    ``cfg[CFG_COST_SCALE]``: the poses of :func:`edge_poses_se3` (shortest-arc slerp), the
+    field metric at each, the shaping, and the trapezoid rule, in one call."""
+    dx = b[0] - a[0]
+    dy = b[1] - a[1]
+    dz = b[2] - a[2]
+    length = math.hypot(math.hypot(dx, dy), dz)  # no underflow for tiny motions (as math.dist)
+    cost = cfg[CFG_LW] * length
+    if cfg[CFG_IW] == 0.0 or length == 0.0:
+        return cost / cfg[CFG_COST_SCALE]
+    qa0, qa1, qa2, qa3 = a[3], a[4], a[5], a[6]
+    qb0, qb1, qb2, qb3 = b[3], b[4], b[5], b[6]
+    d = qa0 * qb0 + qa1 * qb1 + qa2 * qb2 + qa3 * qb3
+    n = _segments(length, 2.0 * math.acos(min(abs(d), 1.0)), cfg)
+    if d < 0.0:
+        qb0, qb1, qb2, qb3 = -qb0, -qb1, -qb2, -qb3
+        d = -d
+    d = min(max(d, 0.0), 1.0)
+    theta = math.acos(d)
+    s = math.sin(theta)
+    bx = cfg[CFG_AXIS]
+    by = cfg[CFG_AXIS + 1]
+    bz = cfg[CFG_AXIS + 2]
+    P = np.empty((n + 1, 3))
+    Z = np.empty((n + 1, 3))
+    for i in range(n + 1):
+        t = i / n
+        if s < 1e-9:
+            wa = 1.0 - t
+            wb = t
+        else:
+            wa = math.sin((1.0 - t) * theta) / s
+            wb = math.sin(t * theta) / s
+        x = wa * qa0 + wb * qb0
+        y = wa * qa1 + wb * qb1
+        z = wa * qa2 + wb * qb2
+        w = wa * qa3 + wb * qb3
+        nrm2 = x * x + y * y + z * z + w * w
+        P[i, 0] = a[0] + t * dx
+        P[i, 1] = a[1] + t * dy
+        P[i, 2] = a[2] + t * dz
+        # optical axis R_world_body @ R_body_cam[:, 2] (the unnormalized quaternion's rotation / |q|^2)
+        Z[i, 0] = ((nrm2 - 2 * (y * y + z * z)) * bx + 2 * (x * y - w * z) * by + 2 * (x * z + w * y) * bz) / nrm2
+        Z[i, 1] = (2 * (x * y + w * z) * bx + (nrm2 - 2 * (x * x + z * z)) * by + 2 * (y * z - w * x) * bz) / nrm2
+        Z[i, 2] = (2 * (x * z - w * y) * bx + 2 * (y * z + w * x) * by + (nrm2 - 2 * (x * x + y * y)) * bz) / nrm2
+    return _integrate(P, Z, n, length, cost, cfg, data)

@@ -69,7 +69,10 @@ class PlanOptions:
     backend: str = "field"
     occlusion: bool = True
     interpolation: str = "trilinear"
-    cache_size: int = 200_000
+    #: Edge costs memoized by the objective (LRU entries). None: 200,000 on the general edge
+    #: path, none on the fused field path, where a lookup costs about what it saves (RRT*
+    #: re-evaluates under 1 % of its edges). 0: no cache.
+    cache_size: int | None = None
     progress_interval: float = 0.5
     #: numba threads while planning. OMPL queries the metric with small batches (one edge),
     #: where parallel kernels only add latency (badly so on a busy machine): default 1.
@@ -87,6 +90,10 @@ class PlanOptions:
             raise ValueError(f"objective.backend: must be a backend name such as {list(BACKENDS)}, got {self.backend!r}")
         if isinstance(self.numba_threads, bool) or not isinstance(self.numba_threads, int) or self.numba_threads < 0:
             raise ValueError(f"numba_threads: must be an integer >= 0 (0 = numba's default), got {self.numba_threads!r}")
+        if self.cache_size is not None and (
+            isinstance(self.cache_size, bool) or not isinstance(self.cache_size, (int, np.integer)) or self.cache_size < 0
+        ):
+            raise ValueError(f"cache_size: must be an integer >= 0 or None, got {self.cache_size!r}")
         _number("planner.time_limit", self.time_limit, lo=0.0)
         if self.max_iterations is not None and (
             isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
@@ -152,6 +159,8 @@ class Problem:
     start_quaternion_wxyz, goal_quaternion_wxyz : (4,) float64
         Body attitudes ``R_world_body`` (scalar first).
     valid_fn : callable ``(positions (N, 3), R_world_body (N, 3, 3)) -> (N,) bool`` or None
+        A ``needs_rotations = False`` attribute on it (a sphere robot) lets the planner pass
+        ``None`` instead of computing the rotations.
     metric_backends : dict ``backend name -> builder(metric name, options) -> metric_fn``
         ``metric_fn(positions (N, 3), R_world_cam (N, 3, 3)) -> (N,)``.
     R_body_cam : (3, 3) float64
@@ -359,7 +368,7 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
     validity.motion_valid(tuple(start), tuple(goal))
     validity.state_valid(tuple(goal))
     log.debug("warm-up %.3f s", time.perf_counter() - t_w)
-    evaluator.metric_calls = evaluator.metric_samples = 0
+    evaluator.reset_counters()
     validity.state_checks = validity.motion_checks = 0
 
     last = {"t": -math.inf}
@@ -399,9 +408,10 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
     planning_time = run.elapsed
     ci = objective.cache_info()
     stats.update(
-        setup_time=t_setup, stopped_by=stopped_by, ompl_status=status_str, motion_cost_calls=objective.calls,
+        setup_time=t_setup, stopped_by=stopped_by, ompl_status=status_str, fused_edge_costs=objective.fused,
+        motion_cost_calls=objective.calls,
         motion_cost_cache_hits=ci.hits, motion_cost_evaluations=ci.misses, metric_calls=evaluator.metric_calls,
-        metric_samples=evaluator.metric_samples, state_checks=validity.state_checks,
+        metric_samples=evaluator.metric_samples, metric_time=evaluator.metric_time, state_checks=validity.state_checks,
         motion_checks=validity.motion_checks,
     )
     kw.update(planning_time=planning_time, iterations=iterations, trace=run.trace)

@@ -21,14 +21,17 @@ its own ``motionCost``.
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import ompl.base as ob
 
-from ._kernels import threshold_cost
+from . import _kernels
+from ._kernels import SHAPING_INVERSE, SHAPING_THRESHOLD, threshold_cost
 
 __all__ = [
     "MetricSpec",
@@ -77,6 +80,12 @@ def get_metric(name):
         raise ValueError(f"objective.metric: unknown metric {name!r}; choose from {sorted(METRICS)}") from None
 
 
+#: ``functools.lru_cache``'s statistics, for an objective without a cache.
+CacheInfo = collections.namedtuple("CacheInfo", "hits misses maxsize currsize")
+
+#: Edge-cost cache entries of the general (non-fused) path when ``cache_size`` is None.
+DEFAULT_CACHE_SIZE = 200_000
+
 #: Largest shaped deficit (dimensionless): keeps -inf log-determinants finite.
 THRESHOLD_CAP = 10.0
 
@@ -101,6 +110,10 @@ class ThresholdShaping:
     def scale(self):
         return abs(self.threshold) if self.threshold != 0.0 else 1.0
 
+    def fused_params(self):
+        """``(code, threshold, scale, cap, eps)`` for the fused edge-cost kernels."""
+        return (SHAPING_THRESHOLD, self.threshold, self.scale, THRESHOLD_CAP, 0.0)
+
     def __call__(self, m):
         # NaN (no information / outside) and -inf cost the cap
         m = np.asarray(m, dtype=np.float64)
@@ -116,6 +129,10 @@ class InverseShaping:
     def __post_init__(self):
         if not (math.isfinite(self.eps) and self.eps > 0.0):
             raise ValueError(f"objective.eps: must be a finite number > 0, got {self.eps!r}")
+
+    def fused_params(self):
+        """``(code, threshold, scale, cap, eps)`` for the fused edge-cost kernels."""
+        return (SHAPING_INVERSE, 0.0, 1.0, 0.0, self.eps)
 
     def __call__(self, m):
         # fmax maps NaN and negative values to 0
@@ -188,8 +205,40 @@ class EdgeEvaluator:
         self.information_weight = float(information_weight)
         self.step_m = float(step_m)
         self.step_rad = float(step_rad)
+        self.reset_counters()
+        self._fused = self.fused_kernel()
+
+    def reset_counters(self):
+        """Zero ``metric_calls``, ``metric_samples`` and ``metric_time`` (s, time inside the
+        metric backend on the :meth:`edge_cost` general path)."""
         self.metric_calls = 0
         self.metric_samples = 0
+        self.metric_time = 0.0
+
+    # -- one call per edge: poses, metric, shaping and trapezoid fused in numba ---------------
+    def fused_kernel(self, cost_scale=1.0):
+        """``(kernel, cfg, data)`` with ``kernel(ka, kb, cfg, data) == edge_cost(ka, kb) / cost_scale``
+        (coords tuples), or None when this evaluator has no fused form.
+
+        The fused form exists when the space has one (``xyz_yaw``, ``se3``), the metric
+        backend is a field (its ``metric_fn.point_query``, see
+        :meth:`field.InformationField.point_query`) and the shaping has ``fused_params``
+        (threshold, inverse). The point-cloud backend and the orientation-table spaces take the
+        general path. Same values as the general path (tested).
+        """
+        kernel = getattr(self.space, "fused_edge_cost", None)
+        query = getattr(self.metric_fn, "point_query", None)
+        params = getattr(self.shaping, "fused_params", None)
+        if kernel is None or query is None or params is None or self.information_weight == 0.0:
+            return None
+        head = np.zeros(_kernels.CFG_SIZE)
+        code, threshold, scale, cap, eps = params()
+        head[: _kernels.CFG_COST_SCALE + 1] = (self.length_weight, self.information_weight, self.step_m,
+                                               self.step_rad, code, threshold, scale, cap, eps, cost_scale)
+        head[_kernels.CFG_AXIS : _kernels.CFG_AXIS + 3] = self.space.R_body_cam[:, 2]
+        head[_kernels.CFG_K] = query.n_coefficients
+        cfg = np.concatenate([head, query.spec])
+        return kernel, cfg, query.data
 
     # -- segmentation -------------------------------------------------------------------
     def segment_counts(self, ca, cb):
@@ -237,8 +286,14 @@ class EdgeEvaluator:
         """Cost (float) of one edge between coordinate tuples ``ka``, ``kb``.
 
         Same value as :meth:`edge_costs` on that edge (tested); the thin path OMPL's
-        ``motionCost`` takes: one numba call for the poses, one metric call.
+        ``motionCost`` takes: one fused numba call (:meth:`fused_kernel`) where there is one,
+        else one numba call for the poses and one metric call. The fused call counts in
+        ``metric_calls`` but not in ``metric_samples``.
         """
+        if self._fused is not None:
+            kernel, cfg, data = self._fused
+            self.metric_calls += 1
+            return kernel(tuple(ka), tuple(kb), cfg, data)
         length = math.dist(ka[:3], kb[:3])
         cost = self.length_weight * length
         if self.information_weight == 0.0 or length == 0.0:
@@ -247,7 +302,10 @@ class EdgeEvaluator:
         p, R = self.space.edge_poses(np.array(ka), np.array(kb), n)
         self.metric_calls += 1
         self.metric_samples += n + 1
-        c = self.shaping(self.metric_fn(p, R))
+        t0 = time.perf_counter()
+        m = self.metric_fn(p, R)
+        self.metric_time += time.perf_counter() - t0
+        c = self.shaping(m)
         info = (float(c.sum()) - 0.5 * float(c[0] + c[-1])) * (length / n)
         return cost + self.information_weight * info
 
@@ -259,17 +317,20 @@ class InformationObjective(ob.OptimizationObjective):
     the translational length: the ``motionCostHeuristic`` (straight-line distance) is then
     admissible and informed samplers prune correctly. :attr:`cost_scale` converts back.
     Edge costs are memoized (LRU, keyed on the unordered pair of coordinate tuples: the cost
-    is symmetric).
+    is symmetric) on the general path; the fused field path (:meth:`EdgeEvaluator.fused_kernel`)
+    evaluates every call unless ``cache_size`` asks for a cache. Either way the pair is put in
+    one order first, so ``cost(a, b) == cost(b, a)`` exactly.
 
     Parameters
     ----------
     si : ompl.base.SpaceInformation
     evaluator : EdgeEvaluator
     read : callable ``state -> tuple`` (the space adapter's ``read``)
-    cache_size : int
+    cache_size : int or None
+        LRU entries; None = :data:`DEFAULT_CACHE_SIZE` on the general path, 0 on the fused path.
     """
 
-    def __init__(self, si, evaluator, read, cache_size=200_000):
+    def __init__(self, si, evaluator, read, cache_size=None):
         super().__init__(si)
         self.evaluator = evaluator
         self.read = read
@@ -277,13 +338,23 @@ class InformationObjective(ob.OptimizationObjective):
         self.cost_scale = lw if lw > 0 else 1.0
         self._heuristic_weight = 1.0 if lw > 0 else 0.0
         scale = self.cost_scale
-        edge_cost = evaluator.edge_cost
+        fused = evaluator.fused_kernel(scale)
+        if fused is not None:
+            kernel, cfg, data = fused
 
-        @functools.lru_cache(maxsize=cache_size)
-        def _cost(ka, kb):
-            return edge_cost(ka, kb) / scale
+            def _cost(ka, kb):
+                return kernel(ka, kb, cfg, data)
+        else:
+            edge_cost = evaluator.edge_cost
 
-        self._cost = _cost
+            def _cost(ka, kb):
+                return edge_cost(ka, kb) / scale
+
+        if cache_size is None:
+            cache_size = 0 if fused is not None else DEFAULT_CACHE_SIZE
+        self.fused = fused is not None
+        self._cached = cache_size > 0
+        self._cost = functools.lru_cache(maxsize=cache_size)(_cost) if self._cached else _cost
         self.calls = 0
 
     def stateCost(self, s):  # noqa: N802 (OMPL name)
@@ -305,4 +376,7 @@ class InformationObjective(ob.OptimizationObjective):
         return ob.Cost(math.dist(a[:3], b[:3]))
 
     def cache_info(self):
-        return self._cost.cache_info()
+        """``hits``, ``misses`` (evaluations), ``maxsize``, ``currsize`` of the edge-cost cache."""
+        if self._cached:
+            return self._cost.cache_info()
+        return CacheInfo(0, self.calls, 0, 0)

@@ -102,6 +102,19 @@ def _world_and_field(scenario, need_field):
     return entry["world"], entry.get("field")
 
 
+def _valid_fn(collision):
+    """The collision checker's batched test; a sphere robot's ignores the attitude, so the
+    planner need not compute rotations for it (``needs_rotations = False``)."""
+    if collision.shape != "sphere":
+        return collision.is_valid_many
+
+    def valid_fn(positions, R_world_body=None):
+        return collision.is_valid_many(positions)
+
+    valid_fn.needs_rotations = False
+    return valid_fn
+
+
 def problem_from_scenario(scenario, world=None, field=None):
     """:class:`Problem` of a scenario (world and field built, or cached, when not given)."""
     from scenes import camera_visibility
@@ -137,6 +150,8 @@ def problem_from_scenario(scenario, world=None, field=None):
             return query(np.ascontiguousarray(positions, dtype=np.float64),
                          np.ascontiguousarray(rotations, dtype=np.float64))
 
+        # the same query as arrays: the planner fuses it into its one-call edge costs
+        metric_fn.point_query = f.point_query(metric, options.interpolation)
         return metric_fn
 
     def pointcloud_backend(metric, options):
@@ -164,7 +179,7 @@ def problem_from_scenario(scenario, world=None, field=None):
         goal_position=np.asarray(goal.position, dtype=np.float64),
         start_quaternion_wxyz=matrix_to_quat_wxyz(start.rotation()),
         goal_quaternion_wxyz=matrix_to_quat_wxyz(goal.rotation()),
-        valid_fn=world.collision.is_valid_many,
+        valid_fn=_valid_fn(world.collision),
         metric_backends={"field": field_backend, "pointcloud": pointcloud_backend},
         R_body_cam=np.asarray(scenario.camera.mount(), dtype=np.float64),
         name=scenario.name,

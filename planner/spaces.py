@@ -128,6 +128,10 @@ class _SpaceBase:
     #: constructor takes ``table=``).
     table_kind = None
 
+    #: ``None``, or the numba kernel ``(a, b, cfg, data) -> cost`` that evaluates one motion of
+    #: this space against a field in one call (:mod:`planner._kernels`, ``edge_cost_*``).
+    fused_edge_cost = None
+
     def segment_counts(self, ca, cb, step_m, step_rad):
         """Segments ``(E,) int >= 1`` of each motion ``ca[e] -> cb[e]`` so that no segment
         translates more than ``step_m`` (m) nor rotates more than ``step_rad`` (rad)."""
@@ -165,6 +169,8 @@ class _SpaceBase:
 
 class SE3Space(_SpaceBase):
     """Bounded ``SE3StateSpace``; coords ``x y z qx qy qz qw`` (OMPL order)."""
+
+    fused_edge_cost = staticmethod(_kernels.edge_cost_se3)
 
     def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, rotation_weight=1.0):
         lower, upper, b = _bounds(lower, upper)
@@ -256,6 +262,8 @@ class SE3Space(_SpaceBase):
 
 class XYZYawSpace(_SpaceBase):
     """``RealVectorStateSpace(3) + SO2StateSpace``; coords ``x y z yaw`` (yaw in rad)."""
+
+    fused_edge_cost = staticmethod(_kernels.edge_cost_yaw)
 
     def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, yaw_weight=0.5):
         lower, upper, b = _bounds(lower, upper)

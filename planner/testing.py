@@ -94,6 +94,7 @@ def toy_problem(n_landmarks=1500, pillar=True, seed=0, voxel_size=0.4, half_fov_
         def metric_fn(p, R):
             return f.metric(p, R, metric=metric, interpolation=interp, outside="clip")
 
+        metric_fn.point_query = f.point_query(metric, interp)  # the planner's fused edge costs
         return metric_fn
 
     def pointcloud_backend(metric, options=None):

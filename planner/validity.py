@@ -22,6 +22,7 @@ class Validity:
     space : planner.spaces adapter
     valid_fn : callable ``(positions (N, 3) m, R_world_body (N, 3, 3)) -> (N,) bool`` or None
         The collision checker (e.g. ``world.collision.is_valid_many``); None = free space.
+        With a ``needs_rotations = False`` attribute it is called with ``None`` rotations.
     step_m, step_rad : float
         Motion sampling resolution (m, rad).
     metric_fn : callable ``(positions, R_world_cam) -> (N,)`` or None
@@ -35,6 +36,7 @@ class Validity:
             raise ValueError("planner.min_information: needs an information backend")
         self.space = space
         self.valid_fn = valid_fn
+        self._needs_rotations = bool(getattr(valid_fn, "needs_rotations", True))
         self.step_m = float(step_m)
         self.step_rad = float(step_rad)
         self.metric_fn = metric_fn
@@ -50,7 +52,7 @@ class Validity:
         ok &= np.all(np.isfinite(coords), axis=1)
         if self.valid_fn is not None and ok.any():
             idx = np.flatnonzero(ok)
-            Rb = self.space.body_rotations(coords[idx])
+            Rb = self.space.body_rotations(coords[idx]) if self._needs_rotations else None
             ok[idx] = np.asarray(self.valid_fn(np.ascontiguousarray(p[idx]), Rb), dtype=bool)
         if self.min_information is not None and ok.any():
             idx = np.flatnonzero(ok)

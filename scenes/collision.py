@@ -20,7 +20,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-from .geometry import box_arrays, box_local_abs, points_in_boxes
+from .geometry import box_arrays, box_local_abs, points_in_boxes, points_vs_boxes
 from .tolerances import BOUNDS_TOL, GRID_MAX_CELLS, GRID_SAFETY, INSIDE_TOL, ORTHONORMAL_TOL
 
 __all__ = ["CollisionChecker", "ROBOT_SHAPES"]
@@ -257,7 +257,8 @@ class CollisionChecker:
         inb = self.in_bounds(p)
         valid = inb.copy()
         idx = np.flatnonzero(valid)
-        inside = points_in_boxes(p[idx], self._solid_arrays, INSIDE_TOL)
+        pin = np.ascontiguousarray(p[idx])
+        inside, box_dist = points_vs_boxes(pin, self._solid_arrays, INSIDE_TOL)
         valid[idx[inside]] = False
         idx = idx[~inside]
         if self.shape == "box" and self.solids_cover_mesh:
@@ -266,7 +267,10 @@ class CollisionChecker:
             hit = sep < -GRID_SAFETY
             free = sep > GRID_SAFETY
         else:
-            lower, upper = self.distance_bounds(p[idx])
+            if self.solids_cover_mesh:  # exact distances, from the same pass as the inside test
+                lower = upper = box_dist[~inside]
+            else:
+                lower, upper = self.distance_bounds(pin[~inside])
             hit = upper < self.inscribed_radius - GRID_SAFETY
             free = lower > self.bounding_radius + GRID_SAFETY
         valid[idx[hit]] = False
@@ -342,17 +346,11 @@ class CollisionChecker:
         log.info("collision distance grid: shape %s, pitch %.3g m, max edge %.3g m", tuple(shape), pitch, max_edge)
         return self._grid
 
-    def box_distance(self, positions, chunk=400_000):
+    def box_distance(self, positions):
         """(N,) float64: exact distance (m) from points outside every solid to the nearest
         solid box (0 for points on or inside a box)."""
         p, _ = self._positions(positions) if len(positions) else (np.zeros((0, 3)), False)
-        arrays = self._solid_arrays
-        out = np.empty(len(p))
-        step = max(1, chunk // max(1, len(arrays.centers)))
-        for i in range(0, len(p), step):
-            excess = np.maximum(box_local_abs(p[i : i + step], arrays) - arrays.half[None], 0.0)
-            out[i : i + step] = np.sqrt(np.einsum("nbk,nbk->nb", excess, excess).min(axis=1))
-        return out
+        return points_vs_boxes(np.ascontiguousarray(p), self._solid_arrays)[1]
 
     def box_robot_separation(self, positions, rotations=None):
         """Separating-axis gap (m) between a box robot and the nearest solid box.

@@ -11,9 +11,11 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 
+from . import _kernels
 from .tolerances import INSIDE_TOL
 
-__all__ = ["Box", "BoxArrays", "SceneGeometry", "assemble", "points_in_boxes", "box_arrays", "box_local_abs"]
+__all__ = ["Box", "BoxArrays", "SceneGeometry", "assemble", "points_in_boxes", "points_vs_boxes", "box_arrays",
+           "box_local_abs"]
 
 # Vertices and outward-wound triangles of the unit cube [-1, 1]^3 (12 faces).
 _CUBE_V = np.array(
@@ -150,7 +152,7 @@ def box_local_abs(points, arrays):
     return np.abs(d, out=d)
 
 
-def points_in_boxes(points, boxes, tol=INSIDE_TOL, chunk=400_000):
+def points_in_boxes(points, boxes, tol=INSIDE_TOL):
     """Which points lie strictly inside any of the solid boxes.
 
     Parameters
@@ -164,17 +166,30 @@ def points_in_boxes(points, boxes, tol=INSIDE_TOL, chunk=400_000):
     -------
     inside : (N,) bool
     """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     arrays = boxes if isinstance(boxes, BoxArrays) else box_arrays(boxes)
-    out = np.zeros(len(pts), dtype=bool)
-    if len(arrays.centers) == 0 or len(pts) == 0:
-        return out
-    step = max(1, chunk // len(arrays.centers))
-    limit = arrays.half[None] - tol
-    for i in range(0, len(pts), step):  # chunks bound memory; vectorized within a chunk
-        local = box_local_abs(pts[i : i + step], arrays)
-        out[i : i + step] = np.any(np.all(local < limit, axis=2), axis=1)
-    return out
+    return points_vs_boxes(pts, arrays, tol)[0]
+
+
+def points_vs_boxes(points, arrays, tol=INSIDE_TOL):
+    """Inside test and distance to the nearest box in one pass (:mod:`scenes._kernels`).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, m, C-contiguous
+    arrays : :class:`BoxArrays`
+    tol : float, m (the inside test's margin)
+
+    Returns
+    -------
+    inside : (N,) bool
+    distance : (N,) float64, m (0 on or inside a box, ``inf`` without boxes)
+    """
+    inside = np.zeros(len(points), dtype=bool)
+    dist = np.full(len(points), np.inf)
+    if len(arrays.centers) and len(points):
+        _kernels.points_vs_boxes(points, arrays.centers, arrays.rotations, arrays.half, float(tol), inside, dist)
+    return inside, dist
 
 
 @dataclass
