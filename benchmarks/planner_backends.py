@@ -74,6 +74,8 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
     # Its time inside the point-cloud metric alone, over the field's whole planning time, bounds
     # the ratio from below had the point cloud been fused too.
     out["pointcloud_metric_only_ratio"] = p["metric_time_s"] / f["planning_time_s"]
+    if "pointcloud+occlusion" in rows:
+        out["planning_time_ratio_occlusion"] = rows["pointcloud+occlusion"]["planning_time_s"] / f["planning_time_s"]
     return out
 
 
@@ -111,6 +113,8 @@ def main(argv=None):
           f"(per motionCost call: {out['per_call_ratio']:.1f}x)")
     print(f"  point-cloud metric time alone / field planning time: {out['pointcloud_metric_only_ratio']:.1f}x "
           "(the ratio's lower bound had the point-cloud edges been fused like the field's)")
+    if "planning_time_ratio_occlusion" in out:
+        print(f"  planning-time ratio pointcloud+occlusion/field: {out['planning_time_ratio_occlusion']:.0f}x")
     sys.stdout.flush()
     return 0
 

@@ -226,6 +226,73 @@ def compare_to_length_only(table):
     return out
 
 
+#: The planner issue's paired claim: perception-aware min information >= 2x the length-only
+#: plan's, same seed and time budget, at no more than 1.5x its length.
+PAIRED_MIN_RATIO = 2.0
+PAIRED_MAX_LENGTH_RATIO = 1.5
+
+
+def _min_ratio(aware, base):
+    """``aware / base`` of two path minima; +inf where the length-only minimum is <= 0 (blind)
+    and the aware one is > 0; nan where neither is > 0 (no claim possible)."""
+    if not (math.isfinite(aware) and math.isfinite(base)):
+        return float("nan")
+    if base > 0:
+        return aware / base
+    return float("inf") if aware > 0 else float("nan")
+
+
+def paired_comparison(rows):
+    """Per (scenario, setting, planner): each seed against the length-only run of the same seed.
+
+    Two minima along the path: ``information_min`` (the planner's metric, the field) and
+    ``exact_trace_min`` (exact point cloud, cone + occlusion, on the densified path). A seed
+    holds when the minimum ratio is >= :data:`PAIRED_MIN_RATIO` and the length ratio
+    <= :data:`PAIRED_MAX_LENGTH_RATIO`; a seed where either plan is unsolved does not hold.
+    """
+    base = {(r["scenario"], r["planner"], r["seed"]): r for r in rows if r["setting"] == "length_only"}
+    groups = {}
+    for r in rows:
+        b = base.get((r["scenario"], r["planner"], r["seed"]))
+        if r["setting"] == "length_only" or b is None:
+            continue
+        g = groups.setdefault((r["scenario"], r["setting"], r["planner"]), {"seeds": [], "length": [], "field": [],
+                                                                             "exact": []})  # fmt: skip
+        ok = r["solved"] and b["solved"]
+        g["seeds"].append(r["seed"])
+        g["length"].append(r["path_length"] / b["path_length"] if ok and b["path_length"] > 0 else float("nan"))
+        g["field"].append(_min_ratio(r["information_min"], b["information_min"]) if ok else float("nan"))
+        g["exact"].append(_min_ratio(r["exact_trace_min"], b["exact_trace_min"]) if ok else float("nan"))
+    out = []
+    for (sname, setting, planner), g in groups.items():
+        length = np.array(g["length"])
+        row = {"scenario": sname, "setting": setting, "planner": planner, "seeds": g["seeds"],
+               "length_ratio": length.tolist()}  # fmt: skip
+        for key in ("field", "exact"):
+            ratio = np.array(g[key])
+            holds = (ratio >= PAIRED_MIN_RATIO) & (length <= PAIRED_MAX_LENGTH_RATIO)  # nan compares False
+            row[f"{key}_min_ratio"] = ratio.tolist()
+            row[f"{key}_holds"] = int(holds.sum())
+        out.append(row)
+    return out
+
+
+def paired_markdown(paired):
+    def fmt(values):
+        return ", ".join("inf" if v == math.inf else ("nan" if v != v else f"{v:.3g}") for v in values)
+
+    lines = [f"Paired by seed vs length-only (holds: min-information ratio >= {PAIRED_MIN_RATIO:g} and length "
+             f"ratio <= {PAIRED_MAX_LENGTH_RATIO:g}; inf: the length-only minimum is <= 0, the other's > 0)", "",
+             "| scenario | setting | planner | seeds | length ratio | field min ratio | holds (field) | "
+             "exact min ratio | holds (exact) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for p in paired:
+        n = len(p["seeds"])
+        lines.append(f"| {p['scenario']} | {p['setting']} | {p['planner']} | {n} | {fmt(p['length_ratio'])} | "
+                     f"{fmt(p['field_min_ratio'])} | {p['field_holds']}/{n} | {fmt(p['exact_min_ratio'])} | "
+                     f"{p['exact_holds']}/{n} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 # ------------------------------------------------------------------------------------------------
 # Outputs
 # ------------------------------------------------------------------------------------------------
@@ -455,17 +522,20 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     table = summarize(rows)
     comparison = compare_to_length_only(table)
+    paired = paired_comparison(rows)
     for s in scenarios:
         _atomic_write(out / f"{s}.log", ompl_log(s, rows, time_limit, seeds, total, vers))
-    _atomic_write(out / "summary.md", markdown_table(table, comparison))
+    _atomic_write(out / "summary.md", markdown_table(table, comparison) + "\n" + paired_markdown(paired))
     _atomic_write(out / "summary.csv", csv_table(table))
     meta = {"settings": {"scenarios": scenarios, "objective_settings": settings, "planners": args.planners,
                          "seeds": seeds, "time_limit_s": time_limit, "jobs": args.jobs, "quick": args.quick},
             "versions": vers, "machine": {"platform": platform.platform(), "cpu": _cpuinfo()},
-            "total_time_s": total, "summary": table, "comparison": comparison, "runs": rows}  # fmt: skip
+            "total_time_s": total, "summary": table, "comparison": comparison, "paired": paired,
+            "runs": rows}  # fmt: skip
     _atomic_write(out / "results.json", json.dumps(meta, indent=1, default=lambda o: None))
     plots(rows, out)
     print(markdown_table(table, comparison))
+    print(paired_markdown(paired))
     print(f"wrote {out}/ ({total:.1f} s)")
     return meta
 

@@ -1,6 +1,7 @@
 """Planning benchmark smoke run; its OMPL log parses with OMPL's own statistics script."""
 
 import json
+import math
 import sqlite3
 import subprocess
 import sys
@@ -53,3 +54,25 @@ def test_compare_to_length_only_logic():
     assert cmp["field_trace"]["pass"] and cmp["field_trace"]["median_error_reduction"] == pytest.approx(0.5)
     assert cmp["field_trace"]["failure_rate_ratio"] == pytest.approx(0.25)
     assert not cmp["field_logdet"]["pass"] and cmp["field_logdet"]["length_ratio"] == pytest.approx(1.6)
+
+
+def test_paired_comparison_logic():
+    def run(setting, seed, length, field_min, exact_min, solved=True):
+        return {"scenario": "s", "setting": setting, "planner": "p", "seed": seed, "solved": solved,
+                "path_length": length, "information_min": field_min, "exact_trace_min": exact_min}  # fmt: skip
+
+    rows = [
+        run("length_only", 0, 10.0, 1.0, 0.0), run("field_trace", 0, 12.0, 3.0, 2.0),  # holds (exact: inf)
+        run("length_only", 1, 10.0, 2.0, 1.0), run("field_trace", 1, 16.0, 9.0, 9.0),  # too long
+        run("length_only", 2, 10.0, -1.0, 0.0), run("field_trace", 2, 11.0, 0.0, 0.0),  # both blind: nan
+        run("length_only", 3, 10.0, 1.0, 1.0), run("field_trace", 3, 11.0, 1.5, 5.0),  # field 1.5x only
+        run("length_only", 4, 10.0, 1.0, 1.0, solved=False), run("field_trace", 4, 11.0, 5.0, 5.0),
+    ]
+    (p,) = planning.paired_comparison(rows)
+    assert p["seeds"] == [0, 1, 2, 3, 4]
+    assert p["length_ratio"][:4] == pytest.approx([1.2, 1.6, 1.1, 1.1]) and math.isnan(p["length_ratio"][4])
+    assert p["field_min_ratio"][0] == 3.0 and p["field_min_ratio"][1] == 4.5 and math.isnan(p["field_min_ratio"][2])
+    assert p["exact_min_ratio"][0] == math.inf and p["exact_min_ratio"][3] == 5.0
+    assert p["field_holds"] == 1 and p["exact_holds"] == 2
+    text = planning.paired_markdown([p])
+    assert "| s | field_trace | p | 5 |" in text and "1/5" in text and "2/5" in text and "inf" in text

@@ -115,8 +115,10 @@ def test_examples_cover_every_builtin():
     assert names == set(scenes.BUILTIN_SCENES)
 
 
-# For each example: a detour waypoint. The straight start-goal line must either cross a solid
-# or have a stretch that sees no landmark in camera range, while the detour point sees many.
+# For each example: a detour waypoint. Along the straight start-goal line the heading matters:
+# at 5 or more of its 41 sample points some camera heading (of 16) sees no landmark at all (cone,
+# range and occlusion), or the line crosses a solid; so a planner blind to information can lose
+# every landmark. The detour point has many landmarks in range and in sight.
 DETOURS = {
     "room.yaml": [4.0, 4.5, 1.2],
     "two_walls.yaml": [6.0, 1.5, 1.5],
@@ -128,22 +130,28 @@ DETOURS = {
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=os.path.basename)
-def test_examples_straight_line_is_poorly_covered_and_detour_is_not(path):
+def test_examples_direct_route_can_lose_sight_and_detour_sees_many(path):
+    from field import PointCloudInformation
+    from field.rotations import yaw_to_matrix
+
     s = load_scenario(path)
     w = build_world(s)
     a, b = np.array(s.start.position), np.array(s.goal.position)
     line = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
     detour = np.array([DETOURS[os.path.basename(path)]])
     assert w.collision.is_valid_many(detour)[0]
-
-    def in_range_visible(points):
-        d = np.linalg.norm(w.landmarks[None] - points[:, None], axis=2)
-        return (w.occlusion.visible(points, w.landmarks) & (d <= s.camera.max_range)).sum(axis=1)
-
     free = w.collision.is_valid_many(line)
-    blind = in_range_visible(line) == 0
-    assert (~free).any() or blind.sum() >= 5
-    assert in_range_visible(detour)[0] >= 50
+    pc = PointCloudInformation(w.landmarks, w.camera_sigma)
+    mask = w.occlusion.visible(line, w.landmarks)
+    headings = np.linspace(-math.pi, math.pi, 16, endpoint=False)
+    seen = np.stack([
+        pc.metric(line, yaw_to_matrix(np.full(len(line), h), np.asarray(s.camera.mount(), dtype=np.float64)),
+                  visibility=camera_visibility(s), metric="trace", visible_mask=mask)
+        for h in headings
+    ], axis=1)  # fmt: skip
+    assert (~free).any() or ((seen <= 0).any(axis=1)).sum() >= 5
+    d = np.linalg.norm(w.landmarks[None] - detour[:, None], axis=2)
+    assert (w.occlusion.visible(detour, w.landmarks) & (d <= s.camera.max_range)).sum() >= 50
 
 
 def test_relative_paths_resolve_against_the_yaml_folder(tmp_path):

@@ -1,5 +1,8 @@
-# Paper Fig. 3, two walls: textured walls at y = 0 and y = 8, camera range 3 m.
-# The straight line down the middle (4 m from both walls) sees nothing; a detour near a wall does.
+# Paper Fig. 3, two walls: textured walls at y = 0 and y = 8, camera range 4.5 m.
+# Every point between the walls has landmarks in range, but only while the camera faces a wall:
+# looking down the corridor (along x) from its middle, the camera sees nothing. The straight
+# line, turning from the start's heading to the goal's, has such a blind stretch; a path that
+# keeps a wall in view does not.
 name: two_walls
 seed: 0
 scene:
@@ -15,7 +18,7 @@ landmarks:
 camera:
   model: cone
   half_fov_deg: 45.0
-  max_range: 3.0
+  max_range: 6.0
 field:
   voxel_size: 0.5
 robot:
@@ -30,3 +33,5 @@ goal:
 planner:
   name: rrtstar
   time_limit: 2.0
+objective:
+  information_weight: 3.0

@@ -2,6 +2,9 @@
 # segments textured (seeded), bare walls, camera range 5 m, 1 m field voxels.
 # Start and goal lie in the open end aisles; the straight line crosses the shelf rows, and the
 # aisles next to textured shelves are better covered than the bare end aisles.
+# The field uses the sharper harmonic visibility (degree 6, 49 numbers per voxel): the paper's
+# quadratic model credits landmarks beside and behind the camera, which here are the shelves the
+# robot passes closely.
 name: warehouse
 seed: 0
 scene:
@@ -22,16 +25,21 @@ camera:
   max_range: 5.0
 field:
   voxel_size: 1.0
+  visibility:
+    model: harmonic
+    degree: 6
 robot:
   shape: sphere
   radius: 0.3
   margin: 0.1
 start:
-  position: [4.17, 1.5, 1.5]
-  yaw_deg: 150.0
+  position: [12.5, 5.0, 1.5]
+  yaw_deg: 0.0
 goal:
   position: [20.83, 26.0, 1.5]
   yaw_deg: 0.0
 planner:
   name: rrtstar
   time_limit: 3.0
+objective:
+  information_weight: 5.0
