@@ -420,11 +420,12 @@ def test_world_attributes_and_field_prefers_the_detour():
     assert w.textured.shape == (len(w.mesh.faces),) and w.face_labels.shape == (len(w.mesh.faces),)
     assert len(w.solids) == 3 and np.all(w.textured[w.landmark_faces])
     f = build_field(s, w)
-    R = np.broadcast_to(scenes.PoseSpec(position=(0, 0, 0), yaw_deg=-90.0).camera_rotation(s.camera), (2, 3, 3))
-    # looking at the south wall (y = 0) from the middle line (4 m away) vs from 1.5 m away
-    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5]])
-    trace = f.metric(P, R, metric="trace")
-    assert trace[0] == pytest.approx(0.0, abs=1e-12) and trace[1] > 0.0
+    south, north = (scenes.PoseSpec(position=(0, 0, 0), yaw_deg=y).camera_rotation(s.camera) for y in (-90.0, 90.0))
+    # looking at the south wall (y = 0) from the middle line (4 m away), from 1.5 m away, and
+    # looking from 1 m off it at the north wall, 7 m away: beyond the camera's 6 m range
+    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 1.0, 1.5]])
+    trace = f.metric(P, np.stack([south, south, north]), metric="trace")
+    assert trace[1] > 3.0 * trace[0] > 0.0 and trace[2] <= 0.0
 
 
 @pytest.mark.parametrize("bad_box", [{"": None, "0": None}, "box", 3, [[0, 0, 0]], {"lower": [0, 0, 0]}])
