@@ -246,7 +246,8 @@ def paired_comparison(rows):
     """Per (scenario, setting, planner): each seed against the length-only run of the same seed.
 
     Two minima along the path: ``information_min`` (the planner's metric, the field) and
-    ``exact_trace_min`` (exact point cloud, cone + occlusion, on the densified path). A seed
+    ``exact_trace_min`` (exact point cloud, cone + occlusion, on the densified path); the first
+    only where both runs plan with the same metric (the length-only run reports the scenario's). A seed
     holds when the minimum ratio is >= :data:`PAIRED_MIN_RATIO` and the length ratio
     <= :data:`PAIRED_MAX_LENGTH_RATIO`; a seed where either plan is unsolved does not hold.
     """
@@ -261,7 +262,9 @@ def paired_comparison(rows):
         ok = r["solved"] and b["solved"]
         g["seeds"].append(r["seed"])
         g["length"].append(r["path_length"] / b["path_length"] if ok and b["path_length"] > 0 else float("nan"))
-        g["field"].append(_min_ratio(r["information_min"], b["information_min"]) if ok else float("nan"))
+        same_metric = r.get("metric") == b.get("metric")  # the planner's minima compare only in one metric
+        g["field"].append(_min_ratio(r["information_min"], b["information_min"]) if ok and same_metric
+                          else float("nan"))  # fmt: skip
         g["exact"].append(_min_ratio(r["exact_trace_min"], b["exact_trace_min"]) if ok else float("nan"))
     out = []
     for (sname, setting, planner), g in groups.items():
@@ -282,7 +285,9 @@ def paired_markdown(paired):
         return ", ".join("inf" if v == math.inf else ("nan" if v != v else f"{v:.3g}") for v in values)
 
     lines = [f"Paired by seed vs length-only (holds: min-information ratio >= {PAIRED_MIN_RATIO:g} and length "
-             f"ratio <= {PAIRED_MAX_LENGTH_RATIO:g}; inf: the length-only minimum is <= 0, the other's > 0)", "",
+             f"ratio <= {PAIRED_MAX_LENGTH_RATIO:g}; inf: the length-only minimum is <= 0, the other's > 0; "
+             "field: the planner's metric, compared only where both runs use the same one; exact: the exact "
+             "trace with cone and occlusion)", "",
              "| scenario | setting | planner | seeds | length ratio | field min ratio | holds (field) | "
              "exact min ratio | holds (exact) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for p in paired:
@@ -493,7 +498,8 @@ def main(argv=None):
     parser.add_argument("--time-limit", type=float, default=3.0, help="planning time per run, s")
     parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
     parser.add_argument("--quick", action="store_true", help="smoke run: 2 scenarios, 2 settings, 1 seed")
-    parser.add_argument("--replot", action="store_true", help="only redraw the plots from OUT/results.json")
+    parser.add_argument("--replot", action="store_true",
+                        help="only recompute the tables and redraw the plots from OUT/results.json")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.quick:
@@ -507,10 +513,16 @@ def main(argv=None):
         seeds = list(range(args.seeds))
         time_limit = args.time_limit
     if args.replot:
-        import json as _json
-
-        plots(_json.loads((Path(args.out) / "results.json").read_text())["runs"], Path(args.out))
-        return None
+        meta = json.loads((Path(args.out) / "results.json").read_text())
+        rows = meta["runs"]
+        table = summarize(rows)
+        comparison = compare_to_length_only(table)
+        paired = paired_comparison(rows)
+        meta.update(summary=table, comparison=comparison, paired=paired)
+        _atomic_write(Path(args.out) / "summary.md", markdown_table(table, comparison) + "\n" + paired_markdown(paired))
+        _atomic_write(Path(args.out) / "results.json", json.dumps(meta, indent=1, default=lambda o: None))
+        plots(rows, Path(args.out))
+        return meta
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
         parser.error(f"--settings: unknown {unknown}; known: {list(SETTINGS)}")

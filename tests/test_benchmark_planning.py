@@ -68,6 +68,10 @@ def test_paired_comparison_logic():
         run("length_only", 3, 10.0, 1.0, 1.0), run("field_trace", 3, 11.0, 1.5, 5.0),  # field 1.5x only
         run("length_only", 4, 10.0, 1.0, 1.0, solved=False), run("field_trace", 4, 11.0, 5.0, 5.0),
     ]
+    other = [dict(r, setting="field_logdet", metric="logdet") for r in rows if r["setting"] == "field_trace"]
+    base = [dict(r, metric="trace") for r in rows if r["setting"] == "length_only"]
+    (q,) = planning.paired_comparison(base + other)  # the planner's minima of two metrics do not compare
+    assert all(math.isnan(v) for v in q["field_min_ratio"]) and q["exact_min_ratio"][0] == math.inf
     (p,) = planning.paired_comparison(rows)
     assert p["seeds"] == [0, 1, 2, 3, 4]
     assert p["length_ratio"][:4] == pytest.approx([1.2, 1.6, 1.1, 1.1]) and math.isnan(p["length_ratio"][4])
