@@ -58,6 +58,15 @@ def edge_poses_yaw(a, b, n, R_body_cam):
     return P, R
 
 
+@njit(cache=True, inline="always")
+def _slerp_weights(t, theta, s):
+    """Weights of the two unit quaternions at ``t`` on their arc (angle ``theta``,
+    ``s = sin(theta)``); linear where the arc is shorter than rounding."""
+    if s < 1e-9:
+        return 1.0 - t, t
+    return math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
+
+
 @njit(cache=True)
 def edge_poses_se3(a, b, n, R_body_cam):
     """Poses at ``t = i / n, i = 0..n`` of the SE3 motion ``a -> b`` (coords ``x y z qx qy qz qw``).
@@ -81,12 +90,7 @@ def edge_poses_se3(a, b, n, R_body_cam):
         t = i / n
         for k in range(3):
             P[i, k] = a[k] + t * (b[k] - a[k])
-        if s < 1e-9:
-            wa = 1.0 - t
-            wb = t
-        else:
-            wa = math.sin((1.0 - t) * theta) / s
-            wb = math.sin(t * theta) / s
+        wa, wb = _slerp_weights(t, theta, s)
         x = wa * qa[0] + wb * qb[0]
         y = wa * qa[1] + wb * qb[1]
         z = wa * qa[2] + wb * qb[2]
@@ -318,6 +322,16 @@ def _integrate(P, Z, n, length, cost, cfg, data):
     return (cost + cfg[CFG_IW] * info) / cfg[CFG_COST_SCALE]
 
 
+@njit(cache=True, inline="always")
+def _translation(a, b):
+    """``dx, dy, dz`` and the length of the translation ``a -> b`` (no underflow for tiny
+    motions, as ``math.dist``)."""
+    dx = b[0] - a[0]
+    dy = b[1] - a[1]
+    dz = b[2] - a[2]
+    return dx, dy, dz, math.hypot(math.hypot(dx, dy), dz)
+
+
 @njit(cache=True, fastmath=_FM)
 def edge_cost_yaw(a, b, cfg, data):
     """Cost of the xyz+yaw motion ``a -> b`` (coords tuples ``(x, y, z, yaw)``), divided by
@@ -327,18 +341,13 @@ def edge_cost_yaw(a, b, cfg, data):
     recurrence, equal to rounding), the field metric at each
     (:func:`field.kernels.points_metric`), the shaping, and the trapezoid rule.
     """
-    dx = b[0] - a[0]
-    dy = b[1] - a[1]
-    dz = b[2] - a[2]
-    length = math.hypot(math.hypot(dx, dy), dz)  # no underflow for tiny motions (as math.dist)
+    dx, dy, dz, length = _translation(a, b)
     cost = cfg[CFG_LW] * length
     if cfg[CFG_IW] == 0.0 or length == 0.0:
         return cost / cfg[CFG_COST_SCALE]
     d = _wrap(b[3] - a[3])
     n = _segments(length, abs(d), cfg)
-    bx = cfg[CFG_AXIS]
-    by = cfg[CFG_AXIS + 1]
-    bz = cfg[CFG_AXIS + 2]
+    bx, by, bz = cfg[CFG_AXIS], cfg[CFG_AXIS + 1], cfg[CFG_AXIS + 2]
     cy = math.cos(a[3])
     sy = math.sin(a[3])
     c_step = math.cos(d / n)
@@ -362,10 +371,7 @@ def edge_cost_se3(a, b, cfg, data):
     """Cost of the SE(3) motion ``a -> b`` (coords tuples ``x y z qx qy qz qw``), divided by
     ``cfg[CFG_COST_SCALE]``: the poses of :func:`edge_poses_se3` (shortest-arc slerp), the
     field metric at each, the shaping, and the trapezoid rule, in one call."""
-    dx = b[0] - a[0]
-    dy = b[1] - a[1]
-    dz = b[2] - a[2]
-    length = math.hypot(math.hypot(dx, dy), dz)  # no underflow for tiny motions (as math.dist)
+    dx, dy, dz, length = _translation(a, b)
     cost = cfg[CFG_LW] * length
     if cfg[CFG_IW] == 0.0 or length == 0.0:
         return cost / cfg[CFG_COST_SCALE]
@@ -379,19 +385,12 @@ def edge_cost_se3(a, b, cfg, data):
     d = min(max(d, 0.0), 1.0)
     theta = math.acos(d)
     s = math.sin(theta)
-    bx = cfg[CFG_AXIS]
-    by = cfg[CFG_AXIS + 1]
-    bz = cfg[CFG_AXIS + 2]
+    bx, by, bz = cfg[CFG_AXIS], cfg[CFG_AXIS + 1], cfg[CFG_AXIS + 2]
     P = np.empty((n + 1, 3))
     Z = np.empty((n + 1, 3))
     for i in range(n + 1):
         t = i / n
-        if s < 1e-9:
-            wa = 1.0 - t
-            wb = t
-        else:
-            wa = math.sin((1.0 - t) * theta) / s
-            wb = math.sin(t * theta) / s
+        wa, wb = _slerp_weights(t, theta, s)
         x = wa * qa0 + wb * qb0
         y = wa * qa1 + wb * qb1
         z = wa * qa2 + wb * qb2
