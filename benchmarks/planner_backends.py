@@ -26,20 +26,39 @@ import time
 
 import numpy as np
 
+#: Field visibility models compared (same landmarks): the paper's quadratic, and the harmonic
+#: expansion of this degree (``field.visibility.model``).
+FIELD_MODELS = ("quadratic", "harmonic")
+HARMONIC_DEGREE = 6
+
 
 def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrtstar", seed=0, occlusion=False,
         repeats=3):
     from planner.scenario import load, options_from_scenario, plan_problem, problem_from_scenario
 
-    sc = load(scenario_name)
-    sc = dataclasses.replace(sc, landmarks=dataclasses.replace(sc.landmarks, count=int(landmarks), min_spacing=0.0))
-    problem = problem_from_scenario(sc)
-    t0 = time.perf_counter()
-    problem.metric_backends["field"]("trace", options_from_scenario(sc))  # builds (and caches) the field
-    build = time.perf_counter() - t0
+    base = load(scenario_name)
+    base = dataclasses.replace(base, landmarks=dataclasses.replace(base.landmarks, count=int(landmarks),
+                                                                   min_spacing=0.0))  # fmt: skip
+    variants = {}
+    for model in FIELD_MODELS:  # the same scene and landmarks, the field's visibility model varied
+        vis = dataclasses.replace(base.field.visibility, model=model, degree=HARMONIC_DEGREE)
+        variants[model] = dataclasses.replace(base, field=dataclasses.replace(base.field, visibility=vis))
+    problems = {}
+    build = {}
+    for model, sc in variants.items():
+        problems[model] = problem_from_scenario(sc)
+        t0 = time.perf_counter()
+        problems[model].metric_backends["field"]("trace", options_from_scenario(sc))  # builds (caches) the field
+        build[model] = time.perf_counter() - t0
+    sc, problem = variants["quadratic"], problems["quadratic"]
     rows = {}
-    backends = [("field", False), ("pointcloud", False)] + ([("pointcloud", True)] if occlusion else [])
-    for backend, occ in backends:
+    backends = [("field", False, "quadratic"), (f"field_harmonic{HARMONIC_DEGREE}", False, "harmonic"),
+                ("pointcloud", False, "quadratic")]
+    if occlusion:
+        backends.append(("pointcloud+occlusion", True, "quadratic"))
+    for key, occ, model in backends:
+        backend = "field" if key.startswith("field") else "pointcloud"
+        sc, problem = variants[model], problems[model]
         opts = options_from_scenario(sc, planner=planner, backend=backend, occlusion=occ, seed=seed,
                                      max_iterations=int(iterations), time_limit=3600.0, threshold=None)
         plan_problem(problem, opts.replace(max_iterations=5))  # warm-up: numba compilation, caches
@@ -48,7 +67,6 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
         r = runs[int(np.argsort(times)[len(times) // 2])]  # the median run
         calls = max(int(r.stats.get("motion_cost_calls", 0)), 1)
         evals = max(int(r.stats.get("motion_cost_evaluations", 0)), 1)
-        key = backend + ("+occlusion" if occ else "")
         rows[key] = {
             "planning_time_s": r.planning_time,
             "planning_times_s": times,
@@ -66,7 +84,9 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
         }
     n_landmarks = len(problem.plot.landmarks)
     out = {"scenario": scenario_name, "landmarks": n_landmarks, "planner": planner, "iterations": iterations,
-           "seed": seed, "repeats": repeats, "field_build_s": build, "backends": rows}
+           "seed": seed, "repeats": repeats, "field_build_s": build, "backends": rows,
+           "note": f"field: the paper's quadratic visibility; field_harmonic{HARMONIC_DEGREE}: HarmonicVisibility "
+                   f"degree {HARMONIC_DEGREE}; the point cloud uses the exact cone"}  # fmt: skip
     f, p = rows["field"], rows["pointcloud"]
     out["planning_time_ratio"] = p["planning_time_s"] / f["planning_time_s"]
     out["per_call_ratio"] = p["us_per_motion_cost_call"] / f["us_per_motion_cost_call"]
@@ -74,6 +94,8 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
     # Its time inside the point-cloud metric alone, over the field's whole planning time, bounds
     # the ratio from below had the point cloud been fused too.
     out["pointcloud_metric_only_ratio"] = p["metric_time_s"] / f["planning_time_s"]
+    h = rows[f"field_harmonic{HARMONIC_DEGREE}"]
+    out["planning_time_ratio_harmonic"] = p["planning_time_s"] / h["planning_time_s"]
     if "pointcloud+occlusion" in rows:
         out["planning_time_ratio_occlusion"] = rows["pointcloud+occlusion"]["planning_time_s"] / f["planning_time_s"]
     return out
@@ -103,8 +125,9 @@ def main(argv=None):
     if a.json:
         print(json.dumps(out, indent=2))
         return 0
+    builds = ", ".join(f"{k} {v:.2f} s" for k, v in out["field_build_s"].items())
     print(f"scenario {out['scenario']}, {out['landmarks']} landmarks, {out['planner']}, {its} iterations, "
-          f"seed {out['seed']} (field build {out['field_build_s']:.2f} s, not included)")
+          f"seed {out['seed']} (field builds, not included: {builds})")
     for k, r in out["backends"].items():
         print(f"  {k:22s} planning {r['planning_time_s']:8.3f} s  {r['motion_cost_calls']:8d} motionCost calls  "
               f"{r['us_per_motion_cost_call']:9.1f} us/call  {r['us_per_edge_evaluation']:9.1f} us/edge eval  "
@@ -113,6 +136,8 @@ def main(argv=None):
           f"(per motionCost call: {out['per_call_ratio']:.1f}x)")
     print(f"  point-cloud metric time alone / field planning time: {out['pointcloud_metric_only_ratio']:.1f}x "
           "(the ratio's lower bound had the point-cloud edges been fused like the field's)")
+    print(f"  planning-time ratio pointcloud/field_harmonic{HARMONIC_DEGREE}: "
+          f"{out['planning_time_ratio_harmonic']:.1f}x")
     if "planning_time_ratio_occlusion" in out:
         print(f"  planning-time ratio pointcloud+occlusion/field: {out['planning_time_ratio_occlusion']:.0f}x")
     sys.stdout.flush()

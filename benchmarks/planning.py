@@ -65,7 +65,8 @@ class Setting:
 
 #: Registry of objective settings.
 SETTINGS = {
-    "length_only": Setting({"information_weight": 0.0}, None, "path length only"),
+    "length_only": Setting({"information_weight": 0.0, "min_information": None}, None,
+                           "path length only (no information objective, no information constraint)"),
     "field_trace": Setting({"metric": "trace", "backend": "field"}, "trace", "field, trace"),
     "field_logdet": Setting({"metric": "logdet", "backend": "field"}, "info", "field, log-determinant"),
     "field_min_eig": Setting({"metric": "min_eig", "backend": "field"}, "info", "field, smallest eigenvalue"),

@@ -25,3 +25,7 @@ def test_planner_backends_smoke(tmp_path, capsys):
     assert 0 < p["metric_time_s"] < p["planning_time_s"]
     assert out["planning_time_ratio"] == p["planning_time_s"] / f["planning_time_s"]
     assert out["pointcloud_metric_only_ratio"] == p["metric_time_s"] / f["planning_time_s"]
+    h = out["backends"]["field_harmonic6"]  # the same landmarks, the harmonic field visibility
+    assert h["fused_edge_costs"] is True and h["iterations"] == 15
+    assert out["planning_time_ratio_harmonic"] == p["planning_time_s"] / h["planning_time_s"]
+    assert set(out["field_build_s"]) == {"quadratic", "harmonic"}

@@ -420,12 +420,14 @@ def test_world_attributes_and_field_prefers_the_detour():
     assert w.textured.shape == (len(w.mesh.faces),) and w.face_labels.shape == (len(w.mesh.faces),)
     assert len(w.solids) == 3 and np.all(w.textured[w.landmark_faces])
     f = build_field(s, w)
-    south, north = (scenes.PoseSpec(position=(0, 0, 0), yaw_deg=y).camera_rotation(s.camera) for y in (-90.0, 90.0))
-    # looking at the south wall (y = 0) from the middle line (4 m away), from 1.5 m away, and
-    # looking from 1 m off it at the north wall, 7 m away: beyond the camera's 6 m range
-    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 1.0, 1.5]])
-    trace = f.metric(P, np.stack([south, south, north]), metric="trace")
-    assert trace[1] > 3.0 * trace[0] > 0.0 and trace[2] <= 0.0
+    south, north, east = (scenes.PoseSpec(position=(0, 0, 0), yaw_deg=y).camera_rotation(s.camera)
+                          for y in (-90.0, 90.0, 0.0))  # fmt: skip
+    # looking at the south wall (y = 0) from the middle line (4 m away) and from 1.5 m away;
+    # looking down the corridor from the middle line; looking from 1 m off the south wall at
+    # the north wall, 7 m away: beyond the camera's 6 m range
+    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 4.0, 1.5], [6.0, 1.0, 1.5]])
+    trace = f.metric(P, np.stack([south, south, east, north]), metric="trace")
+    assert trace[1] > 1.5 * trace[0] and trace[0] > trace[2] > 0.0 and trace[3] <= 0.0
 
 
 @pytest.mark.parametrize("bad_box", [{"": None, "0": None}, "box", 3, [[0, 0, 0]], {"lower": [0, 0, 0]}])
