@@ -151,11 +151,36 @@ def quadratic_coeffs(params, zx, zy, zz, out):
     out[9] = a2 * zz * zz
 
 
+#: Largest degree :func:`real_sph_harm` has normalizations for (``harmonic.MAX_HARMONIC_DEGREE``).
+SPH_MAX_DEGREE = 20
+
+
+def _sph_norms(lmax):
+    """``SPH_NORM[l*l + l + m]`` (``m >= 0``): ``sqrt((2l+1)/(4 pi) (l-m)!/(l+m)!)``, times
+    ``sqrt(2)`` for ``m > 0``; the ratio by repeated division, as the kernel computed it inline."""
+    out = np.zeros((lmax + 1) ** 2)
+    for l in range(lmax + 1):
+        for m in range(l + 1):
+            ratio = 1.0
+            for k in range(l - m + 1, l + m + 1):
+                ratio /= k
+            norm = math.sqrt((2.0 * l + 1.0) / (4.0 * math.pi) * ratio)
+            if m > 0:
+                norm *= math.sqrt(2.0)
+            out[l * l + l + m] = norm
+    return out
+
+
+#: Normalizations of the real spherical harmonics, precomputed (a table lookup per ``(l, m)``
+#: instead of a factorial loop and a square root in every call).
+SPH_NORM = _sph_norms(SPH_MAX_DEGREE)
+
+
 @njit(cache=True)
 def real_sph_harm(L, x, y, z, out):
     """Real orthonormal spherical harmonics ``Y_lm`` of the unit vector ``(x, y, z)``.
 
-    ``out[l*l + l + m]`` for ``l = 0..L``, ``m = -l..l``. Condon-Shortley phase excluded
+    ``out[l*l + l + m]`` for ``l = 0..L <= SPH_MAX_DEGREE``, ``m = -l..l``. Condon-Shortley phase excluded
     (it cancels in every product ``Y_lm(z) Y_lm(u)`` the field uses). Recurrences on the
     Cartesian coordinates, so no trigonometric function is evaluated.
     """
@@ -187,15 +212,10 @@ def real_sph_harm(L, x, y, z, out):
             else:
                 p_lm2 = 0.0
                 p_lm1 = p
-            # normalization sqrt((2l+1)/(4pi) (l-m)!/(l+m)!)
-            ratio = 1.0
-            for k in range(l - m + 1, l + m + 1):
-                ratio /= k
-            norm = math.sqrt((2.0 * l + 1.0) / (4.0 * math.pi) * ratio)
+            norm = SPH_NORM[l * l + l + m]
             if m == 0:
                 out[l * l + l] = norm * p
             else:
-                norm *= math.sqrt(2.0)
                 out[l * l + l + m] = norm * p * cm
                 out[l * l + l - m] = norm * p * sm
 

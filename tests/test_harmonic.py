@@ -119,3 +119,12 @@ def test_harmonic_field_exact_at_centers_against_pointcloud():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_sph_norm_table_covers_every_supported_degree():
+    from field.harmonic import MAX_HARMONIC_DEGREE
+    from field.kernels import SPH_MAX_DEGREE, SPH_NORM
+
+    assert SPH_MAX_DEGREE == MAX_HARMONIC_DEGREE and SPH_NORM.shape == ((SPH_MAX_DEGREE + 1) ** 2,)
+    l, m = 5, 3  # sqrt(2 (2l+1)/(4 pi) (l-m)!/(l+m)!) by hand: (2)! / (8)! = 2 / 40320
+    assert SPH_NORM[l * l + l + m] == pytest.approx(math.sqrt(2 * 11 / (4 * math.pi) * 2 / 40320), rel=1e-15)
