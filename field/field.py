@@ -26,6 +26,7 @@ from .validation import (
     OUTSIDE_POLICIES,
     apply_outside_policy,
     as_bounds,
+    as_normals,
     as_points,
     as_poses,
     check_outside_policy,
@@ -100,7 +101,8 @@ class InformationField:
         The landmarks summed into the kernels (world frame, m).
     """
 
-    def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks):
+    def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks,
+                 normals=None):
         self.lower = np.asarray(lower, dtype=np.float64)
         self.voxel_size = float(voxel_size)
         self.shape = tuple(int(s) for s in shape)
@@ -111,6 +113,8 @@ class InformationField:
         self.max_range = None if max_range is None or math.isinf(max_range) else float(max_range)
         self._data = data
         self._landmarks = np.ascontiguousarray(landmarks, dtype=np.float64).reshape(-1, 3)
+        #: (M, 3) unit normals of the landmarks' surfaces (back-face culling), or None.
+        self._normals = None if normals is None else np.ascontiguousarray(normals, dtype=np.float64).reshape(-1, 3)
         self._shape_arr = np.array(self.shape, dtype=np.int64)
         self._params = np.ascontiguousarray(visibility.query_params(), dtype=np.float64)
         self._kind = int(visibility.basis_kind)
@@ -134,6 +138,7 @@ class InformationField:
         min_range=0.0,
         max_range=None,
         dtype=np.float64,
+        normals=None,
     ):
         """Build a field over the box ``[lower, upper]``.
 
@@ -156,8 +161,15 @@ class InformationField:
         dtype : numpy dtype, float64 or float32
             Storage precision. float32 halves memory; accumulation is always float64, and a
             float32 field agrees with the float64 one to about 1e-7 relative.
+        normals : (M, 3) float64 or None
+            Unit normals of the surfaces the landmarks lie on, pointing to the side they are
+            seen from. Given, a landmark adds to a voxel only when it faces the voxel's center
+            (``n . (c - p) > 0``): back-face culling, the part of occlusion a landmark's own
+            surface causes, decided per voxel like the range. ``add_landmarks`` then needs
+            normals too. None: every landmark counts from every side.
         """
         pts = as_points(landmarks, "landmarks")
+        nrm = as_normals(normals, pts.shape[0])
         lo, hi = as_bounds(lower, upper)
         vs = positive_number(voxel_size, "voxel_size")
         if kernel not in KERNELS:
@@ -176,19 +188,23 @@ class InformationField:
         n_basis = visibility.n_basis
         data_shape = (n_voxels, n_basis) if kernel == "trace" else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
-        field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)))
-        field._accumulate(pts, +1.0, field.voxel_centers)
+        field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)),
+                    None if nrm is None else np.empty((0, 3)))  # fmt: skip
+        field._accumulate(pts, +1.0, field.voxel_centers, nrm)
         field._landmarks = pts.copy()
+        field._normals = None if nrm is None else nrm.copy()
         if dt == np.float32:
             field._data = data.astype(np.float32)
         log.debug("built %s field %s with %d landmarks", kernel, field.shape, pts.shape[0])
         return field
 
-    def _accumulate(self, points, sign, centers):
+    def _accumulate(self, points, sign, centers, normals=None):
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         rmin2 = self.min_range**2
         rmax2 = math.inf if self.max_range is None else self.max_range**2
-        lm, pp, buckets = landmark_buckets(points, self.max_range)
+        lm, pp, buckets, nrm = landmark_buckets(points, self.max_range, normals)
+        cull = normals is not None
+        buckets = (*buckets, nrm, cull)
         data = self._data
         to32 = data.dtype == np.float32
         if to32:
@@ -207,16 +223,24 @@ class InformationField:
         if to32:
             self._data[...] = data  # in place: queries made earlier see the update
 
-    def add_landmarks(self, points):
+    def add_landmarks(self, points, normals=None):
         """Add landmarks: their terms are added to every voxel (within ``max_range``).
 
         Parameters
         ----------
         points : (K, 3) float64, world frame, m
+        normals : (K, 3) float64 or None
+            Required exactly when the field was built with normals (back-face culling).
         """
         pts = as_points(points, "points")
-        self._accumulate(pts, +1.0, self.voxel_centers)
+        nrm = as_normals(normals, pts.shape[0])
+        if (nrm is None) != (self._normals is None):
+            raise ValueError("normals: " + ("this field culls back faces; give the new landmarks' normals"
+                                            if nrm is None else "this field was built without normals"))  # fmt: skip
+        self._accumulate(pts, +1.0, self.voxel_centers, nrm)
         self._landmarks = np.concatenate([self._landmarks, pts], axis=0)
+        if nrm is not None:
+            self._normals = np.concatenate([self._normals, nrm], axis=0)
 
     def remove_landmarks(self, points):
         """Remove landmarks previously added (matched within ``LANDMARK_MATCH_TOL`` m).
@@ -246,10 +270,13 @@ class InformationField:
                     raise ValueError(f"points[{int(j)}]: {pts[j].tolist()} is removed more often than it was added")
                 chosen[j] = free[0]
                 used.add(free[0])
-        self._accumulate(self._landmarks[chosen], -1.0, self.voxel_centers)
+        self._accumulate(self._landmarks[chosen], -1.0, self.voxel_centers,
+                         None if self._normals is None else self._normals[chosen])  # fmt: skip
         keep = np.ones(self._landmarks.shape[0], dtype=bool)
         keep[chosen] = False
         self._landmarks = self._landmarks[keep]
+        if self._normals is not None:
+            self._normals = self._normals[keep]
 
     # ------------------------------------------------------------------------------------------
     # geometry
@@ -274,6 +301,11 @@ class InformationField:
     @property
     def landmarks(self):
         return self._landmarks.copy()
+
+    @property
+    def normals(self):
+        """(M, 3) float64 landmark normals (back-face culling), or None."""
+        return None if self._normals is None else self._normals.copy()
 
     @property
     def nbytes(self):
@@ -497,7 +529,8 @@ class InformationField:
         }
         with atomic_path(path, suffix=".npz") as tmp:
             with open(tmp, "wb") as fh:
-                np.savez(fh, meta=np.array(json.dumps(meta)), data=self._data, landmarks=self._landmarks)
+                extra = {} if self._normals is None else {"normals": self._normals}
+                np.savez(fh, meta=np.array(json.dumps(meta)), data=self._data, landmarks=self._landmarks, **extra)
 
     @classmethod
     def load(cls, path):
@@ -507,6 +540,7 @@ class InformationField:
                 meta = json.loads(str(npz["meta"]))
                 data = npz["data"]
                 landmarks = npz["landmarks"]
+                normals = npz["normals"] if "normals" in npz.files else None
             except KeyError as exc:
                 raise ValueError(f"path: {path} is not a saved InformationField (missing {exc})") from None
         if meta.get("format") != _FORMAT or meta.get("version") != _FORMAT_VERSION:
@@ -516,7 +550,7 @@ class InformationField:
         max_range = meta["max_range"]
         return cls(
             meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], vis, meta["sigma"],
-            meta["min_range"], math.inf if max_range is None else max_range, data, landmarks,
+            meta["min_range"], math.inf if max_range is None else max_range, data, landmarks, normals,
         )  # fmt: skip
 
     def __repr__(self):
@@ -532,25 +566,29 @@ BUCKETS_PER_RANGE = 2
 MAX_BUCKETS = 2_000_000
 
 
-def landmark_buckets(points, max_range):
+def landmark_buckets(points, max_range, normals=None):
     """Landmarks sorted into cubic buckets so a voxel visits only those that can be in range.
 
     Parameters
     ----------
     points : (M, 3) float64
     max_range : float or None, m. None: one bucket holding every landmark.
+    normals : (M, 3) float64 or None
+        Unit surface normals of the landmarks (sorted along), or None.
 
     Returns
     -------
     lm : (3, M) float64, sorted by bucket (SoA); pp : (M,) float64, ``|p|^2``;
     buckets : tuple ``(bstart (B+1,) int64, bdims (3,) int64, borigin (3,), bcell float, reach int)``
-        for :func:`field.kernels.voxel_landmark_ranges`.
+        for :func:`field.kernels.voxel_landmark_ranges`;
+    nrm : (3, M) float64, the normals in the same order (zeros when ``normals`` is None).
     """
     pts = np.ascontiguousarray(points, dtype=np.float64)
+    nrm_in = np.zeros_like(pts) if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
     if max_range is None or not math.isfinite(max_range):
         lm = np.ascontiguousarray(pts.T)
         buckets = (np.array([0, pts.shape[0]], dtype=np.int64), np.ones(3, dtype=np.int64), np.zeros(3), math.inf, 0)
-        return lm, np.einsum("ij,ij->j", lm, lm), buckets
+        return lm, np.einsum("ij,ij->j", lm, lm), buckets, np.ascontiguousarray(nrm_in.T)
     reach = BUCKETS_PER_RANGE
     cell = float(max_range) / reach
     origin = pts.min(axis=0)
@@ -566,7 +604,8 @@ def landmark_buckets(points, max_range):
     counts = np.bincount(flat, minlength=int(np.prod(dims)))
     bstart = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     lm = np.ascontiguousarray(pts[order].T)
-    return lm, np.einsum("ij,ij->j", lm, lm), (bstart, dims, origin, cell, int(reach))
+    nrm = np.ascontiguousarray(nrm_in[order].T)
+    return lm, np.einsum("ij,ij->j", lm, lm), (bstart, dims, origin, cell, int(reach)), nrm
 
 
 def _check_visibility(visibility):

@@ -302,10 +302,13 @@ def voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, bstart, bdims, borigin,
-                               bcell, reach):
+                               bcell, reach, nrm, cull):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for the quadratic basis.
 
     kernel : (V, 10) float64; centers : (V, 3); lm : (3, M) SoA landmarks; lm_pp : (M,) |p|^2.
+    nrm : (3, M) SoA landmark normals; cull : bool. With ``cull`` a landmark counts at a voxel
+    only if it faces the voxel center, ``n . (c - p) > 0`` (back-face culling; every
+    accumulate kernel takes these two arguments).
     Written as a branch-free reduction over landmarks so that LLVM vectorizes it.
     """
     V = centers.shape[0]
@@ -338,6 +341,7 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
                 dz = pz - tz
                 n2 = dx * dx + dy * dy + dz * dz
                 ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                ok = ok & ((not cull) | (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0))
                 n2s = n2 if ok else 1.0
                 inv_n2 = 1.0 / n2s
                 dp = dx * px + dy * py + dz * pz
@@ -371,7 +375,7 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, kind, L, bstart, bdims,
-                             borigin, bcell, reach):
+                             borigin, bcell, reach, nrm, cull):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for any basis. kernel : (V, K)."""
     V = centers.shape[0]
     K = kernel.shape[1]
@@ -393,6 +397,8 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2
                 dz = pz - tz
                 n2 = dx * dx + dy * dy + dz * dz
                 if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
+                    continue
+                if cull and nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz >= 0.0:
                     continue
                 w = landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
                 inv_n = 1.0 / math.sqrt(n2)
@@ -510,7 +516,7 @@ def _moment_row(dx, dy, dz, inv_n2, inv_n, r, n):
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L, bstart, bdims, borigin, bcell,
-                    reach):
+                    reach, nrm, cull):
     """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21).
 
     Accumulates 16 moments per basis function (see :func:`moments_to_packed`) and turns
@@ -544,6 +550,8 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
                 n2 = dx * dx + dy * dy + dz * dz
                 if n2 < rmin2 or n2 > rmax2 or n2 < _MIN_D2:
                     continue
+                if cull and nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz >= 0.0:
+                    continue
                 inv_n2 = 1.0 / n2
                 inv_n = math.sqrt(inv_n2)
                 basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
@@ -574,7 +582,7 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, bstart, bdims, borigin, bcell,
-                              reach):
+                              reach, nrm, cull):
     """:func:`accumulate_info` for the quadratic basis with one accumulator per distinct monomial.
 
     The 10 x 16 products ``B_k(u) r_j(u, n)`` of the quadratic basis and the moments are
@@ -682,6 +690,7 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax
                 dz = lm[2, i] - tz
                 n2 = dx * dx + dy * dy + dz * dz
                 ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
+                ok = ok & ((not cull) | (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0))
                 n2s = n2 if ok else 1.0
                 w2 = 1.0 / n2s
                 w1 = math.sqrt(w2)

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import kernels
 from .metrics import get_metric
-from .validation import as_points, as_poses, optional_range, positive_number
+from .validation import as_normals, as_points, as_poses, optional_range, positive_number
 from .visibility import ConeVisibility, PinholeCamera
 
 __all__ = ["PointCloudInformation"]
@@ -29,11 +29,16 @@ class PointCloudInformation:
         Landmark positions, world frame, m.
     sigma : float, rad
         Bearing noise standard deviation.
+    normals : (M, 3) float64 or None
+        Unit normals of the landmarks' surfaces. Given, a landmark counts at a pose only when
+        it faces the camera (``n . (t - p) > 0``, back-face culling), as in a field built with
+        the same normals.
     """
 
-    def __init__(self, landmarks, sigma=1.0):
+    def __init__(self, landmarks, sigma=1.0, normals=None):
         self.landmarks = as_points(landmarks, "landmarks")
         self.sigma = positive_number(sigma, "sigma")
+        self.normals = as_normals(normals, self.landmarks.shape[0])
         self._lm = np.ascontiguousarray(self.landmarks.T)
         self._pp = np.einsum("ij,ij->j", self._lm, self._lm)
 
@@ -57,14 +62,22 @@ class PointCloudInformation:
             f"PinholeCamera, got {type(visibility).__name__}"
         )
 
-    def _mask(self, visible_mask, n):
-        if visible_mask is None:
+    def _mask(self, visible_mask, t):
+        """(N, M) uint8 mask of the landmarks that count at the poses ``t`` (occlusion given by
+        the caller, and back-face culling with :attr:`normals`), and whether there is one."""
+        n = t.shape[0]
+        if visible_mask is None and self.normals is None:
             return np.zeros((1, 1), dtype=np.uint8), False
-        mask = np.asarray(visible_mask)
-        if mask.ndim == 1 and n == 1:
-            mask = mask[None, :]
-        if mask.shape != (n, self.landmarks.shape[0]):
-            raise ValueError(f"visible_mask: expected shape ({n}, {self.landmarks.shape[0]}), got {mask.shape}")
+        mask = np.ones((n, self.landmarks.shape[0]), dtype=bool)
+        if visible_mask is not None:
+            vm = np.asarray(visible_mask)
+            if vm.ndim == 1 and n == 1:
+                vm = vm[None, :]
+            if vm.shape != (n, self.landmarks.shape[0]):
+                raise ValueError(f"visible_mask: expected shape ({n}, {self.landmarks.shape[0]}), got {vm.shape}")
+            mask &= vm.astype(bool)
+        if self.normals is not None:  # faces the camera: n . (t - p) > 0
+            mask &= (t @ self.normals.T) - np.einsum("ij,ij->i", self.landmarks, self.normals)[None, :] > 0.0
         return np.ascontiguousarray(mask, dtype=np.uint8), True
 
     def information(self, positions, rotations, visibility, min_range=0.0, max_range=None, visible_mask=None):
@@ -88,7 +101,7 @@ class PointCloudInformation:
         """
         t, R, single, _ = as_poses(positions, rotations)
         kind, params, poly, lo, hi = self._visibility_args(visibility, min_range, max_range)
-        mask, use_mask = self._mask(visible_mask, t.shape[0])
+        mask, use_mask = self._mask(visible_mask, t)
         packed = np.empty((t.shape[0], 21))
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         kernels.for_batch(kernels.pointcloud_info, t.shape[0])(
@@ -109,7 +122,7 @@ class PointCloudInformation:
         m = get_metric(metric)
         t, R, single, _ = as_poses(positions, rotations)
         kind, params, poly, lo, hi = self._visibility_args(visibility, min_range, max_range)
-        mask, use_mask = self._mask(visible_mask, t.shape[0])
+        mask, use_mask = self._mask(visible_mask, t)
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         out = np.empty(t.shape[0])
         if m.name == "trace":

@@ -25,3 +25,6 @@ JACOBI_RTOL = 1e-15
 
 #: Two landmarks closer than this (m) are the same landmark for ``remove_landmarks``.
 LANDMARK_MATCH_TOL = 1e-9
+
+#: Landmark normals must have a norm within this of 1.
+NORMAL_TOL = 1e-6

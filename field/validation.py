@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from . import kernels
-from .tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
+from .tolerances import BOUNDS_TOL, NORMAL_TOL, ORTHONORMAL_TOL
 
 _NO_BOX = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, np.inf])
 
@@ -45,6 +45,24 @@ def as_points(points, name="landmarks", allow_empty=False):
         i = int(np.argmax(bad))
         raise ValueError(f"{name}[{i}]: is not finite, got {arr[i].tolist()}")
     return np.ascontiguousarray(arr)
+
+
+def as_normals(normals, n_points, name="normals"):
+    """``(M, 3) float64`` unit landmark normals matching ``n_points`` landmarks, or None.
+
+    Each row must be finite with a norm within :data:`NORMAL_TOL` of 1 (the surface normal the
+    landmark lies on, pointing to the side it is seen from)."""
+    if normals is None:
+        return None
+    arr = as_points(normals, name)
+    if arr.shape[0] != n_points:
+        raise ValueError(f"{name}: expected {n_points} rows (one per landmark), got {arr.shape[0]}")
+    norm = np.linalg.norm(arr, axis=1)
+    bad = np.abs(norm - 1.0) > NORMAL_TOL
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{name}[{i}]: must be a unit vector, got {arr[i].tolist()} (norm {norm[i]:.6g})")
+    return arr
 
 
 def as_poses(positions, rotations, box=None):

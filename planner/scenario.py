@@ -156,8 +156,10 @@ def problem_from_scenario(scenario, world=None, field=None):
 
     def pointcloud_backend(metric, options):
         from field import PointCloudInformation
+        from scenes import field_normals
 
-        pc = PointCloudInformation(world.landmarks, world.camera_sigma)
+        # the field's back-face culling (if any) applies to the point cloud too: the same model
+        pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(scenario, world))
         vis = camera_visibility(scenario)
         landmarks = world.landmarks
         occ = world.occlusion if options.occlusion else None

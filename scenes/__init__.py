@@ -46,6 +46,7 @@ from .world import (
     build_world,
     camera_visibility,
     field_max_range,
+    field_normals,
     field_visibility,
 )
 
@@ -56,6 +57,7 @@ __all__ = [
     "Scenario", "SceneSpec", "LandmarkSpec", "CameraSpec", "FieldSpec", "VisibilitySpec", "RobotSpec", "PoseSpec",
     "PlannerSpec", "ObjectiveSpec", "LocalizationSpec", "FrozenDict",
     "World", "build_world", "build_scene", "build_field", "camera_visibility", "field_visibility", "field_max_range",
+    "field_normals",
     "CollisionChecker", "ROBOT_SHAPES", "Occlusion", "HAS_EMBREE",
     "Box", "SceneGeometry", "points_in_boxes",
     "sample_landmarks", "load_landmarks", "reject_inside", "select_min_spacing", "load_mesh", "mesh_scene",

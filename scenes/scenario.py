@@ -455,6 +455,10 @@ class FieldSpec:
     max_range: float | None = _f(
         None, kind="float", nullable=True, gt=0.0, unit="m",
         doc="Landmarks further from a voxel add nothing; null = camera.max_range.")
+    cull_backfaces: bool = _f(
+        False, kind="bool",
+        doc="A landmark adds to a voxel only if its surface faces the voxel center (the part of occlusion "
+            "its own surface causes, e.g. the far side of a shelf); needs landmarks sampled from the scene.")
 
     def _check(self, path, raw):
         if (self.lower is None) != (self.upper is None):

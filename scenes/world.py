@@ -31,6 +31,7 @@ __all__ = [
     "camera_visibility",
     "field_visibility",
     "field_max_range",
+    "field_normals",
     "scenario_bounds",
     "make_collision_checker",
     "check_scenario_world",
@@ -89,6 +90,15 @@ class World:
     face_labels: np.ndarray
     camera_sigma: float
     n_rejected_landmarks: int = 0
+
+    @property
+    def landmark_normals(self):
+        """(M, 3) float64 unit normals of the faces the landmarks were sampled on, or None
+        (landmarks from a file)."""
+        if self.landmark_faces is None:
+            return None
+        n = np.asarray(self.mesh.face_normals, dtype=np.float64)[np.asarray(self.landmark_faces)]
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
 
     def visible(self, positions, landmarks=None):
         """(N, M) bool occlusion test of ``landmarks`` (default: the world's) from camera centres."""
@@ -296,16 +306,36 @@ def field_max_range(scenario):
     return scenario.field.max_range if scenario.field.max_range is not None else scenario.camera.max_range
 
 
+def field_normals(scenario, world):
+    """The landmark normals the field (and a point-cloud objective) culls back faces with:
+    :attr:`World.landmark_normals` when ``field.cull_backfaces``, else None.
+
+    Raises
+    ------
+    ScenarioError
+        ``field.cull_backfaces`` with landmarks from a file (their normals are unknown).
+    """
+    if not scenario.field.cull_backfaces:
+        return None
+    normals = world.landmark_normals
+    if normals is None:
+        raise ScenarioError("field.cull_backfaces", "needs landmarks sampled from the scene; "
+                            "landmarks from a file have no surface normals")  # fmt: skip
+    return normals
+
+
 def build_field(scenario, world):
     """``field.InformationField`` of the world's landmarks over ``world.bounds``.
 
     Uses ``field.voxel_size``, ``field.kernel``, :func:`field_visibility`, ``sigma =
-    world.camera_sigma``, ``camera.min_range`` and :func:`field_max_range`.
+    world.camera_sigma``, ``camera.min_range``, :func:`field_max_range` and
+    :func:`field_normals`.
     """
     from field import InformationField
 
     return InformationField.build(
         world.landmarks,
+        normals=field_normals(scenario, world),
         lower=world.bounds[0],
         upper=world.bounds[1],
         voxel_size=scenario.field.voxel_size,

@@ -642,12 +642,12 @@ def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
     rng = np.random.default_rng(31)
     pts = rng.uniform(-1, 4, (700, 3))
     centers = rng.uniform(0, 3, (300, 3))
-    lm, _, buckets = landmark_buckets(pts, max_range)
+    lm, _, buckets, nrm = landmark_buckets(pts, max_range)
     r2 = np.inf if max_range is None else max_range**2
     a = np.zeros((300, 10, 21))
     b = np.zeros((300, 10, 21))
-    kernels.accumulate_info(a, centers, lm, 1.0, 3.0, 0.04, r2, 0, 2, *buckets)
-    kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, 0.04, r2, *buckets)
+    kernels.accumulate_info(a, centers, lm, 1.0, 3.0, 0.04, r2, 0, 2, *buckets, nrm, False)
+    kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, 0.04, r2, *buckets, nrm, False)
     assert np.abs(a - b).max() <= ROUNDING_RTOL * 100 * np.abs(a).max()
 
 

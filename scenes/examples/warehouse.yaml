@@ -4,7 +4,8 @@
 # aisles next to textured shelves are better covered than the bare end aisles.
 # The field uses the sharper harmonic visibility (degree 6, 49 numbers per voxel): the paper's
 # quadratic model credits landmarks beside and behind the camera, which here are the shelves the
-# robot passes closely.
+# robot passes closely. It also culls back faces (field.cull_backfaces): a landmark on the far
+# side of a shelf does not count for a voxel on the near side.
 name: warehouse
 seed: 0
 scene:
@@ -25,6 +26,7 @@ camera:
   max_range: 5.0
 field:
   voxel_size: 1.0
+  cull_backfaces: true
   visibility:
     model: harmonic
     degree: 6
