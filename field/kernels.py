@@ -341,7 +341,8 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
                 dz = pz - tz
                 n2 = dx * dx + dy * dy + dz * dz
                 ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
-                ok = ok & ((not cull) | (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0))
+                if cull:  # loop-invariant: LLVM unswitches the loop, no cost without normals
+                    ok = ok & (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0)
                 n2s = n2 if ok else 1.0
                 inv_n2 = 1.0 / n2s
                 dp = dx * px + dy * py + dz * pz
@@ -690,7 +691,8 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax
                 dz = lm[2, i] - tz
                 n2 = dx * dx + dy * dy + dz * dz
                 ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
-                ok = ok & ((not cull) | (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0))
+                if cull:  # loop-invariant: LLVM unswitches the loop, no cost without normals
+                    ok = ok & (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0)
                 n2s = n2 if ok else 1.0
                 w2 = 1.0 / n2s
                 w1 = math.sqrt(w2)
