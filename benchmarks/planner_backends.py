@@ -50,14 +50,14 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
         t0 = time.perf_counter()
         problems[model].metric_backends["field"]("trace", options_from_scenario(sc))  # builds (caches) the field
         build[model] = time.perf_counter() - t0
-    sc, problem = variants["quadratic"], problems["quadratic"]
     rows = {}
-    backends = [("field", False, "quadratic"), (f"field_harmonic{HARMONIC_DEGREE}", False, "harmonic"),
-                ("pointcloud", False, "quadratic")]
+    # (row, objective.backend, occlusion, field visibility model)
+    backends = [("field", "field", False, "quadratic"),
+                (f"field_harmonic{HARMONIC_DEGREE}", "field", False, "harmonic"),
+                ("pointcloud", "pointcloud", False, "quadratic")]  # fmt: skip
     if occlusion:
-        backends.append(("pointcloud+occlusion", True, "quadratic"))
-    for key, occ, model in backends:
-        backend = "field" if key.startswith("field") else "pointcloud"
+        backends.append(("pointcloud+occlusion", "pointcloud", True, "quadratic"))
+    for key, backend, occ, model in backends:
         sc, problem = variants[model], problems[model]
         opts = options_from_scenario(sc, planner=planner, backend=backend, occlusion=occ, seed=seed,
                                      max_iterations=int(iterations), time_limit=3600.0, threshold=None)

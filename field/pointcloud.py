@@ -39,6 +39,8 @@ class PointCloudInformation:
         self.landmarks = as_points(landmarks, "landmarks")
         self.sigma = positive_number(sigma, "sigma")
         self.normals = as_normals(normals, self.landmarks.shape[0])
+        # n . p per landmark: the back-face test n . (t - p) > 0 is then one matrix product
+        self._pn = None if self.normals is None else np.einsum("ij,ij->i", self.landmarks, self.normals)
         self._lm = np.ascontiguousarray(self.landmarks.T)
         self._pp = np.einsum("ij,ij->j", self._lm, self._lm)
 
@@ -77,7 +79,7 @@ class PointCloudInformation:
                 raise ValueError(f"visible_mask: expected shape ({n}, {self.landmarks.shape[0]}), got {vm.shape}")
             mask &= vm.astype(bool)
         if self.normals is not None:  # faces the camera: n . (t - p) > 0
-            mask &= (t @ self.normals.T) - np.einsum("ij,ij->i", self.landmarks, self.normals)[None, :] > 0.0
+            mask &= (t @ self.normals.T) - self._pn[None, :] > 0.0
         return np.ascontiguousarray(mask, dtype=np.uint8), True
 
     def information(self, positions, rotations, visibility, min_range=0.0, max_range=None, visible_mask=None):
