@@ -37,6 +37,8 @@ def build_parser():
     r.add_argument("--space", default=None,
                    help="state space: se3 | xyz_yaw | xyz_best_yaw | xyz_best_view (see `list`)")
     r.add_argument("--simplify", action="store_true", default=None, help="information-aware shortcutting")
+    r.add_argument("--reorient", action=argparse.BooleanOptionalAction, default=None,
+                   help="max-min reorientation of the path's headings (default: the scenario's, on)")
     r.add_argument("--no-plot", action="store_true", help="do not write plan.png")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
@@ -207,7 +209,8 @@ def main(argv=None):
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),
                       ("information_weight", "information_weight"), ("planner", "planner"),
-                      ("metric", "metric"), ("backend", "backend"), ("simplify", "simplify"), ("space", "space")):
+                      ("metric", "metric"), ("backend", "backend"), ("simplify", "simplify"), ("reorient", "reorient"),
+                      ("space", "space")):
         v = getattr(args, attr)
         if v is not None:
             overrides[key] = v

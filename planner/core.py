@@ -31,6 +31,7 @@ from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric
 from .planners import get_planner, run_tree_planner
 from .result import PlanResult, PlotContext
 from .roadmap import run_prmstar
+from .reorient import reorient_path
 from .simplify import shortcut_path
 from .spaces import SPACES, make_space
 from .validity import BatchedMotionValidator, Validity
@@ -58,6 +59,9 @@ class PlanOptions:
     validity_resolution: float = 0.01
     range: float | None = None
     simplify: bool = False
+    #: Max-min reorientation of the solution's headings (:mod:`planner.reorient`); it runs when
+    #: information_weight > 0 and the space has a free heading (``xyz_yaw``, ``se3``).
+    reorient: bool = True
     min_information: float | None = None
     information_weight: float = 1.0
     length_weight: float = 1.0
@@ -88,6 +92,9 @@ class PlanOptions:
             raise ValueError(f"objective.shaping: unknown shaping {self.shaping!r}; choose from {sorted(SHAPINGS)}")
         if not isinstance(self.backend, str) or not self.backend:
             raise ValueError(f"objective.backend: must be a backend name such as {list(BACKENDS)}, got {self.backend!r}")
+        for name in ("simplify", "reorient"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"planner.{name}: must be true or false, got {getattr(self, name)!r}")
         if isinstance(self.numba_threads, bool) or not isinstance(self.numba_threads, int) or self.numba_threads < 0:
             raise ValueError(f"numba_threads: must be an integer >= 0 (0 = numba's default), got {self.numba_threads!r}")
         if self.cache_size is not None and (
@@ -426,6 +433,17 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
 
     if options.simplify:
         waypoints = shortcut_path(waypoints, space, validity, evaluator, rng)
+    if options.reorient:
+        off = _reorient_off(options, space)
+        if off:
+            stats.update(reorient_applied=False, reorient_reason=off)
+        else:
+            rr = reorient_path(waypoints, space, validity, evaluator, lambda w: dense_min(space, evaluator, w))
+            stats.update(rr.stats())
+            # the objective's cost of the planned path; the reoriented one (its minimum first)
+            # can cost a little more or less
+            stats["reorient_cost_before"] = float(evaluator.edge_costs(waypoints[:-1], waypoints[1:]).cost.sum())
+            waypoints = rr.waypoints
     return _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, status_str, stats, vers, kw,
                    stopped_by)
 
@@ -458,6 +476,21 @@ def dense_path(space, evaluator, waypoints):
     start = np.cumsum(counts + 1) - (counts + 1)
     keep[start[1:]] = False
     return coords[keep]
+
+
+def dense_min(space, evaluator, waypoints):
+    """Smallest metric of the path as reported (:func:`dense_path`); NaN counts as -inf."""
+    m = evaluator.metric(dense_path(space, evaluator, waypoints))
+    return float(np.min(np.nan_to_num(m, nan=-np.inf)))
+
+
+def _reorient_off(options, space):
+    """Why reorientation does not apply ("" when it does)."""
+    if options.information_weight == 0:
+        return "information_weight is 0 (length only)"
+    if space.yaw_offset is None:
+        return f"the space {options.space!r} sets the orientation itself"
+    return ""
 
 
 def _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, status_str, stats, vers, kw,

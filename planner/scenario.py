@@ -63,7 +63,7 @@ def options_from_scenario(scenario, **overrides):
     opts = dict(
         planner=p.name, space=p.space, time_limit=float(p.time_limit), max_iterations=p.max_iterations,
         seed=int(scenario.planner_seed), validity_resolution=float(p.validity_resolution), range=p.range,
-        simplify=bool(p.simplify), min_information=p.min_information,
+        simplify=bool(p.simplify), reorient=bool(p.reorient), min_information=p.min_information,
         information_weight=float(o.information_weight), length_weight=float(o.length_weight), metric=o.metric,
         shaping=o.shaping, threshold=o.threshold, eps=float(o.eps), backend=o.backend, occlusion=bool(o.occlusion),
     )  # fmt: skip

@@ -132,6 +132,10 @@ class _SpaceBase:
     #: this space against a field in one call (:mod:`planner._kernels`, ``edge_cost_*``).
     fused_edge_cost = None
 
+    #: ``None``, or ``(coords (N, D), delta (N,) rad) -> coords``: the same poses with the body
+    #: turned by ``delta`` about the world's vertical axis (:mod:`planner.reorient`).
+    yaw_offset = None
+
     def segment_counts(self, ca, cb, step_m, step_rad):
         """Segments ``(E,) int >= 1`` of each motion ``ca[e] -> cb[e]`` so that no segment
         translates more than ``step_m`` (m) nor rotates more than ``step_rad`` (rad)."""
@@ -247,6 +251,21 @@ class SE3Space(_SpaceBase):
         d = np.abs(np.sum(ca[:, 3:7] * cb[:, 3:7], axis=1))
         return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
 
+    @staticmethod
+    def yaw_offset(coords, delta):
+        """Coords rows ``(N, 7)`` with the body turned by ``delta (N,)`` rad about world z:
+        ``q <- q_z(delta) * q`` (left multiplication, Hamilton product, x,y,z,w order)."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        c = np.cos(0.5 * np.asarray(delta, dtype=np.float64))
+        s = np.sin(0.5 * np.asarray(delta, dtype=np.float64))
+        x, y, z, w = coords[:, 3], coords[:, 4], coords[:, 5], coords[:, 6]
+        out = coords.copy()
+        out[:, 3] = c * x - s * y
+        out[:, 4] = c * y + s * x
+        out[:, 5] = c * z + s * w
+        out[:, 6] = c * w - s * z
+        return out
+
     def coords_from_pose(self, position, quaternion_wxyz):
         q = np.asarray(quaternion_wxyz, dtype=np.float64)
         q = q / np.linalg.norm(q)
@@ -329,6 +348,14 @@ class XYZYawSpace(_SpaceBase):
     def angle_many(ca, cb):
         """Yaw difference (rad, shortest arc) between coords rows ``(E, D)``."""
         return np.abs(_wrap(cb[:, 3] - ca[:, 3]))
+
+    @staticmethod
+    def yaw_offset(coords, delta):
+        """Coords rows ``(N, 4)`` with the yaw turned by ``delta (N,)`` rad (wrapped)."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
+        out = coords.copy()
+        out[:, 3] = _wrap(coords[:, 3] + np.asarray(delta, dtype=np.float64))
+        return out
 
     def coords_from_pose(self, position, quaternion_wxyz=None, yaw=None):
         if yaw is None:

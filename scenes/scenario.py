@@ -540,6 +540,9 @@ class PlannerSpec:
     range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
                                        doc="Planner step (OMPL range); null = OMPL default.")
     simplify: bool = _f(False, kind="bool", doc="Information-aware shortcutting of the solution.")
+    reorient: bool = _f(True, kind="bool",
+                        doc="Max-min reorientation of the solution's headings (positions kept; only with "
+                            "information_weight > 0 and the `xyz_yaw` / `se3` spaces).")
     min_information: float | None = _f(
         None, kind="float", nullable=True,
         doc="States whose information metric is below this are invalid; null = no such test.")

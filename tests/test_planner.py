@@ -245,7 +245,8 @@ def test_cost_trace_and_progress(toy):
     assert np.all(np.diff(tr[:, 0]) >= 0) and np.all(np.diff(tr[:, 1]) >= 0)
     finite = tr[np.isfinite(tr[:, 2]), 2]
     assert finite.size and np.all(np.diff(finite) <= 1e-9)  # best cost never gets worse
-    assert finite[-1] == pytest.approx(r.cost, rel=1e-6)
+    # the trace ends at the planned path's cost (before the max-min reorientation)
+    assert finite[-1] == pytest.approx(r.stats["reorient_cost_before"], rel=1e-6)
     assert 1.0 <= r.planning_time < 1.5
 
 
