@@ -165,7 +165,12 @@ def problem_from_scenario(scenario, world=None, field=None):
         occ = world.occlusion if options.occlusion else None
 
         def metric_fn(positions, rotations):
-            mask = None if occ is None else occ.visible(positions, landmarks)
+            mask = None
+            if occ is not None:
+                # occlusion depends on the position only: cast rays once per distinct position
+                # (the reorientation grid queries each position at 72 headings)
+                uniq, inv = np.unique(positions, axis=0, return_inverse=True)
+                mask = occ.visible(uniq, landmarks)[inv.reshape(-1)]
             return pc.metric(positions, rotations, vis, metric=metric, visible_mask=mask)
 
         return metric_fn
