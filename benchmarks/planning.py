@@ -121,6 +121,10 @@ def run_one(task):
         "information_min": float(res.information_min) if res.solved else float("nan"),
         "information_mean": float(res.information_mean) if res.solved else float("nan"),
         "metric": res.metric, "cost_trace": np.asarray(res.cost_trace, dtype=float).tolist(),
+        # the planner's metric at the start and goal poses (fixed by the scenario: no path's
+        # minimum can exceed the smaller one)
+        "information_ends": ([float(res.information[0]), float(res.information[-1])]
+                             if res.solved and len(res.information) else []),
     }  # fmt: skip
     if not res.solved or len(res.positions) < 2:
         out.update({"loc_errors": [], "loc_failure_rate": float("nan"), "loc_median": float("nan"),
@@ -243,6 +247,14 @@ def _min_ratio(aware, base):
     return float("inf") if aware > 0 else float("nan")
 
 
+def _ends_bound(run, key):
+    """The smaller of a run's metric at the start and goal poses (``key`` "field" or "exact"),
+    nan when not recorded: no path through those poses has a larger minimum."""
+    ends = run.get("information_ends") if key == "field" else (run.get("exact_trace") or [])[:1] + (
+        run.get("exact_trace") or [])[-1:]
+    return float(min(ends)) if ends and len(ends) == 2 else float("nan")
+
+
 def paired_comparison(rows):
     """Per (scenario, setting, planner): each seed against the length-only run of the same seed.
 
@@ -251,6 +263,11 @@ def paired_comparison(rows):
     only where both runs plan with the same metric (the length-only run reports the scenario's). A seed
     holds when the minimum ratio is >= :data:`PAIRED_MIN_RATIO` and the length ratio
     <= :data:`PAIRED_MAX_LENGTH_RATIO`; a seed where either plan is unsolved does not hold.
+
+    A seed that does not hold is also counted as **unattainable** when the length-only minimum
+    is at least ``1 / PAIRED_MIN_RATIO`` of the smaller of the two end poses' values (start and
+    goal are the scenario's, shared by both plans, so no path's minimum exceeds that value: no
+    planner could double the length-only minimum there).
     """
     base = {(r["scenario"], r["planner"], r["seed"]): r for r in rows if r["setting"] == "length_only"}
     groups = {}
@@ -259,7 +276,8 @@ def paired_comparison(rows):
         if r["setting"] == "length_only" or b is None:
             continue
         g = groups.setdefault((r["scenario"], r["setting"], r["planner"]), {"seeds": [], "length": [], "field": [],
-                                                                             "exact": []})  # fmt: skip
+                                                                             "exact": [], "field_bound": [],
+                                                                             "exact_bound": []})  # fmt: skip
         ok = r["solved"] and b["solved"]
         g["seeds"].append(r["seed"])
         g["length"].append(r["path_length"] / b["path_length"] if ok and b["path_length"] > 0 else float("nan"))
@@ -267,6 +285,11 @@ def paired_comparison(rows):
         g["field"].append(_min_ratio(r["information_min"], b["information_min"]) if ok and same_metric
                           else float("nan"))  # fmt: skip
         g["exact"].append(_min_ratio(r["exact_trace_min"], b["exact_trace_min"]) if ok else float("nan"))
+        # the length-only minimum over the ends' bound (>= 1 / PAIRED_MIN_RATIO: unattainable)
+        for key, bmin in (("field", b["information_min"]), ("exact", b["exact_trace_min"])):
+            bound = min(_ends_bound(r, key), _ends_bound(b, key))
+            usable = ok and (key == "exact" or same_metric) and math.isfinite(bound) and bound > 0
+            g[f"{key}_bound"].append(bmin / bound if usable and math.isfinite(bmin) else float("nan"))
     out = []
     for (sname, setting, planner), g in groups.items():
         length = np.array(g["length"])
@@ -277,25 +300,31 @@ def paired_comparison(rows):
             holds = (ratio >= PAIRED_MIN_RATIO) & (length <= PAIRED_MAX_LENGTH_RATIO)  # nan compares False
             row[f"{key}_min_ratio"] = ratio.tolist()
             row[f"{key}_holds"] = int(holds.sum())
+            row[f"{key}_unattainable"] = int(((np.array(g[f"{key}_bound"]) >= 1.0 / PAIRED_MIN_RATIO) & ~holds).sum())
         out.append(row)
     return out
 
 
 def paired_markdown(paired):
+    def held(p, key, n):
+        u = p.get(f"{key}_unattainable", 0)
+        return f"{p[f'{key}_holds']}/{n}" + (f" ({u} unattainable)" if u else "")
+
     def fmt(values):
         return ", ".join("inf" if v == math.inf else ("nan" if v != v else f"{v:.3g}") for v in values)
 
     lines = [f"Paired by seed vs length-only (holds: min-information ratio >= {PAIRED_MIN_RATIO:g} and length "
              f"ratio <= {PAIRED_MAX_LENGTH_RATIO:g}; inf: the length-only minimum is <= 0, the other's > 0; "
              "field: the planner's metric, compared only where both runs use the same one; exact: the exact "
-             "trace with cone and occlusion)", "",
+             "trace with cone and occlusion; unattainable: the length-only minimum is already at least "
+             f"1/{PAIRED_MIN_RATIO:g} of the start or goal pose's value, which bounds every path's minimum)", "",
              "| scenario | setting | planner | seeds | length ratio | field min ratio | holds (field) | "
              "exact min ratio | holds (exact) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for p in paired:
         n = len(p["seeds"])
         lines.append(f"| {p['scenario']} | {p['setting']} | {p['planner']} | {n} | {fmt(p['length_ratio'])} | "
-                     f"{fmt(p['field_min_ratio'])} | {p['field_holds']}/{n} | {fmt(p['exact_min_ratio'])} | "
-                     f"{p['exact_holds']}/{n} |")  # fmt: skip
+                     f"{fmt(p['field_min_ratio'])} | {held(p, 'field', n)} | {fmt(p['exact_min_ratio'])} | "
+                     f"{held(p, 'exact', n)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

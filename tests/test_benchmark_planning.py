@@ -78,5 +78,30 @@ def test_paired_comparison_logic():
     assert p["field_min_ratio"][0] == 3.0 and p["field_min_ratio"][1] == 4.5 and math.isnan(p["field_min_ratio"][2])
     assert p["exact_min_ratio"][0] == math.inf and p["exact_min_ratio"][3] == 5.0
     assert p["field_holds"] == 1 and p["exact_holds"] == 2
+    assert p["field_unattainable"] == 0 and p["exact_unattainable"] == 0  # no end values recorded
     text = planning.paired_markdown([p])
     assert "| s | field_trace | p | 5 |" in text and "1/5" in text and "2/5" in text and "inf" in text
+    assert "unattainable)" not in text
+
+
+def test_paired_comparison_unattainable_seeds():
+    """A length-only minimum of at least half the ends' value cannot be doubled by any path."""
+    def run(setting, seed, field_min, ends, exact):
+        return {"scenario": "s", "setting": setting, "planner": "p", "seed": seed, "solved": True,
+                "path_length": 10.0, "information_min": field_min, "information_ends": ends,
+                "exact_trace_min": min(exact), "exact_trace": exact}  # fmt: skip
+
+    rows = [
+        run("length_only", 0, 6.0, [10.0, 20.0], [6.0, 8.0, 10.0]),  # 6 >= 10 / 2: unattainable
+        run("field_trace", 0, 10.0, [10.0, 20.0], [6.0, 9.0, 10.0]),
+        run("length_only", 1, 4.0, [10.0, 20.0], [6.0, 4.0, 10.0]),  # 4 < 5: attainable, missed
+        run("field_trace", 1, 7.0, [10.0, 20.0], [6.0, 7.0, 10.0]),
+        run("length_only", 2, 1.0, [10.0, 20.0], [6.0, 1.0, 10.0]),  # holds
+        run("field_trace", 2, 9.0, [10.0, 20.0], [6.0, 9.0, 10.0]),
+    ]
+    (p,) = planning.paired_comparison(rows)
+    assert p["field_holds"] == 1 and p["field_unattainable"] == 1
+    # exact: ends 6 and 10 -> bound 6; seed 0 base 6 >= 3 (unattainable), seed 1 base 4 >= 3 too
+    assert p["exact_holds"] == 1 and p["exact_unattainable"] == 2
+    text = planning.paired_markdown([p])
+    assert "1/3 (1 unattainable)" in text and "1/3 (2 unattainable)" in text
