@@ -29,9 +29,9 @@ from field.rotations import CAMERA_FORWARD_MOUNT
 
 from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
 from .planners import get_planner, run_tree_planner
+from .reorient import reorient_path
 from .result import PlanResult, PlotContext
 from .roadmap import run_prmstar
-from .reorient import reorient_path
 from .simplify import shortcut_path
 from .spaces import SPACES, make_space
 from .validity import BatchedMotionValidator, Validity
