@@ -102,6 +102,24 @@ def spearman_rows(a, b):
         return np.where(den > 0, (ra * rb).sum(axis=1) / den, np.nan)
 
 
+def spearman_ceiling(exact_values):
+    """The largest median Spearman correlation any tie-free model can reach, ``(median, share)``.
+
+    Where the exact metric ties (directions that see nothing: trace 0, logdet -inf), a model
+    that gives those directions distinct values ranks them arbitrarily. Against the exact
+    average ranks, every such ordering has the same correlation, ``sqrt(1 - sum_g (t_g^3 - t_g)
+    / (D^3 - D))`` over the tie groups ``g`` of size ``t_g``: computed here by ranking the exact
+    values themselves with ties broken by index. ``share``: the fraction of positions whose
+    ceiling is at most 0.99 (the issue's Spearman target is out of reach there).
+    """
+    from scipy.stats import rankdata
+
+    e = np.where(np.isfinite(exact_values), exact_values, LOGDET_FLOOR)
+    oracle = rankdata(e, axis=1, method="ordinal").astype(np.float64)
+    rho = spearman_rows(oracle, e)
+    return float(np.nanmedian(rho)), float(np.mean(~(rho > 0.99)))
+
+
 def angle_between(a, b):
     return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)))
 
@@ -179,7 +197,12 @@ def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, mar
             "pinhole_occlusion": {"trace": pc.metric(P, R, pinhole, "trace", visible_mask=occ_mask),
                                   "logdet": pc.metric(P, R, pinhole, "logdet", visible_mask=occ_mask)},
         }  # fmt: skip
-        scene_res = {"landmarks": int(len(lm)), "models": {}}
+        scene_res = {"landmarks": int(len(lm)), "models": {}, "spearman_ceiling": {}}
+        for ref_name, ref in exact.items():
+            for metric in ("trace", "logdet"):
+                med, share = spearman_ceiling(ref[metric].reshape(n_positions, n_dirs))
+                scene_res["spearman_ceiling"][f"{ref_name}/{metric}"] = {"median": med,
+                                                                          "share_at_most_0.99": share}
         lower = geometry.bounds[0]
         upper = geometry.bounds[1]
         for mname, model in models.items():
@@ -257,7 +280,9 @@ def check_targets(results):
         for sname, sres in results["scenes"].items():
             for metric in ("trace", "logdet"):
                 st = sres["models"][mname][f"cone/{metric}"]
-                worst[f"{sname}/{metric}"] = {"regret_p90": st["regret_p90"], "spearman_median": st["spearman_median"]}
+                worst[f"{sname}/{metric}"] = {"regret_p90": st["regret_p90"], "spearman_median": st["spearman_median"],
+                                              "spearman_ceiling_median": sres.get("spearman_ceiling", {}).get(
+                                                  f"cone/{metric}", {}).get("median", float("nan"))}
                 ok &= st["regret_p90"] <= 0.05 and st["spearman_median"] > 0.99
         out[mname] = {"pass": bool(ok), "per_scene": worst}
     return out
@@ -311,6 +336,11 @@ def table(results):
     lines = []
     for sname, sres in results["scenes"].items():
         lines.append(f"\n## {sname} ({sres['landmarks']} landmarks)\n")
+        ceil = sres.get("spearman_ceiling", {})
+        if ceil:
+            lines.append("Spearman ceiling of any tie-free model (exact ties where nothing is seen), median over "
+                         "positions: " + ", ".join(f"{k} {v['median']:.3f} ({100 * v['share_at_most_0.99']:.0f} % "
+                                                   "of positions <= 0.99)" for k, v in ceil.items()) + "\n")
         lines.append("| model | numbers/voxel (trace) | p90 regret trace | p90 regret logdet | Spearman trace | "
                      "Spearman logdet | best-view angle p50 (deg) | FIM rel. err p50 | pinhole+occl. p90 regret trace |")
         lines.append("|---|---|---|---|---|---|---|---|---|")
