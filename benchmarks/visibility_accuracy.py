@@ -141,13 +141,20 @@ def evaluate_setting(model, field_values, exact_values, dirs, metric):
         regret = np.where(ee > 0, 1.0 - ef / np.where(ee > 0, ee, 1.0), np.nan)
     angle = angle_between(dirs[best_f], dirs[best_e])
     return {
-        "spearman_median": float(np.nanmedian(rho)),
-        "spearman_p10": float(np.nanpercentile(rho, 10)),
-        "regret_median": float(np.nanmedian(regret)),
-        "regret_p90": float(np.nanpercentile(regret, 90)),
-        "best_view_angle_median_deg": float(np.nanmedian(angle)),
-        "best_view_angle_p90_deg": float(np.nanpercentile(angle, 90)),
+        "spearman_median": _nanpct(rho, 50),
+        "spearman_p10": _nanpct(rho, 10),
+        "regret_median": _nanpct(regret, 50),
+        "regret_p90": _nanpct(regret, 90),
+        "best_view_angle_median_deg": _nanpct(angle, 50),
+        "best_view_angle_p90_deg": _nanpct(angle, 90),
     }
+
+
+def _nanpct(x, q):
+    """``q``-th percentile ignoring NaN; NaN (no warning) when every value is NaN (a model whose
+    values are all equal has no rank correlation)."""
+    x = np.asarray(x, dtype=np.float64)
+    return float(np.nanpercentile(x, q)) if np.any(~np.isnan(x)) else float("nan")
 
 
 def fim_error(I_field, I_exact):

@@ -9,7 +9,8 @@ view at 3-16 % of its median, while the field's best heading there sees plenty).
 :func:`reorient_path` re-chooses the heading with the positions fixed:
 
 1. The path is resampled every :data:`REORIENT_SPACING` metres (and every ``step_rad`` of
-   rotation), samples ``k = 0 .. K-1``.
+   rotation; coarser for paths that would need more than :data:`REORIENT_MAX_SAMPLES`),
+   samples ``k = 0 .. K-1``.
 2. Each sample may turn about the world's vertical axis by an **offset**
    ``delta_j = j * 2 pi / B`` (``B =`` :data:`REORIENT_BINS`, ``j = 0`` keeps the planned
    heading). Consecutive samples' offsets differ by at most :data:`REORIENT_TURN_BINS` bins
@@ -49,6 +50,9 @@ REORIENT_SPACING = 0.1
 REORIENT_BINS = 72
 #: Largest change of the offset between consecutive samples, in bins (10 deg per <= 0.1 m).
 REORIENT_TURN_BINS = 2
+#: Largest number of samples: a longer path is resampled more coarsely (memory and time stay
+#: bounded: K x B metric values, about 12 MB and under a second at this size).
+REORIENT_MAX_SAMPLES = 20_000
 #: Tie-break weight of one bin of turning, relative to the largest shaped cost on the grid.
 TURN_TIE_BREAK = 1e-6
 
@@ -183,7 +187,11 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
         log.info("reorientation not applied: %s", reason)
         return ReorientResult(wp, False, reason, before, after, samples, REORIENT_BINS, time.perf_counter() - t0)
 
-    coords, weight = _resample(space, wp, REORIENT_SPACING, validity.step_rad)
+    length = float(np.linalg.norm(np.diff(wp[:, :3], axis=0), axis=1).sum())
+    spacing = max(REORIENT_SPACING, length / REORIENT_MAX_SAMPLES)
+    turned = float(space.angle_many(wp[:-1], wp[1:]).sum())
+    step_rad = max(validity.step_rad, turned / REORIENT_MAX_SAMPLES)
+    coords, weight = _resample(space, wp, spacing, step_rad)
     K, B = len(coords), REORIENT_BINS
     if K < 3:
         return keep("the path has fewer than 3 samples", K)

@@ -160,3 +160,18 @@ def test_reorientation_respects_attitude_dependent_validity():
 def test_reorientation_bad_option():
     with pytest.raises(ValueError, match="planner.reorient"):
         PlanOptions(reorient="yes")
+
+
+def test_reorientation_bounds_the_grid_of_a_long_path(monkeypatch):
+    """A path that would need more than REORIENT_MAX_SAMPLES samples is resampled coarser."""
+    import planner.reorient as ro
+
+    monkeypatch.setattr(ro, "REORIENT_MAX_SAMPLES", 50)
+    problem = toy_problem(n_landmarks=300, pillar=False, voxel_size=0.5)
+    space = XYZYawSpace(problem.lower, problem.upper, problem.R_body_cam)
+    ev = EdgeEvaluator(space, problem.metric_backends["field"]("trace"), ThresholdShaping(1e12), 1.0, 1.0, 0.5,
+                       0.05 * 2 * math.pi)  # fmt: skip
+    val = Validity(space, None, ev.step_m, ev.step_rad)
+    wp = np.array([[1.0, 4.0, 1.5, 0.0], [4.0, 4.0, 1.5, -math.pi / 2], [7.0, 4.0, 1.5, 0.0]])  # 6 m
+    res = reorient_path(wp, space, val, ev, lambda w: dense_min(space, ev, w))
+    assert 50 <= res.samples <= 53  # 6 m / 50 = 0.12 m spacing (plus the joints), not 60 at 0.1 m
