@@ -198,7 +198,7 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
     offsets = np.arange(B) * (2.0 * math.pi / B)
     grid = space.yaw_offset(np.repeat(coords, B, axis=0), np.tile(offsets, K))
     M = np.nan_to_num(evaluator.metric(grid), nan=-np.inf).reshape(K, B)
-    if validity.valid_fn is not None and getattr(validity, "_needs_rotations", True):
+    if validity.attitude_matters:
         ok = validity.valid_coords(grid).reshape(K, B)
         ok[:, 0] = True  # the planned path's own samples (already validated by the planner)
         M = np.where(ok, M, -np.inf)
@@ -209,7 +209,7 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
     if not np.any(idx):
         return keep("the planned headings are already max-min optimal on the grid", K, before)
     new = space.yaw_offset(coords, offsets[idx])
-    if validity.valid_fn is not None and getattr(validity, "_needs_rotations", True):
+    if validity.attitude_matters:
         if not np.all(validity.motions_valid(new[:-1], new[1:])):
             return keep("a reoriented motion is in collision", K)
     after = float(dense_min(new))

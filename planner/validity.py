@@ -44,6 +44,12 @@ class Validity:
         self.state_checks = 0
         self.motion_checks = 0
 
+    @property
+    def attitude_matters(self):
+        """Whether validity depends on the attitude (False for a sphere robot's checker, or
+        without a checker)."""
+        return self.valid_fn is not None and self._needs_rotations
+
     def valid_coords(self, coords):
         """``(N,) bool`` for coords rows ``(N, D)``."""
         coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
