@@ -181,6 +181,10 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
     """
     t0 = time.perf_counter()
     wp = np.asarray(waypoints, dtype=np.float64)
+    if wp.ndim != 2 or wp.shape[0] < 2 or wp.shape[1] != space.dim or not np.all(np.isfinite(wp)):
+        raise ValueError(f"waypoints: expected a finite (W >= 2, {space.dim}) array, got shape {wp.shape}")
+    if space.yaw_offset is None:
+        raise ValueError(f"space: {space.name!r} has no free heading to reorient")
     before = float(dense_min(wp))
 
     def keep(reason, samples=0, after=math.nan):

@@ -157,9 +157,16 @@ def test_reorientation_respects_attitude_dependent_validity():
     assert res.samples > 10 and res.bins == REORIENT_BINS
 
 
-def test_reorientation_bad_option():
+def test_reorientation_bad_input():
     with pytest.raises(ValueError, match="planner.reorient"):
         PlanOptions(reorient="yes")
+    problem = toy_problem(n_landmarks=100, pillar=False, voxel_size=1.0)
+    space = XYZYawSpace(problem.lower, problem.upper, problem.R_body_cam)
+    ev = EdgeEvaluator(space, problem.metric_backends["field"]("trace"), ThresholdShaping(1.0), 1.0, 1.0, 0.5, 0.3)
+    val = Validity(space, None, ev.step_m, ev.step_rad)
+    for bad in (np.zeros((1, 4)), np.zeros((3, 7)), np.array([[1.0, 1, 1, 0], [2.0, 2, np.nan, 0]])):
+        with pytest.raises(ValueError, match="waypoints"):
+            reorient_path(bad, space, val, ev, lambda w: 0.0)
 
 
 def test_reorientation_bounds_the_grid_of_a_long_path(monkeypatch):
