@@ -250,9 +250,12 @@ def _min_ratio(aware, base):
 def _ends_bound(run, key):
     """The smaller of a run's metric at the start and goal poses (``key`` "field" or "exact"),
     nan when not recorded: no path through those poses has a larger minimum."""
-    ends = run.get("information_ends") if key == "field" else (run.get("exact_trace") or [])[:1] + (
-        run.get("exact_trace") or [])[-1:]
-    return float(min(ends)) if ends and len(ends) == 2 else float("nan")
+    if key == "field":
+        ends = run.get("information_ends") or []
+    else:
+        trace = run.get("exact_trace") or []
+        ends = [trace[0], trace[-1]] if trace else []
+    return float(min(ends)) if len(ends) == 2 else float("nan")
 
 
 def paired_comparison(rows):

@@ -438,7 +438,7 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
         if off:
             stats.update(reorient_applied=False, reorient_reason=off)
         else:
-            rr = reorient_path(waypoints, space, validity, evaluator, lambda w: dense_min(space, evaluator, w))
+            rr = reorient_path(waypoints, space, validity, evaluator)
             stats.update(rr.stats())
             # the objective's cost of the planned path; the reoriented one (its minimum first)
             # can cost a little more or less
@@ -469,19 +469,7 @@ def _invalid_reason(space, validity, c):
 
 def dense_path(space, evaluator, waypoints):
     """Coords ``(K, D)`` of the path sampled at the validity resolution (joints once)."""
-    a, b = waypoints[:-1], waypoints[1:]
-    counts = evaluator.segment_counts(a, b)
-    coords, t = space.interpolate_many(a, b, counts)
-    keep = np.ones(len(coords), dtype=bool)
-    start = np.cumsum(counts + 1) - (counts + 1)
-    keep[start[1:]] = False
-    return coords[keep]
-
-
-def dense_min(space, evaluator, waypoints):
-    """Smallest metric of the path as reported (:func:`dense_path`); NaN counts as -inf."""
-    m = evaluator.metric(dense_path(space, evaluator, waypoints))
-    return float(np.min(np.nan_to_num(m, nan=-np.inf)))
+    return space.sample_path(waypoints, evaluator.step_m, evaluator.step_rad)
 
 
 def _reorient_off(options, space):

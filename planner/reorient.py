@@ -24,7 +24,7 @@ view at 3-16 % of its median, while the field's best heading there sees plenty).
 
 Because the all-zero offset sequence (the planned path) is one of the candidates, the minimum
 over the samples never drops. The returned path is kept only if, sampled the way the planner
-reports paths (:func:`planner.core.dense_path`), its minimum is not below the planned path's
+reports paths (:func:`planner.simplify.path_min_metric`), its minimum is not below the planned path's
 (and, for robots whose attitude matters, every motion is valid); otherwise the planned path
 is returned unchanged with the reason.
 """
@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from .simplify import path_min_metric
 
 log = logging.getLogger("planner")
 
@@ -149,13 +151,7 @@ def best_offsets(M, cost, turn_bins, turn_penalty):
 def _resample(space, waypoints, spacing, step_rad):
     """Coords ``(K, D)`` of the path every ``spacing`` m / ``step_rad`` rad (joints once) and
     the arclength weight of each sample (trapezoid), m."""
-    a, b = waypoints[:-1], waypoints[1:]
-    counts = space.segment_counts(a, b, spacing, step_rad)
-    coords, _ = space.interpolate_many(a, b, counts)
-    keep = np.ones(len(coords), dtype=bool)
-    start = np.cumsum(counts + 1) - (counts + 1)
-    keep[start[1:]] = False
-    coords = coords[keep]
+    coords = space.sample_path(waypoints, spacing, step_rad)
     ds = np.linalg.norm(np.diff(coords[:, :3], axis=0), axis=1)
     weight = np.zeros(len(coords))
     weight[:-1] += 0.5 * ds
@@ -163,7 +159,7 @@ def _resample(space, waypoints, spacing, step_rad):
     return coords, weight
 
 
-def reorient_path(waypoints, space, validity, evaluator, dense_min):
+def reorient_path(waypoints, space, validity, evaluator):
     """Re-choose the headings of ``waypoints (W, D)`` (positions fixed); see the module doc.
 
     Parameters
@@ -172,8 +168,8 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
     space : a planner space with ``yaw_offset`` (``xyz_yaw``, ``se3``)
     validity : planner.validity.Validity (attitude-dependent robots: candidates and the final
         motions are checked)
-    evaluator : planner.objective.EdgeEvaluator (its metric and shaping)
-    dense_min : callable ``(W, D) coords -> float``, the path's minimum metric as reported
+    evaluator : planner.objective.EdgeEvaluator (its metric and shaping; the path's minimum is
+        taken at its validity resolution, as the planner reports paths)
 
     Returns
     -------
@@ -185,7 +181,7 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
         raise ValueError(f"waypoints: expected a finite (W >= 2, {space.dim}) array, got shape {wp.shape}")
     if space.yaw_offset is None:
         raise ValueError(f"space: {space.name!r} has no free heading to reorient")
-    before = float(dense_min(wp))
+    before = path_min_metric(space, evaluator, wp)
 
     def keep(reason, samples=0, after=math.nan):
         log.info("reorientation not applied: %s", reason)
@@ -208,7 +204,7 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
         M = np.where(ok, M, -np.inf)
     cost = np.asarray(evaluator.shaping(M), dtype=np.float64) * weight[:, None]
     cost = np.where(np.isfinite(cost), cost, 0.0)
-    scale = float(np.max(np.abs(cost))) if cost.size else 0.0
+    scale = float(np.max(np.abs(cost)))
     idx, bottleneck = best_offsets(M, cost, REORIENT_TURN_BINS, TURN_TIE_BREAK * (scale if scale > 0 else 1.0))
     if not np.any(idx):
         return keep("the planned headings are already max-min optimal on the grid", K, before)
@@ -216,7 +212,7 @@ def reorient_path(waypoints, space, validity, evaluator, dense_min):
     if validity.attitude_matters:
         if not np.all(validity.motions_valid(new[:-1], new[1:])):
             return keep("a reoriented motion is in collision", K)
-    after = float(dense_min(new))
+    after = path_min_metric(space, evaluator, new)
     if not after >= before:
         return keep(f"the reoriented path's minimum {after:.6g} is below the planned {before:.6g}", K, after)
     res = ReorientResult(new, True, "", before, after, K, B, time.perf_counter() - t0)

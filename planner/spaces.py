@@ -145,6 +145,17 @@ class _SpaceBase:
         n = np.maximum(np.ceil(dp / step_m), np.ceil(self.angle_many(ca, cb) / step_rad))
         return np.maximum(n, 1).astype(np.int64)
 
+    def sample_path(self, waypoints, step_m, step_rad):
+        """Coords ``(K, D)`` of the path through ``waypoints (W, D)`` with no segment longer than
+        ``step_m`` (m) nor turning more than ``step_rad`` (rad); each joint appears once."""
+        a, b = waypoints[:-1], waypoints[1:]
+        counts = self.segment_counts(a, b, step_m, step_rad)
+        coords, _ = self.interpolate_many(a, b, counts)
+        keep = np.ones(len(coords), dtype=bool)
+        start = np.cumsum(counts + 1) - (counts + 1)
+        keep[start[1:]] = False
+        return coords[keep]
+
     def interpolate_many(self, ca, cb, counts):
         """Samples of many motions at once.
 

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 from field.rotations import quat_wxyz_to_matrix, xyzw_to_wxyz, yaw_to_matrix
 from planner import PlanOptions, plan_problem
-from planner.core import dense_min
 from planner.objective import EdgeEvaluator, ThresholdShaping
 from planner.reorient import REORIENT_BINS, best_offsets, reorient_path
 from planner.spaces import SE3Space, XYZYawSpace
@@ -146,8 +145,8 @@ def test_reorientation_respects_attitude_dependent_validity():
     # ends face east, the middle waypoint faces south (away from the north-wall landmarks)
     wp = np.array([[1.0, 4.0, 1.5, 0.0], [4.0, 4.0, 1.5, -math.pi / 2], [7.0, 4.0, 1.5, 0.0]])
     assert np.all(val.motions_valid(wp[:-1], wp[1:]))
-    res = reorient_path(wp, space, val, ev, lambda w: dense_min(space, ev, w))
-    res_free = reorient_path(wp, space, free, ev, lambda w: dense_min(space, ev, w))
+    res = reorient_path(wp, space, val, ev)
+    res_free = reorient_path(wp, space, free, ev)
     assert res.applied and res.min_after > res.min_before
     assert np.all(val.valid_coords(res.waypoints))
     assert np.all(val.motions_valid(res.waypoints[:-1], res.waypoints[1:]))
@@ -166,7 +165,7 @@ def test_reorientation_bad_input():
     val = Validity(space, None, ev.step_m, ev.step_rad)
     for bad in (np.zeros((1, 4)), np.zeros((3, 7)), np.array([[1.0, 1, 1, 0], [2.0, 2, np.nan, 0]])):
         with pytest.raises(ValueError, match="waypoints"):
-            reorient_path(bad, space, val, ev, lambda w: 0.0)
+            reorient_path(bad, space, val, ev)
 
 
 def test_reorientation_bounds_the_grid_of_a_long_path(monkeypatch):
@@ -180,5 +179,5 @@ def test_reorientation_bounds_the_grid_of_a_long_path(monkeypatch):
                        0.05 * 2 * math.pi)  # fmt: skip
     val = Validity(space, None, ev.step_m, ev.step_rad)
     wp = np.array([[1.0, 4.0, 1.5, 0.0], [4.0, 4.0, 1.5, -math.pi / 2], [7.0, 4.0, 1.5, 0.0]])  # 6 m
-    res = reorient_path(wp, space, val, ev, lambda w: dense_min(space, ev, w))
+    res = reorient_path(wp, space, val, ev)
     assert 50 <= res.samples <= 53  # 6 m / 50 = 0.12 m spacing (plus the joints), not 60 at 0.1 m
