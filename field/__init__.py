@@ -11,7 +11,15 @@ from .bestview import BestView, best_view, best_yaw
 from .field import INTERPOLATIONS, KERNELS, OUTSIDE_POLICIES, InformationField
 from .gradients import Gradient, field_gradient
 from .harmonic import HarmonicVisibility
-from .metrics import METRICS, get_metric, metric_of_matrices
+from .metrics import (
+    DEFAULT_PERTURBATION,
+    METRICS,
+    PERTURBATIONS,
+    SCALAR_KERNELS,
+    get_metric,
+    global_to_centred,
+    metric_of_matrices,
+)
 from .pointcloud import PointCloudInformation
 from .visibility import ConeVisibility, PinholeCamera, QuadraticVisibility
 
@@ -24,6 +32,10 @@ __all__ = [
     "PointCloudInformation",
     "METRICS",
     "KERNELS",
+    "SCALAR_KERNELS",
+    "PERTURBATIONS",
+    "DEFAULT_PERTURBATION",
+    "global_to_centred",
     "INTERPOLATIONS",
     "OUTSIDE_POLICIES",
     "get_metric",

@@ -18,7 +18,10 @@ vector* ``Gw`` (J,) such that ``dF = sum_j Gw[j] dI[j]`` for every symmetric ``d
 (off-diagonal weights count twice). ``Gw`` comes from an eigendecomposition
 ``I = sum_i lam_i v_i v_i^T``: ``d logdet = sum_i (1/lam_i) v_i^T dI v_i``,
 ``d det = sum_i (prod_{m != i} lam_m) v_i^T dI v_i`` (the adjugate: valid for singular ``I``),
-``d min_eig = v_min^T dI v_min`` (simple smallest eigenvalue assumed).
+``d min_eig = v_min^T dI v_min`` (simple smallest eigenvalue assumed). The position metrics go
+through the Schur complement ``S = I_tt - I_tr W``, ``W = I_rr^-1 I_rt``:
+``d tr S = <G, dI>`` with ``G = [[I3, -W^T], [-W, W W^T]]``, and for ``f = 1 / tr S^-1``,
+``G = [[Q, -Q W^T], [-W Q, W Q W^T]]`` with ``Q = f^2 S^-2``.
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ M_TRACE = 0
 M_DET = 1
 M_LOGDET = 2
 M_MIN_EIG = 3
+M_POSITION_TRACE = 4
+M_POSITION_MARGINAL = 5
+M_POSITION_CRB = 6
 
 # Packed (row, col) of the 21 upper-triangle entries, row-major, and the weight of an entry in
 # a Frobenius product of symmetric matrices (1 on the diagonal, 2 off it).
@@ -301,17 +307,123 @@ def unpack(packed, A):
 
 
 @njit(cache=True)
+def _chol3_solve(A, r0, B, X):
+    """Solve ``A[r0:r0+3, r0:r0+3] X = B`` (3x3 SPD block, B (3, k)) by Cholesky; False if not SPD."""
+    L = np.zeros((3, 3))
+    dmax = max(A[r0, r0], A[r0 + 1, r0 + 1], A[r0 + 2, r0 + 2])
+    if not dmax > 0.0:
+        return False
+    thresh = SINGULAR_PIVOT_RTOL * dmax
+    for j in range(3):
+        s = A[r0 + j, r0 + j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > thresh:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, 3):
+            s = A[r0 + i, r0 + j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    y = np.empty(3)
+    for c in range(B.shape[1]):
+        for i in range(3):
+            s = B[i, c]
+            for k in range(i):
+                s -= L[i, k] * y[k]
+            y[i] = s / L[i, i]
+        for i in range(2, -1, -1):
+            s = y[i]
+            for k in range(i + 1, 3):
+                s -= L[k, i] * X[k, c]
+            X[i, c] = s / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def _position_metric(A, metric, G):
+    """Position metric of the symmetric 6x6 ``A`` and its Frobenius weight matrix ``G`` (6x6).
+
+    ``position_marginal = tr S``, ``position_crb = 1 / tr S^-1`` (0, and ``G`` NaN, where
+    ``A_rr`` or ``S`` is not positive definite); the same definitions as ``field.kernels``.
+    """
+    Art = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Art[i, j] = A[3 + i, j]
+    W = np.empty((3, 3))
+    S = np.empty((6, 6))
+    value = 0.0
+    ok = _chol3_solve(A, 3, Art, W)
+    if ok:
+        for i in range(3):
+            for j in range(3):
+                s = A[i, j]
+                for k in range(3):
+                    s -= A[i, 3 + k] * W[k, j]
+                S[i, j] = s
+        Q = np.zeros((3, 3))
+        if metric == M_POSITION_MARGINAL:
+            value = S[0, 0] + S[1, 1] + S[2, 2]
+            for i in range(3):
+                Q[i, i] = 1.0
+        else:
+            Sinv = np.empty((3, 3))
+            eye = np.zeros((3, 3))
+            for i in range(3):
+                eye[i, i] = 1.0
+            ok = _chol3_solve(S, 0, eye, Sinv)
+            if ok:
+                tr = Sinv[0, 0] + Sinv[1, 1] + Sinv[2, 2]
+                value = 1.0 / tr
+                f2 = value * value
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(3):
+                            s += Sinv[i, k] * Sinv[k, j]
+                        Q[i, j] = f2 * s
+    if not ok:
+        for i in range(6):
+            for j in range(6):
+                G[i, j] = np.nan
+        return 0.0
+    # G_tt = Q, G_tr = -Q W^T, G_rt = -W Q, G_rr = W Q W^T
+    WQ = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += W[i, k] * Q[k, j]
+            WQ[i, j] = s
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = Q[i, j]
+            G[3 + i, j] = -WQ[i, j]
+            G[j, 3 + i] = -WQ[i, j]
+            s = 0.0
+            for k in range(3):
+                s += WQ[i, k] * W[j, k]
+            G[3 + i, 3 + j] = s
+    return value
+
+
+@njit(cache=True)
 def metric_value(packed, metric, A, V, lam):
     """The metric of packed information (J,); ``J = 1`` is a trace value. Scratch A, V, lam."""
     J = packed.shape[0]
     if J == 1:
         return packed[0]
-    if metric == M_TRACE:
+    if metric == M_TRACE or metric == M_POSITION_TRACE:
         s = 0.0
-        for d in range(6):
+        for d in range(6 if metric == M_TRACE else 3):
             s += packed[PACK_DIAG[d]]
         return s
     unpack(packed, A)
+    if metric == M_POSITION_MARGINAL or metric == M_POSITION_CRB:
+        return _position_metric(A, metric, V)
     if metric == M_LOGDET:
         return logdet_cholesky(A)
     jacobi_eigh(A, V, lam)
@@ -337,14 +449,20 @@ def metric_value_weights(packed, metric, Gw, A, V, lam):
     if J == 1:
         Gw[0] = 1.0
         return packed[0]
-    if metric == M_TRACE:
+    if metric == M_TRACE or metric == M_POSITION_TRACE:
         s = 0.0
         for k in range(21):
             Gw[k] = 0.0
-        for d in range(6):
+        for d in range(6 if metric == M_TRACE else 3):
             Gw[PACK_DIAG[d]] = 1.0
             s += packed[PACK_DIAG[d]]
         return s
+    if metric == M_POSITION_MARGINAL or metric == M_POSITION_CRB:
+        unpack(packed, A)
+        value = _position_metric(A, metric, V)  # V (6x6 scratch) receives G
+        for k in range(21):
+            Gw[k] = PACK_MULT[k] * V[PACK_ROW[k], PACK_COL[k]]
+        return value
     w = np.empty(6)
     if metric == M_LOGDET:
         unpack(packed, A)

@@ -4,8 +4,8 @@ Under the separable model the information depends on the rotation only through t
 axis ``z`` (roll about it changes nothing), so "best view at ``t``" is a maximization over
 the unit sphere, and "best yaw" one over a circle of axes ``z(yaw) = Rz(yaw) w``.
 
-Quadratic trace (a trace field with the quadratic basis, or ``metric="trace"`` on a
-quadratic info field): ``f(z) = a2 z^T A z + a1 b . z + a0 s`` with ``A`` from the kernel
+Quadratic trace (a scalar field, ``trace`` or ``position_trace``, with the quadratic basis, or
+``metric="trace"`` on a quadratic info field): ``f(z) = a2 z^T A z + a1 b . z + a0 s`` with ``A`` from the kernel
 entries 4..9, ``b`` from 1..3 and ``s`` from 0 (nearest or trilinear kernel values).
 
 - :func:`best_view`: exact. Maximizing a quadratic plus a linear term on the sphere is a
@@ -37,6 +37,7 @@ import numpy as np
 
 from . import _gradient_kernels as gk
 from .gradients import _apply_outside, _check_field, _check_interpolation, _field_arrays, _metric_code
+from .metrics import SCALAR_KERNELS
 from .rotations import CAMERA_FORWARD_MOUNT, look_at
 from .tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
 from .validation import as_points
@@ -126,10 +127,13 @@ def _positive_int(value, name):
 
 
 def _is_quadratic_trace(field, metric):
-    return metric == "trace" and int(field.visibility.basis_kind) == BASIS_QUADRATIC
+    """The objective is a quadratic form plus a linear term in ``z`` with a closed-form maximum:
+    a scalar kernel (trace or position trace) or the 6x6 trace, with the quadratic basis."""
+    scalar = field.kernel in SCALAR_KERNELS or metric in (None, "trace")
+    return scalar and int(field.visibility.basis_kind) == BASIS_QUADRATIC
 
 
-def best_view(field, positions, metric="trace", interpolation="trilinear", outside="raise", n_starts=128, n_ascend=8,
+def best_view(field, positions, metric=None, interpolation="trilinear", outside="raise", n_starts=128, n_ascend=8,
               method="auto"):  # fmt: skip
     """The optical axis that maximizes ``metric`` at each position.
 
@@ -137,7 +141,8 @@ def best_view(field, positions, metric="trace", interpolation="trilinear", outsi
     ----------
     field : InformationField
     positions : (N, 3) or (3,) float64, world frame, m
-    metric : {"trace", "det", "logdet", "min_eig"}
+    metric : str or None
+        A name in :data:`field.metrics.METRICS` that the field answers (None: the field's own).
     interpolation : {"trilinear", "nearest"}
     outside : {"raise", "nan", "clip"}
     n_starts : int
@@ -215,7 +220,7 @@ def pitched_mount(R_body_cam=CAMERA_FORWARD_MOUNT, pitch=0.0):
     return Ry @ np.asarray(R_body_cam, dtype=np.float64)
 
 
-def best_yaw(field, positions, metric="trace", R_body_cam=CAMERA_FORWARD_MOUNT, pitch=0.0, interpolation="trilinear",
+def best_yaw(field, positions, metric=None, R_body_cam=CAMERA_FORWARD_MOUNT, pitch=0.0, interpolation="trilinear",
              outside="raise", n_yaw=360, n_refine=3, method="auto", return_value=False):  # fmt: skip
     """The yaw (about world +z) that maximizes ``metric`` for a fixed camera mounting.
 
@@ -226,7 +231,8 @@ def best_yaw(field, positions, metric="trace", R_body_cam=CAMERA_FORWARD_MOUNT, 
     ----------
     field : InformationField
     positions : (N, 3) or (3,) float64, world frame, m
-    metric : {"trace", "det", "logdet", "min_eig"}
+    metric : str or None
+        A name in :data:`field.metrics.METRICS` that the field answers (None: the field's own).
     R_body_cam : (3, 3) float64, rotation
     pitch : float, rad
     interpolation : {"trilinear", "nearest"}

@@ -1,7 +1,9 @@
 """The Fisher information field: kernels on a voxel grid, queried in constant time.
 
-A voxel at center ``t`` stores sums over all landmarks of the per-landmark information
-(or its trace) times a basis of the bearing ``u`` (see :mod:`field.kernels`). A query at a
+A voxel at center ``c`` stores sums over all landmarks of the per-landmark information
+(or its trace, or the trace of its translation block) times a basis of the bearing ``u``
+(see :mod:`field.kernels`), each landmark taken relative to that voxel's centre, ``d = p - c``
+(camera-centred information; the paper's global form is ``perturbation="global"``). A query at a
 pose ``(t, R_world_cam)`` fetches the kernel at ``t`` (nearest voxel, or trilinear
 interpolation of the 8 neighbouring voxels) and contracts it with coefficients that depend
 only on the optical axis ``z = R_world_cam[:, 2]`` and the visibility model. The result equals
@@ -14,13 +16,14 @@ import json
 import logging
 import math
 import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import kernels
 from .atomic import atomic_path
-from .metrics import METRICS, get_metric
+from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation, metric_for_kernel
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
     OUTSIDE_POLICIES,
@@ -62,8 +65,7 @@ class PointQuery:
 
 log = logging.getLogger(__name__)
 
-#: Kernel types: what a voxel stores.
-KERNELS = ("trace", "info")
+# KERNELS (what a voxel stores: "trace", "position_trace", "info") is defined in field.metrics.
 #: Interpolation modes of a query.
 INTERPOLATIONS = {"nearest": False, "trilinear": True}
 
@@ -73,7 +75,8 @@ SORT_MIN_BATCH = 16384
 SORT_MIN_FIELD_BYTES = 8 * 2**20
 
 _FORMAT = "fisher-information-field"
-_FORMAT_VERSION = 1
+#: v2 records ``perturbation``; a v1 file (before it existed) holds the global form.
+_FORMAT_VERSION = 2
 
 
 class InformationField:
@@ -90,7 +93,10 @@ class InformationField:
         Voxels along x, y, z. ``upper = lower + shape * voxel_size`` (the requested upper
         corner is rounded up to whole voxels).
     kernel : str
-        ``"trace"`` or ``"info"``.
+        ``"trace"``, ``"position_trace"`` or ``"info"`` (:data:`field.metrics.KERNELS`).
+    perturbation : str
+        ``"centred"`` (the camera turns about its own centre; the default) or ``"global"``
+        (about the world origin, the paper's form).
     visibility : visibility model
         The smooth, separable model this field represents (owned by the field).
     sigma : float, rad
@@ -102,7 +108,8 @@ class InformationField:
     """
 
     def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks,
-                 normals=None):
+                 normals=None, perturbation=DEFAULT_PERTURBATION):
+        self.perturbation = check_perturbation(perturbation)
         self.lower = np.asarray(lower, dtype=np.float64)
         self.voxel_size = float(voxel_size)
         self.shape = tuple(int(s) for s in shape)
@@ -120,6 +127,8 @@ class InformationField:
         self._kind = int(visibility.basis_kind)
         self._degree = int(visibility.degree)
         self._upper = self.lower + np.array(self.shape) * self.voxel_size
+        #: True for the scalar (trace-type) kernels, one number per basis function.
+        self._scalar = kernel in SCALAR_KERNELS
 
     # ------------------------------------------------------------------------------------------
     # construction
@@ -139,6 +148,7 @@ class InformationField:
         max_range=None,
         dtype=np.float64,
         normals=None,
+        perturbation=DEFAULT_PERTURBATION,
     ):
         """Build a field over the box ``[lower, upper]``.
 
@@ -151,9 +161,11 @@ class InformationField:
         voxel_size : float, m (> 0)
         visibility : QuadraticVisibility or HarmonicVisibility
             The separable visibility model.
-        kernel : {"trace", "info"}
+        kernel : {"trace", "position_trace", "info"}
             ``trace`` stores 10 numbers per voxel (quadratic; ``(L+1)^2`` harmonic) and answers
-            only the ``trace`` metric; ``info`` stores 210 (``(L+1)^2 x 21``) and answers all.
+            only the ``trace`` metric; ``position_trace`` as many, for the trace of the
+            translation block (metric ``position_trace``); ``info`` stores 210
+            (``(L+1)^2 x 21``) and answers every metric.
         sigma : float, rad (> 0)
             Bearing noise standard deviation.
         min_range, max_range : float, m
@@ -167,6 +179,11 @@ class InformationField:
             (``n . (c - p) > 0``): back-face culling, the part of occlusion a landmark's own
             surface causes, decided per voxel like the range. ``add_landmarks`` then needs
             normals too. None: every landmark counts from every side.
+        perturbation : {"centred", "global"}
+            ``centred`` (default): rotation about the camera centre, ``M = [-I3, [p - t]x]``; no
+            metric depends on where the world origin is. ``global``: the paper's rotation about
+            the world origin, ``M = [-I3, [p]x]`` (for reproducing it; ``trace`` and ``min_eig``
+            then depend on the origin). Recorded in saved fields.
         """
         pts = as_points(landmarks, "landmarks")
         nrm = as_normals(normals, pts.shape[0])
@@ -174,6 +191,7 @@ class InformationField:
         vs = positive_number(voxel_size, "voxel_size")
         if kernel not in KERNELS:
             raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
+        check_perturbation(perturbation)
         _check_visibility(visibility)
         sig = positive_number(sigma, "sigma")
         rmin, rmax = optional_range(min_range, max_range)
@@ -186,10 +204,10 @@ class InformationField:
         if n_voxels > 200_000_000:
             raise ValueError(f"voxel_size: {vs} gives {n_voxels} voxels; choose a larger voxel_size")
         n_basis = visibility.n_basis
-        data_shape = (n_voxels, n_basis) if kernel == "trace" else (n_voxels, n_basis, 21)
+        data_shape = (n_voxels, n_basis) if kernel in SCALAR_KERNELS else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
         field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)),
-                    None if nrm is None else np.empty((0, 3)))  # fmt: skip
+                    None if nrm is None else np.empty((0, 3)), perturbation)  # fmt: skip
         field._accumulate(pts, +1.0, field.voxel_centers, nrm)
         field._landmarks = pts.copy()
         field._normals = None if nrm is None else nrm.copy()
@@ -209,17 +227,24 @@ class InformationField:
         to32 = data.dtype == np.float32
         if to32:
             data = data.astype(np.float64)
-        if self.kernel == "trace":
+        centred = self.perturbation == "centred"
+        if self._scalar:
+            if self.kernel == "position_trace":
+                wkind = kernels.TRACE_POSITION
+            else:
+                wkind = kernels.TRACE_CENTRED if centred else kernels.TRACE_GLOBAL
             if self._kind == BASIS_QUADRATIC:
-                kernels.accumulate_trace_quadratic(data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, *buckets)
+                kernels.accumulate_trace_quadratic(data, centers, lm, pp, sign, inv_s2, wkind, rmin2, rmax2, *buckets)
             else:
                 kernels.accumulate_trace_generic(
-                    data, centers, lm, pp, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets
+                    data, centers, lm, pp, sign, inv_s2, wkind, rmin2, rmax2, self._kind, self._degree, *buckets
                 )
         elif self._kind == BASIS_QUADRATIC:
-            kernels.accumulate_info_quadratic(data, centers, lm, sign, inv_s2, rmin2, rmax2, *buckets)
+            kernels.accumulate_info_quadratic(data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, *buckets)
         else:
-            kernels.accumulate_info(data, centers, lm, sign, inv_s2, rmin2, rmax2, self._kind, self._degree, *buckets)
+            kernels.accumulate_info(
+                data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, self._kind, self._degree, *buckets
+            )
         if to32:
             self._data[...] = data  # in place: queries made earlier see the update
 
@@ -361,7 +386,7 @@ class InformationField:
         information : (N, 6, 6) or (6, 6) float64, order ``[translation, rotation]``
         """
         if self.kernel != "info":
-            raise ValueError("kernel: information() needs an 'info' field; this field stores only 'trace'")
+            raise ValueError(f"kernel: information() needs an 'info' field; this field stores only {self.kernel!r}")
         t, R, single, nan_mask = self._prepare(positions, rotations, interpolation, outside)
         out = np.empty((t.shape[0], 6, 6))
         kernels.for_batch(kernels.query_info, t.shape[0])(
@@ -372,15 +397,16 @@ class InformationField:
             out[nan_mask] = np.nan
         return out[0] if single else out
 
-    def metric(self, positions, rotations, metric="trace", interpolation="nearest", outside="raise"):
+    def metric(self, positions, rotations, metric=None, interpolation="nearest", outside="raise"):
         """A metric of the approximated information at camera poses.
 
         Parameters
         ----------
         positions : (N, 3) or (3,) float64, world frame, m
         rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
-        metric : str
-            A name in :data:`field.metrics.METRICS`. A trace field answers only ``trace``.
+        metric : str or None
+            A name in :data:`field.metrics.METRICS`. A scalar field answers only its own metric
+            (``trace`` or ``position_trace``); None: that metric (``trace`` for an info field).
         interpolation : {"nearest", "trilinear"}
         outside : {"raise", "nan", "clip"}
 
@@ -388,20 +414,15 @@ class InformationField:
         -------
         values : (N,) float64, or a float for a single pose
         """
-        m = get_metric(metric)
-        if self.kernel == "trace" and m.needs_full_information:
-            raise ValueError(
-                f"metric: {metric!r} needs the full information matrix; this field stores only the "
-                "'trace' kernel (build it with kernel='info')"
-            )
+        m = metric_for_kernel(metric, self.kernel)
         t, R, single, nan_mask = self._prepare(positions, rotations, interpolation, outside)
         out = np.empty(t.shape[0])
         trilinear = INTERPOLATIONS[interpolation]
-        if self.kernel == "trace" and self._kind == BASIS_QUADRATIC:
+        if self._scalar and self._kind == BASIS_QUADRATIC:
             kernels.for_batch(kernels.query_trace_quadratic, t.shape[0])(
                 self._data, self.lower, self.voxel_size, self._shape_arr, self._params, t, R, trilinear, self._order(t), out
             )
-        elif self.kernel == "trace":
+        elif self._scalar:
             kernels.for_batch(kernels.query_trace, t.shape[0])(
                 self._data, self.lower, self.voxel_size, self._shape_arr, self._kind, self._degree,
                 self._params, t, R, trilinear, self._order(t), out,
@@ -416,14 +437,12 @@ class InformationField:
         return float(out[0]) if single else out
 
     def _check_query(self, metric, interpolation):
-        m = get_metric(metric)
-        if self.kernel == "trace" and m.needs_full_information:
-            raise ValueError(f"metric: {metric!r} needs the full information matrix; this field stores only 'trace'")
+        m = metric_for_kernel(metric, self.kernel)
         if interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
         return m, INTERPOLATIONS[interpolation]
 
-    def point_query(self, metric="trace", interpolation="trilinear"):
+    def point_query(self, metric=None, interpolation="trilinear"):
         """The field's metric query as plain arrays, for numba callers that fuse it into a loop.
 
         :func:`field.kernels.point_metric` ``(query.data, query.spec, 0, x, y, z, zx, zy, zz,
@@ -436,7 +455,7 @@ class InformationField:
         PointQuery
         """
         m, tri = self._check_query(metric, interpolation)
-        if self.kernel == "trace":
+        if self._scalar:
             mode = kernels.POINT_TRACE_QUADRATIC if self._kind == BASIS_QUADRATIC else kernels.POINT_TRACE
             K = self._data.shape[1]
             data = self._data
@@ -458,7 +477,7 @@ class InformationField:
         spec.setflags(write=False)
         return PointQuery(np.ascontiguousarray(data), spec, K, mode)
 
-    def unchecked_metric_function(self, metric="trace", interpolation="trilinear"):
+    def unchecked_metric_function(self, metric=None, interpolation="trilinear"):
         """A metric query without input validation, for trusted callers in hot loops.
 
         The planner's edge sampler produces its own poses (positions inside the planning box,
@@ -482,12 +501,12 @@ class InformationField:
         data, lower, vs, shape = self._data, self.lower, self.voxel_size, self._shape_arr
         params, kind, degree = self._params, self._kind, self._degree
         order = kernels.NO_ORDER
-        if self.kernel == "trace" and kind == BASIS_QUADRATIC:
+        if self._scalar and kind == BASIS_QUADRATIC:
             kern = kernels.query_trace_quadratic
 
             def call(k, t, R, out):
                 k(data, lower, vs, shape, params, t, R, tri, order, out)
-        elif self.kernel == "trace":
+        elif self._scalar:
             kern = kernels.query_trace
 
             def call(k, t, R, out):
@@ -522,6 +541,7 @@ class InformationField:
             "voxel_size": self.voxel_size,
             "shape": list(self.shape),
             "kernel": self.kernel,
+            "perturbation": self.perturbation,
             "visibility": self.visibility.to_dict(),
             "sigma": self.sigma,
             "min_range": self.min_range,
@@ -543,19 +563,34 @@ class InformationField:
                 normals = npz["normals"] if "normals" in npz.files else None
             except KeyError as exc:
                 raise ValueError(f"path: {path} is not a saved InformationField (missing {exc})") from None
-        if meta.get("format") != _FORMAT or meta.get("version") != _FORMAT_VERSION:
-            raise ValueError(f"path: {path} has format {meta.get('format')!r} v{meta.get('version')}, "
-                             f"expected {_FORMAT!r} v{_FORMAT_VERSION}")  # fmt: skip
+        version = meta.get("version")
+        if meta.get("format") != _FORMAT or version not in (1, _FORMAT_VERSION):
+            raise ValueError(f"path: {path} has format {meta.get('format')!r} v{version}, "
+                             f"expected {_FORMAT!r} v1 or v{_FORMAT_VERSION}")  # fmt: skip
+        if version == 1:
+            # Written before the camera-centred convention: its kernels hold the global form.
+            perturbation = "global"
+            msg = (f"{path}: a v1 field file (written before the camera-centred convention); its kernels hold "
+                   "the paper's global perturbation and are loaded as perturbation='global' (trace and min_eig "
+                   "then depend on the world origin); rebuild it for the centred form")
+            warnings.warn(msg, UserWarning, stacklevel=2)
+            log.warning("%s", msg)
+        else:
+            perturbation = meta.get("perturbation")
+            if perturbation not in ("centred", "global"):
+                raise ValueError(f"path: {path} has perturbation {perturbation!r}, expected 'centred' or 'global'")
         vis = visibility_from_dict(meta["visibility"])
         max_range = meta["max_range"]
         return cls(
             meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], vis, meta["sigma"],
             meta["min_range"], math.inf if max_range is None else max_range, data, landmarks, normals,
+            perturbation,
         )  # fmt: skip
 
     def __repr__(self):
         return (
-            f"InformationField(kernel={self.kernel!r}, shape={self.shape}, voxel_size={self.voxel_size}, "
+            f"InformationField(kernel={self.kernel!r}, perturbation={self.perturbation!r}, shape={self.shape}, "
+            f"voxel_size={self.voxel_size}, "
             f"landmarks={self._landmarks.shape[0]}, visibility={self.visibility!r})"
         )
 
@@ -615,6 +650,3 @@ def _check_visibility(visibility):
             f"got {type(visibility).__name__}; exact models (cone, pinhole) are for PointCloudInformation"
         )
 
-
-# Re-exported for discoverability: the metrics a field can answer.
-FIELD_METRICS = tuple(METRICS)

@@ -1,7 +1,7 @@
 """Analytic gradients of the field's metrics with respect to the camera pose (issue 7, part 3).
 
 A query is ``F(I(t, z))`` with ``I(t, z) = sum_k c_k(z) kernel_k(t)``: the metric ``F``
-(trace, det, logdet, min_eig) of the information interpolated at position ``t`` and
+(:data:`field.metrics.METRICS`) of the information interpolated at position ``t`` and
 contracted with the visibility coefficients ``c(z)`` of the optical axis
 ``z = R_world_cam[:, 2]``. Everything is differentiated in closed form, in batched numba
 kernels (:mod:`field._gradient_kernels`):
@@ -20,7 +20,9 @@ Position (world frame, per m)
       faces have no derivative).
 
 Rotation (world frame, per rad)
-    Left (global) perturbation ``R' = Exp(phi) R``, the project's convention; then
+    ``R' = Exp(phi) R`` with the position held: the camera turns about its own centre with
+    world-aligned axes, the camera-centred convention of the information, so
+    ``(d_position, d_rotation)`` is the gradient in ``xi = [dt, dphi]``; then
     ``dz = phi x z`` and ``dF = (dF/dz) . (phi x z) = phi . (z x dF/dz)``, so
     ``d_rotation = z x dF/dz`` (always orthogonal to ``z``: roll about the optical axis
     changes nothing). ``dF/dz`` uses ``dc/dz`` in closed form: by hand for the quadratic
@@ -34,7 +36,10 @@ Metrics (``dI`` the symmetric derivative of the information)
     eigenvector of the smallest eigenvalue: exact where that eigenvalue is simple; where it
     is repeated, ``min_eig`` is not differentiable and the result is the directional
     derivative for one (arbitrary) eigenvector of the repeated eigenvalue.
-    Where ``logdet`` is ``-inf`` (not positive definite), its gradients are NaN.
+    ``position_trace``: ``tr dI_tt``; ``position_marginal`` and ``position_crb`` through the Schur
+    complement (see :mod:`field._gradient_kernels`).
+    Where ``logdet`` is ``-inf`` (not positive definite), or a position metric is 0 because
+    its block is singular, the gradients are NaN.
 """
 
 from __future__ import annotations
@@ -46,14 +51,22 @@ import numpy as np
 
 from . import _gradient_kernels as gk
 from .field import INTERPOLATIONS
-from .metrics import get_metric
+from .metrics import metric_for_kernel
 from .validation import apply_outside_policy, as_poses
 from .visibility import BASIS_QUADRATIC
 
 __all__ = ["Gradient", "field_gradient", "GRADIENT_METRICS"]
 
 #: Metrics with an analytic gradient, and the kernels' codes for them.
-_METRIC_CODES = {"trace": gk.M_TRACE, "det": gk.M_DET, "logdet": gk.M_LOGDET, "min_eig": gk.M_MIN_EIG}
+_METRIC_CODES = {
+    "trace": gk.M_TRACE,
+    "det": gk.M_DET,
+    "logdet": gk.M_LOGDET,
+    "min_eig": gk.M_MIN_EIG,
+    "position_trace": gk.M_POSITION_TRACE,
+    "position_marginal": gk.M_POSITION_MARGINAL,
+    "position_crb": gk.M_POSITION_CRB,
+}
 GRADIENT_METRICS = tuple(_METRIC_CODES)
 
 
@@ -110,12 +123,7 @@ def _field_arrays(field):
 
 
 def _metric_code(field, metric):
-    m = get_metric(metric)  # ValueError naming `metric` if unknown
-    if field.kernel == "trace" and m.needs_full_information:
-        raise ValueError(
-            f"metric: {metric!r} needs the full information matrix; this field stores only the "
-            "'trace' kernel (build it with kernel='info')"
-        )
+    m = metric_for_kernel(metric, field.kernel)  # ValueError naming `metric` if unknown or unanswered
     if m.name not in _METRIC_CODES:
         raise ValueError(f"metric: {metric!r} has no analytic gradient; supported: {GRADIENT_METRICS}")
     return _METRIC_CODES[m.name]
@@ -144,7 +152,7 @@ def _apply_outside(field, t, single, mask, outside):
 # ----------------------------------------------------------------------------------------------
 
 
-def field_gradient(field, positions, rotations, metric="trace", interpolation="trilinear", outside="raise"):
+def field_gradient(field, positions, rotations, metric=None, interpolation="trilinear", outside="raise"):
     """A metric of the field and its analytic gradient with respect to the camera pose.
 
     Parameters
@@ -152,7 +160,8 @@ def field_gradient(field, positions, rotations, metric="trace", interpolation="t
     field : InformationField
     positions : (N, 3) or (3,) float64, world frame, m
     rotations : (N, 3, 3) or (3, 3) float64, ``R_world_cam``
-    metric : {"trace", "det", "logdet", "min_eig"}
+    metric : str or None
+        A name in :data:`field.metrics.METRICS` that the field answers (None: the field's own).
         A trace field answers only ``trace``.
     interpolation : {"trilinear", "nearest"}
         Must match the interpolation of the queries being differentiated. ``nearest`` gives

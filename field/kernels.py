@@ -3,10 +3,18 @@
 Conventions (see ``docs`` / the math notes):
 
 - A landmark ``p`` seen from camera position ``t``: ``d = p - t``, ``n = |d|``, ``u = d / n``.
-- Per-landmark information (global perturbation, order ``[translation, rotation]``)::
+- Per-landmark information, order ``[translation, rotation]``. Camera-centred (the default):
+  the camera turns about its own centre with world-aligned axes, ``M = [-I3, [d]x]``;
+  the paper's global form turns it about the world origin, ``M = [-I3, [p]x]``. Both are
+  ``I_i = (1 / (sigma^2 n^2)) M^T (I3 - u u^T) M``, and both are the global formula below
+  with the landmark and the camera expressed relative to an *origin* ``o``: ``o = t`` for the
+  centred form (so the information depends on ``d`` only), ``o = 0`` for the global one::
 
-      I_i = (1 / (sigma^2 n^2)) (G(p) - m m^T / n^2),   m = [t - p, p x t],
-      G(p) = M^T M = [[I3, -[p]x], [[p]x, |p|^2 I3 - p p^T]]
+      I_i = (1 / (sigma^2 n^2)) (G(q) - m m^T / n^2),   q = p - o,  s = t - o,  m = [s - q, q x s],
+      G(q) = M^T M = [[I3, -[q]x], [[q]x, |q|^2 I3 - q q^T]]
+
+  Traces (times ``sigma^2``): centred ``2 / n^2 + 2``; global ``(2 + |p|^2 + (u . p)^2) / n^2``;
+  the translation block ``2 / n^2`` in both (``TRACE_*`` weight kinds).
 
 - Packed symmetric 6x6: the 21 entries of the upper triangle, row-major
   (``(0,0), (0,1), ..., (0,5), (1,1), ..., (5,5)``).
@@ -42,6 +50,15 @@ METRIC_TRACE = 0
 METRIC_DET = 1
 METRIC_LOGDET = 2
 METRIC_MIN_EIG = 3
+METRIC_POSITION_TRACE = 4
+METRIC_POSITION_MARGINAL = 5
+METRIC_POSITION_CRB = 6
+
+#: Per-landmark weight of a scalar (trace-type) kernel: the trace of the centred information,
+#: the trace of the global (paper) information, or the trace of the translation block.
+TRACE_CENTRED = 0
+TRACE_GLOBAL = 1
+TRACE_POSITION = 2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -108,11 +125,18 @@ def landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, out):
 
 
 @njit(cache=True, inline="always")
-def landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2):
-    """``tr(I_i) = (2 + |p|^2 + (u . p)^2) / (sigma^2 n^2)``."""
-    inv_n2 = 1.0 / n2
-    dp = dx * px + dy * py + dz * pz
-    return (2.0 + px * px + py * py + pz * pz + dp * dp * inv_n2) * inv_n2 * inv_sigma2
+def trace_weight(wkind, inv_n2, pp, dp):
+    """``sigma^2`` times a landmark's scalar kernel weight (see ``TRACE_*``).
+
+    ``inv_n2 = 1 / |d|^2``; ``pp = |p|^2`` and ``dp = d . p`` (world ``p``) are read only by
+    the global form: ``(2 + |p|^2 + (u . p)^2) / n^2``. Centred: ``2 / n^2 + 2``. Translation
+    block: ``2 / n^2``.
+    """
+    if wkind == TRACE_CENTRED:
+        return 2.0 * inv_n2 + 2.0
+    if wkind == TRACE_POSITION:
+        return 2.0 * inv_n2
+    return (2.0 + pp + dp * dp * inv_n2) * inv_n2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -301,11 +325,12 @@ def voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, bstart, bdims, borigin,
-                               bcell, reach, nrm, cull):
+def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind, rmin2, rmax2, bstart, bdims,
+                               borigin, bcell, reach, nrm, cull):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for the quadratic basis.
 
     kernel : (V, 10) float64; centers : (V, 3); lm : (3, M) SoA landmarks; lm_pp : (M,) |p|^2.
+    wkind : ``TRACE_*``, the weight ``w_i`` (:func:`trace_weight`).
     nrm : (3, M) SoA landmark normals; cull : bool. With ``cull`` a landmark counts at a voxel
     only if it faces the voxel center, ``n . (c - p) > 0`` (back-face culling; every
     accumulate kernel takes these two arguments).
@@ -346,7 +371,7 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
                 n2s = n2 if ok else 1.0
                 inv_n2 = 1.0 / n2s
                 dp = dx * px + dy * py + dz * pz
-                w = (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2 * inv_sigma2
+                w = trace_weight(wkind, inv_n2, lm_pp[i], dp) * inv_sigma2
                 w = w if ok else 0.0
                 inv_n = math.sqrt(inv_n2)
                 wx = w * dx * inv_n
@@ -375,8 +400,8 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmi
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2, rmax2, kind, L, bstart, bdims,
-                             borigin, bcell, reach, nrm, cull):
+def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind, rmin2, rmax2, kind, L, bstart,
+                             bdims, borigin, bcell, reach, nrm, cull):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for any basis. kernel : (V, K)."""
     V = centers.shape[0]
     K = kernel.shape[1]
@@ -401,8 +426,9 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2
                     continue
                 if cull and nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz >= 0.0:
                     continue
-                w = landmark_trace(px, py, pz, dx, dy, dz, n2, inv_sigma2)
-                inv_n = 1.0 / math.sqrt(n2)
+                inv_n2 = 1.0 / n2
+                w = trace_weight(wkind, inv_n2, lm_pp[i], dx * px + dy * py + dz * pz) * inv_sigma2
+                inv_n = math.sqrt(inv_n2)
                 basis_values(kind, L, dx * inv_n, dy * inv_n, dz * inv_n, b)
                 for k in range(K):
                     acc[k] += w * b[k]
@@ -412,9 +438,11 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, rmin2
 
 @njit(cache=True, inline="always")
 def moments_to_packed(acc, k, tx, ty, tz, inv_sigma2, out):
-    """Packed information (21,) of basis row ``k`` from its 16 moments ``acc[k]``, at voxel center ``t``.
+    """Packed information (21,) of basis row ``k`` from its 16 moments ``acc[k]``, relative to origin ``t``.
 
-    With ``d = p - t = n u`` and ``t`` fixed per voxel, ``p = d + t`` and ``m = [-d, d x t]``,
+    ``t`` is the voxel center for the global form and ``0`` for the centred one (whose
+    information depends on ``d`` only). With ``d = p - t = n u`` and ``t`` fixed per voxel,
+    ``p = d + t`` and ``m = [-d, d x t]``,
     so every entry of ``sum_i B_k(u_i) I_i`` is a linear combination of the moments
     ``A0 = sum B/n^2``, ``A1 = sum B u/n``, ``A2 = sum B u u^T``, ``C = sum B u u^T/n^2``
     (``acc[k, 0]``, ``acc[k, 1:4]``, ``acc[k, 4:10]``, ``acc[k, 10:16]``
@@ -516,9 +544,11 @@ def _moment_row(dx, dy, dz, inv_n2, inv_n, r, n):
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L, bstart, bdims, borigin, bcell,
-                    reach, nrm, cull):
+def accumulate_info(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2, kind, L, bstart, bdims, borigin,
+                    bcell, reach, nrm, cull):
     """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21).
+
+    centred : bool, the camera-centred information (else the paper's global form).
 
     Accumulates 16 moments per basis function (see :func:`moments_to_packed`) and turns
     them into the 21 packed entries once per voxel. Landmarks out of range are skipped before
@@ -575,15 +605,16 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, kind, L
                 for j in range(n, INFO_BLOCK):
                     B[k, j] = 0.0
             acc += B @ r
+        ox, oy, oz = (0.0, 0.0, 0.0) if centred else (tx, ty, tz)
         for k in range(K):
-            moments_to_packed(acc, k, tx, ty, tz, inv_sigma2, out)
+            moments_to_packed(acc, k, ox, oy, oz, inv_sigma2, out)
             for j in range(21):
                 kernel[v, k, j] += sign * out[j]
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax2, bstart, bdims, borigin, bcell,
-                              reach, nrm, cull):
+def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2, bstart, bdims, borigin,
+                              bcell, reach, nrm, cull):
     """:func:`accumulate_info` for the quadratic basis with one accumulator per distinct monomial.
 
     The 10 x 16 products ``B_k(u) r_j(u, n)`` of the quadratic basis and the moments are
@@ -983,8 +1014,9 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, rmin2, rmax
         mom[9, 14] = s_w2_013
         mom[9, 15] = s_w2_004
         out = np.empty(21)
+        ox, oy, oz = (0.0, 0.0, 0.0) if centred else (tx, ty, tz)
         for k in range(10):
-            moments_to_packed(mom, k, tx, ty, tz, inv_sigma2, out)
+            moments_to_packed(mom, k, ox, oy, oz, inv_sigma2, out)
             for j in range(21):
                 kernel[v, k, j] += sign * out[j]
 
@@ -1478,35 +1510,118 @@ def packed_metric(packed, metric):
 
 
 @njit(cache=True)
-def packed_metric_into(packed, metric, A):
-    """Metric of a packed symmetric 6x6 using the scratch matrix ``A`` (6, 6)."""
+def position_schur(A, S):
+    """Position marginal ``S = A_tt - A_tr A_rr^-1 A_rt`` (3x3, into ``S``) of symmetric ``A`` (6x6, kept).
+
+    Returns False (``S`` undefined) if the rotation block ``A_rr`` is not positive definite
+    (a Cholesky pivot at or below ``SINGULAR_PIVOT_RTOL * max(diag A_rr)``).
+    """
+    # Cholesky of A_rr into Lr (lower), then X = Lr^-1 A_rt and S = A_tt - X^T X.
+    Lr = np.zeros((3, 3))
+    dmax = max(A[3, 3], A[4, 4], A[5, 5])
+    if not dmax > 0.0:
+        return False
+    thresh = SINGULAR_PIVOT_RTOL * dmax
+    for j in range(3):
+        s = A[3 + j, 3 + j]
+        for k in range(j):
+            s -= Lr[j, k] * Lr[j, k]
+        if not s > thresh:
+            return False
+        d = math.sqrt(s)
+        Lr[j, j] = d
+        for i in range(j + 1, 3):
+            s = A[3 + i, 3 + j]
+            for k in range(j):
+                s -= Lr[i, k] * Lr[j, k]
+            Lr[i, j] = s / d
+    X = np.empty((3, 3))
+    for c in range(3):  # forward substitution, column c of A_rt
+        for i in range(3):
+            s = A[3 + i, c]
+            for k in range(i):
+                s -= Lr[i, k] * X[k, c]
+            X[i, c] = s / Lr[i, i]
+    for i in range(3):
+        for j in range(3):
+            s = A[i, j]
+            for k in range(3):
+                s -= X[k, i] * X[k, j]
+            S[i, j] = s
+    return True
+
+
+@njit(cache=True)
+def inverse_trace_spd3(S):
+    """``tr(S^-1)`` of a symmetric 3x3 ``S``; ``inf`` if it is not positive definite."""
+    dmax = max(S[0, 0], S[1, 1], S[2, 2])
+    if not dmax > 0.0:
+        return np.inf
+    thresh = SINGULAR_PIVOT_RTOL * dmax
+    L = np.zeros((3, 3))
+    for j in range(3):
+        s = S[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > thresh:
+            return np.inf
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, 3):
+            s = S[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    # tr(S^-1) = ||L^-1||_F^2; columns of L^-1 by forward substitution
+    total = 0.0
+    y = np.empty(3)
+    for c in range(3):
+        for i in range(3):
+            s = 1.0 if i == c else 0.0
+            for k in range(i):
+                s -= L[i, k] * y[k]
+            y[i] = s / L[i, i]
+            total += y[i] * y[i]
+    return total
+
+
+@njit(cache=True)
+def matrix_metric(A, metric):
+    """Metric of a symmetric 6x6 ``A`` (may be overwritten). The one place metric codes are evaluated."""
     if metric == METRIC_TRACE:
-        return packed[0] + packed[6] + packed[11] + packed[15] + packed[18] + packed[20]
-    _unpack(packed, A)
+        return A[0, 0] + A[1, 1] + A[2, 2] + A[3, 3] + A[4, 4] + A[5, 5]
+    if metric == METRIC_POSITION_TRACE:
+        return A[0, 0] + A[1, 1] + A[2, 2]
     if metric == METRIC_DET:
         return det_lu(A)
     if metric == METRIC_LOGDET:
         return logdet_cholesky(A)
-    return min_eig_jacobi(A)
+    if metric == METRIC_MIN_EIG:
+        return min_eig_jacobi(A)
+    S = np.empty((3, 3))
+    if not position_schur(A, S):
+        return 0.0
+    if metric == METRIC_POSITION_MARGINAL:
+        return S[0, 0] + S[1, 1] + S[2, 2]
+    return 1.0 / inverse_trace_spd3(S)  # METRIC_POSITION_CRB; 0 where S is singular
+
+
+@njit(cache=True)
+def packed_metric_into(packed, metric, A):
+    """Metric of a packed symmetric 6x6 using the scratch matrix ``A`` (6, 6)."""
+    if metric == METRIC_TRACE:
+        return packed[0] + packed[6] + packed[11] + packed[15] + packed[18] + packed[20]
+    if metric == METRIC_POSITION_TRACE:
+        return packed[0] + packed[6] + packed[11]
+    _unpack(packed, A)
+    return matrix_metric(A, metric)
 
 
 @njit(cache=True, parallel=True)
 def matrices_metric(mats, metric, out):
     """A metric of (N, 6, 6) symmetric matrices."""
     for q in prange(mats.shape[0]):
-        if metric == METRIC_TRACE:
-            s = 0.0
-            for i in range(6):
-                s += mats[q, i, i]
-            out[q] = s
-            continue
-        A = mats[q].copy()
-        if metric == METRIC_DET:
-            out[q] = det_lu(A)
-        elif metric == METRIC_LOGDET:
-            out[q] = logdet_cholesky(A)
-        else:
-            out[q] = min_eig_jacobi(A)
+        out[q] = matrix_metric(mats[q].copy(), metric)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1554,18 +1669,19 @@ def _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2):
 
 
 @njit(cache=True, inline="always")
-def _masked_trace_weight(ok, n2, dx, dy, dz, px, py, pz, pp):
-    """``sigma^2 tr(I_i)`` of one landmark if ``ok``, else 0, without a branch (vectorizes)."""
+def _masked_trace_weight(wkind, ok, n2, dx, dy, dz, px, py, pz, pp):
+    """:func:`trace_weight` of one landmark if ``ok``, else 0, without a branch (vectorizes)."""
     n2s = n2 if ok else 1.0
     inv_n2 = 1.0 / n2s
-    dp = dx * px + dy * py + dz * pz
-    w = (2.0 + pp + dp * dp * inv_n2) * inv_n2
+    w = trace_weight(wkind, inv_n2, pp, dx * px + dy * py + dz * pz)
     return w if ok else 0.0
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask, out):
-    """``sum_i v_i tr(I_i)`` per pose. lm : (3, M); mask : (N, M) uint8 (used if use_mask).
+def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, wkind, rmin2, rmax2, vis_kind, vis_params, poly, mask,
+                     use_mask, out):
+    """``sum_i v_i w_i`` per pose, ``w_i`` the ``TRACE_*`` weight ``wkind``. lm : (3, M); mask : (N, M) uint8
+    (used if use_mask).
 
     Branch-free: every landmark is evaluated and its weight selected to 0 when invisible, so
     the loop over landmarks vectorizes (about 14x faster than testing and skipping, since the
@@ -1603,7 +1719,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
-                s += _masked_trace_weight(ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
+                s += _masked_trace_weight(wkind, ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
         elif vis_kind == VIS_PINHOLE:
             xx = R[q, 0, 0]
             xy = R[q, 1, 0]
@@ -1628,7 +1744,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= _MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
-                s += _masked_trace_weight(ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
+                s += _masked_trace_weight(wkind, ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
         elif poly.shape[0] <= 3:
             # quadratic model: Horner written out so that the loop vectorizes
             p0 = poly[0]
@@ -1649,7 +1765,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 inv_n2 = 1.0 / n2s
                 c = (zx * dx + zy * dy + zz * dz) * math.sqrt(inv_n2)
                 dp = dx * px + dy * py + dz * pz
-                w = ((p2 * c + p1) * c + p0) * (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
+                w = ((p2 * c + p1) * c + p0) * trace_weight(wkind, inv_n2, lm_pp[i], dp)
                 s += w if ok else 0.0
         else:
             deg = poly.shape[0] - 1
@@ -1671,14 +1787,15 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, rmin2, rmax2, vis_kind
                 for k in range(deg - 1, -1, -1):
                     vis = vis * c + poly[k]
                 dp = dx * px + dy * py + dz * pz
-                w = vis * (2.0 + lm_pp[i] + dp * dp * inv_n2) * inv_n2
+                w = vis * trace_weight(wkind, inv_n2, lm_pp[i], dp)
                 s += w if ok else 0.0
         out[q] = s * inv_sigma2
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def pointcloud_info(lm, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask, out):
-    """``sum_i v_i I_i`` per pose, packed. out : (N, 21)."""
+def pointcloud_info(lm, positions, R, inv_sigma2, centred, rmin2, rmax2, vis_kind, vis_params, poly, mask, use_mask,
+                    out):
+    """``sum_i v_i I_i`` per pose, packed. out : (N, 21). centred : bool (else the global form)."""
     N = positions.shape[0]
     M = lm.shape[1]
     for q in prange(N):
@@ -1702,7 +1819,10 @@ def pointcloud_info(lm, positions, R, inv_sigma2, rmin2, rmax2, vis_kind, vis_pa
             w = _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2)
             if w == 0.0:
                 continue
-            landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, info)
+            if centred:
+                landmark_info_packed(dx, dy, dz, 0.0, 0.0, 0.0, inv_sigma2, info)
+            else:
+                landmark_info_packed(px, py, pz, tx, ty, tz, inv_sigma2, info)
             for j in range(21):
                 acc[j] += w * info[j]
         for j in range(21):

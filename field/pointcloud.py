@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from . import kernels
-from .metrics import get_metric
+from .metrics import DEFAULT_PERTURBATION, check_perturbation, get_metric
 from .validation import as_normals, as_points, as_poses, optional_range, positive_number
 from .visibility import ConeVisibility, PinholeCamera
 
@@ -33,9 +33,13 @@ class PointCloudInformation:
         Unit normals of the landmarks' surfaces. Given, a landmark counts at a pose only when
         it faces the camera (``n . (t - p) > 0``, back-face culling), as in a field built with
         the same normals.
+    perturbation : {"centred", "global"}
+        ``centred`` (default): the camera turns about its own centre, ``M = [-I3, [p - t]x]``;
+        ``global``: about the world origin, ``M = [-I3, [p]x]`` (the paper's form).
     """
 
-    def __init__(self, landmarks, sigma=1.0, normals=None):
+    def __init__(self, landmarks, sigma=1.0, normals=None, perturbation=DEFAULT_PERTURBATION):
+        self.perturbation = check_perturbation(perturbation)
         self.landmarks = as_points(landmarks, "landmarks")
         self.sigma = positive_number(sigma, "sigma")
         self.normals = as_normals(normals, self.landmarks.shape[0])
@@ -107,8 +111,9 @@ class PointCloudInformation:
         packed = np.empty((t.shape[0], 21))
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         kernels.for_batch(kernels.pointcloud_info, t.shape[0])(
-            self._lm, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
-        )
+            self._lm, t, R, inv_s2, self.perturbation == "centred", lo * lo, hi * hi, kind, params, poly, mask,
+            use_mask, packed,
+        )  # fmt: skip
         out = np.empty((t.shape[0], 6, 6))
         kernels.for_batch(kernels.unpack_many, t.shape[0])(packed, out)
         return out[0] if single else out
@@ -127,17 +132,26 @@ class PointCloudInformation:
         mask, use_mask = self._mask(visible_mask, t)
         inv_s2 = 1.0 / (self.sigma * self.sigma)
         out = np.empty(t.shape[0])
-        if m.name == "trace":
+        centred = self.perturbation == "centred"
+        if m.name in _TRACE_WEIGHTS:
+            wkind = _TRACE_WEIGHTS[m.name][centred]
             kernels.for_batch(kernels.pointcloud_trace, t.shape[0])(
-                self._lm, self._pp, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, out
+                self._lm, self._pp, t, R, inv_s2, wkind, lo * lo, hi * hi, kind, params, poly, mask, use_mask, out
             )
         else:
             packed = np.empty((t.shape[0], 21))
             kernels.for_batch(kernels.pointcloud_info, t.shape[0])(
-                self._lm, t, R, inv_s2, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
+                self._lm, t, R, inv_s2, centred, lo * lo, hi * hi, kind, params, poly, mask, use_mask, packed
             )
             kernels.for_batch(kernels.packed_metric_many, t.shape[0])(packed, m.code, out)
         return float(out[0]) if single else out
+
+
+#: Metrics with a per-landmark scalar weight (no 6x6 needed): weight kind by ``centred``.
+_TRACE_WEIGHTS = {
+    "trace": {True: kernels.TRACE_CENTRED, False: kernels.TRACE_GLOBAL},
+    "position_trace": {True: kernels.TRACE_POSITION, False: kernels.TRACE_POSITION},
+}
 
 
 def _merge_ranges(visibility, min_range, max_range):

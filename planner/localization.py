@@ -358,16 +358,17 @@ def _perturb(t, R, opts, rng):
 
 
 def _residuals_and_jacobians(t, R, P, mask, meas, dirs, camera, opts):
-    """Masked residuals (Q, L, 2) and Jacobians (Q, L, 2, 6) w.r.t. the left perturbation."""
+    """Masked residuals (Q, L, 2) and Jacobians (Q, L, 2, 6) w.r.t. the camera-centred perturbation
+    ``(Exp(dphi) R, t + dt)``, ``xi = [dt, dphi]`` (the convention of :mod:`field`)."""
     d = P - t[:, None, :]
     pc = np.einsum("qji,qlj->qli", R, d)  # camera frame
     x, y, z = pc[..., 0], pc[..., 1], pc[..., 2]
     zs = np.where(mask, z, 1.0)
-    # d p_c / d xi = R^T [-I, [p]x]  (global perturbation, translation first)
+    # d p_c / d xi = R^T [-I, [p - t]x]  (camera-centred, translation first)
     Px = np.zeros(P.shape + (3,))
-    Px[..., 0, 1], Px[..., 0, 2] = -P[..., 2], P[..., 1]
-    Px[..., 1, 0], Px[..., 1, 2] = P[..., 2], -P[..., 0]
-    Px[..., 2, 0], Px[..., 2, 1] = -P[..., 1], P[..., 0]
+    Px[..., 0, 1], Px[..., 0, 2] = -d[..., 2], d[..., 1]
+    Px[..., 1, 0], Px[..., 1, 2] = d[..., 2], -d[..., 0]
+    Px[..., 2, 0], Px[..., 2, 1] = -d[..., 1], d[..., 0]
     Rt = np.swapaxes(R, 1, 2)[:, None, :, :]  # (Q, 1, 3, 3)
     dpc = np.concatenate([np.broadcast_to(-Rt, Px.shape), Rt @ Px], axis=-1)  # (Q, L, 3, 6)
     if opts.noise_model == "pixel":
@@ -418,9 +419,8 @@ def _solve(t0, R0, lm, vis, meas, dirs, camera, opts):
             delta = -np.linalg.solve(A, g[..., None])[..., 0]
         except np.linalg.LinAlgError:
             delta = -np.linalg.lstsq(A.reshape(-1, 6), g.reshape(-1), rcond=None)[0].reshape(Q, 6)
-        dR = so3_exp(delta[:, 3:])
-        t_new = np.einsum("qij,qj->qi", dR, t) + delta[:, :3]
-        R_new = dR @ R
+        t_new = t + delta[:, :3]
+        R_new = so3_exp(delta[:, 3:]) @ R
         r_new, J_new, behind_new = _residuals_and_jacobians(t_new, R_new, P, mask, mq, dq, camera, opts)
         cost_new = np.sum(r_new**2, axis=(1, 2))
         accept = (cost_new < cost) & ~behind_new & ~done

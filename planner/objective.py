@@ -30,11 +30,12 @@ from dataclasses import dataclass
 import numpy as np
 import ompl.base as ob
 
+from field.metrics import METRICS as FIELD_METRICS
+
 from . import _kernels
 from ._kernels import SHAPING_INVERSE, SHAPING_THRESHOLD, threshold_cost
 
 __all__ = [
-    "MetricSpec",
     "METRICS",
     "ThresholdShaping",
     "InverseShaping",
@@ -46,37 +47,15 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class MetricSpec:
-    """A scalar metric of the 6x6 (or position) Fisher information matrix.
-
-    Attributes
-    ----------
-    name : str
-        The name the field / point cloud ``metric=`` argument takes.
-    nonnegative : bool
-        Whether values are always >= 0 (needed by the ``inverse`` shaping).
-    description : str
-    """
-
-    name: str
-    nonnegative: bool
-    description: str
-
-
-#: Metrics by the scenario's ``objective.metric`` name.
-METRICS = {
-    "trace": MetricSpec("trace", True, "trace of the information matrix (A-optimality)"),
-    "logdet": MetricSpec("logdet", False, "log-determinant of the information matrix (D-optimality)"),
-    "min_eig": MetricSpec("min_eig", True, "smallest eigenvalue of the information matrix (E-optimality)"),
-    "det": MetricSpec("det", False, "determinant of the information matrix (negative if indefinite)"),
-}
+#: Metrics by the scenario's ``objective.metric`` name: the field's registry (one vocabulary).
+METRICS = FIELD_METRICS
 
 
 def get_metric(name):
+    """The :class:`field.metrics.Metric` ``name``; ``ValueError`` naming ``objective.metric`` if unknown."""
     try:
         return METRICS[name]
-    except KeyError:
+    except (KeyError, TypeError):
         raise ValueError(f"objective.metric: unknown metric {name!r}; choose from {sorted(METRICS)}") from None
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from field.metrics import metric_for_kernel
+
 from .core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem
 from .result import PlotContext
 
@@ -137,11 +139,10 @@ def problem_from_scenario(scenario, world=None, field=None):
 
     def field_backend(metric, options):
         f = field_fn()
-        if f.kernel == "trace" and metric != "trace":
-            raise ValueError(
-                f"objective.metric: {metric!r} needs the full information matrix; the scenario's field stores "
-                "only the trace kernel (set field.kernel: info)"
-            )
+        try:
+            metric_for_kernel(metric, f.kernel)
+        except ValueError as exc:
+            raise ValueError(f"objective.{exc} (set field.kernel in the scenario)") from None
         # The planner builds its own poses (inside the bounds, orthonormal rotations): the field's
         # unchecked query skips the per-call validation (equal to outside="clip" on such input).
         query = f.unchecked_metric_function(metric, options.interpolation)
@@ -159,7 +160,8 @@ def problem_from_scenario(scenario, world=None, field=None):
         from scenes import field_normals
 
         # the field's back-face culling (if any) applies to the point cloud too: the same model
-        pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(scenario, world))
+        pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(scenario, world),
+                                   perturbation=scenario.field.perturbation)
         vis = camera_visibility(scenario)
         landmarks = world.landmarks
         occ = world.occlusion if options.occlusion else None

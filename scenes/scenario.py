@@ -23,6 +23,9 @@ import numpy as np
 import yaml
 
 from field.atomic import atomic_write
+from field.metrics import KERNELS as FIELD_KERNELS
+from field.metrics import METRICS as FIELD_METRICS
+from field.metrics import PERTURBATIONS
 
 from .tolerances import MAX_BOXES, MAX_LANDMARKS
 
@@ -53,7 +56,7 @@ __all__ = [
 
 BUILTIN_NAMES = ("room", "two_walls", "four_walls", "corridor", "warehouse")
 PLANNER_NAMES = ("rrtstar", "informed_rrtstar", "bitstar", "rrtconnect", "prmstar")
-METRIC_NAMES = ("trace", "logdet", "min_eig", "det")
+METRIC_NAMES = tuple(FIELD_METRICS)  # the field's metric registry, the one vocabulary
 MOUNTINGS = ("forward", "down", "identity")
 
 _MAX_INT = 2**63 - 1
@@ -449,8 +452,12 @@ class FieldSpec:
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
     upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m",
                                        doc="Upper corner of the field and planning box; null = scene bounds.")
-    kernel: str = _f("trace", kind="str", choices=("trace", "info"),
-                     doc="`trace`: trace kernel only (trace metric); `info`: full 6x6 information kernels.")
+    kernel: str = _f("trace", kind="str", choices=FIELD_KERNELS,
+                     doc="`trace`: trace kernel (metric `trace`); `position_trace`: trace of the translation block "
+                         "(metric `position_trace`); `info`: full 6x6 information kernels (every metric).")
+    perturbation: str = _f("centred", kind="str", choices=PERTURBATIONS,
+                           doc="`centred`: the camera turns about its own centre (no metric depends on the map's "
+                               "origin); `global`: about the world origin, the paper's form (for reproducing it).")
     visibility: VisibilitySpec = _f(kind="spec", spec=VisibilitySpec, doc="Smooth visibility model of the field.")
     max_range: float | None = _f(
         None, kind="float", nullable=True, gt=0.0, unit="m",
@@ -554,7 +561,8 @@ class ObjectiveSpec:
 
     information_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the information cost (0 = length only).")
     length_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the path length (per m).")
-    metric: str = _f("trace", kind="str", choices=METRIC_NAMES, doc="Information metric of the 6x6 matrix.")
+    metric: str = _f("trace", kind="str", choices=METRIC_NAMES,
+                     doc="Information metric (see the README's metrics table); must be answered by field.kernel.")
     shaping: str = _f("threshold", kind="str", choices=("threshold", "inverse"),
                       doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
     threshold: float | None = _f(None, kind="float", nullable=True,

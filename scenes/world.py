@@ -327,7 +327,7 @@ def field_normals(scenario, world):
 def build_field(scenario, world):
     """``field.InformationField`` of the world's landmarks over ``world.bounds``.
 
-    Uses ``field.voxel_size``, ``field.kernel``, :func:`field_visibility`, ``sigma =
+    Uses ``field.voxel_size``, ``field.kernel``, ``field.perturbation``, :func:`field_visibility`, ``sigma =
     world.camera_sigma``, ``camera.min_range``, :func:`field_max_range` and
     :func:`field_normals`.
     """
@@ -344,4 +344,5 @@ def build_field(scenario, world):
         sigma=world.camera_sigma,
         min_range=scenario.camera.min_range,
         max_range=field_max_range(scenario),
+        perturbation=scenario.field.perturbation,
     )

@@ -58,40 +58,51 @@ def se3_left_perturb(xi, R, t):
     return dR @ R, dR @ t + V @ rho
 
 
+def centred_perturb(xi, R, t):
+    """``(Exp(phi) R, t + rho)``: the camera turns about its own centre (world-aligned axes)."""
+    return so3_exp(xi[3:]) @ R, t + xi[:3]
+
+
+PERTURB = {"centred": centred_perturb, "global": se3_left_perturb}
+
+
 def bearing(p, R, t):
     pc = R.T @ (p - t)
     return pc / np.linalg.norm(pc)
 
 
-def fd_information(p, R, t, sigma):
+def fd_information(p, R, t, sigma, perturbation="centred"):
     """``J^T J / sigma^2`` with ``J`` from central differences of the bearing."""
     J = np.zeros((3, 6))
+    perturb = PERTURB[perturbation]
     for k in range(6):
         e = np.zeros(6)
         e[k] = FD_STEP
-        Rp, tp = se3_left_perturb(e, R, t)
-        Rm, tm = se3_left_perturb(-e, R, t)
+        Rp, tp = perturb(e, R, t)
+        Rm, tm = perturb(-e, R, t)
         J[:, k] = (bearing(p, Rp, tp) - bearing(p, Rm, tm)) / (2 * FD_STEP)
     return J.T @ J / sigma**2
 
 
-def numpy_information(p, t, sigma):
-    """The notes' closed form ``M^T (I - u u^T) M / (sigma^2 n^2)``, written independently."""
+def numpy_information(p, t, sigma, perturbation="centred"):
+    """The notes' closed form ``M^T (I - u u^T) M / (sigma^2 n^2)``, written independently:
+    ``M = [-I3, [p - t]x]`` (centred) or ``[-I3, [p]x]`` (global)."""
     d = p - t
     n = np.linalg.norm(d)
     u = d / n
-    P = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+    q = d if perturbation == "centred" else p
+    P = np.array([[0, -q[2], q[1]], [q[2], 0, -q[0]], [-q[1], q[0], 0]])
     M = np.hstack([-np.eye(3), P])
     return M.T @ (np.eye(3) - np.outer(u, u)) @ M / (sigma**2 * n**2)
 
 
-def numpy_pointcloud(landmarks, t, R, sigma, weight_fn):
+def numpy_pointcloud(landmarks, t, R, sigma, weight_fn, perturbation="centred"):
     """Brute-force sum with a numpy weight per landmark."""
     total = np.zeros((6, 6))
     for p in landmarks:  # reference implementation: clarity over speed
         w = weight_fn(p, t, R)
         if w != 0.0:
-            total += w * numpy_information(p, t, sigma)
+            total += w * numpy_information(p, t, sigma, perturbation)
     return total
 
 
@@ -100,18 +111,19 @@ def numpy_pointcloud(landmarks, t, R, sigma, weight_fn):
 # --------------------------------------------------------------------------------------------
 
 
-def test_per_landmark_information_matches_finite_differences():
+@pytest.mark.parametrize("perturbation", ["centred", "global"])
+def test_per_landmark_information_matches_finite_differences(perturbation):
     rng = np.random.default_rng(1)
     for _ in range(20):
         p = rng.uniform(-3, 3, 3)
         t = rng.uniform(-3, 3, 3)
         R = random_rotations(rng, 1)[0]
         sigma = rng.uniform(0.1, 2.0)
-        I_fd = fd_information(p, R, t, sigma)
-        pc = PointCloudInformation(p[None], sigma=sigma)
+        I_fd = fd_information(p, R, t, sigma, perturbation)
+        pc = PointCloudInformation(p[None], sigma=sigma, perturbation=perturbation)
         I = pc.information(t, R, visibility=ONES)
         assert rel_err(I, I_fd) < FD_RTOL
-        assert rel_err(I, numpy_information(p, t, sigma)) < ROUNDING_RTOL
+        assert rel_err(I, numpy_information(p, t, sigma, perturbation)) < ROUNDING_RTOL
 
 
 def test_per_landmark_information_golden():
@@ -127,19 +139,26 @@ def test_per_landmark_information_golden():
     assert pc.metric(np.zeros(3), np.eye(3), visibility=ONES, metric="trace") == pytest.approx(2.5, rel=1e-15)
 
 
-def test_trace_closed_form():
+@pytest.mark.parametrize("perturbation", ["centred", "global"])
+def test_trace_closed_form(perturbation):
     rng = np.random.default_rng(2)
     p = rng.uniform(-3, 3, (50, 3))
     t = rng.uniform(-3, 3, 3)
-    pc = PointCloudInformation(p, sigma=0.7)
+    pc = PointCloudInformation(p, sigma=0.7, perturbation=perturbation)
     for i in range(len(p)):
-        single = PointCloudInformation(p[i][None], sigma=0.7)
+        single = PointCloudInformation(p[i][None], sigma=0.7, perturbation=perturbation)
         n2 = np.sum((p[i] - t) ** 2)
-        closed = (2 + 2 * p[i] @ p[i] - np.sum(np.cross(p[i], t) ** 2) / n2) / (0.7**2 * n2)
+        if perturbation == "global":
+            closed = (2 + 2 * p[i] @ p[i] - np.sum(np.cross(p[i], t) ** 2) / n2) / (0.7**2 * n2)
+        else:  # the notes' tr(I_i) = (2 / n^2 + 2) / sigma^2
+            closed = (2 / n2 + 2) / 0.7**2
         assert single.metric(t, np.eye(3), visibility=ONES) == pytest.approx(closed, rel=1e-12)
-    assert pc.metric(t, np.eye(3), visibility=ONES) == pytest.approx(
-        np.trace(pc.information(t, np.eye(3), visibility=ONES)), rel=ROUNDING_RTOL
-    )
+        position = 2 / (0.7**2 * n2)  # tr(I_tt), the same in both perturbations
+        assert single.metric(t, np.eye(3), visibility=ONES, metric="position_trace") == pytest.approx(position, rel=1e-12)
+    for metric in ("trace", "position_trace"):
+        assert pc.metric(t, np.eye(3), visibility=ONES, metric=metric) == pytest.approx(
+            metric_of_matrices(pc.information(t, np.eye(3), visibility=ONES), metric), rel=ROUNDING_RTOL
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -644,11 +663,12 @@ def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
     centers = rng.uniform(0, 3, (300, 3))
     lm, _, buckets, nrm = landmark_buckets(pts, max_range)
     r2 = np.inf if max_range is None else max_range**2
-    a = np.zeros((300, 10, 21))
-    b = np.zeros((300, 10, 21))
-    kernels.accumulate_info(a, centers, lm, 1.0, 3.0, 0.04, r2, 0, 2, *buckets, nrm, False)
-    kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, 0.04, r2, *buckets, nrm, False)
-    assert np.abs(a - b).max() <= ROUNDING_RTOL * 100 * np.abs(a).max()
+    for centred in (True, False):
+        a = np.zeros((300, 10, 21))
+        b = np.zeros((300, 10, 21))
+        kernels.accumulate_info(a, centers, lm, 1.0, 3.0, centred, 0.04, r2, 0, 2, *buckets, nrm, False)
+        kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, centred, 0.04, r2, *buckets, nrm, False)
+        assert np.abs(a - b).max() <= ROUNDING_RTOL * 100 * np.abs(a).max()
 
 
 @pytest.mark.parametrize("kernel, vis", [("trace", VIS), ("info", VIS), ("trace", HarmonicVisibility.fit_cone(0.8, 4)),

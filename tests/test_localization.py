@@ -27,18 +27,20 @@ def _scene(rng, t, R, n=400):
 
 
 def _xi_errors(t_est, R_est, t_true, R_true):
-    """Left-perturbation error xi = [rho, phi] with T_est = Exp(xi) T_true (first order)."""
+    """Camera-centred error xi = [dt, phi]: t_est = t_true + dt, R_est = Exp(phi) R_true."""
     from scipy.spatial.transform import Rotation
 
     Rd = R_est @ np.swapaxes(R_true, 1, 2)
     phi = Rotation.from_matrix(Rd).as_rotvec()
-    rho = t_est - np.einsum("kij,kj->ki", so3_exp(phi), t_true)
-    return np.concatenate([rho, phi], axis=1)
+    return np.concatenate([t_est - t_true, phi], axis=1)
 
 
-def test_estimator_covariance_matches_cramer_rao_bound():
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (100.0, 50.0, 0.0)])
+def test_estimator_covariance_matches_cramer_rao_bound(offset):
+    """The camera-centred FIM bounds the estimator's error wherever the world origin is: the same
+    scene 112 m from the origin has the same covariance and the same bound."""
     rng = np.random.default_rng(0)
-    t = np.array([1.0, -0.5, 0.3])
+    t = np.array([1.0, -0.5, 0.3]) + np.array(offset)
     R = look_at([0.2, 1.0, 0.1])
     lm = _scene(rng, t, R)
     Q = 1500
