@@ -25,6 +25,7 @@ import numpy as np
 import ompl.base as ob
 import ompl.util as ou
 
+from field.metrics import DEFAULT_PERTURBATION
 from field.rotations import CAMERA_FORWARD_MOUNT
 
 from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
@@ -179,6 +180,9 @@ class Problem:
         (``xyz_best_yaw``, ``xyz_best_view``) take their best orientations from it.
     cache : dict
         Per-problem cache (the orientation tables of :mod:`planner.bestview`).
+    perturbation : str
+        The convention of the information the backends compute (``"centred"`` or ``"global"``,
+        :data:`field.metrics.PERTURBATIONS`); recorded in the result.
     """
 
     lower: np.ndarray
@@ -194,6 +198,7 @@ class Problem:
     plot: PlotContext | None = None
     field_fn: Callable | None = None
     cache: dict = field(default_factory=dict, compare=False, repr=False)
+    perturbation: str = DEFAULT_PERTURBATION
 
 
 def yaw_quaternion_wxyz(yaw):
@@ -255,7 +260,7 @@ def _unsolved(status, message, options, problem, t_setup, vers, extra_stats=None
         waypoints=empty3, information=np.zeros(0), information_min=math.nan, information_mean=math.nan,
         path_length=math.nan, cost=math.inf, information_cost=math.nan, planning_time=kw.get("planning_time", 0.0),
         iterations=kw.get("iterations", 0), planner=options.planner, space=options.space, metric=options.metric,
-        shaping=options.shaping, backend=options.backend, threshold=kw.get("threshold"),
+        shaping=options.shaping, backend=options.backend, perturbation=problem.perturbation, threshold=kw.get("threshold"),
         length_weight=options.length_weight, information_weight=options.information_weight, seed=options.seed,
         cost_trace=kw.get("trace", np.zeros((0, 3))), versions=vers, options=dataclasses.asdict(options),
         name=problem.name, stats=dict(extra_stats or {}, setup_time=t_setup), plot_context=problem.plot,
@@ -503,7 +508,7 @@ def _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, sta
         information_mean=float(finite.mean()) if finite.size else math.nan,
         path_length=length, cost=cost, information_cost=icost, planning_time=kw["planning_time"],
         iterations=kw["iterations"], planner=options.planner, space=options.space, metric=options.metric,
-        shaping=options.shaping, backend=options.backend, threshold=kw["threshold"],
+        shaping=options.shaping, backend=options.backend, perturbation=problem.perturbation, threshold=kw["threshold"],
         length_weight=options.length_weight, information_weight=options.information_weight, seed=options.seed,
         cost_trace=kw["trace"], versions=vers, options=dataclasses.asdict(options), name=problem.name,
         stats=stats, plot_context=problem.plot,

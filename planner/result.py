@@ -118,6 +118,8 @@ class PlanResult:
     versions: dict
     options: dict
     name: str = ""
+    #: Convention of the information (``"centred"``, or the paper's ``"global"``).
+    perturbation: str = "centred"
     stats: dict = field(default_factory=dict)
     plot_context: PlotContext | None = field(default=None, repr=False, compare=False)
     #: The scenario that was planned (``scenes.scenario_to_dict``); saved as ``scenario.yaml``
@@ -140,7 +142,7 @@ class PlanResult:
         out = {}
         for key in (
             "name", "solved", "exact", "status", "message", "planner", "space", "metric", "shaping",
-            "backend", "threshold", "length_weight", "information_weight", "seed", "path_length", "cost",
+            "backend", "perturbation", "threshold", "length_weight", "information_weight", "seed", "path_length", "cost",
             "information_cost", "information_min", "information_mean", "planning_time", "iterations",
         ):
             out[key] = _json_value(getattr(self, key))

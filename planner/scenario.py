@@ -194,7 +194,7 @@ def problem_from_scenario(scenario, world=None, field=None):
         name=scenario.name,
         plot=PlotContext(np.asarray(world.landmarks), tris, bounds[0].copy(), bounds[1].copy(),
                          np.asarray(start.position, dtype=np.float64), np.asarray(goal.position, dtype=np.float64)),
-        field_fn=field_fn, cache=cache,
+        field_fn=field_fn, cache=cache, perturbation=scenario.field.perturbation,
     )  # fmt: skip
 
 

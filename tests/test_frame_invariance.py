@@ -100,7 +100,7 @@ def rel(a, b):
     same = a == b
     if not np.all(np.isfinite(a) | same) or not np.all(np.isfinite(b) | same):
         return np.inf
-    diff = np.where(same, 0.0, np.abs(a - b))
+    diff = np.abs(np.where(same, 0.0, a) - np.where(same, 0.0, b))
     scale = np.max(np.abs(np.where(np.isfinite(b), b, 0.0)))
     return float(np.max(diff) / max(scale, 1e-300))
 
