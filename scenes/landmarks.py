@@ -13,7 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import points_in_boxes
-from .tolerances import BOUNDS_TOL, INSIDE_TOL, MAX_LANDMARKS, SAMPLE_OVERSAMPLE
+from .tolerances import BOUNDS_TOL, INSIDE_TOL, LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS, SAMPLE_OVERSAMPLE
 
 __all__ = ["sample_landmarks", "load_landmarks", "reject_inside", "select_min_spacing"]
 
@@ -186,18 +186,38 @@ def load_landmarks(path):
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"landmark file not found: {path}")
+    # messages name the file and the line, never the file's content
+    try:
+        size = os.path.getsize(path)
+    except OSError as exc:
+        raise ValueError(f"cannot read landmark file {path}: {exc.strerror or type(exc).__name__}") from None
+    if size > LANDMARK_FILE_MAX_BYTES:
+        raise ValueError(f"landmark file {path}: {size} bytes, more than the limit of {LANDMARK_FILE_MAX_BYTES}")
     expected = None
     if path.lower().endswith(".npy"):
         try:
-            pts = np.load(path, allow_pickle=False)
+            pts = np.load(path, allow_pickle=False, mmap_mode="r")
         except Exception as exc:  # numpy raises several types for corrupt files
-            raise ValueError(f"cannot read landmark file {path}: {exc}") from None
+            raise ValueError(f"cannot read landmark file {path}: not a valid .npy file ({type(exc).__name__})") from None
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
+            raise ValueError(f"landmark file {path}: expected an (M, 3) array with M > 0, got shape {pts.shape}")
+        if pts.shape[0] > MAX_LANDMARKS:
+            raise ValueError(f"landmark file {path}: {pts.shape[0]} landmarks, more than {MAX_LANDMARKS}")
+        if not (np.issubdtype(pts.dtype, np.floating) or np.issubdtype(pts.dtype, np.integer)):
+            raise ValueError(f"landmark file {path}: expected numbers, got dtype {pts.dtype}")
+        try:
+            pts = np.array(pts, dtype=np.float64)
+        except (OSError, ValueError) as exc:  # truncated data behind a valid header
+            raise ValueError(f"cannot read landmark file {path}: truncated or corrupt ({type(exc).__name__})") from None
     else:
         try:
-            with open(path, encoding="utf-8") as fh:
-                lines = fh.read().splitlines()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ValueError(f"cannot read landmark file {path}: {exc}") from None
+            with open(path, "rb") as fh:
+                text = fh.read().decode("utf-8")
+        except OSError as exc:
+            raise ValueError(f"cannot read landmark file {path}: {exc.strerror or type(exc).__name__}") from None
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"cannot read landmark file {path}: not UTF-8 text (byte {exc.start})") from None
+        lines = text.splitlines()
         rows = []
         for k, line in enumerate(lines):
             s = line.strip()
@@ -210,11 +230,15 @@ def load_landmarks(path):
                 continue
             parts = s.split()
             if len(parts) != 3:
-                raise ValueError(f"landmark file {path}, line {k + 1}: expected 3 numbers 'x y z', got {s!r}")
+                raise ValueError(f"landmark file {path}, line {k + 1}: expected 3 numbers 'x y z', "
+                                 f"got {len(parts)} fields")  # fmt: skip
             try:
                 rows.append([float(v) for v in parts])
             except ValueError:
-                raise ValueError(f"landmark file {path}, line {k + 1}: not numbers: {s!r}") from None
+                raise ValueError(f"landmark file {path}, line {k + 1}: expected 3 numbers 'x y z', "
+                                 "got something else") from None  # fmt: skip
+            if len(rows) > MAX_LANDMARKS:
+                raise ValueError(f"landmark file {path}: more than {MAX_LANDMARKS} landmarks")
         pts = np.array(rows, dtype=np.float64).reshape(-1, 3)
     if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
         raise ValueError(f"landmark file {path}: expected an (M, 3) array with M > 0, got shape {pts.shape}")

@@ -9,6 +9,7 @@ import numpy as np
 import trimesh
 
 from .geometry import assemble
+from .tolerances import MESH_FILE_MAX_BYTES
 
 __all__ = ["load_mesh", "mesh_scene", "check_transform"]
 
@@ -61,15 +62,31 @@ def load_mesh(path, scale=1.0, transform=None):
         raise FileNotFoundError(f"mesh file not found: {path}")
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"scale: must be a finite number > 0, got {scale!r}")
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext not in trimesh.available_formats():
+        raise ValueError(f"mesh file {path}: unsupported format {ext!r}; trimesh reads "
+                         f"{', '.join(sorted(trimesh.available_formats()))}")  # fmt: skip
+    size = os.path.getsize(path)
+    if size > MESH_FILE_MAX_BYTES:
+        raise ValueError(f"mesh file {path}: {size} bytes, more than the limit of {MESH_FILE_MAX_BYTES}")
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files
-        raise ValueError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
+        # the exception text may quote the file (or name an optional module trimesh tried as a
+        # fallback reader): report the file, its format and the exception type only
+        why = "" if isinstance(exc, ImportError) else f" ({type(exc).__name__})"
+        raise ValueError(f"cannot read mesh file {path}: not a valid {ext.upper()} file{why}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh file {path}: no triangles")
-    mesh = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), process=False)
-    if not np.all(np.isfinite(mesh.vertices)):
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"mesh file {path}: not a triangle mesh (vertices {vertices.shape}, faces {faces.shape})")
+    if not np.all(np.isfinite(vertices)):
         raise ValueError(f"mesh file {path}: non-finite vertices")
+    if not np.issubdtype(faces.dtype, np.integer) or faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"mesh file {path}: face indices outside the {len(vertices)} vertices")
+    mesh = trimesh.Trimesh(vertices, faces.astype(np.int64), process=False)
     mesh.apply_scale(float(scale))
     if transform is not None:
         mesh.apply_transform(check_transform(transform))

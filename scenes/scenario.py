@@ -24,7 +24,7 @@ import yaml
 
 from field.atomic import atomic_write
 
-from .tolerances import MAX_BOXES, MAX_LANDMARKS
+from .tolerances import MAX_BOXES, MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
 
 __all__ = [
     "ScenarioError",
@@ -46,6 +46,7 @@ __all__ = [
     "scenario_to_dict",
     "dump_scenario",
     "iter_schema",
+    "load_yaml",
     "BUILTIN_NAMES",
     "PLANNER_NAMES",
     "METRIC_NAMES",
@@ -643,15 +644,126 @@ def scenario_from_dict(data, base_dir=".", check_world=True):
     return scenario
 
 
-def parse_scenario(text, base_dir=".", check_world=True):
-    """:class:`Scenario` from YAML text (see :func:`scenario_from_dict`)."""
+class _BudgetLoader(yaml.SafeLoader):
+    """PyYAML's safe loader (no tag executes) that counts aliases while composing."""
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self.n_aliases = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            self.n_aliases += 1
+            if self.n_aliases > YAML_MAX_ALIASES:
+                mark = self.peek_event().start_mark
+                raise ScenarioError("", f"invalid YAML: more than {YAML_MAX_ALIASES} aliases (line {mark.line + 1})")
+        return super().compose_node(parent, index)
+
+
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
+def _key_text(node):
+    return str(node.value) if isinstance(node, yaml.ScalarNode) else f"<{type(node).__name__} key>"
+
+
+def _check_nodes(root):
+    """Expanded size of a composed YAML graph (aliases counted every time they are used),
+    refused beyond :data:`YAML_MAX_NODES`; duplicate keys refused naming their YAML path."""
+    sizes = {}  # id(node) -> expanded size; None while in progress (a cycle)
+
+    def walk(node, path):
+        key = id(node)
+        if key in sizes:
+            if sizes[key] is None:
+                raise ScenarioError(path, "recursive YAML alias (a node that contains itself)")
+            return sizes[key]
+        sizes[key] = None
+        total = 1
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for k, v in node.value:
+                if k.tag == _MERGE_TAG:
+                    total += walk(v, path)
+                    continue
+                name = _key_text(k)
+                sub = f"{path}.{name}" if path else name
+                if isinstance(k, yaml.ScalarNode):
+                    ident = (k.tag, k.value)
+                    if ident in seen:
+                        raise ScenarioError(sub, f"duplicate key (line {k.start_mark.line + 1}; "
+                                                 f"first given on line {seen[ident] + 1})")  # fmt: skip
+                    seen[ident] = k.start_mark.line
+                total += walk(k, sub) + walk(v, sub)
+                if total > YAML_MAX_NODES:
+                    break
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                total += walk(v, f"{path}[{i}]")
+                if total > YAML_MAX_NODES:
+                    break
+        if total > YAML_MAX_NODES:
+            raise ScenarioError(path, f"invalid YAML: expands to more than {YAML_MAX_NODES} nodes "
+                                      "(aliases counted each time they are used)")  # fmt: skip
+        sizes[key] = total
+        return total
+
+    walk(root, "")
+
+
+def load_yaml(text):
+    """Parse YAML text safely and within budget: PyYAML's safe loader (no tag executes),
+    duplicate keys refused, alias expansion limited (``scenes.tolerances.YAML_MAX_NODES``,
+    ``YAML_MAX_ALIASES``).
+
+    Returns
+    -------
+    object : the document (dict, list, scalar or None)
+
+    Raises
+    ------
+    ScenarioError
+        Invalid YAML, a duplicate key (named by its YAML path), too many aliases or nodes.
+    """
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError("", f"invalid YAML: not UTF-8 text (byte {exc.start})") from None
+    if len(text) > YAML_MAX_BYTES:
+        raise ScenarioError("", f"invalid YAML: larger than {YAML_MAX_BYTES} bytes")
+    loader = None
     try:
-        data = yaml.safe_load(text)
+        loader = _BudgetLoader(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node)
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
-        raise ScenarioError("", f"invalid YAML: {exc}") from None
+        raise ScenarioError("", f"invalid YAML: {_yaml_problem(exc)}") from None
     except RecursionError:
         raise ScenarioError("", "invalid YAML: nested too deeply") from None
-    return scenario_from_dict(data, base_dir, check_world)
+    finally:
+        if loader is not None:
+            loader.dispose()
+
+
+def _yaml_problem(exc):
+    """A YAML error as one line with its position, without the file's text (no snippet)."""
+    if isinstance(exc, yaml.MarkedYAMLError):
+        parts = [p for p in (exc.context, exc.problem) if p]
+        text = ", ".join(parts) or type(exc).__name__
+        mark = exc.problem_mark or exc.context_mark
+        if mark is not None:
+            text += f" (line {mark.line + 1}, column {mark.column + 1})"
+        return " ".join(text.split())
+    return type(exc).__name__
+
+
+def parse_scenario(text, base_dir=".", check_world=True):
+    """:class:`Scenario` from YAML text (see :func:`scenario_from_dict` and :func:`load_yaml`)."""
+    return scenario_from_dict(load_yaml(text), base_dir, check_world)
 
 
 def load_scenario(path, check_world=True):
@@ -674,11 +786,21 @@ def load_scenario(path, check_world=True):
     """
     path = os.fspath(path)
     try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError("", f"cannot read scenario file {path}: {exc}") from None
-    return parse_scenario(text, os.path.dirname(os.path.abspath(path)), check_world)
+        with open(path, "rb") as fh:
+            raw = fh.read(YAML_MAX_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario file {path}: {exc.strerror or type(exc).__name__}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"scenario file {path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        data = load_yaml(text)
+    except ScenarioError as exc:
+        if exc.path:
+            raise
+        raise ScenarioError("", f"scenario file {path}: {exc.reason}") from None
+    return scenario_from_dict(data, os.path.dirname(os.path.abspath(path)), check_world)
 
 
 def _dump_value(value, m, relative_to):

@@ -37,3 +37,16 @@ SAMPLE_OVERSAMPLE = 4
 #: Upper limits that keep scenario values (and the fuzz test) from asking for absurd work.
 MAX_LANDMARKS = 1_000_000
 MAX_BOXES = 2_000
+
+#: YAML budgets of the scenario loader (:func:`scenes.scenario.load_yaml`): the number of
+#: nodes of the document with every alias expanded, and the number of aliases. A scenario is a
+#: few hundred nodes (a long ``scene.solids`` list a few ten thousand); an "alias bomb" of a
+#: few hundred bytes expands to billions and is refused before anything is constructed.
+YAML_MAX_NODES = 200_000
+YAML_MAX_ALIASES = 1_000
+#: Largest scenario file (bytes) the loader reads.
+YAML_MAX_BYTES = 16 * 2**20
+
+#: Largest landmark file (bytes) and mesh file (bytes) the loaders read.
+LANDMARK_FILE_MAX_BYTES = 128 * 2**20
+MESH_FILE_MAX_BYTES = 512 * 2**20
