@@ -20,6 +20,8 @@ import numpy as np
 
 from . import kernels
 from .atomic import atomic_path
+from .fileio import arrays_checksum, read_field_file
+from .limits import check_field_size
 from .metrics import METRICS, get_metric
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
@@ -33,7 +35,7 @@ from .validation import (
     optional_range,
     positive_number,
 )
-from .visibility import BASIS_QUADRATIC, visibility_from_dict
+from .visibility import BASIS_QUADRATIC
 
 __all__ = ["InformationField", "PointQuery", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
 
@@ -183,9 +185,8 @@ class InformationField:
         extent = (hi - lo) / vs
         shape = np.maximum(np.ceil(extent - 1e-9), 1).astype(np.int64)
         n_voxels = int(np.prod(shape))
-        if n_voxels > 200_000_000:
-            raise ValueError(f"voxel_size: {vs} gives {n_voxels} voxels; choose a larger voxel_size")
         n_basis = visibility.n_basis
+        check_field_size(n_voxels, n_basis, kernel, dt.itemsize)  # bytes, before allocating
         data_shape = (n_voxels, n_basis) if kernel == "trace" else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
         field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)),
@@ -527,30 +528,29 @@ class InformationField:
             "min_range": self.min_range,
             "max_range": self.max_range,
         }
+        arrays = {"data": self._data, "landmarks": self._landmarks}
+        if self._normals is not None:
+            arrays["normals"] = self._normals
+        meta["checksum"] = {"algorithm": "sha256", "arrays": arrays_checksum(arrays)}
         with atomic_path(path, suffix=".npz") as tmp:
             with open(tmp, "wb") as fh:
-                extra = {} if self._normals is None else {"normals": self._normals}
-                np.savez(fh, meta=np.array(json.dumps(meta)), data=self._data, landmarks=self._landmarks, **extra)
+                np.savez(fh, meta=np.array(json.dumps(meta, allow_nan=False)), **arrays)
 
     @classmethod
     def load(cls, path):
-        """Read a field written by :meth:`save`. Round-trips exactly."""
-        with np.load(os.fspath(path), allow_pickle=False) as npz:
-            try:
-                meta = json.loads(str(npz["meta"]))
-                data = npz["data"]
-                landmarks = npz["landmarks"]
-                normals = npz["normals"] if "normals" in npz.files else None
-            except KeyError as exc:
-                raise ValueError(f"path: {path} is not a saved InformationField (missing {exc})") from None
-        if meta.get("format") != _FORMAT or meta.get("version") != _FORMAT_VERSION:
-            raise ValueError(f"path: {path} has format {meta.get('format')!r} v{meta.get('version')}, "
-                             f"expected {_FORMAT!r} v{_FORMAT_VERSION}")  # fmt: skip
-        vis = visibility_from_dict(meta["visibility"])
+        """Read a field written by :meth:`save`. Round-trips exactly.
+
+        The file is untrusted: :func:`field.fileio.read_field_file` validates it completely
+        (metadata, array shapes against the metadata, dtypes, checksum, finiteness) before
+        any kernel sees it; anything wrong raises a ``ValueError`` naming the file.
+        """
+        parts = read_field_file(path, _FORMAT, _FORMAT_VERSION)
+        meta = parts["meta"]
         max_range = meta["max_range"]
         return cls(
-            meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], vis, meta["sigma"],
-            meta["min_range"], math.inf if max_range is None else max_range, data, landmarks, normals,
+            meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], meta["visibility"], meta["sigma"],
+            meta["min_range"], math.inf if max_range is None else max_range, parts["data"], parts["landmarks"],
+            parts["normals"],
         )  # fmt: skip
 
     def __repr__(self):

@@ -107,3 +107,123 @@ def test_truncated_npy_landmarks_and_random_bytes_mesh(tmp_path):
     with pytest.raises(ValueError, match=r"random\.stl: not a valid STL file") as exc:
         load_mesh(rnd)
     assert "module" not in str(exc.value).lower()
+
+
+# ----------------------------------------------------------------------------- field files
+def _small_field(kernel="trace", normals=False):
+    from field import InformationField, QuadraticVisibility
+
+    rng = np.random.default_rng(0)
+    lm = rng.uniform(0, 2, (40, 3))
+    nrm = None
+    if normals:
+        nrm = rng.normal(size=(40, 3))
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    vis = QuadraticVisibility.from_fov(half_fov=0.8, boundary_value=0.6, boundary_to_center_ratio=0.6)
+    return InformationField.build(lm, (0, 0, 0), (2, 2, 2), 0.5, vis, kernel=kernel, max_range=3.0, normals=nrm)
+
+
+def _rewrite(src, dst, meta=None, keep_checksum=True, **arrays):
+    """Copy a field file with some metadata keys and arrays replaced."""
+    import json
+
+    with np.load(src) as npz:
+        parts = {k: npz[k] for k in npz.files}
+    m = json.loads(str(parts.pop("meta")))
+    m.update(meta or {})
+    if not keep_checksum:
+        m.pop("checksum", None)
+    parts.update(arrays)
+    np.savez(dst, meta=np.array(json.dumps(m)), **parts)
+    return dst
+
+
+def test_field_file_carries_a_checksum_and_round_trips(tmp_path):
+    import json
+
+    from field import InformationField
+
+    f = _small_field("info", normals=True)
+    path = tmp_path / "f.npz"
+    f.save(path)
+    with np.load(path) as npz:
+        meta = json.loads(str(npz["meta"]))
+    assert meta["checksum"]["algorithm"] == "sha256" and len(meta["checksum"]["arrays"]) == 64
+    g = InformationField.load(path)
+    np.testing.assert_array_equal(g.kernel_data, f.kernel_data)
+    np.testing.assert_array_equal(g.normals, f.normals)
+    # a file without a checksum (written before it existed) still passes the structural checks
+    legacy = _rewrite(path, tmp_path / "legacy.npz", keep_checksum=False)
+    np.testing.assert_array_equal(InformationField.load(legacy).kernel_data, f.kernel_data)
+
+
+@pytest.mark.parametrize("case, pattern", [
+    ("shape_bigger", r"data: shape \(64, 10\) does not match the metadata \(expected \(1000, 10\)\)"),
+    ("shape_smaller", r"data: shape .* does not match the metadata"),
+    ("data_truncated", r"data: shape \(10, 10\) does not match"),
+    ("nan_voxel_size", r"meta\.voxel_size: must be finite"),
+    ("negative_voxel_size", r"meta\.voxel_size: must be > 0"),
+    ("checksum", r"checksum mismatch"),
+    ("nan_data", r"data: holds non-finite values"),
+    ("int_data", r"data: dtype int64"),
+    ("bad_kernel", r"meta\.kernel: expected one of"),
+    ("unknown_key", r"meta: unknown key\(s\) \['surprise'\]"),
+    ("bad_visibility", r"meta\.visibility"),
+    ("landmarks_shape", r"landmarks: expected shape \(M, 3\)"),
+    ("version", r"format version 99, expected"),
+    ("max_range", r"meta\.max_range: must exceed"),
+])
+def test_field_file_tampering_is_a_value_error_naming_the_file(tmp_path, case, pattern):
+    from field import InformationField
+
+    f = _small_field()
+    path = tmp_path / "f.npz"
+    f.save(path)
+    data = f.kernel_data.copy()
+    out = tmp_path / "bad.npz"
+    if case == "shape_bigger":
+        _rewrite(path, out, {"shape": [10, 10, 10]})
+    elif case == "shape_smaller":
+        _rewrite(path, out, {"shape": [2, 2, 2]})
+    elif case == "data_truncated":
+        _rewrite(path, out, data=data[:10])
+    elif case == "nan_voxel_size":
+        _rewrite(path, out, {"voxel_size": float("nan")})
+    elif case == "negative_voxel_size":
+        _rewrite(path, out, {"voxel_size": -0.5})
+    elif case == "checksum":
+        data[3, 2] += 1.0
+        _rewrite(path, out, data=data)
+    elif case == "nan_data":
+        data[3, 2] = np.nan
+        _rewrite(path, out, keep_checksum=False, data=data)
+    elif case == "int_data":
+        _rewrite(path, out, keep_checksum=False, data=data.astype(np.int64))
+    elif case == "bad_kernel":
+        _rewrite(path, out, {"kernel": "gaussian"})
+    elif case == "unknown_key":
+        _rewrite(path, out, {"surprise": 1})
+    elif case == "bad_visibility":
+        _rewrite(path, out, {"visibility": {"type": "harmonic", "legendre": "abc"}})
+    elif case == "landmarks_shape":
+        _rewrite(path, out, keep_checksum=False, landmarks=np.zeros((4, 2)))
+    elif case == "version":
+        _rewrite(path, out, {"version": 99})
+    elif case == "max_range":
+        _rewrite(path, out, {"max_range": 0.4, "min_range": 0.5})
+    with pytest.raises(ValueError, match=pattern) as exc:
+        InformationField.load(out)
+    assert str(out) in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_field_file_cut_or_random_bytes_is_a_value_error(tmp_path):
+    from field import InformationField
+
+    path = tmp_path / "f.npz"
+    _small_field().save(path)
+    raw = path.read_bytes()
+    for k, blob in enumerate([raw[: len(raw) // 2], raw[:-30], b"", np.random.default_rng(1).bytes(5000)]):
+        p = tmp_path / f"cut{k}.npz"
+        p.write_bytes(blob)
+        with pytest.raises(ValueError, match=rf"cut{k}\.npz"):
+            InformationField.load(p)
