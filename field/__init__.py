@@ -7,6 +7,7 @@ Public API::
                        field_gradient, best_view, best_yaw)
 """
 
+from . import _numba_cache  # noqa: F401  (first: numba's cache folder must be writable before kernels load)
 from .bestview import BestView, best_view, best_yaw
 from .field import INTERPOLATIONS, KERNELS, OUTSIDE_POLICIES, InformationField
 from .gradients import Gradient, field_gradient

@@ -17,6 +17,7 @@ rotating camera. :func:`plot_field_top_view` draws the best view direction per v
 (paper Fig. 3); ``python -m planner field SCENARIO --out FILE.png`` writes it.
 """
 
+from field import _numba_cache  # noqa: F401, I001  (first: a writable numba cache before any kernel)
 from .bestview import OrientationTable
 from .core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem, versions
 from .objective import METRICS, SHAPINGS, EdgeEvaluator, InformationObjective

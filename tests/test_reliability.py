@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -227,3 +228,54 @@ def test_field_file_cut_or_random_bytes_is_a_value_error(tmp_path):
         p.write_bytes(blob)
         with pytest.raises(ValueError, match=rf"cut{k}\.npz"):
             InformationField.load(p)
+
+
+# ----------------------------------------------------------------------------- read-only install
+_RO_PROBE = """
+import sys
+{patch}
+import scenes, planner  # noqa: F401  (every cache=True kernel of the three packages is decorated)
+import numpy as np
+from field import InformationField, QuadraticVisibility
+vis = QuadraticVisibility.from_fov(half_fov=0.8, boundary_value=0.6, boundary_to_center_ratio=0.6)
+f = InformationField.build(np.random.default_rng(0).uniform(0, 2, (30, 3)), (0, 0, 0), (2, 2, 2), 0.5, vis)
+import field._numba_cache as nc
+print(nc.FIELD_CACHE_FALLBACK, round(float(f.metric(np.ones(3), np.eye(3))), 6))
+"""
+
+
+@pytest.fixture(scope="module")
+def readonly_install(tmp_path_factory):
+    """A copy of the packages where numba can write no cache folder: each package's
+    ``__pycache__`` is a regular file, and HOME, XDG_CACHE_HOME and NUMBA_CACHE_DIR point below
+    a regular file (root ignores permissions, so read-only is simulated by unusable paths)."""
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    dst = tmp_path_factory.mktemp("ro")
+    for pkg in ("field", "scenes", "planner"):
+        shutil.copytree(root / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        (dst / pkg / "__pycache__").write_text("not a folder")
+    blocker = dst / "blocker"
+    blocker.write_text("not a folder")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PYTHON"))}
+    env.update(HOME=str(blocker), XDG_CACHE_HOME=str(blocker / "cache"), NUMBA_CACHE_DIR=str(blocker / "numba"),
+               PYTHONPATH=str(dst), PYTHONDONTWRITEBYTECODE="1")
+    return dst, env
+
+
+@pytest.mark.parametrize("mode", ["tempdir", "disabled"])
+def test_import_and_field_work_without_a_writable_cache(readonly_install, tmp_path, mode):
+    import subprocess
+    import sys
+
+    dst, env = readonly_install
+    patch = ""
+    if mode == "disabled":  # not even a temporary folder can be made
+        patch = "import tempfile\ndef _no(*a, **k):\n    raise PermissionError('read-only')\ntempfile.mkdtemp = _no\n"
+    out = subprocess.run([sys.executable, "-c", _RO_PROBE.format(patch=patch)], capture_output=True, text=True,
+                         env=env, cwd=tmp_path, timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    fallback, value = out.stdout.split()
+    assert fallback == mode and float(value) > 0
+    assert "numba's cache" in out.stderr  # the note
