@@ -21,8 +21,19 @@ __all__ = ["main", "build_parser"]
 EXIT_SOLVED, EXIT_ERROR, EXIT_UNSOLVED = 0, 1, 2
 
 
+class UsageError(Exception):
+    """A command-line usage error (argparse's), reported as one line with exit status 1."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse exits with status 2 on a usage error, the "not solved" status here: raise instead."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message} (see --help)")
+
+
 def build_parser():
-    p = argparse.ArgumentParser(prog="python -m planner", description="Perception-aware motion planning.")
+    p = _Parser(prog="python -m planner", description="Perception-aware motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="plan a scenario and write result.json, path.csv, plan.png")
     r.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
@@ -142,8 +153,7 @@ def _cmd_evaluate(args):
         ev = evaluate_result_dir(args.result_dir, seed=args.seed, spacing=args.spacing,
                                  occlusion=not args.no_occlusion, **overrides)  # fmt: skip
     except _known_errors() as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        sys.stderr.write(f"error: {msg}\n")
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
     s = ev.summary()
     sys.stdout.write(
@@ -170,15 +180,17 @@ def _cmd_field(args):
                             triangles=tris, kind=args.kind, R_body_cam=sc.camera.mount(), start=sc.start.position,
                             goal=sc.goal.position, log_scale=False if args.linear else "auto")  # fmt: skip
     except _known_errors() as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        sys.stderr.write(f"error: {msg}\n")
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
     sys.stdout.write(f"{sc.name}: field top view ({args.kind}, {args.metric}) -> {args.out}\n")
     return EXIT_SOLVED
 
 
 def _known_errors():
-    errs = [ValueError, FileNotFoundError, IsADirectoryError, PermissionError]
+    """Expected failures, reported as one line and exit status 1: bad input (ValueError and
+    ScenarioError, the JSON and Unicode errors included), the OSError family (a missing or
+    unreadable file, an ``--out`` that is a file, a full disk) and MemoryError."""
+    errs = [ValueError, OSError, MemoryError]
     try:
         from scenes import ScenarioError
 
@@ -188,10 +200,28 @@ def _known_errors():
     return tuple(errs)
 
 
+def _one_line(exc):
+    """The first line of an exception's message (its type for an empty one), at most 500 characters."""
+    if isinstance(exc, MemoryError):
+        text = f"out of memory ({str(exc).strip() or 'MemoryError'})"
+    elif isinstance(exc, OSError) and exc.strerror:
+        where = f": {exc.filename}" if exc.filename else ""
+        text = f"{exc.strerror}{where}"
+    else:
+        text = str(exc).strip() or type(exc).__name__
+    lines = text.splitlines() or [type(exc).__name__]
+    line = lines[0]
+    return line if len(line) <= 500 else line[:497] + "..."
+
+
 def main(argv=None):
     """Entry point; returns the exit status (0 solved, 1 error, 2 not solved)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_ERROR
     if argv is None:
         atexit.register(_silence_nanobind_leak_report)
     logging.basicConfig(
@@ -214,6 +244,9 @@ def main(argv=None):
         v = getattr(args, attr)
         if v is not None:
             overrides[key] = v
+    if os.path.exists(args.out) and not os.path.isdir(args.out):  # before planning, not after
+        sys.stderr.write(f"error: --out: {args.out} exists and is not a folder\n")
+        return EXIT_ERROR
     progress = None if args.quiet else _ProgressPrinter(sys.stderr)
     try:
         from planner.scenario import plan
@@ -225,8 +258,7 @@ def main(argv=None):
     except _known_errors() as exc:
         if progress is not None:
             progress.close()
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        sys.stderr.write(f"error: {msg}\n")
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
     sys.stdout.write(result.summary() + f" -> {args.out}\n")
     return EXIT_SOLVED if result.solved else EXIT_UNSOLVED

@@ -7,9 +7,9 @@ with occlusion by the scene (see :mod:`planner.localization`).
 
 from __future__ import annotations
 
-import csv
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +22,7 @@ from .localization import LocalizationOptions, resample_path, simulate_localizat
 from .result import atomic_write_bytes
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "evaluate_result_dir", "Evaluation",
-           "DEFAULT_SPACING"]  # fmt: skip
+           "DEFAULT_SPACING", "read_result_dir", "read_path_csv"]  # fmt: skip
 
 #: Pose spacing (m) along the path for the evaluation.
 DEFAULT_SPACING = 0.1
@@ -110,40 +110,169 @@ def evaluate_path(scenario, world, positions, rotations, seed, spacing=DEFAULT_S
     return Evaluation(res, t, R, float(spacing), bool(occlusion))
 
 
-def read_path_csv(path):
-    """Positions (K, 3) and camera rotations (K, 3, 3) from a ``path.csv`` written by PlanResult."""
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+_PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"]
+
+
+def _read_limited(path, what):
+    from .limits import MAX_RESULT_FILE_BYTES
+
+    try:
+        size = os.path.getsize(path)
+        if size > MAX_RESULT_FILE_BYTES:
+            raise ValueError(f"{what}: {path} is {size} bytes, more than the limit {MAX_RESULT_FILE_BYTES}")
+        with open(path, "rb") as fh:
+            return fh.read()
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot read {path}: {exc.strerror or type(exc).__name__}") from None
+
+
+def read_path_csv(path, expected_poses=None):
+    """Positions (K, 3) and camera rotations (K, 3, 3) from a ``path.csv`` written by PlanResult.
+
+    Every row is checked (12 finite numbers, unit quaternions within 1e-3); ``expected_poses``
+    (from ``result.json``) must match the row count. Messages name the file and the line, never
+    its content.
+    """
+    raw = _read_limited(path, "path")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"path: {path} is not UTF-8 text (byte {exc.start})") from None
+    lines = text.splitlines()
+    if not lines or lines[0].strip().split(",") != _PATH_COLUMNS:
+        raise ValueError(f"path: {path} is not a path.csv written by the planner (header line)")
+    rows = []
+    for k, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        if len(parts) != len(_PATH_COLUMNS):
+            raise ValueError(f"path: {path}, line {k}: expected {len(_PATH_COLUMNS)} values, got {len(parts)}")
+        try:
+            vals = [float(v) for v in parts]
+        except ValueError:
+            raise ValueError(f"path: {path}, line {k}: not numbers") from None
+        rows.append(vals)
     if not rows:
         raise ValueError(f"path: {path} holds no poses (was the plan solved?)")
+    a = np.array(rows, dtype=np.float64)
+    if not np.isfinite(a[:, :11]).all():
+        k = int(np.argmax(~np.isfinite(a[:, :11]).all(axis=1)))
+        raise ValueError(f"path: {path}, pose {k}: non-finite position or quaternion")
+    q = a[:, 3:7]
+    bad = np.abs(np.linalg.norm(q, axis=1) - 1.0) > 1e-3
+    if bad.any():
+        raise ValueError(f"path: {path}, pose {int(np.argmax(bad))}: camera quaternion is not a unit quaternion")
+    if expected_poses is not None and len(a) != expected_poses:
+        raise ValueError(f"path: {path} holds {len(a)} poses but result.json says {expected_poses} "
+                         "(truncated, or from another run)")  # fmt: skip
+    return a[:, :3].copy(), quat_wxyz_to_matrix(q)
+
+
+def _read_result_json(path):
+    raw = _read_limited(path, "result_dir")
     try:
-        t = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
-        q = np.array([[float(r["qw"]), float(r["qx"]), float(r["qy"]), float(r["qz"])] for r in rows])
-    except (KeyError, ValueError) as exc:
-        raise ValueError(f"path: {path} is not a path.csv written by the planner ({exc})") from None
-    return t, quat_wxyz_to_matrix(q)
+        meta = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"result_dir: {path} is not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"result_dir: {path} is not valid JSON (line {exc.lineno}, column {exc.colno})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
+    n = meta.get("n_poses")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"result_dir: {path}: n_poses must be an integer >= 0")
+    seed = meta.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"result_dir: {path}: seed must be an integer >= 0")
+    files = meta.get("files")
+    if files is not None and (not isinstance(files, dict) or not all(isinstance(v, str) for v in files.values())):
+        raise ValueError(f"result_dir: {path}: files must map file names to SHA-256 digests")
+    run_id = meta.get("run_id")
+    if run_id is not None and not isinstance(run_id, str):
+        raise ValueError(f"result_dir: {path}: run_id must be a string")
+    return meta
+
+
+def _check_digest(meta, d, name):
+    """``name`` must be the file ``result.json``'s run wrote (its SHA-256 is recorded there)."""
+    import hashlib
+
+    files = meta.get("files")
+    if files is None:  # a folder written before run ids: only the pose count is checked
+        return
+    if name not in files:
+        raise ValueError(f"result_dir: {d / name} is not part of run {meta.get('run_id')} (left from another run)")
+    digest = hashlib.sha256(_read_limited(d / name, "result_dir")).hexdigest()
+    if digest != files[name]:
+        raise ValueError(f"result_dir: {d / name} does not match result.json (run {meta.get('run_id')}): "
+                         "changed, truncated or from another run")  # fmt: skip
+
+
+def read_result_dir(result_dir):
+    """Validated parts of a result folder: ``(meta, scenario, positions, rotations)``.
+
+    Checks that ``path.csv`` and ``scenario.yaml`` belong to the run of ``result.json`` (its
+    run id's SHA-256 digests, and the pose count) and refuses a mismatch.
+
+    Raises
+    ------
+    FileNotFoundError (a file is missing), ValueError (anything else wrong), ScenarioError
+    """
+    from scenes import ScenarioError, scenario_from_dict
+    from scenes.scenario import load_yaml
+
+    d = Path(result_dir)
+    if d.exists() and not d.is_dir():
+        raise ValueError(f"result_dir: {d} is not a folder")
+    for name in ("result.json", "path.csv", "scenario.yaml"):
+        if not (d / name).is_file():
+            raise FileNotFoundError(f"result_dir: {d / name} is missing (run `python -m planner run` first)")
+    meta = _read_result_json(d / "result.json")
+    for name in ("path.csv", "scenario.yaml"):
+        _check_digest(meta, d, name)
+    try:
+        data = load_yaml(_read_limited(d / "scenario.yaml", "result_dir"))
+        scenario = scenario_from_dict(data, base_dir=str(d), check_world=False)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.path, f"{exc.reason} (in {d / 'scenario.yaml'})") from None
+    t, R = read_path_csv(d / "path.csv", expected_poses=meta["n_poses"])
+    return meta, scenario, t, R
+
+
+def _check_eval_budget(t, spacing, n_landmarks, occlusion):
+    from field.limits import format_bytes
+
+    from .limits import MAX_EVAL_MASK_BYTES, MAX_EVAL_POSES
+
+    length = float(np.linalg.norm(np.diff(t, axis=0), axis=1).sum()) if len(t) > 1 else 0.0
+    n = int(math.ceil(length / spacing)) + 1
+    if n > MAX_EVAL_POSES:
+        raise ValueError(f"spacing: {spacing} m along the {length:.4g} m path gives {n} poses, more than "
+                         f"{MAX_EVAL_POSES}; choose a larger --spacing")  # fmt: skip
+    if occlusion and n * n_landmarks > MAX_EVAL_MASK_BYTES:
+        raise ValueError(f"spacing: {n} poses x {n_landmarks} landmarks need an occlusion mask of about "
+                         f"{format_bytes(n * n_landmarks)}, more than {format_bytes(MAX_EVAL_MASK_BYTES)}; "
+                         "choose a larger --spacing")  # fmt: skip
 
 
 def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusion=True, write=True, **overrides):
     """Evaluate a saved plan folder; writes ``localization.json`` there (atomically) if ``write``.
 
-    ``seed`` defaults to the plan's seed.
+    ``seed`` defaults to the plan's seed. The folder is validated first (:func:`read_result_dir`):
+    a ``path.csv`` or ``scenario.yaml`` of another run, or a truncated one, is refused.
     """
-    import yaml
+    from scenes import build_world
 
-    from scenes import build_world, scenario_from_dict
-
+    if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
     d = Path(result_dir)
-    for name in ("result.json", "path.csv", "scenario.yaml"):
-        if not (d / name).is_file():
-            raise FileNotFoundError(f"result_dir: {d / name} is missing (run `python -m planner run` first)")
-    meta = json.loads((d / "result.json").read_text())
-    scenario = scenario_from_dict(yaml.safe_load((d / "scenario.yaml").read_text()), base_dir=str(d), check_world=False)
+    meta, scenario, t, R = read_result_dir(d)
     world = build_world(scenario)
-    t, R = read_path_csv(d / "path.csv")
+    _check_eval_budget(t, float(spacing), len(world.landmarks), occlusion)
     seed = int(meta.get("seed", 0)) if seed is None else int(seed)
     ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
     if write:
-        summary = {"result_dir": str(d), **ev.summary()}
+        summary = {"result_dir": str(d), "run_id": meta.get("run_id"), **ev.summary()}
         atomic_write_bytes(d / "localization.json", (json.dumps(summary, indent=2) + "\n").encode())
     return ev

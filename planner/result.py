@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -168,23 +169,71 @@ class PlanResult:
                 w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
         return buf.getvalue()
 
-    def save(self, directory, plot=True):
+    def save(self, directory, plot=True, run_id=None):
         """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
-        ``directory`` (created). Each file is written to a temporary file and renamed.
+        ``directory``, as one run.
+
+        The files are written into a temporary folder next to ``directory`` first. A new
+        ``directory`` is then that folder, renamed into place (all files or none). An existing
+        one gets the new files by rename, ``result.json`` last, after ``result.json`` and every
+        result file of an earlier run that this run does not write (a ``plan.png``, a
+        ``localization.json``) were removed: at every moment the folder holds either no
+        ``result.json`` or one run's complete set. ``result.json`` records the run id and the
+        SHA-256 of each file, which ``planner evaluate`` checks.
 
         Returns the directory as a :class:`pathlib.Path`.
         """
+        import hashlib
+        import os
+        import shutil
+        import tempfile
+        import uuid
+
+        from .limits import RESULT_FILES
+
         d = Path(directory)
-        d.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(d / "result.json", (json.dumps(self.to_dict(), indent=2) + "\n").encode())
-        atomic_write_bytes(d / "path.csv", self.path_csv().encode())
+        if d.exists() and not d.is_dir():
+            raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+        run_id = uuid.uuid4().hex if run_id is None else str(run_id)
+        files = {"path.csv": self.path_csv().encode()}
         if self.scenario is not None:
             import yaml
 
-            text = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None)
-            atomic_write_bytes(d / "scenario.yaml", text.encode())
+            files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
         if plot:
-            atomic_write_bytes(d / "plan.png", self.render_png())
+            files["plan.png"] = self.render_png()
+        meta = self.to_dict()
+        meta["run_id"] = run_id
+        meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+        files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
+        parent = d.absolute().parent
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
+        try:
+            for name, data in files.items():
+                with open(tmp / name, "wb") as fh:
+                    fh.write(data)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            os.chmod(tmp, 0o777 & ~_umask())
+            for name in files:
+                os.chmod(tmp / name, 0o666 & ~_umask())
+            if not d.exists():
+                try:
+                    os.rename(tmp, d)  # the whole set at once
+                    return d
+                except OSError:
+                    if not d.is_dir():
+                        raise
+            # an existing folder: withdraw the old run's marker first, then its other files
+            for name in ("result.json", *[n for n in RESULT_FILES if n != "result.json"]):
+                if name not in files or name == "result.json":
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(d / name)
+            for name in [n for n in files if n != "result.json"] + ["result.json"]:
+                os.replace(tmp / name, d / name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
         return d
 
     # -- picture ------------------------------------------------------------------------
@@ -254,6 +303,14 @@ class PlanResult:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", bbox_inches="tight")
         return buf.getvalue()
+
+
+def _umask():
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path, data):

@@ -279,3 +279,148 @@ def test_import_and_field_work_without_a_writable_cache(readonly_install, tmp_pa
     fallback, value = out.stdout.split()
     assert fallback == mode and float(value) > 0
     assert "numba's cache" in out.stderr  # the note
+
+
+# ----------------------------------------------------------------------------- result folders, CLI
+SMALL = """
+name: small_two_walls
+seed: 0
+scene:
+  builtin: two_walls
+  params: {length: 8.0, width: 5.0, height: 2.5}
+landmarks: {count: 300, textured_only: true}
+camera: {model: cone, half_fov_deg: 45.0, max_range: 3.0}
+field: {voxel_size: 0.5}
+robot: {shape: sphere, radius: 0.2, margin: 0.05}
+start: {position: [1.0, 1.0, 1.2], yaw_deg: -90.0}
+goal: {position: [7.0, 1.0, 1.2], yaw_deg: -90.0}
+planner: {name: rrtstar, space: xyz_yaw, time_limit: 20.0, max_iterations: 60, validity_resolution: 0.02}
+objective: {information_weight: 1.0, metric: trace}
+"""
+
+
+@pytest.fixture(scope="module")
+def small_yaml(tmp_path_factory):
+    p = tmp_path_factory.mktemp("scn") / "small.yaml"
+    p.write_text(SMALL)
+    return p
+
+
+@pytest.fixture(scope="module")
+def two_results(small_yaml):
+    from planner import plan
+
+    return plan(small_yaml, seed=1), plan(small_yaml, seed=2, max_iterations=40)
+
+
+def test_rerun_into_an_old_folder_leaves_only_the_new_run(two_results, tmp_path):
+    import json
+
+    a, b = two_results
+    out = tmp_path / "out"
+    a.save(out, plot=True)
+    (out / "localization.json").write_text("{}")  # an evaluation of run a
+    first = json.loads((out / "result.json").read_text())
+    b.save(out, plot=False)
+    meta = json.loads((out / "result.json").read_text())
+    assert meta["run_id"] != first["run_id"] and meta["seed"] == 2
+    assert sorted(p.name for p in out.iterdir()) == ["path.csv", "result.json", "scenario.yaml"]
+    assert set(meta["files"]) == {"path.csv", "scenario.yaml"}
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "temporary folder left behind"
+
+
+def test_evaluate_refuses_mixed_or_truncated_folders(two_results, tmp_path):
+    from planner.evaluate import read_result_dir
+
+    a, b = two_results
+    a.save(tmp_path / "a", plot=False)
+    b.save(tmp_path / "b", plot=False)
+    meta, _, t, _ = read_result_dir(tmp_path / "b")
+    assert len(t) == meta["n_poses"] == len(b.positions)
+    # path.csv of run a beside result.json of run b
+    (tmp_path / "b" / "path.csv").write_bytes((tmp_path / "a" / "path.csv").read_bytes())
+    with pytest.raises(ValueError, match=r"path\.csv does not match result\.json \(run [0-9a-f]{32}\)"):
+        read_result_dir(tmp_path / "b")
+    # a truncated path.csv in a folder written before run ids (no digests): the pose count
+    import json
+
+    legacy = tmp_path / "a"
+    meta = json.loads((legacy / "result.json").read_text())
+    del meta["files"], meta["run_id"]
+    (legacy / "result.json").write_text(json.dumps(meta))
+    lines = (legacy / "path.csv").read_text().splitlines()
+    (legacy / "path.csv").write_text("\n".join(lines[:-3]) + "\n")
+    with pytest.raises(ValueError, match=rf"holds {len(lines) - 4} poses but result\.json says {len(lines) - 1}"):
+        read_result_dir(legacy)
+
+
+def test_save_killed_midway_leaves_no_mixed_set(two_results, tmp_path, monkeypatch):
+    import json
+
+    a, b = two_results
+    out = tmp_path / "out"
+    a.save(out)
+    real_replace = os.replace
+    calls = []
+
+    def dying_replace(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", dying_replace)
+    with pytest.raises(OSError):
+        b.save(out, plot=True)
+    monkeypatch.undo()
+    # the old run's marker was withdrawn before any file of the new run arrived
+    assert not (out / "result.json").exists()
+    from planner.evaluate import read_result_dir
+
+    with pytest.raises(FileNotFoundError, match="result.json is missing"):
+        read_result_dir(out)
+    b.save(out)
+    assert json.loads((out / "result.json").read_text())["seed"] == 2
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def _cli(capsys, *argv):
+    from planner.cli import main
+
+    code = main(list(argv))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_cli_one_line_errors(two_results, small_yaml, tmp_path, capsys, monkeypatch):
+    a, _ = two_results
+    # argparse usage errors: exit 1 (2 is "not solved")
+    for argv in (["run"], ["run", str(small_yaml)], ["run", str(small_yaml), "--out", "x", "--seed", "abc"],
+                 ["frobnicate"]):
+        code, out, err = _cli(capsys, *argv)
+        assert code == 1 and err.count("\n") == 1 and err.startswith("error:"), (argv, err)
+    # --out is a file: refused before planning
+    f = tmp_path / "file"
+    f.write_text("x")
+    code, out, err = _cli(capsys, "run", str(small_yaml), "--out", str(f), "--quiet")
+    assert code == 1 and err == f"error: --out: {f} exists and is not a folder\n"
+    # malformed result.json / scenario.yaml in a result folder
+    d = tmp_path / "res"
+    a.save(d, plot=False)
+    for name, content in (("result.json", "{not json"), ("result.json", "[1, 2]"),
+                          ("scenario.yaml", "name: [unclosed\n"), ("path.csv", "garbage\n")):
+        a.save(d, plot=False)
+        (d / name).write_text(content)
+        code, out, err = _cli(capsys, "evaluate", str(d))
+        assert code == 1 and err.count("\n") == 1 and err.startswith("error: "), (name, err)
+        assert name in err or "result_dir" in err, err
+    # a full disk while saving
+    import errno
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    code, out, err = _cli(capsys, "run", str(small_yaml), "--out", str(tmp_path / "full"), "--quiet", "--no-plot",
+                          "--max-iterations", "20")
+    assert code == 1 and err == "error: No space left on device\n", err

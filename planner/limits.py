@@ -1,0 +1,23 @@
+"""Named limits of the ``planner`` package (bounded work, issue 18), in one place."""
+
+#: Largest number of poses an evaluation (``planner evaluate``) may resample a path into.
+MAX_EVAL_POSES = 200_000
+
+#: Largest occlusion mask (poses x landmarks booleans) one evaluation may ask for, in bytes.
+MAX_EVAL_MASK_BYTES = 2 * 2**30
+
+#: Largest number of edge samples one motion may be cut into at the validity resolution
+#: (``1 / validity_resolution`` per bounds diagonal, times the rotation part).
+MAX_EDGE_SAMPLES = 100_000
+
+#: Largest result files ``planner evaluate`` reads (bytes): ``result.json``, ``path.csv``,
+#: ``scenario.yaml``.
+MAX_RESULT_FILE_BYTES = 256 * 2**20
+
+#: Seconds past ``time_limit`` that planning plus post-processing (simplification,
+#: reorientation, the reported path) may take: the post-processing runs against the deadline
+#: ``time_limit + POSTPROCESS_SLACK_S`` and is skipped (recorded in ``stats``) once it is past.
+POSTPROCESS_SLACK_S = 0.5
+
+#: The names of the files a result folder holds (``PlanResult.save``, ``planner evaluate``).
+RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json")
