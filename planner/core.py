@@ -27,6 +27,7 @@ import ompl.util as ou
 
 from field.rotations import CAMERA_FORWARD_MOUNT
 
+from .limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S
 from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
 from .planners import get_planner, run_tree_planner
 from .reorient import reorient_path
@@ -36,7 +37,8 @@ from .simplify import shortcut_path
 from .spaces import SPACES, make_space
 from .validity import BatchedMotionValidator, Validity
 
-__all__ = ["PlanOptions", "Problem", "plan_problem", "versions", "seed_ompl", "OVERRIDE_KEYS"]
+__all__ = ["PlanOptions", "Problem", "plan_problem", "versions", "seed_ompl", "OVERRIDE_KEYS", "DegenerateObjectiveError",
+           "check_informative"]
 
 log = logging.getLogger("planner")
 
@@ -110,6 +112,12 @@ class PlanOptions:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
         _number("planner.validity_resolution", self.validity_resolution, lo=0.0, lo_open=True, hi=1.0)
+        if 1.0 / float(self.validity_resolution) > MAX_EDGE_SAMPLES:
+            raise ValueError(
+                f"planner.validity_resolution: {self.validity_resolution!r} cuts a motion across the bounds into up to "
+                f"{1.0 / float(self.validity_resolution):.3g} samples, more than {MAX_EDGE_SAMPLES}; "
+                f"use at least {1.0 / MAX_EDGE_SAMPLES:g}"
+            )
         if self.range is not None:
             _number("planner.range", self.range, lo=0.0, lo_open=True)
         if self.min_information is not None:
@@ -234,17 +242,48 @@ def seed_ompl(seed):
         ou.RNG.setSeed(int(seed) % (2**31 - 2) + 1)
 
 
-def _default_threshold(space, validity, metric_fn, percentile, rng, n=4096):
+def _metric_sample(space, validity, metric_fn, rng, n):
+    """The metric at ``n`` random poses (valid ones, unless fewer than 16 are)."""
     coords = space.random_coords(rng, n)
     ok = validity.valid_coords(coords) if validity.valid_fn is not None else np.ones(n, bool)
     if ok.sum() < 16:
         ok[:] = True
     p, R = space.poses(coords[ok])
-    m = np.asarray(metric_fn(p, R), dtype=np.float64)
+    return np.asarray(metric_fn(p, R), dtype=np.float64)
+
+
+def _default_threshold(space, validity, metric_fn, percentile, rng, n=4096, sample=None):
+    m = _metric_sample(space, validity, metric_fn, rng, n) if sample is None else sample
     m = m[np.isfinite(m)]
     if m.size == 0:
         raise ValueError("objective.threshold: the metric is not finite anywhere; set a threshold")
     return float(np.percentile(m, percentile))
+
+
+class DegenerateObjectiveError(ValueError):
+    """The information objective cannot tell poses apart (the planning would silently be
+    length-only planning)."""
+
+
+def check_informative(sample, metric, backend):
+    """Raise :class:`DegenerateObjectiveError` when the metric is the same at every sampled pose
+    (zero everywhere, or constant within ``DEGENERATE_RTOL`` of its magnitude)."""
+    from .limits import DEGENERATE_RTOL
+
+    m = sample[np.isfinite(sample)]
+    if m.size < 2:
+        raise DegenerateObjectiveError(
+            f"objective.metric: {metric} is not finite at {sample.size - m.size} of {sample.size} random valid poses: "
+            "the information objective cannot tell poses apart")  # fmt: skip
+    spread = float(m.max() - m.min())
+    scale = float(np.abs(m).max())
+    if spread <= DEGENERATE_RTOL * scale or scale == 0.0:
+        what = "zero" if scale == 0.0 else f"{m[0]:.6g}"
+        raise DegenerateObjectiveError(
+            f"objective.metric: {metric} ({backend}) is {what} at all {m.size} random valid poses: the information "
+            "objective cannot tell poses apart and the plan would be length-only (check field.voxel_size, "
+            "camera.min_range / max_range, field.max_range and that landmarks are within range of the planning "
+            "box; set objective.information_weight: 0 to plan length only)")  # fmt: skip
 
 
 def _unsolved(status, message, options, problem, t_setup, vers, extra_stats=None, **kw):
@@ -334,11 +373,17 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
     validity = Validity(space, problem.valid_fn, step_m, step_rad, metric_fn, options.min_information)
 
     threshold = options.threshold
+    sample = None
     if options.shaping == "threshold" and threshold is None:
-        threshold = _default_threshold(space, Validity(space, problem.valid_fn, step_m, step_rad), metric_fn,
-                                       options.threshold_percentile, rng)
+        sample = _metric_sample(space, Validity(space, problem.valid_fn, step_m, step_rad), metric_fn, rng, 4096)
+        threshold = _default_threshold(space, None, metric_fn, options.threshold_percentile, rng, sample=sample)
         log.info("objective.threshold defaulted to %.6g (%g-th percentile of %s over random valid poses)",
                  threshold, options.threshold_percentile, options.metric)
+    if options.information_weight > 0:
+        if sample is None:  # its own generator: the planner's random stream stays as it was
+            sample = _metric_sample(space, Validity(space, problem.valid_fn, step_m, step_rad), metric_fn,
+                                    np.random.default_rng([options.seed, 18]), 512)
+        check_informative(sample, options.metric, options.backend)
     shaping = make_shaping(options.shaping, options.metric, threshold, options.eps)
     evaluator = EdgeEvaluator(space, metric_fn, shaping, options.length_weight, options.information_weight,
                               step_m, step_rad)
@@ -386,6 +431,9 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
             on_progress(p)
 
     t_setup = time.perf_counter() - t_setup0
+    t_run0 = time.perf_counter()
+    # planning and post-processing together end by time_limit + POSTPROCESS_SLACK_S
+    deadline = t_run0 + float(options.time_limit) + POSTPROCESS_SLACK_S
     with ompl_log_level(ou.LOG_ERROR):
         if spec.kind == "roadmap":
             pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
@@ -431,9 +479,17 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
             msg = f"no path found ({status_str}; stopped by {stopped_by} after {iterations} iterations)"
         return _unsolved("no_solution", msg, options, problem, t_setup, vers, stats, **kw)
 
+    skipped = []
     if options.simplify:
-        waypoints = shortcut_path(waypoints, space, validity, evaluator, rng)
-    if options.reorient:
+        if time.perf_counter() < deadline:
+            waypoints = shortcut_path(waypoints, space, validity, evaluator, rng, deadline=deadline)
+        else:
+            skipped.append("simplify")
+    if options.reorient and time.perf_counter() >= deadline and not _reorient_off(options, space):
+        skipped.append("reorient")
+        stats.update(reorient_applied=False, reorient_reason="time limit reached (planner.time_limit + "
+                                                             f"{POSTPROCESS_SLACK_S} s slack)")  # fmt: skip
+    elif options.reorient:
         off = _reorient_off(options, space)
         if off:
             stats.update(reorient_applied=False, reorient_reason=off)
@@ -444,8 +500,11 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
             # can cost a little more or less
             stats["reorient_cost_before"] = float(evaluator.edge_costs(waypoints[:-1], waypoints[1:]).cost.sum())
             waypoints = rr.waypoints
-    return _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, status_str, stats, vers, kw,
-                   stopped_by)
+    stats["postprocess_skipped"] = skipped
+    result = _finish(problem, options, space, evaluator, metric_fn, waypoints, exact, status_str, stats, vers, kw,
+                     stopped_by)
+    stats["run_time"] = time.perf_counter() - t_run0  # planning + post-processing, s
+    return result
 
 
 def _write(space, state, coords):

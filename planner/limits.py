@@ -21,3 +21,7 @@ POSTPROCESS_SLACK_S = 0.5
 
 #: The names of the files a result folder holds (``PlanResult.save``, ``planner evaluate``).
 RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json")
+
+#: The information objective is degenerate (an error) when the metric's spread over random
+#: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).
+DEGENERATE_RTOL = 1e-9

@@ -20,10 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem
+from .core import OVERRIDE_KEYS, DegenerateObjectiveError, PlanOptions, Problem, plan_problem
 from .result import PlotContext
 
-__all__ = ["plan", "load", "options_from_scenario", "problem_from_scenario", "example_scenarios"]
+__all__ = ["plan", "load", "options_from_scenario", "problem_from_scenario", "example_scenarios",
+           "degenerate_field_cause"]
 
 log = logging.getLogger("planner")
 
@@ -214,9 +215,49 @@ def plan(scenario, on_progress=None, **overrides):
     sc = load(scenario)
     options = options_from_scenario(sc, **overrides)
     problem = problem_from_scenario(sc)
-    result = plan_problem(problem, options, on_progress=on_progress)
+    try:
+        result = plan_problem(problem, options, on_progress=on_progress)
+    except DegenerateObjectiveError as exc:
+        cause = degenerate_field_cause(sc) if options.backend == "field" else ""
+        raise DegenerateObjectiveError(f"{exc}{'; ' + cause if cause else ''}") from None
     from scenes import scenario_to_dict
 
     result = dataclasses.replace(result, scenario=scenario_to_dict(sc))
     log.info(result.summary())
     return result
+
+
+def degenerate_field_cause(scenario):
+    """Why a scenario's field holds no usable information (a sentence naming the YAML keys),
+    or "" when no simple cause is found. Used for the message of a degenerate objective."""
+    from scipy.spatial import cKDTree
+
+    from scenes import field_max_range
+
+    world, fld = _world_and_field(scenario, need_field=True)
+    lm = np.asarray(world.landmarks)
+    lo, hi = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
+    centers = fld.voxel_centers
+    inside = np.all((lm >= lo) & (lm <= hi), axis=1)
+    near, _ = cKDTree(lm).query(centers, k=1)
+    # farthest voxel-center-to-landmark distance: attained at a corner of the centers' box (convexity)
+    c_lo, c_hi = centers.min(axis=0), centers.max(axis=0)
+    corners = np.array([[(c_lo, c_hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
+    far = max(float(np.linalg.norm(lm - c, axis=1).max()) for c in corners)
+    rmax = field_max_range(scenario)
+    rmin = scenario.camera.min_range
+    parts = []
+    if fld.n_voxels <= 8:
+        parts.append(f"field.voxel_size {scenario.field.voxel_size} m leaves only {fld.n_voxels} voxel(s) in the "
+                     f"planning box (extent {np.round(hi - lo, 3).tolist()} m)")
+    if rmax is not None and near.min() > rmax:
+        parts.append(f"every landmark is further than the range cut-off {rmax} m (field.max_range / "
+                     f"camera.max_range) from every voxel center (nearest {near.min():.3g} m)")
+    if rmin > 0 and far < rmin:
+        parts.append(f"camera.min_range {rmin} m exceeds the distance of every landmark from every voxel center "
+                     f"(farthest about {far:.3g} m)")
+    if not inside.any():
+        parts.append(f"all {len(lm)} landmarks lie outside the planning box {lo.tolist()} .. {hi.tolist()}")
+    if not np.any(fld.kernel_data):
+        parts.insert(0, "the field is zero in every voxel")
+    return "cause: " + "; ".join(parts) if parts else ""

@@ -12,6 +12,8 @@ below the unsimplified path's (tested).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 __all__ = ["shortcut_path", "path_min_metric"]
@@ -30,10 +32,11 @@ def path_min_metric(space, evaluator, waypoints):
     return float(_edge_min_metric(space, evaluator, waypoints[:-1], waypoints[1:]).min())
 
 
-def shortcut_path(waypoints, space, validity, evaluator, rng, attempts=None):
+def shortcut_path(waypoints, space, validity, evaluator, rng, attempts=None, deadline=None):
     """Shortcut ``waypoints (W, D)``; returns the new ``(W', D)`` coords (``W' <= W``).
 
-    ``rng`` is a numpy Generator (seeded by the caller: reproducible).
+    ``rng`` is a numpy Generator (seeded by the caller: reproducible). ``deadline``
+    (``time.perf_counter()`` seconds) stops the attempts early; None: no deadline.
     """
     wp = np.asarray(waypoints, dtype=np.float64)
     if len(wp) < 3 or evaluator.metric_fn is None:
@@ -41,6 +44,8 @@ def shortcut_path(waypoints, space, validity, evaluator, rng, attempts=None):
     floor = path_min_metric(space, evaluator, wp)
     attempts = attempts if attempts is not None else min(400, 20 * len(wp))
     for _ in range(attempts):
+        if deadline is not None and time.perf_counter() > deadline:
+            break
         n = len(wp)
         if n < 3:
             break

@@ -194,9 +194,10 @@ def check_scenario_world(scenario):
     geometry = build_scene(scenario.scene)
     bounds = scenario_bounds(scenario, geometry)
     extent = bounds[1] - bounds[0]
-    n_vox = float(np.prod(np.ceil(extent / scenario.field.voxel_size)))
+    n_vox = float(np.prod(np.maximum(np.ceil(extent / scenario.field.voxel_size - 1e-9), 1)))
     if n_vox > MAX_FIELD_VOXELS:
         raise ScenarioError("field.voxel_size", f"gives {n_vox:.3g} voxels over the bounds, more than {MAX_FIELD_VOXELS}")
+    check_field_budget(scenario, int(n_vox))
     lm = scenario.landmarks
     if lm.source == "surface":
         if lm.density is not None:
@@ -223,6 +224,28 @@ def check_scenario_world(scenario):
                 f"{scenario.robot.shape} with margin {scenario.robot.margin} m)",
             )
     return geometry, bounds, checker
+
+
+def field_basis_size(scenario):
+    """Numbers per voxel and basis function count of the scenario's field visibility:
+    10 for the quadratic, ``(L + 1)^2`` for a harmonic of degree ``L``."""
+    v = scenario.field.visibility
+    return 10 if v.model == "quadratic" else (int(v.degree) + 1) ** 2
+
+
+def check_field_budget(scenario, n_voxels):
+    """Refuse a field whose storage (kernel, visibility degree, float64) exceeds
+    ``field.limits.MAX_FIELD_BYTES``, before anything is allocated; names the keys."""
+    from field.limits import check_field_size
+
+    try:
+        check_field_size(n_voxels, field_basis_size(scenario), scenario.field.kernel, 8)
+    except ValueError as exc:
+        detail = str(exc).split(": ", 1)[-1]
+        keys = "field.kernel" if scenario.field.kernel == "info" else ""
+        if scenario.field.visibility.model == "harmonic":
+            keys += (", " if keys else "") + "field.visibility.degree"
+        raise ScenarioError("field.voxel_size", detail + (f" (with {keys})" if keys else "")) from None
 
 
 def build_world(scenario):
