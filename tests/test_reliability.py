@@ -424,3 +424,164 @@ def test_cli_one_line_errors(two_results, small_yaml, tmp_path, capsys, monkeypa
     code, out, err = _cli(capsys, "run", str(small_yaml), "--out", str(tmp_path / "full"), "--quiet", "--no-plot",
                           "--max-iterations", "20")
     assert code == 1 and err == "error: No space left on device\n", err
+
+
+# ----------------------------------------------------------------------------- bounded work
+def test_field_budget_counts_bytes_not_voxels():
+    import yaml
+
+    from scenes import EXAMPLES_DIR, scenario_from_dict
+
+    d = yaml.safe_load(open(os.path.join(EXAMPLES_DIR, "warehouse.yaml"), encoding="utf-8"))
+    d["field"].update(kernel="info", voxel_size=0.1, visibility={"model": "harmonic", "degree": 6})
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError, match=r"^field\.voxel_size: the info field needs about 57\.5 GiB .* "
+                                            r"more than the limit .*field\.visibility\.degree"):
+        scenario_from_dict(d, base_dir=EXAMPLES_DIR)
+    assert time.perf_counter() - t0 < 5.0
+    # the Python API too, before allocating
+    from field import HarmonicVisibility, InformationField
+
+    vis = HarmonicVisibility.fit_cone(0.8, degree=10)
+    with pytest.raises(ValueError, match=r"^voxel_size: the info field needs about .* GiB"):
+        InformationField.build(np.ones((1, 3)), (0, 0, 0), (30, 20, 5), 0.05, vis, kernel="info")
+
+
+def test_validity_resolution_and_evaluation_spacing_budgets(two_results, tmp_path):
+    from planner import PlanOptions
+    from planner.evaluate import evaluate_result_dir
+
+    with pytest.raises(ValueError, match=r"^planner\.validity_resolution: 1e-09 cuts a motion .* more than 100000"):
+        PlanOptions(validity_resolution=1e-9)
+    a, _ = two_results
+    a.save(tmp_path / "r", plot=False)
+    with pytest.raises(ValueError, match=r"^spacing: 1e-06 m along the .* m path gives \d+ poses, more than"):
+        evaluate_result_dir(tmp_path / "r", spacing=1e-6)
+
+
+# ----------------------------------------------------------------------------- no silent degeneration
+@pytest.mark.parametrize("change, cause", [
+    (("max_range: 3.0}", "max_range: 3.0, min_range: 2.9}"), None),
+    (("max_range: 3.0}", "max_range: 30.0, min_range: 25.0}"), r"camera\.min_range 25\.0 m exceeds"),
+    (("max_range: 3.0}", "max_range: 0.05}"), r"every landmark is further than the range cut-off 0\.05 m"),
+    (("voxel_size: 0.5", "voxel_size: 50"), r"field\.voxel_size 50\.0 m leaves only 1 voxel"),
+])
+def test_a_field_without_information_is_an_error_naming_the_cause(tmp_path, change, cause):
+    from planner import plan
+    from planner.core import DegenerateObjectiveError
+
+    p = tmp_path / "s.yaml"
+    p.write_text(SMALL.replace(*change))
+    if cause is None:  # a thin but real range band is not refused
+        r = plan(p, max_iterations=20)
+        assert r.status in ("exact", "approximate", "no_solution")
+        return
+    with pytest.raises(DegenerateObjectiveError, match=r"^objective\.metric: trace \(field\) is zero at all \d+ "
+                                                       r"random valid poses.*cause: .*" + cause):
+        plan(p, max_iterations=20)
+    # length-only planning of the same scenario is what the user can ask for explicitly
+    assert plan(p, max_iterations=20, information_weight=0.0).solved
+
+
+def test_time_limit_bounds_planning_and_post_processing(small_yaml):
+    from planner import plan
+    from planner.limits import POSTPROCESS_SLACK_S
+
+    t0 = time.perf_counter()
+    r = plan(small_yaml, time_limit=0.5, max_iterations=None, simplify=True)
+    wall = time.perf_counter() - t0
+    assert r.stats["run_time"] <= 0.5 + POSTPROCESS_SLACK_S + 0.1
+    assert r.planning_time <= 0.5 + 0.1 and wall < 10.0
+
+
+# ----------------------------------------------------------------------------- fuzz suite
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                       HealthCheck.function_scoped_fixture])
+
+
+def _examples():
+    from scenes import EXAMPLES_DIR
+
+    return sorted(Path(EXAMPLES_DIR).glob("*.yaml"))
+
+
+_YAML_SNIPPETS = ["&a ", "*a", "<<: *a\n", ": ", "\n  ", "- ", "[", "]", "{", "}", "!!python/object:os.system ",
+                  "1e400", "-0", ".nan", "~", "\x00", "\t", "'", '"', "#", "time_limit: 1\n", "seed: 1\n"]
+
+
+@_FUZZ
+@given(example=st.integers(0, 5), pos=st.floats(0, 1), cut=st.integers(0, 40),
+       insert=st.lists(st.sampled_from(_YAML_SNIPPETS), max_size=4), dup=st.booleans())
+def test_fuzz_example_yamls_give_a_scenario_or_one_line_scenario_error(example, pos, cut, insert, dup):
+    from scenes import scenario_from_dict
+    from scenes.scenario import load_yaml
+
+    text = _examples()[example].read_text()
+    if dup:
+        lines = text.splitlines(keepends=True)
+        k = int(pos * (len(lines) - 1))
+        text = "".join(lines[: k + 1] + [lines[k]] + lines[k + 1 :])
+    i = int(pos * len(text))
+    text = text[:i] + "".join(insert) + text[i + cut :]
+    t0 = time.perf_counter()
+    try:
+        scenario_from_dict(load_yaml(text), base_dir=_examples()[example].parent, check_world=False)
+    except ScenarioError as exc:
+        assert "\n" not in str(exc) and str(exc)
+    assert time.perf_counter() - t0 < 5.0
+
+
+@pytest.fixture(scope="module")
+def saved_field(tmp_path_factory):
+    path = tmp_path_factory.mktemp("fld") / "f.npz"
+    _small_field("info", normals=True).save(path)
+    return path.read_bytes()
+
+
+@_FUZZ
+@given(data=st.data())
+def test_fuzz_mutated_field_files_load_or_raise_value_error(saved_field, tmp_path, data):
+    from field import InformationField
+
+    raw = bytearray(saved_field)
+    for _ in range(data.draw(st.integers(1, 6))):
+        i = data.draw(st.integers(0, len(raw) - 1))
+        raw[i] = data.draw(st.integers(0, 255))
+    if data.draw(st.booleans()):
+        raw = raw[: data.draw(st.integers(0, len(raw)))]
+    p = tmp_path / "m.npz"
+    p.write_bytes(bytes(raw))
+    try:
+        f = InformationField.load(p)
+    except ValueError as exc:
+        assert "\n" not in str(exc) and str(p) in str(exc)
+        return
+    # a mutation that slipped through (zip padding, ...) loads a field that answers sanely
+    v = f.metric(f.voxel_centers[:5], np.repeat(np.eye(3)[None], 5, axis=0), "trace")
+    assert np.all(np.isfinite(v))
+
+
+@_FUZZ
+@given(name=st.sampled_from(["result.json", "path.csv", "scenario.yaml"]), pos=st.floats(0, 1),
+       cut=st.integers(0, 200), insert=st.binary(max_size=8))
+def test_fuzz_mutated_result_folders_evaluate_or_raise_one_line(two_results, tmp_path_factory, name, pos, cut,
+                                                                insert):
+    from planner.evaluate import read_result_dir
+
+    d = tmp_path_factory.mktemp("res")
+    two_results[0].save(d, plot=False)
+    raw = (d / name).read_bytes()
+    i = int(pos * len(raw))
+    mutated = raw[:i] + insert + raw[i + cut :]
+    (d / name).write_bytes(mutated)
+    try:
+        meta, _, t, _ = read_result_dir(d)
+    except (ValueError, FileNotFoundError) as exc:  # ScenarioError is a ValueError
+        assert "\n" not in str(exc) and str(exc)
+        return
+    assert len(t) == meta["n_poses"]
+    if name != "result.json":  # the digest pins path.csv and scenario.yaml: only a no-op mutation passes
+        assert mutated == raw
