@@ -23,6 +23,8 @@ import numpy as np
 
 from . import kernels
 from .atomic import atomic_path
+from .fileio import arrays_checksum, read_field_file
+from .limits import check_field_size
 from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation, metric_for_kernel
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
@@ -36,7 +38,7 @@ from .validation import (
     optional_range,
     positive_number,
 )
-from .visibility import BASIS_QUADRATIC, visibility_from_dict
+from .visibility import BASIS_QUADRATIC
 
 __all__ = ["InformationField", "PointQuery", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
 
@@ -201,9 +203,8 @@ class InformationField:
         extent = (hi - lo) / vs
         shape = np.maximum(np.ceil(extent - 1e-9), 1).astype(np.int64)
         n_voxels = int(np.prod(shape))
-        if n_voxels > 200_000_000:
-            raise ValueError(f"voxel_size: {vs} gives {n_voxels} voxels; choose a larger voxel_size")
         n_basis = visibility.n_basis
+        check_field_size(n_voxels, n_basis, kernel, dt.itemsize)  # bytes, before allocating
         data_shape = (n_voxels, n_basis) if kernel in SCALAR_KERNELS else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
         field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)),
@@ -547,44 +548,39 @@ class InformationField:
             "min_range": self.min_range,
             "max_range": self.max_range,
         }
+        arrays = {"data": self._data, "landmarks": self._landmarks}
+        if self._normals is not None:
+            arrays["normals"] = self._normals
+        meta["checksum"] = {"algorithm": "sha256", "arrays": arrays_checksum(arrays)}
         with atomic_path(path, suffix=".npz") as tmp:
             with open(tmp, "wb") as fh:
-                extra = {} if self._normals is None else {"normals": self._normals}
-                np.savez(fh, meta=np.array(json.dumps(meta)), data=self._data, landmarks=self._landmarks, **extra)
+                np.savez(fh, meta=np.array(json.dumps(meta, allow_nan=False)), **arrays)
 
     @classmethod
     def load(cls, path):
-        """Read a field written by :meth:`save`. Round-trips exactly."""
-        with np.load(os.fspath(path), allow_pickle=False) as npz:
-            try:
-                meta = json.loads(str(npz["meta"]))
-                data = npz["data"]
-                landmarks = npz["landmarks"]
-                normals = npz["normals"] if "normals" in npz.files else None
-            except KeyError as exc:
-                raise ValueError(f"path: {path} is not a saved InformationField (missing {exc})") from None
-        version = meta.get("version")
-        if meta.get("format") != _FORMAT or version not in (1, _FORMAT_VERSION):
-            raise ValueError(f"path: {path} has format {meta.get('format')!r} v{version}, "
-                             f"expected {_FORMAT!r} v1 or v{_FORMAT_VERSION}")  # fmt: skip
-        if version == 1:
-            # Written before the camera-centred convention: its kernels hold the global form.
+        """Read a field written by :meth:`save`. Round-trips exactly.
+
+        The file is untrusted: :func:`field.fileio.read_field_file` validates it completely
+        (metadata, array shapes against the metadata, dtypes, checksum, finiteness) before
+        any kernel sees it; anything wrong raises a ``ValueError`` naming the file. A v1 file
+        (written before the camera-centred convention) holds the paper's global form: it loads
+        as ``perturbation="global"`` with a warning.
+        """
+        parts = read_field_file(path, _FORMAT, (1, _FORMAT_VERSION))
+        meta = parts["meta"]
+        perturbation = meta["perturbation"]
+        if perturbation is None:  # v1
             perturbation = "global"
-            msg = (f"{path}: a v1 field file (written before the camera-centred convention); its kernels hold "
-                   "the paper's global perturbation and are loaded as perturbation='global' (trace and min_eig "
+            msg = (f"{os.fspath(path)}: a v1 field file (written before the camera-centred convention); its kernels "
+                   "hold the paper's global perturbation and are loaded as perturbation='global' (trace and min_eig "
                    "then depend on the world origin); rebuild it for the centred form")
             warnings.warn(msg, UserWarning, stacklevel=2)
             log.warning("%s", msg)
-        else:
-            perturbation = meta.get("perturbation")
-            if perturbation not in ("centred", "global"):
-                raise ValueError(f"path: {path} has perturbation {perturbation!r}, expected 'centred' or 'global'")
-        vis = visibility_from_dict(meta["visibility"])
         max_range = meta["max_range"]
         return cls(
-            meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], vis, meta["sigma"],
-            meta["min_range"], math.inf if max_range is None else max_range, data, landmarks, normals,
-            perturbation,
+            meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], meta["visibility"], meta["sigma"],
+            meta["min_range"], math.inf if max_range is None else max_range, parts["data"], parts["landmarks"],
+            parts["normals"], perturbation,
         )  # fmt: skip
 
     def __repr__(self):

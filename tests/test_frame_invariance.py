@@ -396,6 +396,6 @@ def test_saved_field_records_perturbation_and_v1_loads_as_global(tmp_path):
     meta["perturbation"] = "sideways"
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez(tmp_path / "bad.npz", **arrays)
-    with pytest.raises(ValueError, match="perturbation 'sideways'"):
+    with pytest.raises(ValueError, match="perturbation.*sideways"):
         InformationField.load(tmp_path / "bad.npz")
     assert math.isfinite(old.metric(t, np.eye(3)[None])[0])
