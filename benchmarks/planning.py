@@ -1,13 +1,15 @@
 """Does it localize better? Planning benchmark with simulated localization (issue 6).
 
 For a set of scenarios (the examples, warehouse included), planners and objective settings
-(length only; field-backed information with trace / logdet / min_eig; point-cloud-backed
-information), several seeds each, this script plans, simulates a camera localizing along every
-path (:mod:`planner.localization`, occlusion by the scene included) and reports:
+(length only; field-backed information with the default position trace, trace / logdet /
+min_eig; point-cloud-backed information), several seeds each, this script plans, simulates a
+camera localizing along every path (:mod:`planner.localization`, occlusion by the scene
+included) and reports:
 
 - planning time, iterations, path length, min / mean information (the setting's own metric)
-  and the exact information along the path (point-cloud trace with the true cone FoV and
-  occlusion, the same yardstick for every setting),
+  and the exact information along the path (``EXACT_METRIC``, the default objective metric,
+  from the point cloud with the true cone FoV and occlusion: the same yardstick for every
+  setting),
 - localization error (median, 90th percentile) and failure rate,
 - an OMPL benchmark log per scenario (``<scenario>.log``, OMPL's own format: OMPL's
   ``ompl_benchmark_statistics`` turns it into its SQLite database, Planner Arena plots it),
@@ -39,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from field.atomic import atomic_path, atomic_write
+from field.metrics import DEFAULT_METRIC
 
 log = logging.getLogger("benchmarks.planning")
 
@@ -63,15 +66,20 @@ class Setting:
     description: str = ""
 
 
+#: The exact yardstick of every run: the default objective metric on the exact point cloud.
+EXACT_METRIC = DEFAULT_METRIC
+
 #: Registry of objective settings.
 SETTINGS = {
     "length_only": Setting({"information_weight": 0.0, "min_information": None}, None,
                            "path length only (no information objective, no information constraint)"),
+    "field_position_trace": Setting({"metric": "position_trace", "backend": "field"}, "position_trace",
+                                    "field, position trace (the default)"),
     "field_trace": Setting({"metric": "trace", "backend": "field"}, "trace", "field, trace"),
     "field_logdet": Setting({"metric": "logdet", "backend": "field"}, "info", "field, log-determinant"),
     "field_min_eig": Setting({"metric": "min_eig", "backend": "field"}, "info", "field, smallest eigenvalue"),
-    "pointcloud_trace": Setting({"metric": "trace", "backend": "pointcloud", "occlusion": True}, "trace",
-                                "exact point cloud with occlusion, trace"),  # fmt: skip
+    "pointcloud_position_trace": Setting({"metric": "position_trace", "backend": "pointcloud", "occlusion": True},
+                                         "position_trace", "exact point cloud with occlusion, position trace"),
 }
 
 DEFAULT_SCENARIOS = ("room", "two_walls", "four_walls", "corridor_l", "corridor_y", "warehouse")
@@ -128,7 +136,7 @@ def run_one(task):
     }  # fmt: skip
     if not res.solved or len(res.positions) < 2:
         out.update({"loc_errors": [], "loc_failure_rate": float("nan"), "loc_median": float("nan"),
-                    "loc_p90": float("nan"), "exact_trace": [], "exact_trace_min": float("nan")})  # fmt: skip
+                    "loc_p90": float("nan"), "exact_info": [], "exact_info_min": float("nan")})  # fmt: skip
         return out
     world = _world(sc)
     ev = evaluate_path(sc, world, res.positions, res.rotations, seed=seed, spacing=DEFAULT_SPACING)
@@ -136,7 +144,7 @@ def run_one(task):
     cone = camera_visibility(sc)
     mask = world.occlusion.visible(ev.positions, world.landmarks)
     exact = PointCloudInformation(world.landmarks, sigma=world.camera_sigma).metric(
-        ev.positions, ev.rotations, visibility=cone, metric="trace", visible_mask=mask
+        ev.positions, ev.rotations, visibility=cone, metric=EXACT_METRIC, visible_mask=mask
     )
     # Failed poses count as an infinite error for the pooled error distribution.
     err = np.where(loc.success, loc.position_error, np.inf)
@@ -144,7 +152,7 @@ def run_one(task):
         "loc_errors": [None if not math.isfinite(e) else float(e) for e in err],
         "loc_failure_rate": loc.failure_rate, "loc_median": loc.median_position_error,
         "loc_p90": loc.p90_position_error, "loc_rotation_median_deg": math.degrees(loc.median_rotation_error),
-        "exact_trace": exact.tolist(), "exact_trace_min": float(exact.min()), "exact_trace_mean": float(exact.mean()),
+        "exact_info": exact.tolist(), "exact_info_min": float(exact.min()), "exact_info_mean": float(exact.mean()),
     })  # fmt: skip
     return out
 
@@ -189,8 +197,8 @@ def summarize(rows):
             "path_length_m": _mean([r["path_length"] for r in solved]),
             "information_min": _mean([r["information_min"] for r in solved]),
             "information_mean": _mean([r["information_mean"] for r in solved]),
-            "exact_trace_min": _mean([r["exact_trace_min"] for r in solved]),
-            "exact_trace_mean": _mean([r.get("exact_trace_mean", float("nan")) for r in solved]),
+            "exact_info_min": _mean([r["exact_info_min"] for r in solved]),
+            "exact_info_mean": _mean([r.get("exact_info_mean", float("nan")) for r in solved]),
             "loc_median_m": float(np.median(ok)) if ok.size else float("nan"),
             "loc_p90_m": float(np.percentile(ok, 90)) if ok.size else float("nan"),
             "loc_median_all_m": float(np.median(e)) if e.size else float("nan"),
@@ -220,8 +228,8 @@ def compare_to_length_only(table):
         fail_ratio = r["failure_rate"] / b["failure_rate"] if b["failure_rate"] > 0 else (
             0.0 if r["failure_rate"] == 0 else float("inf"))  # fmt: skip
         length_ratio = r["path_length_m"] / b["path_length_m"] if b["path_length_m"] > 0 else float("nan")
-        info_ratio = (r["exact_trace_min"] / b["exact_trace_min"]) if b["exact_trace_min"] > 0 else (
-            float("inf") if r["exact_trace_min"] > 0 else float("nan"))  # fmt: skip
+        info_ratio = (r["exact_info_min"] / b["exact_info_min"]) if b["exact_info_min"] > 0 else (
+            float("inf") if r["exact_info_min"] > 0 else float("nan"))  # fmt: skip
         out.append({
             "scenario": r["scenario"], "setting": r["setting"], "planner": r["planner"],
             "median_error_reduction": reduction, "failure_rate_ratio": fail_ratio, "length_ratio": length_ratio,
@@ -253,7 +261,7 @@ def _ends_bound(run, key):
     if key == "field":
         ends = run.get("information_ends") or []
     else:
-        trace = run.get("exact_trace") or []
+        trace = run.get("exact_info") or []
         ends = [trace[0], trace[-1]] if trace else []
     return float(min(ends)) if len(ends) == 2 else float("nan")
 
@@ -262,7 +270,7 @@ def paired_comparison(rows):
     """Per (scenario, setting, planner): each seed against the length-only run of the same seed.
 
     Two minima along the path: ``information_min`` (the planner's metric, the field) and
-    ``exact_trace_min`` (exact point cloud, cone + occlusion, on the densified path); the first
+    ``exact_info_min`` (exact point cloud, cone + occlusion, on the densified path); the first
     only where both runs plan with the same metric (the length-only run reports the scenario's). A seed
     holds when the minimum ratio is >= :data:`PAIRED_MIN_RATIO` and the length ratio
     <= :data:`PAIRED_MAX_LENGTH_RATIO`; a seed where either plan is unsolved does not hold.
@@ -287,9 +295,9 @@ def paired_comparison(rows):
         same_metric = r.get("metric") == b.get("metric")  # the planner's minima compare only in one metric
         g["field"].append(_min_ratio(r["information_min"], b["information_min"]) if ok and same_metric
                           else float("nan"))  # fmt: skip
-        g["exact"].append(_min_ratio(r["exact_trace_min"], b["exact_trace_min"]) if ok else float("nan"))
+        g["exact"].append(_min_ratio(r["exact_info_min"], b["exact_info_min"]) if ok else float("nan"))
         # the length-only minimum over the ends' bound (>= 1 / PAIRED_MIN_RATIO: unattainable)
-        for key, bmin in (("field", b["information_min"]), ("exact", b["exact_trace_min"])):
+        for key, bmin in (("field", b["information_min"]), ("exact", b["exact_info_min"])):
             bound = min(_ends_bound(r, key), _ends_bound(b, key))
             usable = ok and (key == "exact" or same_metric) and math.isfinite(bound) and bound > 0
             g[f"{key}_bound"].append(bmin / bound if usable and math.isfinite(bmin) else float("nan"))
@@ -319,7 +327,7 @@ def paired_markdown(paired):
     lines = [f"Paired by seed vs length-only (holds: min-information ratio >= {PAIRED_MIN_RATIO:g} and length "
              f"ratio <= {PAIRED_MAX_LENGTH_RATIO:g}; inf: the length-only minimum is <= 0, the other's > 0; "
              "field: the planner's metric, compared only where both runs use the same one; exact: the exact "
-             "trace with cone and occlusion; unattainable: the length-only minimum is already at least "
+             f"{EXACT_METRIC} with cone and occlusion; unattainable: the length-only minimum is already at least "
              f"1/{PAIRED_MIN_RATIO:g} of the start or goal pose's value, which bounds every path's minimum)", "",
              "| scenario | setting | planner | seeds | length ratio | field min ratio | holds (field) | "
              "exact min ratio | holds (exact) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -357,7 +365,7 @@ def ompl_log(scenario, rows, time_limit, seeds, total_time, versions):
              ("approximate solution", "BOOLEAN", None), ("solution length", "REAL", "path_length"),
              ("best cost", "REAL", "cost"), ("iterations", "INTEGER", "iterations"),
              ("information min", "REAL", "information_min"), ("information mean", "REAL", "information_mean"),
-             ("exact information min", "REAL", "exact_trace_min"),
+             ("exact information min", "REAL", "exact_info_min"),
              ("localization median error", "REAL", "loc_median"), ("localization p90 error", "REAL", "loc_p90"),
              ("localization failure rate", "REAL", "loc_failure_rate")]  # fmt: skip
     groups = {}
@@ -423,7 +431,7 @@ def ompl_log(scenario, rows, time_limit, seeds, total_time, versions):
 
 def markdown_table(table, comparison):
     cols = ["scenario", "setting", "planner", "solved", "planning_time_s", "iterations", "path_length_m",
-            "exact_trace_min", "loc_median_m", "loc_p90_m", "failure_rate"]  # fmt: skip
+            "exact_info_min", "loc_median_m", "loc_p90_m", "failure_rate"]  # fmt: skip
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in table:
         cells = []
@@ -492,7 +500,7 @@ def plots(rows, outdir):
                         ax.step(np.where(fin, e, np.nan), y, where="post", label=k)
                 elif kind == "info":
                     for j, r in enumerate(rs):
-                        v = np.asarray(r["exact_trace"])
+                        v = np.asarray(r["exact_info"])
                         if v.size:
                             ax.plot(np.linspace(0, 1, v.size), v, lw=1, color=f"C{settings.index(k)}",
                                     label=k if j == 0 else None, alpha=0.8)  # fmt: skip
@@ -507,7 +515,7 @@ def plots(rows, outdir):
             if kind == "cdf":
                 ax.set(xscale="log", xlabel="position error (m)", ylabel="fraction of poses (failures never reach 1)")
             elif kind == "info":
-                ax.set(yscale="symlog", xlabel="fraction of path", ylabel="exact trace (cone + occlusion)")
+                ax.set(yscale="symlog", xlabel="fraction of path", ylabel=f"exact {EXACT_METRIC} (cone + occlusion)")
             else:
                 ax.set(xlabel="planning time (s)", ylabel="best cost")
         handles = {}
@@ -537,7 +545,7 @@ def main(argv=None):
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.quick:
         scenarios = args.scenarios or list(QUICK_SCENARIOS)
-        settings = args.settings or ["length_only", "field_trace"]
+        settings = args.settings or ["length_only", "field_position_trace"]
         seeds = list(range(1))
         time_limit = min(args.time_limit, 0.5)
     else:

@@ -41,8 +41,10 @@ __all__ = [
     "SCALAR_KERNELS",
     "PERTURBATIONS",
     "DEFAULT_PERTURBATION",
+    "DEFAULT_METRIC",
     "get_metric",
     "metric_for_kernel",
+    "kernel_for_metric",
     "check_perturbation",
     "metric_of_matrices",
     "global_to_centred",
@@ -53,6 +55,12 @@ __all__ = [
 #: world origin (the paper's left perturbation ``Exp(xi) T_world_cam``; kept for reproducing it).
 PERTURBATIONS = ("centred", "global")
 DEFAULT_PERTURBATION = "centred"
+
+#: The default objective metric of the planner, the scenarios and the examples: of every metric,
+#: the one whose field values predict simulated localization best (``benchmarks/metric_validity.py``:
+#: Spearman -0.90 to -0.96 with the median position error in every example scene); it has a
+#: cheap 10-number kernel (``kernel="position_trace"``, also the scenarios' default kernel).
+DEFAULT_METRIC = "position_trace"
 
 #: Field kernels (what a voxel stores). A scalar kernel answers exactly one metric.
 SCALAR_KERNELS = {"trace": "trace", "position_trace": "position_trace"}
@@ -131,6 +139,12 @@ def metric_for_kernel(name, kernel):
         raise ValueError(f"metric: {name!r} is not answered by this field's {kernel!r} kernel (it answers only "
                          f"{SCALAR_KERNELS[kernel]!r}); build it with kernel={m.kernels[0]!r} or 'info'")
     return m
+
+
+def kernel_for_metric(name):
+    """The cheapest field kernel that answers metric ``name``: its scalar kernel, else ``"info"``."""
+    m = get_metric(name)
+    return next((k for k in m.kernels if k in SCALAR_KERNELS), "info")
 
 
 def check_perturbation(value, name="perturbation"):

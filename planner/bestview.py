@@ -77,7 +77,7 @@ class OrientationTable:
     build_time: float = 0.0
 
     @classmethod
-    def build(cls, field, metric="trace", kind="best_yaw", R_body_cam=None, interpolation="trilinear"):
+    def build(cls, field, metric=None, kind="best_yaw", R_body_cam=None, interpolation="trilinear"):
         """Solve the best orientation on all of ``field.voxel_centers`` (one batched call).
 
         ``interpolation`` is the field query mode the solver maximizes (at a voxel center both

@@ -64,7 +64,7 @@ def build_parser():
     f = sub.add_parser("field", help="top view of the field: best view direction and information per cell (PNG)")
     f.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
     f.add_argument("--out", required=True, help="PNG file to write")
-    f.add_argument("--metric", default="trace", help="information metric (default trace)")
+    f.add_argument("--metric", default=None, help="information metric (default: the scenario's objective.metric)")
     f.add_argument("--z", type=float, default=None, help="height, m (nearest voxel layer; default: the middle one)")
     f.add_argument("--stride", type=int, default=1, help="draw every n-th cell along x and y")
     f.add_argument("--kind", choices=("best_view", "best_yaw"), default="best_view",
@@ -176,6 +176,7 @@ def _cmd_field(args):
         tris = np.asarray(world.mesh.triangles) if world.mesh is not None else None
         if not str(args.out).lower().endswith(".png"):
             raise ValueError(f"--out: must be a .png file, got {args.out!r}")
+        args.metric = args.metric or sc.objective.metric
         save_field_top_view(fld, args.out, metric=args.metric, z=args.z, stride=args.stride, landmarks=world.landmarks,
                             triangles=tris, kind=args.kind, R_body_cam=sc.camera.mount(), start=sc.start.position,
                             goal=sc.goal.position, log_scale=False if args.linear else "auto")  # fmt: skip

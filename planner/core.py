@@ -25,7 +25,7 @@ import numpy as np
 import ompl.base as ob
 import ompl.util as ou
 
-from field.metrics import DEFAULT_PERTURBATION
+from field.metrics import DEFAULT_METRIC, DEFAULT_PERTURBATION
 from field.rotations import CAMERA_FORWARD_MOUNT
 
 from .limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S
@@ -68,7 +68,9 @@ class PlanOptions:
     min_information: float | None = None
     information_weight: float = 1.0
     length_weight: float = 1.0
-    metric: str = "trace"
+    #: Default objective metric: the position information (see benchmarks/metric_validity.py:
+    #: of all metrics it predicts simulated localization best from the field).
+    metric: str = DEFAULT_METRIC
     shaping: str = "threshold"
     threshold: float | None = None
     threshold_percentile: float = 75.0

@@ -13,6 +13,8 @@ import io
 
 import numpy as np
 
+from field.metrics import SCALAR_KERNELS
+
 from .result import atomic_write_bytes
 
 __all__ = ["plot_field_top_view", "save_field_top_view", "field_top_view_png", "layer_index", "VIEW_KINDS"]
@@ -77,7 +79,7 @@ def _draw_scene(ax, triangles, lower, upper, z):
         ax.add_collection(LineCollection(seg[keep], colors="0.15", linewidths=1.6, zorder=2))
 
 
-def plot_field_top_view(field, metric="trace", z=None, ax=None, stride=1, landmarks=None, triangles=None,
+def plot_field_top_view(field, metric=None, z=None, ax=None, stride=1, landmarks=None, triangles=None,
                         kind="best_view", R_body_cam=None, start=None, goal=None, cmap="viridis", log_scale="auto",
                         interpolation="trilinear", title=None):  # fmt: skip
     """Top view of the best view direction of ``field`` in one horizontal voxel layer.
@@ -85,7 +87,8 @@ def plot_field_top_view(field, metric="trace", z=None, ax=None, stride=1, landma
     Parameters
     ----------
     field : field.InformationField
-    metric : {"trace", "det", "logdet", "min_eig"}
+    metric : str or None
+        A name in ``field.METRICS`` the field answers (None: the field's own metric).
     z : float or None, m
         Height; the voxel layer whose centre is nearest (the values are exact at voxel centres).
         None: the middle layer.
@@ -157,6 +160,7 @@ def plot_field_top_view(field, metric="trace", z=None, ax=None, stride=1, landma
         pos = value[informed]
         log_scale = bool(pos.size and pos.max() > 100.0 * pos.min())
     c = value.copy()
+    metric = metric or SCALAR_KERNELS.get(field.kernel, "trace")  # the name drawn in the labels
     label = f"{metric} at the {'best view' if kind == 'best_view' else 'best yaw'}"
     if log_scale:
         c = np.where(informed, np.log10(np.where(informed, value, 1.0)), np.nan)

@@ -80,7 +80,7 @@ def options_from_scenario(scenario, **overrides):
 def _world_key(scenario):
     try:
         key = (scenario.name, scenario.seed, scenario.scene, scenario.landmarks, scenario.camera, scenario.field,
-               scenario.robot, scenario.base_dir)
+               scenario.field_kernel, scenario.robot, scenario.base_dir)
         hash(key)
         return key
     except TypeError:
@@ -216,6 +216,9 @@ def plan(scenario, on_progress=None, **overrides):
     """
     sc = load(scenario)
     options = options_from_scenario(sc, **overrides)
+    if sc.field.kernel == "auto" and sc.objective.metric != options.metric:
+        # the field's kernel follows the metric actually planned with (an override)
+        sc = dataclasses.replace(sc, objective=dataclasses.replace(sc.objective, metric=options.metric))
     problem = problem_from_scenario(sc)
     try:
         result = plan_problem(problem, options, on_progress=on_progress)

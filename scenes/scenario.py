@@ -23,9 +23,9 @@ import numpy as np
 import yaml
 
 from field.atomic import atomic_write
+from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric, metric_for_kernel
 from field.metrics import KERNELS as FIELD_KERNELS
 from field.metrics import METRICS as FIELD_METRICS
-from field.metrics import PERTURBATIONS
 
 from .tolerances import MAX_BOXES, MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
 
@@ -453,9 +453,10 @@ class FieldSpec:
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
     upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m",
                                        doc="Upper corner of the field and planning box; null = scene bounds.")
-    kernel: str = _f("trace", kind="str", choices=FIELD_KERNELS,
-                     doc="`trace`: trace kernel (metric `trace`); `position_trace`: trace of the translation block "
-                         "(metric `position_trace`); `info`: full 6x6 information kernels (every metric).")
+    kernel: str = _f("auto", kind="str", choices=("auto", *FIELD_KERNELS),
+                     doc="`auto`: the cheapest kernel that answers objective.metric; `trace`: trace kernel (metric "
+                         "`trace`); `position_trace`: trace of the translation block (metric `position_trace`); "
+                         "`info`: full 6x6 information kernels (every metric).")
     perturbation: str = _f("centred", kind="str", choices=PERTURBATIONS,
                            doc="`centred`: the camera turns about its own centre (no metric depends on the map's "
                                "origin); `global`: about the world origin, the paper's form (for reproducing it).")
@@ -562,7 +563,7 @@ class ObjectiveSpec:
 
     information_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the information cost (0 = length only).")
     length_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the path length (per m).")
-    metric: str = _f("trace", kind="str", choices=METRIC_NAMES,
+    metric: str = _f(DEFAULT_METRIC, kind="str", choices=METRIC_NAMES,
                      doc="Information metric (see the README's metrics table); must be answered by field.kernel.")
     shaping: str = _f("threshold", kind="str", choices=("threshold", "inverse"),
                       doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
@@ -613,6 +614,17 @@ class Scenario:
     def _check(self, path, raw):
         if self.field.max_range is not None and self.field.max_range <= self.camera.min_range:
             raise ScenarioError("field.max_range", f"must be > camera.min_range ({self.camera.min_range})")
+        if self.field.kernel != "auto":
+            try:
+                metric_for_kernel(self.objective.metric, self.field.kernel)
+            except ValueError as exc:
+                raise ScenarioError("objective.metric", str(exc).split(": ", 1)[1] + " (or field.kernel: auto)") from None
+
+    @property
+    def field_kernel(self):
+        """The field kernel to build: ``field.kernel``, or for ``auto`` the cheapest kernel that
+        answers ``objective.metric`` (:func:`field.metrics.kernel_for_metric`)."""
+        return kernel_for_metric(self.objective.metric) if self.field.kernel == "auto" else self.field.kernel
 
     @property
     def planner_seed(self):

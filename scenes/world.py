@@ -239,10 +239,10 @@ def check_field_budget(scenario, n_voxels):
     from field.limits import check_field_size
 
     try:
-        check_field_size(n_voxels, field_basis_size(scenario), scenario.field.kernel, 8)
+        check_field_size(n_voxels, field_basis_size(scenario), scenario.field_kernel, 8)
     except ValueError as exc:
         detail = str(exc).split(": ", 1)[-1]
-        keys = "field.kernel" if scenario.field.kernel == "info" else ""
+        keys = "field.kernel" if scenario.field_kernel == "info" else ""
         if scenario.field.visibility.model == "harmonic":
             keys += (", " if keys else "") + "field.visibility.degree"
         raise ScenarioError("field.voxel_size", detail + (f" (with {keys})" if keys else "")) from None
@@ -350,7 +350,7 @@ def field_normals(scenario, world):
 def build_field(scenario, world):
     """``field.InformationField`` of the world's landmarks over ``world.bounds``.
 
-    Uses ``field.voxel_size``, ``field.kernel``, ``field.perturbation``, :func:`field_visibility`, ``sigma =
+    Uses ``field.voxel_size``, ``Scenario.field_kernel`` (``field.kernel``, ``auto`` resolved), ``field.perturbation``, :func:`field_visibility`, ``sigma =
     world.camera_sigma``, ``camera.min_range``, :func:`field_max_range` and
     :func:`field_normals`.
     """
@@ -363,7 +363,7 @@ def build_field(scenario, world):
         upper=world.bounds[1],
         voxel_size=scenario.field.voxel_size,
         visibility=field_visibility(scenario),
-        kernel=scenario.field.kernel,
+        kernel=scenario.field_kernel,
         sigma=world.camera_sigma,
         min_range=scenario.camera.min_range,
         max_range=field_max_range(scenario),

@@ -16,7 +16,7 @@ from benchmarks import planning
 def test_quick_run_and_ompl_log(tmp_path):
     out = tmp_path / "bench"
     meta = planning.main(["--quick", "--out", str(out), "--jobs", "2", "--scenarios", "two_walls",
-                          "--settings", "length_only", "field_trace"])  # fmt: skip
+                          "--settings", "length_only", "field_position_trace"])  # fmt: skip
     for name in ("summary.md", "summary.csv", "results.json", "two_walls.log", "localization_cdf.png",
                  "information_along_path.png", "cost_over_time.png"):  # fmt: skip
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
@@ -36,7 +36,7 @@ def test_quick_run_and_ompl_log(tmp_path):
     con = sqlite3.connect(db)
     assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2
     names = {n for (n,) in con.execute("SELECT name FROM plannerConfigs")}
-    assert names == {"rrtstar_length_only", "rrtstar_field_trace"}
+    assert names == {"rrtstar_length_only", "rrtstar_field_position_trace"}
     cols = [c[1] for c in con.execute("PRAGMA table_info(runs)")]
     assert "localization_median_error" in cols and "solution_length" in cols
     lengths = sorted(v for (v,) in con.execute("SELECT solution_length FROM runs"))
@@ -46,9 +46,9 @@ def test_quick_run_and_ompl_log(tmp_path):
 
 def test_compare_to_length_only_logic():
     base = {"scenario": "s", "setting": "length_only", "planner": "p", "loc_median_all_m": 0.1,
-            "failure_rate": 0.4, "path_length_m": 10.0, "exact_trace_min": 1.0}  # fmt: skip
+            "failure_rate": 0.4, "path_length_m": 10.0, "exact_info_min": 1.0}  # fmt: skip
     good = dict(base, setting="field_trace", loc_median_all_m=0.05, failure_rate=0.1, path_length_m=12.0,
-                exact_trace_min=3.0)  # fmt: skip
+                exact_info_min=3.0)  # fmt: skip
     long = dict(good, setting="field_logdet", path_length_m=16.0)
     cmp = {c["setting"]: c for c in planning.compare_to_length_only([base, good, long])}
     assert cmp["field_trace"]["pass"] and cmp["field_trace"]["median_error_reduction"] == pytest.approx(0.5)
@@ -59,7 +59,7 @@ def test_compare_to_length_only_logic():
 def test_paired_comparison_logic():
     def run(setting, seed, length, field_min, exact_min, solved=True):
         return {"scenario": "s", "setting": setting, "planner": "p", "seed": seed, "solved": solved,
-                "path_length": length, "information_min": field_min, "exact_trace_min": exact_min}  # fmt: skip
+                "path_length": length, "information_min": field_min, "exact_info_min": exact_min}  # fmt: skip
 
     rows = [
         run("length_only", 0, 10.0, 1.0, 0.0), run("field_trace", 0, 12.0, 3.0, 2.0),  # holds (exact: inf)
@@ -89,7 +89,7 @@ def test_paired_comparison_unattainable_seeds():
     def run(setting, seed, field_min, ends, exact):
         return {"scenario": "s", "setting": setting, "planner": "p", "seed": seed, "solved": True,
                 "path_length": 10.0, "information_min": field_min, "information_ends": ends,
-                "exact_trace_min": min(exact), "exact_trace": exact}  # fmt: skip
+                "exact_info_min": min(exact), "exact_info": exact}  # fmt: skip
 
     rows = [
         run("length_only", 0, 6.0, [10.0, 20.0], [6.0, 8.0, 10.0]),  # 6 >= 10 / 2: unattainable

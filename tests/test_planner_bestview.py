@@ -41,7 +41,7 @@ def two_walls():
 def yaw_space(two_walls):
     sc, world, fld = two_walls
     M = sc.camera.mount()
-    table = OrientationTable.build(fld, "trace", "best_yaw", M)
+    table = OrientationTable.build(fld, "position_trace", "best_yaw", M)
     return make_space("xyz_best_yaw", world.bounds[0], world.bounds[1], M, table=table)
 
 
@@ -52,29 +52,29 @@ def test_best_yaw_space_at_voxel_centers_is_the_best_yaw(two_walls, yaw_space):
     sc, _, fld = two_walls
     M = sc.camera.mount()
     c = fld.voxel_centers
-    yaw, value = best_yaw(fld, c, metric="trace", R_body_cam=M, return_value=True)
+    yaw, value = best_yaw(fld, c, metric="position_trace", R_body_cam=M, return_value=True)
     assert np.abs(_wrap(yaw_space.yaw(c) - yaw)).max() == 0.0  # exact at the centers
     p, R = yaw_space.poses(c)
     np.testing.assert_array_equal(p, c)
     np.testing.assert_allclose(R, yaw_to_matrix(yaw, M), atol=1e-15)
     np.testing.assert_allclose(yaw_space.body_rotations(c), yaw_to_matrix(yaw, np.eye(3)), atol=1e-15)
-    m = fld.metric(p, R, metric="trace", interpolation="trilinear")
+    m = fld.metric(p, R, metric="position_trace", interpolation="trilinear")
     np.testing.assert_allclose(m, value, rtol=1e-12, atol=1e-9 * np.abs(value).max())
     # and it is the best: no fixed yaw does better at any center
     for y in np.linspace(-math.pi, math.pi, 24, endpoint=False):
-        mf = fld.metric(c, yaw_to_matrix(np.full(len(c), y), M), metric="trace", interpolation="trilinear")
+        mf = fld.metric(c, yaw_to_matrix(np.full(len(c), y), M), metric="position_trace", interpolation="trilinear")
         assert np.all(m >= mf - 1e-9 * np.abs(value).max())
 
 
 def test_best_view_space_at_voxel_centers(two_walls):
     sc, world, fld = two_walls
-    table = OrientationTable.build(fld, "trace", "best_view")
+    table = OrientationTable.build(fld, "position_trace", "best_view")
     sp = make_space("xyz_best_view", world.bounds[0], world.bounds[1], sc.camera.mount(), table=table)
     c = fld.voxel_centers
-    bv = best_view(fld, c, metric="trace")
+    bv = best_view(fld, c, metric="position_trace")
     np.testing.assert_allclose(sp.axes(c), bv.optical_axis, atol=1e-12)
     p, R = sp.poses(c)
-    np.testing.assert_allclose(fld.metric(p, R, metric="trace", interpolation="trilinear"), bv.value,
+    np.testing.assert_allclose(fld.metric(p, R, metric="position_trace", interpolation="trilinear"), bv.value,
                                rtol=1e-10, atol=1e-9 * np.abs(bv.value).max())
     # the body turns with the camera
     np.testing.assert_allclose(sp.body_rotations(c) @ sp.R_body_cam, R, atol=1e-12)
@@ -95,7 +95,7 @@ def test_table_space_edges_match_batched_path(two_walls, name):
     sc, world, fld = two_walls
     kind = SPACES[name].table_kind
     sp = make_space(name, world.bounds[0], world.bounds[1], sc.camera.mount(),
-                    table=OrientationTable.build(fld, "trace", kind, sc.camera.mount()))
+                    table=OrientationTable.build(fld, "position_trace", kind, sc.camera.mount()))
     assert sp.dim == 3
     rng = np.random.default_rng(1)
     a, b = sp.random_coords(rng, 2)
@@ -107,7 +107,7 @@ def test_table_space_edges_match_batched_path(two_walls, name):
     np.testing.assert_allclose(R, R2, atol=1e-13)
 
     def metric_fn(p, Rc):
-        return fld.metric(p, Rc, metric="trace", interpolation="trilinear", outside="clip")
+        return fld.metric(p, Rc, metric="position_trace", interpolation="trilinear", outside="clip")
 
     ev = EdgeEvaluator(sp, metric_fn, ThresholdShaping(5e8), 1.0, 1.0, 0.1, 0.05)
     ca, cb = sp.random_coords(rng, 5), sp.random_coords(rng, 5)
@@ -145,7 +145,7 @@ def test_best_yaw_plans_reproducibly_and_sees_more(two_walls):
     np.testing.assert_array_equal(r1.positions, r2.positions)
     assert r1.stats["orientation_table_time"] >= 0.0
     # the path's attitude is the table's best yaw at every sample (start/goal yaw ignored)
-    tab = orientation_table(problem_from_scenario(sc), "best_yaw", "trace")
+    tab = orientation_table(problem_from_scenario(sc), "best_yaw", "position_trace")
     y = tab.yaw_at(r1.positions)
     np.testing.assert_allclose(r1.rotations, yaw_to_matrix(y, M), atol=1e-12)
     assert abs(math.atan2(r1.body_rotations[0, 1, 0], r1.body_rotations[0, 0, 0]) - y[0]) < 1e-12
@@ -155,7 +155,7 @@ def test_best_yaw_plans_reproducibly_and_sees_more(two_walls):
     m = r1.information
     scale = np.abs(m).max()
     for yy in np.linspace(-math.pi, math.pi, 12, endpoint=False):
-        mf = fld.metric(r1.positions, yaw_to_matrix(np.full(len(m), yy), M), metric="trace",
+        mf = fld.metric(r1.positions, yaw_to_matrix(np.full(len(m), yy), M), metric="position_trace",
                         interpolation="trilinear", outside="clip")
         assert np.mean(m >= mf - 1e-9 * scale) >= 0.9, yy
         assert m.mean() > mf.mean()
@@ -171,7 +171,7 @@ def test_best_yaw_with_prmstar_and_best_view_with_rrtstar(two_walls):
     r = plan(sc, space="xyz_best_view", **FAST)
     assert r.solved
     fld = two_walls[2]
-    bv = best_view(fld, fld.voxel_centers, metric="trace")
+    bv = best_view(fld, fld.voxel_centers, metric="position_trace")
     assert r.information.mean() <= bv.value.max() * (1 + 1e-9)
 
 
@@ -180,7 +180,7 @@ def test_toy_problem_best_yaw_and_dense_path():
     opts = PlanOptions(space="xyz_best_yaw", max_iterations=60, time_limit=30.0, seed=0, simplify=True)
     r = plan_problem(prob, opts)
     assert r.solved and r.waypoints.shape[1] == 3
-    assert [k[:3] for k in prob.cache] == [("orientation_table", "best_yaw", "trace")]  # cached on the problem
+    assert [k[:3] for k in prob.cache] == [("orientation_table", "best_yaw", "position_trace")]  # cached on the problem
     r2 = plan_problem(prob, opts)
     assert r2.stats["orientation_table_time"] < 0.05
     np.testing.assert_array_equal(r.positions, r2.positions)
@@ -209,7 +209,7 @@ def test_top_view_plot(two_walls, tmp_path):
     res = plot_field_top_view(fld, z=0.3, kind="best_yaw", R_body_cam=sc.camera.mount())
     assert res["z"] == pytest.approx(0.25) and len(res["value"]) == fld.shape[0] * fld.shape[1]
     assert layer_index(fld) == fld.shape[2] // 2
-    bv = best_view(fld, res["positions"], metric="trace")
+    bv = best_view(fld, res["positions"], metric="position_trace")
     assert np.all(res["value"] <= bv.value + 1e-9 * np.abs(bv.value).max())  # best yaw <= best view
     with pytest.raises(ValueError, match="z:"):
         plot_field_top_view(fld, z=10.0)

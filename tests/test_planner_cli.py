@@ -77,15 +77,33 @@ def test_pointcloud_backend_with_occlusion(small_yaml):
     assert r.solved and r.backend == "pointcloud" and np.all(np.isfinite(r.information))
 
 
-def test_bad_overrides_raise(small_yaml):
+def test_bad_overrides_raise(small_yaml, tmp_path):
     with pytest.raises(ValueError, match="planner.name"):
         plan(small_yaml, planner="dijkstra")
     with pytest.raises(ValueError, match="objective.metric"):
         plan(small_yaml, metric="volume")
-    with pytest.raises(ValueError, match="field.kernel"):  # a trace field cannot answer logdet
-        plan(small_yaml, metric="logdet")
+    explicit = tmp_path / "explicit.yaml"
+    explicit.write_text(SMALL.replace("field: {voxel_size: 0.5}", "field: {voxel_size: 0.5, kernel: trace}"))
+    with pytest.raises(ValueError, match="field.kernel"):  # an explicit trace field cannot answer logdet
+        plan(explicit, metric="logdet")
     with pytest.raises(ValueError, match="unknown override"):
         plan(small_yaml, colour="red")
+
+
+def test_auto_kernel_follows_the_metric(small_yaml, tmp_path):
+    """``field.kernel: auto`` (the default) builds the cheapest kernel the planned metric needs,
+    also when the metric is an override; an explicit kernel that cannot answer is a ScenarioError."""
+    from scenes import ScenarioError, load_scenario
+
+    sc = load_scenario(small_yaml)
+    assert sc.field.kernel == "auto" and sc.field_kernel == "trace"  # objective.metric: trace
+    r = plan(small_yaml, metric="logdet", max_iterations=20)
+    assert r.solved and r.metric == "logdet" and np.all(np.isfinite(r.information) | (r.information == -np.inf))
+    assert r.scenario["objective"]["metric"] == "logdet"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SMALL.replace("field: {voxel_size: 0.5}", "field: {voxel_size: 0.5, kernel: position_trace}"))
+    with pytest.raises(ScenarioError, match="^objective.metric: 'trace' is not answered"):
+        load_scenario(bad)
 
 
 def test_examples_are_listed():

@@ -426,8 +426,8 @@ def test_world_attributes_and_field_prefers_the_detour():
     # looking down the corridor from the middle line; looking from 1 m off the south wall at
     # the north wall, 7 m away: beyond the camera's 6 m range
     P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 4.0, 1.5], [6.0, 1.0, 1.5]])
-    trace = f.metric(P, np.stack([south, south, east, north]), metric="trace")
-    assert trace[1] > 1.5 * trace[0] and trace[0] > trace[2] > 0.0 and trace[3] <= 0.0
+    info = f.metric(P, np.stack([south, south, east, north]), metric="position_trace")
+    assert info[1] > 1.5 * info[0] and info[0] > info[2] > 0.0 and info[3] <= 0.0
 
 
 @pytest.mark.parametrize("bad_box", [{"": None, "0": None}, "box", 3, [[0, 0, 0]], {"lower": [0, 0, 0]}])

@@ -26,7 +26,6 @@ camera:
   max_range: 3.5
 field:
   voxel_size: 0.25
-  kernel: trace
 robot:
   shape: sphere
   radius: 0.2
@@ -44,4 +43,4 @@ planner:
 objective:
   information_weight: 1.0
   length_weight: 1.0
-  metric: trace
+  metric: position_trace
