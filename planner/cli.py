@@ -1,6 +1,7 @@
 """Command line: ``python -m planner run SCENARIO.yaml --out DIR``, ``python -m planner list``,
-``python -m planner evaluate RESULT_DIR`` and ``python -m planner field SCENARIO --out FILE.png``
-(top view of the field's best view direction).
+``python -m planner evaluate RESULT_DIR``, ``python -m planner field SCENARIO --out FILE.png``
+(top view of the field's best view direction) and ``python -m planner view DIR|SCENARIO``
+(interactive 3D view, self-contained HTML).
 
 Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
@@ -40,9 +41,19 @@ def build_parser():
     r.add_argument("--reorient", action=argparse.BooleanOptionalAction, default=None,
                    help="max-min reorientation of the path's headings (default: the scenario's, on)")
     r.add_argument("--no-plot", action="store_true", help="do not write plan.png")
+    r.add_argument("--view", action="store_true", help="also write view.html (interactive 3D view; needs plotly)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub.add_parser("list", help="list built-in scenes, example scenarios, planners, metrics")
+    w = sub.add_parser("view", help="interactive 3D view (self-contained HTML) of a result folder or a scenario")
+    w.add_argument("source", help="result folder of `run` / `evaluate`, scenario YAML file, or built-in example name")
+    w.add_argument("--out", default=None,
+                   help="HTML file to write (default: DIR/view.html, or view_<name>.html for a scenario)")
+    w.add_argument("--open", action="store_true", help="open the page in the default web browser")
+    w.add_argument("--z", type=float, default=None, help="height of the field layer, m (default: the start's)")
+    w.add_argument("--no-field", action="store_true", help="do not build or draw the field")
+    w.add_argument("--screenshot", default=None, help="also write a PNG screenshot (headless chromium)")
+    w.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     e = sub.add_parser("evaluate", help="simulate localization along a saved plan (writes localization.json)")
     e.add_argument("result_dir", help="folder written by `run`")
     e.add_argument("--seed", type=int, default=None, help="simulation seed (default: the plan's)")
@@ -177,6 +188,27 @@ def _cmd_field(args):
     return EXIT_SOLVED
 
 
+def _cmd_view(args):
+    try:
+        from planner.view import screenshot, write_view
+
+        out = write_view(args.source, args.out, z=args.z, field=not args.no_field)
+        if args.screenshot:
+            screenshot(out, args.screenshot)
+    except (*_known_errors(), ImportError, RuntimeError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        sys.stderr.write(f"error: {msg}\n")
+        return EXIT_ERROR
+    size = out.stat().st_size / 1e6
+    sys.stdout.write(f"{args.source}: 3D view -> {out} ({size:.1f} MB)"
+                     + (f", screenshot {args.screenshot}" if args.screenshot else "") + "\n")  # fmt: skip
+    if args.open:
+        import webbrowser
+
+        webbrowser.open(out.resolve().as_uri())
+    return EXIT_SOLVED
+
+
 def _known_errors():
     errs = [ValueError, FileNotFoundError, IsADirectoryError, PermissionError]
     try:
@@ -205,6 +237,8 @@ def main(argv=None):
         return _cmd_evaluate(args)
     if args.command == "field":
         return _cmd_field(args)
+    if args.command == "view":
+        return _cmd_view(args)
 
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),
@@ -221,7 +255,7 @@ def main(argv=None):
         result = plan(args.scenario, on_progress=progress, **overrides)
         if progress is not None:
             progress.close()
-        result.save(args.out, plot=not args.no_plot)
+        result.save(args.out, plot=not args.no_plot, view=args.view)
     except _known_errors() as exc:
         if progress is not None:
             progress.close()

@@ -84,6 +84,26 @@ class Evaluation:
         out.update({"spacing_m": self.spacing, "occlusion": self.occlusion})
         return out
 
+    def per_pose(self):
+        """JSON-ready per-pose record (``localization.json``'s ``per_pose``; the 3D view reads it):
+        ``positions`` (S, 3) m, ``position_error_m`` (S,), ``rotation_error_deg`` (S,) (None where
+        no estimate), ``n_visible`` (S,) and ``status`` (S,) names (``ok``, ``too_few_landmarks``,
+        ``diverged``)."""
+        from .localization import FAILURE_NAMES
+
+        loc = self.localization
+
+        def num(a, digits):
+            return [None if not math.isfinite(float(v)) else round(float(v), digits) for v in a]
+
+        return {
+            "positions": [[round(float(c), 6) for c in p] for p in self.positions],
+            "position_error_m": num(loc.position_error, 9),
+            "rotation_error_deg": num(np.degrees(loc.rotation_error), 6),
+            "n_visible": [int(v) for v in loc.n_visible],
+            "status": [FAILURE_NAMES[int(c)] for c in loc.status],
+        }
+
 
 def evaluate_path(scenario, world, positions, rotations, seed, spacing=DEFAULT_SPACING, occlusion=True, **overrides):
     """Simulate localization along a path.
@@ -144,6 +164,6 @@ def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusio
     seed = int(meta.get("seed", 0)) if seed is None else int(seed)
     ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
     if write:
-        summary = {"result_dir": str(d), **ev.summary()}
+        summary = {"result_dir": str(d), **ev.summary(), "per_pose": ev.per_pose()}
         atomic_write_bytes(d / "localization.json", (json.dumps(summary, indent=2) + "\n").encode())
     return ev

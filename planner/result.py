@@ -1,4 +1,4 @@
-"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``)."""
+"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``, optionally ``view.html``)."""
 
 from __future__ import annotations
 
@@ -170,9 +170,12 @@ class PlanResult:
                 w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
         return buf.getvalue()
 
-    def save(self, directory, plot=True):
+    def save(self, directory, plot=True, view=False):
         """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
         ``directory`` (created). Each file is written to a temporary file and renamed.
+
+        ``view=True`` also writes ``view.html``, the interactive 3D view (:func:`planner.view.write_view`;
+        needs plotly, ``pip install -e '.[view]'``, and the scenario).
 
         Returns the directory as a :class:`pathlib.Path`.
         """
@@ -187,6 +190,12 @@ class PlanResult:
             atomic_write_bytes(d / "scenario.yaml", text.encode())
         if plot:
             atomic_write_bytes(d / "plan.png", self.render_png())
+        if view:
+            if self.scenario is None:
+                raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
+            from .view import VIEW_FILE, write_view
+
+            write_view(d, d / VIEW_FILE)
         return d
 
     # -- picture ------------------------------------------------------------------------

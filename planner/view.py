@@ -1,0 +1,742 @@
+"""Interactive 3D view of a scenario or a plan: one self-contained HTML file (plotly, offline).
+
+``write_view(source, out_path=None, budget=ViewBudget())`` takes a result folder (written by
+``python -m planner run``; after ``evaluate`` its ``localization.json`` adds the localization
+error) or a scenario (YAML path, example name or ``scenes.Scenario``) and writes ``view.html``
+(for a folder: ``DIR/view.html``; for a scenario: ``view_<name>.html`` in the working folder
+unless ``out_path`` is given). The page inlines plotly.js (no CDN, no server) and shows, each
+layer switchable from the legend:
+
+- the scene mesh (semi-transparent; textured faces tinted), the landmarks coloured by surface
+  label, and the landmarks the camera sees at the pose selected with the slider;
+- the path coloured by the plan's information metric, with camera frustums (the scenario
+  camera's image rectangle, or for a cone camera the square image inscribed in the cone, out
+  to ``camera.max_range``) every so often;
+- a slider over the path (for a bare scenario: over start and goal) that moves a frustum and
+  tells the pose's metric, the number of landmarks seen and, after ``evaluate``, the
+  localization error there;
+- the field: one horizontal voxel layer (the best-view metric per cell, ``field.best_view``)
+  with the best view directions as arrows (the paper's Fig. 3 in 3D);
+- start, goal, a legend, colour bars, axes in metres.
+
+Which landmarks a pose sees is the localization simulation's camera
+(:func:`planner.evaluate.localization_camera`, :func:`planner.localization.visible_landmarks`)
+with occlusion by the scene (``world.occlusion.visible``). What is drawn is decimated to a
+:class:`ViewBudget` so that big scenes stay usable; the visibility counts use every landmark.
+
+plotly is optional (``pip install -e '.[view]'``) and imported only inside the entry points.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from field.atomic import atomic_write
+
+__all__ = ["ViewBudget", "ViewData", "view_data", "write_view", "find_browser", "screenshot", "VIEW_FILE"]
+
+log = logging.getLogger(__name__)
+
+#: File name of the view inside a result folder.
+VIEW_FILE = "view.html"
+#: Frustum length (m) drawn for a camera without ``max_range``.
+UNLIMITED_RANGE_FRUSTUM_M = 1.0
+#: Coordinates written to the page are rounded to this many decimals (m): 1 mm.
+COORD_DECIMALS = 3
+#: Landmark-pose pairs per batch of the visibility test (bounds the temporary memory).
+VISIBILITY_CHUNK_PAIRS = 2_000_000
+
+_LABEL_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf",
+                  "#bcbd22", "#7f7f7f")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ViewBudget:
+    """How much a view draws at most (the defaults keep a page under about 10 MB, plotly.js's
+    4.6 MB included, and open in a few seconds; every count is an upper bound, what is drawn
+    is an evenly spaced subset).
+
+    Attributes
+    ----------
+    max_landmarks : int
+        Landmark markers of the landmark layer (all labels together), and of the "seen at the
+        selected pose" layer per pose.
+    max_frustums : int
+        Static camera frustums along the path (each: 8 line segments).
+    max_slider_poses : int
+        Poses the slider steps through (each step stores a frustum and the landmarks seen).
+    max_field_cells : int
+        Cells of the field layer (each: a marker and an arrow); the layer is strided evenly
+        along x and y to fit.
+    max_triangles : int
+        Triangles of the scene mesh (a larger mesh is drawn with an evenly spaced subset of
+        its faces, which leaves holes: a warning is logged).
+    max_path_points : int
+        Vertices of the path line (and markers of the localization layer).
+    """
+
+    max_landmarks: int = 20_000
+    max_frustums: int = 12
+    max_slider_poses: int = 60
+    max_field_cells: int = 2_500
+    max_triangles: int = 50_000
+    max_path_points: int = 2_000
+
+    def __post_init__(self):
+        for name in ("max_landmarks", "max_frustums", "max_slider_poses", "max_field_cells", "max_triangles",
+                     "max_path_points"):  # fmt: skip
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"budget.{name}: must be a positive integer, got {v!r}")
+
+
+@dataclass
+class ViewData:
+    """Everything the page draws, as arrays (world frame, m). Built by :func:`view_data`.
+
+    Attributes
+    ----------
+    name : str
+    kind : {"result", "scenario"}
+    source : str
+    triangles : (T, 3, 3) float64, the drawn scene triangles; ``triangle_textured`` (T,) bool
+    landmarks : (M, 3) float64, every landmark (the visibility uses all of them)
+    landmark_labels : (M,) object, surface label per landmark ("" for file landmarks)
+    drawn_landmarks : (m,) int64, indices of the landmarks drawn
+    lower, upper : (3,) float64, bounds
+    start, goal : (3,) float64
+    positions, rotations : (K, 3), (K, 3, 3): the path (for a scenario: start and goal)
+    information : (K,) float64, metric along the path; ``metric`` its name
+    arc_length : (K,) float64, m
+    pose_index : (P,) int64, path indices of the slider poses
+    pose_names : list of str, per slider pose
+    pose_information : (P,) float64
+    seen : list of (n_p,) int64 arrays: landmark indices seen at each slider pose
+    pose_error : (P,) float64 or None: localization position error (m) at the nearest evaluated pose
+    pose_status : list of str or None
+    frustum_index : (F,) int64, path indices of the static frustums
+    frustum_corners : (4, 3) float64, camera-frame frustum corner points (m) at the drawn range
+    field_positions, field_axes, field_value : (C, 3), (C, 3), (C,): the field layer
+    field_z : float or None, m; field_metric : str or None; field_stride : int
+    evaluated_positions, evaluated_error : (S, 3), (S,) or None: ``localization.json``'s poses
+    summary : dict (``result.json`` headline values, empty for a scenario)
+    """
+
+    name: str
+    kind: str
+    source: str
+    triangles: np.ndarray
+    triangle_textured: np.ndarray
+    landmarks: np.ndarray
+    landmark_labels: np.ndarray
+    drawn_landmarks: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    information: np.ndarray
+    metric: str
+    arc_length: np.ndarray
+    pose_index: np.ndarray
+    pose_names: list
+    pose_information: np.ndarray
+    seen: list
+    pose_error: np.ndarray | None
+    pose_status: list | None
+    frustum_index: np.ndarray
+    frustum_corners: np.ndarray
+    field_positions: np.ndarray
+    field_axes: np.ndarray
+    field_value: np.ndarray
+    field_z: float | None
+    field_metric: str | None
+    field_stride: int
+    evaluated_positions: np.ndarray | None
+    evaluated_error: np.ndarray | None
+    summary: dict
+
+
+# ------------------------------------------------------------------------------------------------
+# Inputs
+# ------------------------------------------------------------------------------------------------
+
+
+def _even_subset(n, k):
+    """Indices of at most ``k`` evenly spaced items of ``n`` (all of them when ``n <= k``)."""
+    if n <= k:
+        return np.arange(n, dtype=np.int64)
+    return np.unique(np.round(np.linspace(0, n - 1, k)).astype(np.int64))
+
+
+def _read_result_dir(d):
+    """Scenario, world, result meta, path (positions, rotations, information) and the
+    evaluation (or None) of a result folder, rebuilt like ``planner.evaluate`` does."""
+    import csv
+
+    import yaml
+
+    from scenes import scenario_from_dict
+
+    from .evaluate import read_path_csv
+    from .scenario import _world_and_field
+
+    if not d.is_dir():
+        raise FileNotFoundError(f"source: {d} is not a folder")
+    for name in ("result.json", "path.csv", "scenario.yaml"):
+        if not (d / name).is_file():
+            raise FileNotFoundError(f"source: {d / name} is missing (not a result folder of `python -m planner run`)")
+    try:
+        meta = json.loads((d / "result.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"source: {d / 'result.json'} is not valid JSON ({exc})") from None
+    scenario = scenario_from_dict(yaml.safe_load((d / "scenario.yaml").read_text()), base_dir=str(d), check_world=False)
+    world = _world_and_field(scenario, need_field=False)[0]
+    t, R = read_path_csv(d / "path.csv")
+    with open(d / "path.csv", newline="") as fh:
+        info = np.array([float(r.get("information", "nan") or "nan") for r in csv.DictReader(fh)])
+    evaluation = None
+    loc = d / "localization.json"
+    if loc.is_file():
+        try:
+            data = json.loads(loc.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"source: {loc} is not valid JSON ({exc})") from None
+        per = data.get("per_pose")
+        if per:
+            pos = np.asarray(per["positions"], dtype=np.float64).reshape(-1, 3)
+            err = np.array([np.nan if v is None else float(v) for v in per["position_error_m"]])
+            evaluation = (pos, err, list(per.get("status", ["ok"] * len(err))), data)
+        else:
+            log.warning("%s has no per-pose errors (written before the 3D view); rerun `python -m planner evaluate %s`",
+                        loc, d)  # fmt: skip
+    return scenario, world, meta, t, R, info, evaluation
+
+
+def _load_source(source):
+    """``("result", Path)`` or ``("scenario", Scenario)``, raising a ValueError naming the path."""
+    from .scenario import load
+
+    if hasattr(source, "planner") and hasattr(source, "scene"):
+        return "scenario", source
+    p = Path(source)
+    if p.is_dir():
+        return "result", p
+    if p.is_file() and p.suffix.lower() not in (".yaml", ".yml"):
+        raise ValueError(f"source: {p} is neither a result folder nor a scenario YAML file")
+    try:
+        return "scenario", load(source)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"source: {p} does not exist (a result folder, a scenario YAML or an example name)") \
+            from None
+
+
+# ------------------------------------------------------------------------------------------------
+# Geometry
+# ------------------------------------------------------------------------------------------------
+
+
+def frustum_corners(camera):
+    """(4, 3) float64: the four image-corner rays of a ``field.PinholeCamera`` in the camera
+    frame (+z = optical axis), each scaled to the drawn range (``camera.max_range``, or
+    :data:`UNLIMITED_RANGE_FRUSTUM_M`); range is Euclidean, so the corners lie on that sphere."""
+    rng = camera.max_range if camera.max_range is not None else UNLIMITED_RANGE_FRUSTUM_M
+    uv = np.array([[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]])
+    d = np.column_stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(4)])
+    return float(rng) * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def frustum_lines(positions, rotations, corners):
+    """Line vertices (with NaN breaks) of frustums at poses ``(N, 3)``, ``(N, 3, 3)``: apex to
+    each corner, and the far rectangle. Returns (N * 13, 3) float64."""
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    c = positions[:, None, :] + np.einsum("nij,kj->nki", rotations, corners)  # (N, 4, 3) world
+    a = positions[:, None, :]
+    nan = np.full((len(positions), 1, 3), np.nan)
+    # apex c0 c1 apex c2 c3 apex | c0 c3 ; c1 c2 (as polylines with breaks)
+    seq = np.concatenate([a, c[:, 0:1], c[:, 1:2], a, c[:, 2:3], c[:, 3:4], a, nan,
+                          c[:, 0:1], c[:, 3:4], nan, c[:, 1:2], c[:, 2:3], nan], axis=1)  # fmt: skip
+    return seq.reshape(-1, 3)
+
+
+def _visible(world, positions, rotations, camera):
+    """(K, M) bool: the localization camera's visibility with occlusion, in bounded chunks."""
+    from .localization import visible_landmarks
+
+    M = len(world.landmarks)
+    step = max(1, VISIBILITY_CHUNK_PAIRS // max(M, 1))
+    out = np.zeros((len(positions), M), dtype=bool)
+    for i in range(0, len(positions), step):
+        t, R = positions[i:i + step], rotations[i:i + step]
+        mask = world.occlusion.visible(t, world.landmarks)
+        out[i:i + step] = visible_landmarks(t, R, world.landmarks, camera, visible_mask=mask)
+    return out
+
+
+def _field_layer(fld, metric, z, max_cells):
+    """Voxel centres of the layer nearest ``z``, strided to ``max_cells``, with the best view."""
+    from field import best_view
+
+    from .plots import layer_index
+
+    k = layer_index(fld, z)
+    nx, ny = int(fld.shape[0]), int(fld.shape[1])
+    stride = max(1, int(math.ceil(math.sqrt(nx * ny / max_cells))))
+    while math.ceil(nx / stride) * math.ceil(ny / stride) > max_cells:
+        stride += 1
+    vs = float(fld.voxel_size)
+    xs = fld.lower[0] + (np.arange(nx)[::stride] + 0.5) * vs
+    ys = fld.lower[1] + (np.arange(ny)[::stride] + 0.5) * vs
+    zc = float(fld.lower[2] + (k + 0.5) * vs)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    P = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, zc)])
+    bv = best_view(fld, P, metric=metric)
+    return P, np.asarray(bv.optical_axis), np.asarray(bv.value, dtype=np.float64), zc, stride
+
+
+def _field_metric(fld, wanted):
+    from field.metrics import metric_for_kernel
+
+    try:
+        metric_for_kernel(wanted, fld.kernel)
+        return wanted
+    except ValueError:
+        own = metric_for_kernel(None, fld.kernel)
+        log.warning("the field (kernel %s) does not answer %s; its layer shows %s", fld.kernel, wanted, own)
+        return own
+
+
+def view_data(source, *, budget=None, z=None, field=True):
+    """Gather and decimate what the page draws (see :class:`ViewData`).
+
+    Parameters
+    ----------
+    source : result folder, scenario YAML path, example name or ``scenes.Scenario``
+    budget : ViewBudget or None (the defaults)
+    z : float or None, m
+        Height of the field layer (the nearest voxel layer); None: the start position's height.
+    field : bool
+        Build the field and draw its layer (False: skip it, e.g. for a quick look).
+
+    Raises
+    ------
+    FileNotFoundError, ValueError, scenes.ScenarioError
+        A folder that is not a result folder, a file that is not a scenario, a bad scenario;
+        the message names the path.
+    """
+    from .evaluate import localization_camera
+    from .scenario import _world_and_field
+
+    budget = ViewBudget() if budget is None else budget
+    if not isinstance(budget, ViewBudget):
+        raise ValueError(f"budget: expected a ViewBudget, got {type(budget).__name__}")
+    kind, obj = _load_source(source)
+    evaluation, summary = None, {}
+    if kind == "result":
+        scenario, world, meta, t, R, info, evaluation = _read_result_dir(obj)
+        metric = str(meta.get("metric") or scenario.objective.metric)
+        summary = {k: meta.get(k) for k in ("planner", "path_length", "information_min", "information_mean", "seed")}
+        src = str(obj)
+        fld = _world_and_field(scenario, need_field=True)[1] if field else None
+    else:
+        scenario = obj
+        world, fld = _world_and_field(scenario, need_field=field)
+        metric = scenario.objective.metric
+        t = np.array([scenario.start.position, scenario.goal.position], dtype=np.float64)
+        R = np.stack([scenario.start.camera_rotation(scenario.camera), scenario.goal.camera_rotation(scenario.camera)])
+        info = np.full(2, np.nan)
+        src = getattr(scenario, "name", "scenario")
+    field_metric = _field_metric(fld, metric) if fld is not None else None
+    if kind == "scenario" and fld is not None:
+        info = np.asarray(fld.metric(t, R, metric=field_metric, outside="clip"), dtype=np.float64)
+        metric = field_metric
+
+    camera = localization_camera(scenario)
+    corners = frustum_corners(camera)
+    K = len(t)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(t, axis=0), axis=1))]) if K else np.zeros(0)
+
+    # slider poses, evenly spaced in arc length (both ends included)
+    if kind == "scenario":
+        pose_index = np.arange(K, dtype=np.int64)
+        pose_names = ["start", "goal"]
+    else:
+        if K <= budget.max_slider_poses:
+            pose_index = np.arange(K, dtype=np.int64)
+        else:
+            targets = np.linspace(0.0, arc[-1], budget.max_slider_poses)
+            pose_index = np.unique(np.clip(np.searchsorted(arc, targets), 0, K - 1))
+        pose_names = [f"{arc[i]:.1f} m" for i in pose_index]
+    vis = _visible(world, t[pose_index], R[pose_index], camera)
+    seen = [np.flatnonzero(v) for v in vis]
+
+    pose_error = pose_status = None
+    ev_pos = ev_err = None
+    if evaluation is not None:
+        ev_pos, ev_err, ev_status, _ = evaluation
+        d2 = ((t[pose_index][:, None, :] - ev_pos[None, :, :]) ** 2).sum(axis=2)
+        near = np.argmin(d2, axis=1)
+        pose_error = ev_err[near]
+        pose_status = [ev_status[i] for i in near]
+
+    frustum_index = pose_index[_even_subset(len(pose_index), budget.max_frustums)] if kind == "result" \
+        else np.zeros(0, dtype=np.int64)  # fmt: skip
+
+    tris = np.asarray(world.mesh.triangles, dtype=np.float64)
+    textured = np.asarray(world.textured, dtype=bool)
+    keep = _even_subset(len(tris), budget.max_triangles)
+    if len(keep) < len(tris):
+        log.warning("scene mesh: drawing %d of %d triangles (budget.max_triangles)", len(keep), len(tris))
+    tris, textured = tris[keep], textured[keep]
+
+    lm = np.asarray(world.landmarks, dtype=np.float64)
+    if world.landmark_faces is not None:
+        labels = np.asarray(world.face_labels, dtype=object)[np.asarray(world.landmark_faces)]
+    else:
+        labels = np.full(len(lm), "", dtype=object)
+    drawn = _even_subset(len(lm), budget.max_landmarks)
+
+    if fld is not None:
+        zq = float(scenario.start.position[2]) if z is None else z
+        zq = float(np.clip(zq, fld.lower[2], fld.upper[2])) if z is None else zq
+        fp, fa, fv, fz, fstride = _field_layer(fld, field_metric, zq, budget.max_field_cells)
+    else:
+        fp, fa, fv, fz, fstride = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), None, 1
+
+    return ViewData(
+        name=str(scenario.name), kind=kind, source=src, triangles=tris, triangle_textured=textured,
+        landmarks=lm, landmark_labels=labels, drawn_landmarks=drawn,
+        lower=np.asarray(world.bounds[0], dtype=np.float64), upper=np.asarray(world.bounds[1], dtype=np.float64),
+        start=np.asarray(scenario.start.position, dtype=np.float64),
+        goal=np.asarray(scenario.goal.position, dtype=np.float64),
+        positions=t, rotations=R, information=np.asarray(info, dtype=np.float64), metric=metric, arc_length=arc,
+        pose_index=pose_index, pose_names=pose_names, pose_information=np.asarray(info, dtype=np.float64)[pose_index],
+        seen=seen, pose_error=pose_error, pose_status=pose_status, frustum_index=frustum_index,
+        frustum_corners=corners, field_positions=fp, field_axes=fa, field_value=fv, field_z=fz,
+        field_metric=field_metric, field_stride=fstride, evaluated_positions=ev_pos, evaluated_error=ev_err,
+        summary=summary,
+    )  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------------
+# Figure
+# ------------------------------------------------------------------------------------------------
+
+
+def _import_plotly():
+    try:
+        import plotly.graph_objects as go
+    except ImportError:
+        raise ImportError("the 3D view needs plotly: pip install -e '.[view]' (or pip install 'plotly>=5')") from None
+    return go
+
+
+def _r(a):
+    """Rounded list for the page (NaN -> None: a line break in plotly)."""
+    a = np.round(np.asarray(a, dtype=np.float64), COORD_DECIMALS)
+    return [None if not math.isfinite(v) else float(v) for v in a.ravel()]
+
+
+def _colour_values(v):
+    """(values for the colour scale, title suffix): log10 when the positive values span > 100x."""
+    v = np.asarray(v, dtype=np.float64)
+    pos = v[np.isfinite(v) & (v > 0)]
+    if pos.size and pos.max() > 100.0 * pos.min():
+        return np.where(np.isfinite(v) & (v > 0), np.log10(np.where(v > 0, v, 1.0)), np.nan), "log10 "
+    return v, ""
+
+
+def _fmt(v, unit=""):
+    return "n/a" if v is None or not math.isfinite(float(v)) else f"{float(v):.4g}{unit}"
+
+
+def _pose_text(data, j):
+    k = int(data.pose_index[j])
+    parts = [f"{data.pose_names[j]}" + (f" along the path ({k + 1}/{len(data.positions)})" if data.kind == "result"
+                                        else "")]  # fmt: skip
+    parts.append(f"{data.metric} {_fmt(data.pose_information[j])}")
+    parts.append(f"{len(data.seen[j])} landmarks seen")
+    if data.pose_error is not None:
+        e = data.pose_error[j]
+        st = data.pose_status[j]
+        parts.append(f"localization error {_fmt(1000 * e if e == e else e, ' mm')}" + ("" if st == "ok" else f" ({st})"))
+    return "selected pose: " + ", ".join(parts)
+
+
+def build_figure(data, budget=None):
+    """The plotly ``Figure`` of a :class:`ViewData` (traces named by layer)."""
+    go = _import_plotly()
+    budget = ViewBudget() if budget is None else budget
+    traces = []
+
+    # scene mesh
+    tri = data.triangles
+    if len(tri):
+        flat = tri.reshape(-1, 3)
+        n = len(tri)
+        colours = np.where(data.triangle_textured, "rgb(214,170,120)", "rgb(170,170,180)")
+        traces.append(go.Mesh3d(
+            x=_r(flat[:, 0]), y=_r(flat[:, 1]), z=_r(flat[:, 2]), i=list(range(0, 3 * n, 3)),
+            j=list(range(1, 3 * n, 3)), k=list(range(2, 3 * n, 3)), facecolor=colours.tolist(), opacity=0.18,
+            flatshading=True, name="scene mesh", showlegend=True, hoverinfo="skip", showscale=False,
+        ))  # fmt: skip
+
+    # landmarks by surface label
+    idx = data.drawn_landmarks
+    labels = data.landmark_labels[idx]
+    uniq = sorted(set(labels.tolist()))
+    for c, lab in enumerate(uniq):
+        sel = idx[labels == lab]
+        p = data.landmarks[sel]
+        traces.append(go.Scatter3d(
+            x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="markers",
+            marker=dict(size=1.6, color=_LABEL_COLOURS[c % len(_LABEL_COLOURS)], opacity=0.55),
+            name=f"landmarks: {lab}" if lab else "landmarks", legendgroup="landmarks", hoverinfo="skip",
+        ))  # fmt: skip
+
+    # path coloured by information
+    K = len(data.positions)
+    if data.kind == "result" and K >= 2:
+        pi = _even_subset(K, budget.max_path_points)
+        p = data.positions[pi]
+        cv, pre = _colour_values(data.information[pi])
+        traces.append(go.Scatter3d(
+            x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="lines+markers", name=f"path ({data.metric})",
+            line=dict(width=7, color=_r(cv), colorscale="Viridis"),
+            marker=dict(size=2.5, color=_r(cv), colorscale="Viridis", showscale=True,
+                        colorbar=dict(title=dict(text=f"path: {pre}{data.metric}"), x=1.0, len=0.45, y=0.77)),
+            text=[f"{data.arc_length[i]:.2f} m, {data.metric} {_fmt(data.information[i])}" for i in pi],
+            hoverinfo="text",
+        ))  # fmt: skip
+        if len(data.frustum_index):
+            fl = frustum_lines(data.positions[data.frustum_index], data.rotations[data.frustum_index],
+                               data.frustum_corners)
+            traces.append(go.Scatter3d(
+                x=_r(fl[:, 0]), y=_r(fl[:, 1]), z=_r(fl[:, 2]), mode="lines", name="camera frustums",
+                line=dict(width=2, color="rgba(255,140,0,0.55)"), hoverinfo="skip",
+            ))  # fmt: skip
+
+    # localization error (after evaluate)
+    if data.evaluated_positions is not None and len(data.evaluated_positions):
+        ei = _even_subset(len(data.evaluated_positions), budget.max_path_points)
+        p = data.evaluated_positions[ei]
+        e = data.evaluated_error[ei]
+        ok = np.isfinite(e)
+        mm = np.where(ok, 1000.0 * e, np.nan)
+        traces.append(go.Scatter3d(
+            x=_r(p[ok, 0]), y=_r(p[ok, 1]), z=_r(p[ok, 2] + 0.05), mode="markers", name="localization error (mm)",
+            marker=dict(size=3.5, color=_r(mm[ok]), colorscale="Reds", showscale=True,
+                        colorbar=dict(title=dict(text="localization error, mm"), x=1.16, len=0.45, y=0.77)),
+            text=[f"position error {v:.3g} mm" for v in mm[ok]], hoverinfo="text", visible="legendonly",
+        ))  # fmt: skip
+        if (~ok).any():
+            traces.append(go.Scatter3d(
+                x=_r(p[~ok, 0]), y=_r(p[~ok, 1]), z=_r(p[~ok, 2] + 0.05), mode="markers",
+                name="localization failures", marker=dict(size=5, color="red", symbol="x"), hoverinfo="name",
+            ))  # fmt: skip
+
+    # field layer: best-view metric per cell and the best view directions
+    if len(data.field_positions):
+        fp, fa, fv = data.field_positions, data.field_axes, data.field_value
+        cv, pre = _colour_values(fv)
+        step = _cell_step(fp)
+        vs = 0.8 * step if step > 0 else 0.5
+        head = fp + vs * fa
+        seg = np.stack([fp, head, np.full_like(fp, np.nan)], axis=1).reshape(-1, 3)
+        traces.append(go.Scatter3d(
+            x=_r(fp[:, 0]), y=_r(fp[:, 1]), z=_r(fp[:, 2]), mode="markers",
+            name=f"field at z = {data.field_z:.2f} m ({data.field_metric}, best view)", legendgroup="field",
+            marker=dict(size=4, symbol="square", color=_r(cv), colorscale="Plasma", opacity=0.8, showscale=True,
+                        colorbar=dict(title=dict(text=f"field: {pre}{data.field_metric}"), x=1.0, len=0.45, y=0.25)),
+            text=[f"{data.field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text",
+        ))  # fmt: skip
+        traces.append(go.Scatter3d(
+            x=_r(seg[:, 0]), y=_r(seg[:, 1]), z=_r(seg[:, 2]), mode="lines", name="best view directions",
+            legendgroup="field", line=dict(width=3, color="rgb(60,20,90)"), hoverinfo="skip",
+        ))  # fmt: skip
+        traces.append(go.Scatter3d(
+            x=_r(head[:, 0]), y=_r(head[:, 1]), z=_r(head[:, 2]), mode="markers", name="best view (arrow heads)",
+            legendgroup="field", showlegend=False, marker=dict(size=2, color="rgb(60,20,90)"), hoverinfo="skip",
+        ))  # fmt: skip
+
+    # start, goal
+    for name, p, sym, col in (("start", data.start, "circle", "limegreen"), ("goal", data.goal, "diamond", "gold")):
+        traces.append(go.Scatter3d(x=[float(p[0])], y=[float(p[1])], z=[float(p[2])], mode="markers", name=name,
+                                   marker=dict(size=8, symbol=sym, color=col, line=dict(width=2, color="black")),
+                                   hoverinfo="name"))  # fmt: skip
+
+    # the selected pose: frustum and landmarks seen (updated by the slider)
+    steps_frustum, steps_seen = [], []
+    for j, k in enumerate(data.pose_index):
+        fl = frustum_lines(data.positions[k], data.rotations[k], data.frustum_corners)
+        steps_frustum.append((_r(fl[:, 0]), _r(fl[:, 1]), _r(fl[:, 2])))
+        s = data.seen[j]
+        s = s[_even_subset(len(s), budget.max_landmarks)]
+        p = data.landmarks[s]
+        steps_seen.append((_r(p[:, 0]), _r(p[:, 1]), _r(p[:, 2])))
+    i_frustum = len(traces)
+    f0, s0 = steps_frustum[0], steps_seen[0]
+    traces.append(go.Scatter3d(x=f0[0], y=f0[1], z=f0[2], mode="lines", name="camera at the selected pose",
+                               line=dict(width=6, color="crimson"), hoverinfo="skip"))  # fmt: skip
+    traces.append(go.Scatter3d(x=s0[0], y=s0[1], z=s0[2], mode="markers", name="landmarks seen at the selected pose",
+                               marker=dict(size=3.2, color="crimson"), hoverinfo="skip"))  # fmt: skip
+    i_seen = i_frustum + 1
+
+    steps = []
+    for j in range(len(data.pose_index)):
+        fx, fy, fz = steps_frustum[j]
+        sx, sy, sz = steps_seen[j]
+        steps.append(dict(
+            method="update", label=data.pose_names[j],
+            args=[{"x": [fx, sx], "y": [fy, sy], "z": [fz, sz]}, {"title.text": _title(data, j)}, [i_frustum, i_seen]],
+        ))  # fmt: skip
+
+    lo, hi = data.lower, data.upper
+    pad = 0.05 * float(np.max(hi - lo))
+    axis = lambda t, a: dict(title=dict(text=f"{t} [m]"), range=[float(lo[a] - pad), float(hi[a] + pad)],  # noqa: E731
+                             backgroundcolor="rgb(245,245,248)", gridcolor="rgb(215,215,220)")
+    ext = hi - lo + 2 * pad
+    ratio = ext / float(np.max(ext))
+    fig = go.Figure(data=traces)
+    fig.update_layout(
+        title=dict(text=_title(data, 0), x=0.01, xanchor="left", font=dict(size=14)),
+        scene=dict(xaxis=axis("x", 0), yaxis=axis("y", 1), zaxis=axis("z", 2), aspectmode="manual",
+                   aspectratio=dict(x=float(ratio[0]), y=float(ratio[1]), z=float(ratio[2])),
+                   camera=dict(eye=dict(x=-0.55, y=-1.05, z=0.75)), domain=dict(x=[0.15, 0.9], y=[0.0, 1.0]),
+                   uirevision="keep"),
+        legend=dict(x=0.0, y=0.92, bgcolor="rgba(255,255,255,0.8)", bordercolor="rgb(180,180,180)", borderwidth=1,
+                    title=dict(text="layers (click to show / hide)"), itemsizing="constant"),
+        sliders=[dict(active=0, steps=steps, x=0.05, len=0.9, y=0.0, pad=dict(t=10, b=10),
+                      currentvalue=dict(prefix="pose: ", visible=True))],
+        margin=dict(l=0, r=0, t=70, b=40), paper_bgcolor="white", uirevision="keep",
+    )  # fmt: skip
+    return fig
+
+
+def _cell_step(p):
+    """Spacing (m) of a strided voxel layer's cells."""
+    xs = np.unique(np.round(p[:, 0], 6))
+    ys = np.unique(np.round(p[:, 1], 6))
+    steps = [np.min(np.diff(a)) for a in (xs, ys) if len(a) > 1]
+    return float(min(steps)) if steps else 0.0
+
+
+def _title(data, j):
+    head = f"<b>{data.name}</b>: " + ("plan" if data.kind == "result" else "scenario (before planning)")
+    s = data.summary
+    if data.kind == "result" and s.get("path_length") is not None:
+        head += f" ({s.get('planner')}, length {float(s['path_length']):.2f} m, min {data.metric} " \
+                f"{_fmt(s.get('information_min'))})"  # fmt: skip
+    return head + "<br><sup>" + _pose_text(data, j) + "</sup>"
+
+
+# ------------------------------------------------------------------------------------------------
+# Entry points
+# ------------------------------------------------------------------------------------------------
+
+
+def default_out_path(source):
+    """Where :func:`write_view` writes without ``out_path``: ``DIR/view.html`` for a result
+    folder, ``view_<stem>.html`` in the working folder for a scenario."""
+    if not hasattr(source, "scene") and Path(source).is_dir():
+        return Path(source) / VIEW_FILE
+    name = getattr(source, "name", None) or Path(str(source)).stem
+    return Path(f"view_{name}.html")
+
+
+def write_view(source, out_path=None, *, budget=None, z=None, field=True):
+    """Write the interactive 3D view of ``source`` as one self-contained HTML file (atomic).
+
+    Parameters
+    ----------
+    source : result folder (``run``/``evaluate``), scenario YAML path, example name or Scenario
+    out_path : path or None (:func:`default_out_path`)
+    budget : ViewBudget or None
+    z : float or None, m: field layer height (default: the start's height)
+    field : bool: draw the field layer
+
+    Returns
+    -------
+    pathlib.Path of the written file.
+
+    Raises
+    ------
+    ImportError (plotly missing, naming the extra), FileNotFoundError / ValueError /
+    scenes.ScenarioError (bad input, naming the path).
+    """
+    _import_plotly()
+    budget = ViewBudget() if budget is None else budget
+    out = Path(out_path) if out_path is not None else default_out_path(source)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"out_path: must end in .html, got {str(out)!r}")
+    data = view_data(source, budget=budget, z=z, field=field)
+    fig = build_figure(data, budget)
+    html = fig.to_html(include_plotlyjs=True, full_html=True, config={"displaylogo": False, "responsive": True},
+                       default_width="100%", default_height="100vh")  # fmt: skip
+    html = html.replace("<head>", f"<head><title>{data.name}: 3D view</title>", 1)
+    atomic_write(out, html)
+    log.info("3D view of %s -> %s (%.1f MB)", data.source, out, out.stat().st_size / 1e6)
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Headless browser (screenshots for docs/ and the browser test)
+# ------------------------------------------------------------------------------------------------
+
+#: Browser executables tried by :func:`find_browser`, in order.
+BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+#: Flags for WebGL without a GPU (SwiftShader) in headless Chromium.
+HEADLESS_FLAGS = ("--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+                  "--disable-gpu-sandbox", "--hide-scrollbars", "--no-first-run", "--disable-extensions",
+                  "--mute-audio")  # fmt: skip
+
+
+def find_browser():
+    """Path of a Chromium-like browser on PATH (``$VIEW_BROWSER`` first), or None."""
+    env = os.environ.get("VIEW_BROWSER")
+    for name in ((env,) if env else ()) + BROWSERS:
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+def run_browser(url, *args, browser=None, window_size=(1400, 900), budget_ms=15000, timeout=120):
+    """Run headless Chromium on ``url`` with extra ``args`` (``--screenshot=...``,
+    ``--dump-dom``); returns the ``subprocess.CompletedProcess`` (stdout: the DOM for
+    ``--dump-dom``). A throw-away profile folder is used and removed."""
+    exe = browser or find_browser()
+    if exe is None:
+        raise FileNotFoundError("browser: no chromium on PATH (apt-get install chromium)")
+    with tempfile.TemporaryDirectory(prefix="view-browser-") as prof:
+        cmd = [exe, *HEADLESS_FLAGS, f"--user-data-dir={prof}", f"--window-size={window_size[0]},{window_size[1]}",
+               f"--virtual-time-budget={int(budget_ms)}", *args, str(url)]  # fmt: skip
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def screenshot(html_path, png_path, *, browser=None, window_size=(1400, 900), budget_ms=15000):
+    """PNG screenshot of a view page in headless Chromium (WebGL through SwiftShader).
+
+    Returns the PNG path; raises ``RuntimeError`` when the browser wrote none."""
+    png = Path(png_path).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    if png.exists():
+        png.unlink()
+    url = Path(html_path).resolve().as_uri()
+    res = run_browser(url, f"--screenshot={png}", browser=browser, window_size=window_size, budget_ms=budget_ms)
+    if not png.is_file():
+        tail = (res.stderr or "").strip().splitlines()[-3:]
+        raise RuntimeError(f"screenshot: the browser wrote no {png} (exit {res.returncode}: {' | '.join(tail)})")
+    return png
