@@ -7,7 +7,7 @@ error) or a scenario (YAML path, example name or ``scenes.Scenario``) and writes
 unless ``out_path`` is given). The page inlines plotly.js (no CDN, no server) and shows, each
 layer switchable from the legend:
 
-- the scene mesh (semi-transparent; textured faces tinted), the landmarks coloured by surface
+- the scene mesh (semi-transparent, without its ceiling; textured faces tinted), the landmarks coloured by surface
   label, and the landmarks the camera sees at the pose selected with the slider;
 - the path coloured by the plan's information metric, with camera frustums (the scenario
   camera's image rectangle, or for a cone camera the square image inscribed in the cone, out
@@ -15,8 +15,9 @@ layer switchable from the legend:
 - a slider over the path (for a bare scenario: over start and goal) that moves a frustum and
   tells the pose's metric, the number of landmarks seen and, after ``evaluate``, the
   localization error there;
-- the field: one horizontal voxel layer (the best-view metric per cell, ``field.best_view``)
-  with the best view directions as arrows (the paper's Fig. 3 in 3D);
+- the field: one horizontal voxel layer (the best-view metric per cell, ``field.best_view``;
+  cells inside solids left out) with the best view directions as arrows (the paper's Fig. 3
+  in 3D);
 - start, goal, a legend, colour bars, axes in metres.
 
 Which landmarks a pose sees is the localization simulation's camera
@@ -29,6 +30,7 @@ plotly is optional (``pip install -e '.[view]'``) and imported only inside the e
 
 from __future__ import annotations
 
+import html as _html
 import json
 import logging
 import math
@@ -43,7 +45,8 @@ import numpy as np
 
 from field.atomic import atomic_write
 
-__all__ = ["ViewBudget", "ViewData", "view_data", "write_view", "find_browser", "screenshot", "VIEW_FILE"]
+__all__ = ["ViewBudget", "ViewData", "view_data", "build_figure", "render_html", "write_view", "default_out_path",
+           "find_browser", "run_browser", "screenshot", "frustum_corners", "frustum_lines", "VIEW_FILE"]
 
 log = logging.getLogger(__name__)
 
@@ -396,6 +399,12 @@ def view_data(source, *, budget=None, z=None, field=True):
 
     tris = np.asarray(world.mesh.triangles, dtype=np.float64)
     textured = np.asarray(world.textured, dtype=bool)
+    # the ceiling (horizontal faces in the top 5 % of the bounds) would hide the inside from above
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    horiz = np.abs(n[:, 2]) > 0.9 * np.linalg.norm(n, axis=1)
+    lo_b, hi_b = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
+    ceiling = horiz & (tris[:, :, 2].mean(axis=1) >= hi_b[2] - 0.05 * (hi_b[2] - lo_b[2]))
+    tris, textured = tris[~ceiling], textured[~ceiling]
     keep = _even_subset(len(tris), budget.max_triangles)
     if len(keep) < len(tris):
         log.warning("scene mesh: drawing %d of %d triangles (budget.max_triangles)", len(keep), len(tris))
@@ -409,9 +418,10 @@ def view_data(source, *, budget=None, z=None, field=True):
     drawn = _even_subset(len(lm), budget.max_landmarks)
 
     if fld is not None:
-        zq = float(scenario.start.position[2]) if z is None else z
-        zq = float(np.clip(zq, fld.lower[2], fld.upper[2])) if z is None else zq
+        zq = float(np.clip(scenario.start.position[2], fld.lower[2], fld.upper[2])) if z is None else z
         fp, fa, fv, fz, fstride = _field_layer(fld, field_metric, zq, budget.max_field_cells)
+        free = ~world.collision.inside_solid(fp)  # cells inside shelves / furniture would hide them
+        fp, fa, fv = fp[free], fa[free], fv[free]
     else:
         fp, fa, fv, fz, fstride = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), None, 1
 
@@ -450,12 +460,17 @@ def _r(a):
 
 
 def _colour_values(v):
-    """(values for the colour scale, title suffix): log10 when the positive values span > 100x."""
+    """(values for the colour scale, title prefix): log10 when the positive values span > 100x.
+    Values without a colour (non-finite; zero or negative on a log scale) take the scale's
+    bottom (plotly's colour arrays take no gaps)."""
     v = np.asarray(v, dtype=np.float64)
     pos = v[np.isfinite(v) & (v > 0)]
+    pre = ""
     if pos.size and pos.max() > 100.0 * pos.min():
-        return np.where(np.isfinite(v) & (v > 0), np.log10(np.where(v > 0, v, 1.0)), np.nan), "log10 "
-    return v, ""
+        v = np.where(np.isfinite(v) & (v > 0), np.log10(np.where(v > 0, v, 1.0)), np.nan)
+        pre = "log10 "
+    ok = np.isfinite(v)
+    return np.where(ok, v, float(np.min(v[ok])) if ok.any() else 0.0), pre
 
 
 def _fmt(v, unit=""):
@@ -489,7 +504,7 @@ def build_figure(data, budget=None):
         colours = np.where(data.triangle_textured, "rgb(214,170,120)", "rgb(170,170,180)")
         traces.append(go.Mesh3d(
             x=_r(flat[:, 0]), y=_r(flat[:, 1]), z=_r(flat[:, 2]), i=list(range(0, 3 * n, 3)),
-            j=list(range(1, 3 * n, 3)), k=list(range(2, 3 * n, 3)), facecolor=colours.tolist(), opacity=0.18,
+            j=list(range(1, 3 * n, 3)), k=list(range(2, 3 * n, 3)), facecolor=colours.tolist(), opacity=0.3,
             flatshading=True, name="scene mesh", showlegend=True, hoverinfo="skip", showscale=False,
         ))  # fmt: skip
 
@@ -604,8 +619,8 @@ def build_figure(data, budget=None):
         ))  # fmt: skip
 
     lo, hi = data.lower, data.upper
-    pad = 0.05 * float(np.max(hi - lo))
-    axis = lambda t, a: dict(title=dict(text=f"{t} [m]"), range=[float(lo[a] - pad), float(hi[a] + pad)],  # noqa: E731
+    pad = 0.03 * (hi - lo) + 0.1
+    axis = lambda t, a: dict(title=dict(text=f"{t} [m]"), range=[float(lo[a] - pad[a]), float(hi[a] + pad[a])],  # noqa: E731
                              backgroundcolor="rgb(245,245,248)", gridcolor="rgb(215,215,220)")
     ext = hi - lo + 2 * pad
     ratio = ext / float(np.max(ext))
@@ -623,6 +638,14 @@ def build_figure(data, budget=None):
         margin=dict(l=0, r=0, t=70, b=40), paper_bgcolor="white", uirevision="keep",
     )  # fmt: skip
     return fig
+
+
+def render_html(data, budget=None):
+    """The page of a :class:`ViewData` as one self-contained HTML string (plotly.js inlined)."""
+    fig = build_figure(data, budget)
+    html = fig.to_html(include_plotlyjs=True, full_html=True, config={"displaylogo": False, "responsive": True},
+                       default_width="100%", default_height="100vh")  # fmt: skip
+    return html.replace("<head>", f"<head><title>{_html.escape(data.name)}: 3D view</title>", 1)
 
 
 def _cell_step(p):
@@ -682,11 +705,7 @@ def write_view(source, out_path=None, *, budget=None, z=None, field=True):
     if out.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"out_path: must end in .html, got {str(out)!r}")
     data = view_data(source, budget=budget, z=z, field=field)
-    fig = build_figure(data, budget)
-    html = fig.to_html(include_plotlyjs=True, full_html=True, config={"displaylogo": False, "responsive": True},
-                       default_width="100%", default_height="100vh")  # fmt: skip
-    html = html.replace("<head>", f"<head><title>{data.name}: 3D view</title>", 1)
-    atomic_write(out, html)
+    atomic_write(out, render_html(data, budget))
     log.info("3D view of %s -> %s (%.1f MB)", data.source, out, out.stat().st_size / 1e6)
     return out
 
