@@ -248,6 +248,14 @@ def main(argv=None):
         v = getattr(args, attr)
         if v is not None:
             overrides[key] = v
+    if args.view:  # before planning: a missing optional dependency is one line, not a lost plan
+        try:
+            from planner.view import _import_plotly
+
+            _import_plotly()
+        except ImportError as exc:
+            sys.stderr.write(f"error: --view: {exc}\n")
+            return EXIT_ERROR
     progress = None if args.quiet else _ProgressPrinter(sys.stderr)
     try:
         from planner.scenario import plan

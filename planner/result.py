@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -193,9 +194,12 @@ class PlanResult:
         if view:
             if self.scenario is None:
                 raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
-            from .view import VIEW_FILE, write_view
+            if len(self.positions):
+                from .view import VIEW_FILE, write_view
 
-            write_view(d, d / VIEW_FILE)
+                write_view(d, d / VIEW_FILE)
+            else:
+                logging.getLogger(__name__).warning("view: no path (%s); view.html not written", self.status)
         return d
 
     # -- picture ------------------------------------------------------------------------

@@ -226,3 +226,11 @@ def test_real_browser_renders_without_errors(result_dir, tmp_path):
     # the legend (left) is drawn: dark text on white
     assert np.mean(np.all(img[120:450, 0:250] < 100, axis=2)) > 0.005
     assert np.mean(~np.all(scene >= 245, axis=1)) > 0.2
+
+
+def test_run_view_without_plotly_is_one_line(monkeypatch, capsys, tmp_path):
+    monkeypatch.setitem(sys.modules, "plotly", None)
+    monkeypatch.setitem(sys.modules, "plotly.graph_objects", None)
+    assert main(["run", "room", "--out", str(tmp_path / "o"), "--view", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ".[view]" in err and not (tmp_path / "o").exists()
