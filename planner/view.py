@@ -65,15 +65,18 @@ _LABEL_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564
 
 @dataclass(frozen=True)
 class ViewBudget:
-    """How much a view draws at most (the defaults keep a page under about 10 MB, plotly.js's
-    4.6 MB included, and open in a few seconds; every count is an upper bound, what is drawn
-    is an evenly spaced subset).
+    """How much a view draws at most. Every count is an upper bound; what is drawn is an evenly
+    spaced subset. With the defaults a page stays under about 13 MB however big the scene
+    (plotly.js's 4.8 MB included; the built-in examples give 5-5.5 MB) and opens in a few
+    seconds.
 
     Attributes
     ----------
     max_landmarks : int
-        Landmark markers of the landmark layer (all labels together), and of the "seen at the
-        selected pose" layer per pose.
+        Markers of the landmark layer (all surface labels together).
+    max_seen_landmarks : int
+        Landmarks drawn per slider pose in the "seen at the selected pose" layer (the count in
+        the title is always the full one).
     max_frustums : int
         Static camera frustums along the path (each: 8 line segments).
     max_slider_poses : int
@@ -89,6 +92,7 @@ class ViewBudget:
     """
 
     max_landmarks: int = 20_000
+    max_seen_landmarks: int = 1_000
     max_frustums: int = 12
     max_slider_poses: int = 60
     max_field_cells: int = 2_500
@@ -96,8 +100,8 @@ class ViewBudget:
     max_path_points: int = 2_000
 
     def __post_init__(self):
-        for name in ("max_landmarks", "max_frustums", "max_slider_poses", "max_field_cells", "max_triangles",
-                     "max_path_points"):  # fmt: skip
+        for name in ("max_landmarks", "max_seen_landmarks", "max_frustums", "max_slider_poses", "max_field_cells",
+                     "max_triangles", "max_path_points"):  # fmt: skip
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"budget.{name}: must be a positive integer, got {v!r}")
@@ -598,7 +602,7 @@ def build_figure(data, budget=None):
         fl = frustum_lines(data.positions[k], data.rotations[k], data.frustum_corners)
         steps_frustum.append((_r(fl[:, 0]), _r(fl[:, 1]), _r(fl[:, 2])))
         s = data.seen[j]
-        s = s[_even_subset(len(s), budget.max_landmarks)]
+        s = s[_even_subset(len(s), budget.max_seen_landmarks)]
         p = data.landmarks[s]
         steps_seen.append((_r(p[:, 0]), _r(p[:, 1]), _r(p[:, 2])))
     i_frustum = len(traces)

@@ -234,3 +234,34 @@ def test_run_view_without_plotly_is_one_line(monkeypatch, capsys, tmp_path):
     assert main(["run", "room", "--out", str(tmp_path / "o"), "--view", "--quiet"]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and ".[view]" in err and not (tmp_path / "o").exists()
+
+
+def test_worst_case_page_within_budget(result_dir):
+    """A scene at every default limit (50,000 triangles, 100,000 landmarks all seen at every
+    slider pose, 2,500 field cells, a long path) still gives a page under 20 MB."""
+    import dataclasses
+
+    budget = ViewBudget()
+    base = view_data(result_dir, budget=budget, field=False)
+    rng = np.random.default_rng(0)
+    n_tri, n_lm, n_cells, K = budget.max_triangles, 100_000, budget.max_field_cells, 5_000
+    lm = rng.uniform(0, 50, (n_lm, 3))
+    t = np.cumsum(rng.uniform(0, 0.02, (K, 3)), axis=0)
+    P = len(base.pose_index)
+    big = dataclasses.replace(
+        base, triangles=rng.uniform(0, 50, (n_tri, 3, 3)), triangle_textured=rng.random(n_tri) < 0.5, landmarks=lm,
+        landmark_labels=np.array(["a", "b"], dtype=object)[rng.integers(0, 2, n_lm)],
+        drawn_landmarks=np.arange(0, n_lm, n_lm // budget.max_landmarks), positions=t,
+        rotations=np.broadcast_to(np.eye(3), (K, 3, 3)).copy(), information=rng.random(K),
+        arc_length=np.linspace(0, 100, K), pose_index=np.linspace(0, K - 1, P).astype(int),
+        seen=[np.arange(n_lm)] * P, field_positions=rng.uniform(0, 50, (n_cells, 3)),
+        field_axes=np.tile([1.0, 0, 0], (n_cells, 1)), field_value=rng.random(n_cells), field_z=1.0,
+        field_metric="trace",
+    )  # fmt: skip
+    fig = build_figure(big, budget)
+    seen = fig.data[[t.name for t in fig.data].index("landmarks seen at the selected pose")]
+    assert len(seen.x) <= budget.max_seen_landmarks
+    assert sum(len(t.x) for t in fig.data if t.name.startswith("landmarks:")) <= budget.max_landmarks
+    assert len(fig.data[[t.name for t in fig.data].index("path (trace)")].x) <= budget.max_path_points
+    size = len(render_html(big, budget).encode())
+    assert size < 20e6, f"{size / 1e6:.1f} MB"
