@@ -20,7 +20,7 @@ MAX_RESULT_FILE_BYTES = 256 * 2**20
 POSTPROCESS_SLACK_S = 0.5
 
 #: The names of the files a result folder holds (``PlanResult.save``, ``planner evaluate``).
-RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json")
+RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json", "view.html")
 
 #: The information objective is degenerate (an error) when the metric's spread over random
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).

@@ -1,4 +1,4 @@
-"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``)."""
+"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``, optionally ``view.html``)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import contextlib
 import csv
 import io
 import json
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,7 +172,7 @@ class PlanResult:
                 w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
         return buf.getvalue()
 
-    def save(self, directory, plot=True, run_id=None):
+    def save(self, directory, plot=True, run_id=None, view=False):
         """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
         ``directory``, as one run.
 
@@ -182,6 +183,9 @@ class PlanResult:
         ``localization.json``) were removed: at every moment the folder holds either no
         ``result.json`` or one run's complete set. ``result.json`` records the run id and the
         SHA-256 of each file, which ``planner evaluate`` checks.
+
+        ``view=True`` also writes ``view.html``, the interactive 3D view (:func:`planner.view.write_view`;
+        needs plotly, ``pip install -e '.[view]'``, and the scenario).
 
         Returns the directory as a :class:`pathlib.Path`.
         """
@@ -220,22 +224,33 @@ class PlanResult:
             os.chmod(tmp, 0o777 & ~_umask())
             for name in files:
                 os.chmod(tmp / name, 0o666 & ~_umask())
+            placed = False
             if not d.exists():
                 try:
                     os.rename(tmp, d)  # the whole set at once
-                    return d
+                    placed = True
                 except OSError:
                     if not d.is_dir():
                         raise
-            # an existing folder: withdraw the old run's marker first, then its other files
-            for name in ("result.json", *[n for n in RESULT_FILES if n != "result.json"]):
-                if name not in files or name == "result.json":
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(d / name)
-            for name in [n for n in files if n != "result.json"] + ["result.json"]:
-                os.replace(tmp / name, d / name)
+            if not placed:
+                # an existing folder: withdraw the old run's marker first, then its other files
+                for name in ("result.json", *[n for n in RESULT_FILES if n != "result.json"]):
+                    if name not in files or name == "result.json":
+                        with contextlib.suppress(FileNotFoundError):
+                            os.unlink(d / name)
+                for name in [n for n in files if n != "result.json"] + ["result.json"]:
+                    os.replace(tmp / name, d / name)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
+        if view:
+            if self.scenario is None:
+                raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
+            if len(self.positions):
+                from .view import VIEW_FILE, write_view
+
+                write_view(d, d / VIEW_FILE)  # after the run's files are in place (it reads them)
+            else:
+                logging.getLogger(__name__).warning("view: no path (%s); view.html not written", self.status)
         return d
 
     # -- picture ------------------------------------------------------------------------
