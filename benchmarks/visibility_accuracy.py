@@ -40,6 +40,9 @@ HALF_FOV = math.pi / 4
 QUADRATIC_SETTINGS = {"quadratic_b0.9_r0.9": (0.9, 0.9), "quadratic_b0.5_r0.5": (0.5, 0.5),
                       "quadratic_b0.1_r0.1": (0.1, 0.1)}  # fmt: skip
 LOGDET_FLOOR = -1e300  # stands in for -inf in rank statistics
+#: Metrics studied and the field kernel that answers each (``position_trace`` is the planner's
+#: default objective; ``trace`` and ``logdet`` are the issue-7 targets).
+STUDY_METRICS = {"trace": "trace", "position_trace": "position_trace", "logdet": "info"}
 
 
 def fibonacci_sphere(n):
@@ -199,14 +202,13 @@ def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, mar
         pc = PointCloudInformation(lm, sigma=sigma)
         occ_mask = np.repeat(scenes.Occlusion(geometry.mesh).visible(pos, lm), n_dirs, axis=0)
         exact = {
-            "cone": {"trace": pc.metric(P, R, cone, "trace"), "logdet": pc.metric(P, R, cone, "logdet"),
-                     "info": pc.information(P[:: max(1, n_dirs // 50)], R[:: max(1, n_dirs // 50)], cone)},
-            "pinhole_occlusion": {"trace": pc.metric(P, R, pinhole, "trace", visible_mask=occ_mask),
-                                  "logdet": pc.metric(P, R, pinhole, "logdet", visible_mask=occ_mask)},
-        }  # fmt: skip
+            "cone": {m: pc.metric(P, R, cone, m) for m in STUDY_METRICS},
+            "pinhole_occlusion": {m: pc.metric(P, R, pinhole, m, visible_mask=occ_mask) for m in STUDY_METRICS},
+        }
+        exact["cone"]["info"] = pc.information(P[:: max(1, n_dirs // 50)], R[:: max(1, n_dirs // 50)], cone)
         scene_res = {"landmarks": int(len(lm)), "models": {}, "spearman_ceiling": {}}
         for ref_name, ref in exact.items():
-            for metric in ("trace", "logdet"):
+            for metric in STUDY_METRICS:
                 med, share = spearman_ceiling(ref[metric].reshape(n_positions, n_dirs))
                 scene_res["spearman_ceiling"][f"{ref_name}/{metric}"] = {"median": med,
                                                                           "share_at_most_0.99": share}
@@ -215,7 +217,7 @@ def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, mar
         for mname, model in models.items():
             entry = {"numbers_per_voxel_trace": int(model.n_basis), "numbers_per_voxel_info": int(model.n_basis * 21)}
             values = {}
-            for kernel, metric in (("trace", "trace"), ("info", "logdet")):
+            for metric, kernel in STUDY_METRICS.items():
                 # Sample positions are arbitrary points: a field whose voxel centers are exactly
                 # those points would need one voxel per point, so we build a small field around
                 # each and query at its center (field == point cloud there, tested elsewhere).
@@ -238,7 +240,7 @@ def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, mar
                         for p in pos])  # fmt: skip
                     entry["fim_rel_error_median"], entry["fim_rel_error_p90"] = fim_error(I_f, exact["cone"]["info"])
             for ref_name, ref in exact.items():
-                for metric in ("trace", "logdet"):
+                for metric in STUDY_METRICS:
                     stats = evaluate_setting(model, values[metric], ref[metric].reshape(n_positions, n_dirs), dirs,
                                              metric)  # fmt: skip
                     entry[f"{ref_name}/{metric}"] = stats
@@ -305,7 +307,7 @@ def plot(results, path):
     for sname, sres in results["scenes"].items():
         names = [m for m in sres["models"] if m.startswith("harmonic_L")]
         L = [int(m.rsplit("L", 1)[1]) for m in names]
-        for metric, style in (("trace", "-o"), ("logdet", "--s")):
+        for metric, style in (("trace", "-o"), ("position_trace", ":^"), ("logdet", "--s")):
             axes[0].plot(L, [sres["models"][m][f"cone/{metric}"]["regret_p90"] * 100 for m in names], style,
                          label=f"{sname} {metric}")  # fmt: skip
             axes[1].plot(L, [sres["models"][m][f"cone/{metric}"]["spearman_median"] for m in names], style,
@@ -348,14 +350,16 @@ def table(results):
             lines.append("Spearman ceiling of any tie-free model (exact ties where nothing is seen), median over "
                          "positions: " + ", ".join(f"{k} {v['median']:.3f} ({100 * v['share_at_most_0.99']:.0f} % "
                                                    "of positions <= 0.99)" for k, v in ceil.items()) + "\n")
-        lines.append("| model | numbers/voxel (trace) | p90 regret trace | p90 regret logdet | Spearman trace | "
-                     "Spearman logdet | best-view angle p50 (deg) | FIM rel. err p50 | pinhole+occl. p90 regret trace |")
-        lines.append("|---|---|---|---|---|---|---|---|---|")
+        lines.append("| model | numbers/voxel (trace) | p90 regret trace | p90 regret position_trace | p90 regret logdet | "
+                     "Spearman trace | Spearman position_trace | Spearman logdet | best-view angle p50 (deg) | "
+                     "FIM rel. err p50 | pinhole+occl. p90 regret trace |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for mname, e in sres["models"].items():
-            c_t, c_l, p_t = e["cone/trace"], e["cone/logdet"], e["pinhole_occlusion/trace"]
+            c_t, c_p, c_l, p_t = e["cone/trace"], e["cone/position_trace"], e["cone/logdet"], e["pinhole_occlusion/trace"]
             lines.append(
                 f"| {mname} | {e['numbers_per_voxel_trace']} | {100 * c_t['regret_p90']:.1f} % | "
-                f"{100 * c_l['regret_p90']:.1f} % | {c_t['spearman_median']:.3f} | {c_l['spearman_median']:.3f} | "
+                f"{100 * c_p['regret_p90']:.1f} % | {100 * c_l['regret_p90']:.1f} % | {c_t['spearman_median']:.3f} | "
+                f"{c_p['spearman_median']:.3f} | {c_l['spearman_median']:.3f} | "
                 f"{c_t['best_view_angle_median_deg']:.1f} | {e['fim_rel_error_median']:.2f} | "
                 f"{100 * p_t['regret_p90']:.1f} % |"
             )

@@ -55,13 +55,13 @@ def test_a_perfect_model_scores_the_ceiling_and_no_regret():
 def test_quick_run_smoke():
     res = va.run(quick=True, scene_names=["four_walls"], degrees=[2, 4])
     sres = res["scenes"]["four_walls"]
-    assert set(sres["spearman_ceiling"]) == {"cone/trace", "cone/logdet", "pinhole_occlusion/trace",
-                                             "pinhole_occlusion/logdet"}  # fmt: skip
+    assert set(sres["spearman_ceiling"]) == {f"{ref}/{m}" for ref in ("cone", "pinhole_occlusion")
+                                             for m in ("trace", "position_trace", "logdet")}  # fmt: skip
     for v in sres["spearman_ceiling"].values():
         assert 0.0 < v["median"] <= 1.0 and 0.0 <= v["share_at_most_0.99"] <= 1.0
     assert {"harmonic_L2", "harmonic_L4"} <= set(sres["models"])
     for m in sres["models"].values():
-        for key in ("cone/trace", "cone/logdet"):
+        for key in ("cone/trace", "cone/position_trace", "cone/logdet"):
             st = m[key]
             assert 0.0 <= st["regret_median"] <= st["regret_p90"] <= 1.0
             # no model ranks better than the ceiling of the exact ties (NaN: a model whose
