@@ -48,7 +48,7 @@ def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrts
     for model, sc in variants.items():
         problems[model] = problem_from_scenario(sc)
         t0 = time.perf_counter()
-        problems[model].metric_backends["field"]("trace", options_from_scenario(sc))  # builds (caches) the field
+        problems[model].metric_backends["field"](sc.objective.metric, options_from_scenario(sc))  # builds the field
         build[model] = time.perf_counter() - t0
     rows = {}
     # (row, objective.backend, occlusion, field visibility model)

@@ -116,7 +116,7 @@ def test_scenes_wiring(tmp_path):
     # the walls' outer faces carry landmarks too: between the walls, culling removes them
     R = scenes.PoseSpec(position=(0, 0, 0), yaw_deg=-90.0).camera_rotation(s.camera)[None]
     P = np.array([[6.0, 1.0, 1.5]])
-    assert f.metric(P, R, "trace")[0] <= build_field(s, w).metric(P, R, "trace")[0]
+    assert f.metric(P, R)[0] <= build_field(s, w).metric(P, R)[0]  # the scenario's default metric
     np.savetxt(tmp_path / "lm.txt", w.landmarks[:50])
     from_file = dataclasses.replace(sc, landmarks=dataclasses.replace(sc.landmarks, source="file",
                                                                       file=str(tmp_path / "lm.txt")))  # fmt: skip

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import pytest
 import yaml
 
 from planner import plan
@@ -49,12 +50,13 @@ def _translated_room(tmp_path, perturbation="centred"):
     return src, str(path), world
 
 
-def test_translated_room_plans_the_same_path(tmp_path):
+@pytest.mark.parametrize("metric", ["position_trace", "trace"])  # the default, and the one the old form broke
+def test_translated_room_plans_the_same_path(tmp_path, metric):
     src, moved, world = _translated_room(tmp_path)
     wm = build_world(load_scenario(moved))
     assert len(wm.solids) == len(world.solids) and wm.landmarks.shape == world.landmarks.shape
     np.testing.assert_allclose(wm.bounds, world.bounds + SHIFT, atol=1e-12)
-    kw = dict(seed=3, max_iterations=600, time_limit=60.0)
+    kw = dict(seed=3, max_iterations=600, time_limit=60.0, metric=metric)
     a = plan(src, **kw)
     b = plan(moved, **kw)
     assert a.solved and b.solved and a.iterations == b.iterations == 600
@@ -63,18 +65,19 @@ def test_translated_room_plans_the_same_path(tmp_path):
     np.testing.assert_allclose(b.rotations, a.rotations, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.information, a.information, rtol=METRIC_RTOL, atol=0)
     assert abs(b.path_length - a.path_length) <= 1e-9 * a.path_length
-    assert os.path.basename(moved) == "room_translated.yaml"
+    assert a.metric == b.metric == metric and os.path.basename(moved) == "room_translated.yaml"
 
 
 def test_global_perturbation_plans_differently_when_translated(tmp_path):
     """The old convention, pinned: the paper's global form sees the shift (its trace carries the
-    lever arm from the origin), so the same seed plans another path or reads other values."""
+    lever arm from the origin), so the same seed plans another path or reads other values. (With the
+    trace: the default position_trace is the same in both conventions.)"""
     src, moved, _ = _translated_room(tmp_path, perturbation="global")
     raw = yaml.safe_load(open(src, encoding="utf-8"))
     raw["field"]["perturbation"] = "global"
     orig = tmp_path / "room_global.yaml"
     orig.write_text(yaml.safe_dump(raw))
-    kw = dict(seed=3, max_iterations=600, time_limit=60.0)
+    kw = dict(seed=3, max_iterations=600, time_limit=60.0, metric="trace")
     a = plan(str(orig), **kw)
     b = plan(moved, **kw)
     assert a.solved and b.solved
