@@ -170,7 +170,8 @@ def sample_landmarks(geometry, count, seed=0, min_spacing=0.0, textured_only=Fal
 
 
 def load_landmarks(path):
-    """Landmarks from a text file of ``x y z`` rows or a NumPy ``.npy`` file.
+    """Landmarks from a text file of ``x y z`` rows, a NumPy ``.npy`` file, or a point cloud
+    (``.ply``, ``.las`` / ``.laz``: :func:`scenes.cloud_io.load_point_cloud`, points only).
 
     A text file may start with a ``# N`` header line (N = number of rows, checked); other lines
     starting with ``#`` are comments. Values are metres in the world frame.
@@ -194,6 +195,10 @@ def load_landmarks(path):
     if size > LANDMARK_FILE_MAX_BYTES:
         raise ValueError(f"landmark file {path}: {size} bytes, more than the limit of {LANDMARK_FILE_MAX_BYTES}")
     expected = None
+    from .cloud_io import POINT_CLOUD_EXTENSIONS, load_point_cloud
+
+    if os.path.splitext(path)[1].lower() in POINT_CLOUD_EXTENSIONS:
+        return load_point_cloud(path)[0]
     if path.lower().endswith(".npy"):
         try:
             pts = np.load(path, allow_pickle=False, mmap_mode="r")

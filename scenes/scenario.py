@@ -222,6 +222,16 @@ def _parse_value(path, value, m, base_dir):
         if not os.path.isfile(p):
             raise ScenarioError(path, f"file not found: {value!r} (resolved to {p})")
         return p
+    if kind == "dir":
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(path, f"expected a folder path string, got {_type_name(value)} {value!r}")
+        p = os.path.expanduser(value)
+        if not os.path.isabs(p):
+            p = os.path.join(base_dir, p)
+        p = os.path.normpath(os.path.abspath(p))
+        if not os.path.isdir(p):
+            raise ScenarioError(path, f"folder not found: {value!r} (resolved to {p})")
+        return p
     if kind == "mapping":
         if not isinstance(value, dict):
             raise ScenarioError(path, f"expected a mapping, got {_type_name(value)} {value!r}")
@@ -333,8 +343,9 @@ class SceneSpec:
 class LandmarkSpec:
     """Where the landmarks come from (``landmarks:``)."""
 
-    source: str = _f("surface", kind="str", choices=("surface", "file"),
-                     doc="`surface`: sample on scene surfaces; `file`: read `file`.")
+    source: str = _f("surface", kind="str", choices=("surface", "file", "colmap"),
+                     doc="`surface`: sample on scene surfaces; `file`: read `file`; `colmap`: the COLMAP model "
+                         "folder `path` (needs pycolmap, the `colmap` extra).")
     count: int = _f(2000, kind="int", gt=0, le=MAX_LANDMARKS, doc="Number of landmarks sampled on surfaces.")
     min_spacing: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Minimum distance between sampled landmarks.")
     textured_only: bool = _f(False, kind="bool", doc="Sample only on faces tagged \"textured\".")
@@ -344,21 +355,39 @@ class LandmarkSpec:
             "labels not listed get 1.")
     file: str | None = _f(
         None, kind="path", nullable=True,
-        doc="Landmark file: text `x y z` rows (optional `# N` header) or `.npy` (M, 3), metres, relative to the "
-            "YAML file.")
+        doc="Landmark file: text `x y z` rows (optional `# N` header), `.npy` (M, 3), `.ply` (vertices; normals "
+            "`nx ny nz` if present) or `.las`/`.laz` (needs laspy), relative to the YAML file.")
+    path: str | None = _f(
+        None, kind="dir", nullable=True,
+        doc="COLMAP model folder (cameras, images, points3D `.bin` or `.txt`; with or without rigs and frames), "
+            "relative to the YAML file (source colmap only).")
+    min_track_length: int = _f(2, kind="int", ge=1, le=1_000_000,
+                               doc="Keep COLMAP points observed by at least this many images (source colmap only).")
+    max_reprojection_error: float | None = _f(
+        None, kind="float", nullable=True, gt=0.0, unit="px",
+        doc="Keep COLMAP points whose mean reprojection error is at most this; null = no limit (source colmap only).")
+    scale: float = _f(1.0, kind="float", gt=0.0,
+                      doc="Uniform scale of the loaded landmarks (file or colmap), applied first.")
+    transform: tuple | None = _f(
+        None, kind="mat4", nullable=True,
+        doc="4x4 row-major similarity (rotation times scale, plus translation; last row 0 0 0 1) applied after "
+            "the scale, map to world (file or colmap); normals turn with its rotation.")
 
     def _check(self, path, raw):
         if self.source == "file" and self.file is None:
             raise ScenarioError(f"{path}.file", "required when landmarks.source is file")
-        if self.source == "surface" and self.file is not None:
+        if self.source != "file" and self.file is not None:
             raise ScenarioError(f"{path}.file", "only used with landmarks.source: file")
+        from .landmark_sources import check_landmark_spec
+
+        check_landmark_spec(self, path, raw)
         if self.density is not None:
             for k, v in self.density.items():
                 w = _number(f"{path}.density.{k}", v)
                 if w < 0:
                     raise ScenarioError(f"{path}.density.{k}", f"must be >= 0, got {v!r}")
         if self.file is not None:
-            from .landmarks import load_landmarks
+            from .cloud_io import load_landmark_points as load_landmarks
 
             try:
                 load_landmarks(self.file)
@@ -391,12 +420,18 @@ class CameraSpec:
     min_range: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Landmarks closer than this are not seen.")
     max_range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
                                            doc="Landmarks further than this are not seen; null = unlimited.")
+    colmap_camera_id: int | None = _f(
+        None, kind="int", nullable=True, ge=0,
+        doc="Take fx, fy, cx, cy, width, height from this camera of the COLMAP model at landmarks.path (needs "
+            "camera.model: pinhole and landmarks.source: colmap; distortion is ignored with a warning).")
     mounting: str = _f("forward", kind="str", choices=MOUNTINGS,
                        doc="`R_body_cam`: `forward` (optical axis = body +x, field.rotations.CAMERA_FORWARD_MOUNT), "
                            "`down` (optical axis = body -z, image up = body +x) or `identity`.")
 
     def _check(self, path, raw):
-        if self.model == "pinhole":
+        if self.colmap_camera_id is not None and self.model != "pinhole":
+            raise ScenarioError(f"{path}.colmap_camera_id", "needs camera.model: pinhole")
+        if self.model == "pinhole" and self.colmap_camera_id is None:
             for k in ("fx", "fy", "cx", "cy", "width", "height"):
                 if getattr(self, k) is None:
                     raise ScenarioError(f"{path}.{k}", "required when camera.model is pinhole")
@@ -467,7 +502,8 @@ class FieldSpec:
     cull_backfaces: bool = _f(
         False, kind="bool",
         doc="A landmark adds to a voxel only if its surface faces the voxel center (the part of occlusion "
-            "its own surface causes, e.g. the far side of a shelf); needs landmarks sampled from the scene.")
+            "its own surface causes, e.g. the far side of a shelf); needs landmark normals: sampled from the scene, a "
+            "COLMAP model (from tracks) or a PLY file with nx ny nz.")
 
     def _check(self, path, raw):
         if (self.lower is None) != (self.upper is None):
@@ -657,6 +693,10 @@ def scenario_from_dict(data, base_dir=".", check_world=True):
             raise ScenarioError(key, "must not be null")
     scenario = _parse_spec(Scenario, data, "", base_dir)
     scenario = dataclasses.replace(scenario, base_dir=base_dir)
+    if scenario.camera.colmap_camera_id is not None:
+        from .landmark_sources import resolve_colmap_camera
+
+        scenario = resolve_colmap_camera(scenario)
     if check_world:
         from .world import check_scenario_world
 
@@ -827,7 +867,7 @@ def _dump_value(value, m, relative_to):
     if value is None:
         return None
     kind = m["kind"]
-    if kind == "path":
+    if kind in ("path", "dir"):
         if relative_to is not None:
             rel = os.path.relpath(value, relative_to)
             return rel if not rel.startswith("..") else value

@@ -18,7 +18,7 @@ import numpy as np
 from .builtin import BUILTIN_SCENES
 from .collision import CollisionChecker
 from .geometry import Box, assemble
-from .landmarks import load_landmarks, reject_inside, sample_landmarks
+from .landmarks import reject_inside, sample_landmarks
 from .mesh_io import mesh_scene
 from .occlusion import Occlusion
 from .scenario import ScenarioError, _thaw
@@ -90,13 +90,15 @@ class World:
     face_labels: np.ndarray
     camera_sigma: float
     n_rejected_landmarks: int = 0
+    source_normals: object = None  # (M, 3) normals of loaded landmarks (COLMAP tracks, PLY nx ny nz) or None
+    colmap: object = None  # the scenes.colmap.ColmapModel of landmarks.source: colmap (before reject_inside)
 
     @property
     def landmark_normals(self):
-        """(M, 3) float64 unit normals of the faces the landmarks were sampled on, or None
-        (landmarks from a file)."""
+        """(M, 3) float64 unit normals of the faces the landmarks were sampled on, else the
+        loaded source's normals (COLMAP: from tracks; PLY: ``nx ny nz``), else None."""
         if self.landmark_faces is None:
-            return None
+            return self.source_normals
         n = np.asarray(self.mesh.face_normals, dtype=np.float64)[np.asarray(self.landmark_faces)]
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
@@ -262,6 +264,7 @@ def build_world(scenario):
     lm = scenario.landmarks
     n_rejected = 0
     faces = None
+    normals = model = None
     try:
         if lm.source == "surface":
             points, faces = sample_landmarks(
@@ -269,8 +272,12 @@ def build_world(scenario):
                 textured_only=lm.textured_only, density=None if lm.density is None else dict(lm.density),
             )
         else:
-            raw = load_landmarks(lm.file)
-            points, keep = reject_inside(raw, geometry.solids, what=f"landmarks from {lm.file}")
+            from .landmark_sources import load_spec_landmarks
+
+            raw, normals, model = load_spec_landmarks(lm)
+            where = lm.file if lm.source == "file" else f"the COLMAP model {lm.path}"
+            points, keep = reject_inside(raw, geometry.solids, what=f"landmarks from {where}")
+            normals = None if normals is None else normals[keep]
             n_rejected = int((~keep).sum())
     except (OSError, ValueError) as exc:
         raise ScenarioError("landmarks", str(exc)) from None
@@ -292,6 +299,8 @@ def build_world(scenario):
         face_labels=geometry.face_labels,
         camera_sigma=float(scenario.camera.sigma()),
         n_rejected_landmarks=n_rejected,
+        source_normals=normals,
+        colmap=model,
     )
 
 
@@ -336,14 +345,16 @@ def field_normals(scenario, world):
     Raises
     ------
     ScenarioError
-        ``field.cull_backfaces`` with landmarks from a file (their normals are unknown).
+        ``field.cull_backfaces`` with landmarks that have no normals (a text, ``.npy`` or LAS
+        file, a PLY without ``nx ny nz``).
     """
     if not scenario.field.cull_backfaces:
         return None
     normals = world.landmark_normals
     if normals is None:
-        raise ScenarioError("field.cull_backfaces", "needs landmarks sampled from the scene; "
-                            "landmarks from a file have no surface normals")  # fmt: skip
+        raise ScenarioError("field.cull_backfaces", "needs landmark normals: landmarks sampled from the scene, a "
+                            "COLMAP model (normals from tracks) or a PLY file with nx ny nz; "
+                            "landmarks from this file have no surface normals")  # fmt: skip
     return normals
 
 

@@ -1,0 +1,364 @@
+"""COLMAP reconstructions as landmarks: points, normals from tracks, camera centres, intrinsics.
+
+Read with ``pycolmap`` (optional: ``pip install -e '.[colmap]'``); it is imported only inside
+:func:`load_colmap`. Binary and text models, the current format (``rigs`` and ``frames`` files)
+and the older one (``cameras``, ``images``, ``points3D`` only: pycolmap adds trivial rigs and
+frames when it reads it).
+
+:func:`load_colmap` returns a :class:`ColmapModel`:
+
+* ``points (M, 3)``, ``point_ids (M,)`` (COLMAP's point3D ids), ``track_lengths (M,)``,
+  ``errors (M,)`` (COLMAP's mean reprojection error, px), sorted by point id;
+* ``normals (M, 3)``: the unit mean of the unit directions from the point to the projection
+  centres of the images that observe it (the side it is seen from), for ``field.cull_backfaces``;
+* ``camera_centers (N, 3)`` and ``image_ids (N,)`` of the registered images, and ``cameras``
+  (id -> :class:`ColmapCamera` with the pinhole intrinsics ``fx, fy, cx, cy, width, height``).
+
+Filters (``min_track_length``, ``max_reprojection_error``) drop points before anything else;
+then ``x_world = A (scale x_model) + t`` for a similarity ``transform = [[A, t], [0, 1]]``
+(``A = s R``, ``R`` a rotation): points and camera centres move, normals turn by ``R``, pixel
+errors and intrinsics are unchanged.
+
+Errors are :class:`ColmapError` (a ``ValueError``) whose ``key`` names the argument at fault
+(``path``, ``min_track_length``, ``max_reprojection_error``, ``scale``, ``transform``,
+``camera_id``); the scenario maps it to ``landmarks.<key>`` / ``camera.colmap_camera_id``.
+Messages name the folder and file, never file contents.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .tolerances import MAX_LANDMARKS
+
+__all__ = [
+    "ColmapCamera",
+    "ColmapModel",
+    "ColmapError",
+    "load_colmap",
+    "read_colmap",
+    "check_similarity",
+    "apply_similarity",
+    "track_normals",
+    "COLMAP_EXTRA",
+    "COLMAP_MAX_BYTES",
+]
+
+log = logging.getLogger(__name__)
+
+#: The pip extra that installs pycolmap.
+COLMAP_EXTRA = "colmap"
+
+#: Largest total size of a model's files (keeps a mistaken folder from eating the RAM).
+COLMAP_MAX_BYTES = 1 << 30
+
+_BIN_FILES = ("cameras.bin", "images.bin", "points3D.bin")
+_TXT_FILES = ("cameras.txt", "images.txt", "points3D.txt")
+# smallest record of each binary file (after its uint64 count): COLMAP's write_binary layout
+_MIN_RECORD = {"cameras.bin": 24, "images.bin": 64, "points3D.bin": 43, "rigs.bin": 8, "frames.bin": 68}
+_SIMILARITY_TOL = 1e-6
+
+
+class ColmapError(ValueError):
+    """Bad COLMAP input; ``key`` names the loader argument at fault."""
+
+    def __init__(self, key, message):
+        self.key = key
+        self.reason = message
+        super().__init__(f"{key}: {message}")
+
+
+@dataclass(frozen=True)
+class ColmapCamera:
+    """A COLMAP camera: its model name, image size, all parameters and the pinhole part."""
+
+    camera_id: int
+    model: str
+    width: int
+    height: int
+    params: tuple
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple  # the model's extra (distortion) parameters, () for a pinhole model
+
+    def pinhole(self):
+        """``dict(fx, fy, cx, cy, width, height)``, the pinhole intrinsics (distortion ignored)."""
+        return dict(fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy, width=self.width, height=self.height)
+
+
+@dataclass(frozen=True, eq=False)
+class ColmapModel:
+    """Landmarks of a COLMAP reconstruction (see the module docstring)."""
+
+    path: str
+    points: np.ndarray
+    normals: np.ndarray
+    point_ids: np.ndarray
+    track_lengths: np.ndarray
+    errors: np.ndarray
+    camera_centers: np.ndarray
+    image_ids: np.ndarray
+    image_camera_ids: np.ndarray
+    cameras: dict = field(default_factory=dict)
+    n_points_read: int = 0
+    n_dropped_track: int = 0
+    n_dropped_error: int = 0
+
+    def camera(self, camera_id):
+        """The :class:`ColmapCamera` of ``camera_id``; :class:`ColmapError` (key ``camera_id``)
+        when the model has no such camera."""
+        if isinstance(camera_id, bool) or not isinstance(camera_id, (int, np.integer)) or camera_id not in self.cameras:
+            raise ColmapError("camera_id", f"no camera {camera_id!r} in the model at {self.path}; "
+                                           f"it has camera ids {sorted(self.cameras)}")  # fmt: skip
+        return self.cameras[camera_id]
+
+
+def _require_pycolmap():
+    try:
+        import pycolmap
+    except ImportError:
+        raise ImportError(
+            "reading COLMAP models needs pycolmap, an optional dependency: "
+            f"pip install -e '.[{COLMAP_EXTRA}]' (or pip install pycolmap)"
+        ) from None
+    return pycolmap
+
+
+def check_similarity(transform, name="transform"):
+    """(4, 4) float64 of a similarity ``[[s R, t], [0, 0, 0, 1]]`` (R a rotation, s > 0).
+
+    Returns
+    -------
+    T : (4, 4) float64
+    s : float, the scale of the 3x3 block
+
+    Raises
+    ------
+    ValueError
+        ``"<name>: ..."``: not a 4x4 finite matrix, last row not ``0 0 0 1``, or the 3x3 block is
+        not a positive scale times a rotation (shear, anisotropic scale or a reflection).
+    """
+    from .mesh_io import check_transform
+
+    T = check_transform(transform, name)
+    A = T[:3, :3]
+    s2 = float(np.trace(A.T @ A)) / 3.0
+    s = float(np.sqrt(s2))
+    if not np.allclose(A.T @ A, s2 * np.eye(3), rtol=0.0, atol=_SIMILARITY_TOL * s2) or np.linalg.det(A) <= 0:
+        raise ValueError(f"{name}: not a similarity (the 3x3 block must be a scale > 0 times a rotation; "
+                         "no shear, no per-axis scale, no reflection)")  # fmt: skip
+    return T, s
+
+
+def apply_similarity(points, normals=None, scale=1.0, transform=None):
+    """``x -> A (scale x) + t`` for points, ``n -> R n`` for unit normals (``A = s R``)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3) * float(scale)
+    nrm = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    if transform is not None:
+        T, s = check_similarity(transform)
+        pts = pts @ T[:3, :3].T + T[:3, 3]
+        if nrm is not None:
+            nrm = nrm @ (T[:3, :3] / s).T
+    return pts, nrm
+
+
+def track_normals(points, observer_centers, point_index):
+    """Unit mean of the unit directions from each point to the centres observing it.
+
+    Parameters
+    ----------
+    points : (M, 3) float64
+    observer_centers : (K, 3) float64, one row per observation
+    point_index : (K,) int, the point of each observation
+
+    Returns
+    -------
+    normals : (M, 3) float64; a point whose mean direction vanishes (or that has no
+    observation) gets the direction to its first observer (or +z).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(observer_centers, dtype=np.float64).reshape(-1, 3) - pts[point_index]
+    dn = np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.divide(d, dn, out=np.zeros_like(d), where=dn > 0)
+    acc = np.zeros_like(pts)
+    np.add.at(acc, point_index, d)
+    n = np.linalg.norm(acc, axis=1)
+    out = np.zeros_like(pts)
+    ok = n > 1e-9
+    out[ok] = acc[ok] / n[ok, None]
+    if not ok.all():
+        first = np.full(len(pts), -1)
+        first[point_index[::-1]] = np.arange(len(point_index))[::-1]
+        for i in np.flatnonzero(~ok):
+            j = first[i]
+            out[i] = d[j] if j >= 0 and np.linalg.norm(d[j]) > 0 else (0.0, 0.0, 1.0)
+    return out
+
+
+def _model_files(path):
+    """Check that ``path`` is a model folder; the format (``bin`` / ``txt``)."""
+    if not os.path.exists(path):
+        raise ColmapError("path", f"COLMAP model folder not found: {path}")
+    if not os.path.isdir(path):
+        raise ColmapError("path", f"not a folder: {path} (give the model folder holding cameras, images and "
+                                  "points3D .bin or .txt files)")  # fmt: skip
+    names = set(os.listdir(path))
+    fmt = next((k for k, files in (("bin", _BIN_FILES), ("txt", _TXT_FILES)) if all(f in names for f in files)), None)
+    if fmt is None:
+        raise ColmapError("path", f"not a COLMAP model: {path} has no cameras/images/points3D .bin or .txt files")
+    total = 0
+    for f in names:
+        if f.endswith("." + fmt):
+            total += os.path.getsize(os.path.join(path, f))
+    if total > COLMAP_MAX_BYTES:
+        raise ColmapError("path", f"COLMAP model {path}: {total} bytes, more than the limit of {COLMAP_MAX_BYTES}")
+    if fmt == "bin":  # a corrupt count makes pycolmap allocate without bound: check it first
+        for f, rec in _MIN_RECORD.items():
+            p = os.path.join(path, f)
+            if not os.path.isfile(p):
+                continue
+            size = os.path.getsize(p)
+            with open(p, "rb") as fh:
+                head = fh.read(8)
+            if len(head) < 8:
+                raise ColmapError("path", f"corrupt COLMAP model {path}: {f} is truncated ({size} bytes)")
+            (count,) = struct.unpack("<Q", head)
+            if count * rec > size - 8:
+                raise ColmapError("path", f"corrupt COLMAP model {path}: {f} declares {count} records, more than "
+                                          f"its {size} bytes can hold")  # fmt: skip
+    return fmt
+
+
+def read_colmap(path):
+    """The ``pycolmap.Reconstruction`` of a model folder (binary or text, current or older
+    format); :class:`ColmapError` (key ``path``) for a missing folder, a folder that is not a
+    model, or a corrupt file; ImportError naming the extra when pycolmap is missing."""
+    path = os.path.abspath(os.fspath(path))
+    _model_files(path)
+    pycolmap = _require_pycolmap()
+    try:
+        rec = pycolmap.Reconstruction(path)
+    except Exception as exc:  # pycolmap raises ValueError / RuntimeError / MemoryError for corrupt files
+        raise ColmapError("path", f"cannot read COLMAP model {path}: corrupt or unsupported files "
+                                  f"({type(exc).__name__})") from None  # fmt: skip
+    return rec
+
+
+def _camera(cam):
+    extra = tuple(float(cam.params[i]) for i in cam.extra_params_idxs())
+    return ColmapCamera(
+        camera_id=int(cam.camera_id), model=str(cam.model_name), width=int(cam.width), height=int(cam.height),
+        params=tuple(float(v) for v in cam.params), fx=float(cam.focal_length_x), fy=float(cam.focal_length_y),
+        cx=float(cam.principal_point_x), cy=float(cam.principal_point_y), distortion=extra,
+    )
+
+
+def load_colmap(path, min_track_length=2, max_reprojection_error=None, scale=1.0, transform=None):
+    """Landmarks of a COLMAP model folder (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or os.PathLike, the model folder
+    min_track_length : int >= 1, keep points observed by at least this many images
+    max_reprojection_error : float > 0 or None, px, keep points with ``error <=`` this
+    scale : float > 0, applied first
+    transform : (4, 4) similarity or None, applied after the scale (model to world)
+
+    Returns
+    -------
+    ColmapModel
+
+    Raises
+    ------
+    ColmapError
+        Bad arguments, missing folder, not a model, corrupt files, no point left after the filters.
+    ImportError
+        pycolmap is not installed (the message names the ``colmap`` extra).
+    """
+    if isinstance(min_track_length, bool) or not isinstance(min_track_length, (int, np.integer)) or min_track_length < 1:
+        raise ColmapError("min_track_length", f"must be an integer >= 1, got {min_track_length!r}")
+    if max_reprojection_error is not None:
+        if isinstance(max_reprojection_error, bool) or not isinstance(max_reprojection_error, (int, float)) or not (
+            np.isfinite(max_reprojection_error) and max_reprojection_error > 0
+        ):
+            raise ColmapError("max_reprojection_error", f"must be a number > 0 (px) or None, got {max_reprojection_error!r}")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
+        raise ColmapError("scale", f"must be a finite number > 0, got {scale!r}")
+    if transform is not None:
+        try:
+            check_similarity(transform)
+        except ValueError as exc:
+            raise ColmapError("transform", str(exc).split(": ", 1)[-1]) from None
+    path = os.path.abspath(os.fspath(path))
+    rec = read_colmap(path)
+    try:
+        return _extract(rec, path, int(min_track_length), max_reprojection_error, float(scale), transform)
+    except ColmapError:
+        raise
+    except Exception as exc:  # inconsistent model (a track naming a missing image, ...)
+        raise ColmapError("path", f"corrupt COLMAP model {path}: inconsistent content ({type(exc).__name__})") from None
+
+
+def _extract(rec, path, min_track_length, max_error, scale, transform):
+    cameras = {int(cid): _camera(cam) for cid, cam in rec.cameras.items()}
+    centers = {}
+    image_camera = {}
+    for iid, im in rec.images.items():
+        if im.has_pose:
+            centers[int(iid)] = np.asarray(im.projection_center(), dtype=np.float64)
+            image_camera[int(iid)] = int(im.camera_id)
+    n_read = int(rec.num_points3D())
+    if n_read > MAX_LANDMARKS:
+        raise ColmapError("path", f"COLMAP model {path}: {n_read} points, more than {MAX_LANDMARKS}")
+    ids = np.array(sorted(int(i) for i in rec.points3D.keys()), dtype=np.int64)
+    xyz = np.zeros((len(ids), 3))
+    err = np.zeros(len(ids))
+    tl = np.zeros(len(ids), dtype=np.int64)
+    obs_point, obs_center = [], []
+    for k, pid in enumerate(ids):
+        p = rec.points3D[int(pid)]
+        xyz[k] = p.xyz
+        err[k] = p.error if p.has_error() else np.nan
+        elems = p.track.elements
+        tl[k] = len(elems)
+        for e in elems:
+            c = centers.get(int(e.image_id))
+            if c is not None:
+                obs_point.append(k)
+                obs_center.append(c)
+    keep_track = tl >= min_track_length
+    keep = keep_track.copy()
+    if max_error is not None:
+        keep &= np.isfinite(err) & (err <= max_error)
+    n_dropped_track = int((~keep_track).sum())
+    n_dropped_error = int((keep_track & ~keep).sum())
+    if n_read == 0:
+        raise ColmapError("path", f"COLMAP model {path} has no 3D points")
+    if not keep.any():
+        what = f"min_track_length {min_track_length}" + (
+            f" and max_reprojection_error {max_error} px" if max_error is not None else "")
+        key = "max_reprojection_error" if keep_track.any() else "min_track_length"
+        raise ColmapError(key, f"no point of the {n_read} in {path} is left after the filters ({what}); "
+                               f"track lengths {int(tl.min())}..{int(tl.max())}")  # fmt: skip
+    obs_point = np.asarray(obs_point, dtype=np.int64)
+    obs_center = np.asarray(obs_center, dtype=np.float64).reshape(-1, 3)
+    normals = track_normals(xyz, obs_center, obs_point)
+    img_ids = np.array(sorted(centers), dtype=np.int64)
+    cam_centers = np.array([centers[i] for i in img_ids], dtype=np.float64).reshape(-1, 3)
+    pts, nrm = apply_similarity(xyz[keep], normals[keep], scale, transform)
+    cam_centers, _ = apply_similarity(cam_centers, None, scale, transform)
+    log.info("COLMAP model %s: %d of %d points kept (%d short tracks, %d over the error limit), %d images",
+             path, int(keep.sum()), n_read, n_dropped_track, n_dropped_error, len(img_ids))
+    return ColmapModel(
+        path=path, points=pts, normals=nrm, point_ids=ids[keep], track_lengths=tl[keep], errors=err[keep],
+        camera_centers=cam_centers, image_ids=img_ids,
+        image_camera_ids=np.array([image_camera[i] for i in img_ids], dtype=np.int64), cameras=cameras,
+        n_points_read=n_read, n_dropped_track=n_dropped_track, n_dropped_error=n_dropped_error,
+    )
