@@ -21,7 +21,7 @@ log = logging.getLogger(__name__)
 
 _CACHE = OrderedDict()
 _CACHE_SIZE = 8
-_COLMAP_ONLY = ("min_track_length", "max_reprojection_error")
+_COLMAP_ONLY = {"min_track_length": 2, "max_reprojection_error": None}  # key: default
 _PINHOLE_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
 
 
@@ -70,8 +70,8 @@ def check_landmark_spec(spec, path, raw):
     if spec.source != "colmap":
         if spec.path is not None:
             raise ScenarioError(f"{path}.path", "only used with landmarks.source: colmap")
-        for k in _COLMAP_ONLY:
-            if k in raw:
+        for k, default in _COLMAP_ONLY.items():
+            if getattr(spec, k) != default:
                 raise ScenarioError(f"{path}.{k}", "only used with landmarks.source: colmap")
     if spec.source == "surface":
         if spec.scale != 1.0:

@@ -93,7 +93,7 @@ def test_pose_rotations_follow_the_mounting():
 @pytest.mark.parametrize("path", EXAMPLES, ids=os.path.basename)
 def test_examples_load_build_and_round_trip(tmp_path, path):
     s = load_scenario(path)
-    assert s.scene.builtin is not None
+    assert (s.scene.builtin is None) != (s.scene.mesh is None)  # colmap_room: a mesh file
     out = tmp_path / "copy.yaml"
     dump_scenario(s, out)
     s2 = load_scenario(out)
@@ -112,7 +112,7 @@ def test_examples_load_build_and_round_trip(tmp_path, path):
 
 def test_examples_cover_every_builtin():
     names = {load_scenario(p, check_world=False).scene.builtin for p in EXAMPLES}
-    assert names == set(scenes.BUILTIN_SCENES)
+    assert names - {None} == set(scenes.BUILTIN_SCENES)
 
 
 # For each example: a detour waypoint. Along the straight start-goal line the heading matters:
@@ -126,6 +126,7 @@ DETOURS = {
     "corridor_l.yaml": [10.5, 1.0, 1.5],
     "corridor_y.yaml": [-0.5, 1.5, 1.5],
     "warehouse.yaml": [6.25 - 1.5, 25.0, 1.5],
+    "colmap_room.yaml": [4.0, 4.5, 1.2],
 }
 
 
