@@ -64,7 +64,8 @@ def _ply(path):
     raw = obj.metadata.get("_ply_raw", {}) if isinstance(obj.metadata, dict) else {}
     vertex = raw.get("vertex", {}) if isinstance(raw, dict) else {}
     data = vertex.get("data") if isinstance(vertex, dict) else None
-    names = getattr(getattr(data, "dtype", None), "names", None) or ()
+    # binary PLY: a structured array; ASCII PLY: a dict of columns
+    names = tuple(data) if isinstance(data, dict) else (getattr(getattr(data, "dtype", None), "names", None) or ())
     if all(k in names for k in ("nx", "ny", "nz")):
         normals = np.column_stack([np.asarray(data[k], dtype=np.float64).reshape(-1) for k in ("nx", "ny", "nz")])
     return pts, normals
