@@ -42,6 +42,7 @@ __all__ = [
     "PlannerSpec",
     "ObjectiveSpec",
     "LocalizationSpec",
+    "TrajectorySpec",
     "FrozenDict",
     "load_scenario",
     "parse_scenario",
@@ -592,6 +593,37 @@ class LocalizationSpec:
                                         doc="Rotation noise of truth_noise (std).")
 
 
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """The trajectory optimizer (``trajectory:``, :func:`planner.optimize_trajectory`)."""
+
+    init: str = _f("rrtstar", kind="str", choices=("rrtstar", "straight"),
+                   doc="Initial guess: the RRT* solution of the scenario or the straight line start -> goal.")
+    max_speed: float = _f(1.0, kind="float", gt=0.0, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
+    max_acceleration: float = _f(1.0, kind="float", gt=0.0, le=1000.0, unit="m/s^2",
+                                 doc="Acceleration limit of the body origin.")
+    control_spacing: float = _f(0.5, kind="float", gt=0.0, unit="m",
+                                doc="Spacing of the B-spline control points along the initial guess.")
+    sample_spacing: float = _f(0.1, kind="float", gt=0.0, unit="m",
+                               doc="Spacing of the cost samples along the initial guess.")
+    check_spacing: float = _f(0.05, kind="float", gt=0.0, unit="m",
+                              doc="Spacing of the dense collision check of the result.")
+    clearance: float = _f(0.1, kind="float", ge=0.0, unit="m",
+                          doc="Extra clearance beyond the robot's radius + margin below which the collision cost acts.")
+    distance_pitch: float = _f(0.1, kind="float", gt=0.0, unit="m", doc="Node spacing of the scene's distance field.")
+    smoothness_weight: float = _f(1.0, kind="float", ge=0.0,
+                                  doc="Weight of the integrated squared jerk (1 = the minimum-jerk straight line).")
+    yaw_smoothness_weight: float = _f(0.01, kind="float", ge=0.0, doc="Weight of the integrated squared yaw jerk.")
+    information_weight: float = _f(10.0, kind="float", ge=0.0,
+                                   doc="Weight of the mean shaped information (objective.shaping) along the samples.")
+    min_information_weight: float = _f(2.0, kind="float", ge=0.0,
+                                       doc="Weight of the soft maximum of the shaped deficits (the soft minimum information).")
+    collision_weight: float = _f(1000.0, kind="float", ge=0.0,
+                                 doc="Weight of the squared clearance deficit (per m^2, summed over samples).")
+    limit_weight: float = _f(10.0, kind="float", ge=0.0, doc="Weight of the speed and acceleration limit penalties.")
+    max_iterations: int = _f(200, kind="int", gt=0, le=100_000, doc="L-BFGS-B iterations.")
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A whole run: scene, landmarks, camera, field, robot, start/goal, planner, objective."""
@@ -608,6 +640,7 @@ class Scenario:
     planner: PlannerSpec = _f(kind="spec", spec=PlannerSpec, doc="Planner.")
     objective: ObjectiveSpec = _f(kind="spec", spec=ObjectiveSpec, doc="Objective.")
     localization: LocalizationSpec = _f(kind="spec", spec=LocalizationSpec, doc="Localization evaluation.")
+    trajectory: TrajectorySpec = _f(kind="spec", spec=TrajectorySpec, doc="Trajectory optimizer.")
     base_dir: str = dataclasses.field(default=".", compare=False,
                                       metadata={})  # folder of the YAML file (not a YAML key)
 
