@@ -1,0 +1,814 @@
+"""Trajectory optimization on the field's gradients (the journal version's second planner).
+
+``optimize_trajectory(scenario_or_yaml_path, init="rrtstar", **overrides) -> TrajectoryResult``
+
+Representation
+    A uniform cubic B-spline over ``n`` control points in ``(x, y, z, yaw)`` (m, rad), the body
+    attitude ``R_world_body = Rz(yaw)`` (the ``xyz_yaw`` space) and the camera
+    ``R_world_cam = R_world_body @ R_body_cam`` (the scenario's mounting). The first three and
+    the last three control points equal the start and the goal pose: the trajectory starts and
+    ends there at rest (zero velocity and acceleration). The interior ``n - 6`` control points
+    are the variables. Time: ``t = u * h`` for the spline parameter ``u in [0, n - 3]``, with a
+    fixed total duration ``T = (n - 3) h`` chosen from the initial guess's length and the speed
+    and acceleration limits (a trapezoidal profile at 80 % of them); after the optimization the
+    time is scaled up (the geometry kept) until the limits hold on a dense sampling.
+
+Costs (all with closed-form gradients through the sparse B-spline basis; tested against
+central finite differences)
+    - smoothness: ``smoothness_weight * T^5 / (720 L^2) * integral |jerk|^2 dt`` with ``L`` the
+      start-goal distance (1 for the minimum-jerk straight line), plus the yaw's
+      ``yaw_smoothness_weight * T^5 / 720 * integral yaw'''^2 dt``;
+    - information: at ``S`` samples (every ``sample_spacing`` of the initial guess), the
+      planner's threshold potential ``c(m) = min(max(thr - m, 0) / |thr|, 10)^2``
+      (:class:`planner.objective.ThresholdShaping`, the same threshold as the RRT* objective)
+      of the metric ``m``: ``information_weight * mean_i c(m_i)`` plus the soft maximum of the
+      deficits ``min_information_weight * tau * log sum_i exp(delta_i / tau)``
+      (``delta_i = min(max(thr - m_i, 0) / |thr|, 10)``, ``tau = 0.05``), a soft max-min term.
+      The field backend uses :func:`field.field_gradient` (one batched call per evaluation;
+      the yaw derivative is ``d_rotation[:, 2]``); the point-cloud backend the exact cone
+      (no occlusion) with central finite differences (one batched call of ``9 S`` poses);
+    - collision: ``collision_weight * sum_i max(0, r - d(p_i))^2`` with ``d`` the scene's
+      signed distance field (:mod:`scenes.distance`) and ``r`` the robot's bounding radius
+      (radius + margin) plus ``clearance``; plus the same penalty on leaving the bounds;
+    - limits: ``limit_weight * sum_i max(0, |v_i|^2 / v_max^2 - 1)^2`` and the same for the
+      acceleration.
+
+Solved with scipy's L-BFGS-B. The result is checked every ``check_spacing`` (0.05 m) with the
+scene's collision checker: a colliding trajectory is reported as not solved, with the reason.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import io
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.optimize
+import scipy.sparse as sp
+
+from field.rotations import matrix_to_quat_wxyz
+
+from .objective import THRESHOLD_CAP
+
+__all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
+           "INITS", "BACKENDS", "dense_collision_check"]
+
+log = logging.getLogger("planner")
+
+INITS = ("rrtstar", "straight")
+BACKENDS = ("field", "pointcloud")
+#: Files of a trajectory result folder (one run per folder, as :meth:`planner.PlanResult.save`).
+TRAJECTORY_FILES = ("result.json", "trajectory.csv", "scenario.yaml", "trajectory.png")
+#: Temperature of the soft maximum of the shaped deficits (dimensionless).
+SOFTMIN_TAU = 0.05
+#: Finite-difference steps of the point-cloud backend's gradient (m, rad).
+PC_STEP_POSITION, PC_STEP_YAW = 1e-4, 1e-4
+#: Slack of the limit check after time scaling (relative).
+LIMIT_TOL = 1e-6
+
+
+# ----------------------------------------------------------------------------------------------
+# uniform cubic B-spline
+# ----------------------------------------------------------------------------------------------
+def _basis(t, order):
+    """(S, 4) uniform cubic B-spline basis (derivative ``order`` in u) at local parameters t (S,)."""
+    if order == 0:
+        return np.stack([(1 - t) ** 3, 3 * t**3 - 6 * t**2 + 4, -3 * t**3 + 3 * t**2 + 3 * t + 1, t**3], 1) / 6
+    if order == 1:
+        return np.stack([-((1 - t) ** 2), 3 * t**2 - 4 * t, -3 * t**2 + 2 * t + 1, t**2], 1) / 2
+    if order == 2:
+        return np.stack([1 - t, 3 * t - 2, 1 - 3 * t, t], 1)
+    raise ValueError(f"order: 0, 1 or 2, got {order}")
+
+
+class BSpline:
+    """Basis matrices of a uniform cubic B-spline with ``n`` control points at parameters ``u``.
+
+    ``basis(order)`` is a sparse ``(S, n)`` matrix: ``basis(k) @ C`` is the k-th derivative in
+    ``u`` at the samples (divide by ``h^k`` for time derivatives).
+    """
+
+    def __init__(self, n, u):
+        if n < 4:
+            raise ValueError(f"n: a cubic B-spline needs at least 4 control points, got {n}")
+        self.n = int(n)
+        u = np.clip(np.asarray(u, dtype=np.float64), 0.0, n - 3)
+        self.u = u
+        seg = np.minimum(np.floor(u).astype(np.int64), n - 4)
+        self._t = u - seg
+        self._cols = seg[:, None] + np.arange(4)[None]
+        self._cache = {}
+
+    def basis(self, order=0):
+        if order not in self._cache:
+            vals = _basis(self._t, order)
+            S = len(self.u)
+            rows = np.repeat(np.arange(S), 4)
+            self._cache[order] = sp.csr_matrix((vals.ravel(), (rows, self._cols.ravel())), shape=(S, self.n))
+        return self._cache[order]
+
+
+def _jerk_matrix(n):
+    """(n - 3, n) third differences: the (constant) third u-derivative on each segment."""
+    D = np.zeros((n - 3, n))
+    for i in range(n - 3):
+        D[i, i : i + 4] = (-1.0, 3.0, -3.0, 1.0)
+    return sp.csr_matrix(D)
+
+
+def _yaw_matrices(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _yaw_of(R):
+    R = np.asarray(R, dtype=np.float64)
+    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
+
+
+# ----------------------------------------------------------------------------------------------
+# the cost
+# ----------------------------------------------------------------------------------------------
+class TrajectoryCost:
+    """The optimizer's cost over the interior control points, with its analytic gradient.
+
+    Parameters
+    ----------
+    start, goal : (4,) float64, ``(x, y, z, yaw)`` m, rad (yaw unwrapped to the initial guess)
+    n : int >= 7, control points
+    duration : float, s
+    n_samples : int, cost samples (uniform in u)
+    metric_grad : callable ``(positions (S, 3), R_world_cam (S, 3, 3)) -> (m, d_position, d_yaw)`` or None
+    sdf : :class:`scenes.distance.DistanceField` or None
+    radius : float, m (clearance below which the collision cost acts)
+    lower, upper : (3,) m, bounds
+    spec : the scenario's ``trajectory`` section (weights, limits)
+    threshold : float, the threshold potential's threshold
+    R_body_cam : (3, 3)
+    length_ref : float, m (smoothness normalization)
+    """
+
+    TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "collision", "limits")
+
+    def __init__(self, start, goal, n, duration, n_samples, metric_grad, sdf, radius, lower, upper, spec, threshold,
+                 R_body_cam, length_ref):
+        if n < 7:
+            raise ValueError(f"n: the trajectory needs at least 7 control points, got {n}")
+        self.start = np.asarray(start, dtype=np.float64)
+        self.goal = np.asarray(goal, dtype=np.float64)
+        self.n = int(n)
+        self.duration = float(duration)
+        self.h = self.duration / (self.n - 3)
+        self.spline = BSpline(self.n, np.linspace(0.0, self.n - 3, int(n_samples)))
+        self.B0, self.B1, self.B2 = (self.spline.basis(k) for k in (0, 1, 2))
+        self.D3 = _jerk_matrix(self.n)
+        self.metric_grad = metric_grad
+        self.sdf = sdf
+        self.radius = float(radius)
+        self.lower = np.asarray(lower, dtype=np.float64)
+        self.upper = np.asarray(upper, dtype=np.float64)
+        self.spec = spec
+        self.threshold = float(threshold)
+        self.scale = abs(self.threshold) if self.threshold != 0.0 else 1.0
+        self.R_body_cam = np.asarray(R_body_cam, dtype=np.float64)
+        self.length_ref = max(float(length_ref), 1e-3)
+        self.evaluations = 0
+        self.metric_time = 0.0
+
+    # -- control points <-> variables -----------------------------------------------------
+    def control_points(self, x):
+        C = np.empty((self.n, 4))
+        C[:3] = self.start
+        C[-3:] = self.goal
+        C[3:-3] = np.asarray(x, dtype=np.float64).reshape(-1, 4)
+        return C
+
+    def variables(self, C):
+        return np.ascontiguousarray(C[3:-3], dtype=np.float64).ravel()
+
+    def poses(self, C, B=None):
+        B = self.B0 if B is None else B
+        Y = B @ C
+        Rb = _yaw_matrices(Y[:, 3])
+        return Y[:, :3], Rb, Rb @ self.R_body_cam
+
+    # -- terms ------------------------------------------------------------------------------
+    def terms(self, x, which=None):
+        """``({term: value}, gradient (len(x),))``; ``which`` restricts to some terms."""
+        C = self.control_points(x)
+        G = np.zeros_like(C)
+        out = {}
+        want = set(self.TERMS if which is None else which)
+        sp_ = self.spec
+        h = self.h
+        T = self.duration
+        if "smoothness" in want or "yaw_smoothness" in want:
+            J = self.D3 @ C  # (n-3, 4)
+            k_pos = sp_.smoothness_weight * T**5 / (720.0 * self.length_ref**2) / h**5
+            k_yaw = sp_.yaw_smoothness_weight * T**5 / 720.0 / h**5
+            if "smoothness" in want:
+                out["smoothness"] = float(k_pos * np.sum(J[:, :3] ** 2))
+                G[:, :3] += 2.0 * k_pos * (self.D3.T @ J[:, :3])
+            if "yaw_smoothness" in want:
+                out["yaw_smoothness"] = float(k_yaw * np.sum(J[:, 3] ** 2))
+                G[:, 3] += 2.0 * k_yaw * (self.D3.T @ J[:, 3])
+        need_pose = want & {"information", "min_information", "collision"}
+        if need_pose:
+            P, _, Rc = self.poses(C)
+        if want & {"information", "min_information"}:
+            gP = np.zeros_like(P)
+            gyaw = np.zeros(len(P))
+            if self.metric_grad is not None and (sp_.information_weight > 0 or sp_.min_information_weight > 0):
+                t0 = time.perf_counter()
+                m, dp, dyaw = self.metric_grad(P, Rc)
+                self.metric_time += time.perf_counter() - t0
+                raw = (self.threshold - m) / self.scale
+                bad = ~np.isfinite(raw)
+                delta = np.where(bad, THRESHOLD_CAP, np.clip(np.nan_to_num(raw, nan=THRESHOLD_CAP), 0.0, THRESHOLD_CAP))
+                active = (~bad) & (raw > 0) & (raw < THRESHOLD_CAP)
+                ddelta_dm = np.where(active, -1.0 / self.scale, 0.0)
+                S = len(m)
+                dJ_dm = np.zeros(S)
+                if "information" in want:
+                    out["information"] = float(sp_.information_weight * np.mean(delta**2))
+                    dJ_dm += sp_.information_weight / S * 2.0 * delta * ddelta_dm
+                if "min_information" in want:
+                    z = delta / SOFTMIN_TAU
+                    zmax = z.max()
+                    w = np.exp(z - zmax)
+                    lse = zmax + math.log(w.sum())
+                    out["min_information"] = float(sp_.min_information_weight * SOFTMIN_TAU * lse)
+                    dJ_dm += sp_.min_information_weight * (w / w.sum()) * ddelta_dm
+                dp = np.where(np.isfinite(dp), dp, 0.0)
+                dyaw = np.where(np.isfinite(dyaw), dyaw, 0.0)
+                gP = dJ_dm[:, None] * dp
+                gyaw = dJ_dm * dyaw
+            else:
+                out.update({k: 0.0 for k in ("information", "min_information") if k in want})
+            G[:, :3] += self.B0.T @ gP
+            G[:, 3] += self.B0.T @ gyaw
+        if "collision" in want:
+            val = 0.0
+            gP = np.zeros_like(P)
+            w = sp_.collision_weight
+            if self.sdf is not None and w > 0:
+                d, gd = self.sdf.query(P)
+                e = np.maximum(self.radius - d, 0.0)
+                val += w * float(np.sum(e**2))
+                gP += -2.0 * w * e[:, None] * gd
+            if w > 0:
+                lo = np.maximum(self.lower - P, 0.0)
+                hi = np.maximum(P - self.upper, 0.0)
+                val += w * float(np.sum(lo**2) + np.sum(hi**2))
+                gP += 2.0 * w * (hi - lo)
+            out["collision"] = val
+            G[:, :3] += self.B0.T @ gP
+        if "limits" in want:
+            val = 0.0
+            wl = sp_.limit_weight
+            for B, order, lim in ((self.B1, 1, sp_.max_speed), (self.B2, 2, sp_.max_acceleration)):
+                V = (B @ C[:, :3]) / h**order
+                e = np.maximum(np.sum(V**2, axis=1) / lim**2 - 1.0, 0.0)
+                val += wl * float(np.sum(e**2))
+                dV = wl * 2.0 * e[:, None] * 2.0 * V / lim**2
+                G[:, :3] += (B.T @ dV) / h**order
+            out["limits"] = val
+        self.evaluations += 1
+        return out, self.variables(G)
+
+    def __call__(self, x):
+        parts, g = self.terms(x)
+        return sum(parts.values()), g
+
+
+# ----------------------------------------------------------------------------------------------
+# metric backends with gradients
+# ----------------------------------------------------------------------------------------------
+def field_metric_grad(fld, metric):
+    """``(positions, R_world_cam) -> (m, d_position, d_yaw)`` from :func:`field.field_gradient`
+    (a yaw about world z: ``d_yaw = d_rotation[:, 2]``)."""
+    from field import field_gradient
+
+    def fn(P, Rc):
+        g = field_gradient(fld, P, Rc, metric, outside="clip")
+        return np.asarray(g.value), np.asarray(g.d_position), np.asarray(g.d_rotation)[:, 2]
+
+    return fn
+
+
+def pointcloud_metric_grad(metric_fn, R_body_cam):
+    """The same from an exact metric ``metric_fn(positions, R_world_cam)`` by central finite
+    differences (one batched call of 9 S poses: the samples, +-x, +-y, +-z, +-yaw)."""
+    hp, hy = PC_STEP_POSITION, PC_STEP_YAW
+
+    def fn(P, Rc):
+        S = len(P)
+        Ps = [P]
+        Rs = [Rc]
+        for a in range(3):
+            for s in (1.0, -1.0):
+                Q = P.copy()
+                Q[:, a] += s * hp
+                Ps.append(Q)
+                Rs.append(Rc)
+        for s in (1.0, -1.0):
+            Ps.append(P)
+            Rs.append(_yaw_matrices(np.full(S, s * hy)) @ Rc)  # Exp(s h e_z) R
+        m = np.asarray(metric_fn(np.concatenate(Ps), np.concatenate(Rs)), dtype=np.float64).reshape(9, S)
+        dp = np.stack([(m[1 + 2 * a] - m[2 + 2 * a]) / (2 * hp) for a in range(3)], axis=1)
+        dyaw = (m[7] - m[8]) / (2 * hy)
+        return m[0], dp, dyaw
+
+    return fn
+
+
+# ----------------------------------------------------------------------------------------------
+# result
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrajectoryResult:
+    """Result of :func:`optimize_trajectory` (world frame, m, s, rad).
+
+    ``times (K,)`` s from 0 to ``duration``; ``positions (K, 3)`` m; ``rotations (K, 3, 3)``
+    ``R_world_cam``; ``body_rotations`` ``R_world_body``; ``information (K,)`` the metric at each
+    sample (every ``sample_spacing`` of arclength); ``initial_information_min`` the minimum along
+    the initial guess (the RRT* path's own dense samples, or the straight line's); ``cost`` the
+    final value of each cost term (and ``total``); ``iterations`` L-BFGS-B iterations;
+    ``optimization_time`` s in the optimizer (excludes the RRT* initial guess and setup).
+    ``status``: ``solved`` | ``in_collision`` | ``no_initial_guess`` | ``invalid_start`` | ``invalid_goal``.
+    """
+
+    solved: bool
+    status: str
+    message: str
+    times: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    body_rotations: np.ndarray
+    information: np.ndarray
+    information_min: float
+    information_mean: float
+    initial_information_min: float
+    path_length: float
+    duration: float
+    max_speed: float
+    max_acceleration: float
+    cost: dict
+    iterations: int
+    optimization_time: float
+    seed: int
+    init: str = "rrtstar"
+    backend: str = "field"
+    metric: str = ""
+    threshold: float = math.nan
+    name: str = ""
+    control_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    initial_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    initial_path_length: float = math.nan
+    stats: dict = field(default_factory=dict)
+    versions: dict = field(default_factory=dict)
+    plot_context: object = field(default=None, repr=False, compare=False)
+    scenario: dict | None = field(default=None, repr=False, compare=False)
+
+    def summary(self):
+        head = f"{self.name or 'trajectory'}: "
+        if self.solved:
+            return (head + f"optimized ({self.init} init, {self.backend}) in {self.optimization_time:.2f} s, "
+                    f"{self.iterations} iterations, length {self.path_length:.2f} m, duration {self.duration:.2f} s, "
+                    f"max speed {self.max_speed:.2f} m/s, {self.metric} min {self.information_min:.4g} "
+                    f"(initial {self.initial_information_min:.4g}) (seed {self.seed})")
+        return head + f"not solved ({self.status}): {self.message} (seed {self.seed})"
+
+    def to_dict(self):
+        from .result import _json_value
+
+        out = {k: _json_value(getattr(self, k)) for k in (
+            "name", "solved", "status", "message", "init", "backend", "metric", "threshold", "seed",
+            "information_min", "information_mean", "initial_information_min", "path_length",
+            "initial_path_length", "duration", "max_speed", "max_acceleration", "iterations", "optimization_time")}
+        out["n_samples"] = int(len(self.times))
+        out["cost"] = _json_value(self.cost)
+        out["control_points"] = {"columns": ["x", "y", "z", "yaw"], "rows": _json_value(self.control_points)}
+        out["stats"] = _json_value(self.stats)
+        out["versions"] = dict(self.versions)
+        return out
+
+    def trajectory_csv(self):
+        """CSV text: ``t`` s, ``x y z`` m, ``qw qx qy qz`` (R_world_cam, scalar first)."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["t", "x", "y", "z", "qw", "qx", "qy", "qz"])
+        if len(self.positions):
+            q = matrix_to_quat_wxyz(self.rotations).reshape(-1, 4)
+            for t, p, a in zip(self.times, self.positions, q):
+                w.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a)])
+        return buf.getvalue()
+
+    def render_png(self, dpi=110):
+        """Top view (PNG bytes): scene, landmarks, initial guess, trajectory coloured by information."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        from matplotlib.collections import LineCollection
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7.5, 6.5), dpi=dpi)
+        ax = fig.add_subplot(1, 1, 1)
+        ctx = self.plot_context
+        if ctx is not None:
+            if ctx.triangles is not None and len(ctx.triangles):
+                tri = np.asarray(ctx.triangles, dtype=np.float64)
+                n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                vert = np.abs(n[:, 2]) < 0.1 * np.linalg.norm(n, axis=1)
+                tri = tri[vert]
+                seg = np.concatenate([tri[:, [0, 1], :2], tri[:, [1, 2], :2], tri[:, [2, 0], :2]], axis=0)
+                ax.add_collection(LineCollection(seg, colors="0.3", linewidths=0.8))
+            if len(ctx.landmarks):
+                lm = np.asarray(ctx.landmarks)
+                ax.scatter(lm[:, 0], lm[:, 1], s=3.0, c="tab:blue", alpha=0.5, label="landmarks", rasterized=True)
+            lo, hi = np.asarray(ctx.lower), np.asarray(ctx.upper)
+            ax.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k--", lw=0.8)
+            ax.plot(*ctx.start[:2], "go", ms=9, label="start")
+            ax.plot(*ctx.goal[:2], "r*", ms=13, label="goal")
+            ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
+            ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
+        if len(self.initial_positions) >= 2:
+            q = self.initial_positions
+            ax.plot(q[:, 0], q[:, 1], "--", color="0.5", lw=1.2, label=f"initial guess ({self.init})")
+        if len(self.positions) >= 2:
+            p = self.positions
+            seg = np.stack([p[:-1, :2], p[1:, :2]], axis=1)
+            info = np.asarray(self.information, dtype=np.float64)
+            val = 0.5 * (info[:-1] + info[1:])
+            lc = LineCollection(seg, cmap="viridis", linewidths=3.0)
+            lc.set_array(np.nan_to_num(val, nan=0.0))
+            ax.add_collection(lc)
+            fig.colorbar(lc, ax=ax, label=f"information ({self.metric})")
+            step = max(1, len(p) // 25)
+            axis = self.rotations[::step, :, 2]
+            ax.quiver(p[::step, 0], p[::step, 1], axis[:, 0], axis[:, 1], angles="xy", scale_units="xy",
+                      scale=2.5, width=0.003, color="tab:orange", label="view direction")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        title = f"{self.name or 'trajectory'} - optimized ({self.init} init, {self.backend})"
+        if self.solved:
+            title += (f"\nlength {self.path_length:.2f} m, {self.duration:.1f} s, min {self.metric} "
+                      f"{self.information_min:.3g} (initial {self.initial_information_min:.3g})")
+        else:
+            title += f"\nnot solved: {self.status}"
+        ax.set_title(title, fontsize=10)
+        ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", bbox_inches="tight")
+        return buf.getvalue()
+
+    def save(self, directory, plot=True, run_id=None):
+        """Write ``result.json``, ``trajectory.csv``, ``scenario.yaml`` (when known) and (``plot``)
+        ``trajectory.png`` into ``directory`` as one run: the same temp-folder-and-rename scheme as
+        :meth:`planner.PlanResult.save` (``result.json`` with the run id and the SHA-256 of each
+        file, written last; stale result files of an earlier run, of either kind, removed first).
+        Returns the directory as a :class:`pathlib.Path`."""
+        files = {"trajectory.csv": self.trajectory_csv().encode()}
+        if self.scenario is not None:
+            import yaml
+
+            files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
+        if plot:
+            files["trajectory.png"] = self.render_png()
+        return _save_run(directory, files, self.to_dict(), run_id)
+
+
+def _save_run(directory, files, meta, run_id=None):
+    """Mirror of :meth:`planner.PlanResult.save`'s folder machinery (one run per folder)."""
+    import hashlib
+    import os
+    import shutil
+    import tempfile
+    import uuid
+    from pathlib import Path
+
+    from .limits import RESULT_FILES
+    from .result import _umask
+
+    d = Path(directory)
+    if d.exists() and not d.is_dir():
+        raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+    meta = dict(meta)
+    meta["run_id"] = uuid.uuid4().hex if run_id is None else str(run_id)
+    meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+    files = dict(files)
+    files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
+    parent = d.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
+    try:
+        for name, data in files.items():
+            with open(tmp / name, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(tmp, 0o777 & ~_umask())
+        for name in files:
+            os.chmod(tmp / name, 0o666 & ~_umask())
+        placed = False
+        if not d.exists():
+            try:
+                os.rename(tmp, d)
+                placed = True
+            except OSError:
+                if not d.is_dir():
+                    raise
+        if not placed:
+            stale = dict.fromkeys(("result.json", *RESULT_FILES, *TRAJECTORY_FILES))
+            for name in stale:
+                if name not in files or name == "result.json":
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(d / name)
+            for name in [n for n in files if n != "result.json"] + ["result.json"]:
+                os.replace(tmp / name, d / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return d
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+def _arclength(P):
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def _resample(P, yaw, n):
+    """``n`` samples of a polyline (positions, yaw) uniform in arclength."""
+    s = _arclength(P)
+    s = s + 1e-9 * np.arange(len(s))  # strictly increasing (turns in place)
+    q = np.linspace(0.0, s[-1], n)
+    Pq = np.stack([np.interp(q, s, P[:, a]) for a in range(3)], axis=1)
+    return Pq, np.interp(q, s, yaw)
+
+
+def _nominal_duration(length, vmax, amax):
+    """Trapezoidal rest-to-rest profile at 80 % of the limits (s)."""
+    v, a = 0.8 * vmax, 0.8 * amax
+    if length >= v * v / a:
+        return length / v + v / a
+    return 2.0 * math.sqrt(max(length, 1e-9) / a)
+
+
+def _fine_u(n, per_segment=40):
+    return np.linspace(0.0, n - 3, (n - 3) * per_segment + 1)
+
+
+def _u_at_spacing(spline_n, C, spacing):
+    """Parameters u at arclength steps <= ``spacing`` (ends included)."""
+    u = _fine_u(spline_n)
+    P = BSpline(spline_n, u).basis(0) @ C[:, :3]
+    s = _arclength(P)
+    k = max(1, int(math.ceil(s[-1] / spacing)))
+    return np.interp(np.linspace(0.0, s[-1], k + 1), s + 1e-12 * np.arange(len(s)), u)
+
+
+def dense_collision_check(collision, positions, body_rotations):
+    """``(ok, message)``: every pose valid for the scene's collision checker (bounds included)."""
+    valid = np.asarray(collision.is_valid_many(positions, body_rotations), dtype=bool)
+    if valid.all():
+        return True, ""
+    bad = np.flatnonzero(~valid)
+    p = np.round(positions[bad[0]], 3).tolist()
+    return False, (f"the optimized trajectory is invalid (collision or out of bounds) at {len(bad)} of {len(valid)} "
+                   f"densely checked poses, first at {p}")
+
+
+def _check_overrides(sc, overrides):
+    from scenes.scenario import TrajectorySpec, _parse_spec, _spec_to_dict
+
+    known = {f.name for f in dataclasses.fields(TrajectorySpec)}
+    extra = {"seed", "backend"}
+    bad = sorted(set(overrides) - known - extra)
+    if bad:
+        raise ValueError(f"optimize_trajectory: unknown override(s) {bad}; known: {sorted(known | extra)}")
+    data = _spec_to_dict(sc.trajectory, None)
+    data.update({k: v for k, v in overrides.items() if k in known})
+    return _parse_spec(TrajectorySpec, data, "trajectory", sc.base_dir)
+
+
+# ----------------------------------------------------------------------------------------------
+# public
+# ----------------------------------------------------------------------------------------------
+def optimize_trajectory(scenario, init=None, **overrides):
+    """Optimize a smooth 4-DoF trajectory (B-spline in x, y, z, yaw) for a scenario.
+
+    Parameters
+    ----------
+    scenario : scenes.Scenario, YAML path or example name
+    init : "rrtstar" | "straight" | None
+        Initial guess (None: the scenario's ``trajectory.init``, default ``rrtstar``): the RRT*
+        solution of :func:`planner.plan` (the scenario's planner settings and objective, the
+        given ``seed``), or the straight line start -> goal with the yaw interpolated.
+    **overrides
+        ``seed`` (the RRT* planner's; default the scenario's), ``backend`` (``field`` |
+        ``pointcloud``: the optimizer's information cost; the RRT* guess always uses the
+        scenario's objective), and any key of the ``trajectory:`` section.
+
+    Returns
+    -------
+    TrajectoryResult (``solved=False`` with the reason when the dense check fails, or there is
+    no initial guess).
+
+    Raises
+    ------
+    scenes.ScenarioError, ValueError : bad scenario or overrides (naming the key).
+    """
+    from scenes import scenario_to_dict
+
+    from .core import versions
+    from .scenario import _world_and_field, load, options_from_scenario, problem_from_scenario
+
+    sc = load(scenario)
+    spec = _check_overrides(sc, overrides)
+    init = spec.init if init is None else init
+    if init not in INITS:
+        raise ValueError(f"trajectory.init: expected one of {list(INITS)}, got {init!r}")
+    backend = overrides.get("backend", "field")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {list(BACKENDS)}, got {backend!r}")
+    seed = overrides.get("seed", sc.planner_seed)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    seed = int(seed)
+    metric = sc.objective.metric
+    t_setup0 = time.perf_counter()
+    world, fld = _world_and_field(sc, need_field=True)
+    problem = problem_from_scenario(sc)
+    R_body_cam = np.asarray(sc.camera.mount(), dtype=np.float64)
+    vers = versions()
+    common = dict(init=init, backend=backend, metric=metric, name=sc.name, versions=vers, plot_context=problem.plot,
+                  scenario=scenario_to_dict(sc), seed=seed)
+
+    start_p = np.asarray(sc.start.position, dtype=np.float64)
+    goal_p = np.asarray(sc.goal.position, dtype=np.float64)
+    yaw_s = float(_yaw_of(sc.start.rotation()))
+    yaw_g = float(_yaw_of(sc.goal.rotation()))
+    stats = {}
+    if init == "rrtstar":
+        from .scenario import plan
+
+        res = plan(sc, seed=seed)
+        if not res.solved:
+            return _unsolved("no_initial_guess", f"RRT* found no initial guess: {res.status}: {res.message}", common)
+        P0 = np.asarray(res.positions)
+        yaw0 = np.unwrap(_yaw_of(res.body_rotations))
+        threshold = float(res.threshold) if res.threshold is not None else float(sc.objective.threshold or 0.0)
+        init_min = float(res.information_min)
+        stats["rrtstar_planning_time"] = float(res.planning_time)
+        stats["rrtstar_path_length"] = float(res.path_length)
+    else:
+        for label, p in (("start", start_p), ("goal", goal_p)):
+            if not bool(world.collision.is_valid_many(p[None], None)[0]):
+                return _unsolved(f"invalid_{label}", f"{label} position {p.tolist()} is in collision", common)
+        k = max(2, int(math.ceil(np.linalg.norm(goal_p - start_p) / 0.05)) + 1)
+        f = np.linspace(0.0, 1.0, k)
+        P0 = start_p + f[:, None] * (goal_p - start_p)
+        dyaw = (yaw_g - yaw_s + math.pi) % (2 * math.pi) - math.pi
+        yaw0 = yaw_s + f * dyaw
+        opts = options_from_scenario(sc, seed=seed)
+        if sc.objective.threshold is not None:
+            threshold = float(sc.objective.threshold)
+        else:
+            threshold = _planner_threshold(problem, opts)
+        mfn = problem.metric_backends[sc.objective.backend](metric, opts)
+        m0 = np.asarray(mfn(P0, _yaw_matrices(yaw0) @ R_body_cam))
+        init_min = float(np.nanmin(m0))
+    # the spline's end yaws follow the initial guess's unwrapping (the same rotations)
+    yaw_s_u = yaw0[0] + ((yaw_s - yaw0[0] + math.pi) % (2 * math.pi) - math.pi)
+    yaw_g_u = yaw0[-1] + ((yaw_g - yaw0[-1] + math.pi) % (2 * math.pi) - math.pi)
+    length0 = float(_arclength(P0)[-1])
+    n = max(7, int(math.ceil(length0 / spec.control_spacing)) + 3)
+    n_samples = max(2 * (n - 3), int(math.ceil(length0 / spec.sample_spacing))) + 1
+    duration0 = _nominal_duration(length0, spec.max_speed, spec.max_acceleration)
+    start = np.r_[start_p, yaw_s_u]
+    goal = np.r_[goal_p, yaw_g_u]
+
+    if backend == "field":
+        metric_grad = field_metric_grad(fld, metric)
+    else:
+        from field import PointCloudInformation
+        from scenes import camera_visibility, field_normals
+
+        pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(sc, world),
+                                   perturbation=sc.field.perturbation)
+        vis = camera_visibility(sc)
+        metric_grad = pointcloud_metric_grad(lambda P, R: pc.metric(P, R, vis, metric=metric), R_body_cam)
+    from scenes.distance import distance_field
+
+    key = ("sdf", float(spec.distance_pitch))
+    from .scenario import _WORLD_CACHE, _world_key
+
+    cache = _WORLD_CACHE.get(_world_key(sc), {})
+    sdf = cache.get(key)
+    if sdf is None:
+        sdf = distance_field(world, pitch=spec.distance_pitch)
+        cache[key] = sdf
+    radius = float(world.collision.bounding_radius) + float(spec.clearance)
+    cost = TrajectoryCost(start, goal, n, duration0, n_samples, metric_grad, sdf, radius, problem.lower,
+                          problem.upper, spec, threshold, R_body_cam, float(np.linalg.norm(goal_p - start_p)))
+
+    # initial control points: least squares fit of the initial guess (ends fixed)
+    fit = BSpline(n, np.linspace(0.0, n - 3, 4 * n))
+    Pf, yf = _resample(P0, yaw0, 4 * n)
+    Y = np.c_[Pf, yf]
+    B = fit.basis(0).toarray()
+    fixed = np.zeros((n, 4))
+    fixed[:3], fixed[-3:] = start, goal
+    rhs = Y - B @ fixed
+    X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
+    x0 = X0.ravel()
+    terms0, _ = cost.terms(x0)
+    stats["setup_time"] = time.perf_counter() - t_setup0
+
+    t0 = time.perf_counter()
+    sol = scipy.optimize.minimize(cost, x0, jac=True, method="L-BFGS-B",
+                                  options={"maxiter": int(spec.max_iterations), "maxcor": 20})
+    opt_time = time.perf_counter() - t0
+    C = cost.control_points(sol.x)
+    terms, _ = cost.terms(sol.x)
+    terms["total"] = float(sum(terms.values()))
+    stats.update(optimizer_message=str(sol.message), cost_evaluations=int(cost.evaluations),
+                 metric_time=cost.metric_time, initial_cost={k: float(v) for k, v in terms0.items()},
+                 control_points=n, cost_samples=n_samples, nominal_duration=duration0, threshold=threshold)
+
+    # time scaling: the limits on a dense sampling
+    uf = _fine_u(n)
+    spl = BSpline(n, uf)
+    h0 = cost.h
+    vmax0 = float(np.linalg.norm(spl.basis(1) @ C[:, :3], axis=1).max()) / h0
+    amax0 = float(np.linalg.norm(spl.basis(2) @ C[:, :3], axis=1).max()) / h0**2
+    scale = max(1.0, vmax0 / spec.max_speed, math.sqrt(amax0 / spec.max_acceleration)) * (1.0 + LIMIT_TOL)
+    duration = duration0 * scale
+    h = duration / (n - 3)
+    stats["time_scale"] = scale
+
+    # reported samples (every sample_spacing of arclength) and the dense check (check_spacing)
+    u_out = _u_at_spacing(n, C, spec.sample_spacing)
+    P, Rb, Rc = cost.poses(C, BSpline(n, u_out).basis(0))
+    if backend == "pointcloud":
+        info = np.asarray(pc.metric(P, Rc, vis, metric=metric), dtype=np.float64)
+    else:
+        info = np.asarray(fld.metric(P, Rc, metric=metric, interpolation="trilinear", outside="clip"), dtype=np.float64)
+    u_chk = _u_at_spacing(n, C, spec.check_spacing)
+    Pc, Rbc, _ = cost.poses(C, BSpline(n, u_chk).basis(0))
+    ok, why = dense_collision_check(world.collision, Pc, Rbc)
+    ends_err = max(float(np.abs(P[0] - start_p).max()), float(np.abs(P[-1] - goal_p).max()))
+    stats["end_position_error"] = ends_err
+    stats["checked_poses"] = int(len(Pc))
+    finite = info[np.isfinite(info)]
+    out = TrajectoryResult(
+        solved=bool(ok), status="solved" if ok else "in_collision", message=why,
+        times=u_out * h, positions=P, rotations=Rc, body_rotations=Rb, information=info,
+        information_min=float(finite.min()) if finite.size else math.nan,
+        information_mean=float(finite.mean()) if finite.size else math.nan,
+        initial_information_min=init_min, path_length=float(_arclength(P)[-1]), duration=duration,
+        max_speed=vmax0 / scale, max_acceleration=amax0 / scale**2, cost=terms, iterations=int(sol.nit),
+        optimization_time=opt_time, threshold=threshold, control_points=C, initial_positions=P0,
+        initial_path_length=length0, stats=stats, **common,
+    )  # fmt: skip
+    log.info(out.summary())
+    return out
+
+
+def _planner_threshold(problem, options):
+    """The RRT* objective's default threshold (same draw as :func:`planner.core.plan_problem`)."""
+    from .core import _default_threshold, _metric_sample
+    from .spaces import make_space
+    from .validity import Validity
+
+    rng = np.random.default_rng(options.seed)
+    space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam)
+    diag = float(np.linalg.norm(space.upper - space.lower))
+    step_m = options.validity_resolution * diag
+    step_rad = max(options.validity_resolution * 2.0 * math.pi, 1e-4)
+    metric_fn = problem.metric_backends[options.backend](options.metric, options)
+    sample = _metric_sample(space, Validity(space, problem.valid_fn, step_m, step_rad), metric_fn, rng, 4096)
+    return _default_threshold(space, None, metric_fn, options.threshold_percentile, rng, sample=sample)
+
+
+def _unsolved(status, message, common):
+    z3 = np.zeros((0, 3))
+    return TrajectoryResult(
+        solved=False, status=status, message=message, times=np.zeros(0), positions=z3,
+        rotations=np.zeros((0, 3, 3)), body_rotations=np.zeros((0, 3, 3)), information=np.zeros(0),
+        information_min=math.nan, information_mean=math.nan, initial_information_min=math.nan,
+        path_length=math.nan, duration=math.nan, max_speed=math.nan, max_acceleration=math.nan, cost={},
+        iterations=0, optimization_time=0.0, **common,
+    )  # fmt: skip
