@@ -72,6 +72,9 @@ SOFTMIN_TAU = 0.05
 PC_STEP_POSITION, PC_STEP_YAW = 1e-4, 1e-4
 #: Slack of the limit check after time scaling (relative).
 LIMIT_TOL = 1e-6
+#: Extra L-BFGS-B rounds (min_information_weight x 4 each) while the minimum information of an
+#: RRT*-initialized trajectory is below the initial guess's.
+MAX_EXTRA_ROUNDS = 2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -738,11 +741,25 @@ def optimize_trajectory(scenario, init=None, **overrides):
     stats["setup_time"] = time.perf_counter() - t_setup0
 
     t0 = time.perf_counter()
-    sol = scipy.optimize.minimize(cost, x0, jac=True, method="L-BFGS-B",
-                                  options={"maxiter": int(spec.max_iterations), "maxcor": 20})
+    x, iterations, rounds = x0, 0, 0
+    while True:
+        sol = scipy.optimize.minimize(cost, x, jac=True, method="L-BFGS-B",
+                                      options={"maxiter": int(spec.max_iterations), "maxcor": 20})
+        x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
+        if init != "rrtstar" or rounds > MAX_EXTRA_ROUNDS or not cost.spec.information_weight + cost.spec.min_information_weight:
+            break
+        # continuation: the minimum information must not fall below the initial guess's
+        u_q = _u_at_spacing(n, cost.control_points(x), spec.sample_spacing)
+        Pq, _, Rq = cost.poses(cost.control_points(x), BSpline(n, u_q).basis(0))
+        mq = metric_grad(Pq, Rq)[0]
+        if not np.nanmin(mq) < init_min:
+            break
+        cost.spec = dataclasses.replace(cost.spec, min_information_weight=4.0 * max(cost.spec.min_information_weight, 1.0))
     opt_time = time.perf_counter() - t0
-    C = cost.control_points(sol.x)
-    terms, _ = cost.terms(sol.x)
+    stats["rounds"] = rounds
+    stats["final_min_information_weight"] = float(cost.spec.min_information_weight)
+    C = cost.control_points(x)
+    terms, _ = cost.terms(x)
     terms["total"] = float(sum(terms.values()))
     stats.update(optimizer_message=str(sol.message), cost_evaluations=int(cost.evaluations),
                  metric_time=cost.metric_time, initial_cost={k: float(v) for k, v in terms0.items()},
@@ -779,7 +796,7 @@ def optimize_trajectory(scenario, init=None, **overrides):
         information_min=float(finite.min()) if finite.size else math.nan,
         information_mean=float(finite.mean()) if finite.size else math.nan,
         initial_information_min=init_min, path_length=float(_arclength(P)[-1]), duration=duration,
-        max_speed=vmax0 / scale, max_acceleration=amax0 / scale**2, cost=terms, iterations=int(sol.nit),
+        max_speed=vmax0 / scale, max_acceleration=amax0 / scale**2, cost=terms, iterations=iterations,
         optimization_time=opt_time, threshold=threshold, control_points=C, initial_positions=P0,
         initial_path_length=length0, stats=stats, **common,
     )  # fmt: skip

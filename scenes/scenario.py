@@ -614,9 +614,10 @@ class TrajectorySpec:
     smoothness_weight: float = _f(1.0, kind="float", ge=0.0,
                                   doc="Weight of the integrated squared jerk (1 = the minimum-jerk straight line).")
     yaw_smoothness_weight: float = _f(0.01, kind="float", ge=0.0, doc="Weight of the integrated squared yaw jerk.")
-    information_weight: float = _f(10.0, kind="float", ge=0.0,
-                                   doc="Weight of the mean shaped information (objective.shaping) along the samples.")
-    min_information_weight: float = _f(2.0, kind="float", ge=0.0,
+    information_weight: float = _f(30.0, kind="float", ge=0.0,
+                                   doc="Weight of the mean threshold potential of the information (objective.threshold or the planner "
+                                       "default) along the samples.")
+    min_information_weight: float = _f(20.0, kind="float", ge=0.0,
                                        doc="Weight of the soft maximum of the shaped deficits (the soft minimum information).")
     collision_weight: float = _f(1000.0, kind="float", ge=0.0,
                                  doc="Weight of the squared clearance deficit (per m^2, summed over samples).")
