@@ -44,6 +44,8 @@ __all__ = [
     "OrientationTable",
     "plot_field_top_view",
     "save_field_top_view",
+    "optimize_trajectory",
+    "TrajectoryResult",
 ]
 
 
@@ -55,3 +57,18 @@ def plan(scenario, **overrides):
     from .scenario import plan as _plan
 
     return _plan(scenario, **overrides)
+
+
+def optimize_trajectory(scenario, init=None, **overrides):
+    """Optimize a smooth trajectory for a scenario; see :func:`planner.trajectory.optimize_trajectory`."""
+    from .trajectory import optimize_trajectory as _optimize
+
+    return _optimize(scenario, init=init, **overrides)
+
+
+def __getattr__(name):
+    if name == "TrajectoryResult":
+        from .trajectory import TrajectoryResult
+
+        return TrajectoryResult
+    raise AttributeError(f"module 'planner' has no attribute {name!r}")

@@ -1,7 +1,8 @@
 """Command line: ``python -m planner run SCENARIO.yaml --out DIR``, ``python -m planner list``,
 ``python -m planner evaluate RESULT_DIR``, ``python -m planner field SCENARIO --out FILE.png``
 (top view of the field's best view direction) and ``python -m planner view DIR|SCENARIO``
-(interactive 3D view, self-contained HTML).
+(interactive 3D view, self-contained HTML), ``python -m planner optimize SCENARIO --out DIR``
+(smooth trajectory optimized on the field's gradients, :mod:`planner.trajectory`).
 
 Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
@@ -55,6 +56,18 @@ def build_parser():
     r.add_argument("--view", action="store_true", help="also write view.html (interactive 3D view; needs plotly)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    o = sub.add_parser("optimize", help="optimize a smooth trajectory (B-spline in x, y, z, yaw) on the field's "
+                                        "gradients; writes result.json, trajectory.csv, trajectory.png")
+    o.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
+    o.add_argument("--out", required=True, help="output folder (created)")
+    o.add_argument("--init", choices=("rrtstar", "straight"), default=None,
+                   help="initial guess (default: the scenario's trajectory.init, rrtstar)")
+    o.add_argument("--backend", choices=("field", "pointcloud"), default="field",
+                   help="information cost of the optimizer (default field)")
+    o.add_argument("--seed", type=int, default=None, help="RRT* seed of the initial guess (default: the scenario's)")
+    o.add_argument("--max-iterations", type=int, default=None, help="L-BFGS-B iterations per round")
+    o.add_argument("--no-plot", action="store_true", help="do not write trajectory.png")
+    o.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub.add_parser("list", help="list built-in scenes, example scenarios, planners, metrics")
     w = sub.add_parser("view", help="interactive 3D view (self-contained HTML) of a result folder or a scenario")
     w.add_argument("source", help="result folder of `run` / `evaluate`, scenario YAML file, or built-in example name")
@@ -219,6 +232,27 @@ def _cmd_view(args):
     return EXIT_SOLVED
 
 
+def _cmd_optimize(args):
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        sys.stderr.write(f"error: --out: {args.out} exists and is not a folder\n")
+        return EXIT_ERROR
+    overrides = {"backend": args.backend}
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    if args.max_iterations is not None:
+        overrides["max_iterations"] = args.max_iterations
+    try:
+        from planner.trajectory import optimize_trajectory
+
+        result = optimize_trajectory(args.scenario, init=args.init, **overrides)
+        result.save(args.out, plot=not args.no_plot)
+    except _known_errors() as exc:
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
+        return EXIT_ERROR
+    sys.stdout.write(result.summary() + f" -> {args.out}\n")
+    return EXIT_SOLVED if result.solved else EXIT_UNSOLVED
+
+
 def _known_errors():
     """Expected failures, reported as one line and exit status 1: bad input (ValueError and
     ScenarioError, the JSON and Unicode errors included), the OSError family (a missing or
@@ -270,6 +304,8 @@ def main(argv=None):
         return _cmd_field(args)
     if args.command == "view":
         return _cmd_view(args)
+    if args.command == "optimize":
+        return _cmd_optimize(args)
 
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),

@@ -579,7 +579,9 @@ def _u_at_spacing(spline_n, C, spacing):
     P = BSpline(spline_n, u).basis(0) @ C[:, :3]
     s = _arclength(P)
     k = max(1, int(math.ceil(s[-1] / spacing)))
-    return np.interp(np.linspace(0.0, s[-1], k + 1), s + 1e-12 * np.arange(len(s)), u)
+    out = np.interp(np.linspace(0.0, s[-1], k + 1), s + 1e-12 * np.arange(len(s)), u)
+    out[0], out[-1] = 0.0, spline_n - 3
+    return out
 
 
 def dense_collision_check(collision, positions, body_rotations):

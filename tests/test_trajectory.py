@@ -1,0 +1,221 @@
+"""Trajectory optimization (planner.trajectory, scenes.distance, `python -m planner optimize`)."""
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from planner.cli import main
+from planner.scenario import _world_and_field, example_scenarios, load
+from planner.trajectory import (
+    BSpline,
+    TrajectoryCost,
+    dense_collision_check,
+    field_metric_grad,
+    optimize_trajectory,
+    pointcloud_metric_grad,
+)
+from scenes import ScenarioError
+from scenes.distance import distance_field
+
+
+@pytest.fixture(scope="module")
+def room():
+    sc = load("room")
+    world, fld = _world_and_field(sc, need_field=True)
+    return sc, world, fld, distance_field(world, pitch=0.1)
+
+
+def _cost(room, y=3.6, z=1.2, spec_changes=None, n=12):
+    sc, world, fld, sdf = room
+    spec = dataclasses.replace(sc.trajectory, **(spec_changes or {}))
+    start = np.array([1.0, y, z, 0.3])
+    goal = np.array([9.0, y, z, 1.2])
+    cost = TrajectoryCost(start, goal, n, 12.0, 80, field_metric_grad(fld, sc.objective.metric), sdf,
+                          world.collision.bounding_radius + spec.clearance, world.bounds[0], world.bounds[1], spec,
+                          threshold=6e6, R_body_cam=sc.camera.mount(), length_ref=8.0)
+    rng = np.random.default_rng(3)
+    f = np.linspace(0, 1, n)[3:-3, None]
+    x = (start + f * (goal - start) + rng.normal(0, [0.3, 0.3, 0.1, 0.3], (n - 6, 4))).ravel()
+    return cost, x
+
+
+def _check_gradient(cost, x, term, eps=1e-6, rtol=2e-4):
+    vals, g = cost.terms(x, [term])
+    assert vals[term] > 0, term  # the term is active at the test point
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        v = rng.normal(size=x.shape)
+        fp = cost.terms(x + eps * v, [term])[0][term]
+        fm = cost.terms(x - eps * v, [term])[0][term]
+        fd = (fp - fm) / (2 * eps)
+        assert g @ v == pytest.approx(fd, rel=rtol, abs=1e-9 * max(1.0, abs(vals[term]))), term
+
+
+@pytest.mark.parametrize("term", ["smoothness", "yaw_smoothness", "information", "min_information"])
+def test_gradients_match_central_differences(room, term):
+    cost, x = _cost(room)
+    _check_gradient(cost, x, term)
+
+
+def test_collision_gradient(room):
+    # through the furniture box [3, 2.6, 0] - [4, 3.4, 1]
+    cost, x = _cost(room, y=3.0, z=0.9)
+    _check_gradient(cost, x, "collision")
+
+
+def test_limits_gradient(room):
+    cost, x = _cost(room, spec_changes={"max_speed": 0.3, "max_acceleration": 0.05})
+    _check_gradient(cost, x, "limits")
+
+
+def test_total_gradient(room):
+    cost, x = _cost(room, y=3.0, z=0.9, spec_changes={"max_speed": 0.3})
+    f, g = cost(x)
+    v = np.random.default_rng(1).normal(size=x.shape)
+    eps = 1e-6
+    fd = (cost(x + eps * v)[0] - cost(x - eps * v)[0]) / (2 * eps)
+    assert g @ v == pytest.approx(fd, rel=2e-4)
+
+
+def test_bspline_clamped_ends_and_derivatives():
+    n = 9
+    u = np.linspace(0, n - 3, 301)
+    s = BSpline(n, u)
+    C = np.random.default_rng(0).normal(size=(n, 2))
+    C[:3] = C[0]
+    C[-3:] = C[-1]
+    P, V, A = (s.basis(k) @ C for k in (0, 1, 2))
+    assert np.allclose(P[0], C[0]) and np.allclose(P[-1], C[-1])
+    assert np.allclose(V[[0, -1]], 0) and np.allclose(A[[0, -1]], 0)
+    du = u[1] - u[0]
+    assert np.allclose(np.gradient(P, du, axis=0)[5:-5], V[5:-5], atol=1e-3)
+    assert np.allclose(np.gradient(V, du, axis=0)[5:-5], A[5:-5], atol=0.1)  # jerk jumps at knots
+
+
+def test_distance_field_value_and_gradient(room):
+    sc, world, fld, sdf = room
+    rng = np.random.default_rng(0)
+    lo, hi = world.bounds
+    p = lo + rng.random((200, 3)) * (hi - lo)
+    d, g = sdf.query(p)
+    exact = world.collision.clearance(p)
+    assert np.abs(d - exact).max() < 0.1  # trilinear between exact node values
+    eps = 1e-6
+    for a in range(3):
+        e = np.zeros(3)
+        e[a] = eps
+        fd = (sdf.query(p + e)[0] - sdf.query(p - e)[0]) / (2 * eps)
+        assert np.allclose(g[:, a], fd, atol=1e-5)
+
+
+def test_pointcloud_finite_difference_gradient():
+    def metric_fn(P, R):
+        z = R[:, :, 2]
+        return P[:, 0] ** 2 + 3 * P[:, 1] * P[:, 2] + np.arctan2(z[:, 1], z[:, 0]) * 5.0
+
+    from planner.trajectory import _yaw_matrices
+
+    mount = load("room").camera.mount()
+    P = np.random.default_rng(0).normal(size=(5, 3))
+    yaw = np.linspace(-1, 1, 5)
+    R = _yaw_matrices(yaw) @ mount
+    m, dp, dyaw = pointcloud_metric_grad(metric_fn, mount)(P, R)
+    assert np.allclose(m, metric_fn(P, R))
+    assert np.allclose(dp, np.stack([2 * P[:, 0], 3 * P[:, 2], 3 * P[:, 1]], 1), atol=1e-6)
+    # the optical axis of the forward mounting turns with the yaw: d(azimuth)/d(yaw) = 1
+    assert np.allclose(dyaw, 5.0, atol=1e-6)
+
+
+def test_dense_check_rejects_a_colliding_path(room):
+    sc, world, fld, sdf = room
+    P = np.stack([np.linspace(2, 5, 61), np.full(61, 3.0), np.full(61, 0.8)], 1)
+    ok, why = dense_collision_check(world.collision, P, np.broadcast_to(np.eye(3), (61, 3, 3)))
+    assert not ok and "densely checked poses" in why
+
+
+def _corridor_no_collision_cost(tmp_path):
+    raw = yaml.safe_load(open(example_scenarios()["corridor_l"]).read())
+    raw["trajectory"] = {"init": "straight", "collision_weight": 0.0, "max_iterations": 5}
+    p = tmp_path / "corridor_l.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    return p
+
+
+def test_colliding_result_is_not_solved(tmp_path):
+    p = _corridor_no_collision_cost(tmp_path)
+    r = optimize_trajectory(p)
+    assert not r.solved and r.status == "in_collision" and "collision" in r.message
+    assert main(["optimize", str(p), "--out", str(tmp_path / "out"), "--no-plot"]) == 2
+    assert json.loads((tmp_path / "out" / "result.json").read_text())["solved"] is False
+
+
+def test_straight_init_is_reproducible():
+    a = optimize_trajectory("room", init="straight", max_iterations=10)
+    b = optimize_trajectory("room", init="straight", max_iterations=10)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.rotations, b.rotations)
+    assert a.cost == b.cost
+
+
+def test_room_end_to_end_and_save(tmp_path):
+    sc = load("room")
+    r = optimize_trajectory(sc, seed=1)
+    assert r.solved, r.message
+    assert np.allclose(r.positions[0], sc.start.position) and np.allclose(r.positions[-1], sc.goal.position)
+    assert np.allclose(r.body_rotations[0], sc.start.rotation(), atol=1e-9)
+    assert np.allclose(r.body_rotations[-1], sc.goal.rotation(), atol=1e-9)
+    assert r.max_speed <= sc.trajectory.max_speed * (1 + 1e-5)
+    assert r.max_acceleration <= sc.trajectory.max_acceleration * (1 + 1e-5)
+    assert r.information_min >= r.initial_information_min
+    assert np.all(np.diff(r.times) > 0) and r.times[-1] == pytest.approx(r.duration)
+    # save over an earlier `run` result: one run per folder
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "path.csv").write_text("stale")
+    (out / "plan.png").write_text("stale")
+    r.save(out)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["result.json", "scenario.yaml", "trajectory.csv", "trajectory.png"]
+    meta = json.loads((out / "result.json").read_text())
+    for name, digest in meta["files"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest
+    assert meta["solved"] and meta["run_id"] and set(meta["cost"]) >= {"smoothness", "information", "collision"}
+    rows = list(csv.reader(io.StringIO((out / "trajectory.csv").read_text())))
+    assert rows[0] == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] and len(rows) == len(r.times) + 1
+    q = np.array(rows[1:], dtype=float)[:, 4:]
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-7)
+
+
+def test_cli_exit_codes(tmp_path, capsys):
+    assert main(["optimize", "room", "--out", str(tmp_path / "a"), "--init", "straight", "--max-iterations", "5",
+                 "--no-plot"]) == 0
+    assert (tmp_path / "a" / "trajectory.csv").exists()
+    assert main(["optimize", "no_such_scenario.yaml", "--out", str(tmp_path / "b")]) == 1
+    assert main(["optimize", "room", "--out", str(tmp_path / "c"), "--seed", "-1"]) == 1
+    assert main(["optimize", "room", "--out", str(tmp_path / "c"), "--max-iterations", "0"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: trajectory.max_iterations")
+    (tmp_path / "file").write_text("x")
+    assert main(["optimize", "room", "--out", str(tmp_path / "file")]) == 1
+
+
+def test_bad_input_names_the_key():
+    with pytest.raises(ScenarioError, match=r"^trajectory\.max_speed: must be > 0"):
+        optimize_trajectory("room", max_speed=-1.0)
+    with pytest.raises(ValueError, match="unknown override"):
+        optimize_trajectory("room", speed=1.0)
+    with pytest.raises(ValueError, match="trajectory.init"):
+        optimize_trajectory("room", init="rrt")
+    with pytest.raises(ValueError, match="backend"):
+        optimize_trajectory("room", backend="mesh")
+    raw = yaml.safe_load(open(example_scenarios()["room"]).read())
+    raw["trajectory"] = {"max_acceleration": "fast"}
+    from scenes import scenario_from_dict
+
+    with pytest.raises(ScenarioError, match=r"^trajectory\.max_acceleration: expected a number"):
+        scenario_from_dict(raw)
