@@ -611,7 +611,7 @@ def _check_overrides(sc, overrides):
 # ----------------------------------------------------------------------------------------------
 # public
 # ----------------------------------------------------------------------------------------------
-def optimize_trajectory(scenario, init=None, **overrides):
+def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     """Optimize a smooth 4-DoF trajectory (B-spline in x, y, z, yaw) for a scenario.
 
     Parameters
@@ -621,6 +621,9 @@ def optimize_trajectory(scenario, init=None, **overrides):
         Initial guess (None: the scenario's ``trajectory.init``, default ``rrtstar``): the RRT*
         solution of :func:`planner.plan` (the scenario's planner settings and objective, the
         given ``seed``), or the straight line start -> goal with the yaw interpolated.
+    initial_plan : planner.PlanResult or None
+        With ``init="rrtstar"``: this solved plan of the same scenario as the initial guess
+        instead of planning one (the benchmark pairs the polyline and its optimization so).
     **overrides
         ``seed`` (the RRT* planner's; default the scenario's), ``backend`` (``field`` |
         ``pointcloud``: the optimizer's information cost; the RRT* guess always uses the
@@ -669,7 +672,7 @@ def optimize_trajectory(scenario, init=None, **overrides):
     if init == "rrtstar":
         from .scenario import plan
 
-        res = plan(sc, seed=seed)
+        res = plan(sc, seed=seed) if initial_plan is None else initial_plan
         if not res.solved:
             return _unsolved("no_initial_guess", f"RRT* found no initial guess: {res.status}: {res.message}", common)
         P0 = np.asarray(res.positions)

@@ -219,3 +219,20 @@ def test_bad_input_names_the_key():
 
     with pytest.raises(ScenarioError, match=r"^trajectory\.max_acceleration: expected a number"):
         scenario_from_dict(raw)
+
+
+def test_benchmark_summary_and_table():
+    from benchmarks.trajectory import VARIANTS, markdown, summarize
+
+    rows = []
+    for seed in (0, 1):
+        for v, mn, length in zip(VARIANTS, (2.0, 3.0, 1.0, 2.5), (10.0, 10.5, 9.0, 9.5)):
+            rows.append({"scenario": "room", "seed": seed, "variant": v, "solved": True, "information_min": mn,
+                         "path_length": length, "loc_median": 0.01, "loc_failure_rate": 0.0,
+                         "optimization_time": 1.0, "limits_ok": True})
+    s = summarize(rows, {"room": {"ratio_per_iteration": 30.0}})
+    p = s["room"]["pairs"]
+    assert p == {"n": 2, "min_ge_rrtstar": 2, "min_2x_smooth": 2, "length_le_1.5x_smooth": 2,
+                 "median_min_ratio_vs_smooth": 3.0, "limits_ok": 2}
+    md = markdown(s)
+    assert "| room | opt_rrtstar | 2/2 | 3 |" in md and "30.0x" in md

@@ -1,0 +1,182 @@
+"""Trajectory optimization benchmark: RRT* polyline vs optimized trajectories.
+
+For every example scenario and seed:
+
+- ``rrtstar``: the RRT* polyline (:func:`planner.plan`, the scenario's settings);
+- ``opt_rrtstar``: that polyline optimized (:func:`planner.optimize_trajectory`, information-aware);
+- ``smooth_rrtstar``: the same initial guess, smoothness only (``information_weight`` and
+  ``min_information_weight`` 0);
+- ``opt_straight``: the straight line optimized (information-aware).
+
+Each is localized in simulation (:mod:`planner.localization`, occlusion by the scene): the
+polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their own samples
+(every 0.1 m of arclength). The field vs point-cloud optimization time is measured on the first
+seed at equal iterations (``--speed-iterations``, one L-BFGS-B round).
+
+``python -m benchmarks.trajectory [--quick] [--scenarios room two_walls] [--seeds 5] [--out DIR]``
+writes ``trajectory.json`` and ``trajectory.md`` (the README table) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight")
+
+
+def _localize(sc, world, P, R, seed):
+    from planner.evaluate import localization_camera, localization_options
+    from planner.localization import simulate_localization
+
+    mask = world.occlusion.visible(P, world.landmarks)
+    res = simulate_localization(P, R, world.landmarks, localization_camera(sc), localization_options(sc), seed=seed,
+                                visible_mask=mask)
+    return {"loc_median": float(res.median_position_error), "loc_failure_rate": float(res.failure_rate)}
+
+
+def run_scenario(name, seeds, speed_iterations):
+    from planner import optimize_trajectory, plan
+    from planner.localization import resample_path
+    from planner.scenario import _world_and_field, load
+
+    sc = load(name)
+    world, _ = _world_and_field(sc, need_field=True)
+    rows = []
+    for seed in seeds:
+        res = plan(sc, seed=seed)
+        if not res.solved:
+            rows.append({"scenario": name, "seed": seed, "variant": "rrtstar", "solved": False})
+            continue
+        P, R = resample_path(res.positions, res.rotations, sc.trajectory.sample_spacing)
+        rows.append({"scenario": name, "seed": seed, "variant": "rrtstar", "solved": True,
+                     "information_min": float(res.information_min), "path_length": float(res.path_length),
+                     **_localize(sc, world, P, R, seed)})  # fmt: skip
+        for variant, kw in (("opt_rrtstar", {"init": "rrtstar", "initial_plan": res}),
+                            ("smooth_rrtstar", {"init": "rrtstar", "initial_plan": res, "information_weight": 0.0,
+                                                "min_information_weight": 0.0}),
+                            ("opt_straight", {"init": "straight"})):  # fmt: skip
+            tr = optimize_trajectory(sc, seed=seed, **kw)
+            row = {"scenario": name, "seed": seed, "variant": variant, "solved": bool(tr.solved),
+                   "status": tr.status, "information_min": tr.information_min,
+                   "initial_information_min": tr.initial_information_min, "path_length": tr.path_length,
+                   "duration": tr.duration, "max_speed": tr.max_speed, "max_acceleration": tr.max_acceleration,
+                   "limits_ok": bool(tr.max_speed <= sc.trajectory.max_speed * (1 + 1e-5)
+                                     and tr.max_acceleration <= sc.trajectory.max_acceleration * (1 + 1e-5)),
+                   "end_error": tr.stats.get("end_position_error", math.nan),
+                   "optimization_time": tr.optimization_time, "iterations": tr.iterations}  # fmt: skip
+            if len(tr.positions) >= 2:
+                row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
+            rows.append(row)
+    speed = {}
+    res = plan(sc, seed=seeds[0])
+    if res.solved:
+        for backend in ("field", "pointcloud"):
+            tr = optimize_trajectory(sc, seed=seeds[0], initial_plan=res, backend=backend,
+                                     max_iterations=speed_iterations)
+            speed[backend] = {"optimization_time": tr.optimization_time, "iterations": tr.iterations,
+                              "per_iteration": tr.optimization_time / max(tr.iterations, 1)}
+        speed["ratio_per_iteration"] = speed["pointcloud"]["per_iteration"] / speed["field"]["per_iteration"]
+    return rows, speed
+
+
+def _med(rows, key):
+    v = [r[key] for r in rows if r.get("solved") and key in r and r[key] is not None and np.isfinite(r[key])]
+    return float(np.median(v)) if v else math.nan
+
+
+def summarize(rows, speeds):
+    out = {}
+    for name in dict.fromkeys(r["scenario"] for r in rows):
+        mine = [r for r in rows if r["scenario"] == name]
+        by = {v: [r for r in mine if r["variant"] == v] for v in VARIANTS}
+        s = {v: {"solved": f"{sum(r.get('solved', False) for r in rs)}/{len(rs)}",
+                 "information_min": _med(rs, "information_min"), "path_length": _med(rs, "path_length"),
+                 "loc_median": _med(rs, "loc_median"), "loc_failure_rate": _med(rs, "loc_failure_rate"),
+                 "optimization_time": _med(rs, "optimization_time")} for v, rs in by.items()}  # fmt: skip
+        pairs = []
+        for seed in dict.fromkeys(r["seed"] for r in mine):
+            get = {v: next((r for r in by[v] if r["seed"] == seed), None) for v in VARIANTS}
+            if all(get[v] and get[v].get("solved") for v in ("rrtstar", "opt_rrtstar", "smooth_rrtstar")):
+                a, b, c = get["rrtstar"], get["opt_rrtstar"], get["smooth_rrtstar"]
+                pairs.append({
+                    "min_ge_rrtstar": b["information_min"] >= a["information_min"],
+                    "min_ratio_vs_smooth": b["information_min"] / c["information_min"] if c["information_min"] > 0
+                    else math.inf,
+                    "length_ratio_vs_smooth": b["path_length"] / c["path_length"],
+                    "limits_ok": b["limits_ok"],
+                })  # fmt: skip
+        s["pairs"] = {
+            "n": len(pairs),
+            "min_ge_rrtstar": sum(p["min_ge_rrtstar"] for p in pairs),
+            "min_2x_smooth": sum(p["min_ratio_vs_smooth"] >= 2 for p in pairs),
+            "length_le_1.5x_smooth": sum(p["length_ratio_vs_smooth"] <= 1.5 for p in pairs),
+            "median_min_ratio_vs_smooth": float(np.median([p["min_ratio_vs_smooth"] for p in pairs])) if pairs
+            else math.nan,
+            "limits_ok": sum(p["limits_ok"] for p in pairs),
+        }  # fmt: skip
+        s["speed"] = speeds.get(name, {})
+        out[name] = s
+    return out
+
+
+def markdown(summary):
+    lines = ["| example | variant | solved | min info (median) | length m | loc. median error m | loc. failure rate | "
+             "opt. time s |", "|---|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        for v in VARIANTS:
+            r = s[v]
+            lines.append(f"| {name} | {v} | {r['solved']} | {r['information_min']:.3g} | {r['path_length']:.2f} | "
+                         f"{r['loc_median']:.4f} | {r['loc_failure_rate']:.3f} | "
+                         + ("" if v == "rrtstar" else f"{r['optimization_time']:.2f}") + " |")
+    lines += ["", "| example | pairs | opt min >= RRT* min | opt min >= 2x smooth-only | opt length <= 1.5x smooth-only | "
+              "median min ratio vs smooth-only | pointcloud / field time per iteration |", "|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        p, sp = s["pairs"], s["speed"]
+        ratio = f"{sp['ratio_per_iteration']:.1f}x" if "ratio_per_iteration" in sp else "n/a"
+        lines.append(f"| {name} | {p['n']} | {p['min_ge_rrtstar']}/{p['n']} | {p['min_2x_smooth']}/{p['n']} | "
+                     f"{p['length_le_1.5x_smooth']}/{p['n']} | {p['median_min_ratio_vs_smooth']:.2f} | {ratio} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    from planner.scenario import example_scenarios
+
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.trajectory", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="room only, 2 seeds, 10 speed iterations")
+    ap.add_argument("--scenarios", nargs="*", default=None, help="example names (default: all)")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--speed-iterations", type=int, default=20)
+    ap.add_argument("--out", default="benchmarks/results/trajectory")
+    args = ap.parse_args(argv)
+    names = args.scenarios or sorted(example_scenarios())
+    seeds = list(range(args.seeds))
+    if args.quick:
+        names, seeds, args.speed_iterations = (args.scenarios or ["room"]), [0, 1], 10
+    t0 = time.perf_counter()
+    rows, speeds = [], {}
+    for name in names:
+        r, s = run_scenario(name, seeds, args.speed_iterations)
+        rows += r
+        speeds[name] = s
+        print(f"{name}: {len(r)} runs, {time.perf_counter() - t0:.0f} s", flush=True)
+    summary = summarize(rows, speeds)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from planner.core import versions
+
+    (out / "trajectory.json").write_text(json.dumps({"rows": rows, "summary": summary, "seeds": seeds,
+                                                     "total_time_s": time.perf_counter() - t0,
+                                                     "versions": versions()}, indent=1, default=float) + "\n")
+    md = markdown(summary)
+    (out / "trajectory.md").write_text(md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
