@@ -105,7 +105,7 @@ def summarize(rows, speeds):
             if all(get[v] and get[v].get("solved") for v in ("rrtstar", "opt_rrtstar", "smooth_rrtstar")):
                 a, b, c = get["rrtstar"], get["opt_rrtstar"], get["smooth_rrtstar"]
                 pairs.append({
-                    "min_ge_rrtstar": b["information_min"] >= a["information_min"],
+                    "min_ge_rrtstar": b["information_min"] >= a["information_min"] * (1 - 1e-9),  # ties: a fixed end pose
                     "min_ratio_vs_smooth": b["information_min"] / c["information_min"] if c["information_min"] > 0
                     else math.inf,
                     "length_ratio_vs_smooth": b["path_length"] / c["path_length"],
