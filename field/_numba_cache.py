@@ -1,4 +1,20 @@
-"""numba's on-disk cache, made safe for read-only installs (imported first by ``field``).
+"""numba's on-disk cache: never stale, and safe for read-only installs (imported first by ``field``).
+
+**The cache policy (the one place it is written down).** numba keys a cached kernel on its own
+source file only, but a kernel that calls a jitted function of another module has that callee's
+compiled code linked in: after an edit to ``field/kernels.py`` a cached ``planner/_kernels.py``
+kernel would keep running the old callee. Here every kernel of ``field``, ``scenes`` and
+``planner`` is keyed on :data:`SOURCE_KEY` instead, a hash of *all* ``.py`` sources of the three
+packages (computed once at import by hashing the file bytes, a few milliseconds): any edit to any
+module (a kernel, a constant a kernel freezes, a tolerance) invalidates every cached kernel of
+the packages, and they compile again on first use. This is done by cache locators that wrap
+numba's own ones (same folders, ``__pycache__`` / ``NUMBA_CACHE_DIR`` / the home's cache) and add
+the key to the source stamp numba stores in each index; a stale index is discarded by numba
+itself. With this policy cross-module calls between cached kernels are safe, which is what lets
+``field``'s kernel modules and ``planner/_kernels.py`` share helpers instead of copying them.
+``tests/test_numba_cache.py`` edits a callee in a copy of the packages and checks that the caller
+sees the edit (it fails with numba's default per-module cache). A user's own
+``NUMBA_CACHE_LOCATOR_CLASSES`` is left alone (and the guarantee with it).
 
 The kernels of ``field``, ``scenes`` and ``planner`` are compiled with ``cache=True``. numba
 picks the cache folder when a kernel is *decorated* (at import): ``NUMBA_CACHE_DIR``, else the
@@ -18,6 +34,7 @@ choice works), ``"tempdir"`` or ``"disabled"``.
 from __future__ import annotations
 
 import atexit
+import hashlib
 import logging
 import os
 import shutil
@@ -29,13 +46,88 @@ log = logging.getLogger("field")
 FIELD_CACHE_FALLBACK = None
 
 _PACKAGES = ("field", "scenes", "planner")
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_PACKAGE_DIRS = tuple(os.path.join(_ROOT, pkg) for pkg in _PACKAGES)
+
+
+def source_key(root=_ROOT):
+    """Hash (hex) of every ``.py`` file of ``field``, ``scenes`` and ``planner`` under ``root``:
+    relative path and bytes, in sorted order."""
+    h = hashlib.sha256()
+    for pkg in _PACKAGES:
+        base = os.path.join(root, pkg)
+        for folder, dirs, files in os.walk(base):
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            for name in sorted(files):
+                if name.endswith(".py"):
+                    path = os.path.join(folder, name)
+                    h.update(os.path.relpath(path, root).replace(os.sep, "/").encode())
+                    h.update(b"\0")
+                    with open(path, "rb") as f:
+                        h.update(f.read())
+                    h.update(b"\0")
+    return h.hexdigest()
+
+
+#: The key every cached kernel of the packages is stamped with (see the module docstring).
+SOURCE_KEY = source_key()
+
+
+def _ours(py_file):
+    path = os.path.abspath(py_file)
+    return any(path.startswith(d + os.sep) for d in _PACKAGE_DIRS)
+
+
+def _keyed_locator(base):
+    """``base`` (one of numba's source-file locators) restricted to the packages' files, its
+    source stamp extended by :data:`SOURCE_KEY`."""
+
+    class Keyed(base):
+        def get_source_stamp(self):
+            return (super().get_source_stamp(), SOURCE_KEY)
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if not _ours(py_file):
+                return None
+            return super().from_function(py_func, py_file)
+
+    Keyed.__name__ = Keyed.__qualname__ = "FisherKeyed" + base.__name__.lstrip("_")
+    return Keyed
+
+
+def install_keyed_locators():
+    """Put the keyed locators in front of numba's own (idempotent); False when numba's
+    caching internals are not as expected (then numba's default policy applies)."""
+    try:
+        from numba.core import caching
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return False
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
+    if impl is None:  # pragma: no cover - other numba versions
+        log.warning("numba's cache implementation not found; cached kernels are keyed per module only")
+        return False
+    classes = list(impl._locator_classes)
+    if any(getattr(c, "_fisher_keyed", False) for c in classes):
+        return True
+    names = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator")
+    bases = [getattr(caching, n, None) or getattr(caching, "_" + n, None) for n in names]
+    if any(b is None for b in bases):  # pragma: no cover - other numba versions
+        log.warning("numba's cache locators not found; cached kernels are keyed per module only")
+        return False
+    keyed = []
+    for b in bases:
+        k = _keyed_locator(b)
+        k._fisher_keyed = True
+        keyed.append(k)
+    impl._locator_classes = keyed + classes
+    return True
 
 
 def _package_files():
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = []
     for pkg in _PACKAGES:
-        path = os.path.join(root, pkg, "__init__.py")
+        path = os.path.join(_ROOT, pkg, "__init__.py")
         if os.path.isfile(path):
             out.append(path)
     return out
@@ -93,4 +185,5 @@ def ensure_cache():
     return FIELD_CACHE_FALLBACK
 
 
+install_keyed_locators()
 ensure_cache()
