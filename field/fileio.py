@@ -29,6 +29,7 @@ import numpy as np
 
 from .limits import MAX_FIELD_BYTES, MAX_FIELD_META_BYTES, MAX_FIELD_VOXELS
 from .tolerances import NORMAL_TOL
+from .visibility import visibility_from_dict
 
 __all__ = ["read_field_file", "arrays_checksum", "META_KEYS", "OPTIONAL_META_KEYS", "ARRAY_MEMBERS"]
 
@@ -93,8 +94,6 @@ def _kernel(key, value):
 
 
 def _visibility(key, value):
-    from .visibility import visibility_from_dict
-
     if not isinstance(value, dict):
         raise _Bad(f"meta.{key}: expected a mapping")
     if value.get("type") not in ("quadratic", "harmonic"):

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre as npleg
 
-from .visibility import BASIS_HARMONIC, VISIBILITY_TYPES, QuadraticVisibility, _check_half_fov
+from .visibility_models import BASIS_HARMONIC, QuadraticVisibility, check_half_fov
 
 __all__ = ["HarmonicVisibility", "MAX_HARMONIC_DEGREE"]
 
@@ -108,7 +108,7 @@ class HarmonicVisibility:
         weight : callable or None, see :meth:`fit`
         nonnegative : bool, see :meth:`fit`
         """
-        alpha = _check_half_fov(half_fov)
+        alpha = check_half_fov(half_fov)
         ca = math.cos(alpha)
         return cls.fit(lambda c: np.where(c >= ca, float(inside_value), 0.0), degree, weight, nonnegative)
 
@@ -122,7 +122,7 @@ class HarmonicVisibility:
         degree : int
         sharpness : float > 0, 1/rad
         """
-        alpha = _check_half_fov(half_fov)
+        alpha = check_half_fov(half_fov)
         if not (math.isfinite(float(sharpness)) and sharpness > 0):
             raise ValueError(f"sharpness: must be > 0 (1/rad), got {sharpness!r}")
 
@@ -198,6 +198,3 @@ def _nonnegative_fit(c, y, sw, L):
     g = np.linalg.solve(npleg.legvander(nodes, L), Bn @ beta)
     assert values.shape == c.shape
     return g
-
-
-VISIBILITY_TYPES["harmonic"] = HarmonicVisibility

@@ -16,7 +16,6 @@ import dataclasses
 import inspect
 import math
 import os
-from collections.abc import Mapping
 from dataclasses import MISSING, dataclass
 
 import numpy as np
@@ -27,7 +26,12 @@ from field.metrics import KERNELS as FIELD_KERNELS
 from field.metrics import METRICS as FIELD_METRICS
 from field.metrics import PERTURBATIONS
 
+from .errors import ScenarioError
+from .frozen import FrozenDict
+from .frozen import freeze as _freeze
+from .frozen import thaw as _thaw
 from .tolerances import MAX_BOXES, MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
+from .world import check_scenario_world
 
 __all__ = [
     "ScenarioError",
@@ -63,47 +67,6 @@ MOUNTINGS = ("forward", "down", "identity")
 _MAX_INT = 2**63 - 1
 
 
-class ScenarioError(ValueError):
-    """Invalid scenario file. ``path`` is the dotted YAML path of the offending key."""
-
-    def __init__(self, path, message):
-        self.path = path
-        self.reason = message
-        super().__init__(f"{path}: {message}" if path else message)
-
-
-class FrozenDict(Mapping):
-    """Immutable, hashable mapping (YAML mappings inside the frozen dataclasses)."""
-
-    __slots__ = ("_d", "_h")
-
-    def __init__(self, *args, **kwargs):
-        self._d = dict(*args, **kwargs)
-        self._h = None
-
-    def __getitem__(self, key):
-        return self._d[key]
-
-    def __iter__(self):
-        return iter(self._d)
-
-    def __len__(self):
-        return len(self._d)
-
-    def __hash__(self):
-        if self._h is None:
-            self._h = hash(tuple(sorted(self._d.items(), key=lambda kv: kv[0])))
-        return self._h
-
-    def __eq__(self, other):
-        if isinstance(other, Mapping):
-            return dict(self._d) == dict(other)
-        return NotImplemented
-
-    def __repr__(self):
-        return f"FrozenDict({self._d!r})"
-
-
 # --------------------------------------------------------------------------- field declarations
 def _f(default=MISSING, *, doc, kind, unit=None, nullable=False, choices=None, gt=None, ge=None, lt=None,
        le=None, spec=None, required=False):
@@ -116,24 +79,6 @@ def _f(default=MISSING, *, doc, kind, unit=None, nullable=False, choices=None, g
             return dataclasses.field(metadata=meta)
         return dataclasses.field(default_factory=spec, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
-
-
-def _freeze(value, depth=0):
-    if depth > 50:
-        raise RecursionError
-    if isinstance(value, dict):
-        return FrozenDict({k: _freeze(v, depth + 1) for k, v in value.items()})
-    if isinstance(value, (list, tuple)):
-        return tuple(_freeze(v, depth + 1) for v in value)
-    return value
-
-
-def _thaw(value):
-    if isinstance(value, Mapping):
-        return {k: _thaw(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_thaw(v) for v in value]
-    return value
 
 
 def _type_name(value):
@@ -646,8 +591,6 @@ def scenario_from_dict(data, base_dir=".", check_world=True):
     scenario = _parse_spec(Scenario, data, "", base_dir)
     scenario = dataclasses.replace(scenario, base_dir=base_dir)
     if check_world:
-        from .world import check_scenario_world
-
         check_scenario_world(scenario)
     return scenario
 

@@ -17,11 +17,12 @@ import numpy as np
 
 from .builtin import BUILTIN_SCENES
 from .collision import CollisionChecker
+from .errors import ScenarioError
+from .frozen import thaw
 from .geometry import Box, assemble
 from .landmarks import load_landmarks, reject_inside, sample_landmarks
 from .mesh_io import mesh_scene
 from .occlusion import Occlusion
-from .scenario import ScenarioError, _thaw
 
 __all__ = [
     "World",
@@ -45,6 +46,10 @@ MAX_FIELD_VOXELS = 50_000_000
 
 _SCENE_CACHE = OrderedDict()
 _SCENE_CACHE_SIZE = 8
+#: Collision checkers of checked scenarios, each handed to one later :func:`build_world`
+#: (scene spec, robot spec, bounds) -> (geometry, checker); never shared between two worlds.
+_KEPT_CHECKERS = OrderedDict()
+_KEPT_CHECKERS_SIZE = 4
 
 
 @dataclass
@@ -138,7 +143,7 @@ def build_scene(scene_spec):
     if scene_spec.builtin is not None:
         fn = BUILTIN_SCENES[scene_spec.builtin]
         try:
-            geometry = fn(**_thaw(scene_spec.params))
+            geometry = fn(**thaw(scene_spec.params))
         except (ValueError, TypeError) as exc:
             raise _split_error("scene.params", exc) from None
         if extra:
@@ -183,6 +188,10 @@ def check_scenario_world(scenario):
     """Checks that need the geometry: builtin parameters, mesh file, landmark density labels,
     field size, and start/goal inside the bounds and collision-free.
 
+    The collision checker built for the check is kept for the next :func:`build_world` of the
+    same scene, robot and bounds (taken once), so a scenario load and its world build the fcl
+    model once.
+
     Returns
     -------
     geometry, bounds, checker
@@ -191,6 +200,23 @@ def check_scenario_world(scenario):
     ------
     ScenarioError
     """
+    return _check_world(scenario, take_kept=False)
+
+
+def _take_kept_checker(key, geometry):
+    entry = _KEPT_CHECKERS.pop(key, None)
+    if entry is not None and entry[0] is geometry:
+        return entry[1]
+    return None
+
+
+def _keep_checker(key, geometry, checker):
+    _KEPT_CHECKERS[key] = (geometry, checker)
+    while len(_KEPT_CHECKERS) > _KEPT_CHECKERS_SIZE:
+        _KEPT_CHECKERS.popitem(last=False)
+
+
+def _check_world(scenario, take_kept):
     geometry = build_scene(scenario.scene)
     bounds = scenario_bounds(scenario, geometry)
     extent = bounds[1] - bounds[0]
@@ -207,7 +233,10 @@ def check_scenario_world(scenario):
                                         f"unknown surface label; the scene has {list(geometry.labels)}")
         if lm.textured_only and not np.any(geometry.textured):
             raise ScenarioError("landmarks.textured_only", "the scene has no textured surface")
-    checker = make_collision_checker(scenario, geometry, bounds)
+    checker_key = (scenario.scene, scenario.robot, bounds.tobytes())
+    checker = _take_kept_checker(checker_key, geometry) if take_kept else None
+    if checker is None:
+        checker = make_collision_checker(scenario, geometry, bounds)
     for key in ("start", "goal"):
         pose = getattr(scenario, key)
         p = np.asarray(pose.position, dtype=np.float64)
@@ -223,6 +252,8 @@ def check_scenario_world(scenario):
                 f"in collision with the scene at {list(pose.position)} (clearance {c:.3g} m; robot "
                 f"{scenario.robot.shape} with margin {scenario.robot.margin} m)",
             )
+    if not take_kept:
+        _keep_checker(checker_key, geometry, checker)
     return geometry, bounds, checker
 
 
@@ -258,7 +289,7 @@ def build_world(scenario):
     ------
     ScenarioError
     """
-    geometry, bounds, checker = check_scenario_world(scenario)
+    geometry, bounds, checker = _check_world(scenario, take_kept=True)
     lm = scenario.landmarks
     n_rejected = 0
     faces = None

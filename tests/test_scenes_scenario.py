@@ -437,3 +437,18 @@ def test_regression_non_sequence_furniture_box_is_a_scenario_error(bad_box):
     data["scene"]["params"]["furniture_boxes"] = [data["scene"]["params"]["furniture_boxes"][0], bad_box]
     with pytest.raises(ScenarioError, match=r"scene\.params"):
         scenes.scenario_from_dict(data, base_dir=EXAMPLES_DIR)
+
+
+def test_a_scenario_load_and_its_world_build_the_collision_model_once(monkeypatch):
+    """load_scenario checks start/goal with a collision checker; build_world reuses it (one fcl build)."""
+    import scenes.collision as collision
+    from scenes import EXAMPLES_DIR, build_world, load_scenario
+
+    calls = []
+    real = collision._bvh
+    monkeypatch.setattr(collision, "_bvh", lambda mesh: calls.append(1) or real(mesh))
+    s = load_scenario(os.path.join(EXAMPLES_DIR, "two_walls.yaml"))
+    w1 = build_world(s)
+    assert len(calls) == 1
+    w2 = build_world(s)  # a second world gets its own checker (none is shared)
+    assert len(calls) == 2 and w2.collision is not w1.collision

@@ -1,0 +1,238 @@
+"""The visibility models of the paper and the exact camera models (their registry: :mod:`field.visibility`).
+
+Smooth, separable models (used by the field and, for comparison, by the point cloud):
+
+- :class:`QuadraticVisibility`: the paper's ``v(c) = a2 c^2 + a1 c + a0`` in the cosine ``c``
+  between the optical axis and the bearing to a landmark (eq. 13).
+
+Exact models (point cloud only: they are not separable):
+
+- :class:`ConeVisibility`: a landmark is visible if it lies inside a cone of half-angle
+  ``half_fov`` around the optical axis and within ``[min_range, max_range]`` (distance, m).
+- :class:`PinholeCamera`: a landmark is visible if it projects inside the image rectangle
+  with positive depth, and lies within ``[min_range, max_range]`` (distance, m).
+
+Range is measured as the Euclidean distance between the camera center and the landmark for
+every model, because that is the only range a position-only field can encode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .validation import optional_range
+
+__all__ = [
+    "QuadraticVisibility",
+    "ConeVisibility",
+    "PinholeCamera",
+    "BASIS_QUADRATIC",
+    "BASIS_HARMONIC",
+    "check_half_fov",
+]
+
+#: Basis of the quadratic kernel: monomials ``1, u_x, u_y, u_z, u_x^2, u_x u_y, u_x u_z,
+#: u_y^2, u_y u_z, u_z^2`` of the world bearing ``u`` (10 numbers).
+BASIS_QUADRATIC = 0
+#: Basis of the harmonic kernel: real spherical harmonics ``Y_lm(u)``, ``l <= L``.
+BASIS_HARMONIC = 1
+
+
+def check_half_fov(half_fov, name="half_fov"):
+    try:
+        value = float(half_fov)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a number in (0, pi) radians, got {half_fov!r}") from None
+    if not (0.0 < value < math.pi):
+        raise ValueError(f"{name}: must be in (0, pi) radians, got {half_fov!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class QuadraticVisibility:
+    """The paper's quadratic visibility ``v(c) = a2 c^2 + a1 c + a0``.
+
+    Attributes
+    ----------
+    a2, a1, a0 : float
+        Coefficients, dimensionless. ``c`` is the cosine of the angle between the optical
+        axis and the world bearing to the landmark.
+    """
+
+    a2: float
+    a1: float
+    a0: float
+
+    basis_kind = BASIS_QUADRATIC  # class constant: which kernel basis represents this model
+    degree = 2
+
+    def __post_init__(self):
+        for name in ("a2", "a1", "a0"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(float(value)):
+                raise ValueError(f"{name}: must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    @classmethod
+    def from_fov(cls, half_fov, boundary_value=0.9, boundary_to_center_ratio=0.9):
+        """The unique quadratic with ``v(-1) = 0``, ``v(cos half_fov) = b``, ``v(1) = b / r``.
+
+        Parameters
+        ----------
+        half_fov : float, radians in (0, pi)
+            Half the field of view (the cone's half-angle).
+        boundary_value : float > 0
+            ``b``: value at the FoV boundary.
+        boundary_to_center_ratio : float in (0, 1]
+            ``r = v(boundary) / v(center)``; ``r = b`` makes the center value 1.
+        """
+        alpha = check_half_fov(half_fov)
+        b = _finite("boundary_value", boundary_value)
+        r = _finite("boundary_to_center_ratio", boundary_to_center_ratio)
+        if b <= 0.0:
+            raise ValueError(f"boundary_value: must be > 0, got {boundary_value!r}")
+        if not (0.0 < r <= 1.0):
+            raise ValueError(
+                f"boundary_to_center_ratio: must be in (0, 1] (visibility peaks on the optical axis), "
+                f"got {boundary_to_center_ratio!r}"
+            )
+        c = math.cos(alpha)
+        A = np.array([[1.0, -1.0, 1.0], [c * c, c, 1.0], [1.0, 1.0, 1.0]])
+        rhs = np.array([0.0, b, b / r])
+        a2, a1, a0 = np.linalg.solve(A, rhs)
+        return cls(a2=float(a2), a1=float(a1), a0=float(a0))
+
+    @property
+    def coefficients(self):
+        """``(a2, a1, a0)``."""
+        return (self.a2, self.a1, self.a0)
+
+    @property
+    def power_coefficients(self):
+        """``(3,) float64``: coefficients of ``v`` in increasing powers of ``c``: ``a0, a1, a2``."""
+        return np.array([self.a0, self.a1, self.a2])
+
+    def query_params(self):
+        """``(3,) float64`` parameters the quadratic query kernel contracts with: ``a0, a1, a2``."""
+        return self.power_coefficients
+
+    @property
+    def n_basis(self):
+        """Numbers per voxel of a trace kernel (10)."""
+        return 10
+
+    def __call__(self, c):
+        """``v(c)``, vectorized over an array of cosines ``c`` (any shape)."""
+        c = np.asarray(c, dtype=np.float64)
+        return (self.a2 * c + self.a1) * c + self.a0
+
+    def to_dict(self):
+        return {"type": "quadratic", "a2": self.a2, "a1": self.a1, "a0": self.a0}
+
+
+def _finite(name, value):
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class ConeVisibility:
+    """Exact cone field of view with a distance range.
+
+    Attributes
+    ----------
+    half_fov : float, radians in (0, pi)
+    min_range : float, m (>= 0)
+    max_range : float or None, m (None: unlimited)
+    """
+
+    half_fov: float
+    min_range: float = 0.0
+    max_range: float | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "half_fov", check_half_fov(self.half_fov))
+        lo, hi = optional_range(self.min_range, self.max_range)
+        object.__setattr__(self, "min_range", lo)
+        object.__setattr__(self, "max_range", None if math.isinf(hi) else hi)
+
+    def to_dict(self):
+        return {"type": "cone", "half_fov": self.half_fov, "min_range": self.min_range, "max_range": self.max_range}
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """Exact pinhole image rectangle with a distance range.
+
+    A landmark at camera coordinates ``(x, y, z)`` is visible if ``z > 0``,
+    ``0 <= fx x / z + cx < width``, ``0 <= fy y / z + cy < height`` and its distance lies in
+    ``[min_range, max_range]``.
+
+    Attributes
+    ----------
+    fx, fy : float, px (> 0)
+    cx, cy : float, px
+    width, height : int, px (> 0)
+    min_range : float, m
+    max_range : float or None, m
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    min_range: float = 0.0
+    max_range: float | None = None
+
+    def __post_init__(self):
+        for name in ("fx", "fy"):
+            v = _finite(name, getattr(self, name))
+            if v <= 0:
+                raise ValueError(f"{name}: must be > 0 px, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+        for name in ("cx", "cy"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+                raise ValueError(f"{name}: must be a positive integer (px), got {v!r}")
+            object.__setattr__(self, name, int(v))
+        lo, hi = optional_range(self.min_range, self.max_range)
+        object.__setattr__(self, "min_range", lo)
+        object.__setattr__(self, "max_range", None if math.isinf(hi) else hi)
+
+    @property
+    def half_fov(self):
+        """Half-angle (rad) of the smallest cone around the optical axis containing the image."""
+        corners = np.array([[0, 0], [self.width, 0], [0, self.height], [self.width, self.height]], float)
+        x = (corners[:, 0] - self.cx) / self.fx
+        y = (corners[:, 1] - self.cy) / self.fy
+        return float(np.max(np.arctan(np.hypot(x, y))))
+
+    @property
+    def focal_length(self):
+        """Mean focal length (px), to turn pixel noise into bearing noise: ``sigma = s_px / f``."""
+        return 0.5 * (self.fx + self.fy)
+
+    def to_dict(self):
+        return {
+            "type": "pinhole",
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+            "min_range": self.min_range,
+            "max_range": self.max_range,
+        }
