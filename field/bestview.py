@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _gradient_kernels as gk
-from .gradients import _apply_outside, _check_field, _check_interpolation, _field_arrays, _metric_code
+from .gradients import apply_outside, check_field, check_interpolation, field_arrays, metric_code
 from .metrics import SCALAR_KERNELS
 from .rotations import CAMERA_FORWARD_MOUNT, look_at
 from .tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
@@ -116,7 +116,7 @@ def _positions(field, positions, outside):
     lo = np.asarray(field.lower, dtype=np.float64)
     hi = np.asarray(field.upper, dtype=np.float64)
     mask = np.any((t < lo - BOUNDS_TOL) | (t > hi + BOUNDS_TOL), axis=1)
-    t, nan_mask = _apply_outside(field, t, single, mask if mask.any() else None, outside)
+    t, nan_mask = apply_outside(field, t, single, mask if mask.any() else None, outside)
     return np.ascontiguousarray(t), single, nan_mask
 
 
@@ -161,9 +161,9 @@ def best_view(field, positions, metric=None, interpolation="trilinear", outside=
         ``optical_axis (N, 3)``, ``rotations (N, 3, 3)``, ``value (N,)`` (unbatched for a
         single position).
     """
-    _check_field(field)
-    code = _metric_code(field, metric)
-    trilinear = _check_interpolation(interpolation)
+    check_field(field)
+    code = metric_code(field, metric)
+    trilinear = check_interpolation(interpolation)
     n_starts = _positive_int(n_starts, "n_starts")
     n_ascend = _positive_int(n_ascend, "n_ascend")
     if method not in ("auto", "exact", "ascent"):
@@ -172,7 +172,7 @@ def best_view(field, positions, metric=None, interpolation="trilinear", outside=
     if method == "exact" and not quad:
         raise ValueError("method: 'exact' needs the quadratic trace objective (quadratic visibility, metric='trace')")
     t, single, nan_mask = _positions(field, positions, outside)
-    kernel, lower, vs, shape, kind, L, params, scale = _field_arrays(field)
+    kernel, lower, vs, shape, kind, L, params, scale = field_arrays(field)
     n = t.shape[0]
     z = np.empty((n, 3))
     value = np.empty(n)
@@ -249,9 +249,9 @@ def best_yaw(field, positions, metric=None, R_body_cam=CAMERA_FORWARD_MOUNT, pit
     yaw : (N,) float64, rad in [-pi, pi] (a float for a single position); with
         ``return_value``, ``(yaw, value)``.
     """
-    _check_field(field)
-    code = _metric_code(field, metric)
-    trilinear = _check_interpolation(interpolation)
+    check_field(field)
+    code = metric_code(field, metric)
+    trilinear = check_interpolation(interpolation)
     M = _rotation_matrix(R_body_cam, "R_body_cam")
     try:
         pitch = float(pitch)
@@ -270,7 +270,7 @@ def best_yaw(field, positions, metric=None, R_body_cam=CAMERA_FORWARD_MOUNT, pit
         raise ValueError("method: 'exact' needs the quadratic trace objective (quadratic visibility, metric='trace')")
     w = np.ascontiguousarray(pitched_mount(M, pitch)[:, 2])
     t, single, nan_mask = _positions(field, positions, outside)
-    kernel, lower, vs, shape, kind, L, params, scale = _field_arrays(field)
+    kernel, lower, vs, shape, kind, L, params, scale = field_arrays(field)
     n = t.shape[0]
     yaw = np.empty(n)
     value = np.empty(n)

@@ -51,22 +51,15 @@ import numpy as np
 
 from . import _gradient_kernels as gk
 from .field import INTERPOLATIONS
-from .metrics import metric_for_kernel
+from .metrics import METRICS, metric_for_kernel
 from .validation import apply_outside_policy, as_poses
 from .visibility import BASIS_QUADRATIC
 
 __all__ = ["Gradient", "field_gradient", "GRADIENT_METRICS"]
 
-#: Metrics with an analytic gradient, and the kernels' codes for them.
-_METRIC_CODES = {
-    "trace": gk.M_TRACE,
-    "det": gk.M_DET,
-    "logdet": gk.M_LOGDET,
-    "min_eig": gk.M_MIN_EIG,
-    "position_trace": gk.M_POSITION_TRACE,
-    "position_marginal": gk.M_POSITION_MARGINAL,
-    "position_crb": gk.M_POSITION_CRB,
-}
+#: Metrics with an analytic gradient (all of them), name -> kernel code, from the one registry
+#: (in code order).
+_METRIC_CODES = {m.name: m.code for m in sorted(METRICS.values(), key=lambda m: m.code)}
 GRADIENT_METRICS = tuple(_METRIC_CODES)
 
 
@@ -108,7 +101,7 @@ def _harmonic_scale(params, L):
     return scale
 
 
-def _field_arrays(field):
+def field_arrays(field):
     """The field's kernel as (V, K, J) plus the grid and basis arguments of the kernels."""
     data = field.kernel_data
     kernel = data.reshape(data.shape[0], data.shape[1], 1) if data.ndim == 2 else data
@@ -122,25 +115,25 @@ def _field_arrays(field):
     return kernel, lower, float(field.voxel_size), shape, kind, L, params, scale
 
 
-def _metric_code(field, metric):
+def metric_code(field, metric):
     m = metric_for_kernel(metric, field.kernel)  # ValueError naming `metric` if unknown or unanswered
     if m.name not in _METRIC_CODES:
         raise ValueError(f"metric: {metric!r} has no analytic gradient; supported: {GRADIENT_METRICS}")
     return _METRIC_CODES[m.name]
 
 
-def _check_interpolation(interpolation):
+def check_interpolation(interpolation):
     if interpolation not in INTERPOLATIONS:
         raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
     return INTERPOLATIONS[interpolation]
 
 
-def _check_field(field):
+def check_field(field):
     if not all(hasattr(field, a) for a in ("kernel_data", "visibility", "lower", "voxel_size", "shape", "kernel")):
         raise ValueError(f"field: expected an InformationField, got {type(field).__name__}")
 
 
-def _apply_outside(field, t, single, mask, outside):
+def apply_outside(field, t, single, mask, outside):
     """Outside policy on validated positions: returns (positions, nan_mask or None)."""
     lo = np.asarray(field.lower, dtype=np.float64)
     hi = np.asarray(field.upper, dtype=np.float64)
@@ -176,13 +169,13 @@ def field_gradient(field, positions, rotations, metric=None, interpolation="tril
         ``value (N,)``, ``d_position (N, 3)``, ``d_rotation (N, 3)`` (unbatched for a single
         pose). See the module docstring for the conventions.
     """
-    _check_field(field)
-    code = _metric_code(field, metric)
-    trilinear = _check_interpolation(interpolation)
+    check_field(field)
+    code = metric_code(field, metric)
+    trilinear = check_interpolation(interpolation)
     box = (np.asarray(field.lower, dtype=np.float64), np.asarray(field.upper, dtype=np.float64))
     t, R, single, mask = as_poses(positions, rotations, box=box)
-    t, nan_mask = _apply_outside(field, t, single, mask, outside)
-    kernel, lower, vs, shape, kind, L, params, scale = _field_arrays(field)
+    t, nan_mask = apply_outside(field, t, single, mask, outside)
+    kernel, lower, vs, shape, kind, L, params, scale = field_arrays(field)
     n = t.shape[0]
     value = np.empty(n)
     d_position = np.empty((n, 3))

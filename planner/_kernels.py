@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from field.kernels import _trilinear_axis, points_metric
+from field.kernels import points_metric, trilinear_axis
 
 __all__ = ["edge_poses_se3", "edge_poses_yaw", "table_yaw", "edge_poses_table_yaw", "table_axis",
            "look_at_rows", "edge_poses_table_axis", "threshold_cost", "edge_cost_yaw", "edge_cost_se3"]
@@ -123,7 +123,7 @@ def _axis(x, lo, vs, n):
     """Lower corner index and fraction along one axis between voxel centers (the field's
     trilinear convention: clamped to the first / last center; fractions within ``_SNAP`` of
     0 or 1 are snapped)."""
-    i, f = _trilinear_axis(x, lo, vs, n)
+    i, f = trilinear_axis(x, lo, vs, n)
     # a position at a voxel center up to rounding takes that center's entry exactly
     if f < _SNAP:
         f = 0.0

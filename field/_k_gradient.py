@@ -1,0 +1,561 @@
+"""numba kernels of :mod:`field.gradients`: interpolation weights, query-coefficient Jacobians,
+metric weights of small symmetric matrices, and the gradient query. No validation here.
+
+
+They share the packing, metric codes and metric kernels of :mod:`field.kernels` (safe under the
+cache policy of :mod:`field._numba_cache`), and follow its conventions (the tests check them
+against the field's own queries):
+
+- Kernel storage is viewed as ``(V, K, J)``: ``J = 1`` for a trace kernel (``(V, K)``
+  reshaped), ``J = 21`` for an info kernel (packed symmetric 6x6, upper triangle row-major).
+- Trilinear interpolation between voxel centers exactly as ``kernels.trilinear_axis``:
+  ``g = (x - lower) / vs - 0.5``; ``g <= 0`` and ``g >= n - 1`` are clamped (constant there);
+  inside, the lower corner is ``floor(g)`` (capped at ``n - 2``) and the fraction ``g - i``.
+- Query coefficients ``c(z)``: quadratic (``basis 0``) or real spherical harmonics scaled by
+  ``h_l`` (``basis 1``; the per-(l, m) normalization times ``h_l`` arrives as ``scale``).
+
+A metric ``F(I)`` of the (packed) information ``I`` is differentiated through a *weight
+vector* ``Gw`` (J,) such that ``dF = sum_j Gw[j] dI[j]`` for every symmetric ``dI``
+(off-diagonal weights count twice). ``Gw`` comes from an eigendecomposition
+``I = sum_i lam_i v_i v_i^T``: ``d logdet = sum_i (1/lam_i) v_i^T dI v_i``,
+``d det = sum_i (prod_{m != i} lam_m) v_i^T dI v_i`` (the adjugate: valid for singular ``I``),
+``d min_eig = v_min^T dI v_min`` (simple smallest eigenvalue assumed). The position metrics go
+through the Schur complement ``S = I_tt - I_tr W``, ``W = I_rr^-1 I_rt``:
+``d tr S = <G, dI>`` with ``G = [[I3, -W^T], [-W, W W^T]]``, and for ``f = 1 / tr S^-1``,
+``G = [[Q, -Q W^T], [-W Q, W Q W^T]]`` with ``Q = f^2 S^-2``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ._k_common import FASTMATH, PACK_COL, PACK_DIAG, PACK_ROW
+from ._k_common import METRIC_DET as M_DET
+from ._k_common import METRIC_LOGDET as M_LOGDET
+from ._k_common import METRIC_POSITION_CRB as M_POSITION_CRB
+from ._k_common import METRIC_POSITION_MARGINAL as M_POSITION_MARGINAL
+from ._k_common import METRIC_POSITION_TRACE as M_POSITION_TRACE
+from ._k_common import METRIC_TRACE as M_TRACE
+from ._k_metrics import logdet_cholesky, unpack
+from .tolerances import JACOBI_RTOL, SINGULAR_PIVOT_RTOL
+
+#: Packed entry weights in a Frobenius product of symmetric matrices (1 on the diagonal, 2 off it).
+PACK_MULT = np.where(PACK_ROW == PACK_COL, 1.0, 2.0)
+
+#: Poses per parallel work item (scratch arrays are allocated once per chunk).
+CHUNK = 256
+
+#: Exact yaw: polynomial coefficients below this fraction of the trigonometric coefficients'
+#: size count as zero (the quartic's degree drops), and a Newton polish step longer than
+#: ``YAW_NEWTON_MAX_STEP`` rad is not taken (the root was not near a critical point).
+YAW_LEADING_COEFF_RTOL = 1e-15
+YAW_NEWTON_MAX_STEP = 0.1
+
+
+# ----------------------------------------------------------------------------------------------
+# Grid: interpolation weights and their derivatives
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def axis_weights(x, lo, vs, n, trilinear):
+    """One axis: ``(i, f, df, count)``: lower corner index, fraction, ``d f / d x`` (1/m), and
+    the number of corners (1 or 2) that take part.
+
+    Nearest: the voxel containing ``x`` (clamped), ``f = df = 0``, one corner. Trilinear: as
+    ``kernels._trilinear_axis``; ``df = 1/vs`` strictly inside ``0 < g < n - 1`` and 0 in the
+    clamped border half-voxels. At an interior cell face (``g`` an integer) the cell above is
+    used, so the gradient there is the one-sided derivative from the +x side.
+    """
+    if not trilinear:
+        i = int(math.floor((x - lo) / vs))
+        if i < 0:
+            i = 0
+        elif i > n - 1:
+            i = n - 1
+        return i, 0.0, 0.0, 1
+    if n == 1:
+        return 0, 0.0, 0.0, 1
+    g = (x - lo) / vs - 0.5
+    if g <= 0.0:
+        return 0, 0.0, 0.0, 2
+    if g >= n - 1:
+        return n - 2, 1.0, 0.0, 2
+    i = int(math.floor(g))
+    if i > n - 2:
+        i = n - 2
+    return i, g - i, 1.0 / vs, 2
+
+
+@njit(cache=True, inline="always")
+def corner_weight(c, f, df):
+    """Weight of corner ``c`` (0 or 1) along one axis and its derivative."""
+    if c == 1:
+        return f, df
+    return 1.0 - f, -df
+
+
+# ----------------------------------------------------------------------------------------------
+# Query coefficients c(z) and their Jacobian dc/dz (ambient, as polynomials in z)
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def coeffs_grad(kind, L, params, scale, x, y, z, c, dc):
+    """``c[k] = c_k(z)`` (K,) and ``dc[a, k] = d c_k / d z_a`` (3, K).
+
+    ``c`` is differentiated as the polynomial in ``(x, y, z)`` that the recurrences evaluate;
+    any polynomial extension off the unit sphere has the same tangential derivative, which
+    is all a rotation gradient uses.
+    """
+    K = c.shape[0]
+    for a in range(3):
+        for k in range(K):
+            dc[a, k] = 0.0
+    if kind == 0:
+        a0 = params[0]
+        a1 = params[1]
+        a2 = params[2]
+        c[0] = a0
+        c[1] = a1 * x
+        c[2] = a1 * y
+        c[3] = a1 * z
+        c[4] = a2 * x * x
+        c[5] = 2.0 * a2 * x * y
+        c[6] = 2.0 * a2 * x * z
+        c[7] = a2 * y * y
+        c[8] = 2.0 * a2 * y * z
+        c[9] = a2 * z * z
+        dc[0, 1] = a1
+        dc[1, 2] = a1
+        dc[2, 3] = a1
+        dc[0, 4] = 2.0 * a2 * x
+        dc[0, 5] = 2.0 * a2 * y
+        dc[1, 5] = 2.0 * a2 * x
+        dc[0, 6] = 2.0 * a2 * z
+        dc[2, 6] = 2.0 * a2 * x
+        dc[1, 7] = 2.0 * a2 * y
+        dc[1, 8] = 2.0 * a2 * z
+        dc[2, 8] = 2.0 * a2 * y
+        dc[2, 9] = 2.0 * a2 * z
+        return
+    # Real spherical harmonics (no Condon-Shortley phase), the recurrence of
+    # kernels.real_sph_harm: Y = scale * P_l^m(z)/sin^m * Re/Im (x + i y)^m, differentiated.
+    cm = 1.0  # Re (x + i y)^m
+    sm = 0.0  # Im (x + i y)^m
+    cp = 0.0  # Re (x + i y)^(m-1)
+    sp = 0.0  # Im (x + i y)^(m-1)
+    pmm = 1.0
+    for m in range(L + 1):
+        if m > 0:
+            pmm *= 2.0 * m - 1.0
+            cp = cm
+            sp = sm
+            c_new = cm * x - sm * y
+            sm = cm * y + sm * x
+            cm = c_new
+        # d/dx (x+iy)^m = m (x+iy)^(m-1), d/dy = i m (x+iy)^(m-1)
+        dcm_x = m * cp
+        dcm_y = -m * sp
+        dsm_x = m * sp
+        dsm_y = m * cp
+        p_lm2 = 0.0
+        p_lm1 = pmm
+        d_lm2 = 0.0
+        d_lm1 = 0.0
+        for l in range(m, L + 1):
+            if l == m:
+                p = pmm
+                dp = 0.0
+            elif l == m + 1:
+                p = z * (2.0 * m + 1.0) * pmm
+                dp = (2.0 * m + 1.0) * pmm
+            else:
+                p = (z * (2.0 * l - 1.0) * p_lm1 - (l + m - 1.0) * p_lm2) / (l - m)
+                dp = ((2.0 * l - 1.0) * (p_lm1 + z * d_lm1) - (l + m - 1.0) * d_lm2) / (l - m)
+            if l > m:
+                p_lm2 = p_lm1
+                p_lm1 = p
+                d_lm2 = d_lm1
+                d_lm1 = dp
+            else:
+                p_lm2 = 0.0
+                p_lm1 = p
+                d_lm2 = 0.0
+                d_lm1 = dp
+            if m == 0:
+                k = l * l + l
+                s = scale[k]
+                c[k] = s * p
+                dc[2, k] = s * dp
+            else:
+                k = l * l + l + m
+                s = scale[k]
+                c[k] = s * p * cm
+                dc[0, k] = s * p * dcm_x
+                dc[1, k] = s * p * dcm_y
+                dc[2, k] = s * dp * cm
+                k = l * l + l - m
+                s = scale[k]
+                c[k] = s * p * sm
+                dc[0, k] = s * p * dsm_x
+                dc[1, k] = s * p * dsm_y
+                dc[2, k] = s * dp * sm
+
+
+# ----------------------------------------------------------------------------------------------
+# Small symmetric matrices
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def jacobi_eigh(A, V, lam):
+    """Eigendecomposition of symmetric ``A`` (n, n; overwritten) by cyclic Jacobi rotations.
+
+    ``lam`` (n,) eigenvalues (unsorted), ``V`` (n, n) orthonormal eigenvectors in columns.
+    """
+    n = A.shape[0]
+    norm = 0.0
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = 1.0 if i == j else 0.0
+            norm += A[i, j] * A[i, j]
+    if norm > 0.0:
+        for _sweep in range(100):
+            off = 0.0
+            for i in range(n):
+                for j in range(i + 1, n):
+                    off += A[i, j] * A[i, j]
+            if off <= JACOBI_RTOL * JACOBI_RTOL * norm:
+                break
+            for p in range(n):
+                for q in range(p + 1, n):
+                    apq = A[p, q]
+                    if apq == 0.0:
+                        continue
+                    theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                    t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                    cs = 1.0 / math.sqrt(t * t + 1.0)
+                    sn = t * cs
+                    for k in range(n):
+                        akp = A[k, p]
+                        akq = A[k, q]
+                        A[k, p] = cs * akp - sn * akq
+                        A[k, q] = sn * akp + cs * akq
+                    for k in range(n):
+                        apk = A[p, k]
+                        aqk = A[q, k]
+                        A[p, k] = cs * apk - sn * aqk
+                        A[q, k] = sn * apk + cs * aqk
+                    for k in range(n):
+                        vkp = V[k, p]
+                        vkq = V[k, q]
+                        V[k, p] = cs * vkp - sn * vkq
+                        V[k, q] = sn * vkp + cs * vkq
+    for i in range(n):
+        lam[i] = A[i, i]
+
+
+@njit(cache=True)
+def _chol3_solve(A, r0, B, X):
+    """Solve ``A[r0:r0+3, r0:r0+3] X = B`` (3x3 SPD block, B (3, k)) by Cholesky; False if not SPD."""
+    L = np.zeros((3, 3))
+    dmax = max(A[r0, r0], A[r0 + 1, r0 + 1], A[r0 + 2, r0 + 2])
+    if not dmax > 0.0:
+        return False
+    thresh = SINGULAR_PIVOT_RTOL * dmax
+    for j in range(3):
+        s = A[r0 + j, r0 + j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > thresh:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, 3):
+            s = A[r0 + i, r0 + j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    y = np.empty(3)
+    for c in range(B.shape[1]):
+        for i in range(3):
+            s = B[i, c]
+            for k in range(i):
+                s -= L[i, k] * y[k]
+            y[i] = s / L[i, i]
+        for i in range(2, -1, -1):
+            s = y[i]
+            for k in range(i + 1, 3):
+                s -= L[k, i] * X[k, c]
+            X[i, c] = s / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def _position_metric(A, metric, G):
+    """Position metric of the symmetric 6x6 ``A`` and its Frobenius weight matrix ``G`` (6x6).
+
+    ``position_marginal = tr S``, ``position_crb = 1 / tr S^-1`` (0, and ``G`` NaN, where
+    ``A_rr`` or ``S`` is not positive definite); the same definitions as ``field.kernels``.
+    """
+    Art = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Art[i, j] = A[3 + i, j]
+    W = np.empty((3, 3))
+    S = np.empty((6, 6))
+    value = 0.0
+    ok = _chol3_solve(A, 3, Art, W)
+    if ok:
+        for i in range(3):
+            for j in range(3):
+                s = A[i, j]
+                for k in range(3):
+                    s -= A[i, 3 + k] * W[k, j]
+                S[i, j] = s
+        Q = np.zeros((3, 3))
+        if metric == M_POSITION_MARGINAL:
+            value = S[0, 0] + S[1, 1] + S[2, 2]
+            for i in range(3):
+                Q[i, i] = 1.0
+        else:
+            Sinv = np.empty((3, 3))
+            eye = np.zeros((3, 3))
+            for i in range(3):
+                eye[i, i] = 1.0
+            ok = _chol3_solve(S, 0, eye, Sinv)
+            if ok:
+                tr = Sinv[0, 0] + Sinv[1, 1] + Sinv[2, 2]
+                value = 1.0 / tr
+                f2 = value * value
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(3):
+                            s += Sinv[i, k] * Sinv[k, j]
+                        Q[i, j] = f2 * s
+    if not ok:
+        for i in range(6):
+            for j in range(6):
+                G[i, j] = np.nan
+        return 0.0
+    # G_tt = Q, G_tr = -Q W^T, G_rt = -W Q, G_rr = W Q W^T
+    WQ = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += W[i, k] * Q[k, j]
+            WQ[i, j] = s
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = Q[i, j]
+            G[3 + i, j] = -WQ[i, j]
+            G[j, 3 + i] = -WQ[i, j]
+            s = 0.0
+            for k in range(3):
+                s += WQ[i, k] * W[j, k]
+            G[3 + i, 3 + j] = s
+    return value
+
+
+@njit(cache=True)
+def metric_value(packed, metric, A, V, lam):
+    """The metric of packed information (J,); ``J = 1`` is a trace value. Scratch A, V, lam."""
+    J = packed.shape[0]
+    if J == 1:
+        return packed[0]
+    if metric == M_TRACE or metric == M_POSITION_TRACE:
+        s = 0.0
+        for d in range(6 if metric == M_TRACE else 3):
+            s += packed[PACK_DIAG[d]]
+        return s
+    unpack(packed, A)
+    if metric == M_POSITION_MARGINAL or metric == M_POSITION_CRB:
+        return _position_metric(A, metric, V)
+    if metric == M_LOGDET:
+        return logdet_cholesky(A)
+    jacobi_eigh(A, V, lam)
+    if metric == M_DET:
+        s = 1.0
+        for i in range(6):
+            s *= lam[i]
+        return s
+    s = lam[0]
+    for i in range(1, 6):
+        if lam[i] < s:
+            s = lam[i]
+    return s
+
+
+@njit(cache=True)
+def metric_value_weights(packed, metric, Gw, A, V, lam):
+    """Metric value and its weight vector ``Gw`` (J,): ``dF = sum_j Gw[j] dI[j]``.
+
+    ``Gw`` is NaN where the metric is not differentiable in this sense (``logdet = -inf``).
+    """
+    J = packed.shape[0]
+    if J == 1:
+        Gw[0] = 1.0
+        return packed[0]
+    if metric == M_TRACE or metric == M_POSITION_TRACE:
+        s = 0.0
+        for k in range(21):
+            Gw[k] = 0.0
+        for d in range(6 if metric == M_TRACE else 3):
+            Gw[PACK_DIAG[d]] = 1.0
+            s += packed[PACK_DIAG[d]]
+        return s
+    if metric == M_POSITION_MARGINAL or metric == M_POSITION_CRB:
+        unpack(packed, A)
+        value = _position_metric(A, metric, V)  # V (6x6 scratch) receives G
+        for k in range(21):
+            Gw[k] = PACK_MULT[k] * V[PACK_ROW[k], PACK_COL[k]]
+        return value
+    w = np.empty(6)
+    if metric == M_LOGDET:
+        unpack(packed, A)
+        value = logdet_cholesky(A)
+        if not value > -np.inf:
+            for k in range(21):
+                Gw[k] = np.nan
+            return value
+        unpack(packed, A)
+        jacobi_eigh(A, V, lam)
+        for i in range(6):
+            w[i] = 1.0 / lam[i]
+    else:
+        unpack(packed, A)
+        jacobi_eigh(A, V, lam)
+        if metric == M_DET:
+            value = 1.0
+            for i in range(6):
+                value *= lam[i]
+                p = 1.0
+                for m in range(6):
+                    if m != i:
+                        p *= lam[m]
+                w[i] = p
+        else:
+            imin = 0
+            for i in range(1, 6):
+                if lam[i] < lam[imin]:
+                    imin = i
+            value = lam[imin]
+            for i in range(6):
+                w[i] = 1.0 if i == imin else 0.0
+    for k in range(21):
+        r = PACK_ROW[k]
+        col = PACK_COL[k]
+        s = 0.0
+        for i in range(6):
+            s += w[i] * V[r, i] * V[col, i]
+        Gw[k] = PACK_MULT[k] * s
+    return value
+
+
+# ----------------------------------------------------------------------------------------------
+# Gradient query
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def gradient_query(kernel, lower, vs, shape, kind, L, params, scale, positions, rotations, trilinear, metric,
+                   value, d_position, d_rotation):  # fmt: skip
+    """Metric value and analytic gradients per pose.
+
+    kernel : (V, K, J); positions : (N, 3); rotations : (N, 3, 3) R_world_cam.
+    value : (N,); d_position : (N, 3) (per m); d_rotation : (N, 3) (per rad, left/world
+    perturbation ``R' = Exp(phi) R``): ``d_rotation = z x dF/dz``.
+    """
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    J = kernel.shape[2]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    n_chunks = (N + CHUNK - 1) // CHUNK
+    for ch in prange(n_chunks):
+        c = np.empty(K)
+        dc = np.empty((3, K))
+        corner_w = np.empty(8)
+        corner_row = np.empty(8, dtype=np.int64)
+        packed = np.empty(J)
+        dpacked = np.empty((3, J))
+        Gw = np.empty(J)
+        s = np.empty(K)
+        A = np.empty((6, 6))
+        Vm = np.empty((6, 6))
+        lam = np.empty(6)
+        for q in range(ch * CHUNK, min(N, (ch + 1) * CHUNK)):
+            zx = rotations[q, 0, 2]
+            zy = rotations[q, 1, 2]
+            zz = rotations[q, 2, 2]
+            coeffs_grad(kind, L, params, scale, zx, zy, zz, c, dc)
+            ix, fx, dfx, cnx = axis_weights(positions[q, 0], lower[0], vs, nx, trilinear)
+            iy, fy, dfy, cny = axis_weights(positions[q, 1], lower[1], vs, ny, trilinear)
+            iz, fz, dfz, cnz = axis_weights(positions[q, 2], lower[2], vs, nz, trilinear)
+            for j in range(J):
+                packed[j] = 0.0
+                dpacked[0, j] = 0.0
+                dpacked[1, j] = 0.0
+                dpacked[2, j] = 0.0
+            n_corners = 0
+            for cx in range(cnx):
+                wx, gx = corner_weight(cx, fx, dfx)
+                for cy in range(cny):
+                    wy, gy = corner_weight(cy, fy, dfy)
+                    for cz in range(cnz):
+                        wz, gz = corner_weight(cz, fz, dfz)
+                        w = wx * wy * wz
+                        w0 = gx * wy * wz
+                        w1 = wx * gy * wz
+                        w2 = wx * wy * gz
+                        if w == 0.0 and w0 == 0.0 and w1 == 0.0 and w2 == 0.0:
+                            continue
+                        row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                        for j in range(J):
+                            acc = 0.0
+                            for k in range(K):
+                                acc += c[k] * kernel[row, k, j]
+                            packed[j] += w * acc
+                            dpacked[0, j] += w0 * acc
+                            dpacked[1, j] += w1 * acc
+                            dpacked[2, j] += w2 * acc
+                        corner_w[n_corners] = w
+                        corner_row[n_corners] = row
+                        n_corners += 1
+            val = metric_value_weights(packed, metric, Gw, A, Vm, lam)
+            value[q] = val
+            for a in range(3):
+                acc = 0.0
+                for j in range(J):
+                    acc += Gw[j] * dpacked[a, j]
+                d_position[q, a] = acc
+            # s_k = sum_j Gw_j kernel_k,j (interpolated); dF/dz_a = sum_k dc[a, k] s_k
+            for k in range(K):
+                s[k] = 0.0
+            for n_c in range(n_corners):
+                w = corner_w[n_c]
+                if w == 0.0:
+                    continue
+                row = corner_row[n_c]
+                for k in range(K):
+                    acc = 0.0
+                    for j in range(J):
+                        acc += Gw[j] * kernel[row, k, j]
+                    s[k] += w * acc
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            for k in range(K):
+                g0 += dc[0, k] * s[k]
+                g1 += dc[1, k] * s[k]
+                g2 += dc[2, k] * s[k]
+            d_rotation[q, 0] = zy * g2 - zz * g1
+            d_rotation[q, 1] = zz * g0 - zx * g2
+            d_rotation[q, 2] = zx * g1 - zy * g0

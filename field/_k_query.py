@@ -1,0 +1,379 @@
+"""numba kernels of the field: grid lookups, batched queries and the one-pose query of fused callers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ._k_bases import query_coeffs
+from ._k_common import FASTMATH, PACK_COL, PACK_ROW
+from ._k_metrics import packed_metric_into
+
+# ----------------------------------------------------------------------------------------------
+# Grid lookups
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _nearest_index(x, lo, vs, n):
+    i = int(math.floor((x - lo) / vs))
+    if i < 0:
+        i = 0
+    elif i > n - 1:
+        i = n - 1
+    return i
+
+
+@njit(cache=True, inline="always")
+def trilinear_axis(x, lo, vs, n):
+    """Lower corner index and fraction along one axis, interpolating between voxel centers."""
+    g = (x - lo) / vs - 0.5
+    if n == 1:
+        return 0, 0.0
+    if g <= 0.0:
+        return 0, 0.0
+    if g >= n - 1:
+        return n - 2, 1.0
+    i = int(math.floor(g))
+    if i > n - 2:
+        i = n - 2
+    return i, g - i
+
+
+# ----------------------------------------------------------------------------------------------
+# Queries
+# ----------------------------------------------------------------------------------------------
+
+
+#: Poses per parallel work item of the query kernels (scratch arrays are allocated per chunk).
+QUERY_CHUNK = 2048
+
+#: Query kernels take ``order``: an (N,) int64 permutation to visit the poses in (voxel order,
+#: so that neighbouring queries share cached kernels), or an empty array for the given order.
+NO_ORDER = np.zeros(0, dtype=np.int64)
+
+
+@njit(cache=True)
+def voxel_order(positions, lower, vs, shape):
+    """Counting sort of the poses by nearest voxel: (N,) int64 permutation, O(N + V)."""
+    N = positions.shape[0]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    counts = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    ids = np.empty(N, dtype=np.int64)
+    for q in range(N):
+        ix = _nearest_index(positions[q, 0], lower[0], vs, nx)
+        iy = _nearest_index(positions[q, 1], lower[1], vs, ny)
+        iz = _nearest_index(positions[q, 2], lower[2], vs, nz)
+        v = (ix * ny + iy) * nz + iz
+        ids[q] = v
+        counts[v + 1] += 1
+    for v in range(1, counts.shape[0]):
+        counts[v] += counts[v - 1]
+    order = np.empty(N, dtype=np.int64)
+    for q in range(N):
+        v = ids[q]
+        order[counts[v]] = q
+        counts[v] += 1
+    return order
+
+
+@njit(cache=True, inline="always")
+def _quadratic_trace_row(kernel, row, a0, a1, a2, zx, zy, zz):
+    lin = zx * kernel[row, 1] + zy * kernel[row, 2] + zz * kernel[row, 3]
+    quad = (
+        zx * (zx * kernel[row, 4] + 2.0 * (zy * kernel[row, 5] + zz * kernel[row, 6]))
+        + zy * (zy * kernel[row, 7] + 2.0 * zz * kernel[row, 8])
+        + zz * zz * kernel[row, 9]
+    )
+    return a0 * kernel[row, 0] + a1 * lin + a2 * quad
+
+
+@njit(cache=True, inline="always")
+def _trace_quadratic_point(kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a2, x, y, z, zx, zy, zz, trilinear):
+    """Quadratic-basis trace at position ``(x, y, z)`` for the optical axis ``(zx, zy, zz)``."""
+    if not trilinear:
+        ix = min(max(int((x - lx) * inv_vs), 0), nx - 1)
+        iy = min(max(int((y - ly) * inv_vs), 0), ny - 1)
+        iz = min(max(int((z - lz) * inv_vs), 0), nz - 1)
+        return _quadratic_trace_row(kernel, (ix * ny + iy) * nz + iz, a0, a1, a2, zx, zy, zz)
+    ix, fx = trilinear_axis(x, lx, vs, nx)
+    iy, fy = trilinear_axis(y, ly, vs, ny)
+    iz, fz = trilinear_axis(z, lz, vs, nz)
+    # Interpolate the 10 kernel numbers, then contract once (the query is linear).
+    k0 = 0.0
+    k1 = 0.0
+    k2 = 0.0
+    k3 = 0.0
+    k4 = 0.0
+    k5 = 0.0
+    k6 = 0.0
+    k7 = 0.0
+    k8 = 0.0
+    k9 = 0.0
+    dz_ = 1 if iz + 1 < nz else 0
+    dy_ = nz if iy + 1 < ny else 0
+    dx_ = ny * nz if ix + 1 < nx else 0
+    base = (ix * ny + iy) * nz + iz
+    for corner in range(8):
+        cx = corner >> 2
+        cy = (corner >> 1) & 1
+        cz = corner & 1
+        w = (fx if cx else 1.0 - fx) * (fy if cy else 1.0 - fy) * (fz if cz else 1.0 - fz)
+        row = base + cx * dx_ + cy * dy_ + cz * dz_
+        k0 += w * kernel[row, 0]
+        k1 += w * kernel[row, 1]
+        k2 += w * kernel[row, 2]
+        k3 += w * kernel[row, 3]
+        k4 += w * kernel[row, 4]
+        k5 += w * kernel[row, 5]
+        k6 += w * kernel[row, 6]
+        k7 += w * kernel[row, 7]
+        k8 += w * kernel[row, 8]
+        k9 += w * kernel[row, 9]
+    lin = zx * k1 + zy * k2 + zz * k3
+    quad = zx * (zx * k4 + 2.0 * (zy * k5 + zz * k6)) + zy * (zy * k7 + 2.0 * zz * k8) + zz * zz * k9
+    return a0 * k0 + a1 * lin + a2 * quad
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out):
+    """Trace query specialised for the quadratic basis (no scratch arrays). kernel : (V, 10)."""
+    N = positions.shape[0]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    a0 = params[0]
+    a1 = params[1]
+    a2 = params[2]
+    inv_vs = 1.0 / vs
+    lx = lower[0]
+    ly = lower[1]
+    lz = lower[2]
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            out[q] = _trace_quadratic_point(
+                kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a2,
+                positions[q, 0], positions[q, 1], positions[q, 2],
+                rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], trilinear,
+            )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _trace_point(kernel, lower, vs, nx, ny, nz, K, c, x, y, z, trilinear):
+    """Trace at ``(x, y, z)`` from the query coefficients ``c (K,)``, any basis."""
+    if not trilinear:
+        ix = _nearest_index(x, lower[0], vs, nx)
+        iy = _nearest_index(y, lower[1], vs, ny)
+        iz = _nearest_index(z, lower[2], vs, nz)
+        row = (ix * ny + iy) * nz + iz
+        s = 0.0
+        for k in range(K):
+            s += c[k] * kernel[row, k]
+        return s
+    ix, fx = trilinear_axis(x, lower[0], vs, nx)
+    iy, fy = trilinear_axis(y, lower[1], vs, ny)
+    iz, fz = trilinear_axis(z, lower[2], vs, nz)
+    total = 0.0
+    for cx in range(2):
+        wx = fx if cx == 1 else 1.0 - fx
+        if wx == 0.0:
+            continue
+        for cy in range(2):
+            wy = fy if cy == 1 else 1.0 - fy
+            if wy == 0.0:
+                continue
+            for cz in range(2):
+                wz = fz if cz == 1 else 1.0 - fz
+                if wz == 0.0:
+                    continue
+                row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                s = 0.0
+                for k in range(K):
+                    s += c[k] * kernel[row, k]
+                total += wx * wy * wz * s
+    return total
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def query_trace(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, order, out):
+    """Trace of the approximated information, any basis. kernel : (V, K); out : (N,)."""
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
+        c = np.empty(K)
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+            out[q] = _trace_point(kernel, lower, vs, nx, ny, nz, K, c, positions[q, 0], positions[q, 1],
+                                  positions[q, 2], trilinear)  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _contract_info_point(flat, lower, vs, shape, K, c, x, y, z, trilinear, tmp, packed):
+    """``packed (21,) = sum_k c_k K_k`` at ``(x, y, z)``, nearest or trilinear.
+
+    ``flat`` is the info kernel viewed as ``(V, K * 21)``. Trilinear interpolation first blends
+    the 8 corner rows into ``tmp`` (``K * 21`` contiguous numbers: one simple loop that
+    vectorizes), then contracts once with ``c``: the same multiply-adds as contracting every
+    corner, about 1.8x faster.
+    """
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    KJ = K * 21
+    if not trilinear:
+        ix = _nearest_index(x, lower[0], vs, nx)
+        iy = _nearest_index(y, lower[1], vs, ny)
+        iz = _nearest_index(z, lower[2], vs, nz)
+        row = (ix * ny + iy) * nz + iz
+        for t in range(KJ):
+            tmp[t] = flat[row, t]
+    else:
+        ix, fx = trilinear_axis(x, lower[0], vs, nx)
+        iy, fy = trilinear_axis(y, lower[1], vs, ny)
+        iz, fz = trilinear_axis(z, lower[2], vs, nz)
+        dz_ = 1 if iz + 1 < nz else 0
+        dy_ = nz if iy + 1 < ny else 0
+        dx_ = ny * nz if ix + 1 < nx else 0
+        r00 = (ix * ny + iy) * nz + iz
+        r01 = r00 + dy_
+        r10 = r00 + dx_
+        r11 = r10 + dy_
+        w00 = (1.0 - fx) * (1.0 - fy)
+        w01 = (1.0 - fx) * fy
+        w10 = fx * (1.0 - fy)
+        w11 = fx * fy
+        gz = 1.0 - fz
+        for t in range(KJ):
+            tmp[t] = (
+                w00 * (gz * flat[r00, t] + fz * flat[r00 + dz_, t])
+                + w01 * (gz * flat[r01, t] + fz * flat[r01 + dz_, t])
+                + w10 * (gz * flat[r10, t] + fz * flat[r10 + dz_, t])
+                + w11 * (gz * flat[r11, t] + fz * flat[r11 + dz_, t])
+            )
+    for j in range(21):
+        packed[j] = 0.0
+    for k in range(K):
+        ck = c[k]
+        off = k * 21
+        for j in range(21):
+            packed[j] += ck * tmp[off + j]
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def query_info(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, order, out):
+    """Approximated information matrices. kernel : (V, K, 21); out : (N, 6, 6)."""
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    flat = kernel.reshape(kernel.shape[0], K * 21)
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
+        c = np.empty(K)
+        packed = np.empty(21)
+        tmp = np.empty(K * 21)
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+            _contract_info_point(
+                flat, lower, vs, shape, K, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, tmp, packed
+            )
+            for k in range(21):
+                out[q, PACK_ROW[k], PACK_COL[k]] = packed[k]
+                out[q, PACK_COL[k], PACK_ROW[k]] = packed[k]
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def query_info_metric(kernel, lower, vs, shape, kind, L, params, positions, rotations, trilinear, metric, order, out):
+    """A metric of the approximated information matrices. out : (N,)."""
+    N = positions.shape[0]
+    K = kernel.shape[1]
+    flat = kernel.reshape(kernel.shape[0], K * 21)
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
+    for ch in prange(n_chunks):
+        c = np.empty(K)
+        packed = np.empty(21)
+        tmp = np.empty(K * 21)
+        A = np.empty((6, 6))
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            query_coeffs(kind, L, params, rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], c)
+            _contract_info_point(
+                flat, lower, vs, shape, K, c, positions[q, 0], positions[q, 1], positions[q, 2], trilinear, tmp, packed
+            )
+            out[q] = packed_metric_into(packed, metric, A)
+
+
+# ----------------------------------------------------------------------------------------------
+# One pose at a time, for fused callers (the planner's edge-cost kernels)
+# ----------------------------------------------------------------------------------------------
+
+#: ``point_metric`` modes.
+POINT_TRACE_QUADRATIC = 0
+POINT_TRACE = 1
+POINT_INFO = 2
+
+#: Layout of a point-query spec (float64): mode, basis kind, degree L, coefficients K,
+#: lower corner x y z (m), voxel size (m), nx ny nz, trilinear (0/1), metric code, then the
+#: visibility's query parameters.
+SPEC_MODE, SPEC_KIND, SPEC_L, SPEC_K, SPEC_LX, SPEC_VS, SPEC_NX, SPEC_TRI, SPEC_METRIC, SPEC_PARAMS = (
+    0, 1, 2, 3, 4, 7, 8, 11, 12, 13
+)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def points_metric(data, spec, o, P, Z, n, out):
+    """Metric of the field at the poses ``P[i]`` (position, m) / ``Z[i]`` (optical axis),
+    ``i < n``, into ``out[:n]``; ``spec[o:]`` is a point-query spec.
+
+    ``data`` is the kernel as ``(V, C)`` (the info kernel flattened to ``(V, K * 21)``).
+    Positions are clamped into the grid (the ``outside="clip"`` semantics). The arithmetic of
+    the batched query kernels (tested equal); serial, with the mode switch outside the pose
+    loop, for fused callers such as the planner's one-call edge costs.
+    """
+    mode = int(spec[o + SPEC_MODE])
+    K = int(spec[o + SPEC_K])
+    lower = spec[o + SPEC_LX : o + SPEC_LX + 3]
+    vs = spec[o + SPEC_VS]
+    nx = int(spec[o + SPEC_NX])
+    ny = int(spec[o + SPEC_NX + 1])
+    nz = int(spec[o + SPEC_NX + 2])
+    tri = spec[o + SPEC_TRI] != 0.0
+    params = spec[o + SPEC_PARAMS :]
+    if mode == POINT_TRACE_QUADRATIC:
+        inv_vs = 1.0 / vs
+        for i in range(n):
+            out[i] = _trace_quadratic_point(
+                data, lower[0], lower[1], lower[2], vs, inv_vs, nx, ny, nz, params[0], params[1], params[2],
+                P[i, 0], P[i, 1], P[i, 2], Z[i, 0], Z[i, 1], Z[i, 2], tri,
+            )  # fmt: skip
+        return
+    kind = int(spec[o + SPEC_KIND])
+    L = int(spec[o + SPEC_L])
+    c = np.empty(K)
+    if mode == POINT_TRACE:
+        for i in range(n):
+            query_coeffs(kind, L, params, Z[i, 0], Z[i, 1], Z[i, 2], c)
+            out[i] = _trace_point(data, lower, vs, nx, ny, nz, K, c, P[i, 0], P[i, 1], P[i, 2], tri)
+        return
+    metric = int(spec[o + SPEC_METRIC])
+    tmp = np.empty(K * 21)
+    packed = np.empty(21)
+    A = np.empty((6, 6))
+    for i in range(n):
+        query_coeffs(kind, L, params, Z[i, 0], Z[i, 1], Z[i, 2], c)
+        _contract_info_point(data, lower, vs, (nx, ny, nz), K, c, P[i, 0], P[i, 1], P[i, 2], tri, tmp, packed)
+        out[i] = packed_metric_into(packed, metric, A)
