@@ -34,7 +34,8 @@ HARMONIC_DEGREE = 6
 
 def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrtstar", seed=0, occlusion=False,
         repeats=3):
-    from planner.scenario import load, options_from_scenario, plan_problem, problem_from_scenario
+    from planner.api import load, options_from_scenario, problem_from_scenario
+    from planner.core import plan_problem
 
     base = load(scenario_name)
     base = dataclasses.replace(base, landmarks=dataclasses.replace(base.landmarks, count=int(landmarks),

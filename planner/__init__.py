@@ -50,8 +50,8 @@ __all__ = [
 def plan(scenario, **overrides):
     """Plan a scenario (object from ``scenes.load_scenario`` or a YAML path).
 
-    See :func:`planner.scenario.plan`.
+    See :func:`planner.api.plan`.
     """
-    from .scenario import plan as _plan
+    from .api import plan as _plan
 
     return _plan(scenario, **overrides)

@@ -120,13 +120,10 @@ def _cmd_list(out):
     from planner.objective import METRICS, SHAPINGS
     from planner.planners import PLANNERS
     from planner.spaces import SPACES
+    from scenes.builtin import BUILTIN_SCENES
 
-    try:
-        from scenes import BUILTIN_SCENES as scenes_reg  # type: ignore[attr-defined]
-        scene_names = sorted(scenes_reg)
-    except Exception:
-        scene_names = ["room", "two_walls", "four_walls", "corridor", "warehouse"]
-    from planner.scenario import example_scenarios
+    scene_names = sorted(BUILTIN_SCENES)
+    from planner.api import example_scenarios
 
     out.write("built-in scenes:  " + ", ".join(scene_names) + "\n")
     ex = example_scenarios()
@@ -168,11 +165,11 @@ def _cmd_field(args):
     try:
         import numpy as np
 
+        from planner.api import load, world_and_field
         from planner.plots import save_field_top_view
-        from planner.scenario import _world_and_field, load
 
         sc = load(args.scenario)
-        world, fld = _world_and_field(sc, need_field=True)
+        world, fld = world_and_field(sc, need_field=True)
         tris = np.asarray(world.mesh.triangles) if world.mesh is not None else None
         if not str(args.out).lower().endswith(".png"):
             raise ValueError(f"--out: must be a .png file, got {args.out!r}")
@@ -249,7 +246,7 @@ def main(argv=None):
         return EXIT_ERROR
     progress = None if args.quiet else _ProgressPrinter(sys.stderr)
     try:
-        from planner.scenario import plan
+        from planner.api import plan
 
         result = plan(args.scenario, on_progress=progress, **overrides)
         if progress is not None:

@@ -5,7 +5,7 @@ Two layers:
 - :func:`plan_problem` plans a :class:`Problem` (bounds, start/goal poses, a batched collision
   checker and batched metric backends as plain callables) with :class:`PlanOptions`. It does
   not know about scenes, so tests drive it with small stand-ins.
-- :func:`planner.plan` (in :mod:`planner.scenario`) turns a scenario (object or YAML path)
+- :func:`planner.plan` (in :mod:`planner.api`) turns a scenario (object or YAML path)
   into a :class:`Problem` and :class:`PlanOptions` and calls :func:`plan_problem`.
 """
 
@@ -28,6 +28,7 @@ import ompl.util as ou
 from field.metrics import DEFAULT_PERTURBATION
 from field.rotations import CAMERA_FORWARD_MOUNT
 
+from .backends import BACKENDS
 from .limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S
 from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
 from .planners import get_planner, run_tree_planner
@@ -43,7 +44,6 @@ __all__ = ["PlanOptions", "Problem", "plan_problem", "versions", "seed_ompl", "O
 
 log = logging.getLogger("planner")
 
-BACKENDS = ("field", "pointcloud")
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,6 @@ import yaml
 
 from field.atomic import atomic_write
 from field.metrics import KERNELS as FIELD_KERNELS
-from field.metrics import METRICS as FIELD_METRICS
 from field.metrics import PERTURBATIONS
 
 from .errors import ScenarioError
@@ -31,6 +30,16 @@ from .frozen import FrozenDict
 from .frozen import freeze as _freeze
 from .frozen import thaw as _thaw
 from .tolerances import MAX_BOXES, MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
+from .vocabulary import (
+    BACKEND_NAMES,
+    METRIC_NAMES,
+    MOUNTING_NAMES,
+    PLANNER_NAMES,
+    ROBOT_SHAPES,
+    SCENE_NAMES,
+    SHAPING_NAMES,
+    SPACE_NAMES,
+)
 from .world import check_scenario_world
 
 __all__ = [
@@ -59,10 +68,9 @@ __all__ = [
     "METRIC_NAMES",
 ]
 
-BUILTIN_NAMES = ("room", "two_walls", "four_walls", "corridor", "warehouse")
-PLANNER_NAMES = ("rrtstar", "informed_rrtstar", "bitstar", "rrtconnect", "prmstar")
-METRIC_NAMES = tuple(FIELD_METRICS)  # the field's metric registry, the one vocabulary
-MOUNTINGS = ("forward", "down", "identity")
+#: Old names of the vocabularies (defined in :mod:`scenes.vocabulary`).
+BUILTIN_NAMES = SCENE_NAMES
+MOUNTINGS = MOUNTING_NAMES
 
 _MAX_INT = 2**63 - 1
 
@@ -232,7 +240,7 @@ class SceneSpec:
     """Which geometry to load (``scene:``). Exactly one of ``builtin`` and ``mesh``."""
 
     builtin: str | None = _f(
-        None, kind="str", nullable=True, choices=BUILTIN_NAMES,
+        None, kind="str", nullable=True, choices=SCENE_NAMES,
         doc="Built-in scene function: room, two_walls, four_walls, corridor, warehouse; null with `mesh`.")
     params: FrozenDict = _f(
         FrozenDict(), kind="mapping",
@@ -336,7 +344,7 @@ class CameraSpec:
     min_range: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Landmarks closer than this are not seen.")
     max_range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
                                            doc="Landmarks further than this are not seen; null = unlimited.")
-    mounting: str = _f("forward", kind="str", choices=MOUNTINGS,
+    mounting: str = _f("forward", kind="str", choices=MOUNTING_NAMES,
                        doc="`R_body_cam`: `forward` (optical axis = body +x, field.rotations.CAMERA_FORWARD_MOUNT), "
                            "`down` (optical axis = body -z, image up = body +x) or `identity`.")
 
@@ -425,7 +433,7 @@ class FieldSpec:
 class RobotSpec:
     """The robot body for collision checking (``robot:``), centred at the body origin."""
 
-    shape: str = _f("sphere", kind="str", choices=("sphere", "box", "capsule"),
+    shape: str = _f("sphere", kind="str", choices=ROBOT_SHAPES,
                     doc="Body shape; the capsule's axis is body +z, the box's edges the body axes.")
     radius: float | None = _f(0.2, kind="float", nullable=True, gt=0.0, unit="m",
                                         doc="Sphere or capsule radius.")
@@ -479,7 +487,7 @@ class PlannerSpec:
     """The sampling-based planner (``planner:``)."""
 
     name: str = _f("rrtstar", kind="str", choices=PLANNER_NAMES, doc="OMPL planner.")
-    space: str = _f("xyz_yaw", kind="str", choices=("se3", "xyz_yaw", "xyz_best_yaw", "xyz_best_view"),
+    space: str = _f("xyz_yaw", kind="str", choices=SPACE_NAMES,
                     doc="State space: `se3` (position + quaternion), `xyz_yaw` (position + yaw), "
                         "`xyz_best_yaw` (position; yaw = the field's best yaw there, start/goal yaw ignored) or "
                         "`xyz_best_view` (position; free-rotating camera along the field's best view).")
@@ -509,12 +517,12 @@ class ObjectiveSpec:
     length_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the path length (per m).")
     metric: str = _f("trace", kind="str", choices=METRIC_NAMES,
                      doc="Information metric (see the README's metrics table); must be answered by field.kernel.")
-    shaping: str = _f("threshold", kind="str", choices=("threshold", "inverse"),
+    shaping: str = _f("threshold", kind="str", choices=SHAPING_NAMES,
                       doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
     threshold: float | None = _f(None, kind="float", nullable=True,
                                            doc="Metric value of the threshold shaping; null = planner default.")
     eps: float = _f(1e-6, kind="float", gt=0.0, doc="Regularizer of the inverse shaping.")
-    backend: str = _f("field", kind="str", choices=("field", "pointcloud"),
+    backend: str = _f("field", kind="str", choices=BACKEND_NAMES,
                       doc="Information from the `field` or from the exact landmark `pointcloud`.")
     occlusion: bool = _f(True, kind="bool", doc="Drop occluded landmarks (pointcloud backend only).")
 

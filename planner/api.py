@@ -1,0 +1,211 @@
+"""The planner's scenario API: scenario -> :class:`planner.core.Problem` + :class:`planner.core.PlanOptions`,
+and ``plan`` (``planner.scenario``, its old name, still imports it).
+
+``plan(scenario_or_path, **overrides)``: ``scenario_or_path`` is a ``scenes.Scenario``, a
+YAML path, or the name of an example in ``scenes/examples`` (``"room"``). Overrides are
+:class:`PlanOptions` fields; ``seed`` overrides the **planner** seed only (the landmarks stay
+as sampled from the scenario's master seed), ``information_weight=0`` plans length only.
+
+The world and the field are cached per scenario geometry (landmarks, camera, field, robot,
+master seed), so planning the same scenario with different planner/objective settings does not
+rebuild them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+
+from .backends import CollisionValidity, FieldBackend, PointCloudBackend
+from .core import OVERRIDE_KEYS, DegenerateObjectiveError, PlanOptions, Problem, plan_problem
+from .result import PlotContext
+
+__all__ = ["plan", "load", "options_from_scenario", "problem_from_scenario", "example_scenarios",
+           "degenerate_field_cause", "world_and_field"]
+
+log = logging.getLogger("planner")
+
+_WORLD_CACHE = OrderedDict()
+_WORLD_CACHE_SIZE = 4
+
+
+def example_scenarios():
+    """``{name: path}`` of the YAML examples shipped in ``scenes/examples``."""
+    try:
+        from scenes import EXAMPLES_DIR
+    except Exception:  # pragma: no cover - scenes missing
+        return {}
+    d = Path(EXAMPLES_DIR)
+    return {p.stem: str(p) for p in sorted(d.glob("*.yaml"))} if d.is_dir() else {}
+
+
+def load(scenario):
+    """A ``scenes.Scenario`` from a Scenario, a YAML path or an example name."""
+    from scenes import load_scenario
+
+    if hasattr(scenario, "planner") and hasattr(scenario, "objective") and hasattr(scenario, "scene"):
+        return scenario
+    if isinstance(scenario, (str, os.PathLike)):
+        path = Path(scenario)
+        if not path.exists():
+            ex = example_scenarios()
+            if str(scenario) in ex:
+                path = Path(ex[str(scenario)])
+        return load_scenario(path)
+    raise ValueError(f"scenario: expected a Scenario, a YAML path or an example name, got {type(scenario).__name__}")
+
+
+def options_from_scenario(scenario, **overrides):
+    """:class:`PlanOptions` of a scenario's ``planner`` and ``objective`` sections + overrides."""
+    p, o = scenario.planner, scenario.objective
+    opts = dict(
+        planner=p.name, space=p.space, time_limit=float(p.time_limit), max_iterations=p.max_iterations,
+        seed=int(scenario.planner_seed), validity_resolution=float(p.validity_resolution), range=p.range,
+        simplify=bool(p.simplify), reorient=bool(p.reorient), min_information=p.min_information,
+        information_weight=float(o.information_weight), length_weight=float(o.length_weight), metric=o.metric,
+        shaping=o.shaping, threshold=o.threshold, eps=float(o.eps), backend=o.backend, occlusion=bool(o.occlusion),
+    )  # fmt: skip
+    bad = sorted(set(overrides) - set(OVERRIDE_KEYS))
+    if bad:
+        raise ValueError(f"plan: unknown override(s) {bad}; known: {sorted(OVERRIDE_KEYS)}")
+    opts.update(overrides)
+    return PlanOptions(**opts)
+
+
+def _world_key(scenario):
+    try:
+        key = (scenario.name, scenario.seed, scenario.scene, scenario.landmarks, scenario.camera, scenario.field,
+               scenario.robot, scenario.base_dir)
+        hash(key)
+        return key
+    except TypeError:
+        return None
+
+
+def world_and_field(scenario, need_field):
+    """``(world, field or None)`` of a scenario, built once per scenario geometry (cached)."""
+    from scenes import build_field, build_world
+
+    key = _world_key(scenario)
+    entry = _WORLD_CACHE.get(key) if key is not None else None
+    if entry is None:
+        entry = {"world": build_world(scenario)}
+        if key is not None:
+            _WORLD_CACHE[key] = entry
+            while len(_WORLD_CACHE) > _WORLD_CACHE_SIZE:
+                _WORLD_CACHE.popitem(last=False)
+    else:
+        _WORLD_CACHE.move_to_end(key)
+    if need_field and "field" not in entry:
+        entry["field"] = build_field(scenario, entry["world"])
+    return entry["world"], entry.get("field")
+
+
+def problem_from_scenario(scenario, world=None, field=None):
+    """:class:`Problem` of a scenario (world and field built, or cached, when not given)."""
+    # orientation tables (planner.bestview) live with the cached world and field when the
+    # field comes from that cache, so replanning a scenario does not solve them again
+    cache = {}
+    if world is None:
+        world, _ = world_and_field(scenario, need_field=False)
+        if field is None:
+            key = _world_key(scenario)
+            if key is not None and key in _WORLD_CACHE:
+                cache = _WORLD_CACHE[key].setdefault("problem_cache", {})
+    holder = {"field": field}
+
+    def field_fn():
+        if holder["field"] is None:
+            holder["field"] = world_and_field(scenario, need_field=True)[1]
+        return holder["field"]
+
+    start, goal = scenario.start, scenario.goal
+    from field.rotations import matrix_to_quat_wxyz
+
+    bounds = np.asarray(world.bounds, dtype=np.float64)
+    tris = np.asarray(world.mesh.triangles) if world.mesh is not None else None
+    return Problem(
+        lower=bounds[0].copy(), upper=bounds[1].copy(),
+        start_position=np.asarray(start.position, dtype=np.float64),
+        goal_position=np.asarray(goal.position, dtype=np.float64),
+        start_quaternion_wxyz=matrix_to_quat_wxyz(start.rotation()),
+        goal_quaternion_wxyz=matrix_to_quat_wxyz(goal.rotation()),
+        valid_fn=CollisionValidity(world.collision),
+        metric_backends={"field": FieldBackend(field_fn), "pointcloud": PointCloudBackend(scenario, world)},
+        R_body_cam=np.asarray(scenario.camera.mount(), dtype=np.float64),
+        name=scenario.name,
+        plot=PlotContext(np.asarray(world.landmarks), tris, bounds[0].copy(), bounds[1].copy(),
+                         np.asarray(start.position, dtype=np.float64), np.asarray(goal.position, dtype=np.float64)),
+        field_fn=field_fn, cache=cache, perturbation=scenario.field.perturbation,
+    )  # fmt: skip
+
+
+def plan(scenario, on_progress=None, **overrides):
+    """Plan a scenario; returns a :class:`planner.PlanResult`.
+
+    Parameters
+    ----------
+    scenario : scenes.Scenario, YAML path, or example name
+    on_progress : callable ``planner.planners.Progress -> None`` or None
+    **overrides : PlanOptions fields (``seed``, ``time_limit``, ``information_weight``,
+        ``planner``, ``max_iterations``, ``metric``, ``backend``, ...)
+
+    Raises
+    ------
+    scenes.ScenarioError, ValueError
+        Invalid scenario or overrides (one clear message naming the field).
+    """
+    sc = load(scenario)
+    options = options_from_scenario(sc, **overrides)
+    problem = problem_from_scenario(sc)
+    try:
+        result = plan_problem(problem, options, on_progress=on_progress)
+    except DegenerateObjectiveError as exc:
+        cause = degenerate_field_cause(sc) if options.backend == "field" else ""
+        raise DegenerateObjectiveError(f"{exc}{'; ' + cause if cause else ''}") from None
+    from scenes import scenario_to_dict
+
+    result = dataclasses.replace(result, scenario=scenario_to_dict(sc))
+    log.info(result.summary())
+    return result
+
+
+def degenerate_field_cause(scenario):
+    """Why a scenario's field holds no usable information (a sentence naming the YAML keys),
+    or "" when no simple cause is found. Used for the message of a degenerate objective."""
+    from scipy.spatial import cKDTree
+
+    from scenes import field_max_range
+
+    world, fld = world_and_field(scenario, need_field=True)
+    lm = np.asarray(world.landmarks)
+    lo, hi = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
+    centers = fld.voxel_centers
+    inside = np.all((lm >= lo) & (lm <= hi), axis=1)
+    near, _ = cKDTree(lm).query(centers, k=1)
+    # farthest voxel-center-to-landmark distance: attained at a corner of the centers' box (convexity)
+    c_lo, c_hi = centers.min(axis=0), centers.max(axis=0)
+    corners = np.array([[(c_lo, c_hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
+    far = max(float(np.linalg.norm(lm - c, axis=1).max()) for c in corners)
+    rmax = field_max_range(scenario)
+    rmin = scenario.camera.min_range
+    parts = []
+    if fld.n_voxels <= 8:
+        parts.append(f"field.voxel_size {scenario.field.voxel_size} m leaves only {fld.n_voxels} voxel(s) in the "
+                     f"planning box (extent {np.round(hi - lo, 3).tolist()} m)")
+    if rmax is not None and near.min() > rmax:
+        parts.append(f"every landmark is further than the range cut-off {rmax} m (field.max_range / "
+                     f"camera.max_range) from every voxel center (nearest {near.min():.3g} m)")
+    if rmin > 0 and far < rmin:
+        parts.append(f"camera.min_range {rmin} m exceeds the distance of every landmark from every voxel center "
+                     f"(farthest about {far:.3g} m)")
+    if not inside.any():
+        parts.append(f"all {len(lm)} landmarks lie outside the planning box {lo.tolist()} .. {hi.tolist()}")
+    if not np.any(fld.kernel_data):
+        parts.insert(0, "the field is zero in every voxel")
+    return "cause: " + "; ".join(parts) if parts else ""
