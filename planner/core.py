@@ -342,7 +342,7 @@ def plan_problem(problem, options, on_progress=None):
 
 
 def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0):
-    """Plan ``problem`` with ``options``.
+    """Plan ``problem`` with ``options``: :func:`_setup`, :func:`_solve`, :func:`_postprocess`.
 
     Parameters
     ----------
@@ -360,6 +360,54 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
     ValueError
         Bad options or inputs (unknown planner / metric / backend, ...).
     """
+    setup = _setup(problem, options, table, table_time)
+    if isinstance(setup, PlanResult):  # start or goal invalid
+        return setup
+    run = _solve(setup, options, on_progress)
+    return _postprocess(setup, run, problem, options, table, table_time)
+
+
+@dataclass
+class _Setup:
+    """What :func:`_setup` builds for :func:`_solve` and :func:`_postprocess`."""
+
+    t_setup0: float
+    vers: dict
+    spec: object
+    rng: np.random.Generator
+    space: object
+    metric_fn: Callable
+    validity: Validity
+    evaluator: EdgeEvaluator
+    kw: dict
+    start: np.ndarray
+    goal: np.ndarray
+    si: object
+    read: Callable
+    pdef: object
+    objective: InformationObjective
+
+
+@dataclass
+class _Run:
+    """What :func:`_solve` returns: the planner's outcome and its clocks."""
+
+    exact: bool
+    approx: bool
+    waypoints: np.ndarray
+    status_str: str
+    stopped_by: str
+    iterations: int
+    stats: dict
+    run: object
+    t_setup: float
+    t_run0: float
+    deadline: float
+
+
+def _setup(problem, options, table=None, table_time=0.0):
+    """Space, metric backend, validity, shaping, OMPL problem and warm-up: a :class:`_Setup`, or
+    the unsolved :class:`PlanResult` of an invalid start or goal."""
     t_setup0 = time.perf_counter() - table_time
     vers = versions()
     spec = get_planner(options.planner)
@@ -427,7 +475,15 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
     log.debug("warm-up %.3f s", time.perf_counter() - t_w)
     evaluator.reset_counters()
     validity.state_checks = validity.motion_checks = 0
+    return _Setup(t_setup0, vers, spec, rng, space, metric_fn, validity, evaluator, kw, start, goal, si, read, pdef,
+                  objective)
 
+
+def _solve(setup, options, on_progress):
+    """Run the planner (a tree planner of OMPL, or the PRM* roadmap) within ``options.time_limit``."""
+    s = setup
+    space, validity, evaluator, read, start, goal = s.space, s.validity, s.evaluator, s.read, s.start, s.goal
+    si, pdef, objective, spec = s.si, s.pdef, s.objective, s.spec
     last = {"t": -math.inf}
 
     def progress(p):
@@ -435,7 +491,7 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
             last["t"] = p.elapsed
             on_progress(p)
 
-    t_setup = time.perf_counter() - t_setup0
+    t_setup = time.perf_counter() - s.t_setup0
     t_run0 = time.perf_counter()
     # planning and post-processing together end by time_limit + POSTPROCESS_SLACK_S
     deadline = t_run0 + float(options.time_limit) + POSTPROCESS_SLACK_S
@@ -463,6 +519,18 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
                 path = pdef.getSolutionPath()
                 waypoints = np.array([read(path.getState(i)) for i in range(path.getStateCount())])
             stats = {}
+    return _Run(exact, approx, waypoints, status_str, stopped_by, iterations, stats, run, t_setup, t_run0, deadline)
+
+
+def _postprocess(setup, solved, problem, options, table=None, table_time=0.0):
+    """Statistics, then the unsolved result, or the path simplified and reoriented (within the
+    post-processing deadline) and finished into a :class:`PlanResult`."""
+    s, r = setup, solved
+    space, validity, evaluator, metric_fn, objective = s.space, s.validity, s.evaluator, s.metric_fn, s.objective
+    rng, vers, kw = s.rng, s.vers, s.kw
+    exact, approx, waypoints, status_str, stopped_by, iterations, stats, run = (
+        r.exact, r.approx, r.waypoints, r.status_str, r.stopped_by, r.iterations, r.stats, r.run)
+    t_setup, t_run0, deadline = r.t_setup, r.t_run0, r.deadline
     if table is not None:
         stats["orientation_table_time"] = table_time
     planning_time = run.elapsed
