@@ -321,7 +321,7 @@ def query_info_metric(kernel, lower, vs, shape, kind, L, params, positions, rota
 # One pose at a time, for fused callers (the planner's edge-cost kernels)
 # ----------------------------------------------------------------------------------------------
 
-#: ``point_metric`` modes.
+#: :func:`points_metric` modes.
 POINT_TRACE_QUADRATIC = 0
 POINT_TRACE = 1
 POINT_INFO = 2

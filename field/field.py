@@ -45,7 +45,7 @@ __all__ = ["InformationField", "PointQuery", "KERNELS", "INTERPOLATIONS", "OUTSI
 
 @dataclass(frozen=True, eq=False)
 class PointQuery:
-    """A field's metric query as arrays for :func:`field.kernels.point_metric`.
+    """A field's metric query as arrays for :func:`field.kernels.points_metric`.
 
     Attributes
     ----------
@@ -446,8 +446,8 @@ class InformationField:
     def point_query(self, metric=None, interpolation="trilinear"):
         """The field's metric query as plain arrays, for numba callers that fuse it into a loop.
 
-        :func:`field.kernels.point_metric` ``(query.data, query.spec, 0, x, y, z, zx, zy, zz,
-        c, tmp, packed, A)`` then evaluates the metric at one pose from inside a numba kernel
+        :func:`field.kernels.points_metric` ``(query.data, query.spec, 0, P, Z, n, out)`` then
+        evaluates the metric at the poses ``P[:n]`` (optical axes ``Z[:n]``) from inside a numba kernel
         (the planner's edge costs), with no Python call per pose. Same values as
         :meth:`unchecked_metric_function` (tested).
 

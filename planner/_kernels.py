@@ -1,6 +1,6 @@
 """numba kernels for the OMPL callback path: the camera poses along one edge in one call.
 
-They reproduce :meth:`planner.spaces.SE3Space._interp_rows` / ``XYZYawSpace._interp_rows``
+They reproduce :meth:`planner.spaces.SE3Space.interp_rows` / ``XYZYawSpace.interp_rows``
 followed by ``poses`` exactly (tested), without the dozen small numpy temporaries.
 """
 

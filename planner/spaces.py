@@ -37,7 +37,7 @@ Every adapter has the same numpy-side interface, batch first:
   ``x y z``).
 - :meth:`poses` turns coords into positions ``(N, 3)`` (m, world) and **camera** rotations
   ``R_world_cam`` ``(N, 3, 3)``.
-- :meth:`interpolate` samples the straight OMPL motion between two coords rows exactly as
+- :meth:`interp_rows` samples the straight OMPL motion between two coords rows exactly as
   OMPL's ``interpolate`` does (linear position; slerp on the shortest arc / shortest yaw
   arc), so validity and cost are evaluated on the motion OMPL executes.
 """
@@ -70,7 +70,6 @@ __all__ = [
     "SPACES",
     "MOUNTINGS",
     "make_space",
-    "slerp_xyzw",
 ]
 
 #: Camera mountings ``R_body_cam`` by the scenario's ``camera.mounting`` name.
@@ -94,27 +93,6 @@ def _bounds(lower, upper):
     return lower, upper, b
 
 
-def slerp_xyzw(qa, qb, t):
-    """Shortest-arc slerp of two ``(4,)`` quaternions (any order, same for both) at ``t (M,)``.
-
-    Returns ``(M, 4)``. Matches OMPL's ``SO3StateSpace::interpolate``.
-    """
-    qa = np.asarray(qa, dtype=np.float64)
-    qb = np.asarray(qb, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)[:, None]
-    d = float(np.dot(qa, qb))
-    if d < 0.0:
-        qb = -qb
-        d = -d
-    if d > 1.0 - 1e-9:
-        q = qa + t * (qb - qa)
-    else:
-        theta = math.acos(min(d, 1.0))
-        s = math.sin(theta)
-        q = (np.sin((1.0 - t) * theta) * qa + np.sin(t * theta) * qb) / s
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
 @dataclass
 class _SpaceBase:
     lower: np.ndarray
@@ -135,6 +113,10 @@ class _SpaceBase:
     #: ``None``, or ``(coords (N, D), delta (N,) rad) -> coords``: the same poses with the body
     #: turned by ``delta`` about the world's vertical axis (:mod:`planner.reorient`).
     yaw_offset = None
+
+    def _interp_rows(self, a, b, t):
+        """Old name of :meth:`interp_rows`."""
+        return self.interp_rows(a, b, t)
 
     def segment_counts(self, ca, cb, step_m, step_rad):
         """Segments ``(E,) int >= 1`` of each motion ``ca[e] -> cb[e]`` so that no segment
@@ -179,7 +161,7 @@ class _SpaceBase:
         start = np.cumsum(n_samples) - n_samples
         i = np.arange(int(n_samples.sum())) - np.repeat(start, n_samples)
         t = i / counts[edge]
-        return self._interp_rows(ca[edge], cb[edge], t), t
+        return self.interp_rows(ca[edge], cb[edge], t), t
 
 
 class SE3Space(_SpaceBase):
@@ -227,7 +209,7 @@ class SE3Space(_SpaceBase):
         coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
         return coords[:, :3].copy(), self.body_rotations(coords) @ self.R_body_cam
 
-    def _interp_rows(self, a, b, t):
+    def interp_rows(self, a, b, t):
         out = np.empty_like(a)
         out[:, :3] = a[:, :3] + t[:, None] * (b[:, :3] - a[:, :3])
         qa, qb = a[:, 3:7], b[:, 3:7]
@@ -338,7 +320,7 @@ class XYZYawSpace(_SpaceBase):
         coords = np.atleast_2d(np.asarray(coords, dtype=np.float64))
         return coords[:, :3].copy(), yaw_to_matrix(coords[:, 3], self.R_body_cam)
 
-    def _interp_rows(self, a, b, t):
+    def interp_rows(self, a, b, t):
         out = np.empty_like(a)
         out[:, :3] = a[:, :3] + t[:, None] * (b[:, :3] - a[:, :3])
         d = _wrap(b[:, 3] - a[:, 3])
@@ -411,7 +393,7 @@ class _TableSpace(_SpaceBase):
         """Coordinates tuple ``(x, y, z)`` of an OMPL ``RealVectorStateSpace(3)`` state."""
         return (state[0], state[1], state[2])
 
-    def _interp_rows(self, a, b, t):
+    def interp_rows(self, a, b, t):
         return a + t[:, None] * (b - a)
 
     def coords_from_pose(self, position, quaternion_wxyz=None, yaw=None):

@@ -79,7 +79,7 @@ class Validity:
         b = np.asarray(kb, dtype=np.float64)[None]
         n = int(self.space.segment_counts(a, b, self.step_m, self.step_rad)[0])
         t = np.arange(1, n + 1, dtype=np.float64) / n
-        coords = self.space._interp_rows(np.repeat(a, n, 0), np.repeat(b, n, 0), t)
+        coords = self.space.interp_rows(np.repeat(a, n, 0), np.repeat(b, n, 0), t)
         return bool(self.valid_coords(coords).all())
 
     def motions_valid(self, ca, cb):

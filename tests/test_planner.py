@@ -81,7 +81,7 @@ def test_interpolation_matches_ompl_and_numba(name):
         _write(sp, s1, a)
         _write(sp, s2, b)
         t = rng.uniform(0, 1, 5)
-        mine = sp._interp_rows(np.repeat(a[None], 5, 0), np.repeat(b[None], 5, 0), t)
+        mine = sp.interp_rows(np.repeat(a[None], 5, 0), np.repeat(b[None], 5, 0), t)
         for ti, m in zip(t, mine):
             sp.space.interpolate(s1, s2, float(ti), out)
             ref = np.array(sp.read(out))
@@ -90,7 +90,7 @@ def test_interpolation_matches_ompl_and_numba(name):
             np.testing.assert_allclose(m, ref, atol=1e-9)
         n = 7
         p, R = sp.edge_poses(a, b, n)
-        p2, R2 = sp.poses(sp._interp_rows(np.repeat(a[None], n + 1, 0), np.repeat(b[None], n + 1, 0),
+        p2, R2 = sp.poses(sp.interp_rows(np.repeat(a[None], n + 1, 0), np.repeat(b[None], n + 1, 0),
                                           np.arange(n + 1) / n))
         np.testing.assert_allclose(p, p2, atol=1e-12)
         np.testing.assert_allclose(R, R2, atol=1e-12)
