@@ -249,12 +249,10 @@ def readonly_install(tmp_path_factory):
     """A copy of the packages where numba can write no cache folder: each package's
     ``__pycache__`` is a regular file, and HOME, XDG_CACHE_HOME and NUMBA_CACHE_DIR point below
     a regular file (root ignores permissions, so read-only is simulated by unusable paths)."""
-    import shutil
+    from tests.helpers import PACKAGES, copy_packages
 
-    root = Path(__file__).resolve().parents[1]
-    dst = tmp_path_factory.mktemp("ro")
-    for pkg in ("field", "scenes", "planner"):
-        shutil.copytree(root / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    dst = copy_packages(tmp_path_factory.mktemp("ro"))
+    for pkg in PACKAGES:
         (dst / pkg / "__pycache__").write_text("not a folder")
     blocker = dst / "blocker"
     blocker.write_text("not a folder")

@@ -10,10 +10,10 @@ edit. It fails with numba's default per-module cache (checked once when the poli
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
-from pathlib import Path
+
+from tests.helpers import copy_packages
 
 CALLEE = """from numba import njit
 
@@ -46,10 +46,7 @@ def _run(dst, env):
 
 
 def test_editing_a_callee_in_another_module_recompiles_the_cached_caller(tmp_path):
-    root = Path(__file__).resolve().parents[1]
-    dst = tmp_path / "pkgs"
-    for pkg in ("field", "scenes", "planner"):
-        shutil.copytree(root / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    dst = copy_packages(tmp_path / "pkgs")
     (dst / "field" / "_cache_probe_callee.py").write_text(CALLEE.format(value=1))
     (dst / "planner" / "_cache_probe_caller.py").write_text(CALLER)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PYTHON"))}

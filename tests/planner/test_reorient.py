@@ -15,8 +15,8 @@ from planner import PlanOptions, plan_problem
 from planner.objective import EdgeEvaluator, ThresholdShaping
 from planner.reorient import REORIENT_BINS, best_offsets, reorient_path
 from planner.spaces import SE3Space, XYZYawSpace
-from planner.testing import toy_problem, tradeoff_problem
 from planner.validity import Validity
+from tests.planner.problems import toy_problem, tradeoff_problem
 
 
 def _brute_force(M, cost, turn_bins, penalty):

@@ -19,8 +19,8 @@ from planner.core import dense_path, seed_ompl, yaw_quaternion_wxyz
 from planner.objective import EdgeEvaluator, InformationObjective, InverseShaping, ThresholdShaping, make_shaping
 from planner.simplify import path_min_metric, shortcut_path
 from planner.spaces import SE3Space, XYZYawSpace, make_space
-from planner.testing import toy_problem, tradeoff_problem
 from planner.validity import Validity
+from tests.planner.problems import toy_problem, tradeoff_problem
 
 LO = np.zeros(3)
 HI = np.array([8.0, 8.0, 3.0])
@@ -311,7 +311,7 @@ def test_prmstar_cannot_hang():
     code = textwrap.dedent(
         """
         from planner import PlanOptions, plan_problem
-        from planner.testing import toy_problem, tradeoff_problem
+        from tests.planner.problems import toy_problem, tradeoff_problem
         p = toy_problem(n_landmarks=300, voxel_size=0.8)
         r = plan_problem(p, PlanOptions(planner="prmstar", time_limit=1.0, seed=0))
         print("OK", r.solved)

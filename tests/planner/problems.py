@@ -1,4 +1,5 @@
-"""Small self-contained planning problems (no scenes needed) for tests and benchmarks.
+"""Small self-contained planning problems (no scenes needed) for the planner's tests (was
+``planner/testing.py``).
 
 :func:`toy_problem` is a box room ``[0, 8] x [0, 8] x [0, 3]`` m with landmarks only on the
 north wall (``y = 8``), an optional pillar in the middle, and start/goal poses that look at
@@ -15,8 +16,8 @@ import math
 
 import numpy as np
 
-from .core import Problem, yaw_quaternion_wxyz
-from .result import PlotContext
+from planner.core import Problem, yaw_quaternion_wxyz
+from planner.result import PlotContext
 
 __all__ = ["toy_problem", "tradeoff_problem", "pillar_valid_fn"]
 

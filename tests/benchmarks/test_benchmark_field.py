@@ -15,7 +15,9 @@ import os
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from tests.helpers import ROOT as HELPERS_ROOT
+
+ROOT = str(HELPERS_ROOT)
 SCRIPT = os.path.join(ROOT, "benchmarks", "field_vs_pointcloud.py")
 
 

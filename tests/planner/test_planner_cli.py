@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +15,9 @@ scenes = pytest.importorskip("scenes")
 from planner import plan  # noqa: E402
 from planner.cli import main  # noqa: E402
 from planner.scenario import example_scenarios  # noqa: E402
+from tests.helpers import ROOT as HELPERS_ROOT  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = HELPERS_ROOT
 
 SMALL = """
 name: small_two_walls

@@ -19,8 +19,8 @@ from planner.objective import EdgeEvaluator, ThresholdShaping  # noqa: E402
 from planner.plots import layer_index, plot_field_top_view, save_field_top_view  # noqa: E402
 from planner.scenario import _world_and_field, load, problem_from_scenario  # noqa: E402
 from planner.spaces import SPACES, make_space  # noqa: E402
-from planner.testing import toy_problem  # noqa: E402
 from scenes import ScenarioError, scenario_from_dict, scenario_to_dict  # noqa: E402
+from tests.planner.problems import toy_problem  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"
 FAST = dict(planner="rrtstar", time_limit=30.0, max_iterations=150, seed=3)
