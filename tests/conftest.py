@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.helpers import ROOT
+from tests.helpers import ROOT, copy_packages
 
 
 @pytest.fixture(scope="session")
@@ -15,12 +15,7 @@ def repo_root():
 
 
 @pytest.fixture
-def write_yaml(tmp_path):
-    """``write_yaml(text, name="scenario.yaml") -> path`` of a scenario file in a fresh folder."""
-
-    def write(text, name="scenario.yaml"):
-        path = tmp_path / name
-        path.write_text(text)
-        return path
-
-    return write
+def package_copy(tmp_path):
+    """A fresh copy of ``field``, ``scenes`` and ``planner`` (sources only) under ``tmp_path``;
+    run code against it with ``PYTHONPATH`` set to the returned folder."""
+    return copy_packages(tmp_path / "pkgs")

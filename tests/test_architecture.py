@@ -111,8 +111,8 @@ def test_no_module_over_1000_lines_without_a_reason():
     assert not long, long
 
 
-def test_generated_info_quadratic_kernel_matches_its_generator():
+def test_generated_info_quadratic_kernel_matches_its_generator(repo_root):
     from field import _gen_info_quadratic as gen
 
-    committed = (ROOT / "field" / "_k_build_info_quadratic.py").read_text(encoding="utf-8")
+    committed = (repo_root / "field" / "_k_build_info_quadratic.py").read_text(encoding="utf-8")
     assert gen.generate() == committed, "run `python -m field._gen_info_quadratic` (or fix the generator)"

@@ -13,8 +13,6 @@ import os
 import subprocess
 import sys
 
-from tests.helpers import copy_packages
-
 CALLEE = """from numba import njit
 
 
@@ -45,8 +43,8 @@ def _run(dst, env):
     return int(value), int(hits)
 
 
-def test_editing_a_callee_in_another_module_recompiles_the_cached_caller(tmp_path):
-    dst = copy_packages(tmp_path / "pkgs")
+def test_editing_a_callee_in_another_module_recompiles_the_cached_caller(package_copy, tmp_path):
+    dst = package_copy
     (dst / "field" / "_cache_probe_callee.py").write_text(CALLEE.format(value=1))
     (dst / "planner" / "_cache_probe_caller.py").write_text(CALLER)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PYTHON"))}
