@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from scenes import ScenarioError, load_scenario, parse_scenario
+from tests.helpers import small_two_walls_yaml
 
 SECRET = "FISHER_TEST_SECRET_7f3a"
 
@@ -280,21 +281,7 @@ def test_import_and_field_work_without_a_writable_cache(readonly_install, tmp_pa
 
 
 # ----------------------------------------------------------------------------- result folders, CLI
-SMALL = """
-name: small_two_walls
-seed: 0
-scene:
-  builtin: two_walls
-  params: {length: 8.0, width: 5.0, height: 2.5}
-landmarks: {count: 300, textured_only: true}
-camera: {model: cone, half_fov_deg: 45.0, max_range: 3.0}
-field: {voxel_size: 0.5}
-robot: {shape: sphere, radius: 0.2, margin: 0.05}
-start: {position: [1.0, 1.0, 1.2], yaw_deg: -90.0}
-goal: {position: [7.0, 1.0, 1.2], yaw_deg: -90.0}
-planner: {name: rrtstar, space: xyz_yaw, time_limit: 20.0, max_iterations: 60, validity_resolution: 0.02}
-objective: {information_weight: 1.0, metric: trace}
-"""
+SMALL = small_two_walls_yaml(landmarks=300, max_iterations=60)
 
 
 @pytest.fixture(scope="module")

@@ -16,24 +16,11 @@ from planner import plan  # noqa: E402
 from planner.cli import main  # noqa: E402
 from planner.scenario import example_scenarios  # noqa: E402
 from tests.helpers import ROOT as HELPERS_ROOT  # noqa: E402
+from tests.helpers import small_two_walls_yaml  # noqa: E402
 
 ROOT = HELPERS_ROOT
 
-SMALL = """
-name: small_two_walls
-seed: 0
-scene:
-  builtin: two_walls
-  params: {length: 8.0, width: 5.0, height: 2.5}
-landmarks: {count: 600, textured_only: true}
-camera: {model: cone, half_fov_deg: 45.0, max_range: 3.0}
-field: {voxel_size: 0.5}
-robot: {shape: sphere, radius: 0.2, margin: 0.05}
-start: {position: [1.0, 1.0, 1.2], yaw_deg: -90.0}
-goal: {position: [7.0, 1.0, 1.2], yaw_deg: -90.0}
-planner: {name: rrtstar, space: xyz_yaw, time_limit: 20.0, max_iterations: 150, validity_resolution: 0.02}
-objective: {information_weight: 1.0, metric: trace}
-"""
+SMALL = small_two_walls_yaml(landmarks=600, max_iterations=150)
 
 
 @pytest.fixture(scope="module")
