@@ -66,7 +66,7 @@ def axis_weights(x, lo, vs, n, trilinear):
     the number of corners (1 or 2) that take part.
 
     Nearest: the voxel containing ``x`` (clamped), ``f = df = 0``, one corner. Trilinear: as
-    ``kernels._trilinear_axis``; ``df = 1/vs`` strictly inside ``0 < g < n - 1`` and 0 in the
+    ``kernels.trilinear_axis``; ``df = 1/vs`` strictly inside ``0 < g < n - 1`` and 0 in the
     clamped border half-voxels. At an interior cell face (``g`` an integer) the cell above is
     used, so the gradient there is the one-sided derivative from the +x side.
     """
