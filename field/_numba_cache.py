@@ -10,9 +10,11 @@ module (a kernel, a constant a kernel freezes, a tolerance) invalidates every ca
 the packages, and they compile again on first use. This is done by cache locators that wrap
 numba's own ones (same folders, ``__pycache__`` / ``NUMBA_CACHE_DIR`` / the home's cache) and add
 the key to the source stamp numba stores in each index; a stale index is discarded by numba
-itself. With this policy cross-module calls between cached kernels are safe, which is what lets
+itself, and its entries are overwritten in place (no stale files pile up). The price: after an
+edit, the first run compiles again every kernel it uses (a cold start, as on a fresh clone).
+With this policy cross-module calls between cached kernels are safe, which is what lets
 ``field``'s kernel modules and ``planner/_kernels.py`` share helpers instead of copying them.
-``tests/test_numba_cache.py`` edits a callee in a copy of the packages and checks that the caller
+``tests/field/test_numba_cache.py`` edits a callee in a copy of the packages and checks that the caller
 sees the edit (it fails with numba's default per-module cache). A user's own
 ``NUMBA_CACHE_LOCATOR_CLASSES`` is left alone (and the guarantee with it).
 
