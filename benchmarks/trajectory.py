@@ -42,8 +42,9 @@ def _localize(sc, world, P, R, seed):
 
 def run_scenario(name, seeds, speed_iterations):
     from planner import optimize_trajectory, plan
+    from planner.api import load
+    from planner.api import world_and_field as _world_and_field
     from planner.localization import resample_path
-    from planner.scenario import _world_and_field, load
 
     sc = load(name)
     world, _ = _world_and_field(sc, need_field=True)
@@ -145,7 +146,7 @@ def markdown(summary):
 
 
 def main(argv=None):
-    from planner.scenario import example_scenarios
+    from planner.api import example_scenarios
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.trajectory", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="room only, 2 seeds, 10 speed iterations")

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from field import PinholeCamera
+from field.atomic import atomic_write as atomic_write_bytes
 from field.rotations import quat_wxyz_to_matrix
 
 from .localization import LocalizationOptions, resample_path, simulate_localization
-from .result import atomic_write_bytes
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "evaluate_result_dir", "Evaluation",
            "DEFAULT_SPACING", "read_result_dir", "read_path_csv"]  # fmt: skip

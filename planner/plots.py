@@ -13,9 +13,8 @@ import io
 
 import numpy as np
 
+from field.atomic import atomic_write as atomic_write_bytes
 from field.metrics import SCALAR_KERNELS
-
-from .result import atomic_write_bytes
 
 __all__ = ["plot_field_top_view", "save_field_top_view", "field_top_view_png", "layer_index", "VIEW_KINDS"]
 

@@ -640,8 +640,10 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     """
     from scenes import scenario_to_dict
 
+    from .api import options_from_scenario, problem_from_scenario
     from .core import versions
-    from .scenario import _world_and_field, load, options_from_scenario, problem_from_scenario
+    from .worlds import load
+    from .worlds import world_and_field as _world_and_field
 
     sc = load(scenario)
     spec = _check_overrides(sc, overrides)
@@ -670,7 +672,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     yaw_g = float(_yaw_of(sc.goal.rotation()))
     stats = {}
     if init == "rrtstar":
-        from .scenario import plan
+        from .api import plan
 
         res = plan(sc, seed=seed) if initial_plan is None else initial_plan
         if not res.solved:
@@ -721,7 +723,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     from scenes.distance import distance_field
 
     key = ("sdf", float(spec.distance_pitch))
-    from .scenario import _WORLD_CACHE, _world_key
+    from .worlds import _WORLD_CACHE, _world_key
 
     cache = _WORLD_CACHE.get(_world_key(sc), {})
     sdf = cache.get(key)

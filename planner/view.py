@@ -197,7 +197,7 @@ def _read_result_dir(d):
     from scenes import scenario_from_dict
 
     from .evaluate import read_path_csv
-    from .scenario import _world_and_field
+    from .worlds import world_and_field as _world_and_field
 
     if not d.is_dir():
         raise FileNotFoundError(f"source: {d} is not a folder")
@@ -233,7 +233,7 @@ def _read_result_dir(d):
 
 def _load_source(source):
     """``("result", Path)`` or ``("scenario", Scenario)``, raising a ValueError naming the path."""
-    from .scenario import load
+    from .worlds import load
 
     if hasattr(source, "planner") and hasattr(source, "scene"):
         return "scenario", source
@@ -344,7 +344,7 @@ def view_data(source, *, budget=None, z=None, field=True):
         the message names the path.
     """
     from .evaluate import localization_camera
-    from .scenario import _world_and_field
+    from .worlds import world_and_field as _world_and_field
 
     budget = ViewBudget() if budget is None else budget
     if not isinstance(budget, ViewBudget):

@@ -1,7 +1,7 @@
 """Point-cloud landmark files: PLY (vertices, normals if present) and LAS/LAZ (``laspy``, optional).
 
 :func:`load_point_cloud` returns ``(points (M, 3) float64, normals (M, 3) float64 or None)``;
-:func:`load_landmark_points` dispatches on the extension to it or to
+:func:`scenes.landmark_sources.load_landmark_points` dispatches on the extension to it or to
 :func:`scenes.landmarks.load_landmarks` (text, ``.npy``). Errors are ``ValueError`` /
 ``FileNotFoundError`` naming the file, never quoting its contents; the size limits of
 :mod:`scenes.tolerances` apply.
@@ -15,7 +15,7 @@ import numpy as np
 
 from .tolerances import LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS
 
-__all__ = ["POINT_CLOUD_EXTENSIONS", "load_point_cloud", "load_landmark_points"]
+__all__ = ["POINT_CLOUD_EXTENSIONS", "load_point_cloud"]
 
 #: Extensions read as point clouds (lower case).
 POINT_CLOUD_EXTENSIONS = (".ply", ".las", ".laz")
@@ -111,13 +111,3 @@ def load_point_cloud(path):
     else:
         raise ValueError(f"landmark file {path}: not a point cloud extension ({', '.join(POINT_CLOUD_EXTENSIONS)})")
     return _finish(path, pts, normals)
-
-
-def load_landmark_points(path):
-    """``(points, normals or None)`` of any landmark file: a point cloud (:func:`load_point_cloud`)
-    or text / ``.npy`` (:func:`scenes.landmarks.load_landmarks`, no normals)."""
-    if _ext(path) in POINT_CLOUD_EXTENSIONS:
-        return load_point_cloud(path)
-    from .landmarks import load_landmarks
-
-    return load_landmarks(path), None

@@ -13,7 +13,9 @@ import math
 import os
 from collections import OrderedDict
 
-from .scenario import ScenarioError
+from .cloud_io import POINT_CLOUD_EXTENSIONS, load_point_cloud
+from .errors import ScenarioError
+from .landmarks import load_landmarks
 
 __all__ = ["check_landmark_spec", "resolve_colmap_camera", "colmap_model", "load_spec_landmarks"]
 
@@ -132,9 +134,17 @@ def load_spec_landmarks(spec):
     if spec.source == "colmap":
         m = colmap_model(spec)
         return m.points.copy(), m.normals.copy(), m
-    from .cloud_io import load_landmark_points
     from .colmap import apply_similarity
 
     pts, normals = load_landmark_points(spec.file)
     pts, normals = apply_similarity(pts, normals, spec.scale, spec.transform)
     return pts, normals, None
+
+
+def load_landmark_points(path):
+    """``(points, normals or None)`` of any landmark file: a point cloud
+    (:func:`scenes.cloud_io.load_point_cloud`) or text / ``.npy`` (:func:`scenes.landmarks.load_landmarks`,
+    no normals)."""
+    if os.path.splitext(os.fspath(path))[1].lower() in POINT_CLOUD_EXTENSIONS:
+        return load_point_cloud(path)
+    return load_landmarks(path), None

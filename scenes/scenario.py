@@ -16,7 +16,6 @@ import dataclasses
 import inspect
 import math
 import os
-from collections.abc import Mapping
 from dataclasses import MISSING, dataclass
 
 import numpy as np
@@ -25,9 +24,23 @@ import yaml
 from field.atomic import atomic_write
 from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric, metric_for_kernel
 from field.metrics import KERNELS as FIELD_KERNELS
-from field.metrics import METRICS as FIELD_METRICS
 
+from .errors import ScenarioError
+from .frozen import FrozenDict
+from .frozen import freeze as _freeze
+from .frozen import thaw as _thaw
 from .tolerances import MAX_BOXES, MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
+from .vocabulary import (
+    BACKEND_NAMES,
+    METRIC_NAMES,
+    MOUNTING_NAMES,
+    PLANNER_NAMES,
+    ROBOT_SHAPES,
+    SCENE_NAMES,
+    SHAPING_NAMES,
+    SPACE_NAMES,
+)
+from .world import check_scenario_world
 
 __all__ = [
     "ScenarioError",
@@ -56,53 +69,11 @@ __all__ = [
     "METRIC_NAMES",
 ]
 
-BUILTIN_NAMES = ("room", "two_walls", "four_walls", "corridor", "warehouse")
-PLANNER_NAMES = ("rrtstar", "informed_rrtstar", "bitstar", "rrtconnect", "prmstar")
-METRIC_NAMES = tuple(FIELD_METRICS)  # the field's metric registry, the one vocabulary
-MOUNTINGS = ("forward", "down", "identity")
+#: Old names of the vocabularies (defined in :mod:`scenes.vocabulary`).
+BUILTIN_NAMES = SCENE_NAMES
+MOUNTINGS = MOUNTING_NAMES
 
 _MAX_INT = 2**63 - 1
-
-
-class ScenarioError(ValueError):
-    """Invalid scenario file. ``path`` is the dotted YAML path of the offending key."""
-
-    def __init__(self, path, message):
-        self.path = path
-        self.reason = message
-        super().__init__(f"{path}: {message}" if path else message)
-
-
-class FrozenDict(Mapping):
-    """Immutable, hashable mapping (YAML mappings inside the frozen dataclasses)."""
-
-    __slots__ = ("_d", "_h")
-
-    def __init__(self, *args, **kwargs):
-        self._d = dict(*args, **kwargs)
-        self._h = None
-
-    def __getitem__(self, key):
-        return self._d[key]
-
-    def __iter__(self):
-        return iter(self._d)
-
-    def __len__(self):
-        return len(self._d)
-
-    def __hash__(self):
-        if self._h is None:
-            self._h = hash(tuple(sorted(self._d.items(), key=lambda kv: kv[0])))
-        return self._h
-
-    def __eq__(self, other):
-        if isinstance(other, Mapping):
-            return dict(self._d) == dict(other)
-        return NotImplemented
-
-    def __repr__(self):
-        return f"FrozenDict({self._d!r})"
 
 
 # --------------------------------------------------------------------------- field declarations
@@ -117,24 +88,6 @@ def _f(default=MISSING, *, doc, kind, unit=None, nullable=False, choices=None, g
             return dataclasses.field(metadata=meta)
         return dataclasses.field(default_factory=spec, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
-
-
-def _freeze(value, depth=0):
-    if depth > 50:
-        raise RecursionError
-    if isinstance(value, dict):
-        return FrozenDict({k: _freeze(v, depth + 1) for k, v in value.items()})
-    if isinstance(value, (list, tuple)):
-        return tuple(_freeze(v, depth + 1) for v in value)
-    return value
-
-
-def _thaw(value):
-    if isinstance(value, Mapping):
-        return {k: _thaw(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_thaw(v) for v in value]
-    return value
 
 
 def _type_name(value):
@@ -298,7 +251,7 @@ class SceneSpec:
     """Which geometry to load (``scene:``). Exactly one of ``builtin`` and ``mesh``."""
 
     builtin: str | None = _f(
-        None, kind="str", nullable=True, choices=BUILTIN_NAMES,
+        None, kind="str", nullable=True, choices=SCENE_NAMES,
         doc="Built-in scene function: room, two_walls, four_walls, corridor, warehouse; null with `mesh`.")
     params: FrozenDict = _f(
         FrozenDict(), kind="mapping",
@@ -388,7 +341,7 @@ class LandmarkSpec:
                 if w < 0:
                     raise ScenarioError(f"{path}.density.{k}", f"must be >= 0, got {v!r}")
         if self.file is not None:
-            from .cloud_io import load_landmark_points as load_landmarks
+            from .landmark_sources import load_landmark_points as load_landmarks
 
             try:
                 load_landmarks(self.file)
@@ -425,7 +378,7 @@ class CameraSpec:
         None, kind="int", nullable=True, ge=0,
         doc="Take fx, fy, cx, cy, width, height from this camera of the COLMAP model at landmarks.path (needs "
             "camera.model: pinhole and landmarks.source: colmap; distortion is ignored with a warning).")
-    mounting: str = _f("forward", kind="str", choices=MOUNTINGS,
+    mounting: str = _f("forward", kind="str", choices=MOUNTING_NAMES,
                        doc="`R_body_cam`: `forward` (optical axis = body +x, field.rotations.CAMERA_FORWARD_MOUNT), "
                            "`down` (optical axis = body -z, image up = body +x) or `identity`.")
 
@@ -518,7 +471,7 @@ class FieldSpec:
 class RobotSpec:
     """The robot body for collision checking (``robot:``), centred at the body origin."""
 
-    shape: str = _f("sphere", kind="str", choices=("sphere", "box", "capsule"),
+    shape: str = _f("sphere", kind="str", choices=ROBOT_SHAPES,
                     doc="Body shape; the capsule's axis is body +z, the box's edges the body axes.")
     radius: float | None = _f(0.2, kind="float", nullable=True, gt=0.0, unit="m",
                                         doc="Sphere or capsule radius.")
@@ -572,7 +525,7 @@ class PlannerSpec:
     """The sampling-based planner (``planner:``)."""
 
     name: str = _f("rrtstar", kind="str", choices=PLANNER_NAMES, doc="OMPL planner.")
-    space: str = _f("xyz_yaw", kind="str", choices=("se3", "xyz_yaw", "xyz_best_yaw", "xyz_best_view"),
+    space: str = _f("xyz_yaw", kind="str", choices=SPACE_NAMES,
                     doc="State space: `se3` (position + quaternion), `xyz_yaw` (position + yaw), "
                         "`xyz_best_yaw` (position; yaw = the field's best yaw there, start/goal yaw ignored) or "
                         "`xyz_best_view` (position; free-rotating camera along the field's best view).")
@@ -602,12 +555,12 @@ class ObjectiveSpec:
     length_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the path length (per m).")
     metric: str = _f(DEFAULT_METRIC, kind="str", choices=METRIC_NAMES,
                      doc="Information metric (see the README's metrics table); must be answered by field.kernel.")
-    shaping: str = _f("threshold", kind="str", choices=("threshold", "inverse"),
+    shaping: str = _f("threshold", kind="str", choices=SHAPING_NAMES,
                       doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
     threshold: float | None = _f(None, kind="float", nullable=True,
                                            doc="Metric value of the threshold shaping; null = planner default.")
     eps: float = _f(1e-6, kind="float", gt=0.0, doc="Regularizer of the inverse shaping.")
-    backend: str = _f("field", kind="str", choices=("field", "pointcloud"),
+    backend: str = _f("field", kind="str", choices=BACKEND_NAMES,
                       doc="Information from the `field` or from the exact landmark `pointcloud`.")
     occlusion: bool = _f(True, kind="bool", doc="Drop occluded landmarks (pointcloud backend only).")
 
@@ -732,8 +685,6 @@ def scenario_from_dict(data, base_dir=".", check_world=True):
 
         scenario = resolve_colmap_camera(scenario)
     if check_world:
-        from .world import check_scenario_world
-
         check_scenario_world(scenario)
     return scenario
 

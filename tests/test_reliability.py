@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from scenes import ScenarioError, load_scenario, parse_scenario
+from tests.helpers import small_two_walls_yaml
 
 SECRET = "FISHER_TEST_SECRET_7f3a"
 
@@ -249,12 +250,10 @@ def readonly_install(tmp_path_factory):
     """A copy of the packages where numba can write no cache folder: each package's
     ``__pycache__`` is a regular file, and HOME, XDG_CACHE_HOME and NUMBA_CACHE_DIR point below
     a regular file (root ignores permissions, so read-only is simulated by unusable paths)."""
-    import shutil
+    from tests.helpers import PACKAGES, copy_packages
 
-    root = Path(__file__).resolve().parents[1]
-    dst = tmp_path_factory.mktemp("ro")
-    for pkg in ("field", "scenes", "planner"):
-        shutil.copytree(root / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    dst = copy_packages(tmp_path_factory.mktemp("ro"))
+    for pkg in PACKAGES:
         (dst / pkg / "__pycache__").write_text("not a folder")
     blocker = dst / "blocker"
     blocker.write_text("not a folder")
@@ -282,21 +281,7 @@ def test_import_and_field_work_without_a_writable_cache(readonly_install, tmp_pa
 
 
 # ----------------------------------------------------------------------------- result folders, CLI
-SMALL = """
-name: small_two_walls
-seed: 0
-scene:
-  builtin: two_walls
-  params: {length: 8.0, width: 5.0, height: 2.5}
-landmarks: {count: 300, textured_only: true}
-camera: {model: cone, half_fov_deg: 45.0, max_range: 3.0}
-field: {voxel_size: 0.5}
-robot: {shape: sphere, radius: 0.2, margin: 0.05}
-start: {position: [1.0, 1.0, 1.2], yaw_deg: -90.0}
-goal: {position: [7.0, 1.0, 1.2], yaw_deg: -90.0}
-planner: {name: rrtstar, space: xyz_yaw, time_limit: 20.0, max_iterations: 60, validity_resolution: 0.02}
-objective: {information_weight: 1.0, metric: trace}
-"""
+SMALL = small_two_walls_yaml(landmarks=300, max_iterations=60)
 
 
 @pytest.fixture(scope="module")

@@ -19,8 +19,8 @@ from planner.core import dense_path, seed_ompl, yaw_quaternion_wxyz
 from planner.objective import EdgeEvaluator, InformationObjective, InverseShaping, ThresholdShaping, make_shaping
 from planner.simplify import path_min_metric, shortcut_path
 from planner.spaces import SE3Space, XYZYawSpace, make_space
-from planner.testing import toy_problem, tradeoff_problem
 from planner.validity import Validity
+from tests.planner.problems import toy_problem, tradeoff_problem
 
 LO = np.zeros(3)
 HI = np.array([8.0, 8.0, 3.0])
@@ -81,7 +81,7 @@ def test_interpolation_matches_ompl_and_numba(name):
         _write(sp, s1, a)
         _write(sp, s2, b)
         t = rng.uniform(0, 1, 5)
-        mine = sp._interp_rows(np.repeat(a[None], 5, 0), np.repeat(b[None], 5, 0), t)
+        mine = sp.interp_rows(np.repeat(a[None], 5, 0), np.repeat(b[None], 5, 0), t)
         for ti, m in zip(t, mine):
             sp.space.interpolate(s1, s2, float(ti), out)
             ref = np.array(sp.read(out))
@@ -90,7 +90,7 @@ def test_interpolation_matches_ompl_and_numba(name):
             np.testing.assert_allclose(m, ref, atol=1e-9)
         n = 7
         p, R = sp.edge_poses(a, b, n)
-        p2, R2 = sp.poses(sp._interp_rows(np.repeat(a[None], n + 1, 0), np.repeat(b[None], n + 1, 0),
+        p2, R2 = sp.poses(sp.interp_rows(np.repeat(a[None], n + 1, 0), np.repeat(b[None], n + 1, 0),
                                           np.arange(n + 1) / n))
         np.testing.assert_allclose(p, p2, atol=1e-12)
         np.testing.assert_allclose(R, R2, atol=1e-12)
@@ -311,7 +311,7 @@ def test_prmstar_cannot_hang():
     code = textwrap.dedent(
         """
         from planner import PlanOptions, plan_problem
-        from planner.testing import toy_problem, tradeoff_problem
+        from tests.planner.problems import toy_problem, tradeoff_problem
         p = toy_problem(n_landmarks=300, voxel_size=0.8)
         r = plan_problem(p, PlanOptions(planner="prmstar", time_limit=1.0, seed=0))
         print("OK", r.solved)
