@@ -4,7 +4,8 @@ Public API::
 
     from field import (QuadraticVisibility, HarmonicVisibility, ConeVisibility, PinholeCamera,
                        InformationField, PointCloudInformation, METRICS,
-                       field_gradient, best_view, best_yaw)
+                       field_gradient, best_view, best_yaw,
+                       build_tiled, open_tiled, TiledField)  # tiled: the scale extra (dask, zarr)
 """
 
 from . import _numba_cache  # noqa: F401  (first: numba's cache folder must be writable before kernels load)
@@ -22,6 +23,7 @@ from .metrics import (
     metric_of_matrices,
 )
 from .pointcloud import PointCloudInformation
+from .tiled import TiledField, TiledFieldError, build_tiled, open_tiled  # dask/zarr imported only when used
 from .visibility import ConeVisibility, PinholeCamera, QuadraticVisibility
 
 __all__ = [
@@ -46,4 +48,8 @@ __all__ = [
     "best_view",
     "best_yaw",
     "BestView",
+    "TiledField",
+    "TiledFieldError",
+    "build_tiled",
+    "open_tiled",
 ]

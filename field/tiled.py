@@ -1,0 +1,1181 @@
+"""Tiled fields: a voxel grid cut into fixed blocks, stored in a chunked zarr store, built on Dask.
+
+A map bigger than one machine's memory (a campus at 0.25 m voxels: 1.3 billion voxels) is cut
+into blocks of ``block_voxels`` voxels per axis. Each block's kernels are computed by the same
+numba kernels as :meth:`field.InformationField.build` on the block's own voxel centres, with the
+landmarks that can reach it, visited in the dense build's order: the stored numbers are the
+dense field's, bit for bit (tested for every kernel, both visibility families, back-face
+culling and add/remove). One block is one zarr chunk; blocks no landmark reaches are not
+stored and read as zeros.
+
+Store layout (a zarr group, a directory)::
+
+    map.zarr/
+      zarr.json              group; attributes["fisher_tiled_field"] = the metadata below
+      kernels/               (nx, ny, nz, K) or (nx, ny, nz, K, 21), chunks = one block
+      landmarks/             (M, 3) float64
+      normals/               (M, 3) float64 (only with back-face culling)
+
+The metadata records the grid, kernel, visibility, ranges, dtype, block size, a SHA-256 per
+stored block (``blocks``; a block not listed is empty), one over the landmarks, and
+``complete``. A build writes ``map.zarr.tmp`` and renames it onto ``map.zarr`` only after
+every block was written and ``complete`` set, so a half-written store is never taken for a
+whole one; an incremental update clears ``complete`` first and sets it last.
+:func:`open_tiled` refuses a store that is not a field, incomplete, or whose chunks do not
+match their checksums (read lazily: a block is verified when it is first read).
+
+Queries (:meth:`TiledField.metric`, ``information``, ``gradient``, ``best_view``) group the
+positions by block and answer each group from a small dense :class:`InformationField` over the
+block plus a one-voxel halo (what trilinear interpolation needs at block borders), kept in an
+LRU cache bounded by ``cache_bytes``. The stored kernels are the dense field's bit for bit;
+queries agree with the dense field's to rounding (the sub-field's lower corner is
+``lower + i0 * voxel_size``, so the voxel coordinate of a position is computed from a different
+origin: the trilinear weights differ in the last bits, ~1e-16 relative, and a nearest-voxel
+lookup can differ only for a position within an ulp of a voxel face).
+
+``dask``, ``distributed`` and ``zarr`` (the ``scale`` extra) are imported only here, when used.
+Written against zarr 3 (``zarr.open_group``, ``create_array``); zarr 2 (>= 2.16) works through
+its ``create_dataset``.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import hashlib
+import json
+import logging
+import math
+import os
+import shutil
+import sys
+import time
+
+import numpy as np
+
+from . import kernels
+from .field import InformationField, landmark_buckets
+from .fileio import _check_meta
+from .limits import INFO_NUMBERS, check_field_size, format_bytes
+from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation
+from .tolerances import LANDMARK_MATCH_TOL
+from .validation import (
+    apply_outside_policy,
+    as_bounds,
+    as_normals,
+    as_points,
+    as_poses,
+    check_outside_policy,
+    optional_range,
+    positive_number,
+)
+from .visibility import BASIS_QUADRATIC
+
+__all__ = ["TiledField", "TiledFieldError", "build_tiled", "open_tiled", "DEFAULT_BLOCK_VOXELS",
+           "DEFAULT_CACHE_BYTES", "SCALE_EXTRA_HINT"]
+
+log = logging.getLogger(__name__)
+
+FORMAT = "fisher-tiled-field"
+VERSION = 1
+ATTR = "fisher_tiled_field"
+#: Voxels per block edge (a block of a float32 trace field: 32^3 x 10 x 4 B = 1.3 MB).
+DEFAULT_BLOCK_VOXELS = 32
+#: Default memory budget of a tiled field's block cache (bytes): raw blocks plus the haloed
+#: sub-fields built from them. ``FISHER_TILED_CACHE_BYTES`` (environment) changes it.
+DEFAULT_CACHE_BYTES = int(float(os.environ.get("FISHER_TILED_CACHE_BYTES", 512 * 2**20)))
+#: Seconds to wait for a Dask scheduler given by address.
+SCHEDULER_TIMEOUT_S = 10.0
+SCALE_EXTRA_HINT = "install the scale extra: pip install 'fisher-field-planner[scale]' (dask[distributed], zarr)"
+
+
+class TiledFieldError(ValueError):
+    """A store that is not a (whole, untampered) tiled field, or a build that could not finish."""
+
+
+def _zarr():
+    try:
+        import zarr
+    except ImportError as exc:  # pragma: no cover - the extra is installed in tests
+        raise ImportError(f"tiled fields need zarr: {SCALE_EXTRA_HINT}") from exc
+    return zarr
+
+
+def _zarr_major():
+    return int(_zarr().__version__.split(".")[0])
+
+
+# ------------------------------------------------------------------------------------------------
+# the grid, the blocks and the landmark buckets
+# ------------------------------------------------------------------------------------------------
+
+
+def _block_dims(block_voxels):
+    if np.isscalar(block_voxels):
+        b = (block_voxels,) * 3
+    else:
+        b = tuple(block_voxels)
+    if len(b) != 3 or not all(isinstance(x, int | np.integer) and not isinstance(x, bool) and 1 <= x <= 1024
+                              for x in b):  # fmt: skip
+        raise ValueError(f"block_voxels: an int or 3 ints in [1, 1024], got {block_voxels!r}")
+    return tuple(int(x) for x in b)
+
+
+def _axis_centers(lower, voxel_size, a, i0, i1):
+    """Voxel centres along axis ``a``, computed exactly as ``InformationField.voxel_centers`` does."""
+    return lower[a] + (np.arange(i0, i1) + 0.5) * voxel_size
+
+
+def _block_centers(lower, voxel_size, lo_idx, hi_idx):
+    axes = [_axis_centers(lower, voxel_size, a, lo_idx[a], hi_idx[a]) for a in range(3)]
+    X, Y, Z = np.meshgrid(*axes, indexing="ij")
+    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+
+class _Buckets:
+    """The landmarks bucketed exactly as the dense build buckets them (:func:`landmark_buckets`).
+
+    A block's voxels visit only buckets near the block; :meth:`subset` gives the landmarks of
+    those buckets, in the global (sorted) order, with the global bucket grid (origin, cell,
+    dims, reach): each voxel then visits the same buckets, holding the same landmarks in the
+    same order, as in the dense build, so the float64 sums are the same, bit for bit.
+    """
+
+    def __init__(self, points, max_range, normals):
+        self.lm, self.pp, (self.bstart, self.dims, self.origin, self.cell, self.reach), self.nrm = landmark_buckets(
+            points, max_range, normals)
+        self.cull = normals is not None
+        self.counts = np.diff(self.bstart)
+        self.finite = math.isfinite(self.cell)
+
+    def _coord(self, x, a):
+        g = (x - self.origin[a]) / self.cell
+        return int(math.floor(min(max(g, -1e9), 1e9)))
+
+    def bucket_box(self, cmin, cmax):
+        """Inclusive bucket-index box the voxel centres in ``[cmin, cmax]`` can visit (margin 1)."""
+        if not self.finite:
+            return np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
+        lo = np.array([self._coord(cmin[a], a) - self.reach - 1 for a in range(3)])
+        hi = np.array([self._coord(cmax[a], a) + self.reach + 1 for a in range(3)])
+        return np.maximum(lo, 0), np.minimum(hi, self.dims - 1)
+
+    def bucket_ids(self, cmin, cmax):
+        lo, hi = self.bucket_box(cmin, cmax)
+        if np.any(hi < lo):
+            return np.zeros(0, dtype=np.int64)
+        ix, iy, iz = (np.arange(lo[a], hi[a] + 1) for a in range(3))
+        ids = ((ix[:, None, None] * self.dims[1] + iy[None, :, None]) * self.dims[2] + iz[None, None, :]).ravel()
+        return ids[self.counts[ids] > 0]
+
+    def subset(self, ids):
+        """The payload a task gets for the buckets ``ids`` (sorted, non-empty)."""
+        ids = np.sort(np.asarray(ids, dtype=np.int64))
+        lens = self.counts[ids]
+        starts = self.bstart[ids]
+        total = int(lens.sum())
+        offsets = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
+        idx = np.repeat(starts - offsets, lens) + np.arange(total, dtype=np.int64)
+        return {
+            "ids": ids, "lens": lens.astype(np.int64), "lm": np.ascontiguousarray(self.lm[:, idx]),
+            "pp": np.ascontiguousarray(self.pp[idx]), "nrm": np.ascontiguousarray(self.nrm[:, idx]),
+            "dims": self.dims, "origin": self.origin, "cell": self.cell, "reach": self.reach, "cull": self.cull,
+        }  # fmt: skip
+
+
+def _payload_buckets(payload):
+    """``(lm, pp, buckets tuple, nrm, cull)`` from a task payload: the global bucket grid, with only
+    the payload's buckets non-empty."""
+    dims = payload["dims"]
+    counts = np.zeros(int(np.prod(dims)), dtype=np.int64)
+    counts[payload["ids"]] = payload["lens"]
+    bstart = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    buckets = (bstart, np.asarray(dims, dtype=np.int64), np.asarray(payload["origin"], dtype=np.float64),
+               float(payload["cell"]), int(payload["reach"]))  # fmt: skip
+    return payload["lm"], payload["pp"], buckets, payload["nrm"], bool(payload["cull"])
+
+
+def _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign):
+    """``InformationField._accumulate`` on already bucketed landmarks (same kernels, same arguments)."""
+    sigma = float(spec["sigma"])
+    inv_s2 = 1.0 / (sigma * sigma)
+    rmin2 = float(spec["min_range"]) ** 2
+    rmax2 = math.inf if spec["max_range"] is None else float(spec["max_range"]) ** 2
+    args = (*buckets, nrm, cull)
+    kind, degree, kernel = spec["kind"], spec["degree"], spec["kernel"]
+    centred = spec["perturbation"] == "centred"
+    if kernel in SCALAR_KERNELS:
+        if kernel == "position_trace":
+            wkind = kernels.TRACE_POSITION
+        else:
+            wkind = kernels.TRACE_CENTRED if centred else kernels.TRACE_GLOBAL
+        if kind == BASIS_QUADRATIC:
+            kernels.accumulate_trace_quadratic(data, centers, lm, pp, sign, inv_s2, wkind, rmin2, rmax2, *args)
+        else:
+            kernels.accumulate_trace_generic(data, centers, lm, pp, sign, inv_s2, wkind, rmin2, rmax2, kind, degree,
+                                             *args)  # fmt: skip
+    elif kind == BASIS_QUADRATIC:
+        kernels.accumulate_info_quadratic(data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, *args)
+    else:
+        kernels.accumulate_info(data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, kind, degree, *args)
+
+
+def _spec(meta):
+    """The small dict a worker needs to compute blocks (picklable, no numpy objects)."""
+    vis = _visibility(meta["visibility"])
+    return {
+        "lower": list(meta["lower"]), "voxel_size": meta["voxel_size"], "shape": list(meta["shape"]),
+        "kernel": meta["kernel"], "sigma": meta["sigma"], "min_range": meta["min_range"],
+        "max_range": meta["max_range"], "perturbation": meta["perturbation"], "dtype": meta["dtype"],
+        "block_voxels": list(meta["block_voxels"]), "kind": int(vis.basis_kind), "degree": int(vis.degree),
+        "n_basis": int(vis.n_basis),
+    }  # fmt: skip
+
+
+def _visibility(value):
+    if isinstance(value, dict):
+        from .visibility import visibility_from_dict
+
+        return visibility_from_dict(value)
+    return value
+
+
+def _block_range(spec, b):
+    bv = spec["block_voxels"]
+    lo = [b[a] * bv[a] for a in range(3)]
+    hi = [min(lo[a] + bv[a], spec["shape"][a]) for a in range(3)]
+    return lo, hi
+
+
+def _block_key(b):
+    return f"{b[0]}.{b[1]}.{b[2]}"
+
+
+def _parse_key(key):
+    return tuple(int(x) for x in key.split("."))
+
+
+def _tail_shape(spec):
+    return (spec["n_basis"],) if spec["kernel"] in SCALAR_KERNELS else (spec["n_basis"], INFO_NUMBERS)
+
+
+def block_checksum(block):
+    """SHA-256 hex digest of a block's dtype, shape and C-order bytes."""
+    a = np.ascontiguousarray(block)
+    h = hashlib.sha256(f"{a.dtype.str}|{a.shape}|".encode())
+    h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
+def _compute_block(spec, b, payload, base=None, sign=1.0):
+    """The kernels of block ``b`` as ``(bx, by, bz, K[, 21])`` in the field's dtype.
+
+    ``base`` (the stored block, or None for zeros) is accumulated into in float64 and cast, as
+    ``InformationField`` does for ``build`` / ``add_landmarks`` / ``remove_landmarks``.
+    """
+    lo, hi = _block_range(spec, b)
+    centers = _block_centers(np.asarray(spec["lower"], dtype=np.float64), float(spec["voxel_size"]), lo, hi)
+    dims = tuple(hi[a] - lo[a] for a in range(3))
+    tail = _tail_shape(spec)
+    if base is None:
+        data = np.zeros((centers.shape[0], *tail), dtype=np.float64)
+    else:
+        data = np.ascontiguousarray(base, dtype=np.float64).reshape(centers.shape[0], *tail).copy()
+    lm, pp, buckets, nrm, cull = _payload_buckets(payload)
+    if lm.shape[1] > 0:
+        _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign)
+    return data.astype(np.dtype(spec["dtype"]), copy=False).reshape(*dims, *tail)
+
+
+def _open_kernels(path, mode):
+    zarr = _zarr()
+    return zarr.open_array(store=os.path.join(path, "kernels"), mode=mode) if _zarr_major() >= 3 else \
+        zarr.open_array(os.path.join(path, "kernels"), mode=mode)  # fmt: skip
+
+
+def _write_block(arr, spec, b, block):
+    """Write one block into its chunk (a hook: tests make it fail like a full disk)."""
+    lo, hi = _block_range(spec, b)
+    arr[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = block
+
+
+def _peak_rss_bytes():
+    try:
+        import resource
+
+        return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+    except Exception:  # pragma: no cover
+        return 0
+
+
+def _build_task(path, spec, blocks, payload, numba_threads=None):
+    """One Dask task: compute ``blocks`` from ``payload`` and write them into the store at ``path``.
+
+    Returns ``{"blocks": {key: sha256 or None (empty)}, "seconds", "peak_rss"}`` (small: the
+    kernels never travel back to the client).
+    """
+    if numba_threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(int(numba_threads), numba.config.NUMBA_NUM_THREADS)))
+    t0 = time.perf_counter()
+    arr = _open_kernels(path, "r+")
+    out = {}
+    for b in blocks:
+        block = _compute_block(spec, tuple(b), payload)
+        if block.any():
+            _write_block(arr, spec, tuple(b), block)
+            out[_block_key(b)] = block_checksum(block)
+        else:
+            out[_block_key(b)] = None
+    return {"blocks": out, "seconds": time.perf_counter() - t0, "peak_rss": _peak_rss_bytes(), "pid": os.getpid()}
+
+
+# ------------------------------------------------------------------------------------------------
+# Dask
+# ------------------------------------------------------------------------------------------------
+
+
+class _Inline:
+    """Runs the tasks in this process, in order (``client="inline"``): no Dask needed."""
+
+    def run(self, fn, tasks, progress):
+        results = []
+        for i, args in enumerate(tasks):
+            results.append(fn(*args))
+            if progress:
+                _progress(i + 1, len(tasks))
+        return results
+
+    def close(self):
+        pass
+
+
+class _Dask:
+    def __init__(self, client, own):
+        self.client = client
+        self.own = own
+
+    def run(self, fn, tasks, progress):
+        from distributed import as_completed
+
+        futures = [self.client.submit(fn, *args, pure=False, key=f"fisher-block-{i}-{os.getpid()}-{time.time_ns()}")
+                   for i, args in enumerate(tasks)]  # fmt: skip
+        results = [None] * len(futures)
+        index = {f.key: i for i, f in enumerate(futures)}
+        done = 0
+        try:
+            for fut in as_completed(futures):
+                results[index[fut.key]] = fut.result()
+                done += 1
+                if progress:
+                    _progress(done, len(futures))
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+        return results
+
+    def close(self):
+        if self.own:
+            cluster = self.client.cluster
+            self.client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _progress(done, total, width=30):
+    filled = int(width * done / max(total, 1))
+    end = "\n" if done >= total else ""
+    sys.stderr.write(f"\rbuilding blocks [{'#' * filled}{'.' * (width - filled)}] {done}/{total}{end}")
+    sys.stderr.flush()
+
+
+def _executor(client, n_workers=None):
+    """``client``: None (a LocalCluster here), ``"inline"`` (this process), a scheduler address
+    (``"tcp://host:8786"``) or a ``distributed.Client``."""
+    if isinstance(client, str) and client == "inline":
+        return _Inline()
+    try:
+        import distributed
+    except ImportError as exc:  # pragma: no cover
+        raise ImportError(f"building on Dask needs distributed: {SCALE_EXTRA_HINT}") from exc
+    if isinstance(client, distributed.Client):
+        return _Dask(client, own=False)
+    if client is None:
+        n = n_workers or max(1, min(os.cpu_count() or 1, 4))
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=None)  # fmt: skip
+        return _Dask(distributed.Client(cluster), own=True)
+    if isinstance(client, str):
+        try:
+            c = distributed.Client(client, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise ConnectionError(f"scheduler: cannot reach the Dask scheduler at {client!r} within "
+                                  f"{SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}: {str(exc)[:200]})") from None
+        return _Dask(c, own=True)
+    raise ValueError(f"client: None, 'inline', a scheduler address or a distributed.Client, got {type(client).__name__}")
+
+
+# ------------------------------------------------------------------------------------------------
+# the store
+# ------------------------------------------------------------------------------------------------
+
+
+def _create_array(group, name, shape, chunks, dtype):
+    if _zarr_major() >= 3:
+        return group.create_array(name, shape=shape, chunks=chunks, dtype=dtype, fill_value=0.0)
+    return group.create_dataset(name, shape=shape, chunks=chunks, dtype=dtype, fill_value=0.0)  # pragma: no cover
+
+
+def _write_points(group, name, pts):
+    pts = np.ascontiguousarray(pts, dtype=np.float64).reshape(-1, 3)
+    if name in group:
+        del group[name]
+    arr = _create_array(group, name, pts.shape, (max(1, min(pts.shape[0], 1 << 20)), 3), "float64")
+    if pts.shape[0]:
+        arr[...] = pts
+
+
+def _points_checksum(landmarks, normals):
+    h = hashlib.sha256()
+    for a in (landmarks, normals):
+        if a is not None:
+            a = np.ascontiguousarray(a, dtype=np.float64)
+            h.update(f"{a.shape}|".encode())
+            h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
+def _set_attrs(path, meta):
+    zarr = _zarr()
+    group = zarr.open_group(path, mode="r+")
+    group.attrs[ATTR] = json.loads(json.dumps(meta, allow_nan=False))
+
+
+def _read_meta(path):
+    zarr = _zarr()
+    shown = os.fspath(path)
+    if not os.path.isdir(shown):
+        raise TiledFieldError(f"{shown}: no such tiled field store (a directory written by build_tiled)")
+    try:
+        group = zarr.open_group(shown, mode="r")
+        attrs = group.attrs.asdict() if hasattr(group.attrs, "asdict") else dict(group.attrs)
+    except Exception as exc:
+        raise TiledFieldError(f"{shown}: not a tiled field store ({type(exc).__name__}: {str(exc)[:160]})") from None
+    meta = attrs.get(ATTR)
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise TiledFieldError(f"{shown}: not a tiled field store (no {ATTR!r} attributes of format {FORMAT!r})")
+    if meta.get("version") != VERSION:
+        raise TiledFieldError(f"{shown}: tiled field format version {meta.get('version')!r}, expected {VERSION}")
+    if meta.get("complete") is not True:
+        raise TiledFieldError(f"{shown}: an incomplete tiled field store (a build or update was interrupted); "
+                              "rebuild it")  # fmt: skip
+    return group, meta
+
+
+_FIELD_KEYS = ("lower", "voxel_size", "shape", "kernel", "visibility", "sigma", "min_range", "max_range",
+               "perturbation")  # fmt: skip
+
+
+def _validate_meta(path, meta):
+    shown = os.fspath(path)
+    try:
+        sub = {k: meta[k] for k in _FIELD_KEYS if k in meta}
+        checked = _check_meta({**sub, "format": "x", "version": 2}, "x", (2,))
+        bv = _block_dims(tuple(meta.get("block_voxels", ())))
+        dtype = meta.get("dtype")
+        if dtype not in ("float32", "float64"):
+            raise ValueError(f"meta.dtype: float32 or float64, got {str(dtype)[:20]!r}")
+        blocks = meta.get("blocks")
+        if not isinstance(blocks, dict):
+            raise ValueError("meta.blocks: missing")
+        nb = [math.ceil(checked["shape"][a] / bv[a]) for a in range(3)]
+        for key, digest in blocks.items():
+            b = _parse_key(key)
+            if len(b) != 3 or not all(0 <= b[a] < nb[a] for a in range(3)):
+                raise ValueError(f"meta.blocks: block {key[:30]!r} outside the grid of {nb} blocks")
+            if not (isinstance(digest, str) and len(digest) == 64):
+                raise ValueError(f"meta.blocks[{key}]: not a SHA-256 digest")
+        n = meta.get("n_landmarks")
+        if not isinstance(n, int) or n < 0:
+            raise ValueError("meta.n_landmarks: missing")
+    except (ValueError, KeyError, TypeError) as exc:
+        raise TiledFieldError(f"{shown}: not a valid tiled field store: {exc}") from None
+    checked["block_voxels"] = list(bv)
+    checked["dtype"] = dtype
+    return checked
+
+
+# ------------------------------------------------------------------------------------------------
+# build
+# ------------------------------------------------------------------------------------------------
+
+
+def _plan_tasks(buckets, spec, block_ids, blocks_per_task):
+    """Group the reached blocks into tasks, each with the landmarks of the buckets it needs."""
+    lower = np.asarray(spec["lower"], dtype=np.float64)
+    vs = float(spec["voxel_size"])
+    tasks = []
+    for start in range(0, len(block_ids), blocks_per_task):
+        group = block_ids[start:start + blocks_per_task]
+        ids = []
+        for b in group:
+            lo, hi = _block_range(spec, b)
+            cmin = [_axis_centers(lower, vs, a, lo[a], hi[a])[0] for a in range(3)]
+            cmax = [_axis_centers(lower, vs, a, lo[a], hi[a])[-1] for a in range(3)]
+            ids.append(buckets.bucket_ids(cmin, cmax))
+        ids = np.unique(np.concatenate(ids)) if ids else np.zeros(0, dtype=np.int64)
+        tasks.append((group, buckets.subset(ids)))
+    return tasks
+
+
+def _reached_blocks(points, spec):
+    """Blocks whose voxel centres some landmark can reach (within ``max_range``): all with no range."""
+    bv = spec["block_voxels"]
+    shape = spec["shape"]
+    nb = [math.ceil(shape[a] / bv[a]) for a in range(3)]
+    if spec["max_range"] is None:
+        return [(i, j, k) for i in range(nb[0]) for j in range(nb[1]) for k in range(nb[2])]
+    lower = np.asarray(spec["lower"], dtype=np.float64)
+    vs = float(spec["voxel_size"])
+    r = float(spec["max_range"]) * (1 + 1e-9) + 1e-9
+    # the voxel-centre span of every block along each axis
+    spans = []
+    for a in range(3):
+        lo = np.arange(nb[a]) * bv[a]
+        hi = np.minimum(lo + bv[a], shape[a]) - 1
+        spans.append((lower[a] + (lo + 0.5) * vs, lower[a] + (hi + 0.5) * vs))
+    reached = set()
+    # the block index ranges each landmark's range sphere's bounding box touches, then the exact
+    # sphere-box test per candidate block (on small chunks of landmarks)
+    first = np.empty((points.shape[0], 3), dtype=np.int64)
+    last = np.empty((points.shape[0], 3), dtype=np.int64)
+    for a in range(3):
+        cmin, cmax = spans[a]
+        first[:, a] = np.searchsorted(cmax, points[:, a] - r, side="left")
+        last[:, a] = np.searchsorted(cmin, points[:, a] + r, side="right") - 1
+    ok = np.all(last >= first, axis=1)
+    for p, f, la in zip(points[ok], first[ok], last[ok]):
+        ii = np.arange(f[0], la[0] + 1)
+        jj = np.arange(f[1], la[1] + 1)
+        kk = np.arange(f[2], la[2] + 1)
+        gx = np.maximum(np.maximum(spans[0][0][ii] - p[0], p[0] - spans[0][1][ii]), 0.0) ** 2
+        gy = np.maximum(np.maximum(spans[1][0][jj] - p[1], p[1] - spans[1][1][jj]), 0.0) ** 2
+        gz = np.maximum(np.maximum(spans[2][0][kk] - p[2], p[2] - spans[2][1][kk]), 0.0) ** 2
+        d2 = gx[:, None, None] + gy[None, :, None] + gz[None, None, :]
+        hit = np.argwhere(d2 <= r * r)
+        for h in hit:
+            reached.add((int(ii[h[0]]), int(jj[h[1]]), int(kk[h[2]])))
+    return sorted(reached)
+
+
+def _reached_blocks_fast(points, spec):
+    """:func:`_reached_blocks` for many landmarks: the landmarks deduplicated to a coarse grid first
+    (cells of a quarter range; a cell's landmarks reach at most the blocks its box reaches)."""
+    if spec["max_range"] is None or points.shape[0] < 20000:
+        return _reached_blocks(points, spec)
+    r = float(spec["max_range"])
+    cell = r / 4.0
+    keys = np.unique(np.floor(points / cell).astype(np.int64), axis=0)
+    # the cell's corners are within cell * sqrt(3) of any of its points: grow the range by that
+    grown = dict(spec, max_range=r + cell * math.sqrt(3.0))
+    return _reached_blocks((keys + 0.5) * cell, grown)
+
+
+def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kernel="trace", sigma=1.0,
+                min_range=0.0, max_range=None, dtype=np.float32, normals=None, perturbation=DEFAULT_PERTURBATION,
+                block_voxels=DEFAULT_BLOCK_VOXELS, client=None, n_workers=None, blocks_per_task=None,
+                progress=False, overwrite=False, cache_bytes=DEFAULT_CACHE_BYTES, numba_threads=1,
+                stats=None):  # fmt: skip
+    """Build a tiled field into the zarr store ``store`` (a directory) and open it.
+
+    Same parameters and the same numbers as :meth:`InformationField.build` (the grid is
+    ``lower`` to ``upper`` rounded up to whole voxels), plus:
+
+    store : path
+        The store to write (a directory, conventionally ``*.zarr``). Written to ``store + ".tmp"``
+        and renamed at the end. An existing store is refused unless ``overwrite``.
+    block_voxels : int or 3 ints
+        Voxels per block edge (one zarr chunk, one unit of work).
+    client : None, "inline", str or distributed.Client
+        None: a ``LocalCluster`` of ``n_workers`` processes (default: the cores, at most 4) on
+        this machine, closed afterwards; ``"inline"``: in this process, no Dask; a scheduler
+        address (``"tcp://host:8786"``, its workers must see ``store`` on a shared file
+        system); or a connected client.
+    blocks_per_task : int or None
+        Blocks per Dask task (None: about 4 tasks per worker, at most 64 blocks).
+    progress : bool
+        A progress bar on stderr.
+    numba_threads : int or None
+        Numba threads per task (1: one per worker process; None: numba's default).
+    stats : dict or None
+        Filled with ``seconds``, ``tasks``, ``blocks``, ``stored_blocks``, per-task ``task_seconds``
+        and ``peak_rss_per_worker`` ({pid: bytes}).
+
+    Returns
+    -------
+    TiledField (opened read-write)
+
+    Raises
+    ------
+    ValueError: bad input (the same checks as ``InformationField.build``).
+    ConnectionError: a scheduler address that cannot be reached.
+    OSError: writing failed (e.g. a full disk); nothing is left at ``store``.
+    """
+    t_start = time.perf_counter()
+    pts = as_points(landmarks, "landmarks")
+    nrm = as_normals(normals, pts.shape[0])
+    lo, hi = as_bounds(lower, upper)
+    vs = positive_number(voxel_size, "voxel_size")
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
+    check_perturbation(perturbation)
+    from .field import _check_visibility
+
+    _check_visibility(visibility)
+    sig = positive_number(sigma, "sigma")
+    rmin, rmax = optional_range(min_range, max_range)
+    dt = np.dtype(dtype)
+    if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
+        raise ValueError(f"dtype: must be float64 or float32, got {dt}")
+    bv = _block_dims(block_voxels)
+    extent = (hi - lo) / vs
+    shape = [int(s) for s in np.maximum(np.ceil(extent - 1e-9), 1).astype(np.int64)]
+    # one block's working memory is bounded like a dense field (float64 accumulator + copy)
+    check_field_size(int(np.prod(bv)), visibility.n_basis, kernel, dt.itemsize, name="block_voxels")
+    path = os.path.abspath(os.fspath(store))
+    tmp = path + ".tmp"
+    if os.path.exists(path) and not overwrite:
+        raise FileExistsError(f"store: {path} exists (pass overwrite=True to replace it)")
+    meta = {
+        "format": FORMAT, "version": VERSION, "complete": False,
+        "lower": lo.tolist(), "voxel_size": float(vs), "shape": shape, "kernel": kernel,
+        "perturbation": perturbation, "visibility": visibility.to_dict(), "sigma": float(sig),
+        "min_range": float(rmin), "max_range": None if rmax is None or math.isinf(rmax) else float(rmax),
+        "dtype": dt.name, "block_voxels": list(bv), "blocks": {}, "n_landmarks": int(pts.shape[0]),
+        "cull_backfaces": nrm is not None,
+    }  # fmt: skip
+    spec = _spec(meta)
+    zarr = _zarr()
+    if os.path.exists(tmp):
+        shutil.rmtree(tmp)
+    executor = None
+    try:
+        group = zarr.open_group(tmp, mode="w")
+        tail = _tail_shape(spec)
+        _create_array(group, "kernels", (*shape, *tail), (*bv, *tail), dt.name)
+        _write_points(group, "landmarks", pts)
+        if nrm is not None:
+            _write_points(group, "normals", nrm)
+        meta["landmarks_checksum"] = _points_checksum(pts, nrm)
+        _set_attrs(tmp, meta)
+        reached = _reached_blocks_fast(pts, spec)
+        buckets = _Buckets(pts, spec["max_range"], nrm)
+        executor = _executor(client, n_workers)
+        n_exec = len(executor.client.scheduler_info().get("workers", {})) if isinstance(executor, _Dask) else 1
+        bpt = blocks_per_task or max(1, min(64, math.ceil(len(reached) / max(1, 4 * n_exec))))
+        tasks = _plan_tasks(buckets, spec, reached, bpt)
+        del buckets
+        results = executor.run(_build_task, [(tmp, spec, g, p, numba_threads) for g, p in tasks], progress)
+        blocks = {}
+        peak = {}
+        for r in results:
+            blocks.update({k: v for k, v in r["blocks"].items() if v is not None})
+            peak[r["pid"]] = max(peak.get(r["pid"], 0), r["peak_rss"])
+        meta["blocks"] = blocks
+        meta["complete"] = True
+        _set_attrs(tmp, meta)
+        if os.path.exists(path):
+            old = path + ".old"
+            if os.path.exists(old):
+                shutil.rmtree(old)
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, ConnectionError):
+            raise
+        what = "the disk is full" if getattr(exc, "errno", None) == errno.ENOSPC else "an I/O error"
+        raise OSError(getattr(exc, "errno", None) or errno.EIO,
+                      f"store: writing the tiled field to {tmp} failed ({what}: {exc}); the partial store was "
+                      f"removed and nothing was written to {path}") from exc  # fmt: skip
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        if executor is not None:
+            executor.close()
+    if stats is not None:
+        stats.update({
+            "seconds": time.perf_counter() - t_start, "tasks": len(tasks), "blocks": int(np.prod(
+                [math.ceil(shape[a] / bv[a]) for a in range(3)])), "reached_blocks": len(reached),
+            "stored_blocks": len(meta["blocks"]), "task_seconds": [r["seconds"] for r in results],
+            "peak_rss_per_worker": peak,
+        })  # fmt: skip
+    return open_tiled(path, mode="r+", cache_bytes=cache_bytes)
+
+
+def open_tiled(store, mode="r", cache_bytes=DEFAULT_CACHE_BYTES):
+    """Open a tiled field store written by :func:`build_tiled`.
+
+    Checks the metadata (format, version, ``complete``, the field's keys as
+    :meth:`InformationField.load` does) and the landmarks' checksum now, and each block's
+    checksum when the block is first read. ``mode="r+"`` allows ``add_landmarks`` /
+    ``remove_landmarks``.
+
+    Raises
+    ------
+    TiledFieldError (a ValueError): not a tiled field, incomplete, or tampered.
+    """
+    if mode not in ("r", "r+"):
+        raise ValueError(f"mode: 'r' or 'r+', got {mode!r}")
+    path = os.path.abspath(os.fspath(store))
+    group, raw = _read_meta(path)
+    checked = _validate_meta(path, raw)
+    try:
+        arr = _open_kernels(path, "r" if mode == "r" else "r+")
+        lm = np.asarray(group["landmarks"][...], dtype=np.float64)
+        nrm = np.asarray(group["normals"][...], dtype=np.float64) if raw.get("cull_backfaces") else None
+    except Exception as exc:
+        raise TiledFieldError(f"{path}: not a valid tiled field store ({type(exc).__name__}: {str(exc)[:160]})") from None
+    spec = _spec({**checked, "visibility": checked["visibility"]})
+    expect = (*checked["shape"], *_tail_shape(spec))
+    if tuple(arr.shape) != expect or np.dtype(arr.dtype) != np.dtype(checked["dtype"]) or \
+            tuple(arr.chunks) != (*checked["block_voxels"], *_tail_shape(spec)):  # fmt: skip
+        raise TiledFieldError(f"{path}: kernels array {tuple(arr.shape)} {arr.dtype} chunks {tuple(arr.chunks)} does not "
+                              f"match the metadata {expect} {checked['dtype']}")  # fmt: skip
+    if lm.shape != (raw["n_landmarks"], 3) or _points_checksum(lm, nrm) != raw.get("landmarks_checksum"):
+        raise TiledFieldError(f"{path}: the landmarks do not match their checksum (a tampered or truncated store)")
+    return TiledField(path, checked, raw, arr, lm, nrm, mode, cache_bytes)
+
+
+# ------------------------------------------------------------------------------------------------
+# the field
+# ------------------------------------------------------------------------------------------------
+
+
+class _LRU:
+    """Blocks and haloed sub-fields, least recently used first out, within ``budget`` bytes."""
+
+    def __init__(self, budget):
+        self.budget = int(budget)
+        self.items = collections.OrderedDict()
+        self.nbytes = 0
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key):
+        item = self.items.get(key)
+        if item is None:
+            self.misses += 1
+            return None
+        self.hits += 1
+        self.items.move_to_end(key)
+        return item[0]
+
+    def put(self, key, value, nbytes):
+        if key in self.items:
+            self.nbytes -= self.items.pop(key)[1]
+        self.items[key] = (value, int(nbytes))
+        self.nbytes += int(nbytes)
+        while self.nbytes > self.budget and len(self.items) > 1:
+            _, (_, n) = self.items.popitem(last=False)
+            self.nbytes -= n
+
+    def clear(self):
+        self.items.clear()
+        self.nbytes = 0
+
+
+class TiledField:
+    """A field stored by blocks in a zarr store, queried like :class:`InformationField`.
+
+    Open with :func:`open_tiled` or :func:`build_tiled`. Attributes as ``InformationField``
+    (``lower``, ``upper``, ``voxel_size``, ``shape``, ``kernel``, ``perturbation``,
+    ``visibility``, ``sigma``, ``min_range``, ``max_range``, ``dtype``, ``landmarks``,
+    ``normals``), plus ``path``, ``block_voxels``, ``stored_blocks`` and the cache
+    (``cache_bytes``: its memory budget; :meth:`clear_cache`).
+    """
+
+    def __init__(self, path, meta, raw, arr, landmarks, normals, mode, cache_bytes):
+        self.path = path
+        self._meta = meta
+        self._raw = raw
+        self._arr = arr
+        self._mode = mode
+        self.lower = np.asarray(meta["lower"], dtype=np.float64)
+        self.voxel_size = float(meta["voxel_size"])
+        self.shape = tuple(int(s) for s in meta["shape"])
+        self.kernel = meta["kernel"]
+        self.perturbation = meta["perturbation"]
+        self.visibility = _visibility(meta["visibility"])
+        self.sigma = float(meta["sigma"])
+        self.min_range = float(meta["min_range"])
+        self.max_range = meta["max_range"]
+        self.block_voxels = tuple(meta["block_voxels"])
+        self._spec = _spec(meta)
+        self._landmarks = landmarks
+        self._normals = normals
+        self._blocks = dict(raw["blocks"])
+        self._cache = _LRU(cache_bytes)
+        self._upper = self.upper
+        self.n_blocks = tuple(math.ceil(self.shape[a] / self.block_voxels[a]) for a in range(3))
+
+    # --------------------------------------------------------------------------------- geometry
+    @property
+    def upper(self):
+        return self.lower + np.array(self.shape) * self.voxel_size
+
+    @property
+    def n_voxels(self):
+        return int(np.prod(self.shape))
+
+    @property
+    def dtype(self):
+        return np.dtype(self._meta["dtype"])
+
+    @property
+    def landmarks(self):
+        return self._landmarks.copy()
+
+    @property
+    def normals(self):
+        return None if self._normals is None else self._normals.copy()
+
+    @property
+    def stored_blocks(self):
+        """Keys ``(i, j, k)`` of the blocks held in the store (the others are zeros)."""
+        return sorted(_parse_key(k) for k in self._blocks)
+
+    @property
+    def numbers_per_voxel(self):
+        return int(np.prod(_tail_shape(self._spec)))
+
+    @property
+    def dense_nbytes(self):
+        """Bytes a dense field of the same grid and dtype would hold."""
+        return self.n_voxels * self.numbers_per_voxel * self.dtype.itemsize
+
+    @property
+    def stored_nbytes(self):
+        """Bytes the kernels take on disk (the chunk files, compressed)."""
+        total = 0
+        for root, _, files in os.walk(os.path.join(self.path, "kernels")):
+            total += sum(os.path.getsize(os.path.join(root, f)) for f in files)
+        return total
+
+    @property
+    def cache_bytes(self):
+        return self._cache.budget
+
+    @property
+    def cache_stats(self):
+        return {"bytes": self._cache.nbytes, "budget": self._cache.budget, "hits": self._cache.hits,
+                "misses": self._cache.misses, "entries": len(self._cache.items)}  # fmt: skip
+
+    def clear_cache(self):
+        self._cache.clear()
+
+    def __repr__(self):
+        return (f"TiledField({self.path!r}, kernel={self.kernel!r}, shape={self.shape}, voxel_size={self.voxel_size}, "
+                f"blocks={len(self._blocks)}/{int(np.prod(self.n_blocks))} stored, landmarks={self._landmarks.shape[0]})")
+
+    # --------------------------------------------------------------------------------- blocks
+    def _block_range(self, b):
+        return _block_range(self._spec, b)
+
+    def read_block(self, b):
+        """The kernels of block ``b`` as ``(bx, by, bz, K[, 21])`` (zeros when not stored), verified
+        against its checksum. Raises TiledFieldError on a truncated or tampered chunk."""
+        b = tuple(int(x) for x in b)
+        hit = self._cache.get(("raw", b))
+        if hit is not None:
+            return hit
+        lo, hi = self._block_range(b)
+        tail = _tail_shape(self._spec)
+        key = _block_key(b)
+        digest = self._blocks.get(key)
+        if digest is None:
+            block = np.zeros((*(hi[a] - lo[a] for a in range(3)), *tail), dtype=self.dtype)
+        else:
+            try:
+                block = np.ascontiguousarray(self._arr[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
+            except Exception as exc:
+                raise TiledFieldError(f"{self.path}: block {key} cannot be read, a truncated or corrupt chunk "
+                                      f"({type(exc).__name__}: {str(exc)[:160]})") from None  # fmt: skip
+            if block_checksum(block) != digest:
+                raise TiledFieldError(f"{self.path}: block {key} does not match its checksum (a truncated, tampered "
+                                      "or missing chunk); rebuild the store")  # fmt: skip
+        block.flags.writeable = False
+        self._cache.put(("raw", b), block, block.nbytes)
+        return block
+
+    def _assemble(self, lo, hi):
+        """Dense kernels ``(V, K[, 21])`` of the voxel box ``[lo, hi)`` from the blocks."""
+        bv = self.block_voxels
+        tail = _tail_shape(self._spec)
+        out = np.zeros((*(hi[a] - lo[a] for a in range(3)), *tail), dtype=self.dtype)
+        b0 = [lo[a] // bv[a] for a in range(3)]
+        b1 = [(hi[a] - 1) // bv[a] for a in range(3)]
+        for i in range(b0[0], b1[0] + 1):
+            for j in range(b0[1], b1[1] + 1):
+                for k in range(b0[2], b1[2] + 1):
+                    if _block_key((i, j, k)) not in self._blocks:
+                        continue
+                    block = self.read_block((i, j, k))
+                    blo, bhi = self._block_range((i, j, k))
+                    s = [slice(max(lo[a], blo[a]), min(hi[a], bhi[a])) for a in range(3)]
+                    src = tuple(slice(s[a].start - blo[a], s[a].stop - blo[a]) for a in range(3))
+                    dst = tuple(slice(s[a].start - lo[a], s[a].stop - lo[a]) for a in range(3))
+                    out[dst] = block[src]
+        return out.reshape(-1, *tail)
+
+    def _dense(self, lo, hi, landmarks=None, normals=None):
+        data = self._assemble(lo, hi)
+        lower = np.array([self.lower[a] + lo[a] * self.voxel_size for a in range(3)])
+        shape = tuple(hi[a] - lo[a] for a in range(3))
+        lm = np.empty((0, 3)) if landmarks is None else landmarks
+        nrm = (np.empty((0, 3)) if self._normals is not None else None) if normals is None else normals
+        return InformationField(lower, self.voxel_size, shape, self.kernel, self.visibility, self.sigma,
+                                self.min_range, math.inf if self.max_range is None else self.max_range, data, lm,
+                                nrm, self.perturbation)  # fmt: skip
+
+    def _haloed(self, b):
+        """A dense field over block ``b`` plus one voxel on every side (cached)."""
+        hit = self._cache.get(("halo", b))
+        if hit is not None:
+            return hit
+        lo, hi = self._block_range(b)
+        lo = [max(lo[a] - 1, 0) for a in range(3)]
+        hi = [min(hi[a] + 1, self.shape[a]) for a in range(3)]
+        sub = self._dense(lo, hi)
+        self._cache.put(("halo", b), sub, sub.nbytes)
+        return sub
+
+    def subfield(self, lower=None, upper=None, name="field.lower/upper"):
+        """A dense :class:`InformationField` over the voxels covering ``[lower, upper]`` (default:
+        everything), assembled from the store, with the landmarks within ``max_range`` of it.
+
+        Refused with a ``ValueError`` naming ``name`` when it exceeds the dense field budget
+        (:data:`field.limits.MAX_FIELD_BYTES`). Its kernels are the stored ones, bit for bit.
+        """
+        lo_w = self.lower if lower is None else np.asarray(lower, dtype=np.float64)
+        hi_w = self._upper if upper is None else np.asarray(upper, dtype=np.float64)
+        lo = [int(min(max(math.floor((lo_w[a] - self.lower[a]) / self.voxel_size), 0), self.shape[a] - 1))
+              for a in range(3)]  # fmt: skip
+        hi = [int(min(max(math.ceil((hi_w[a] - self.lower[a]) / self.voxel_size - 1e-9), lo[a] + 1), self.shape[a]))
+              for a in range(3)]  # fmt: skip
+        n = int(np.prod([hi[a] - lo[a] for a in range(3)]))
+        try:
+            check_field_size(n, self.visibility.n_basis, self.kernel, self.dtype.itemsize, name=name)
+        except ValueError as exc:
+            raise ValueError(f"{exc}. A tiled field is planned on by materializing the dense field over the planning "
+                             f"box ({n} voxels of the tiled field's {self.n_voxels}); shrink {name} to the region "
+                             "the plan crosses") from None  # fmt: skip
+        box_lo = self.lower + np.array(lo) * self.voxel_size
+        box_hi = self.lower + np.array(hi) * self.voxel_size
+        r = math.inf if self.max_range is None else self.max_range
+        gap = np.maximum(np.maximum(box_lo - self._landmarks, self._landmarks - box_hi), 0.0)
+        keep = np.einsum("ij,ij->i", gap, gap) <= r * r * (1 + 1e-12) + 1e-12 if math.isfinite(r) else \
+            np.ones(self._landmarks.shape[0], dtype=bool)  # fmt: skip
+        return self._dense(lo, hi, self._landmarks[keep], None if self._normals is None else self._normals[keep])
+
+    # --------------------------------------------------------------------------------- queries
+    def _by_block(self, positions, rotations, interpolation, outside, fn):
+        """Group the poses by the block of their nearest voxel and answer each group from that
+        block's haloed sub-field (``fn(sub, t, R)``); the results in the input order."""
+        from .field import INTERPOLATIONS
+
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
+        check_outside_policy(outside)
+        t, R, single, mask = as_poses(positions, rotations, box=(self.lower, self._upper))
+        t, nan_mask = apply_outside_policy(t, single, mask, outside, self.lower, self._upper)
+        n = t.shape[0]
+        idx = np.empty((n, 3), dtype=np.int64)
+        for a in range(3):
+            i = np.floor((t[:, a] - self.lower[a]) / self.voxel_size)
+            idx[:, a] = np.clip(np.nan_to_num(i, nan=0.0), 0, self.shape[a] - 1).astype(np.int64) // self.block_voxels[a]
+        flat = (idx[:, 0] * self.n_blocks[1] + idx[:, 1]) * self.n_blocks[2] + idx[:, 2]
+        order = np.argsort(flat, kind="stable")
+        keys, starts = np.unique(flat[order], return_index=True)
+        bounds = np.append(starts, n)
+        result = None
+        for g, key in enumerate(keys):
+            sel = order[bounds[g]:bounds[g + 1]]
+            b = (int(key // (self.n_blocks[1] * self.n_blocks[2])), int(key // self.n_blocks[2] % self.n_blocks[1]),
+                 int(key % self.n_blocks[2]))  # fmt: skip
+            sub = self._haloed(b)
+            part = fn(sub, t[sel], R[sel])
+            if result is None:
+                result = _alloc(part, n)
+            _assign(result, sel, part)
+        if result is None:
+            result = _alloc(fn(self._haloed((0, 0, 0)), t[:0], R[:0]), 0)
+        result = _apply_nan(result, nan_mask)
+        return _unbatch(result, single)
+
+    def metric(self, positions, rotations, metric=None, interpolation="nearest", outside="raise"):
+        """As :meth:`InformationField.metric`."""
+        out = self._by_block(positions, rotations, interpolation, outside,
+                             lambda f, t, R: f.metric(t, R, metric=metric, interpolation=interpolation, outside="clip"))
+        return float(out) if np.ndim(out) == 0 else out
+
+    def information(self, positions, rotations, interpolation="nearest", outside="raise"):
+        """As :meth:`InformationField.information` (info kernel only)."""
+        if self.kernel != "info":
+            raise ValueError(f"kernel: information() needs an 'info' field; this field stores only {self.kernel!r}")
+        return self._by_block(positions, rotations, interpolation, outside,
+                              lambda f, t, R: f.information(t, R, interpolation=interpolation, outside="clip"))
+
+    def gradient(self, positions, rotations, metric=None, interpolation="trilinear", outside="raise"):
+        """As :func:`field.field_gradient` on the dense field: a :class:`field.Gradient`."""
+        from .gradients import Gradient, field_gradient
+
+        def fn(f, t, R):
+            g = field_gradient(f, t, R, metric=metric, interpolation=interpolation, outside="clip")
+            return {k: np.asarray(getattr(g, k)) for k in g.__dataclass_fields__}
+
+        return Gradient(**self._by_block(positions, rotations, interpolation, outside, fn))
+
+    def best_view(self, positions, metric=None, interpolation="trilinear", outside="raise", **kwargs):
+        """As :func:`field.best_view` on the dense field: a :class:`field.BestView`."""
+        from .bestview import BestView, best_view
+
+        def fn(f, t, R):
+            bv = best_view(f, t, metric=metric, interpolation=interpolation, outside="clip", **kwargs)
+            return {k: np.asarray(getattr(bv, k)) for k in bv.__dataclass_fields__}
+
+        t = np.asarray(positions, dtype=np.float64)
+        eye = np.broadcast_to(np.eye(3), (*t.shape[:-1], 3, 3)) if t.ndim in (1, 2) and t.shape[-1:] == (3,) else None
+        return BestView(**self._by_block(t, eye, interpolation, outside, fn))
+
+    # --------------------------------------------------------------------------------- updates
+    def _require_writable(self):
+        if self._mode != "r+":
+            raise ValueError("mode: this tiled field was opened read-only; open_tiled(store, mode='r+') to update it")
+
+    def _update(self, points, normals, sign, client=None, progress=False):
+        """Accumulate ``sign`` x the terms of ``points`` into the blocks they reach, then record."""
+        spec = self._spec
+        reached = _reached_blocks_fast(points, spec)
+        buckets = _Buckets(points, spec["max_range"], normals)  # as the dense add/remove buckets them
+        tasks = _plan_tasks(buckets, spec, reached, 64)
+        self._raw["complete"] = False
+        _set_attrs(self.path, self._raw)  # an interrupted update leaves a store open_tiled refuses
+        for group, payload in tasks:
+            for b in group:
+                b = tuple(b)
+                base = self.read_block(b)
+                block = _compute_block(spec, b, payload, base=base, sign=sign)
+                _write_block(self._arr, spec, b, block)
+                key = _block_key(b)
+                if block.any():
+                    self._blocks[key] = block_checksum(block)
+                else:
+                    self._blocks.pop(key, None)
+        self._cache.clear()
+
+    def _commit(self):
+        zarr = _zarr()
+        group = zarr.open_group(self.path, mode="r+")
+        _write_points(group, "landmarks", self._landmarks)
+        if self._normals is not None:
+            _write_points(group, "normals", self._normals)
+        self._raw.update({"blocks": dict(self._blocks), "n_landmarks": int(self._landmarks.shape[0]),
+                          "landmarks_checksum": _points_checksum(self._landmarks, self._normals), "complete": True})
+        _set_attrs(self.path, self._raw)
+
+    def add_landmarks(self, points, normals=None):
+        """As :meth:`InformationField.add_landmarks`: only the blocks the new landmarks reach are
+        read and rewritten (store opened with ``mode="r+"``)."""
+        self._require_writable()
+        pts = as_points(points, "points")
+        nrm = as_normals(normals, pts.shape[0])
+        if (nrm is None) != (self._normals is None):
+            raise ValueError("normals: " + ("this field culls back faces; give the new landmarks' normals"
+                                            if nrm is None else "this field was built without normals"))  # fmt: skip
+        self._update(pts, nrm, +1.0)
+        self._landmarks = np.concatenate([self._landmarks, pts], axis=0)
+        if nrm is not None:
+            self._normals = np.concatenate([self._normals, nrm], axis=0)
+        self._commit()
+
+    def remove_landmarks(self, points):
+        """As :meth:`InformationField.remove_landmarks` (the same matching): only the blocks the
+        removed landmarks reach are rewritten."""
+        from scipy.spatial import cKDTree
+
+        self._require_writable()
+        pts = as_points(points, "points")
+        tree = cKDTree(self._landmarks)
+        dist, idx = tree.query(pts, k=1, distance_upper_bound=LANDMARK_MATCH_TOL)
+        missing = ~np.isfinite(dist)
+        if missing.any():
+            i = int(np.argmax(missing))
+            raise ValueError(f"points[{i}]: {pts[i].tolist()} is not a landmark of this field")
+        order = np.argsort(idx, kind="stable")
+        chosen = idx.copy()
+        if np.unique(idx).size != idx.size:
+            groups = tree.query_ball_point(pts, r=LANDMARK_MATCH_TOL)
+            used = set()
+            for j in order:
+                free = [g for g in sorted(groups[j]) if g not in used]
+                if not free:
+                    raise ValueError(f"points[{int(j)}]: {pts[j].tolist()} is removed more often than it was added")
+                chosen[j] = free[0]
+                used.add(free[0])
+        self._update(self._landmarks[chosen], None if self._normals is None else self._normals[chosen], -1.0)
+        keep = np.ones(self._landmarks.shape[0], dtype=bool)
+        keep[chosen] = False
+        self._landmarks = self._landmarks[keep]
+        if self._normals is not None:
+            self._normals = self._normals[keep]
+        self._commit()
+
+
+def _alloc(part, n):
+    if isinstance(part, dict):
+        return {k: np.empty((n, *np.shape(v)[1:]), dtype=np.asarray(v).dtype) for k, v in part.items()}
+    part = np.asarray(part)
+    return np.empty((n, *part.shape[1:]), dtype=part.dtype)
+
+
+def _assign(result, sel, part):
+    if isinstance(result, dict):
+        for k in result:
+            result[k][sel] = part[k]
+    else:
+        result[sel] = part
+
+
+def _apply_nan(result, nan_mask):
+    if nan_mask is None:
+        return result
+    if isinstance(result, dict):
+        for v in result.values():
+            if np.issubdtype(v.dtype, np.floating):
+                v[nan_mask] = np.nan
+        return result
+    result[nan_mask] = np.nan
+    return result
+
+
+def _unbatch(result, single):
+    if not single:
+        return result
+    if isinstance(result, dict):
+        return {k: v[0] for k, v in result.items()}
+    return result[0]
+
+
+def describe_store(path):
+    """A one-line summary of a store (for the CLI)."""
+    f = open_tiled(path)
+    return (f"{f.path}: {f.kernel} field {f.shape} at {f.voxel_size} m, {len(f.stored_blocks)} of "
+            f"{int(np.prod(f.n_blocks))} blocks stored, {format_bytes(f.stored_nbytes)} on disk "
+            f"(dense: {format_bytes(f.dense_nbytes)})")  # fmt: skip
