@@ -2,7 +2,9 @@
 ``python -m planner evaluate RESULT_DIR``, ``python -m planner field SCENARIO --out FILE.png``
 (top view of the field's best view direction) and ``python -m planner view DIR|SCENARIO``
 (interactive 3D view, self-contained HTML), ``python -m planner optimize SCENARIO --out DIR``
-(smooth trajectory optimized on the field's gradients, :mod:`planner.trajectory`).
+(smooth trajectory optimized on the field's gradients, :mod:`planner.trajectory`),
+``python -m planner build-field SCENARIO --out map.zarr`` (the field as a tiled store built on
+Dask, :mod:`field.tiled`; plan on it with ``field.path: map.zarr``).
 
 Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
@@ -95,7 +97,50 @@ def build_parser():
                    help="best optical axis (free camera) or best yaw of the scenario's mounting")
     f.add_argument("--linear", action="store_true", help="linear colour scale (default: log when the range is wide)")
     f.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    b = sub.add_parser("build-field", help="build the scenario's field as a tiled store on Dask (map.zarr; plan on "
+                                            "it with field.path)")
+    b.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
+    b.add_argument("--out", default=None, help="store to write (a folder, map.zarr; default: the scenario's field.path)")
+    b.add_argument("--scheduler", default=None,
+                   help="Dask scheduler address (tcp://host:8786; its workers must see --out); default: a local "
+                        "cluster, or 'inline' for this process")
+    b.add_argument("--workers", type=int, default=None, help="local cluster worker processes (default: the cores, <= 4)")
+    b.add_argument("--block-voxels", type=int, default=32, help="voxels per block edge (default 32)")
+    b.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="storage precision")
+    b.add_argument("--overwrite", action="store_true", help="replace an existing store")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     return p
+
+
+def _cmd_build_field(args):
+    try:
+        from field import build_tiled
+        from planner.scenario import _world_and_field, load
+        from scenes import field_max_range, field_normals, field_visibility
+        from scenes.world import field_store_path
+
+        sc = load(args.scenario)
+        out = args.out or field_store_path(sc)
+        if not out:
+            raise ValueError("--out: give the store to write (or set field.path in the scenario)")
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers: must be >= 1, got {args.workers}")
+        world, _ = _world_and_field(sc, need_field=False)
+        stats = {}
+        tiled = build_tiled(
+            world.landmarks, world.bounds[0], world.bounds[1], sc.field.voxel_size, field_visibility(sc), out,
+            kernel=sc.field_kernel, sigma=world.camera_sigma, min_range=sc.camera.min_range,
+            max_range=field_max_range(sc), dtype=args.dtype, normals=field_normals(sc, world),
+            perturbation=sc.field.perturbation, block_voxels=args.block_voxels, client=args.scheduler,
+            n_workers=args.workers, progress=not args.quiet, overwrite=args.overwrite, stats=stats,
+        )  # fmt: skip
+    except (*_known_errors(), ImportError) as exc:
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
+        return EXIT_ERROR
+    sys.stdout.write(f"{sc.name}: {tiled.kernel} field {tiled.shape}, {stats['stored_blocks']} of {stats['blocks']} "
+                     f"blocks stored, {stats['seconds']:.1f} s -> {tiled.path}\n")  # fmt: skip
+    return EXIT_SOLVED
 
 
 def _silence_nanobind_leak_report():
@@ -306,6 +351,8 @@ def main(argv=None):
         return _cmd_view(args)
     if args.command == "optimize":
         return _cmd_optimize(args)
+    if args.command == "build-field":
+        return _cmd_build_field(args)
 
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),

@@ -500,6 +500,11 @@ class FieldSpec:
     max_range: float | None = _f(
         None, kind="float", nullable=True, gt=0.0, unit="m",
         doc="Landmarks further from a voxel add nothing; null = camera.max_range.")
+    path: str | None = _f(
+        None, kind="str", nullable=True,
+        doc="A tiled field store (`map.zarr`, written by `python -m planner build-field`; relative to the YAML file): "
+            "the field is read from it instead of built; planning reads the dense field over field.lower/upper "
+            "(the scene bounds when null), which must fit field.limits.MAX_FIELD_BYTES.")
     cull_backfaces: bool = _f(
         False, kind="bool",
         doc="A landmark adds to a voxel only if its surface faces the voxel center (the part of occlusion "

@@ -28,6 +28,8 @@ __all__ = [
     "build_world",
     "build_scene",
     "build_field",
+    "field_store_path",
+    "tiled_field_of",
     "camera_visibility",
     "field_visibility",
     "field_max_range",
@@ -199,7 +201,8 @@ def check_scenario_world(scenario):
     n_vox = float(np.prod(np.maximum(np.ceil(extent / scenario.field.voxel_size - 1e-9), 1)))
     if n_vox > MAX_FIELD_VOXELS:
         raise ScenarioError("field.voxel_size", f"gives {n_vox:.3g} voxels over the bounds, more than {MAX_FIELD_VOXELS}")
-    check_field_budget(scenario, int(n_vox))
+    if scenario.field.path is None:  # a tiled field checks its dense sub-field when it is read
+        check_field_budget(scenario, int(n_vox))
     lm = scenario.landmarks
     if lm.source == "surface":
         if lm.density is not None:
@@ -367,6 +370,8 @@ def build_field(scenario, world):
     """
     from field import InformationField
 
+    if scenario.field.path is not None:
+        return tiled_field_of(scenario, world)
     return InformationField.build(
         world.landmarks,
         normals=field_normals(scenario, world),
@@ -380,3 +385,44 @@ def build_field(scenario, world):
         max_range=field_max_range(scenario),
         perturbation=scenario.field.perturbation,
     )
+
+
+def field_store_path(scenario):
+    """The scenario's ``field.path`` resolved against the YAML file's folder (or None)."""
+    import os
+
+    if scenario.field.path is None:
+        return None
+    p = os.path.expanduser(scenario.field.path)
+    return os.path.normpath(p if os.path.isabs(p) else os.path.join(scenario.base_dir, p))
+
+
+def tiled_field_of(scenario, world):
+    """The dense ``InformationField`` over ``world.bounds`` read from the tiled store ``field.path``.
+
+    The planner's fused edge kernels need one contiguous field, so the blocks covering the
+    planning box are materialized (refused, naming ``field.lower/upper``, beyond
+    ``field.limits.MAX_FIELD_BYTES``). The store's kernel must answer ``objective.metric``.
+    """
+    from field import open_tiled
+    from field.metrics import metric_for_kernel
+
+    path = field_store_path(scenario)
+    try:
+        tiled = open_tiled(path)
+    except ImportError as exc:
+        raise ScenarioError("field.path", str(exc)) from None
+    except ValueError as exc:
+        raise ScenarioError("field.path", str(exc)) from None
+    try:
+        metric_for_kernel(scenario.objective.metric, tiled.kernel)
+    except ValueError as exc:
+        raise ScenarioError("field.path", f"{path}: {str(exc).split(': ', 1)[-1]}") from None
+    lo, hi = world.bounds
+    if np.any(lo < tiled.lower - 1e-9) or np.any(hi > tiled.upper + 1e-9):
+        raise ScenarioError("field.lower", f"the planning box {lo.tolist()} .. {hi.tolist()} is not inside the tiled "
+                            f"field {path} ({tiled.lower.tolist()} .. {tiled.upper.tolist()})")  # fmt: skip
+    try:
+        return tiled.subfield(lo, hi, name="field.lower/upper")
+    except ValueError as exc:
+        raise ScenarioError("field.lower", str(exc)) from None
