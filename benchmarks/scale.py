@@ -1,0 +1,191 @@
+"""Scale benchmark (issue 17): a tiled trace field of a synthetic site, built on Dask.
+
+The site: ``size`` x ``size`` x ``height`` m of box buildings on a street grid, ``landmarks``
+points on their facades, 0.25 m voxels, trace kernel, float32, 5 m range. Measured:
+
+- the build on a ``LocalCluster`` of 1 and of 2 worker processes (one numba thread each): wall
+  time, per-block cost, peak memory (max RSS) per worker;
+- bytes stored (the zarr chunks, compressed; unreached blocks not stored) vs a dense grid;
+- metric queries (100,000 random poses, trilinear) with a cold and a warm block cache;
+- a plan across the site: RRT* along a street, from one side of the site to the other, on
+  ``field.path`` (the dense sub-field over the street's planning box read from the store).
+
+``python -m benchmarks.scale [--quick] [--out DIR]`` writes ``scale.json`` into ``--out``
+(default ``benchmarks/results/scale``). ``--quick``: a 100 x 100 x 10 m site, 60,000 landmarks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+VOXEL = 0.25
+MAX_RANGE = 5.0
+BLOCK = 32
+
+
+def site(size, height, n_landmarks, seed=0, street=12.0, lot=28.0):
+    """Box buildings on a grid of lots (``lot`` m, ``street`` m streets), landmarks on the facades.
+
+    Returns (boxes (B, 2, 3), landmarks (M, 3), normals (M, 3)).
+    """
+    rng = np.random.default_rng(seed)
+    pitch = lot + street
+    boxes = []
+    for x0 in np.arange(street, size - lot + 1e-9, pitch):
+        for y0 in np.arange(street, size - lot + 1e-9, pitch):
+            h = rng.uniform(0.4, 1.0) * height
+            boxes.append([[x0, y0, 0.0], [x0 + lot, y0 + lot, h]])
+    boxes = np.array(boxes)
+    # facades: 4 vertical faces per box, sampled by area
+    faces = []
+    for (lo, hi) in boxes:
+        dx, dy, dz = hi - lo
+        faces += [(lo, hi, 0, -1, dy * dz), (lo, hi, 0, +1, dy * dz), (lo, hi, 1, -1, dx * dz), (lo, hi, 1, +1, dx * dz)]
+    area = np.array([f[4] for f in faces])
+    pick = rng.choice(len(faces), size=n_landmarks, p=area / area.sum())
+    pts = np.empty((n_landmarks, 3))
+    nrm = np.zeros((n_landmarks, 3))
+    for i, (lo, hi, axis, side, _) in enumerate(faces):
+        sel = np.flatnonzero(pick == i)
+        if sel.size == 0:
+            continue
+        p = rng.uniform(lo, hi, (sel.size, 3))
+        p[:, axis] = lo[axis] if side < 0 else hi[axis]
+        pts[sel] = p
+        nrm[sel, axis] = side
+    return boxes, pts, nrm
+
+
+def _build(pts, lower, upper, store, n_workers):
+    import distributed
+
+    from field import QuadraticVisibility, build_tiled
+
+    cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)  # fmt: skip
+    client = distributed.Client(cluster)
+    try:
+        stats = {}
+        t = build_tiled(pts, lower, upper, VOXEL, QuadraticVisibility.from_fov(math.radians(45)), store,
+                        kernel="trace", sigma=1.0 / 300.0, min_range=0.1, max_range=MAX_RANGE, dtype=np.float32,
+                        block_voxels=BLOCK, client=client, progress=True, overwrite=True, stats=stats)  # fmt: skip
+    finally:
+        client.close()
+        cluster.close()
+    blocks = max(stats["reached_blocks"], 1)
+    return t, {
+        "workers": n_workers, "seconds": stats["seconds"], "tasks": stats["tasks"], "blocks": stats["blocks"],
+        "reached_blocks": stats["reached_blocks"], "stored_blocks": stats["stored_blocks"],
+        "task_seconds_total": float(sum(stats["task_seconds"])),
+        "seconds_per_reached_block": float(sum(stats["task_seconds"])) / blocks,
+        "peak_rss_per_worker_mib": sorted(round(v / 2**20, 1) for v in stats["peak_rss_per_worker"].values()),
+    }  # fmt: skip
+
+
+def _queries(t, n=100_000, seed=1):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(t.lower, t.upper, (n, 3))
+    R = Rotation.random(n, random_state=seed).as_matrix()
+    t.clear_cache()
+    t0 = time.perf_counter()
+    t.metric(P, R, interpolation="trilinear")
+    cold = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    t.metric(P, R, interpolation="trilinear")
+    warm = time.perf_counter() - t0
+    # a local batch (a path's poses): 10,000 poses in one 20 m cube
+    Q = rng.uniform(t.lower + [10, 10, 0], t.lower + [30, 30, 8], (10_000, 3))
+    t.clear_cache()
+    t0 = time.perf_counter()
+    t.metric(Q, R[:10_000], interpolation="trilinear")
+    cold_local = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    t.metric(Q, R[:10_000], interpolation="trilinear")
+    warm_local = time.perf_counter() - t0
+    return {"poses": n, "cold_s": cold, "warm_s": warm, "cold_us_per_pose": 1e6 * cold / n,
+            "warm_us_per_pose": 1e6 * warm / n, "cache": t.cache_stats,
+            "local_poses": 10_000, "local_cold_s": cold_local, "local_warm_s": warm_local}  # fmt: skip
+
+
+def _plan(boxes, pts, store, size, height, work, seed=0):
+    """RRT* along the first street (y in [2, 10] m), x from 4 m to size - 4 m, on the tiled store."""
+    import trimesh
+
+    from planner import plan
+
+    mesh = trimesh.util.concatenate([trimesh.creation.box(bounds=b) for b in boxes])
+    mesh.export(work / "site.obj")
+    np.save(work / "landmarks.npy", pts)
+    lower = [0.5, 1.0, 0.5]
+    upper = [size - 0.5, 11.0, min(8.0, height)]
+    yaml = f"""
+name: scale_site
+seed: {seed}
+scene: {{mesh: site.obj}}
+landmarks: {{source: file, file: landmarks.npy}}
+camera: {{model: cone, half_fov_deg: 45.0, max_range: {MAX_RANGE}, min_range: 0.1, focal_length_px: 300.0}}
+field: {{voxel_size: {VOXEL}, kernel: trace, max_range: {MAX_RANGE}, lower: {lower}, upper: {upper}, path: {store}}}
+robot: {{shape: sphere, radius: 0.3, margin: 0.1}}
+start: {{position: [4.0, 6.0, 2.0], yaw_deg: 0.0}}
+goal: {{position: [{size - 4.0}, 6.0, 2.0], yaw_deg: 0.0}}
+planner: {{name: rrtstar, space: xyz_yaw, time_limit: 30.0, max_iterations: 400, validity_resolution: 0.1}}
+objective: {{information_weight: 1.0, metric: trace}}
+"""
+    (work / "site.yaml").write_text(yaml)
+    t0 = time.perf_counter()
+    res = plan(work / "site.yaml")
+    return {"seconds": time.perf_counter() - t0, "solved": bool(res.solved), "path_length_m": float(res.path_length),
+            "cost": float(res.cost), "planning_box": [lower, upper]}  # fmt: skip
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.scale", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="100 x 100 x 10 m, 60,000 landmarks")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "scale"))
+    ap.add_argument("--work", default=None, help="folder for the stores (default: a temporary one)")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    args = ap.parse_args(argv)
+    size, height, n = (100.0, 10.0, 60_000) if args.quick else (400.0, 20.0, 1_000_000)
+    work = Path(args.work or tempfile.mkdtemp(prefix="fisher_scale_"))
+    work.mkdir(parents=True, exist_ok=True)
+    boxes, pts, _ = site(size, height, n)
+    lower, upper = [0.0, 0.0, 0.0], [size, size, height]
+    out = {"site": {"size_m": [size, size, height], "buildings": len(boxes), "landmarks": n, "voxel_m": VOXEL,
+                    "kernel": "trace", "dtype": "float32", "max_range_m": MAX_RANGE, "block_voxels": BLOCK},
+           "cores": os.cpu_count(), "builds": []}  # fmt: skip
+    store = work / "site.zarr"
+    t = None
+    for w in args.workers:
+        t, rec = _build(pts, lower, upper, store, w)
+        out["builds"].append(rec)
+        print(json.dumps(rec))
+    out["voxels"] = t.n_voxels
+    out["stored_bytes"] = t.stored_nbytes
+    out["dense_bytes"] = t.dense_nbytes
+    out["stored_fraction"] = t.stored_nbytes / t.dense_nbytes
+    out["queries"] = _queries(t)
+    print(json.dumps(out["queries"]))
+    out["plan"] = _plan(boxes, pts, store, size, height, work)
+    print(json.dumps(out["plan"]))
+    dest = Path(args.out)
+    dest.mkdir(parents=True, exist_ok=True)
+    name = "scale_quick.json" if args.quick else "scale.json"
+    (dest / name).write_text(json.dumps(out, indent=2) + "\n")
+    print(f"-> {dest / name}")
+    if args.work is None:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
