@@ -31,7 +31,9 @@ LRU cache bounded by ``cache_bytes``. The stored kernels are the dense field's b
 queries agree with the dense field's to rounding (the sub-field's lower corner is
 ``lower + i0 * voxel_size``, so the voxel coordinate of a position is computed from a different
 origin: the trilinear weights differ in the last bits, ~1e-16 relative, and a nearest-voxel
-lookup can differ only for a position within an ulp of a voxel face).
+lookup can differ only for a position within an ulp of a voxel face; and the per-block batches
+are small, so they run the serial build of the query kernels, compiled apart from the parallel
+one with fast-math contraction: the last bit can differ even where voxels and weights agree).
 
 ``dask``, ``distributed`` and ``zarr`` (the ``scale`` extra) are imported only here, when used.
 Written against zarr 3 (``zarr.open_group``, ``create_array``); zarr 2 (>= 2.16) works through
@@ -584,7 +586,7 @@ def _reached_blocks_fast(points, spec):
 
 
 def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kernel="trace", sigma=1.0,
-                min_range=0.0, max_range=None, dtype=np.float32, normals=None, perturbation=DEFAULT_PERTURBATION,
+                min_range=0.0, max_range=None, dtype=np.float64, normals=None, perturbation=DEFAULT_PERTURBATION,
                 block_voxels=DEFAULT_BLOCK_VOXELS, client=None, n_workers=None, blocks_per_task=None,
                 progress=False, overwrite=False, cache_bytes=DEFAULT_CACHE_BYTES, numba_threads=1,
                 stats=None):  # fmt: skip

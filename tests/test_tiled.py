@@ -116,7 +116,7 @@ def test_update_touches_only_reached_blocks(tmp_path, monkeypatch):
 def test_unreached_blocks_are_not_stored(tmp_path):
     pts = np.array([[-1.0, 0.5, 0.0], [-0.9, 0.6, 0.1]])
     vis = _vis("quadratic")
-    dense = InformationField.build(pts, LOWER, UPPER, VS, vis, sigma=SIGMA, max_range=0.7, dtype=np.float32)
+    dense = InformationField.build(pts, LOWER, UPPER, VS, vis, sigma=SIGMA, max_range=0.7)  # both default to float64
     t = build_tiled(pts, LOWER, UPPER, VS, vis, tmp_path / "m.zarr", block_voxels=4, client="inline", sigma=SIGMA,
                     max_range=0.7)  # fmt: skip
     assert 0 < len(t.stored_blocks) < int(np.prod(t.n_blocks)) / 4
@@ -176,7 +176,7 @@ def test_tiled_queries_match_dense(pair, interpolation):
     assert t.cache_stats["bytes"] <= max(t.cache_bytes, 2 * 6**3 * 25 * 21 * 4)
 
 
-def test_tiled_queries_exact_on_a_round_grid(tmp_path):
+def test_tiled_queries_on_a_round_grid_to_the_last_bits(tmp_path):
     pts = np.random.default_rng(4).uniform([0, 0, 0], [4, 4, 2], (200, 3))
     vis = _vis("quadratic")
     kw = dict(kernel="trace", sigma=SIGMA, max_range=RMAX, dtype=np.float32)
@@ -186,8 +186,11 @@ def test_tiled_queries_exact_on_a_round_grid(tmp_path):
     P = np.concatenate([P, _border_positions(t)])
     R = np.concatenate([R, np.tile(R[:1], (400, 1, 1))])
     for interpolation in ("nearest", "trilinear"):
-        np.testing.assert_array_equal(t.metric(P, R, interpolation=interpolation),
-                                      dense.metric(P, R, interpolation=interpolation))
+        # the same voxels and weights here (round numbers); the values can still differ in the last
+        # bit: the tiled query splits the batch per block, and small batches run the serial build
+        # of the query kernel, compiled apart from the parallel one (fast-math contraction)
+        np.testing.assert_allclose(t.metric(P, R, interpolation=interpolation),
+                                   dense.metric(P, R, interpolation=interpolation), rtol=4e-15, atol=0)
 
 
 def test_tiled_gradient_best_view_outside(pair):
