@@ -138,11 +138,10 @@ def trace_weight(wkind, inv_n2, pp, dp):
     the global form: ``(2 + |p|^2 + (u . p)^2) / n^2``. Centred: ``2 / n^2 + 2``. Translation
     block: ``2 / n^2``.
     """
-    if wkind == TRACE_CENTRED:
-        return 2.0 * inv_n2 + 2.0
-    if wkind == TRACE_POSITION:
-        return 2.0 * inv_n2
-    return (2.0 + pp + dp * dp * inv_n2) * inv_n2
+    # branch-free in the pair loop (loop-invariant coefficients, so the caller's loop vectorizes)
+    rot = 2.0 if wkind == TRACE_CENTRED else 0.0
+    glob = 1.0 if wkind == TRACE_GLOBAL else 0.0
+    return 2.0 * inv_n2 + rot + glob * (pp + dp * dp * inv_n2) * inv_n2
 
 
 # ----------------------------------------------------------------------------------------------
