@@ -21,6 +21,10 @@ POSTPROCESS_SLACK_S = 0.5
 
 #: The names of the files a result folder holds (``PlanResult.save``, ``planner evaluate``).
 RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json", "view.html")
+#: Files of a trajectory result folder (:meth:`planner.trajectory.TrajectoryResult.save`).
+TRAJECTORY_FILES = ("result.json", "trajectory.csv", "scenario.yaml", "trajectory.png")
+#: Every file of a run of either kind: what a new run into an old folder removes when it does not write it.
+RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
 
 #: The information objective is degenerate (an error) when the metric's spread over random
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).

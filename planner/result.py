@@ -189,18 +189,9 @@ class PlanResult:
 
         Returns the directory as a :class:`pathlib.Path`.
         """
-        import hashlib
-        import os
-        import shutil
-        import tempfile
-        import uuid
-
-        from .limits import RESULT_FILES
-
         d = Path(directory)
         if d.exists() and not d.is_dir():
             raise NotADirectoryError(f"--out: {d} exists and is not a folder")
-        run_id = uuid.uuid4().hex if run_id is None else str(run_id)
         files = {"path.csv": self.path_csv().encode()}
         if self.scenario is not None:
             import yaml
@@ -208,40 +199,7 @@ class PlanResult:
             files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
         if plot:
             files["plan.png"] = self.render_png()
-        meta = self.to_dict()
-        meta["run_id"] = run_id
-        meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
-        files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
-        parent = d.absolute().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
-        try:
-            for name, data in files.items():
-                with open(tmp / name, "wb") as fh:
-                    fh.write(data)
-                    fh.flush()
-                    os.fsync(fh.fileno())
-            os.chmod(tmp, 0o777 & ~_umask())
-            for name in files:
-                os.chmod(tmp / name, 0o666 & ~_umask())
-            placed = False
-            if not d.exists():
-                try:
-                    os.rename(tmp, d)  # the whole set at once
-                    placed = True
-                except OSError:
-                    if not d.is_dir():
-                        raise
-            if not placed:
-                # an existing folder: withdraw the old run's marker first, then its other files
-                for name in ("result.json", *[n for n in RESULT_FILES if n != "result.json"]):
-                    if name not in files or name == "result.json":
-                        with contextlib.suppress(FileNotFoundError):
-                            os.unlink(d / name)
-                for name in [n for n in files if n != "result.json"] + ["result.json"]:
-                    os.replace(tmp / name, d / name)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+        write_run_folder(d, files, self.to_dict(), run_id)
         if view:
             if self.scenario is None:
                 raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
@@ -328,6 +286,68 @@ def _umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def write_run_folder(directory, files, meta, run_id=None):
+    """Write one run's ``files`` (``{name: bytes}``) and its ``result.json`` into ``directory``.
+
+    ``result.json`` is ``meta`` plus the run id (a new UUID unless given) and the SHA-256 of each
+    file. The files are written into a temporary folder next to ``directory`` first; a new
+    ``directory`` is that folder renamed into place (all files or none). Into an existing one,
+    ``result.json`` and every file of an earlier run of either kind (:data:`planner.limits.RUN_FILES`)
+    that this run does not write are removed first and the new files moved in, ``result.json``
+    last: at every moment the folder holds no ``result.json`` or one run's complete set. Used by
+    :meth:`PlanResult.save` and :meth:`planner.trajectory.TrajectoryResult.save`.
+
+    Returns the directory as a :class:`pathlib.Path`.
+    """
+    import hashlib
+    import os
+    import shutil
+    import tempfile
+    import uuid
+
+    from .limits import RUN_FILES
+
+    d = Path(directory)
+    if d.exists() and not d.is_dir():
+        raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+    meta = dict(meta)
+    meta["run_id"] = uuid.uuid4().hex if run_id is None else str(run_id)
+    meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+    files = dict(files)
+    files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
+    parent = d.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
+    try:
+        for name, data in files.items():
+            with open(tmp / name, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(tmp, 0o777 & ~_umask())
+        for name in files:
+            os.chmod(tmp / name, 0o666 & ~_umask())
+        placed = False
+        if not d.exists():
+            try:
+                os.rename(tmp, d)  # the whole set at once
+                placed = True
+            except OSError:
+                if not d.is_dir():
+                    raise
+        if not placed:
+            # an existing folder: withdraw the old run's marker first, then its other files
+            for name in ("result.json", *[n for n in RUN_FILES if n != "result.json"]):
+                if name not in files or name == "result.json":
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(d / name)
+            for name in [n for n in files if n != "result.json"] + ["result.json"]:
+                os.replace(tmp / name, d / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return d
 
 
 def atomic_write_bytes(path, data):

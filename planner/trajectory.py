@@ -39,11 +39,9 @@ scene's collision checker: a colliding trajectory is reported as not solved, wit
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import io
-import json
 import logging
 import math
 import time
@@ -55,7 +53,9 @@ import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz
 
+from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
+from .result import write_run_folder
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
            "INITS", "BACKENDS", "dense_collision_check"]
@@ -64,8 +64,6 @@ log = logging.getLogger("planner")
 
 INITS = ("rrtstar", "straight")
 BACKENDS = ("field", "pointcloud")
-#: Files of a trajectory result folder (one run per folder, as :meth:`planner.PlanResult.save`).
-TRAJECTORY_FILES = ("result.json", "trajectory.csv", "scenario.yaml", "trajectory.png")
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
 SOFTMIN_TAU = 0.05
 #: Finite-difference steps of the point-cloud backend's gradient (m, rad).
@@ -488,60 +486,7 @@ class TrajectoryResult:
             files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
         if plot:
             files["trajectory.png"] = self.render_png()
-        return _save_run(directory, files, self.to_dict(), run_id)
-
-
-def _save_run(directory, files, meta, run_id=None):
-    """Mirror of :meth:`planner.PlanResult.save`'s folder machinery (one run per folder)."""
-    import hashlib
-    import os
-    import shutil
-    import tempfile
-    import uuid
-    from pathlib import Path
-
-    from .limits import RESULT_FILES
-    from .result import _umask
-
-    d = Path(directory)
-    if d.exists() and not d.is_dir():
-        raise NotADirectoryError(f"--out: {d} exists and is not a folder")
-    meta = dict(meta)
-    meta["run_id"] = uuid.uuid4().hex if run_id is None else str(run_id)
-    meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
-    files = dict(files)
-    files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
-    parent = d.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
-    try:
-        for name, data in files.items():
-            with open(tmp / name, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.chmod(tmp, 0o777 & ~_umask())
-        for name in files:
-            os.chmod(tmp / name, 0o666 & ~_umask())
-        placed = False
-        if not d.exists():
-            try:
-                os.rename(tmp, d)
-                placed = True
-            except OSError:
-                if not d.is_dir():
-                    raise
-        if not placed:
-            stale = dict.fromkeys(("result.json", *RESULT_FILES, *TRAJECTORY_FILES))
-            for name in stale:
-                if name not in files or name == "result.json":
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(d / name)
-            for name in [n for n in files if n != "result.json"] + ["result.json"]:
-                os.replace(tmp / name, d / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return d
+        return write_run_folder(directory, files, self.to_dict(), run_id)
 
 
 # ----------------------------------------------------------------------------------------------
