@@ -75,13 +75,13 @@ def _lower(key, value):
     return [_float(f"{key}[{i}]", v) for i, v in enumerate(value)]
 
 
-def _shape(key, value):
+def _shape(key, value, max_voxels=MAX_FIELD_VOXELS):
     if not isinstance(value, list) or len(value) != 3:
         raise _Bad(f"meta.{key}: expected a list of 3 integers")
     out = [_int(f"{key}[{i}]", v, lo=1) for i, v in enumerate(value)]
     n = math.prod(out)
-    if n > MAX_FIELD_VOXELS:
-        raise _Bad(f"meta.{key}: {out} is {n} voxels, more than {MAX_FIELD_VOXELS}")
+    if n > max_voxels:
+        raise _Bad(f"meta.{key}: {out} is {n} voxels, more than {max_voxels}")
     return out
 
 
@@ -160,7 +160,7 @@ OPTIONAL_META_KEYS = {
 PERTURBATION_SINCE_VERSION = 2
 
 
-def _check_meta(meta, expected_format, expected_versions):
+def _check_meta(meta, expected_format, expected_versions, max_voxels=MAX_FIELD_VOXELS):
     if not isinstance(meta, dict):
         raise _Bad("meta: expected a JSON object")
     if meta.get("format") != expected_format:
@@ -179,7 +179,7 @@ def _check_meta(meta, expected_format, expected_versions):
     for key, check in META_KEYS.items():
         if key not in meta:
             raise _Bad(f"meta.{key}: missing")
-        out[key] = check(key, meta[key])
+        out[key] = _shape(key, meta[key], max_voxels) if key == "shape" else check(key, meta[key])
     for key, (check, default) in OPTIONAL_META_KEYS.items():
         out[key] = check(key, meta[key]) if key in meta else default
     if out["max_range"] is not None and not out["max_range"] > out["min_range"]:

@@ -27,6 +27,9 @@ MAX_FIELD_BYTES = _env_bytes("FISHER_FIELD_MAX_BYTES", 4 * 2**30)
 
 #: Largest number of voxels of one field (any kernel).
 MAX_FIELD_VOXELS = 200_000_000
+#: Voxels of a tiled field's grid (:mod:`field.tiled`; only reached blocks are stored, and a query
+#: or a plan reads a bounded part of it): a 4 km x 4 km x 100 m site at 0.1 m voxels.
+MAX_TILED_VOXELS = 2 * 10**12
 
 #: Largest metadata record of a field file (bytes of its JSON, as a numpy unicode string).
 MAX_FIELD_META_BYTES = 4 * 2**20
@@ -69,5 +72,5 @@ def format_bytes(n):
     return f"{n:.3g} PiB"  # pragma: no cover
 
 
-__all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_FIELD_META_BYTES", "field_bytes", "check_field_size",
+__all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "field_bytes", "check_field_size",
            "format_bytes"]

@@ -59,7 +59,7 @@ import numpy as np
 from . import kernels
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
-from .limits import INFO_NUMBERS, check_field_size, format_bytes
+from .limits import INFO_NUMBERS, MAX_TILED_VOXELS, check_field_size, format_bytes
 from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
@@ -485,7 +485,7 @@ def _validate_meta(path, meta):
     shown = os.fspath(path)
     try:
         sub = {k: meta[k] for k in _FIELD_KEYS if k in meta}
-        checked = _check_meta({**sub, "format": "x", "version": 2}, "x", (2,))
+        checked = _check_meta({**sub, "format": "x", "version": 2}, "x", (2,), max_voxels=MAX_TILED_VOXELS)
         bv = _block_dims(tuple(meta.get("block_voxels", ())))
         dtype = meta.get("dtype")
         if dtype not in ("float32", "float64"):
