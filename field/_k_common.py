@@ -138,9 +138,20 @@ def trace_weight(wkind, inv_n2, pp, dp):
     the global form: ``(2 + |p|^2 + (u . p)^2) / n^2``. Centred: ``2 / n^2 + 2``. Translation
     block: ``2 / n^2``.
     """
-    # branch-free in the pair loop (loop-invariant coefficients, so the caller's loop vectorizes)
-    rot = 2.0 if wkind == TRACE_CENTRED else 0.0
-    glob = 1.0 if wkind == TRACE_GLOBAL else 0.0
+    rot, glob = trace_weight_coeffs(wkind)
+    return trace_weight_from(rot, glob, inv_n2, pp, dp)
+
+
+@njit(cache=True, inline="always")
+def trace_weight_coeffs(wkind):
+    """``(rot, glob)`` of :func:`trace_weight_from` for a ``TRACE_*`` kind. Hot loops take these
+    once, outside the pair loop, so that the loop has no branch and vectorizes."""
+    return (2.0 if wkind == TRACE_CENTRED else 0.0), (1.0 if wkind == TRACE_GLOBAL else 0.0)
+
+
+@njit(cache=True, inline="always")
+def trace_weight_from(rot, glob, inv_n2, pp, dp):
+    """:func:`trace_weight` from its coefficients: ``2 / n^2 + rot + glob (|p|^2 + (u . p)^2) / n^2``."""
     return 2.0 * inv_n2 + rot + glob * (pp + dp * dp * inv_n2) * inv_n2
 
 

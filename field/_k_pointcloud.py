@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._k_common import FASTMATH, MIN_D2, landmark_info_packed, trace_weight
+from ._k_common import FASTMATH, MIN_D2, landmark_info_packed, trace_weight_coeffs, trace_weight_from
 
 # ----------------------------------------------------------------------------------------------
 # Point cloud (exact sums)
@@ -54,11 +54,11 @@ def _pc_weight(vis_kind, vis_params, poly, R, q, dx, dy, dz, n2):
 
 
 @njit(cache=True, inline="always")
-def _masked_trace_weight(wkind, ok, n2, dx, dy, dz, px, py, pz, pp):
-    """:func:`trace_weight` of one landmark if ``ok``, else 0, without a branch (vectorizes)."""
+def _masked_trace_weight(rot, glob, ok, n2, dx, dy, dz, px, py, pz, pp):
+    """:func:`trace_weight_from` of one landmark if ``ok``, else 0, without a branch (vectorizes)."""
     n2s = n2 if ok else 1.0
     inv_n2 = 1.0 / n2s
-    w = trace_weight(wkind, inv_n2, pp, dx * px + dy * py + dz * pz)
+    w = trace_weight_from(rot, glob, inv_n2, pp, dx * px + dy * py + dz * pz)
     return w if ok else 0.0
 
 
@@ -80,6 +80,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, wkind, rmin2, rmax2, v
     cos_a = vis_params[0]
     c2 = cos_a * cos_a
     narrow = cos_a >= 0.0  # half-FoV below 90 deg
+    rot, glob = trace_weight_coeffs(wkind)  # once: the landmark loops stay branch-free
     for q in prange(N):
         tx = positions[q, 0]
         ty = positions[q, 1]
@@ -104,7 +105,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, wkind, rmin2, rmax2, v
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
-                s += _masked_trace_weight(wkind, ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
+                s += _masked_trace_weight(rot, glob, ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
         elif vis_kind == VIS_PINHOLE:
             xx = R[q, 0, 0]
             xy = R[q, 1, 0]
@@ -129,7 +130,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, wkind, rmin2, rmax2, v
                 ok = inside & (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= MIN_D2)
                 if use_mask:
                     ok = ok & (mask[q, i] != 0)
-                s += _masked_trace_weight(wkind, ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
+                s += _masked_trace_weight(rot, glob, ok, n2, dx, dy, dz, px, py, pz, lm_pp[i])
         elif poly.shape[0] <= 3:
             # quadratic model: Horner written out so that the loop vectorizes
             p0 = poly[0]
@@ -150,7 +151,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, wkind, rmin2, rmax2, v
                 inv_n2 = 1.0 / n2s
                 c = (zx * dx + zy * dy + zz * dz) * math.sqrt(inv_n2)
                 dp = dx * px + dy * py + dz * pz
-                w = ((p2 * c + p1) * c + p0) * trace_weight(wkind, inv_n2, lm_pp[i], dp)
+                w = ((p2 * c + p1) * c + p0) * trace_weight_from(rot, glob, inv_n2, lm_pp[i], dp)
                 s += w if ok else 0.0
         else:
             deg = poly.shape[0] - 1
@@ -172,7 +173,7 @@ def pointcloud_trace(lm, lm_pp, positions, R, inv_sigma2, wkind, rmin2, rmax2, v
                 for k in range(deg - 1, -1, -1):
                     vis = vis * c + poly[k]
                 dp = dx * px + dy * py + dz * pz
-                w = vis * trace_weight(wkind, inv_n2, lm_pp[i], dp)
+                w = vis * trace_weight_from(rot, glob, inv_n2, lm_pp[i], dp)
                 s += w if ok else 0.0
         out[q] = s * inv_sigma2
 
