@@ -217,38 +217,12 @@ class PlanResult:
         import matplotlib
 
         matplotlib.use("Agg", force=False)
-        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(7.5, 6.5), dpi=dpi)
         ax = fig.add_subplot(1, 1, 1)
-        ctx = self.plot_context
-        if ctx is not None:
-            if ctx.triangles is not None and len(ctx.triangles):
-                tri = np.asarray(ctx.triangles, dtype=np.float64)
-                # drop floor and ceiling (horizontal faces at the bounds' bottom/top): they would
-                # cover the whole picture
-                n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-                horiz = np.abs(n[:, 2]) > 0.9 * np.linalg.norm(n, axis=1)
-                z = tri[:, :, 2].mean(axis=1)
-                span = float(ctx.upper[2] - ctx.lower[2])
-                floor_ceiling = horiz & ((z <= ctx.lower[2] + 0.05 * span) | (z >= ctx.upper[2] - 0.05 * span))
-                tri = tri[~floor_ceiling & ~horiz]  # vertical faces project to their footprint lines
-                tops = np.asarray(ctx.triangles, dtype=np.float64)[horiz & ~floor_ceiling]
-                if len(tops):
-                    ax.add_collection(PolyCollection(tops[:, :, :2], facecolors="0.45", edgecolors="none", alpha=0.6))
-                if len(tri):
-                    seg = np.concatenate([tri[:, [0, 1], :2], tri[:, [1, 2], :2], tri[:, [2, 0], :2]], axis=0)
-                    ax.add_collection(LineCollection(seg, colors="0.3", linewidths=0.8))
-            if len(ctx.landmarks):
-                lm = np.asarray(ctx.landmarks)
-                ax.scatter(lm[:, 0], lm[:, 1], s=3.0, c="tab:blue", alpha=0.5, label="landmarks", rasterized=True)
-            lo, hi = np.asarray(ctx.lower), np.asarray(ctx.upper)
-            ax.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k--", lw=0.8)
-            ax.plot(*ctx.start[:2], "go", ms=9, label="start")
-            ax.plot(*ctx.goal[:2], "r*", ms=13, label="goal")
-            ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
-            ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
+        draw_scene_top_view(ax, self.plot_context)
         if len(self.positions) >= 2:
             p = self.positions
             seg = np.stack([p[:-1, :2], p[1:, :2]], axis=1)
@@ -286,6 +260,41 @@ def _umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def draw_scene_top_view(ax, ctx):
+    """Top view of a :class:`PlotContext` on matplotlib axes ``ax``: the scene's walls (vertical
+    faces as footprint lines, raised tops shaded; floor and ceiling left out), the landmarks, the
+    planning box, start and goal. Shared by the plan and the trajectory pictures."""
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    if ctx is None:
+        return
+    if ctx.triangles is not None and len(ctx.triangles):
+        tri = np.asarray(ctx.triangles, dtype=np.float64)
+        # drop floor and ceiling (horizontal faces at the bounds' bottom/top): they would
+        # cover the whole picture
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        horiz = np.abs(n[:, 2]) > 0.9 * np.linalg.norm(n, axis=1)
+        z = tri[:, :, 2].mean(axis=1)
+        span = float(ctx.upper[2] - ctx.lower[2])
+        floor_ceiling = horiz & ((z <= ctx.lower[2] + 0.05 * span) | (z >= ctx.upper[2] - 0.05 * span))
+        tri = tri[~floor_ceiling & ~horiz]  # vertical faces project to their footprint lines
+        tops = np.asarray(ctx.triangles, dtype=np.float64)[horiz & ~floor_ceiling]
+        if len(tops):
+            ax.add_collection(PolyCollection(tops[:, :, :2], facecolors="0.45", edgecolors="none", alpha=0.6))
+        if len(tri):
+            seg = np.concatenate([tri[:, [0, 1], :2], tri[:, [1, 2], :2], tri[:, [2, 0], :2]], axis=0)
+            ax.add_collection(LineCollection(seg, colors="0.3", linewidths=0.8))
+    if len(ctx.landmarks):
+        lm = np.asarray(ctx.landmarks)
+        ax.scatter(lm[:, 0], lm[:, 1], s=3.0, c="tab:blue", alpha=0.5, label="landmarks", rasterized=True)
+    lo, hi = np.asarray(ctx.lower), np.asarray(ctx.upper)
+    ax.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k--", lw=0.8)
+    ax.plot(*ctx.start[:2], "go", ms=9, label="start")
+    ax.plot(*ctx.goal[:2], "r*", ms=13, label="goal")
+    ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
+    ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
 
 
 def write_run_folder(directory, files, meta, run_id=None):

@@ -55,7 +55,7 @@ from field.rotations import matrix_to_quat_wxyz
 
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
-from .result import write_run_folder
+from .result import draw_scene_top_view, write_run_folder
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
            "INITS", "BACKENDS", "dense_collision_check"]
@@ -424,24 +424,7 @@ class TrajectoryResult:
 
         fig = Figure(figsize=(7.5, 6.5), dpi=dpi)
         ax = fig.add_subplot(1, 1, 1)
-        ctx = self.plot_context
-        if ctx is not None:
-            if ctx.triangles is not None and len(ctx.triangles):
-                tri = np.asarray(ctx.triangles, dtype=np.float64)
-                n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-                vert = np.abs(n[:, 2]) < 0.1 * np.linalg.norm(n, axis=1)
-                tri = tri[vert]
-                seg = np.concatenate([tri[:, [0, 1], :2], tri[:, [1, 2], :2], tri[:, [2, 0], :2]], axis=0)
-                ax.add_collection(LineCollection(seg, colors="0.3", linewidths=0.8))
-            if len(ctx.landmarks):
-                lm = np.asarray(ctx.landmarks)
-                ax.scatter(lm[:, 0], lm[:, 1], s=3.0, c="tab:blue", alpha=0.5, label="landmarks", rasterized=True)
-            lo, hi = np.asarray(ctx.lower), np.asarray(ctx.upper)
-            ax.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k--", lw=0.8)
-            ax.plot(*ctx.start[:2], "go", ms=9, label="start")
-            ax.plot(*ctx.goal[:2], "r*", ms=13, label="goal")
-            ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
-            ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
+        draw_scene_top_view(ax, self.plot_context)
         if len(self.initial_positions) >= 2:
             q = self.initial_positions
             ax.plot(q[:, 0], q[:, 1], "--", color="0.5", lw=1.2, label=f"initial guess ({self.init})")
