@@ -187,21 +187,10 @@ class InformationField:
             the world origin, ``M = [-I3, [p]x]`` (for reproducing it; ``trace`` and ``min_eig``
             then depend on the origin). Recorded in saved fields.
         """
-        pts = as_points(landmarks, "landmarks")
-        nrm = as_normals(normals, pts.shape[0])
-        lo, hi = as_bounds(lower, upper)
-        vs = positive_number(voxel_size, "voxel_size")
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
-        check_perturbation(perturbation)
-        _check_visibility(visibility)
-        sig = positive_number(sigma, "sigma")
-        rmin, rmax = optional_range(min_range, max_range)
-        dt = np.dtype(dtype)
-        if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
-            raise ValueError(f"dtype: must be float64 or float32, got {dt}")
-        extent = (hi - lo) / vs
-        shape = np.maximum(np.ceil(extent - 1e-9), 1).astype(np.int64)
+        pts, nrm, lo, hi, vs, sig, rmin, rmax, dt, shape = check_build_args(
+            landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, dtype,
+            perturbation,
+        )  # fmt: skip
         n_voxels = int(np.prod(shape))
         n_basis = visibility.n_basis
         check_field_size(n_voxels, n_basis, kernel, dt.itemsize)  # bytes, before allocating
@@ -637,6 +626,32 @@ def landmark_buckets(points, max_range, normals=None):
     lm = np.ascontiguousarray(pts[order].T)
     nrm = np.ascontiguousarray(nrm_in[order].T)
     return lm, np.einsum("ij,ij->j", lm, lm), (bstart, dims, origin, cell, int(reach)), nrm
+
+
+def check_build_args(landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range,
+                     dtype, perturbation):
+    """The validated arguments of a field build (dense or tiled), each ``ValueError`` naming its argument.
+
+    Returns
+    -------
+    (points (M, 3), normals (M, 3) or None, lower (3,), upper (3,), voxel_size, sigma, min_range,
+    max_range, dtype, shape (3,) int64): ``upper`` rounded up to whole voxels in ``shape``.
+    """
+    pts = as_points(landmarks, "landmarks")
+    nrm = as_normals(normals, pts.shape[0])
+    lo, hi = as_bounds(lower, upper)
+    vs = positive_number(voxel_size, "voxel_size")
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
+    check_perturbation(perturbation)
+    _check_visibility(visibility)
+    sig = positive_number(sigma, "sigma")
+    rmin, rmax = optional_range(min_range, max_range)
+    dt = np.dtype(dtype)
+    if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
+        raise ValueError(f"dtype: must be float64 or float32, got {dt}")
+    shape = np.maximum(np.ceil((hi - lo) / vs - 1e-9), 1).astype(np.int64)
+    return pts, nrm, lo, hi, vs, sig, rmin, rmax, dt, shape
 
 
 def _check_visibility(visibility):

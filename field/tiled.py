@@ -60,17 +60,14 @@ from . import kernels
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
 from .limits import INFO_NUMBERS, MAX_TILED_VOXELS, check_field_size, format_bytes
-from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation
+from .metrics import DEFAULT_PERTURBATION, SCALAR_KERNELS
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
     apply_outside_policy,
-    as_bounds,
     as_normals,
     as_points,
     as_poses,
     check_outside_policy,
-    optional_range,
-    positive_number,
 )
 from .visibility import BASIS_QUADRATIC
 
@@ -627,24 +624,14 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
     OSError: writing failed (e.g. a full disk); nothing is left at ``store``.
     """
     t_start = time.perf_counter()
-    pts = as_points(landmarks, "landmarks")
-    nrm = as_normals(normals, pts.shape[0])
-    lo, hi = as_bounds(lower, upper)
-    vs = positive_number(voxel_size, "voxel_size")
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
-    check_perturbation(perturbation)
-    from .field import _check_visibility
+    from .field import check_build_args
 
-    _check_visibility(visibility)
-    sig = positive_number(sigma, "sigma")
-    rmin, rmax = optional_range(min_range, max_range)
-    dt = np.dtype(dtype)
-    if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
-        raise ValueError(f"dtype: must be float64 or float32, got {dt}")
+    pts, nrm, lo, hi, vs, sig, rmin, rmax, dt, shape = check_build_args(
+        landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, dtype,
+        perturbation,
+    )  # fmt: skip
+    shape = [int(s) for s in shape]
     bv = _block_dims(block_voxels)
-    extent = (hi - lo) / vs
-    shape = [int(s) for s in np.maximum(np.ceil(extent - 1e-9), 1).astype(np.int64)]
     # one block's working memory is bounded like a dense field (float64 accumulator + copy)
     check_field_size(int(np.prod(bv)), visibility.n_basis, kernel, dt.itemsize, name="block_voxels")
     path = os.path.abspath(os.fspath(store))
