@@ -60,7 +60,7 @@ def run_scenario(name, seeds, speed_iterations):
                      **_localize(sc, world, P, R, seed)})  # fmt: skip
         for variant, kw in (("opt_rrtstar", {"init": "rrtstar", "initial_plan": res}),
                             ("smooth_rrtstar", {"init": "rrtstar", "initial_plan": res, "information_weight": 0.0,
-                                                "min_information_weight": 0.0}),
+                                                "min_information_weight": 0.0, "information_gain_weight": 0.0}),
                             ("opt_straight", {"init": "straight"})):  # fmt: skip
             tr = optimize_trajectory(sc, seed=seed, **kw)
             row = {"scenario": name, "seed": seed, "variant": variant, "solved": bool(tr.solved),

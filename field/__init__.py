@@ -11,7 +11,7 @@ Public API::
 from . import _numba_cache  # noqa: F401  (first: numba's cache folder must be writable before kernels load)
 from .bestview import BestView, best_view, best_yaw
 from .field import INTERPOLATIONS, KERNELS, OUTSIDE_POLICIES, InformationField
-from .gradients import Gradient, field_gradient
+from .gradients import Gradient, field_gradient, gradient_evaluator
 from .harmonic import HarmonicVisibility
 from .metrics import (
     DEFAULT_PERTURBATION,
@@ -44,6 +44,7 @@ __all__ = [
     "get_metric",
     "metric_of_matrices",
     "field_gradient",
+    "gradient_evaluator",
     "Gradient",
     "best_view",
     "best_yaw",

@@ -52,10 +52,10 @@ import numpy as np
 from . import _gradient_kernels as gk
 from .field import INTERPOLATIONS
 from .metrics import METRICS, metric_for_kernel
-from .validation import apply_outside_policy, as_poses
+from .validation import apply_outside_policy, as_poses, check_outside_policy
 from .visibility import BASIS_QUADRATIC
 
-__all__ = ["Gradient", "field_gradient", "GRADIENT_METRICS"]
+__all__ = ["Gradient", "field_gradient", "gradient_evaluator", "GRADIENT_METRICS"]
 
 #: Metrics with an analytic gradient (all of them), name -> kernel code, from the one registry
 #: (in code order).
@@ -169,27 +169,41 @@ def field_gradient(field, positions, rotations, metric=None, interpolation="tril
         ``value (N,)``, ``d_position (N, 3)``, ``d_rotation (N, 3)`` (unbatched for a single
         pose). See the module docstring for the conventions.
     """
+    return gradient_evaluator(field, metric, interpolation, outside)(positions, rotations)
+
+
+def gradient_evaluator(field, metric=None, interpolation="trilinear", outside="raise"):
+    """:func:`field_gradient` with the field's arrays and the arguments prepared once.
+
+    Returns ``fn(positions, rotations) -> Gradient`` (validated per call as
+    :func:`field_gradient`). For many small batches of one field, e.g. an optimizer's cost
+    (:func:`planner.optimize_trajectory`). The evaluator keeps the kernel arrays of the
+    moment it was made: make a new one after ``add_landmarks`` / ``remove_landmarks``.
+    """
     check_field(field)
     code = metric_code(field, metric)
     trilinear = check_interpolation(interpolation)
+    check_outside_policy(outside)
     box = (np.asarray(field.lower, dtype=np.float64), np.asarray(field.upper, dtype=np.float64))
-    t, R, single, mask = as_poses(positions, rotations, box=box)
-    t, nan_mask = apply_outside(field, t, single, mask, outside)
-    kernel, lower, vs, shape, kind, L, params, scale = field_arrays(field)
-    n = t.shape[0]
-    value = np.empty(n)
-    d_position = np.empty((n, 3))
-    d_rotation = np.empty((n, 3))
-    gk.for_batch(gk.gradient_query, n)(
-        kernel, lower, vs, shape, kind, L, params, scale, t, R, trilinear, code, value, d_position, d_rotation
-    )
-    if nan_mask is not None:
-        value[nan_mask] = np.nan
-        d_position[nan_mask] = np.nan
-        d_rotation[nan_mask] = np.nan
-    if single:
-        return Gradient(float(value[0]), d_position[0], d_rotation[0])
-    return Gradient(value, d_position, d_rotation)
+    arrays = field_arrays(field)
+
+    def evaluate(positions, rotations):
+        t, R, single, mask = as_poses(positions, rotations, box=box)
+        t, nan_mask = apply_outside_policy(t, single, mask, outside, box[0], box[1])
+        n = t.shape[0]
+        value = np.empty(n)
+        d_position = np.empty((n, 3))
+        d_rotation = np.empty((n, 3))
+        gk.for_batch(gk.gradient_query, n)(*arrays, t, R, trilinear, code, value, d_position, d_rotation)
+        if nan_mask is not None:
+            value[nan_mask] = np.nan
+            d_position[nan_mask] = np.nan
+            d_rotation[nan_mask] = np.nan
+        if single:
+            return Gradient(float(value[0]), d_position[0], d_rotation[0])
+        return Gradient(value, d_position, d_rotation)
+
+    return evaluate
 
 
 def axis_gradient(d_rotation, rotations):

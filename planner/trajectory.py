@@ -23,7 +23,11 @@ central finite differences)
       (:class:`planner.objective.ThresholdShaping`, the same threshold as the RRT* objective)
       of the metric ``m``: ``information_weight * mean_i c(m_i)`` plus the soft maximum of the
       deficits ``min_information_weight * tau * log sum_i exp(delta_i / tau)``
-      (``delta_i = min(max(thr - m_i, 0) / |thr|, 10)``, ``tau = 0.05``), a soft max-min term.
+      (``delta_i = min(max(thr - m_i, 0) / |thr|, 10)``, ``tau = 0.05``), a soft max-min term,
+      plus the gain ``-information_gain_weight * mean_i log(1 + max(m_i, 0) / |thr|)``, which
+      keeps rewarding information where the threshold potential is already 0 (without it the
+      smoothness pulls the trajectory back to the threshold, and localization along it was
+      worse than along the RRT* polyline in two examples).
       The field backend uses :func:`field.field_gradient` (one batched call per evaluation;
       the yaw derivative is ``d_rotation[:, 2]``); the point-cloud backend the exact cone
       (no occlusion) with central finite differences (one batched call of ``9 S`` poses);
@@ -53,6 +57,7 @@ import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz
 
+from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
 from .result import draw_scene_top_view, write_run_folder
@@ -70,9 +75,8 @@ SOFTMIN_TAU = 0.05
 PC_STEP_POSITION, PC_STEP_YAW = 1e-4, 1e-4
 #: Slack of the limit check after time scaling (relative).
 LIMIT_TOL = 1e-6
-#: Extra L-BFGS-B rounds (min_information_weight x 4 each) while the minimum information of an
-#: RRT*-initialized trajectory is below the initial guess's.
-MAX_EXTRA_ROUNDS = 2
+#: Factor on min_information_weight per extra L-BFGS-B round (``trajectory.max_rounds``).
+ROUND_WEIGHT_FACTOR = 4.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -90,10 +94,13 @@ def _basis(t, order):
 
 
 class BSpline:
-    """Basis matrices of a uniform cubic B-spline with ``n`` control points at parameters ``u``.
+    """Basis of a uniform cubic B-spline with ``n`` control points at parameters ``u (S,)``.
 
     ``basis(order)`` is a sparse ``(S, n)`` matrix: ``basis(k) @ C`` is the k-th derivative in
-    ``u`` at the samples (divide by ``h^k`` for time derivatives).
+    ``u`` at the samples (divide by ``h^k`` for time derivatives). ``apply(order, C)`` computes
+    the same product and ``adjoint(order, G_samples, G)`` accumulates its transpose, both with
+    the banded numba kernels of :mod:`planner._spline_kernels` (the optimizer's hot path; a
+    test pins them to the sparse matrices).
     """
 
     def __init__(self, n, u):
@@ -104,16 +111,35 @@ class BSpline:
         self.u = u
         seg = np.minimum(np.floor(u).astype(np.int64), n - 4)
         self._t = u - seg
+        self._first = np.ascontiguousarray(seg)
         self._cols = seg[:, None] + np.arange(4)[None]
         self._cache = {}
+        self._weights = {}
+
+    def weights(self, order=0):
+        """(S, 4) float64: the non-zeros of each row of ``basis(order)``."""
+        if order not in self._weights:
+            self._weights[order] = np.ascontiguousarray(_basis(self._t, order))
+        return self._weights[order]
 
     def basis(self, order=0):
         if order not in self._cache:
-            vals = _basis(self._t, order)
+            vals = self.weights(order)
             S = len(self.u)
             rows = np.repeat(np.arange(S), 4)
             self._cache[order] = sp.csr_matrix((vals.ravel(), (rows, self._cols.ravel())), shape=(S, self.n))
         return self._cache[order]
+
+    def apply(self, order, C):
+        """``basis(order) @ C`` for C (n, D) float64: (S, D)."""
+        C = np.ascontiguousarray(C, dtype=np.float64)
+        out = np.empty((len(self.u), C.shape[1]))
+        spline_apply(self.weights(order), self._first, C, out)
+        return out
+
+    def adjoint(self, order, G_samples, G):
+        """``G += basis(order).T @ G_samples`` in place: G_samples (S, D), G (n, D) float64."""
+        spline_adjoint(self.weights(order), self._first, np.ascontiguousarray(G_samples, dtype=np.float64), G)
 
 
 def _jerk_matrix(n):
@@ -158,7 +184,8 @@ class TrajectoryCost:
     length_ref : float, m (smoothness normalization)
     """
 
-    TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "collision", "limits")
+    TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
+             "limits")
 
     def __init__(self, start, goal, n, duration, n_samples, metric_grad, sdf, radius, lower, upper, spec, threshold,
                  R_body_cam, length_ref):
@@ -170,8 +197,8 @@ class TrajectoryCost:
         self.duration = float(duration)
         self.h = self.duration / (self.n - 3)
         self.spline = BSpline(self.n, np.linspace(0.0, self.n - 3, int(n_samples)))
-        self.B0, self.B1, self.B2 = (self.spline.basis(k) for k in (0, 1, 2))
         self.D3 = _jerk_matrix(self.n)
+        self.D3T = self.D3.T.tocsr()
         self.metric_grad = metric_grad
         self.sdf = sdf
         self.radius = float(radius)
@@ -196,9 +223,10 @@ class TrajectoryCost:
     def variables(self, C):
         return np.ascontiguousarray(C[3:-3], dtype=np.float64).ravel()
 
-    def poses(self, C, B=None):
-        B = self.B0 if B is None else B
-        Y = B @ C
+    def poses(self, C, spline=None):
+        """``(positions (S, 3) m, R_world_body (S, 3, 3), R_world_cam (S, 3, 3))`` at the samples of
+        ``spline`` (a :class:`BSpline` over the same control points; default the cost samples)."""
+        Y = (self.spline if spline is None else spline).apply(0, C)
         Rb = _yaw_matrices(Y[:, 3])
         return Y[:, :3], Rb, Rb @ self.R_body_cam
 
@@ -212,23 +240,26 @@ class TrajectoryCost:
         sp_ = self.spec
         h = self.h
         T = self.duration
+        spl = self.spline
         if "smoothness" in want or "yaw_smoothness" in want:
             J = self.D3 @ C  # (n-3, 4)
             k_pos = sp_.smoothness_weight * T**5 / (720.0 * self.length_ref**2) / h**5
             k_yaw = sp_.yaw_smoothness_weight * T**5 / 720.0 / h**5
             if "smoothness" in want:
                 out["smoothness"] = float(k_pos * np.sum(J[:, :3] ** 2))
-                G[:, :3] += 2.0 * k_pos * (self.D3.T @ J[:, :3])
+                G[:, :3] += 2.0 * k_pos * (self.D3T @ J[:, :3])
             if "yaw_smoothness" in want:
                 out["yaw_smoothness"] = float(k_yaw * np.sum(J[:, 3] ** 2))
-                G[:, 3] += 2.0 * k_yaw * (self.D3.T @ J[:, 3])
-        need_pose = want & {"information", "min_information", "collision"}
-        if need_pose:
-            P, _, Rc = self.poses(C)
-        if want & {"information", "min_information"}:
-            gP = np.zeros_like(P)
-            gyaw = np.zeros(len(P))
-            if self.metric_grad is not None and (sp_.information_weight > 0 or sp_.min_information_weight > 0):
+                G[:, 3] += 2.0 * k_yaw * (self.D3T @ J[:, 3])
+        info_terms = {"information", "min_information", "information_gain"}
+        if want & (info_terms | {"collision"}):
+            Y = spl.apply(0, C)
+            P = Y[:, :3]
+            Rc = _yaw_matrices(Y[:, 3]) @ self.R_body_cam
+            gY = np.zeros_like(Y)  # d cost / d (x, y, z, yaw) per sample
+        if want & info_terms:
+            weights = (sp_.information_weight, sp_.min_information_weight, sp_.information_gain_weight)
+            if self.metric_grad is not None and max(weights) > 0:
                 t0 = time.perf_counter()
                 m, dp, dyaw = self.metric_grad(P, Rc)
                 self.metric_time += time.perf_counter() - t0
@@ -249,39 +280,42 @@ class TrajectoryCost:
                     lse = zmax + math.log(w.sum())
                     out["min_information"] = float(sp_.min_information_weight * SOFTMIN_TAU * lse)
                     dJ_dm += sp_.min_information_weight * (w / w.sum()) * ddelta_dm
-                dp = np.where(np.isfinite(dp), dp, 0.0)
-                dyaw = np.where(np.isfinite(dyaw), dyaw, 0.0)
-                gP = dJ_dm[:, None] * dp
-                gyaw = dJ_dm * dyaw
+                if "information_gain" in want:
+                    ok = np.isfinite(m) & (m > 0)
+                    r = np.where(ok, m, 0.0) / self.scale
+                    out["information_gain"] = float(-sp_.information_gain_weight * np.mean(np.log1p(r)))
+                    dJ_dm += np.where(ok, -sp_.information_gain_weight / S / (1.0 + r) / self.scale, 0.0)
+                gY[:, :3] += dJ_dm[:, None] * np.where(np.isfinite(dp), dp, 0.0)
+                gY[:, 3] += dJ_dm * np.where(np.isfinite(dyaw), dyaw, 0.0)
             else:
-                out.update({k: 0.0 for k in ("information", "min_information") if k in want})
-            G[:, :3] += self.B0.T @ gP
-            G[:, 3] += self.B0.T @ gyaw
+                out.update({k: 0.0 for k in info_terms if k in want})
         if "collision" in want:
             val = 0.0
-            gP = np.zeros_like(P)
             w = sp_.collision_weight
             if self.sdf is not None and w > 0:
                 d, gd = self.sdf.query(P)
                 e = np.maximum(self.radius - d, 0.0)
                 val += w * float(np.sum(e**2))
-                gP += -2.0 * w * e[:, None] * gd
+                gY[:, :3] -= (2.0 * w * e)[:, None] * gd
             if w > 0:
                 lo = np.maximum(self.lower - P, 0.0)
                 hi = np.maximum(P - self.upper, 0.0)
                 val += w * float(np.sum(lo**2) + np.sum(hi**2))
-                gP += 2.0 * w * (hi - lo)
+                gY[:, :3] += 2.0 * w * (hi - lo)
             out["collision"] = val
-            G[:, :3] += self.B0.T @ gP
+        if want & (info_terms | {"collision"}):
+            spl.adjoint(0, gY, G)
         if "limits" in want:
             val = 0.0
             wl = sp_.limit_weight
-            for B, order, lim in ((self.B1, 1, sp_.max_speed), (self.B2, 2, sp_.max_acceleration)):
-                V = (B @ C[:, :3]) / h**order
+            C3 = np.ascontiguousarray(C[:, :3])
+            G3 = np.zeros((self.n, 3))
+            for order, lim in ((1, sp_.max_speed), (2, sp_.max_acceleration)):
+                V = spl.apply(order, C3) / h**order
                 e = np.maximum(np.sum(V**2, axis=1) / lim**2 - 1.0, 0.0)
                 val += wl * float(np.sum(e**2))
-                dV = wl * 2.0 * e[:, None] * 2.0 * V / lim**2
-                G[:, :3] += (B.T @ dV) / h**order
+                spl.adjoint(order, (wl * 4.0 / lim**2 / h**order) * e[:, None] * V, G3)
+            G[:, :3] += G3
             out["limits"] = val
         self.evaluations += 1
         return out, self.variables(G)
@@ -295,13 +329,15 @@ class TrajectoryCost:
 # metric backends with gradients
 # ----------------------------------------------------------------------------------------------
 def field_metric_grad(fld, metric):
-    """``(positions, R_world_cam) -> (m, d_position, d_yaw)`` from :func:`field.field_gradient`
+    """``(positions, R_world_cam) -> (m, d_position, d_yaw)`` from :func:`field.gradient_evaluator`
     (a yaw about world z: ``d_yaw = d_rotation[:, 2]``)."""
-    from field import field_gradient
+    from field import gradient_evaluator
+
+    evaluate = gradient_evaluator(fld, metric, outside="clip")
 
     def fn(P, Rc):
-        g = field_gradient(fld, P, Rc, metric, outside="clip")
-        return np.asarray(g.value), np.asarray(g.d_position), np.asarray(g.d_rotation)[:, 2]
+        g = evaluate(P, Rc)
+        return g.value, g.d_position, g.d_rotation[:, 2]
 
     return fn
 
@@ -673,6 +709,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
     x0 = X0.ravel()
     terms0, _ = cost.terms(x0)
+    cost.metric_time, cost.evaluations = 0.0, 0  # the optimizer's own (the first call may compile)
     stats["setup_time"] = time.perf_counter() - t_setup0
 
     t0 = time.perf_counter()
@@ -681,15 +718,16 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         sol = scipy.optimize.minimize(cost, x, jac=True, method="L-BFGS-B",
                                       options={"maxiter": int(spec.max_iterations), "maxcor": 20})
         x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
-        if init != "rrtstar" or rounds > MAX_EXTRA_ROUNDS or not cost.spec.information_weight + cost.spec.min_information_weight:
+        info_weights = cost.spec.information_weight + cost.spec.min_information_weight + cost.spec.information_gain_weight
+        if init != "rrtstar" or rounds >= spec.max_rounds or not info_weights:
             break
         # continuation: the minimum information must not fall below the initial guess's
         u_q = _u_at_spacing(n, cost.control_points(x), spec.sample_spacing)
-        Pq, _, Rq = cost.poses(cost.control_points(x), BSpline(n, u_q).basis(0))
+        Pq, _, Rq = cost.poses(cost.control_points(x), BSpline(n, u_q))
         mq = metric_grad(Pq, Rq)[0]
         if not np.nanmin(mq) < init_min:
             break
-        cost.spec = dataclasses.replace(cost.spec, min_information_weight=4.0 * max(cost.spec.min_information_weight, 1.0))
+        cost.spec = dataclasses.replace(cost.spec, min_information_weight=ROUND_WEIGHT_FACTOR * max(cost.spec.min_information_weight, 1.0))
     opt_time = time.perf_counter() - t0
     stats["rounds"] = rounds
     stats["final_min_information_weight"] = float(cost.spec.min_information_weight)
@@ -713,13 +751,13 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
 
     # reported samples (every sample_spacing of arclength) and the dense check (check_spacing)
     u_out = _u_at_spacing(n, C, spec.sample_spacing)
-    P, Rb, Rc = cost.poses(C, BSpline(n, u_out).basis(0))
+    P, Rb, Rc = cost.poses(C, BSpline(n, u_out))
     if backend == "pointcloud":
         info = np.asarray(pc.metric(P, Rc, vis, metric=metric), dtype=np.float64)
     else:
         info = np.asarray(fld.metric(P, Rc, metric=metric, interpolation="trilinear", outside="clip"), dtype=np.float64)
     u_chk = _u_at_spacing(n, C, spec.check_spacing)
-    Pc, Rbc, _ = cost.poses(C, BSpline(n, u_chk).basis(0))
+    Pc, Rbc, _ = cost.poses(C, BSpline(n, u_chk))
     ok, why = dense_collision_check(world.collision, Pc, Rbc)
     ends_err = max(float(np.abs(P[0] - start_p).max()), float(np.abs(P[-1] - goal_p).max()))
     stats["end_position_error"] = ends_err

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from ._kernels import trilinear_distance
 from .geometry import box_local_abs, points_in_boxes
 from .tolerances import INSIDE_TOL
 
@@ -52,7 +53,22 @@ class DistanceField:
         return self.values.shape
 
     def query(self, positions):
-        """Distance ``(N,)`` m and its gradient ``(N, 3)`` at ``positions (N, 3)`` m (trilinear)."""
+        """Distance ``(N,)`` m and its gradient ``(N, 3)`` at ``positions (N, 3)`` m (trilinear;
+        the numba kernel :func:`scenes._kernels.trilinear_distance`, pinned to
+        :meth:`query_reference` by a test)."""
+        p = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
+        d = np.empty(len(p))
+        grad = np.empty((len(p), 3))
+        trilinear_distance(self._values_c, np.asarray(self.lower, dtype=np.float64), float(self.pitch), p, d, grad)
+        return d, grad
+
+    @property
+    def _values_c(self):
+        v = self.values
+        return v if v.flags.c_contiguous and v.dtype == np.float64 else np.ascontiguousarray(v, dtype=np.float64)
+
+    def query_reference(self, positions):
+        """The same as :meth:`query` in vectorized numpy (the independent reference of the tests)."""
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         shape = np.array(self.values.shape)
         u = (p - self.lower) / self.pitch

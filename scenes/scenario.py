@@ -613,10 +613,17 @@ class TrajectorySpec:
                                        "default) along the samples.")
     min_information_weight: float = _f(20.0, kind="float", ge=0.0,
                                        doc="Weight of the soft maximum of the shaped deficits (the soft minimum information).")
+    information_gain_weight: float = _f(50.0, kind="float", ge=0.0,
+                                        doc="Weight of the mean log gain above zero, ``-mean log(1 + max(m, 0) / |threshold|)``: "
+                                            "keeps raising the information where the threshold potential is already 0.")
     collision_weight: float = _f(1000.0, kind="float", ge=0.0,
                                  doc="Weight of the squared clearance deficit (per m^2, summed over samples).")
     limit_weight: float = _f(10.0, kind="float", ge=0.0, doc="Weight of the speed and acceleration limit penalties.")
-    max_iterations: int = _f(200, kind="int", gt=0, le=100_000, doc="L-BFGS-B iterations.")
+    max_iterations: int = _f(200, kind="int", gt=0, le=100_000, doc="L-BFGS-B iterations per round.")
+    max_rounds: int = _f(3, kind="int", gt=0, le=20,
+                         doc="L-BFGS-B rounds: while an RRT*-initialized trajectory's minimum information is below the "
+                             "initial guess's, min_information_weight is multiplied by 4 and the optimization goes on "
+                             "(1 = a single round).")
 
 
 @dataclass(frozen=True, kw_only=True)

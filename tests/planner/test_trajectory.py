@@ -57,10 +57,24 @@ def _check_gradient(cost, x, term, eps=1e-6, rtol=2e-4):
         assert g @ v == pytest.approx(fd, rel=rtol, abs=1e-9 * max(1.0, abs(vals[term]))), term
 
 
-@pytest.mark.parametrize("term", ["smoothness", "yaw_smoothness", "information", "min_information"])
+@pytest.mark.parametrize("term", ["smoothness", "yaw_smoothness", "information", "min_information",
+                                  "information_gain"])
 def test_gradients_match_central_differences(room, term):
-    cost, x = _cost(room)
+    cost, x = _cost(room, spec_changes={"information_gain_weight": 50.0})
+    if term == "information_gain":
+        vals, _ = cost.terms(x, [term])
+        assert vals[term] < 0  # a reward: -mean log(1 + m / |threshold|) with m > 0 somewhere
+        cost.spec = dataclasses.replace(cost.spec, information_gain_weight=-50.0)  # positive for the check
     _check_gradient(cost, x, term)
+
+
+def test_information_gain_term_closed_form(room):
+    cost, x = _cost(room, spec_changes={"information_gain_weight": 7.0})
+    sc, world, fld, sdf = room
+    P, _, Rc = cost.poses(cost.control_points(x))
+    m = fld.metric(P, Rc, metric=sc.objective.metric, interpolation="trilinear", outside="clip")
+    expected = -7.0 * np.mean(np.log1p(np.maximum(m, 0.0) / 6e6))
+    assert cost.terms(x, ["information_gain"])[0]["information_gain"] == pytest.approx(expected, rel=1e-12)
 
 
 def test_collision_gradient(room):
@@ -96,6 +110,36 @@ def test_bspline_clamped_ends_and_derivatives():
     du = u[1] - u[0]
     assert np.allclose(np.gradient(P, du, axis=0)[5:-5], V[5:-5], atol=1e-3)
     assert np.allclose(np.gradient(V, du, axis=0)[5:-5], A[5:-5], atol=0.1)  # jerk jumps at knots
+
+
+def test_bspline_banded_kernels_equal_the_sparse_basis():
+    rng = np.random.default_rng(4)
+    n = 11
+    u = np.r_[0.0, rng.uniform(0, n - 3, 200), n - 3, 1.0, 2.0]  # ends and knots included
+    s = BSpline(n, u)
+    C = rng.normal(size=(n, 4))
+    Gs = rng.normal(size=(len(u), 4))
+    for k in (0, 1, 2):
+        B = s.basis(k).toarray()
+        assert np.allclose(s.apply(k, C), B @ C, rtol=0, atol=1e-13)
+        G = np.ones((n, 4))
+        s.adjoint(k, Gs, G)
+        assert np.allclose(G, 1.0 + B.T @ Gs, rtol=0, atol=1e-12)
+
+
+def test_distance_query_kernel_equals_numpy_reference(room):
+    sc, world, fld, sdf = room
+    rng = np.random.default_rng(5)
+    lo = sdf.lower
+    hi = sdf.lower + sdf.pitch * (np.array(sdf.shape) - 1)
+    p = lo - 1.0 + rng.random((500, 3)) * (hi - lo + 2.0)  # outside the grid on some axes too
+    nodes = lo + sdf.pitch * rng.integers(0, np.array(sdf.shape), (50, 3))  # exactly on nodes / faces
+    p = np.concatenate([p, nodes, [hi, lo]])
+    d, g = sdf.query(p)
+    d_ref, g_ref = sdf.query_reference(p)
+    assert np.allclose(d, d_ref, rtol=0, atol=1e-12)
+    assert np.allclose(g, g_ref, rtol=0, atol=1e-10)
+    assert (g[(p < lo) | (p > hi)] == 0).all()
 
 
 def test_distance_field_value_and_gradient(room):
