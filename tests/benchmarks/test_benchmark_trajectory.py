@@ -1,0 +1,48 @@
+"""Trajectory benchmark smoke run (``python -m benchmarks.trajectory --quick``)."""
+
+import json
+import math
+
+import pytest
+
+from benchmarks import trajectory
+
+
+@pytest.mark.timeout(300)
+def test_quick_run(tmp_path):
+    out = tmp_path / "bench"
+    res = trajectory.main(["--quick", "--out", str(out)])
+    assert (out / "trajectory.json").is_file() and (out / "trajectory.md").is_file()
+    assert not list(out.glob(".*")), "temporary files left behind"
+    saved = json.loads((out / "trajectory.json").read_text())
+    assert saved["seeds"] == [0] and saved["versions"]["numpy"]
+    rows = saved["rows"]
+    assert {r["variant"] for r in rows} == set(trajectory.VARIANTS)
+    for r in rows:
+        if r["solved"]:
+            assert r["loc_samples"] > 5 and 0 <= r["loc_failures"] <= r["loc_samples"]
+            assert 0.0 <= r["loc_failure_rate"] <= 1.0 and math.isfinite(r["loc_median"])
+    s = res["summary"]["room"]
+    assert s["pairs"]["n"] == 1
+    sp = s["speed"]
+    assert sp["field"]["iterations"] > 0 and sp["ratio_per_iteration"] > 0
+    assert sp["field"]["iterations"] <= 5 and sp["pointcloud"]["iterations"] <= 5  # one round of 5
+    mm = s["maximin"]
+    assert math.isfinite(mm["value"]) and mm["pairs_2x_above_maximin"] in (0, 1)
+    # the table has one row per variant and one pair row
+    md = (out / "trajectory.md").read_text()
+    assert md.count("| room |") == len(trajectory.VARIANTS) + 1
+
+
+def test_summary_logic():
+    def row(variant, info_min, length, loc, fail, **kw):
+        return dict(scenario="s", seed=0, variant=variant, solved=True, information_min=info_min, path_length=length,
+                    loc_median=loc, loc_failure_rate=fail, optimization_time=1.0, limits_ok=True, **kw)
+
+    rows = [row("rrtstar", 1.0, 10.0, 0.02, 0.1), row("opt_rrtstar", 3.0, 11.0, 0.01, 0.0),
+            row("smooth_rrtstar", 1.2, 9.0, 0.03, 0.2), row("opt_straight", 2.0, 9.5, 0.02, 0.0)]
+    s = trajectory.summarize(rows, {}, {"s": {"value": 2.0}})["s"]
+    p = s["pairs"]
+    assert (p["n"], p["min_ge_rrtstar"], p["loc_median_le_rrtstar"], p["loc_failure_le_rrtstar"]) == (1, 1, 1, 1)
+    assert p["min_2x_smooth"] == 1 and p["median_min_ratio_vs_smooth"] == pytest.approx(2.5)
+    assert s["maximin"]["pairs_2x_above_maximin"] == 1  # 2 x 1.2 > 2.0
