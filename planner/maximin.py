@@ -1,0 +1,398 @@
+"""The best achievable minimum information between start and goal: a widest path on a lattice.
+
+``maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2) -> MaximinResult``: over
+all collision-free ``xyz_yaw`` lattice paths from start to goal, the largest minimum of the
+field metric along the path (a bottleneck, or widest, path), and the shortest such path.
+
+The lattice
+    Positions ``lower + step * (i, j, k)`` in the world's bounds (``Problem.lower`` / ``upper``)
+    times ``yaw_bins`` yaws ``2 pi b / yaw_bins``; node id ``b * positions + position``. A node
+    is free when its position is (``collision.is_valid_many``); its value is ``field.metric`` at
+    the camera pose ``R_world_cam = Rz(yaw) @ R_body_cam`` (nearest interpolation, positions
+    clipped into the field; NaN counts as not free). Edges: the 6 position neighbours at the same
+    yaw (both ends and ``edge_checks`` evenly spaced interior points free) and the two
+    neighbouring yaw bins at the same position (cyclic). A path's value is the minimum over its
+    *nodes*: between nodes nothing is seen, so coarse yaw bins overestimate (a yaw step skips the
+    yaws in between); refine ``yaw_bins`` to see the convergence. The start and the goal are
+    each joined to the nearest free lattice position with a free straight segment to it, at the
+    nearest yaw bin; the value includes the start and goal poses' own values.
+Algorithm (numba, on the implicit lattice: no edge arrays)
+    1. the bottleneck (:func:`lattice_bottleneck`): union-find over the nodes in descending
+       value order, stopped when the start and goal nodes join: exact, no threshold search;
+    2. the path (:func:`shortest_path`): A* over the nodes ``>= value``, cost position steps then
+       yaw steps (lexicographic, integers): the shortest in metres, then the fewest yaw steps.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import numbers
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .api import problem_from_scenario
+from .worlds import load, world_and_field
+
+__all__ = ["MAX_LATTICE_NODES", "MaximinResult", "lattice_bottleneck", "maximin_path", "shortest_path"]
+
+log = logging.getLogger("planner")
+
+#: The largest lattice (positions x yaw bins) :func:`maximin_path` builds (about 40 bytes a node).
+MAX_LATTICE_NODES = 20_000_000
+#: Poses per batched metric call (groups of yaw bins).
+_METRIC_BATCH = 1 << 20
+#: Free lattice positions tried, nearest first, to join the start or the goal to the lattice.
+_JOIN_CANDIDATES = 64
+
+
+@dataclass(frozen=True)
+class MaximinResult:
+    """Outcome of :func:`maximin_path`.
+
+    Attributes
+    ----------
+    value : float, the metric's units; the lattice max-min, the start and goal poses' own values
+        included; NaN when there is no path (see ``message``)
+    positions : (K, 3) float64, world frame, m; the start first, the goal last, lattice nodes
+        between (consecutive ones one ``position_step`` or one yaw bin apart); ``(0, 3)`` if none
+    yaws : (K,) float64, rad; body yaw (``R_world_body = Rz(yaw)``), unwrapped (steps within
+        ``[-pi, pi]``) from the start's yaw; the last equals the goal's modulo ``2 pi``
+    metric : str
+    position_step : float, m
+    yaw_bins : int
+    nodes : int, lattice nodes (positions x yaw bins)
+    free_nodes : int, nodes whose position is collision-free
+    compute_time : float, s; lattice, values, search and path (not the scenario's loading and
+        its world and field, which are cached and shared with planning)
+    path_length : float, m; length of ``positions`` (NaN when there is no path)
+    message : str, empty on success, else why there is no path
+    """
+
+    value: float
+    positions: np.ndarray
+    yaws: np.ndarray
+    metric: str
+    position_step: float
+    yaw_bins: int
+    nodes: int
+    free_nodes: int
+    compute_time: float
+    path_length: float
+    message: str = ""
+
+
+# numba kernels: the implicit lattice, union-find, an indexed binary min-heap
+@njit(cache=True)
+def _neighbours(u, mask, strides, bins, out):
+    """Neighbour node ids of node ``u`` into ``out`` (8,); returns how many (the last two: yaw)."""
+    n_pos, cnt = mask.shape[0], 0
+    b, p = u // n_pos, u % n_pos
+    for a in range(3):
+        if mask[p] & (1 << a):
+            out[cnt] = u + strides[a]
+            cnt += 1
+        if p >= strides[a] and mask[p - strides[a]] & (1 << a):
+            out[cnt] = u - strides[a]
+            cnt += 1
+    out[cnt] = ((b + 1) % bins) * n_pos + p
+    out[cnt + 1] = ((b + bins - 1) % bins) * n_pos + p
+    return cnt + 2
+
+
+@njit(cache=True)
+def _find(parent, x):
+    while parent[x] != x:
+        parent[x] = x = parent[parent[x]]  # path halving
+    return x
+
+
+@njit(cache=True)
+def _activate(u, parent, active, mask, strides, bins, nb):
+    """Activate node ``u`` (union-find: joined to its active neighbours); whether it merged any."""
+    parent[u], active[u], merged = u, 1, False
+    for j in range(_neighbours(u, mask, strides, bins, nb)):
+        if active[nb[j]]:
+            r, q = _find(parent, u), _find(parent, nb[j])
+            if r != q:
+                parent[r] = q
+                merged = True
+    return merged
+
+
+@njit(cache=True)
+def _bottleneck(values, cap, lows, mask, strides, bins, s, g):
+    """:func:`lattice_bottleneck`'s kernel; ``lows`` (K,) descending bucket bounds, the last -inf."""
+    n, count = values.shape[0], 0
+    parent, active, nb = np.empty(n, np.int32), np.zeros(n, np.uint8), np.empty(8, np.int64)  # parent: where active
+    for u in range(n):  # everything not below cap (s and g among them), in id order
+        if values[u] >= cap:
+            _activate(u, parent, active, mask, strides, bins, nb)
+            count += 1
+    if _find(parent, s) == _find(parent, g):
+        return cap, count
+    bucket, start, neg_lows = np.full(n, -1, np.int16), np.zeros(lows.shape[0] + 1, np.int64), -lows
+    for u in range(n):
+        if values[u] < cap and values[u] > -np.inf:
+            bucket[u] = np.searchsorted(neg_lows, -values[u])  # the first k with lows[k] <= value
+            start[bucket[u] + 1] += 1
+    start = np.cumsum(start)
+    fill, order = start[:-1].copy(), np.empty(start[-1], np.int32)
+    for u in range(n):  # a counting sort by bucket
+        if bucket[u] >= 0:
+            order[fill[bucket[u]]] = u
+            fill[bucket[u]] += 1
+    for k in range(lows.shape[0]):  # the buckets in descending order, each sorted when reached
+        seg = order[start[k] : start[k + 1]]
+        for i in np.argsort(-values[seg]):
+            count += 1
+            if _activate(seg[i], parent, active, mask, strides, bins, nb) and _find(parent, s) == _find(parent, g):
+                return values[seg[i]], count
+    return -np.inf, count
+
+
+def lattice_bottleneck(values, mask, strides, s, g, buckets=1024):
+    """Largest minimum node value over lattice paths from node ``s`` to node ``g`` (exact).
+
+    Union-find over the nodes in descending value order, stopped when ``s`` and ``g`` join: the
+    nodes not below ``min(values[s], values[g])`` first, in any order (nothing above the start's
+    or the goal's own value matters), then the others by buckets (bounds: quantiles of a
+    sample; a counting sort), each sorted when reached: the lattice is never sorted as a whole.
+
+    Parameters
+    ----------
+    values : (N,) float64, node values (``-inf``: not free); node ``b * positions + position``
+        for yaw bin ``b``, ``N = bins * positions``; yaw neighbours are the bins ``b +- 1``, cyclic
+    mask : (positions,) uint8, bit ``a`` set: the edge to the ``+a`` position neighbour is free
+        (clear at the upper face of axis ``a`` and at non-free positions)
+    strides : (3,) int64, position index strides of the C-ordered position grid
+    s, g : int, node ids
+    buckets : int in [1, 32766], the most buckets
+
+    Returns
+    -------
+    value : float, ``-inf`` when ``g`` is not reachable from ``s``
+    activated : int, nodes activated
+    """
+    cap = min(values[s], values[g])
+    if not cap > -np.inf:
+        return -np.inf, 0
+    sample = values[:: max(1, len(values) // (64 * buckets))]
+    sample = np.sort(sample[(sample < cap) & (sample > -np.inf)])
+    lows = np.append(np.unique(sample[:: max(1, -(-len(sample) // buckets))])[::-1], -np.inf)
+    value, count = _bottleneck(values, float(cap), lows, mask, strides, values.shape[0] // mask.shape[0], s, g)
+    return float(value), int(count)
+
+
+@njit(cache=True)
+def _heap_push(heap, where, state, key, n, size):
+    """Insert node ``n`` (``state`` 0: unseen -> 1) or move it up after its key decreased."""
+    if state[n] == 0:
+        where[n], state[n], size = size, 1, size + 1
+    i = where[n]
+    while i > 0 and key[heap[(i - 1) >> 1]] > key[n]:
+        heap[i] = heap[(i - 1) >> 1]
+        where[heap[i]] = i
+        i = (i - 1) >> 1
+    heap[i], where[n] = n, i
+    return size
+
+
+@njit(cache=True)
+def _heap_pop(heap, where, state, key, size):
+    """Remove and return the minimum (``state`` -> 2); ``size`` is before."""
+    top, n, size = heap[0], heap[size - 1], size - 1
+    state[top] = 2
+    i, c = 0, 1
+    while c < size:
+        if c + 1 < size and key[heap[c + 1]] < key[heap[c]]:
+            c += 1
+        if key[heap[c]] >= key[n]:
+            break
+        heap[i] = heap[c]
+        where[heap[i]] = i
+        i, c = c, 2 * c + 1
+    if size > 0:
+        heap[i], where[n] = n, i
+    return top
+
+
+@njit(cache=True)
+def shortest_path(values, threshold, mask, strides, shape, s, g):
+    """Shortest lattice path ``s -> g`` over the nodes with ``values >= threshold`` (A*).
+
+    Cost: position steps times ``N + 1`` plus yaw steps (int64: fewest position steps first,
+    then fewest yaw steps); heuristic: the same of the Manhattan position steps and the ring
+    distance of the yaw bins to ``g`` (consistent). Arguments as :func:`lattice_bottleneck`;
+    ``shape`` (3,) int64, the position grid's. Returns node ids ``(K,)`` int64 from ``s`` to
+    ``g``, empty when ``g`` is not reached.
+    """
+    n_nodes, n_pos = values.shape[0], mask.shape[0]
+    bins, big = n_nodes // n_pos, np.int64(n_nodes + 1)
+    cost, key = np.empty(n_nodes, np.int64), np.empty(n_nodes, np.int64)  # valid where state > 0
+    pred, where, heap = np.empty(n_nodes, np.int32), np.empty(n_nodes, np.int32), np.empty(n_nodes, np.int32)
+    state, nb = np.zeros(n_nodes, np.uint8), np.empty(8, np.int64)
+    gb, gp = g // n_pos, g % n_pos
+    gi, gj, gk = gp // strides[0], (gp // strides[1]) % shape[1], gp % shape[2]
+    cost[s] = key[s] = 0
+    size = _heap_push(heap, where, state, key, s, 0)
+    while size > 0 and state[g] != 2:
+        u = _heap_pop(heap, where, state, key, size)
+        size -= 1
+        cnt = _neighbours(u, mask, strides, bins, nb)
+        for j in range(cnt):
+            n = nb[j]
+            c = cost[u] + (big if j < cnt - 2 else 1)
+            if state[n] == 2 or not values[n] >= threshold or (state[n] == 1 and c >= cost[n]):
+                continue
+            cost[n], pred[n] = c, u
+            b, p = n // n_pos, n % n_pos
+            h = abs(p // strides[0] - gi) + abs((p // strides[1]) % shape[1] - gj) + abs(p % shape[2] - gk)
+            key[n] = c + big * h + min(abs(b - gb), bins - abs(b - gb))
+            size = _heap_push(heap, where, state, key, n, size)
+    if state[g] != 2:
+        return np.empty(0, np.int64)
+    path = [g]
+    while path[-1] != s:
+        path.append(pred[path[-1]])
+    return np.array(path[::-1], np.int64)
+
+
+# the lattice
+def _rz(yaw):
+    """``Rz(yaw)`` (3, 3) for a float yaw, rad."""
+    return np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+
+
+def _check_args(position_step, yaw_bins, edge_checks):
+    step = position_step
+    if step is not None and (isinstance(step, bool) or not isinstance(step, numbers.Real) or not 0 < step < math.inf):
+        raise ValueError(f"position_step: must be a finite number > 0 (m) or None, got {position_step!r}")
+    for name, v, lo in (("yaw_bins", yaw_bins, 4), ("edge_checks", edge_checks, 0)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < lo:
+            raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
+
+
+def _segments_free(collision, a, b, spacing):
+    """Whether the segments ``a[i] -> b[i]`` ((M, 3), m) are free at interior points every
+    ``spacing`` m or less (the same count for all); (M,) bool."""
+    n = max(1, math.ceil(float(np.max(np.linalg.norm(b - a, axis=1), initial=0.0)) / spacing - 1e-9))
+    if n == 1:
+        return np.ones(len(a), bool)
+    pts = a[:, None, :] + (np.arange(1, n) / n)[None, :, None] * (b - a)[:, None, :]
+    return np.asarray(collision.is_valid_many(pts.reshape(-1, 3), None), bool).reshape(len(a), -1).all(axis=1)
+
+
+def _join(collision, P, free_idx, p, spacing):
+    """Index of the nearest free lattice position with a free segment to ``p`` (3,), or -1."""
+    d = np.linalg.norm(P[free_idx] - p, axis=1)
+    k = min(_JOIN_CANDIDATES, len(d))
+    near = np.argpartition(d, k - 1)[:k] if k else np.empty(0, np.int64)
+    near = near[np.argsort(d[near], kind="stable")]
+    hit = np.flatnonzero(_segments_free(collision, np.broadcast_to(p, (k, 3)), P[free_idx[near]], spacing))
+    return int(free_idx[near[hit[0]]]) if len(hit) else -1
+
+
+def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
+    """The lattice max-min of the scenario's metric between start and goal, and its path.
+
+    Parameters
+    ----------
+    scenario : scenes.Scenario, YAML path or example name
+    position_step : float > 0 or None, m; lattice spacing in x, y, z (None: the field's voxel size)
+    yaw_bins : int >= 4, yaws per position, ``2 pi / yaw_bins`` apart
+    edge_checks : int >= 0, interior points of each position edge checked for collision
+
+    Returns
+    -------
+    MaximinResult
+        With ``value`` NaN, an empty path and a ``message`` when the start or the goal is in
+        collision or cannot be joined to the lattice, or they are not connected on it.
+
+    Raises
+    ------
+    ValueError
+        A bad argument (named), or a lattice of more than :data:`MAX_LATTICE_NODES` nodes.
+    """
+    _check_args(position_step, yaw_bins, edge_checks)
+    sc = load(scenario)
+    world, fld = world_and_field(sc, need_field=True)
+    problem = problem_from_scenario(sc, world=world, field=fld)
+    t0 = time.perf_counter()
+    metric, R_body_cam = sc.objective.metric, np.asarray(sc.camera.mount(), dtype=np.float64)
+    step, bins = float(fld.voxel_size if position_step is None else position_step), int(yaw_bins)
+    lower = np.asarray(problem.lower, np.float64)
+    shape = np.floor((np.asarray(problem.upper, np.float64) - lower) / step + 1e-9).astype(np.int64) + 1
+    n_pos = int(np.prod(shape))
+    if n_pos * bins > MAX_LATTICE_NODES:
+        raise ValueError(
+            f"position_step={position_step!r}, yaw_bins={bins}: the lattice has {' x '.join(map(str, shape))} "
+            f"positions x {bins} yaws = {n_pos * bins} nodes, more than {MAX_LATTICE_NODES}; use a larger "
+            "position_step or fewer yaw_bins"
+        )
+    strides = np.array([shape[1] * shape[2], shape[2], 1], np.int64)
+    ijk = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), -1).reshape(-1, 3)
+    P = lower + step * ijk
+    free = np.asarray(world.collision.is_valid_many(P, None), bool)
+    free_idx = np.flatnonzero(free)
+    n_free = len(free_idx)
+    # position edges (+x, +y, +z of each position), checked at edge_checks interior points
+    mask, spacing = np.zeros(n_pos, np.uint8), step / (edge_checks + 1)
+    for a in range(3):
+        i0 = free_idx[ijk[free_idx, a] < shape[a] - 1]
+        i0 = i0[free[i0 + strides[a]]]
+        mask[i0[_segments_free(world.collision, P[i0], P[i0 + strides[a]], spacing)]] |= np.uint8(1 << a)
+    # node values: one batched metric call per group of yaw bins (about _METRIC_BATCH poses)
+    values = np.full((bins, n_pos), -np.inf)
+    group = max(1, min(bins, _METRIC_BATCH // max(n_free, 1)))
+    P_group, R_group = np.tile(P[free_idx], (group, 1)), np.empty((group, n_free, 3, 3))
+    R_yaw = np.stack([_rz(2.0 * math.pi * b / bins) @ R_body_cam for b in range(bins)])
+    for b0 in range(0, bins, group):
+        nb = min(group, bins - b0)
+        R_group[:nb] = R_yaw[b0 : b0 + nb, None]
+        v = fld.metric(P_group[: nb * n_free], R_group[:nb].reshape(-1, 3, 3), metric=metric, outside="clip")
+        values[b0 : b0 + nb, free_idx] = np.where(np.isnan(v), -np.inf, v).reshape(nb, n_free)
+    values = values.reshape(-1)
+    common = dict(metric=metric, position_step=step, yaw_bins=bins, nodes=n_pos * bins, free_nodes=n_free * bins)
+
+    def failed(message):
+        log.info("maximin %s: %s", sc.name, message)
+        return MaximinResult(value=math.nan, positions=np.empty((0, 3)), yaws=np.empty(0), path_length=math.nan,
+                             compute_time=time.perf_counter() - t0, message=message, **common)  # fmt: skip
+
+    ends = []  # (position, yaw, lattice node, own value) of the start and the goal
+    for label, pose in (("start", sc.start), ("goal", sc.goal)):
+        p, R_wb = np.asarray(pose.position, dtype=np.float64), np.asarray(pose.rotation(), dtype=np.float64)
+        yaw = float(np.arctan2(R_wb[1, 0], R_wb[0, 0]))
+        if not bool(np.asarray(world.collision.is_valid_many(p[None], None))[0]):
+            return failed(f"the {label} position {p.tolist()} is in collision")
+        q = _join(world.collision, P, free_idx, p, spacing)
+        if q < 0:
+            return failed(f"the {label} position {p.tolist()} has no free straight segment to a free lattice node")
+        own = float(fld.metric(p, _rz(yaw) @ R_body_cam, metric=metric, outside="clip"))
+        b = round(yaw % (2 * math.pi) / (2 * math.pi / bins)) % bins
+        ends.append((p, yaw, b * n_pos + q, -math.inf if math.isnan(own) else own))
+    (ps, yaw_s, s, own_s), (pg, yaw_g, g, own_g) = ends
+
+    lattice_value, activated = lattice_bottleneck(values, mask, strides, s, g)
+    if not lattice_value > -np.inf:
+        return failed("the start and the goal are not connected on the free lattice")
+    value = min(lattice_value, own_s, own_g)
+    path = shortest_path(values, value, mask, strides, shape, s, g)
+    pos = np.vstack([ps, P[path % n_pos], pg])
+    yaw_w = np.concatenate([[yaw_s], 2.0 * math.pi * (path // n_pos) / bins, [yaw_g]])
+    keep = np.ones(len(pos), bool)  # not the start's (goal's) node when it is the start (goal) pose
+    for i, j in ((0, 1), (len(pos) - 1, len(pos) - 2)):
+        same_yaw = abs(math.remainder(yaw_w[i] - yaw_w[j], 2 * math.pi)) < 1e-12
+        keep[j] &= not (same_yaw and np.array_equal(pos[i], pos[j]))
+    pos, d = pos[keep], np.diff(yaw_w[keep])
+    yaws = yaw_s + np.concatenate([[0.0], np.cumsum(d - 2 * math.pi * np.round(d / (2 * math.pi)))])
+    length = float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
+    dt = time.perf_counter() - t0
+    log.info("maximin %s: %s >= %.6g (lattice %.6g, start %.6g, goal %.6g), %d poses, %.2f m, %d of %d nodes "
+             "activated, %.2f s", sc.name, metric, value, lattice_value, own_s, own_g, len(pos), length, activated,
+             n_pos * bins, dt)  # fmt: skip
+    return MaximinResult(value=value, positions=pos, yaws=yaws, path_length=length, compute_time=dt, **common)
