@@ -6,7 +6,8 @@ For every example scenario and seed:
 - ``opt_rrtstar``: that polyline optimized (:func:`planner.optimize_trajectory`, information-aware);
 - ``smooth_rrtstar``: the same initial guess, smoothness only (``information_weight`` and
   ``min_information_weight`` 0);
-- ``opt_straight``: the straight line optimized (information-aware).
+- ``opt_straight``: the straight line optimized (information-aware);
+- ``opt_maximin``: the lattice max-min path (:mod:`planner.maximin`) optimized (information-aware).
 
 Each is localized in simulation (:mod:`planner.localization`, occlusion by the scene): the
 polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their own samples
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight")
+VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight", "opt_maximin")
 
 
 def _localize(sc, world, P, R, seed):
@@ -65,7 +66,8 @@ def run_scenario(name, seeds, speed_iterations):
         for variant, kw in (("opt_rrtstar", {"init": "rrtstar", "initial_plan": res}),
                             ("smooth_rrtstar", {"init": "rrtstar", "initial_plan": res, "information_weight": 0.0,
                                                 "min_information_weight": 0.0, "information_gain_weight": 0.0}),
-                            ("opt_straight", {"init": "straight"})):  # fmt: skip
+                            ("opt_straight", {"init": "straight"}),
+                            ("opt_maximin", {"init": "maximin"})):  # fmt: skip
             tr = optimize_trajectory(sc, seed=seed, **kw)
             row = {"scenario": name, "seed": seed, "variant": variant, "solved": bool(tr.solved),
                    "status": tr.status, "information_min": tr.information_min,
@@ -220,9 +222,8 @@ def main(argv=None):
     summary = summarize(rows, speeds, maximin)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from planner.core import versions
-
     from field.atomic import atomic_write
+    from planner.core import versions
 
     atomic_write(out / "trajectory.json", json.dumps({"rows": rows, "summary": summary, "seeds": seeds,
                                                       "total_time_s": time.perf_counter() - t0,

@@ -20,6 +20,8 @@ import math
 import os
 import sys
 
+from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
+
 __all__ = ["main", "build_parser"]
 
 EXIT_SOLVED, EXIT_ERROR, EXIT_UNSOLVED = 0, 1, 2
@@ -62,9 +64,9 @@ def build_parser():
                                         "gradients; writes result.json, trajectory.csv, trajectory.png")
     o.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
     o.add_argument("--out", required=True, help="output folder (created)")
-    o.add_argument("--init", choices=("rrtstar", "straight"), default=None,
+    o.add_argument("--init", choices=TRAJECTORY_INITS, default=None,
                    help="initial guess (default: the scenario's trajectory.init, rrtstar)")
-    o.add_argument("--backend", choices=("field", "pointcloud"), default="field",
+    o.add_argument("--backend", choices=BACKEND_NAMES, default="field",
                    help="information cost of the optimizer (default field)")
     o.add_argument("--seed", type=int, default=None, help="RRT* seed of the initial guess (default: the scenario's)")
     o.add_argument("--max-iterations", type=int, default=None, help="L-BFGS-B iterations per round")

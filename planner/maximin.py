@@ -8,8 +8,8 @@ The lattice
     Positions ``lower + step * (i, j, k)`` in the world's bounds (``Problem.lower`` / ``upper``)
     times ``yaw_bins`` yaws ``2 pi b / yaw_bins``; node id ``b * positions + position``. A node
     is free when its position is (``collision.is_valid_many``); its value is ``field.metric`` at
-    the camera pose ``R_world_cam = Rz(yaw) @ R_body_cam`` (nearest interpolation, positions
-    clipped into the field; NaN counts as not free). Edges: the 6 position neighbours at the same
+    the camera pose ``R_world_cam = Rz(yaw) @ R_body_cam`` (trilinear interpolation, as the
+    planner and the optimizer; positions clipped into the field; NaN counts as not free). Edges: the 6 position neighbours at the same
     yaw (both ends and ``edge_checks`` evenly spaced interior points free) and the two
     neighbouring yaw bins at the same position (cyclic). A path's value is the minimum over its
     *nodes*: between nodes nothing is seen, so coarse yaw bins overestimate (a yaw step skips the
@@ -353,7 +353,13 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
     for b0 in range(0, bins, group):
         nb = min(group, bins - b0)
         R_group[:nb] = R_yaw[b0 : b0 + nb, None]
-        v = fld.metric(P_group[: nb * n_free], R_group[:nb].reshape(-1, 3, 3), metric=metric, outside="clip")
+        v = fld.metric(
+            P_group[: nb * n_free],
+            R_group[:nb].reshape(-1, 3, 3),
+            metric=metric,
+            interpolation="trilinear",
+            outside="clip",
+        )
         values[b0 : b0 + nb, free_idx] = np.where(np.isnan(v), -np.inf, v).reshape(nb, n_free)
     values = values.reshape(-1)
     common = dict(metric=metric, position_step=step, yaw_bins=bins, nodes=n_pos * bins, free_nodes=n_free * bins)
@@ -372,7 +378,7 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
         q = _join(world.collision, P, free_idx, p, spacing)
         if q < 0:
             return failed(f"the {label} position {p.tolist()} has no free straight segment to a free lattice node")
-        own = float(fld.metric(p, _rz(yaw) @ R_body_cam, metric=metric, outside="clip"))
+        own = float(fld.metric(p, _rz(yaw) @ R_body_cam, metric=metric, interpolation="trilinear", outside="clip"))
         b = round(yaw % (2 * math.pi) / (2 * math.pi / bins)) % bins
         ends.append((p, yaw, b * n_pos + q, -math.inf if math.isnan(own) else own))
     (ps, yaw_s, s, own_s), (pg, yaw_g, g, own_g) = ends

@@ -56,6 +56,7 @@ import scipy.optimize
 import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz
+from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
 from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
@@ -67,14 +68,19 @@ __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost
 
 log = logging.getLogger("planner")
 
-INITS = ("rrtstar", "straight")
-BACKENDS = ("field", "pointcloud")
+#: Initial guesses (``trajectory.init``), from the one vocabulary.
+INITS = TRAJECTORY_INITS
+#: Information backends of the optimizer's cost: the objective's names.
+BACKENDS = BACKEND_NAMES
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
 SOFTMIN_TAU = 0.05
 #: Finite-difference steps of the point-cloud backend's gradient (m, rad).
 PC_STEP_POSITION, PC_STEP_YAW = 1e-4, 1e-4
 #: Slack of the limit check after time scaling (relative).
 LIMIT_TOL = 1e-6
+#: ``init="maximin"``: metres of parameter per radian of an in-place lattice turn when the
+#: lattice path is resampled (so that its turns get control points).
+MAXIMIN_YAW_LENGTH = 0.3
 #: Factor on min_information_weight per extra L-BFGS-B round (``trajectory.max_rounds``).
 ROUND_WEIGHT_FACTOR = 4.0
 
@@ -516,9 +522,12 @@ def _arclength(P):
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
-def _resample(P, yaw, n):
-    """``n`` samples of a polyline (positions, yaw) uniform in arclength."""
+def _resample(P, yaw, n, yaw_length=0.0):
+    """``n`` samples of a polyline (positions, yaw) uniform in arclength plus ``yaw_length`` m
+    per rad of yaw change."""
     s = _arclength(P)
+    if yaw_length > 0:
+        s = s + yaw_length * np.concatenate([[0.0], np.cumsum(np.abs(np.diff(yaw)))])
     s = s + 1e-9 * np.arange(len(s))  # strictly increasing (turns in place)
     q = np.linspace(0.0, s[-1], n)
     Pq = np.stack([np.interp(q, s, P[:, a]) for a in range(3)], axis=1)
@@ -647,6 +656,21 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         init_min = float(res.information_min)
         stats["rrtstar_planning_time"] = float(res.planning_time)
         stats["rrtstar_path_length"] = float(res.path_length)
+    elif init == "maximin":
+        from .maximin import maximin_path
+
+        mm = maximin_path(sc)
+        stats["maximin_value"] = float(mm.value)
+        stats["maximin_time"] = float(mm.compute_time)
+        if not len(mm.positions):
+            return _unsolved("no_initial_guess", f"no max-min lattice path: {mm.message}", common)
+        # a lattice path turns in place: parametrize by arclength plus MAXIMIN_YAW_LENGTH per rad
+        P0, yaw0 = _resample(np.asarray(mm.positions), np.unwrap(np.asarray(mm.yaws)),
+                             max(8, int(math.ceil(mm.path_length / 0.05))), yaw_length=MAXIMIN_YAW_LENGTH)
+        opts = options_from_scenario(sc, seed=seed)
+        threshold = float(sc.objective.threshold) if sc.objective.threshold is not None else _planner_threshold(problem, opts)
+        mfn = problem.metric_backends[sc.objective.backend](metric, opts)
+        init_min = float(np.nanmin(np.asarray(mfn(P0, _yaw_matrices(yaw0) @ R_body_cam))))
     else:
         for label, p in (("start", start_p), ("goal", goal_p)):
             if not bool(world.collision.is_valid_many(p[None], None)[0]):

@@ -39,6 +39,7 @@ from .vocabulary import (
     SCENE_NAMES,
     SHAPING_NAMES,
     SPACE_NAMES,
+    TRAJECTORY_INITS,
 )
 from .world import check_scenario_world
 
@@ -591,8 +592,9 @@ class LocalizationSpec:
 class TrajectorySpec:
     """The trajectory optimizer (``trajectory:``, :func:`planner.optimize_trajectory`)."""
 
-    init: str = _f("rrtstar", kind="str", choices=("rrtstar", "straight"),
-                   doc="Initial guess: the RRT* solution of the scenario or the straight line start -> goal.")
+    init: str = _f("rrtstar", kind="str", choices=TRAJECTORY_INITS,
+                   doc="Initial guess: the RRT* solution of the scenario, the straight line start -> goal, or the "
+                       "lattice max-min path (planner.maximin: the widest path of the field metric).")
     max_speed: float = _f(1.0, kind="float", gt=0.0, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
     max_acceleration: float = _f(1.0, kind="float", gt=0.0, le=1000.0, unit="m/s^2",
                                  doc="Acceleration limit of the body origin.")

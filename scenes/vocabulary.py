@@ -18,6 +18,7 @@ spaces              :data:`SPACE_NAMES`                   ``planner.spaces.SPACE
 shapings            :data:`SHAPING_NAMES`                 ``planner.objective.SHAPINGS``
 metric backends     :data:`BACKEND_NAMES`                 ``planner.backends.BACKENDS``
 camera mountings    :data:`MOUNTING_NAMES`                ``planner.spaces.MOUNTINGS``
+trajectory inits    :data:`TRAJECTORY_INITS`              ``planner.trajectory.INITS``
 =================  ===================================  ==========================================
 """
 
@@ -29,7 +30,7 @@ from .builtin import BUILTIN_SCENES
 from .collision import ROBOT_SHAPES
 
 __all__ = ["METRIC_NAMES", "SCENE_NAMES", "ROBOT_SHAPES", "PLANNER_NAMES", "SPACE_NAMES", "SHAPING_NAMES",
-           "BACKEND_NAMES", "MOUNTING_NAMES"]
+           "BACKEND_NAMES", "MOUNTING_NAMES", "TRAJECTORY_INITS"]
 
 #: ``objective.metric``: the field's metric registry.
 METRIC_NAMES = tuple(METRICS)
@@ -45,4 +46,6 @@ SHAPING_NAMES = ("threshold", "inverse")
 BACKEND_NAMES = ("field", "pointcloud")
 #: ``camera.mounting``.
 MOUNTING_NAMES = ("forward", "down", "identity")
+#: ``trajectory.init``: the optimizer's initial guesses.
+TRAJECTORY_INITS = ("rrtstar", "straight", "maximin")
 

@@ -15,6 +15,8 @@ from planner.backends import BACKENDS  # noqa: E402
 from planner.objective import SHAPINGS  # noqa: E402
 from planner.planners import PLANNERS  # noqa: E402
 from planner.spaces import MOUNTINGS, SPACES  # noqa: E402
+from planner.trajectory import BACKENDS as TRAJECTORY_BACKENDS  # noqa: E402
+from planner.trajectory import INITS  # noqa: E402
 from scenes import vocabulary as v  # noqa: E402
 from scenes.builtin import BUILTIN_SCENES  # noqa: E402
 from scenes.collision import ROBOT_SHAPES  # noqa: E402
@@ -24,6 +26,7 @@ from scenes.scenario import (  # noqa: E402
     PlannerSpec,
     RobotSpec,
     SceneSpec,
+    TrajectorySpec,
 )
 
 
@@ -37,6 +40,7 @@ def test_each_planner_registry_implements_exactly_the_schema_names_in_order():
     assert tuple(SHAPINGS) == v.SHAPING_NAMES
     assert tuple(BACKENDS) == v.BACKEND_NAMES
     assert tuple(MOUNTINGS) == v.MOUNTING_NAMES
+    assert INITS is v.TRAJECTORY_INITS and TRAJECTORY_BACKENDS is v.BACKEND_NAMES
     assert v.METRIC_NAMES == tuple(METRICS) and v.SCENE_NAMES == tuple(BUILTIN_SCENES)
     assert v.ROBOT_SHAPES is ROBOT_SHAPES
 
@@ -50,6 +54,15 @@ def test_the_schema_takes_its_choices_from_the_vocabulary():
     assert _choices(SceneSpec, "builtin") is v.SCENE_NAMES
     assert _choices(CameraSpec, "mounting") is v.MOUNTING_NAMES
     assert _choices(RobotSpec, "shape") is v.ROBOT_SHAPES
+    assert _choices(TrajectorySpec, "init") is v.TRAJECTORY_INITS
+
+
+def test_the_optimize_command_takes_its_choices_from_the_vocabulary():
+    from planner.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["optimize"]
+    opts = {a.dest: a.choices for a in sub._actions}
+    assert tuple(opts["init"]) == v.TRAJECTORY_INITS and tuple(opts["backend"]) == v.BACKEND_NAMES
 
 
 def test_the_cli_lists_the_registries():

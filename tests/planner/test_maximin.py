@@ -168,7 +168,7 @@ def test_two_walls_path(two_walls):
     m = sc.objective.metric
     yaw_s = math.atan2(sc.start.rotation()[1, 0], sc.start.rotation()[0, 0])
     yaw_g = math.atan2(sc.goal.rotation()[1, 0], sc.goal.rotation()[0, 0])
-    own = [fld.metric(np.asarray(p.position), _rz(np.array([y]))[0] @ R_bc, metric=m, outside="clip")
+    own = [fld.metric(np.asarray(p.position), _rz(np.array([y]))[0] @ R_bc, metric=m, interpolation="trilinear", outside="clip")
            for p, y in ((sc.start, yaw_s), (sc.goal, yaw_g))]  # fmt: skip
     assert res.message == "" and math.isfinite(res.value) and res.value > 0
     assert res.value <= min(own)
@@ -180,7 +180,7 @@ def test_two_walls_path(two_walls):
     assert yaws[0] == pytest.approx(yaw_s, abs=1e-12)
     assert math.remainder(yaws[-1] - yaw_g, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
     # the metric recomputed at every pose is not below the value
-    v = fld.metric(P, _rz(yaws) @ R_bc, metric=m, outside="clip")
+    v = fld.metric(P, _rz(yaws) @ R_bc, metric=m, interpolation="trilinear", outside="clip")
     assert np.all(v >= res.value * (1 - 1e-9))
     # consecutive lattice poses: one position step at the same yaw, or one yaw bin in place
     step, dyaw = res.position_step, 2 * math.pi / bins
@@ -226,7 +226,7 @@ def test_two_walls_matches_brute_force(two_walls):
     values = np.full((bins, len(P)), -np.inf)
     for b in range(bins):
         R = np.ascontiguousarray(np.broadcast_to(_rz(np.array([2 * np.pi * b / bins]))[0] @ R_bc, (free.sum(), 3, 3)))
-        values[b, free] = fld.metric(P[free], R, metric=sc.objective.metric, outside="clip")
+        values[b, free] = fld.metric(P[free], R, metric=sc.objective.metric, interpolation="trilinear", outside="clip")
     values = values.reshape(-1)
     node = {}
     for label, pose in (("s", sc.start), ("g", sc.goal)):
@@ -234,7 +234,7 @@ def test_two_walls_matches_brute_force(two_walls):
         yaw = math.atan2(pose.rotation()[1, 0], pose.rotation()[0, 0]) % (2 * math.pi)
         node[label] = (round(yaw / (2 * math.pi / bins)) % bins) * len(P) + i
         own = fld.metric(np.asarray(pose.position), _rz(np.array([yaw]))[0] @ R_bc, metric=sc.objective.metric,
-                         outside="clip")  # fmt: skip
+                         interpolation="trilinear", outside="clip")  # fmt: skip
         node[label + "_own"] = own
     expected = _brute_force(values, mask, strides, bins, node["s"], node["g"])
     expected = min(expected, node["s_own"], node["g_own"])
