@@ -13,7 +13,7 @@ Representation
     and acceleration limits (a trapezoidal profile at 80 % of them); after the optimization the
     time is scaled up (the geometry kept) until the limits hold on a dense sampling.
 
-Costs (all with closed-form gradients through the sparse B-spline basis; tested against
+Costs (all with closed-form gradients through the banded B-spline basis; tested against
 central finite differences)
     - smoothness: ``smoothness_weight * T^5 / (720 L^2) * integral |jerk|^2 dt`` with ``L`` the
       start-goal distance (1 for the minimum-jerk straight line), plus the yaw's
@@ -28,7 +28,7 @@ central finite differences)
       keeps rewarding information where the threshold potential is already 0 (without it the
       smoothness pulls the trajectory back to the threshold, and localization along it was
       worse than along the RRT* polyline in two examples).
-      The field backend uses :func:`field.field_gradient` (one batched call per evaluation;
+      The field backend uses :func:`field.gradient_evaluator` (one batched call per evaluation;
       the yaw derivative is ``d_rotation[:, 2]``); the point-cloud backend the exact cone
       (no occlusion) with central finite differences (one batched call of ``9 S`` poses);
     - collision: ``collision_weight * sum_i max(0, r - d(p_i))^2`` with ``d`` the scene's

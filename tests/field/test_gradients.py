@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from field import HarmonicVisibility, InformationField, QuadraticVisibility, kernels
 from field import _gradient_kernels as gk
-from field.gradients import Gradient, _harmonic_scale, axis_gradient, field_gradient
+from field.gradients import Gradient, _harmonic_scale, axis_gradient, field_gradient, gradient_evaluator
 from field.rotations import so3_exp
 
 # Tolerances of this test module (named, in one place).
@@ -246,6 +246,26 @@ def test_single_pose_and_parallel_batch():
     assert isinstance(one, Gradient) and isinstance(one.value, float)
     assert one.d_position.shape == (3,) and one.d_rotation.shape == (3,)
     assert one.value == pytest.approx(g.value[0], rel=1e-13)
+
+
+def test_prepared_evaluator_equals_field_gradient_and_validates():
+    f = build("harmonic", "info")
+    rng = np.random.default_rng(11)
+    t = rng.uniform(f.lower - 0.3, f.upper + 0.3, (40, 3))  # some outside: clipped
+    R = random_rotations(rng, 40)
+    ev = gradient_evaluator(f, "logdet", outside="clip")
+    for _ in range(2):  # the prepared arrays are reused
+        a, b = ev(t, R), field_gradient(f, t, R, "logdet", outside="clip")
+        assert np.array_equal(a.value, b.value) and np.array_equal(a.d_position, b.d_position)
+        assert np.array_equal(a.d_rotation, b.d_rotation)
+    with pytest.raises(ValueError, match=r"positions\["):
+        gradient_evaluator(f, "logdet")(t, R)  # outside="raise" by default
+    with pytest.raises(ValueError, match="rotations"):
+        ev(t, R[:, :2])
+    with pytest.raises(ValueError, match="outside"):
+        gradient_evaluator(f, "logdet", outside="wrap")
+    with pytest.raises(ValueError, match="metric"):
+        gradient_evaluator(build("quadratic", "trace"), "logdet")
 
 
 def test_bad_input():
