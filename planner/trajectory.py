@@ -743,7 +743,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
                                       options={"maxiter": int(spec.max_iterations), "maxcor": 20})
         x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
         info_weights = cost.spec.information_weight + cost.spec.min_information_weight + cost.spec.information_gain_weight
-        if init != "rrtstar" or rounds >= spec.max_rounds or not info_weights:
+        if rounds >= spec.max_rounds or not info_weights:
             break
         # continuation: the minimum information must not fall below the initial guess's
         u_q = _u_at_spacing(n, cost.control_points(x), spec.sample_spacing)

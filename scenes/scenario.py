@@ -623,7 +623,7 @@ class TrajectorySpec:
     limit_weight: float = _f(10.0, kind="float", ge=0.0, doc="Weight of the speed and acceleration limit penalties.")
     max_iterations: int = _f(200, kind="int", gt=0, le=100_000, doc="L-BFGS-B iterations per round.")
     max_rounds: int = _f(3, kind="int", gt=0, le=20,
-                         doc="L-BFGS-B rounds: while an RRT*-initialized trajectory's minimum information is below the "
+                         doc="L-BFGS-B rounds: while the trajectory's minimum information is below the "
                              "initial guess's, min_information_weight is multiplied by 4 and the optimization goes on "
                              "(1 = a single round).")
 

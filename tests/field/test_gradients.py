@@ -256,8 +256,8 @@ def test_prepared_evaluator_equals_field_gradient_and_validates():
     ev = gradient_evaluator(f, "logdet", outside="clip")
     for _ in range(2):  # the prepared arrays are reused
         a, b = ev(t, R), field_gradient(f, t, R, "logdet", outside="clip")
-        assert np.array_equal(a.value, b.value) and np.array_equal(a.d_position, b.d_position)
-        assert np.array_equal(a.d_rotation, b.d_rotation)
+        for name in ("value", "d_position", "d_rotation"):  # bitwise (NaN where logdet is -inf)
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     with pytest.raises(ValueError, match=r"positions\["):
         gradient_evaluator(f, "logdet")(t, R)  # outside="raise" by default
     with pytest.raises(ValueError, match="rotations"):

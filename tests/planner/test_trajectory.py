@@ -270,13 +270,15 @@ def test_benchmark_summary_and_table():
 
     rows = []
     for seed in (0, 1):
-        for v, mn, length in zip(VARIANTS, (2.0, 3.0, 1.0, 2.5), (10.0, 10.5, 9.0, 9.5)):
+        for v, mn, length in zip(VARIANTS, (2.0, 3.0, 1.0, 2.5, 2.8), (10.0, 10.5, 9.0, 9.5, 12.0), strict=True):
             rows.append({"scenario": "room", "seed": seed, "variant": v, "solved": True, "information_min": mn,
                          "path_length": length, "loc_median": 0.01, "loc_failure_rate": 0.0,
                          "optimization_time": 1.0, "limits_ok": True})
-    s = summarize(rows, {"room": {"ratio_per_iteration": 30.0}})
+    s = summarize(rows, {"room": {"ratio_per_iteration": 30.0, "ratio_per_evaluation": 28.0}}, {"room": {"value": 2.5}})
     p = s["room"]["pairs"]
     assert p == {"n": 2, "min_ge_rrtstar": 2, "min_2x_smooth": 2, "length_le_1.5x_smooth": 2,
-                 "median_min_ratio_vs_smooth": 3.0, "limits_ok": 2}
+                 "median_min_ratio_vs_smooth": 3.0, "limits_ok": 2, "loc_median_le_rrtstar": 2,
+                 "loc_failure_le_rrtstar": 2}
+    assert s["room"]["maximin"]["pairs_2x_above_maximin"] == 0  # 2 x 1.0 <= 2.5
     md = markdown(s)
-    assert "| room | opt_rrtstar | 2/2 | 3 |" in md and "30.0x" in md
+    assert "| room | opt_rrtstar | 2/2 | 3 |" in md and "30.0x (28.0x)" in md and "| room | opt_maximin | 2/2 | 2.8 |" in md
