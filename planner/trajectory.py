@@ -388,6 +388,8 @@ class TrajectoryResult:
     final value of each cost term (and ``total``); ``iterations`` L-BFGS-B iterations;
     ``optimization_time`` s in the optimizer (excludes the RRT* initial guess and setup).
     ``status``: ``solved`` | ``in_collision`` | ``no_initial_guess`` | ``invalid_start`` | ``invalid_goal``.
+    ``stats`` holds the diagnostics (``rounds``, ``cost_evaluations``, ``metric_time``, ``setup_time``,
+    ``maximin_value`` with ``init="maximin"``, ...).
     """
 
     solved: bool
@@ -590,10 +592,12 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     Parameters
     ----------
     scenario : scenes.Scenario, YAML path or example name
-    init : "rrtstar" | "straight" | None
+    init : "rrtstar" | "straight" | "maximin" | None
         Initial guess (None: the scenario's ``trajectory.init``, default ``rrtstar``): the RRT*
         solution of :func:`planner.plan` (the scenario's planner settings and objective, the
-        given ``seed``), or the straight line start -> goal with the yaw interpolated.
+        given ``seed``), the straight line start -> goal with the yaw interpolated, or the
+        lattice max-min path of :func:`planner.maximin.maximin_path` (its defaults; in-place
+        turns resampled at :data:`MAXIMIN_YAW_LENGTH` m per rad).
     initial_plan : planner.PlanResult or None
         With ``init="rrtstar"``: this solved plan of the same scenario as the initial guess
         instead of planning one (the benchmark pairs the polyline and its optimization so).

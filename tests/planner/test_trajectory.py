@@ -206,6 +206,23 @@ def test_straight_init_is_reproducible():
     assert a.cost == b.cost
 
 
+def test_maximin_init_starts_from_the_lattice_path():
+    from planner.maximin import maximin_path
+
+    sc = load("room")
+    mm = maximin_path(sc)
+    r = optimize_trajectory(sc, init="maximin")
+    assert r.solved, r.message
+    assert r.init == "maximin" and r.stats["maximin_value"] == mm.value
+    # the initial guess is the lattice path resampled every <= 5 cm: same ends; the staircase's
+    # corners are cut by the resampling, so slightly shorter (in-place turns add no length)
+    assert np.allclose(r.initial_positions[0], mm.positions[0]) and np.allclose(r.initial_positions[-1], mm.positions[-1])
+    assert 0.99 * mm.path_length <= r.initial_path_length <= mm.path_length + 1e-9
+    assert np.allclose(r.positions[0], sc.start.position) and np.allclose(r.positions[-1], sc.goal.position)
+    # the continuation holds for every initial guess: the minimum does not fall below the guess's
+    assert r.information_min >= r.initial_information_min or r.stats["rounds"] == sc.trajectory.max_rounds
+
+
 def test_room_end_to_end_and_save(tmp_path):
     sc = load("room")
     r = optimize_trajectory(sc, seed=1)
