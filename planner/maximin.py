@@ -5,8 +5,16 @@ all collision-free ``xyz_yaw`` lattice paths from start to goal, the largest min
 field metric along the path (a bottleneck, or widest, path), and the shortest such path.
 
 The lattice
-    Positions ``lower + step * (i, j, k)`` in the world's bounds (``Problem.lower`` / ``upper``)
-    times ``yaw_bins`` yaws ``2 pi b / yaw_bins``; node id ``b * positions + position``. A node
+    Positions ``origin + step * (i, j, k)`` in the world's bounds (``Problem.lower`` / ``upper``)
+    times ``yaw_bins`` yaws ``2 pi b / yaw_bins``. When ``step`` divides the field's voxel size
+    (the default: half the voxel size) the origin is the first voxel centre in the bounds, so every
+    voxel centre is a node: then along a position edge a scalar-kernel metric (``trace``,
+    ``position_trace``, the default) is linear between the end nodes (trilinear along one axis,
+    linear in the kernel data), and a path's minimum over its position edges is exactly its
+    nodes' minimum; only the in-place turns are sampled (``yaw_bins``). Otherwise the origin is
+    ``Problem.lower`` and an edge crossing a voxel-centre plane can dip below its ends (measured:
+    the warehouse at a 1 m step from the bounds' corner, 2.09e5 on the nodes, 1.5e5 along the
+    path; aligned, 1.82e5 both); node id ``b * positions + position``. A node
     is free when its position is (``collision.is_valid_many``); its value is ``field.metric`` at
     the camera pose ``R_world_cam = Rz(yaw) @ R_body_cam`` (trilinear interpolation, as the
     planner and the optimizer; positions clipped into the field; NaN counts as not free). Edges: the 6 position neighbours at the same
@@ -43,6 +51,8 @@ log = logging.getLogger("planner")
 
 #: The largest lattice (positions x yaw bins) :func:`maximin_path` builds (about 40 bytes a node).
 MAX_LATTICE_NODES = 20_000_000
+#: Relative slack of "the step divides the voxel size" and of the first node's rounding.
+ALIGN_TOL = 1e-9
 #: Poses per batched metric call (groups of yaw bins).
 _METRIC_BATCH = 1 << 20
 #: Free lattice positions tried, nearest first, to join the start or the goal to the lattice.
@@ -296,13 +306,26 @@ def _join(collision, P, free_idx, p, spacing):
     return int(free_idx[near[hit[0]]]) if len(hit) else -1
 
 
+def _lattice_origin(lower, fld, step):
+    """The lattice's first node: the first voxel centre at or above ``lower`` when ``step``
+    divides the voxel size (then every voxel centre in the bounds is a node), else ``lower``."""
+    vs = float(fld.voxel_size)
+    k = vs / step
+    if abs(k - round(k)) > ALIGN_TOL * max(k, 1.0):
+        return lower
+    first = np.asarray(fld.lower, np.float64) + 0.5 * vs  # voxel centres: lower + (i + 1/2) vs
+    return first + step * np.ceil((lower - first) / step - ALIGN_TOL)
+
+
 def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
     """The lattice max-min of the scenario's metric between start and goal, and its path.
 
     Parameters
     ----------
     scenario : scenes.Scenario, YAML path or example name
-    position_step : float > 0 or None, m; lattice spacing in x, y, z (None: the field's voxel size)
+    position_step : float > 0 or None, m; lattice spacing in x, y, z (None: half the field's
+        voxel size, or the voxel size when the half-voxel lattice would exceed
+        :data:`MAX_LATTICE_NODES`)
     yaw_bins : int >= 4, yaws per position, ``2 pi / yaw_bins`` apart
     edge_checks : int >= 0, interior points of each position edge checked for collision
 
@@ -323,8 +346,15 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
     problem = problem_from_scenario(sc, world=world, field=fld)
     t0 = time.perf_counter()
     metric, R_body_cam = sc.objective.metric, np.asarray(sc.camera.mount(), dtype=np.float64)
-    step, bins = float(fld.voxel_size if position_step is None else position_step), int(yaw_bins)
-    lower = np.asarray(problem.lower, np.float64)
+    bins = int(yaw_bins)
+    if position_step is None:  # half the voxel (aligned); the voxel itself when that is too big
+        lo_b, hi_b = np.asarray(problem.lower, np.float64), np.asarray(problem.upper, np.float64)
+        half = 0.5 * float(fld.voxel_size)
+        n_half = int(np.prod(np.floor((hi_b - lo_b) / half + 1e-9) + 1))
+        step = half if n_half * bins <= MAX_LATTICE_NODES else float(fld.voxel_size)
+    else:
+        step = float(position_step)
+    lower = _lattice_origin(np.asarray(problem.lower, np.float64), fld, step)
     shape = np.floor((np.asarray(problem.upper, np.float64) - lower) / step + 1e-9).astype(np.int64) + 1
     n_pos = int(np.prod(shape))
     if n_pos * bins > MAX_LATTICE_NODES:

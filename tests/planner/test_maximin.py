@@ -172,7 +172,7 @@ def test_two_walls_path(two_walls):
            for p, y in ((sc.start, yaw_s), (sc.goal, yaw_g))]  # fmt: skip
     assert res.message == "" and math.isfinite(res.value) and res.value > 0
     assert res.value <= min(own)
-    assert res.position_step == fld.voxel_size and res.yaw_bins == bins and res.free_nodes <= res.nodes
+    assert res.position_step == 0.5 * fld.voxel_size and res.yaw_bins == bins and res.free_nodes <= res.nodes
     P, yaws = res.positions, res.yaws
     assert P.shape == (len(yaws), 3) and len(yaws) >= 3
     np.testing.assert_array_equal(P[0], sc.start.position)
@@ -190,10 +190,18 @@ def test_two_walls_path(two_walls):
     pos_step = np.isclose(dp, step, atol=1e-9) & (dy < 1e-9)
     yaw_step = (dp < 1e-9) & np.isclose(dy, dyaw, atol=1e-9)
     assert np.all((pos_step | yaw_step)[1:-1])
-    # start and goal lie on the lattice here: joined to their node by at most half a yaw bin in
-    # place, or they are their node (then the first/last segment is a lattice step too)
-    join = (dp < 1e-9) & (dy <= dyaw / 2 + 1e-9)
+    # start and goal: joined to a nearby free node by a straight segment (the lattice is aligned
+    # with the voxel centres, the poses need not lie on it), turning at most half a yaw bin
+    join = (dp <= math.sqrt(3) * step + 1e-9) & (dy <= dyaw / 2 + 1e-9)
     assert (join | pos_step | yaw_step)[0] and (join | pos_step | yaw_step)[-1]
+    # aligned lattice: between nodes, along the position edges at the node's yaw, the metric
+    # (position_trace: linear in the kernel data, trilinear along one axis) is not below the value
+    f = np.linspace(0.0, 1.0, 11)
+    inner = np.flatnonzero(pos_step)
+    Pd = (P[inner, None] + f[None, :, None] * (P[inner + 1] - P[inner])[:, None]).reshape(-1, 3)
+    yd = np.repeat(yaws[inner], len(f))
+    vd = fld.metric(Pd, _rz(yd) @ R_bc, metric=m, interpolation="trilinear", outside="clip")
+    assert np.all(vd >= res.value * (1 - 1e-9))
     assert res.path_length == pytest.approx(dp.sum())
     assert res.path_length >= np.linalg.norm(P[-1] - P[0])
     # collision-free at the nodes and densely along the segments
@@ -207,10 +215,12 @@ def test_two_walls_matches_brute_force(two_walls):
     binary search on it, at the field's voxel size and 8 yaw bins."""
     sc, world, fld = two_walls
     bins, edge_checks = 8, 2
-    res = maximin_path(sc, yaw_bins=bins, edge_checks=edge_checks)
     step = fld.voxel_size
+    res = maximin_path(sc, position_step=step, yaw_bins=bins, edge_checks=edge_checks)
     lo, hi = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
-    axes = [np.arange(lo[a], hi[a] + 1e-9, step) for a in range(3)]
+    # the voxel centres inside the bounds (fld.lower + (i + 1/2) step)
+    centres = [fld.lower[a] + step * (np.arange(fld.shape[a]) + 0.5) for a in range(3)]
+    axes = [c[(c >= lo[a] - 1e-9) & (c <= hi[a] + 1e-9)] for a, c in enumerate(centres)]
     shape, strides, ijk = _grid([len(x) for x in axes])
     P = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     free = np.asarray(world.collision.is_valid_many(P, None), bool)
