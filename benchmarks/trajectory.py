@@ -2,7 +2,8 @@
 
 For every example scenario and seed:
 
-- ``rrtstar``: the RRT* polyline (:func:`planner.plan`, the scenario's settings);
+- ``rrtstar``: the RRT* polyline (:func:`planner.plan`, the scenario's settings, but
+  ``--rrt-iterations`` iterations instead of the time limit, so that a run is reproducible);
 - ``opt_rrtstar``: that polyline optimized (:func:`planner.optimize_trajectory`, information-aware);
 - ``smooth_rrtstar``: the same initial guess, smoothness only (``information_weight`` and
   ``min_information_weight`` 0);
@@ -45,7 +46,14 @@ def _localize(sc, world, P, R, seed):
             "loc_failures": int(np.sum(~res.success)), "loc_samples": int(len(P))}
 
 
-def run_scenario(name, seeds, speed_iterations):
+#: Time limit (s) of the RRT* guesses when they run on an iteration budget (a guard, not the budget).
+RRT_GUARD_TIME = 120.0
+
+
+def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000):
+    """All variants of one example over ``seeds``; the RRT* guesses run ``rrt_iterations``
+    iterations (not the scenario's time limit: a time-limited RRT* is not reproducible on a
+    loaded machine, and the smoothness-only and 2x columns depend on the guess)."""
     from planner import optimize_trajectory, plan
     from planner.api import load
     from planner.api import world_and_field as _world_and_field
@@ -54,8 +62,9 @@ def run_scenario(name, seeds, speed_iterations):
     sc = load(name)
     world, _ = _world_and_field(sc, need_field=True)
     rows = []
+    budget = dict(max_iterations=int(rrt_iterations), time_limit=RRT_GUARD_TIME)
     for seed in seeds:
-        res = plan(sc, seed=seed)
+        res = plan(sc, seed=seed, **budget)
         if not res.solved:
             rows.append({"scenario": name, "seed": seed, "variant": "rrtstar", "solved": False})
             continue
@@ -80,7 +89,7 @@ def run_scenario(name, seeds, speed_iterations):
             if len(tr.positions) >= 2:
                 row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
             rows.append(row)
-    speed = speed_comparison(sc, plan(sc, seed=seeds[0]), seeds[0], speed_iterations)
+    speed = speed_comparison(sc, plan(sc, seed=seeds[0], **budget), seeds[0], speed_iterations)
     from planner.maximin import maximin_path
 
     mm = maximin_path(sc)
@@ -205,16 +214,18 @@ def main(argv=None):
     ap.add_argument("--scenarios", nargs="*", default=None, help="example names (default: all)")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--speed-iterations", type=int, default=20)
+    ap.add_argument("--rrt-iterations", type=int, default=1000,
+                    help="RRT* iterations of each initial guess (reproducible; default 1000)")
     ap.add_argument("--out", default="benchmarks/results/trajectory")
     args = ap.parse_args(argv)
     names = args.scenarios or sorted(example_scenarios())
     seeds = list(range(args.seeds))
     if args.quick:
-        names, seeds, args.speed_iterations = (args.scenarios or ["room"]), [0], 5
+        names, seeds, args.speed_iterations, args.rrt_iterations = (args.scenarios or ["room"]), [0], 5, 300
     t0 = time.perf_counter()
     rows, speeds, maximin = [], {}, {}
     for name in names:
-        r, s, mm = run_scenario(name, seeds, args.speed_iterations)
+        r, s, mm = run_scenario(name, seeds, args.speed_iterations, args.rrt_iterations)
         rows += r
         speeds[name] = s
         maximin[name] = mm
@@ -226,6 +237,7 @@ def main(argv=None):
     from planner.core import versions
 
     atomic_write(out / "trajectory.json", json.dumps({"rows": rows, "summary": summary, "seeds": seeds,
+                                                      "rrt_iterations": args.rrt_iterations,
                                                       "total_time_s": time.perf_counter() - t0,
                                                       "versions": versions()}, indent=1, default=float) + "\n")
     md = markdown(summary)

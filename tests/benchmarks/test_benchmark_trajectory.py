@@ -15,7 +15,7 @@ def test_quick_run(tmp_path):
     assert (out / "trajectory.json").is_file() and (out / "trajectory.md").is_file()
     assert not list(out.glob(".*")), "temporary files left behind"
     saved = json.loads((out / "trajectory.json").read_text())
-    assert saved["seeds"] == [0] and saved["versions"]["numpy"]
+    assert saved["seeds"] == [0] and saved["versions"]["numpy"] and saved["rrt_iterations"] == 300
     rows = saved["rows"]
     assert {r["variant"] for r in rows} == set(trajectory.VARIANTS)
     for r in rows:
