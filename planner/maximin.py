@@ -42,6 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from field.rotations import yaw_to_matrix
+
 from .api import problem_from_scenario
 from .worlds import load, world_and_field
 
@@ -272,11 +274,6 @@ def shortest_path(values, threshold, mask, strides, shape, s, g):
 
 
 # the lattice
-def _rz(yaw):
-    """``Rz(yaw)`` (3, 3) for a float yaw, rad."""
-    return np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
-
-
 def _check_args(position_step, yaw_bins, edge_checks):
     step = position_step
     if step is not None and (isinstance(step, bool) or not isinstance(step, numbers.Real) or not 0 < step < math.inf):
@@ -379,7 +376,7 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
     values = np.full((bins, n_pos), -np.inf)
     group = max(1, min(bins, _METRIC_BATCH // max(n_free, 1)))
     P_group, R_group = np.tile(P[free_idx], (group, 1)), np.empty((group, n_free, 3, 3))
-    R_yaw = np.stack([_rz(2.0 * math.pi * b / bins) @ R_body_cam for b in range(bins)])
+    R_yaw = yaw_to_matrix(2.0 * math.pi * np.arange(bins) / bins, R_body_cam)
     for b0 in range(0, bins, group):
         nb = min(group, bins - b0)
         R_group[:nb] = R_yaw[b0 : b0 + nb, None]
@@ -408,7 +405,9 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
         q = _join(world.collision, P, free_idx, p, spacing)
         if q < 0:
             return failed(f"the {label} position {p.tolist()} has no free straight segment to a free lattice node")
-        own = float(fld.metric(p, _rz(yaw) @ R_body_cam, metric=metric, interpolation="trilinear", outside="clip"))
+        own = float(
+            fld.metric(p, yaw_to_matrix(yaw, R_body_cam), metric=metric, interpolation="trilinear", outside="clip")
+        )
         b = round(yaw % (2 * math.pi) / (2 * math.pi / bins)) % bins
         ends.append((p, yaw, b * n_pos + q, -math.inf if math.isnan(own) else own))
     (ps, yaw_s, s, own_s), (pg, yaw_g, g, own_g) = ends

@@ -55,7 +55,7 @@ import numpy as np
 import scipy.optimize
 import scipy.sparse as sp
 
-from field.rotations import matrix_to_quat_wxyz
+from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
 from ._spline_kernels import spline_adjoint, spline_apply
@@ -70,6 +70,7 @@ log = logging.getLogger("planner")
 
 #: Initial guesses (``trajectory.init``), from the one vocabulary.
 INITS = TRAJECTORY_INITS
+_IDENTITY = np.eye(3)
 #: Information backends of the optimizer's cost: the objective's names.
 BACKENDS = BACKEND_NAMES
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
@@ -156,13 +157,6 @@ def _jerk_matrix(n):
     return sp.csr_matrix(D)
 
 
-def _yaw_matrices(yaw):
-    c, s = np.cos(yaw), np.sin(yaw)
-    R = np.zeros((len(yaw), 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
-    return R
-
-
 def _yaw_of(R):
     R = np.asarray(R, dtype=np.float64)
     return np.arctan2(R[..., 1, 0], R[..., 0, 0])
@@ -233,7 +227,7 @@ class TrajectoryCost:
         """``(positions (S, 3) m, R_world_body (S, 3, 3), R_world_cam (S, 3, 3))`` at the samples of
         ``spline`` (a :class:`BSpline` over the same control points; default the cost samples)."""
         Y = (self.spline if spline is None else spline).apply(0, C)
-        Rb = _yaw_matrices(Y[:, 3])
+        Rb = yaw_to_matrix(Y[:, 3], _IDENTITY)
         return Y[:, :3], Rb, Rb @ self.R_body_cam
 
     # -- terms ------------------------------------------------------------------------------
@@ -261,7 +255,7 @@ class TrajectoryCost:
         if want & (info_terms | {"collision"}):
             Y = spl.apply(0, C)
             P = Y[:, :3]
-            Rc = _yaw_matrices(Y[:, 3]) @ self.R_body_cam
+            Rc = yaw_to_matrix(Y[:, 3], self.R_body_cam)
             gY = np.zeros_like(Y)  # d cost / d (x, y, z, yaw) per sample
         if want & info_terms:
             weights = (sp_.information_weight, sp_.min_information_weight, sp_.information_gain_weight)
@@ -365,7 +359,7 @@ def pointcloud_metric_grad(metric_fn, R_body_cam):
                 Rs.append(Rc)
         for s in (1.0, -1.0):
             Ps.append(P)
-            Rs.append(_yaw_matrices(np.full(S, s * hy)) @ Rc)  # Exp(s h e_z) R
+            Rs.append(yaw_to_matrix(np.full(S, s * hy), _IDENTITY) @ Rc)  # Exp(s h e_z) R
         m = np.asarray(metric_fn(np.concatenate(Ps), np.concatenate(Rs)), dtype=np.float64).reshape(9, S)
         dp = np.stack([(m[1 + 2 * a] - m[2 + 2 * a]) / (2 * hp) for a in range(3)], axis=1)
         dyaw = (m[7] - m[8]) / (2 * hy)
@@ -674,7 +668,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         opts = options_from_scenario(sc, seed=seed)
         threshold = float(sc.objective.threshold) if sc.objective.threshold is not None else _planner_threshold(problem, opts)
         mfn = problem.metric_backends[sc.objective.backend](metric, opts)
-        init_min = float(np.nanmin(np.asarray(mfn(P0, _yaw_matrices(yaw0) @ R_body_cam))))
+        init_min = float(np.nanmin(np.asarray(mfn(P0, yaw_to_matrix(yaw0, R_body_cam)))))
     else:
         for label, p in (("start", start_p), ("goal", goal_p)):
             if not bool(world.collision.is_valid_many(p[None], None)[0]):
@@ -690,7 +684,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         else:
             threshold = _planner_threshold(problem, opts)
         mfn = problem.metric_backends[sc.objective.backend](metric, opts)
-        m0 = np.asarray(mfn(P0, _yaw_matrices(yaw0) @ R_body_cam))
+        m0 = np.asarray(mfn(P0, yaw_to_matrix(yaw0, R_body_cam)))
         init_min = float(np.nanmin(m0))
     # the spline's end yaws follow the initial guess's unwrapping (the same rotations)
     yaw_s_u = yaw0[0] + ((yaw_s - yaw0[0] + math.pi) % (2 * math.pi) - math.pi)

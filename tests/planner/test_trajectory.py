@@ -163,12 +163,12 @@ def test_pointcloud_finite_difference_gradient():
         z = R[:, :, 2]
         return P[:, 0] ** 2 + 3 * P[:, 1] * P[:, 2] + np.arctan2(z[:, 1], z[:, 0]) * 5.0
 
-    from planner.trajectory import _yaw_matrices
+    from field.rotations import yaw_to_matrix
 
     mount = load("room").camera.mount()
     P = np.random.default_rng(0).normal(size=(5, 3))
     yaw = np.linspace(-1, 1, 5)
-    R = _yaw_matrices(yaw) @ mount
+    R = yaw_to_matrix(yaw, mount)
     m, dp, dyaw = pointcloud_metric_grad(metric_fn, mount)(P, R)
     assert np.allclose(m, metric_fn(P, R))
     assert np.allclose(dp, np.stack([2 * P[:, 0], 3 * P[:, 2], 3 * P[:, 1]], 1), atol=1e-6)
