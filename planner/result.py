@@ -217,41 +217,21 @@ class PlanResult:
         import matplotlib
 
         matplotlib.use("Agg", force=False)
-        from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(7.5, 6.5), dpi=dpi)
         ax = fig.add_subplot(1, 1, 1)
         draw_scene_top_view(ax, self.plot_context)
         if len(self.positions) >= 2:
-            p = self.positions
-            seg = np.stack([p[:-1, :2], p[1:, :2]], axis=1)
-            info = np.asarray(self.information, dtype=np.float64)
-            val = 0.5 * (info[:-1] + info[1:])
-            finite = np.isfinite(val)
-            lc = LineCollection(seg, cmap="viridis", linewidths=3.0)
-            lc.set_array(np.where(finite, val, np.nanmin(val[finite]) if finite.any() else 0.0))
-            ax.add_collection(lc)
-            fig.colorbar(lc, ax=ax, label=f"information ({self.metric})")
-            step = max(1, len(p) // 25)
-            axis = self.rotations[::step, :, 2]  # optical axes
-            ax.quiver(p[::step, 0], p[::step, 1], axis[:, 0], axis[:, 1], angles="xy", scale_units="xy",
-                      scale=2.5, width=0.003, color="tab:orange", label="view direction")
+            draw_path_top_view(fig, ax, self.positions, self.rotations, self.information, self.metric)
             if len(self.waypoints):
                 ax.plot(self.waypoints[:, 0], self.waypoints[:, 1], "k.", ms=3)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
         title = f"{self.name or 'plan'} - {self.planner}, w_info={self.information_weight:g}"
         if self.solved:
             title += f"\nlength {self.path_length:.2f} m, min {self.metric} {self.information_min:.3g}"
         else:
             title += f"\nnot solved: {self.status}"
-        ax.set_title(title, fontsize=10)
-        ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches="tight")
-        return buf.getvalue()
+        return top_view_png(fig, ax, title)
 
 
 def _umask():
@@ -260,6 +240,40 @@ def _umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def draw_path_top_view(fig, ax, positions, rotations, information, metric):
+    """A path on a top view: segments coloured by the mean ``information (K,)`` of their ends
+    (a colour bar labelled with ``metric``; non-finite segments at the smallest finite value)
+    and the optical axes of about 25 of the ``rotations (K, 3, 3)`` (``R_world_cam``) at their
+    ``positions (K, 3)`` m. Shared by the plan and the trajectory pictures."""
+    from matplotlib.collections import LineCollection
+
+    p = positions
+    seg = np.stack([p[:-1, :2], p[1:, :2]], axis=1)
+    info = np.asarray(information, dtype=np.float64)
+    val = 0.5 * (info[:-1] + info[1:])
+    finite = np.isfinite(val)
+    lc = LineCollection(seg, cmap="viridis", linewidths=3.0)
+    lc.set_array(np.where(finite, val, np.nanmin(val[finite]) if finite.any() else 0.0))
+    ax.add_collection(lc)
+    fig.colorbar(lc, ax=ax, label=f"information ({metric})")
+    step = max(1, len(p) // 25)
+    axis = rotations[::step, :, 2]  # optical axes
+    ax.quiver(p[::step, 0], p[::step, 1], axis[:, 0], axis[:, 1], angles="xy", scale_units="xy",
+              scale=2.5, width=0.003, color="tab:orange", label="view direction")
+
+
+def top_view_png(fig, ax, title):
+    """Finish a top view (equal axes in m, ``title``, legend) and return it as PNG bytes."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    return buf.getvalue()
 
 
 def draw_scene_top_view(ax, ctx):

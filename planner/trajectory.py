@@ -61,7 +61,7 @@ from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
-from .result import draw_scene_top_view, write_run_folder
+from .result import draw_path_top_view, draw_scene_top_view, top_view_png, write_run_folder
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
            "INITS", "BACKENDS", "dense_collision_check"]
@@ -457,7 +457,6 @@ class TrajectoryResult:
         import matplotlib
 
         matplotlib.use("Agg", force=False)
-        from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(7.5, 6.5), dpi=dpi)
@@ -467,32 +466,14 @@ class TrajectoryResult:
             q = self.initial_positions
             ax.plot(q[:, 0], q[:, 1], "--", color="0.5", lw=1.2, label=f"initial guess ({self.init})")
         if len(self.positions) >= 2:
-            p = self.positions
-            seg = np.stack([p[:-1, :2], p[1:, :2]], axis=1)
-            info = np.asarray(self.information, dtype=np.float64)
-            val = 0.5 * (info[:-1] + info[1:])
-            lc = LineCollection(seg, cmap="viridis", linewidths=3.0)
-            lc.set_array(np.nan_to_num(val, nan=0.0))
-            ax.add_collection(lc)
-            fig.colorbar(lc, ax=ax, label=f"information ({self.metric})")
-            step = max(1, len(p) // 25)
-            axis = self.rotations[::step, :, 2]
-            ax.quiver(p[::step, 0], p[::step, 1], axis[:, 0], axis[:, 1], angles="xy", scale_units="xy",
-                      scale=2.5, width=0.003, color="tab:orange", label="view direction")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
+            draw_path_top_view(fig, ax, self.positions, self.rotations, self.information, self.metric)
         title = f"{self.name or 'trajectory'} - optimized ({self.init} init, {self.backend})"
         if self.solved:
             title += (f"\nlength {self.path_length:.2f} m, {self.duration:.1f} s, min {self.metric} "
                       f"{self.information_min:.3g} (initial {self.initial_information_min:.3g})")
         else:
             title += f"\nnot solved: {self.status}"
-        ax.set_title(title, fontsize=10)
-        ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches="tight")
-        return buf.getvalue()
+        return top_view_png(fig, ax, title)
 
     def save(self, directory, plot=True, run_id=None):
         """Write ``result.json``, ``trajectory.csv``, ``scenario.yaml`` (when known) and (``plot``)
