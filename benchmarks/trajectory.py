@@ -36,12 +36,10 @@ VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight", "opt_max
 
 
 def _localize(sc, world, P, R, seed):
-    from planner.evaluate import localization_camera, localization_options
-    from planner.localization import simulate_localization
+    """Localization (occlusion on) at exactly the poses ``P, R``: the row's loc_* fields."""
+    from planner.evaluate import localize_poses
 
-    mask = world.occlusion.visible(P, world.landmarks)
-    res = simulate_localization(P, R, world.landmarks, localization_camera(sc), localization_options(sc), seed=seed,
-                                visible_mask=mask)
+    res = localize_poses(sc, world, P, R, seed)
     return {"loc_median": float(res.median_position_error), "loc_failure_rate": float(res.failure_rate),
             "loc_failures": int(np.sum(~res.success)), "loc_samples": int(len(P))}
 

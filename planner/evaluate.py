@@ -21,7 +21,7 @@ from field.rotations import quat_wxyz_to_matrix
 
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
-__all__ = ["localization_camera", "localization_options", "evaluate_path", "evaluate_result_dir", "Evaluation",
+__all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
            "DEFAULT_SPACING", "read_result_dir", "read_path_csv"]  # fmt: skip
 
 #: Pose spacing (m) along the path for the evaluation.
@@ -123,11 +123,21 @@ def evaluate_path(scenario, world, positions, rotations, seed, spacing=DEFAULT_S
     Evaluation
     """
     t, R = resample_path(positions, rotations, spacing)
-    camera = localization_camera(scenario)
-    mask = world.occlusion.visible(t, world.landmarks) if occlusion else None
-    opts = localization_options(scenario, **overrides)
-    res = simulate_localization(t, R, world.landmarks, camera, opts, seed=seed, visible_mask=mask)
+    res = localize_poses(scenario, world, t, R, seed, occlusion, **overrides)
     return Evaluation(res, t, R, float(spacing), bool(occlusion))
+
+
+def localize_poses(scenario, world, positions, rotations, seed, occlusion=True, **overrides):
+    """Simulate localization at exactly these poses (no resampling; :func:`evaluate_path`
+    resamples a path first): the scenario's camera and ``localization:`` options.
+
+    positions : (K, 3) float64, m; rotations : (K, 3, 3) float64, ``R_world_cam``.
+    Returns a :class:`planner.localization.LocalizationResult`.
+    """
+    camera = localization_camera(scenario)
+    mask = world.occlusion.visible(positions, world.landmarks) if occlusion else None
+    opts = localization_options(scenario, **overrides)
+    return simulate_localization(positions, rotations, world.landmarks, camera, opts, seed=seed, visible_mask=mask)
 
 
 _PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"]
