@@ -16,7 +16,10 @@ polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their o
 seed at equal iterations (``--speed-iterations``, one L-BFGS-B round, after a warm-up of each
 backend). The lattice max-min (:func:`planner.maximin.maximin_path`) estimates the best minimum
 information any path reaches: where twice the smoothness-only minimum lies above it, the
-2x target of issue 15 cannot be met by any trajectory (up to the lattice's resolution).
+2x target of issue 15 cannot be met by any trajectory (up to the lattice's resolution). The
+upper bound (:func:`planner.maximin.maximin_upper_bound`) is certain: no path inside the bounds
+(collisions ignored) has a larger minimum, so where twice the smoothness-only minimum lies above
+it, the 2x target is infeasible.
 
 ``python -m benchmarks.trajectory [--quick] [--scenarios room two_walls] [--seeds 5] [--out DIR]``
 writes ``trajectory.json`` and ``trajectory.md`` (the README table) into ``--out``.
@@ -88,11 +91,14 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000):
                 row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
             rows.append(row)
     speed = speed_comparison(sc, plan(sc, seed=seeds[0], **budget), seeds[0], speed_iterations)
-    from planner.maximin import maximin_path
+    from planner.maximin import maximin_path, maximin_upper_bound
 
     mm = maximin_path(sc)
+    ub = maximin_upper_bound(sc)
     maximin = {"value": float(mm.value), "position_step": float(mm.position_step), "yaw_bins": int(mm.yaw_bins),
-               "compute_time": float(mm.compute_time)}
+               "compute_time": float(mm.compute_time), "upper_bound": float(ub.value),
+               "upper_bound_yaw_bins": int(ub.yaw_bins), "upper_bound_time": float(ub.compute_time),
+               "upper_bound_message": ub.message}
     return rows, speed, maximin
 
 
@@ -173,7 +179,11 @@ def summarize(rows, speeds, maximin=None):
         if mm is not None:
             # 2x the smoothness-only minimum above the best minimum any lattice path reaches: the
             # 2x target cannot be met by any trajectory (up to the lattice's resolution)
-            s["maximin"] = dict(mm, pairs_2x_above_maximin=sum(2 * p["smooth_min"] > mm["value"] for p in pairs))
+            # ... and above the certified upper bound (planner.maximin.maximin_upper_bound): no path
+            # in the bounds reaches it, whatever its resolution
+            ub = mm.get("upper_bound", math.nan)
+            s["maximin"] = dict(mm, pairs_2x_above_maximin=sum(2 * p["smooth_min"] > mm["value"] for p in pairs),
+                                pairs_2x_above_upper_bound=sum(2 * p["smooth_min"] > ub for p in pairs))
         out[name] = s
     return out
 
@@ -189,8 +199,9 @@ def markdown(summary):
                          + ("" if v == "rrtstar" else f"{r['optimization_time']:.2f}") + " |")
     lines += ["", "| example | pairs | opt min >= RRT* min | loc. median <= RRT*'s | loc. failures <= RRT*'s | "
               "opt min >= 2x smooth-only | opt length <= 1.5x smooth-only | median min ratio vs smooth-only | "
-              "lattice max-min | 2x smooth-only above it | pointcloud / field time per iteration (per evaluation) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "lattice max-min | 2x smooth-only above it | upper bound | 2x smooth-only above it (infeasible) | "
+              "pointcloud / field time per iteration (per evaluation) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
         p, sp, mm = s["pairs"], s["speed"], s.get("maximin")
         ratio = (f"{sp['ratio_per_iteration']:.1f}x ({sp['ratio_per_evaluation']:.1f}x)"
@@ -198,9 +209,11 @@ def markdown(summary):
         n = p["n"]
         mm_val = f"{mm['value']:.3g}" if mm else "n/a"
         mm_2x = f"{mm['pairs_2x_above_maximin']}/{n}" if mm else "n/a"
+        ub_val = f"{mm['upper_bound']:.3g}" if mm and "upper_bound" in mm else "n/a"
+        ub_2x = f"{mm['pairs_2x_above_upper_bound']}/{n}" if mm and "upper_bound" in mm else "n/a"
         lines.append(f"| {name} | {n} | {p['min_ge_rrtstar']}/{n} | {p['loc_median_le_rrtstar']}/{n} | "
                      f"{p['loc_failure_le_rrtstar']}/{n} | {p['min_2x_smooth']}/{n} | {p['length_le_1.5x_smooth']}/{n} | "
-                     f"{p['median_min_ratio_vs_smooth']:.2f} | {mm_val} | {mm_2x} | {ratio} |")
+                     f"{p['median_min_ratio_vs_smooth']:.2f} | {mm_val} | {mm_2x} | {ub_val} | {ub_2x} | {ratio} |")
     return "\n".join(lines) + "\n"
 
 

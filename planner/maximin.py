@@ -47,12 +47,15 @@ from field.rotations import yaw_to_matrix
 from .api import problem_from_scenario
 from .worlds import load, world_and_field
 
-__all__ = ["MAX_LATTICE_NODES", "MaximinResult", "lattice_bottleneck", "maximin_path", "shortest_path"]
+__all__ = ["CellBounds", "MAX_BOUND_NODES", "MAX_LATTICE_NODES", "MaximinBound", "MaximinResult", "cell_bounds", "lattice_bottleneck",
+           "maximin_path", "maximin_upper_bound", "shortest_path", "yaw_interval_bounds"]
 
 log = logging.getLogger("planner")
 
 #: The largest lattice (positions x yaw bins) :func:`maximin_path` builds (about 40 bytes a node).
 MAX_LATTICE_NODES = 20_000_000
+#: The largest cell graph (cells x yaw intervals) :func:`maximin_upper_bound` builds (about 30 bytes a node).
+MAX_BOUND_NODES = 40_000_000
 #: Relative slack of "the step divides the voxel size" and of the first node's rounding.
 ALIGN_TOL = 1e-9
 #: Poses per batched metric call (groups of yaw bins).
@@ -431,3 +434,297 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
              "activated, %.2f s", sc.name, metric, value, lattice_value, own_s, own_g, len(pos), length, activated,
              n_pos * bins, dt)  # fmt: skip
     return MaximinResult(value=value, positions=pos, yaws=yaws, path_length=length, compute_time=dt, **common)
+
+
+# ----------------------------------------------------------------------------------------------
+# the upper bound: no continuous path does better
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MaximinBound:
+    """Outcome of :func:`maximin_upper_bound`.
+
+    Attributes
+    ----------
+    value : float, the metric's units; no continuous ``xyz_yaw`` path from the start pose to the
+        goal pose inside the planning bounds (collisions ignored) has a minimum of the field
+        metric above it; NaN when the metric is not a scalar-kernel one (see ``message``)
+    metric : str
+    yaw_bins : int, yaw intervals ``[2 pi b / K, 2 pi (b + 1) / K]``
+    yaw_degree : int, the visibility model's degree: the metric is a trigonometric polynomial of
+        this degree in the yaw at every voxel centre
+    yaw_slack : float, the metric's units, the largest amount added to a yaw interval's
+        endpoint values to bound its interior (``n^2 Delta^2 / 8`` times the voxel's sup bound)
+    cells : int, position cells (between 8 voxel centres) within the bounds
+    nodes : int, cells x yaw intervals
+    compute_time : float, s
+    message : str, empty on success
+    """
+
+    value: float
+    metric: str
+    yaw_bins: int
+    yaw_degree: int
+    yaw_slack: float
+    cells: int
+    nodes: int
+    compute_time: float
+    message: str = ""
+
+
+@njit(cache=True)
+def _cell_bound_bottleneck(U, order, dims, s, g):
+    """Union-find over cell nodes ``b * cells + cell`` (``cell = (i * dims[1] + j) * dims[2] + k``)
+    in the order ``order`` (descending ``U``); two nodes are joined when their closed
+    cell x interval boxes touch (any position offset in ``{-1, 0, 1}^3`` and yaw offset in
+    ``{-1, 0, 1}``, cyclic). Returns ``U`` of the node whose activation joined ``s`` and ``g``."""
+    n = U.shape[0]
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    n_cells = nx * ny * nz
+    bins = n // n_cells
+    parent = np.empty(n, np.int64)
+    active = np.zeros(n, np.uint8)
+    for t in range(n):
+        u = order[t]
+        parent[u] = u
+        active[u] = 1
+        b = u // n_cells
+        c = u % n_cells
+        i = c // (ny * nz)
+        j = (c // nz) % ny
+        k = c % nz
+        for db in range(-1, 2):
+            bb = (b + db + bins) % bins
+            for di in range(-1, 2):
+                ii = i + di
+                if ii < 0 or ii >= nx:
+                    continue
+                for dj in range(-1, 2):
+                    jj = j + dj
+                    if jj < 0 or jj >= ny:
+                        continue
+                    for dk in range(-1, 2):
+                        kk = k + dk
+                        if kk < 0 or kk >= nz:
+                            continue
+                        v = bb * n_cells + (ii * ny + jj) * nz + kk
+                        if v != u and active[v]:
+                            r, q = _find(parent, u), _find(parent, v)
+                            if r != q:
+                                parent[r] = q
+        if active[s] and active[g] and _find(parent, s) == _find(parent, g):
+            return U[u]
+    return -np.inf
+
+
+def _cell_axis(lo, hi, first, vs, n):
+    """Cells along one axis that meet ``[lo, hi]`` once clipped into the centres' span: ``(c0, c1)``
+    (cells ``c0 .. c1 - 1``; cell ``c`` spans centres ``c`` and ``c + 1``; one cell of one centre
+    when the axis has a single voxel)."""
+    if n == 1:
+        return 0, 1
+    last = first + (n - 1) * vs
+    a, b = min(max(lo, first), last), min(max(hi, first), last)
+    c0 = min(int(math.floor((a - first) / vs)), n - 2)
+    c1 = min(int(math.ceil((b - first) / vs)), n - 1)
+    return c0, max(c1, c0 + 1)
+
+
+def yaw_interval_bounds(values, degree):
+    """Upper bounds of trigonometric polynomials over yaw intervals from their values at the ends.
+
+    Parameters
+    ----------
+    values : (K, N) float64, ``f_j(2 pi b / K)`` for N trigonometric polynomials ``f_j`` of
+        degree at most ``degree`` (``a_0 + sum_{m <= degree} a_m cos(m y) + b_m sin(m y)``)
+    degree : int >= 0
+
+    Returns
+    -------
+    bounds : (K, N) float64, ``bounds[b, j] >= max f_j`` over ``[2 pi b / K, 2 pi (b + 1) / K]``
+    slack : (N,) float64, what is added to the larger endpoint value:
+        ``q / (1 - q) * max_b |f_j(y_b)|`` with ``q = degree^2 Delta^2 / 8``, ``Delta = 2 pi / K``
+
+    Why: at an interior maximum ``f' = 0``, so an endpoint within ``Delta / 2`` is at most
+    ``Delta^2 / 8 * max|f''|`` lower, and ``max|f''| <= degree^2 max|f|`` (Bernstein); the same
+    argument at the global maximum of ``|f|`` gives ``max|f| <= max_b |f(y_b)| / (1 - q)``.
+
+    Raises
+    ------
+    ValueError : ``q >= 0.5`` (too few intervals for the degree: name ``yaw_bins``).
+    """
+    V = np.asarray(values, dtype=np.float64)
+    K = V.shape[0]
+    q = degree * degree * (2.0 * math.pi / K) ** 2 / 8.0
+    if q >= 0.5:
+        raise ValueError(f"yaw_bins: {K} intervals are too coarse for degree {degree} "
+                         f"(degree^2 Delta^2 / 8 = {q:.3g} >= 0.5); use more")  # fmt: skip
+    slack = q / (1.0 - q) * np.abs(V).max(axis=0)
+    return np.maximum(V, np.roll(V, -1, axis=0)) + slack, slack
+
+
+@dataclass(frozen=True)
+class CellBounds:
+    """Upper bounds of a scalar-kernel field metric over cell x yaw-interval boxes.
+
+    Attributes
+    ----------
+    bounds : (K, nx, ny, nz) float64, the metric's units; ``bounds[b, i, j, k]`` is at least the
+        metric at every position of cell ``(i, j, k)`` (between the voxel centres
+        ``first + (c0 + (i, j, k)) * voxel`` and one voxel more; positions outside the centres'
+        span are clipped onto it, as ``outside="clip"``) and every yaw in
+        ``[2 pi b / K, 2 pi (b + 1) / K]``
+    dims : (3,) int64, cells per axis
+    c0 : (3,) int64, index of the first cell's lower voxel centre
+    first : (3,) float64, m, the field's first voxel centre
+    voxel_size : float, m
+    field_shape : (3,) int64
+    slack : (centres,) float64, what :func:`yaw_interval_bounds` added per voxel centre
+    """
+
+    bounds: np.ndarray
+    dims: np.ndarray
+    c0: np.ndarray
+    first: np.ndarray
+    voxel_size: float
+    field_shape: np.ndarray
+    slack: np.ndarray
+
+    def nodes(self, positions, yaws):
+        """Node ids ``b * cells + (i * ny + j) * nz + k`` of boxes holding the poses.
+
+        positions : (N, 3) float64, m, inside the bounds the cells were made for; yaws : (N,) rad.
+        Returns (N,) int64.
+        """
+        P = np.asarray(positions, dtype=np.float64)
+        K = self.bounds.shape[0]
+        cell = np.zeros(len(P), np.int64)
+        for a in range(3):
+            n = int(self.field_shape[a])
+            if n == 1:
+                c = np.zeros(len(P), np.int64)
+            else:
+                x = np.clip(P[:, a], self.first[a], self.first[a] + (n - 1) * self.voxel_size)
+                c = np.floor((x - self.first[a]) / self.voxel_size).astype(np.int64)
+                c = np.clip(c, self.c0[a], self.c0[a] + self.dims[a] - 1) - self.c0[a]
+            cell = cell * int(self.dims[a]) + c
+        b = np.minimum((np.mod(np.asarray(yaws, dtype=np.float64), 2 * math.pi) // (2 * math.pi / K)).astype(np.int64),
+                       K - 1)  # fmt: skip
+        return b * int(np.prod(self.dims)) + cell
+
+
+def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins):
+    """:class:`CellBounds` of ``fld``'s scalar-kernel ``metric`` over the cells meeting the box
+    ``lower .. upper`` (m) and ``yaw_bins`` yaw intervals (camera ``R_world_cam = Rz(yaw) R_body_cam``).
+
+    The metric at each voxel centre is sampled at the ``yaw_bins`` interval ends, bounded over
+    each interval (:func:`yaw_interval_bounds`, degree ``fld.visibility.degree``), and a cell's
+    bound is the largest of its 8 corners' (trilinear in the position at a fixed rotation, linear
+    in the voxel data). The caller checks that the kernel is a scalar one answering ``metric``.
+    """
+    K = int(yaw_bins)
+    n_deg = int(fld.visibility.degree)
+    shape = np.asarray(fld.shape, np.int64)
+    vs = float(fld.voxel_size)
+    first = np.asarray(fld.lower, np.float64) + 0.5 * vs
+    lo_b, hi_b = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+    rng_ = [_cell_axis(lo_b[a], hi_b[a], first[a], vs, int(shape[a])) for a in range(3)]
+    dims = np.array([c1 - c0 for c0, c1 in rng_], np.int64)
+    n_cells = int(np.prod(dims))
+    if n_cells * K > MAX_BOUND_NODES:
+        raise ValueError(f"yaw_bins: {n_cells} cells x {K} intervals = {n_cells * K} nodes, more than "
+                         f"{MAX_BOUND_NODES}; use fewer")  # fmt: skip
+    # the voxel centres the cells use (one more than the cells per axis, or the single centre)
+    lo_idx = np.array([c0 for c0, _ in rng_], np.int64)
+    cdims = np.array([d + (1 if int(shape[a]) > 1 else 0) for a, d in enumerate(dims)], np.int64)
+    ijk = np.stack(np.meshgrid(*(np.arange(m) for m in cdims), indexing="ij"), -1).reshape(-1, 3) + lo_idx
+    C = first + vs * ijk
+    V = np.empty((K, len(C)))
+    R_yaw = yaw_to_matrix(2.0 * math.pi * np.arange(K) / K, np.asarray(R_body_cam, dtype=np.float64))
+    group = max(1, _METRIC_BATCH // max(len(C), 1))
+    for b0 in range(0, K, group):
+        nb = min(group, K - b0)
+        V[b0 : b0 + nb] = np.asarray(fld.metric(np.tile(C, (nb, 1)), np.repeat(R_yaw[b0 : b0 + nb], len(C), axis=0),
+                                                metric=metric, interpolation="trilinear", outside="clip")).reshape(nb, -1)
+    if not np.all(np.isfinite(V)):
+        raise ValueError(f"objective.metric: the field's {metric} is not finite at some voxel centres")
+    Ub, slack = yaw_interval_bounds(V, n_deg)
+    Ub = Ub.reshape(K, *cdims)
+    U = np.full((K, *dims), -np.inf)
+    for corner in ((0, 0, 0), (0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
+        sl = tuple(slice(o, o + dims[a]) if int(shape[a]) > 1 else slice(0, 1) for a, o in enumerate(corner))
+        U = np.maximum(U, Ub[(slice(None), *sl)])
+    return CellBounds(bounds=U, dims=dims, c0=lo_idx, first=first, voxel_size=vs, field_shape=shape, slack=slack)
+
+
+def maximin_upper_bound(scenario, yaw_bins=256):
+    """An upper bound on the max-min of the scenario's field metric over continuous paths.
+
+    No continuous ``xyz_yaw`` path from the start pose to the goal pose with its positions in the
+    planning bounds (``Problem.lower`` / ``upper``; collisions are ignored, so the bound holds for
+    the free paths too) has a minimum of the field metric (trilinear, positions clipped into the
+    field, as the planner and the optimizer) above ``value``. With :func:`maximin_path`'s value
+    (a lattice path that reaches it) it brackets the best achievable minimum.
+
+    Why it holds, for a scalar-kernel metric (``trace``, ``position_trace``: linear in the voxel
+    data): at a fixed rotation the metric is trilinear in the position inside a cell of 8 voxel
+    centres, so it is at most the largest of its 8 corner values; at a voxel centre it is a
+    trigonometric polynomial ``f`` of degree ``n`` (the visibility model's) in the yaw, so over a
+    yaw interval of width ``Delta`` it is at most its larger endpoint value plus
+    ``Delta^2 / 8 * max|f''|``, and ``max|f''| <= n^2 max|f|`` (Bernstein), ``max|f| <=
+    max_b |f(yaw_b)| / (1 - n^2 Delta^2 / 8)``. A continuous path passes through a chain of
+    touching closed cell x interval boxes, each bounded so; the union-find bottleneck over the
+    boxes in descending bound order is the best such chain.
+
+    Parameters
+    ----------
+    scenario : scenes.Scenario, YAML path or example name
+    yaw_bins : int >= 16, yaw intervals (the slack shrinks as ``1 / yaw_bins^2``)
+
+    Returns
+    -------
+    MaximinBound (``value`` NaN with a ``message`` when the field does not answer the metric
+    through a scalar kernel: then the trilinear argument does not hold).
+
+    Raises
+    ------
+    ValueError : a bad ``yaw_bins``, one too small for the visibility degree, or a graph of more
+        than :data:`MAX_BOUND_NODES` nodes.
+    """
+    from field.metrics import SCALAR_KERNELS
+
+    if isinstance(yaw_bins, bool) or not isinstance(yaw_bins, numbers.Integral) or yaw_bins < 16:
+        raise ValueError(f"yaw_bins: must be an integer >= 16, got {yaw_bins!r}")
+    sc = load(scenario)
+    world, fld = world_and_field(sc, need_field=True)
+    problem = problem_from_scenario(sc, world=world, field=fld)
+    t0 = time.perf_counter()
+    metric, R_body_cam = sc.objective.metric, np.asarray(sc.camera.mount(), dtype=np.float64)
+    K = int(yaw_bins)
+    n_deg = int(fld.visibility.degree)
+    common = dict(metric=metric, yaw_bins=K, yaw_degree=n_deg)
+    if SCALAR_KERNELS.get(fld.kernel) != metric:
+        return MaximinBound(value=math.nan, yaw_slack=math.nan, cells=0, nodes=0, compute_time=0.0,
+                            message=f"the field kernel {fld.kernel!r} does not answer {metric!r} through a scalar "
+                                    "kernel", **common)  # fmt: skip
+    yaw_interval_bounds(np.zeros((K, 1)), n_deg)  # checks yaw_bins against the degree before any work
+    cb = cell_bounds(fld, metric, R_body_cam, problem.lower, problem.upper, K)
+    U = cb.bounds.reshape(-1)
+
+    def node_of(pose):
+        p = np.asarray(pose.position, dtype=np.float64)
+        R_wb = np.asarray(pose.rotation(), dtype=np.float64)
+        yaw = float(np.arctan2(R_wb[1, 0], R_wb[0, 0]))
+        own = float(fld.metric(p, yaw_to_matrix(yaw, R_body_cam), metric=metric, interpolation="trilinear",
+                               outside="clip"))  # fmt: skip
+        return int(cb.nodes(p[None], np.array([yaw]))[0]), own
+
+    n_cells, slack = int(np.prod(cb.dims)), cb.slack
+    (s, own_s), (g, own_g) = node_of(sc.start), node_of(sc.goal)
+    order = np.argsort(-U, kind="stable")
+    chain = float(_cell_bound_bottleneck(U, order, cb.dims, s, g))
+    value = min(chain, own_s, own_g)
+    dt = time.perf_counter() - t0
+    log.info("maximin bound %s: %s <= %.6g (chain %.6g, start %.6g, goal %.6g), %d cells x %d yaws, slack <= %.3g, "
+             "%.2f s", sc.name, metric, value, chain, own_s, own_g, n_cells, K, float(slack.max()), dt)  # fmt: skip
+    return MaximinBound(value=value, yaw_slack=float(slack.max()), cells=n_cells, nodes=n_cells * K, compute_time=dt,
+                        **common)

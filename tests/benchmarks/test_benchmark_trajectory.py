@@ -29,6 +29,7 @@ def test_quick_run(tmp_path):
     assert sp["field"]["iterations"] <= 5 and sp["pointcloud"]["iterations"] <= 5  # one round of 5
     mm = s["maximin"]
     assert math.isfinite(mm["value"]) and mm["pairs_2x_above_maximin"] in (0, 1)
+    assert mm["value"] <= mm["upper_bound"] and mm["pairs_2x_above_upper_bound"] <= mm["pairs_2x_above_maximin"]
     # the table has one row per variant and one pair row
     md = (out / "trajectory.md").read_text()
     assert md.count("| room |") == len(trajectory.VARIANTS) + 1
@@ -41,8 +42,9 @@ def test_summary_logic():
 
     rows = [row("rrtstar", 1.0, 10.0, 0.02, 0.1), row("opt_rrtstar", 3.0, 11.0, 0.01, 0.0),
             row("smooth_rrtstar", 1.2, 9.0, 0.03, 0.2), row("opt_straight", 2.0, 9.5, 0.02, 0.0)]
-    s = trajectory.summarize(rows, {}, {"s": {"value": 2.0}})["s"]
+    s = trajectory.summarize(rows, {}, {"s": {"value": 2.0, "upper_bound": 2.5}})["s"]
     p = s["pairs"]
     assert (p["n"], p["min_ge_rrtstar"], p["loc_median_le_rrtstar"], p["loc_failure_le_rrtstar"]) == (1, 1, 1, 1)
     assert p["min_2x_smooth"] == 1 and p["median_min_ratio_vs_smooth"] == pytest.approx(2.5)
     assert s["maximin"]["pairs_2x_above_maximin"] == 1  # 2 x 1.2 > 2.0
+    assert s["maximin"]["pairs_2x_above_upper_bound"] == 0  # 2 x 1.2 < 2.5
