@@ -54,8 +54,9 @@ log = logging.getLogger("planner")
 
 #: The largest lattice (positions x yaw bins) :func:`maximin_path` builds (about 40 bytes a node).
 MAX_LATTICE_NODES = 20_000_000
-#: The largest cell graph (cells x yaw intervals) :func:`maximin_upper_bound` builds (about 30 bytes a node).
-MAX_BOUND_NODES = 40_000_000
+#: The largest cell graph (cells x yaw intervals) :func:`maximin_upper_bound` builds (about 25 bytes a
+#: node: its bound, its place in the order, its union-find parent and flag).
+MAX_BOUND_NODES = 30_000_000
 #: Relative slack of "the step divides the voxel size" and of the first node's rounding.
 ALIGN_TOL = 1e-9
 #: Poses per batched metric call (groups of yaw bins).
@@ -454,7 +455,8 @@ class MaximinBound:
         this degree in the yaw at every voxel centre
     yaw_slack : float, the metric's units, the largest amount added to a yaw interval's
         endpoint values to bound its interior (``n^2 Delta^2 / 8`` times the voxel's sup bound)
-    cells : int, position cells (between 8 voxel centres) within the bounds
+    subdivision : int, grid points per voxel along each axis (:func:`cell_bounds`)
+    cells : int, position cells of the grid within the bounds
     nodes : int, cells x yaw intervals
     compute_time : float, s
     message : str, empty on success
@@ -465,6 +467,7 @@ class MaximinBound:
     yaw_bins: int
     yaw_degree: int
     yaw_slack: float
+    subdivision: int
     cells: int
     nodes: int
     compute_time: float
@@ -481,7 +484,7 @@ def _cell_bound_bottleneck(U, order, dims, s, g):
     nx, ny, nz = dims[0], dims[1], dims[2]
     n_cells = nx * ny * nz
     bins = n // n_cells
-    parent = np.empty(n, np.int64)
+    parent = np.empty(n, np.int32)  # n <= MAX_BOUND_NODES < 2^31
     active = np.zeros(n, np.uint8)
     for t in range(n):
         u = order[t]
@@ -570,23 +573,23 @@ class CellBounds:
     ----------
     bounds : (K, nx, ny, nz) float64, the metric's units; ``bounds[b, i, j, k]`` is at least the
         metric at every position of cell ``(i, j, k)`` (between the voxel centres
-        ``first + (c0 + (i, j, k)) * voxel`` and one voxel more; positions outside the centres'
+        ``first + (c0 + (i, j, k)) * step`` and one step more; positions outside the centres'
         span are clipped onto it, as ``outside="clip"``) and every yaw in
         ``[2 pi b / K, 2 pi (b + 1) / K]``
     dims : (3,) int64, cells per axis
-    c0 : (3,) int64, index of the first cell's lower voxel centre
-    first : (3,) float64, m, the field's first voxel centre
-    voxel_size : float, m
-    field_shape : (3,) int64
-    slack : (centres,) float64, what :func:`yaw_interval_bounds` added per voxel centre
+    c0 : (3,) int64, grid index of the first cell's lower corner
+    first : (3,) float64, m, the field's first voxel centre (the grid's origin)
+    step : float, m, the grid spacing: the voxel size over the subdivision
+    grid_shape : (3,) int64, grid points per axis spanning the voxel centres
+    slack : (grid points,) float64, what :func:`yaw_interval_bounds` added per grid point
     """
 
     bounds: np.ndarray
     dims: np.ndarray
     c0: np.ndarray
     first: np.ndarray
-    voxel_size: float
-    field_shape: np.ndarray
+    step: float
+    grid_shape: np.ndarray
     slack: np.ndarray
 
     def nodes(self, positions, yaws):
@@ -599,12 +602,12 @@ class CellBounds:
         K = self.bounds.shape[0]
         cell = np.zeros(len(P), np.int64)
         for a in range(3):
-            n = int(self.field_shape[a])
+            n = int(self.grid_shape[a])
             if n == 1:
                 c = np.zeros(len(P), np.int64)
             else:
-                x = np.clip(P[:, a], self.first[a], self.first[a] + (n - 1) * self.voxel_size)
-                c = np.floor((x - self.first[a]) / self.voxel_size).astype(np.int64)
+                x = np.clip(P[:, a], self.first[a], self.first[a] + (n - 1) * self.step)
+                c = np.floor((x - self.first[a]) / self.step).astype(np.int64)
                 c = np.clip(c, self.c0[a], self.c0[a] + self.dims[a] - 1) - self.c0[a]
             cell = cell * int(self.dims[a]) + c
         b = np.minimum((np.mod(np.asarray(yaws, dtype=np.float64), 2 * math.pi) // (2 * math.pi / K)).astype(np.int64),
@@ -612,20 +615,24 @@ class CellBounds:
         return b * int(np.prod(self.dims)) + cell
 
 
-def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins):
+def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins, subdivision=1):
     """:class:`CellBounds` of ``fld``'s scalar-kernel ``metric`` over the cells meeting the box
     ``lower .. upper`` (m) and ``yaw_bins`` yaw intervals (camera ``R_world_cam = Rz(yaw) R_body_cam``).
 
-    The metric at each voxel centre is sampled at the ``yaw_bins`` interval ends, bounded over
-    each interval (:func:`yaw_interval_bounds`, degree ``fld.visibility.degree``), and a cell's
-    bound is the largest of its 8 corners' (trilinear in the position at a fixed rotation, linear
-    in the voxel data). The caller checks that the kernel is a scalar one answering ``metric``.
+    The grid: the voxel centres and ``subdivision - 1`` evenly spaced points between neighbours
+    on each axis (a grid cell lies inside one cell of 8 voxel centres, where the metric is
+    trilinear in the position at a fixed rotation and linear in the voxel data). The metric at
+    each grid point is sampled at the ``yaw_bins`` interval ends, bounded over each interval
+    (:func:`yaw_interval_bounds`, degree ``fld.visibility.degree``: a trilinear mix of the
+    corners' trigonometric polynomials is one of the same degree), and a grid cell's bound is the
+    largest of its 8 corners'. The caller checks that the kernel is a scalar one answering ``metric``.
     """
     K = int(yaw_bins)
+    sub = int(subdivision)
     n_deg = int(fld.visibility.degree)
-    shape = np.asarray(fld.shape, np.int64)
-    vs = float(fld.voxel_size)
-    first = np.asarray(fld.lower, np.float64) + 0.5 * vs
+    shape = np.array([(n - 1) * sub + 1 for n in fld.shape], np.int64)
+    vs = float(fld.voxel_size) / sub
+    first = np.asarray(fld.lower, np.float64) + 0.5 * float(fld.voxel_size)
     lo_b, hi_b = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
     rng_ = [_cell_axis(lo_b[a], hi_b[a], first[a], vs, int(shape[a])) for a in range(3)]
     dims = np.array([c1 - c0 for c0, c1 in rng_], np.int64)
@@ -653,10 +660,10 @@ def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins):
     for corner in ((0, 0, 0), (0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
         sl = tuple(slice(o, o + dims[a]) if int(shape[a]) > 1 else slice(0, 1) for a, o in enumerate(corner))
         U = np.maximum(U, Ub[(slice(None), *sl)])
-    return CellBounds(bounds=U, dims=dims, c0=lo_idx, first=first, voxel_size=vs, field_shape=shape, slack=slack)
+    return CellBounds(bounds=U, dims=dims, c0=lo_idx, first=first, step=vs, grid_shape=shape, slack=slack)
 
 
-def maximin_upper_bound(scenario, yaw_bins=256):
+def maximin_upper_bound(scenario, yaw_bins=512, subdivision=2):
     """An upper bound on the max-min of the scenario's field metric over continuous paths.
 
     No continuous ``xyz_yaw`` path from the start pose to the goal pose with its positions in the
@@ -679,6 +686,8 @@ def maximin_upper_bound(scenario, yaw_bins=256):
     ----------
     scenario : scenes.Scenario, YAML path or example name
     yaw_bins : int >= 16, yaw intervals (the slack shrinks as ``1 / yaw_bins^2``)
+    subdivision : int >= 1, grid points per voxel along each axis (:func:`cell_bounds`; finer
+        is tighter, with ``subdivision^3`` as many cells)
 
     Returns
     -------
@@ -694,6 +703,8 @@ def maximin_upper_bound(scenario, yaw_bins=256):
 
     if isinstance(yaw_bins, bool) or not isinstance(yaw_bins, numbers.Integral) or yaw_bins < 16:
         raise ValueError(f"yaw_bins: must be an integer >= 16, got {yaw_bins!r}")
+    if isinstance(subdivision, bool) or not isinstance(subdivision, numbers.Integral) or subdivision < 1:
+        raise ValueError(f"subdivision: must be an integer >= 1, got {subdivision!r}")
     sc = load(scenario)
     world, fld = world_and_field(sc, need_field=True)
     problem = problem_from_scenario(sc, world=world, field=fld)
@@ -701,13 +712,13 @@ def maximin_upper_bound(scenario, yaw_bins=256):
     metric, R_body_cam = sc.objective.metric, np.asarray(sc.camera.mount(), dtype=np.float64)
     K = int(yaw_bins)
     n_deg = int(fld.visibility.degree)
-    common = dict(metric=metric, yaw_bins=K, yaw_degree=n_deg)
+    common = dict(metric=metric, yaw_bins=K, yaw_degree=n_deg, subdivision=int(subdivision))
     if SCALAR_KERNELS.get(fld.kernel) != metric:
         return MaximinBound(value=math.nan, yaw_slack=math.nan, cells=0, nodes=0, compute_time=0.0,
                             message=f"the field kernel {fld.kernel!r} does not answer {metric!r} through a scalar "
                                     "kernel", **common)  # fmt: skip
     yaw_interval_bounds(np.zeros((K, 1)), n_deg)  # checks yaw_bins against the degree before any work
-    cb = cell_bounds(fld, metric, R_body_cam, problem.lower, problem.upper, K)
+    cb = cell_bounds(fld, metric, R_body_cam, problem.lower, problem.upper, K, subdivision)
     U = cb.bounds.reshape(-1)
 
     def node_of(pose):

@@ -19,7 +19,7 @@ from planner.worlds import load, world_and_field
 def two_walls():
     sc = load("two_walls")
     world, fld = world_and_field(sc, need_field=True)
-    return sc, world, fld, maximin_upper_bound(sc)
+    return sc, world, fld, maximin_upper_bound(sc, yaw_bins=256, subdivision=2)
 
 
 def _trig(coef, y):
@@ -97,15 +97,18 @@ def test_chain_wraps_the_yaw():
 def test_bound_brackets_the_lattice(two_walls):
     sc, _, fld, bound = two_walls
     assert bound.message == "" and bound.metric == sc.objective.metric
-    assert bound.yaw_bins == 256 and bound.yaw_degree == 6 and bound.nodes == bound.cells * 256
+    assert bound.yaw_bins == 256 and bound.yaw_degree == 6 and bound.subdivision == 2
+    assert bound.nodes == bound.cells * 256
     lattice = maximin_path(sc, yaw_bins=64)
     assert lattice.value <= bound.value
     R_bc = np.asarray(sc.camera.mount())
     own = [float(fld.metric(np.asarray(p.position), np.asarray(p.rotation()) @ R_bc, metric=sc.objective.metric,
                             interpolation="trilinear", outside="clip")) for p in (sc.start, sc.goal)]  # fmt: skip
     assert bound.value <= min(own)
-    # a measured bracket (two_walls: lattice 5.76e5, bound 7.39e5): not vacuous
+    # a measured bracket (two_walls: lattice 5.76e5, bound 6.39e5): not vacuous
     assert bound.value < 0.5 * min(own)
+    # the grid is the voxel centres and the midpoints between them: 2 x (voxels - 1) cells per axis at most
+    assert bound.cells <= np.prod([2 * (n - 1) for n in fld.shape])
 
 
 @settings(max_examples=25, deadline=None)
@@ -154,10 +157,12 @@ def test_non_scalar_metric_has_no_bound():
     assert math.isnan(res.value) and "scalar kernel" in res.message
 
 
-@pytest.mark.parametrize("bins", [15, 16.0, True, "256"])
-def test_bad_yaw_bins(bins):
-    with pytest.raises(ValueError, match="yaw_bins"):
-        maximin_upper_bound("two_walls", yaw_bins=bins)
+@pytest.mark.parametrize("kwargs, name", [({"yaw_bins": 15}, "yaw_bins"), ({"yaw_bins": 16.0}, "yaw_bins"),
+                                          ({"yaw_bins": True}, "yaw_bins"), ({"yaw_bins": "256"}, "yaw_bins"),
+                                          ({"subdivision": 0}, "subdivision"), ({"subdivision": 2.0}, "subdivision")])
+def test_bad_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        maximin_upper_bound("two_walls", **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +170,7 @@ def two_walls_cells(two_walls):
     sc, _, fld, bound = two_walls
     problem = problem_from_scenario(sc)
     cells = maximin.cell_bounds(fld, sc.objective.metric, np.asarray(sc.camera.mount()), problem.lower,
-                                problem.upper, bound.yaw_bins)  # fmt: skip
+                                problem.upper, bound.yaw_bins, bound.subdivision)  # fmt: skip
     return sc, fld, problem, cells
 
 
@@ -188,12 +193,12 @@ def test_every_pose_is_below_its_box_bound(two_walls_cells, seed):
 
 
 def test_box_bound_is_the_largest_corner(two_walls_cells):
-    """Box (0, 0, 0) at yaw interval 0: the largest of the 8 corner centres' interval bounds (the
+    """Box (0, 0, 0) at yaw interval 0: the largest of its 8 grid corners' interval bounds (the
     aggregation the trilinear argument needs, and no more)."""
     sc, fld, _, cells = two_walls_cells
     K = cells.bounds.shape[0]
     corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)]) + cells.c0
-    C = cells.first + cells.voxel_size * corners
+    C = cells.first + cells.step * corners
     R = yaw_to_matrix(np.repeat([0.0, 2 * math.pi / K], 8), np.asarray(sc.camera.mount()))
     v = np.asarray(fld.metric(np.tile(C, (2, 1)), R, metric=sc.objective.metric, interpolation="trilinear",
                               outside="clip")).reshape(2, 8)  # fmt: skip
