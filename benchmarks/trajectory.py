@@ -47,14 +47,18 @@ def _localize(sc, world, P, R, seed):
             "loc_failures": int(np.sum(~res.success)), "loc_samples": int(len(P))}
 
 
+#: ``(yaw_bins, subdivision)`` of the upper bound in ``--quick`` runs (the default takes ~20 s in the room).
+QUICK_BOUND_RESOLUTION = (64, 1)
+
 #: Time limit (s) of the RRT* guesses when they run on an iteration budget (a guard, not the budget).
 RRT_GUARD_TIME = 120.0
 
 
-def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000):
+def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resolution=(None, None)):
     """All variants of one example over ``seeds``; the RRT* guesses run ``rrt_iterations``
     iterations (not the scenario's time limit: a time-limited RRT* is not reproducible on a
-    loaded machine, and the smoothness-only and 2x columns depend on the guess)."""
+    loaded machine, and the smoothness-only and 2x columns depend on the guess). ``bound_resolution``:
+    ``(yaw_bins, subdivision)`` of the upper bound (None, None: its default)."""
     from planner import optimize_trajectory, plan
     from planner.api import load
     from planner.api import world_and_field as _world_and_field
@@ -94,10 +98,11 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000):
     from planner.maximin import maximin_path, maximin_upper_bound
 
     mm = maximin_path(sc)
-    ub = maximin_upper_bound(sc)
+    ub = maximin_upper_bound(sc, *bound_resolution)
     maximin = {"value": float(mm.value), "position_step": float(mm.position_step), "yaw_bins": int(mm.yaw_bins),
                "compute_time": float(mm.compute_time), "upper_bound": float(ub.value),
-               "upper_bound_yaw_bins": int(ub.yaw_bins), "upper_bound_time": float(ub.compute_time),
+               "upper_bound_yaw_bins": int(ub.yaw_bins), "upper_bound_subdivision": int(ub.subdivision),
+               "upper_bound_time": float(ub.compute_time),
                "upper_bound_message": ub.message}
     return rows, speed, maximin
 
@@ -221,7 +226,8 @@ def main(argv=None):
     from planner.api import example_scenarios
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.trajectory", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="room only (or --scenarios), 1 seed, 5 speed iterations")
+    ap.add_argument("--quick", action="store_true",
+                    help="room only (or --scenarios), 1 seed, 5 speed iterations, a coarse upper bound")
     ap.add_argument("--scenarios", nargs="*", default=None, help="example names (default: all)")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--speed-iterations", type=int, default=20)
@@ -231,12 +237,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     names = args.scenarios or sorted(example_scenarios())
     seeds = list(range(args.seeds))
+    bound = (None, None)  # maximin_upper_bound's default resolution
     if args.quick:
         names, seeds, args.speed_iterations, args.rrt_iterations = (args.scenarios or ["room"]), [0], 5, 300
+        bound = QUICK_BOUND_RESOLUTION
     t0 = time.perf_counter()
     rows, speeds, maximin = [], {}, {}
     for name in names:
-        r, s, mm = run_scenario(name, seeds, args.speed_iterations, args.rrt_iterations)
+        r, s, mm = run_scenario(name, seeds, args.speed_iterations, args.rrt_iterations, bound)
         rows += r
         speeds[name] = s
         maximin[name] = mm

@@ -47,7 +47,7 @@ from field.rotations import yaw_to_matrix
 from .api import problem_from_scenario
 from .worlds import load, world_and_field
 
-__all__ = ["CellBounds", "MAX_BOUND_NODES", "MAX_LATTICE_NODES", "MaximinBound", "MaximinResult", "cell_bounds", "lattice_bottleneck",
+__all__ = ["BOUND_RESOLUTIONS", "CellBounds", "MAX_BOUND_NODES", "MAX_LATTICE_NODES", "MaximinBound", "MaximinResult", "cell_bounds", "lattice_bottleneck",
            "maximin_path", "maximin_upper_bound", "shortest_path", "yaw_interval_bounds"]
 
 log = logging.getLogger("planner")
@@ -633,9 +633,7 @@ def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins, subdivision=1):
     shape = np.array([(n - 1) * sub + 1 for n in fld.shape], np.int64)
     vs = float(fld.voxel_size) / sub
     first = np.asarray(fld.lower, np.float64) + 0.5 * float(fld.voxel_size)
-    lo_b, hi_b = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
-    rng_ = [_cell_axis(lo_b[a], hi_b[a], first[a], vs, int(shape[a])) for a in range(3)]
-    dims = np.array([c1 - c0 for c0, c1 in rng_], np.int64)
+    dims, rng_ = _grid_dims(fld, lower, upper, sub)
     n_cells = int(np.prod(dims))
     if n_cells * K > MAX_BOUND_NODES:
         raise ValueError(f"yaw_bins: {n_cells} cells x {K} intervals = {n_cells * K} nodes, more than "
@@ -663,7 +661,22 @@ def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins, subdivision=1):
     return CellBounds(bounds=U, dims=dims, c0=lo_idx, first=first, step=vs, grid_shape=shape, slack=slack)
 
 
-def maximin_upper_bound(scenario, yaw_bins=512, subdivision=2):
+#: :func:`maximin_upper_bound`'s ``(yaw_bins, subdivision)`` by default: the first that fits
+#: :data:`MAX_BOUND_NODES` (two walls: 7.1e6 nodes at the first; the room's 0.25 m voxels: the second).
+BOUND_RESOLUTIONS = ((512, 2), (256, 2), (256, 1), (64, 1))
+
+
+def _grid_dims(fld, lower, upper, subdivision):
+    """Cells per axis of :func:`cell_bounds`'s grid meeting ``lower .. upper``: ``(dims (3,), ranges)``."""
+    sub = int(subdivision)
+    vs = float(fld.voxel_size) / sub
+    first = np.asarray(fld.lower, np.float64) + 0.5 * float(fld.voxel_size)
+    lo_b, hi_b = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+    rng_ = [_cell_axis(lo_b[a], hi_b[a], first[a], vs, (int(n) - 1) * sub + 1) for a, n in enumerate(fld.shape)]
+    return np.array([c1 - c0 for c0, c1 in rng_], np.int64), rng_
+
+
+def maximin_upper_bound(scenario, yaw_bins=None, subdivision=None):
     """An upper bound on the max-min of the scenario's field metric over continuous paths.
 
     No continuous ``xyz_yaw`` path from the start pose to the goal pose with its positions in the
@@ -688,6 +701,8 @@ def maximin_upper_bound(scenario, yaw_bins=512, subdivision=2):
     yaw_bins : int >= 16, yaw intervals (the slack shrinks as ``1 / yaw_bins^2``)
     subdivision : int >= 1, grid points per voxel along each axis (:func:`cell_bounds`; finer
         is tighter, with ``subdivision^3`` as many cells)
+        (both None: the first of :data:`BOUND_RESOLUTIONS` within :data:`MAX_BOUND_NODES`; one
+        None: 256 yaw intervals or subdivision 1)
 
     Returns
     -------
@@ -701,13 +716,21 @@ def maximin_upper_bound(scenario, yaw_bins=512, subdivision=2):
     """
     from field.metrics import SCALAR_KERNELS
 
-    if isinstance(yaw_bins, bool) or not isinstance(yaw_bins, numbers.Integral) or yaw_bins < 16:
-        raise ValueError(f"yaw_bins: must be an integer >= 16, got {yaw_bins!r}")
-    if isinstance(subdivision, bool) or not isinstance(subdivision, numbers.Integral) or subdivision < 1:
-        raise ValueError(f"subdivision: must be an integer >= 1, got {subdivision!r}")
+    if yaw_bins is not None and (isinstance(yaw_bins, bool) or not isinstance(yaw_bins, numbers.Integral)
+                                 or yaw_bins < 16):  # fmt: skip
+        raise ValueError(f"yaw_bins: must be an integer >= 16 or None, got {yaw_bins!r}")
+    if subdivision is not None and (isinstance(subdivision, bool) or not isinstance(subdivision, numbers.Integral)
+                                    or subdivision < 1):  # fmt: skip
+        raise ValueError(f"subdivision: must be an integer >= 1 or None, got {subdivision!r}")
     sc = load(scenario)
     world, fld = world_and_field(sc, need_field=True)
     problem = problem_from_scenario(sc, world=world, field=fld)
+    if yaw_bins is None and subdivision is None:
+        for yaw_bins, subdivision in BOUND_RESOLUTIONS:
+            if np.prod(_grid_dims(fld, problem.lower, problem.upper, subdivision)[0]) * yaw_bins <= MAX_BOUND_NODES:
+                break
+    yaw_bins = 256 if yaw_bins is None else yaw_bins
+    subdivision = 1 if subdivision is None else subdivision
     t0 = time.perf_counter()
     metric, R_body_cam = sc.objective.metric, np.asarray(sc.camera.mount(), dtype=np.float64)
     K = int(yaw_bins)

@@ -58,6 +58,7 @@ import scipy.sparse as sp
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
+from ._cost_kernels import collision_terms, information_terms, limit_term, third_differences, third_differences_adjoint
 from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
@@ -71,6 +72,7 @@ log = logging.getLogger("planner")
 #: Initial guesses (``trajectory.init``), from the one vocabulary.
 INITS = TRAJECTORY_INITS
 _IDENTITY = np.eye(3)
+_EMPTY1, _EMPTY3 = np.empty(0), np.empty((0, 3))  # the distance arguments of collision_terms without a distance field
 #: Information backends of the optimizer's cost: the objective's names.
 BACKENDS = BACKEND_NAMES
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
@@ -149,14 +151,6 @@ class BSpline:
         spline_adjoint(self.weights(order), self._first, np.ascontiguousarray(G_samples, dtype=np.float64), G)
 
 
-def _jerk_matrix(n):
-    """(n - 3, n) third differences: the (constant) third u-derivative on each segment."""
-    D = np.zeros((n - 3, n))
-    for i in range(n - 3):
-        D[i, i : i + 4] = (-1.0, 3.0, -3.0, 1.0)
-    return sp.csr_matrix(D)
-
-
 def _yaw_of(R):
     R = np.asarray(R, dtype=np.float64)
     return np.arctan2(R[..., 1, 0], R[..., 0, 0])
@@ -197,8 +191,6 @@ class TrajectoryCost:
         self.duration = float(duration)
         self.h = self.duration / (self.n - 3)
         self.spline = BSpline(self.n, np.linspace(0.0, self.n - 3, int(n_samples)))
-        self.D3 = _jerk_matrix(self.n)
-        self.D3T = self.D3.T.tocsr()
         self.metric_grad = metric_grad
         self.sdf = sdf
         self.radius = float(radius)
@@ -242,81 +234,57 @@ class TrajectoryCost:
         T = self.duration
         spl = self.spline
         if "smoothness" in want or "yaw_smoothness" in want:
-            J = self.D3 @ C  # (n-3, 4)
+            J = np.empty((self.n - 3, 4))
+            third_differences(C, J)  # the jerk in u per segment (constant)
             k_pos = sp_.smoothness_weight * T**5 / (720.0 * self.length_ref**2) / h**5
             k_yaw = sp_.yaw_smoothness_weight * T**5 / 720.0 / h**5
             if "smoothness" in want:
                 out["smoothness"] = float(k_pos * np.sum(J[:, :3] ** 2))
-                G[:, :3] += 2.0 * k_pos * (self.D3T @ J[:, :3])
+                third_differences_adjoint(J, 2.0 * k_pos, G, 0, 3)
             if "yaw_smoothness" in want:
                 out["yaw_smoothness"] = float(k_yaw * np.sum(J[:, 3] ** 2))
-                G[:, 3] += 2.0 * k_yaw * (self.D3T @ J[:, 3])
-        info_terms = {"information", "min_information", "information_gain"}
-        if want & (info_terms | {"collision"}):
+                third_differences_adjoint(J, 2.0 * k_yaw, G, 3, 1)
+        info_terms = ("information", "min_information", "information_gain")
+        want_info = [k for k in info_terms if k in want]
+        if want_info or "collision" in want:
             Y = spl.apply(0, C)
-            P = Y[:, :3]
+            P = np.ascontiguousarray(Y[:, :3])
             Rc = yaw_to_matrix(Y[:, 3], self.R_body_cam)
             gY = np.zeros_like(Y)  # d cost / d (x, y, z, yaw) per sample
-        if want & info_terms:
-            weights = (sp_.information_weight, sp_.min_information_weight, sp_.information_gain_weight)
-            if self.metric_grad is not None and max(weights) > 0:
+        if want_info:
+            weights = [getattr(sp_, k + "_weight") if k in want else 0.0 for k in info_terms]
+            if self.metric_grad is not None and any(w != 0 for w in weights):
                 t0 = time.perf_counter()
                 m, dp, dyaw = self.metric_grad(P, Rc)
                 self.metric_time += time.perf_counter() - t0
-                raw = (self.threshold - m) / self.scale
-                bad = ~np.isfinite(raw)
-                delta = np.where(bad, THRESHOLD_CAP, np.clip(np.nan_to_num(raw, nan=THRESHOLD_CAP), 0.0, THRESHOLD_CAP))
-                active = (~bad) & (raw > 0) & (raw < THRESHOLD_CAP)
-                ddelta_dm = np.where(active, -1.0 / self.scale, 0.0)
-                S = len(m)
-                dJ_dm = np.zeros(S)
-                if "information" in want:
-                    out["information"] = float(sp_.information_weight * np.mean(delta**2))
-                    dJ_dm += sp_.information_weight / S * 2.0 * delta * ddelta_dm
-                if "min_information" in want:
-                    z = delta / SOFTMIN_TAU
-                    zmax = z.max()
-                    w = np.exp(z - zmax)
-                    lse = zmax + math.log(w.sum())
-                    out["min_information"] = float(sp_.min_information_weight * SOFTMIN_TAU * lse)
-                    dJ_dm += sp_.min_information_weight * (w / w.sum()) * ddelta_dm
-                if "information_gain" in want:
-                    ok = np.isfinite(m) & (m > 0)
-                    r = np.where(ok, m, 0.0) / self.scale
-                    out["information_gain"] = float(-sp_.information_gain_weight * np.mean(np.log1p(r)))
-                    dJ_dm += np.where(ok, -sp_.information_gain_weight / S / (1.0 + r) / self.scale, 0.0)
-                gY[:, :3] += dJ_dm[:, None] * np.where(np.isfinite(dp), dp, 0.0)
-                gY[:, 3] += dJ_dm * np.where(np.isfinite(dyaw), dyaw, 0.0)
+                vals = information_terms(np.ascontiguousarray(m, dtype=np.float64),
+                                         np.ascontiguousarray(dp, dtype=np.float64),
+                                         np.ascontiguousarray(dyaw, dtype=np.float64), self.threshold, self.scale,
+                                         THRESHOLD_CAP, *weights, SOFTMIN_TAU, gY)  # fmt: skip
+                out.update({k: float(v) for k, v in zip(info_terms, vals) if k in want})
             else:
-                out.update({k: 0.0 for k in info_terms if k in want})
+                out.update({k: 0.0 for k in want_info})
         if "collision" in want:
-            val = 0.0
             w = sp_.collision_weight
-            if self.sdf is not None and w > 0:
-                d, gd = self.sdf.query(P)
-                e = np.maximum(self.radius - d, 0.0)
-                val += w * float(np.sum(e**2))
-                gY[:, :3] -= (2.0 * w * e)[:, None] * gd
+            val = 0.0
             if w > 0:
-                lo = np.maximum(self.lower - P, 0.0)
-                hi = np.maximum(P - self.upper, 0.0)
-                val += w * float(np.sum(lo**2) + np.sum(hi**2))
-                gY[:, :3] += 2.0 * w * (hi - lo)
-            out["collision"] = val
-        if want & (info_terms | {"collision"}):
+                use_sdf = self.sdf is not None
+                d, gd = self.sdf.query(P) if use_sdf else (_EMPTY1, _EMPTY3)
+                val = collision_terms(d, gd, P, self.radius, self.lower, self.upper, w, use_sdf, gY)
+            out["collision"] = float(val)
+        if want_info or "collision" in want:
             spl.adjoint(0, gY, G)
         if "limits" in want:
             val = 0.0
             wl = sp_.limit_weight
             C3 = np.ascontiguousarray(C[:, :3])
             G3 = np.zeros((self.n, 3))
+            Gs = np.empty((len(spl.u), 3))
             for order, lim in ((1, sp_.max_speed), (2, sp_.max_acceleration)):
-                V = spl.apply(order, C3) / h**order
-                e = np.maximum(np.sum(V**2, axis=1) / lim**2 - 1.0, 0.0)
-                val += wl * float(np.sum(e**2))
-                spl.adjoint(order, (wl * 4.0 / lim**2 / h**order) * e[:, None] * V, G3)
+                val += limit_term(spl.apply(order, C3), 1.0 / h**order, lim, wl, Gs)
+                spl.adjoint(order, Gs, G3)
             G[:, :3] += G3
-            out["limits"] = val
+            out["limits"] = float(val)
         self.evaluations += 1
         return out, self.variables(G)
 

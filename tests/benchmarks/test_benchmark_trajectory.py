@@ -30,6 +30,7 @@ def test_quick_run(tmp_path):
     mm = s["maximin"]
     assert math.isfinite(mm["value"]) and mm["pairs_2x_above_maximin"] in (0, 1)
     assert mm["value"] <= mm["upper_bound"] and mm["pairs_2x_above_upper_bound"] <= mm["pairs_2x_above_maximin"]
+    assert (mm["upper_bound_yaw_bins"], mm["upper_bound_subdivision"]) == trajectory.QUICK_BOUND_RESOLUTION
     # the table has one row per variant and one pair row
     md = (out / "trajectory.md").read_text()
     assert md.count("| room |") == len(trajectory.VARIANTS) + 1

@@ -204,3 +204,23 @@ def test_box_bound_is_the_largest_corner(two_walls_cells):
                               outside="clip")).reshape(2, 8)  # fmt: skip
     top = v.max(axis=0)  # per corner: the larger interval end
     assert top.max() <= cells.bounds[0, 0, 0, 0] <= top.max() + cells.slack.max()
+
+
+def test_default_resolution_fits_the_node_budget(two_walls):
+    """Both None: the first of BOUND_RESOLUTIONS within MAX_BOUND_NODES (two walls: the finest);
+    one None: its fallback."""
+    sc = two_walls[0]
+    res = maximin_upper_bound(sc)
+    assert (res.yaw_bins, res.subdivision) == maximin.BOUND_RESOLUTIONS[0]
+    assert res.nodes <= maximin.MAX_BOUND_NODES
+    one = maximin_upper_bound(sc, yaw_bins=64)
+    assert (one.yaw_bins, one.subdivision) == (64, 1)
+
+
+def test_too_many_nodes(two_walls, monkeypatch):
+    monkeypatch.setattr(maximin, "MAX_BOUND_NODES", 1000)
+    with pytest.raises(ValueError, match=r"yaw_bins: \d+ cells x 256 intervals = \d+ nodes, more than 1000"):
+        maximin_upper_bound(two_walls[0], yaw_bins=256, subdivision=1)
+    # the default picks the coarsest, which does not fit either: the same error, not a hang
+    with pytest.raises(ValueError, match="more than 1000"):
+        maximin_upper_bound(two_walls[0])

@@ -299,3 +299,93 @@ def test_benchmark_summary_and_table():
     assert s["room"]["maximin"]["pairs_2x_above_maximin"] == 0  # 2 x 1.0 <= 2.5
     md = markdown(s)
     assert "| room | opt_rrtstar | 2/2 | 3 |" in md and "30.0x (28.0x)" in md and "| room | opt_maximin | 2/2 | 2.8 |" in md
+
+
+def _reference_terms(cost, x):
+    """The cost terms and gradient in plain numpy (sparse third differences, array expressions):
+    the pre-numba implementation, kept as the independent computation of the fused kernels."""
+    import math
+
+    import scipy.sparse as sps
+
+    from planner.objective import THRESHOLD_CAP
+    from planner.trajectory import SOFTMIN_TAU
+
+    C = cost.control_points(x)
+    G = np.zeros_like(C)
+    out = {}
+    sp_, h, T, spl, n = cost.spec, cost.h, cost.duration, cost.spline, cost.n
+    D3 = sps.csr_matrix(np.array([[(-1.0, 3.0, -3.0, 1.0)[j - i] if 0 <= j - i < 4 else 0.0 for j in range(n)]
+                                  for i in range(n - 3)]))  # fmt: skip
+    J = D3 @ C
+    k_pos = sp_.smoothness_weight * T**5 / (720.0 * cost.length_ref**2) / h**5
+    k_yaw = sp_.yaw_smoothness_weight * T**5 / 720.0 / h**5
+    out["smoothness"] = k_pos * np.sum(J[:, :3] ** 2)
+    G[:, :3] += 2.0 * k_pos * (D3.T @ J[:, :3])
+    out["yaw_smoothness"] = k_yaw * np.sum(J[:, 3] ** 2)
+    G[:, 3] += 2.0 * k_yaw * (D3.T @ J[:, 3])
+    B0 = spl.basis(0)
+    Y = B0 @ C
+    P = Y[:, :3]
+    _, _, Rc = cost.poses(C)
+    gY = np.zeros_like(Y)
+    m, dp, dyaw = cost.metric_grad(P, Rc)
+    raw = (cost.threshold - m) / cost.scale
+    bad = ~np.isfinite(raw)
+    delta = np.where(bad, THRESHOLD_CAP, np.clip(np.nan_to_num(raw, nan=THRESHOLD_CAP), 0.0, THRESHOLD_CAP))
+    ddm = np.where((~bad) & (raw > 0) & (raw < THRESHOLD_CAP), -1.0 / cost.scale, 0.0)
+    S = len(m)
+    out["information"] = sp_.information_weight * np.mean(delta**2)
+    dJ = sp_.information_weight / S * 2.0 * delta * ddm
+    z = delta / SOFTMIN_TAU
+    w = np.exp(z - z.max())
+    out["min_information"] = sp_.min_information_weight * SOFTMIN_TAU * (z.max() + math.log(w.sum()))
+    dJ += sp_.min_information_weight * (w / w.sum()) * ddm
+    ok = np.isfinite(m) & (m > 0)
+    r = np.where(ok, m, 0.0) / cost.scale
+    out["information_gain"] = -sp_.information_gain_weight * np.mean(np.log1p(r))
+    dJ += np.where(ok, -sp_.information_gain_weight / S / (1.0 + r) / cost.scale, 0.0)
+    gY[:, :3] += dJ[:, None] * np.where(np.isfinite(dp), dp, 0.0)
+    gY[:, 3] += dJ * np.where(np.isfinite(dyaw), dyaw, 0.0)
+    wc = sp_.collision_weight
+    d, gd = cost.sdf.query_reference(P)
+    e = np.maximum(cost.radius - d, 0.0)
+    lo, hi = np.maximum(cost.lower - P, 0.0), np.maximum(P - cost.upper, 0.0)
+    out["collision"] = wc * (np.sum(e**2) + np.sum(lo**2) + np.sum(hi**2))
+    gY[:, :3] += -(2.0 * wc * e)[:, None] * gd + 2.0 * wc * (hi - lo)
+    G += B0.T @ gY
+    wl, val = sp_.limit_weight, 0.0
+    for order, lim in ((1, sp_.max_speed), (2, sp_.max_acceleration)):
+        V = (spl.basis(order) @ C[:, :3]) / h**order
+        e = np.maximum(np.sum(V**2, axis=1) / lim**2 - 1.0, 0.0)
+        val += wl * np.sum(e**2)
+        G[:, :3] += spl.basis(order).T @ ((wl * 4.0 / lim**2 / h**order) * e[:, None] * V)
+    out["limits"] = val
+    return out, G[3:-3].ravel()
+
+
+@pytest.mark.parametrize("case", ["free", "walls_and_bounds", "fast"])
+def test_fused_terms_match_numpy_reference(room, case):
+    """Every term's value and the total gradient against :func:`_reference_terms`, at points where
+    each term is active: the collision and bound excursions (a trajectory through the walls and
+    out of the box), the speed and acceleration limits (a short duration)."""
+    changes = {"information_gain_weight": 50.0}
+    cost, x = _cost(room, spec_changes=changes)
+    if case == "walls_and_bounds":
+        X = x.reshape(-1, 4)
+        X[:, 1] += np.linspace(-6.0, 6.0, len(X))  # y from outside the box to the far wall
+        X[:, 2] -= 2.0
+        x = X.ravel()
+    if case == "fast":
+        cost.duration, cost.h = 1.0, 1.0 / (cost.n - 3)
+    vals, g = cost.terms(x, [t for t in TrajectoryCost.TERMS])
+    ref, g_ref = _reference_terms(cost, x)
+    for term, v in ref.items():
+        assert vals[term] == pytest.approx(v, rel=1e-11, abs=1e-12), term
+    active = {t for t, v in ref.items() if v != 0}
+    assert {"smoothness", "information_gain"} <= active
+    if case == "walls_and_bounds":
+        assert "collision" in active
+    if case == "fast":
+        assert "limits" in active
+    np.testing.assert_allclose(g, g_ref, rtol=1e-9, atol=1e-9 * np.abs(g_ref).max())
