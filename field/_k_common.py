@@ -168,8 +168,8 @@ PARALLEL_MIN_BATCH = 1024
 GRADIENT_PARALLEL_MIN_BATCH = 512
 
 
-def serial_twin(dispatcher):
-    """A serial (``parallel=False``) copy of a parallel kernel, with its own cache entry.
+def serial_twin(dispatcher, cache=True):
+    """A serial (``parallel=False``) copy of a parallel kernel, with its own cache entry (``cache``).
 
     It divides as its parallel original does, with numba's ``numpy`` error model (``1 / 0`` is
     ``inf``): the default ``python`` model raises ZeroDivisionError, and its per-division checks
@@ -180,7 +180,7 @@ def serial_twin(dispatcher):
     g.__qualname__ = f.__qualname__ + "_serial"
     options = {k: v for k, v in dispatcher.targetoptions.items() if k not in ("parallel", "nopython")}
     options.setdefault("error_model", "numpy")
-    return njit(cache=True, **options)(g)
+    return njit(cache=cache, **options)(g)
 
 
 class SerialTwins:

@@ -25,7 +25,7 @@ def test_twin_divides_as_its_parallel_kernel():
     a = np.array([2.0, 0.0, -4.0])
     par, ser = np.empty(3), np.empty(3)
     _reciprocal(a, par)
-    serial_twin(_reciprocal)(a, ser)
+    serial_twin(_reciprocal, cache=False)(a, ser)  # numba's cache key knows no error model: not cached here
     np.testing.assert_array_equal(par, [0.5, np.inf, -0.25])
     np.testing.assert_array_equal(ser, par)
 
