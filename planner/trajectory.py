@@ -63,6 +63,7 @@ from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
 from .result import draw_path_top_view, draw_scene_top_view, top_view_png, write_run_folder
+from .threads import blas_single_threaded
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
            "INITS", "BACKENDS", "dense_collision_check"]
@@ -669,36 +670,37 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     cost = TrajectoryCost(start, goal, n, duration0, n_samples, metric_grad, sdf, radius, problem.lower,
                           problem.upper, spec, threshold, R_body_cam, float(np.linalg.norm(goal_p - start_p)))
 
-    # initial control points: least squares fit of the initial guess (ends fixed)
-    fit = BSpline(n, np.linspace(0.0, n - 3, 4 * n))
-    Pf, yf = _resample(P0, yaw0, 4 * n)
-    Y = np.c_[Pf, yf]
-    B = fit.basis(0).toarray()
-    fixed = np.zeros((n, 4))
-    fixed[:3], fixed[-3:] = start, goal
-    rhs = Y - B @ fixed
-    X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
-    x0 = X0.ravel()
-    terms0, _ = cost.terms(x0)
-    cost.metric_time, cost.evaluations = 0.0, 0  # the optimizer's own (the first call may compile)
-    stats["setup_time"] = time.perf_counter() - t_setup0
+    with blas_single_threaded():  # OpenBLAS's spinning threads would take numba's cores (planner.threads)
+        # initial control points: least squares fit of the initial guess (ends fixed)
+        fit = BSpline(n, np.linspace(0.0, n - 3, 4 * n))
+        Pf, yf = _resample(P0, yaw0, 4 * n)
+        Y = np.c_[Pf, yf]
+        B = fit.basis(0).toarray()
+        fixed = np.zeros((n, 4))
+        fixed[:3], fixed[-3:] = start, goal
+        rhs = Y - B @ fixed
+        X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
+        x0 = X0.ravel()
+        terms0, _ = cost.terms(x0)
+        cost.metric_time, cost.evaluations = 0.0, 0  # the optimizer's own (the first call may compile)
+        stats["setup_time"] = time.perf_counter() - t_setup0
 
-    t0 = time.perf_counter()
-    x, iterations, rounds = x0, 0, 0
-    while True:
-        sol = scipy.optimize.minimize(cost, x, jac=True, method="L-BFGS-B",
-                                      options={"maxiter": int(spec.max_iterations), "maxcor": 20})
-        x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
-        info_weights = cost.spec.information_weight + cost.spec.min_information_weight + cost.spec.information_gain_weight
-        if rounds >= spec.max_rounds or not info_weights:
-            break
-        # continuation: the minimum information must not fall below the initial guess's
-        u_q = _u_at_spacing(n, cost.control_points(x), spec.sample_spacing)
-        Pq, _, Rq = cost.poses(cost.control_points(x), BSpline(n, u_q))
-        mq = metric_grad(Pq, Rq)[0]
-        if not np.nanmin(mq) < init_min:
-            break
-        cost.spec = dataclasses.replace(cost.spec, min_information_weight=ROUND_WEIGHT_FACTOR * max(cost.spec.min_information_weight, 1.0))
+        t0 = time.perf_counter()
+        x, iterations, rounds = x0, 0, 0
+        while True:
+            sol = scipy.optimize.minimize(cost, x, jac=True, method="L-BFGS-B",
+                                          options={"maxiter": int(spec.max_iterations), "maxcor": 20})
+            x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
+            info_weights = cost.spec.information_weight + cost.spec.min_information_weight + cost.spec.information_gain_weight
+            if rounds >= spec.max_rounds or not info_weights:
+                break
+            # continuation: the minimum information must not fall below the initial guess's
+            u_q = _u_at_spacing(n, cost.control_points(x), spec.sample_spacing)
+            Pq, _, Rq = cost.poses(cost.control_points(x), BSpline(n, u_q))
+            mq = metric_grad(Pq, Rq)[0]
+            if not np.nanmin(mq) < init_min:
+                break
+            cost.spec = dataclasses.replace(cost.spec, min_information_weight=ROUND_WEIGHT_FACTOR * max(cost.spec.min_information_weight, 1.0))
     opt_time = time.perf_counter() - t0
     stats["rounds"] = rounds
     stats["final_min_information_weight"] = float(cost.spec.min_information_weight)

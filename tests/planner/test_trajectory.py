@@ -389,3 +389,29 @@ def test_fused_terms_match_numpy_reference(room, case):
     if case == "fast":
         assert "limits" in active
     np.testing.assert_allclose(g, g_ref, rtol=1e-9, atol=1e-9 * np.abs(g_ref).max())
+
+
+def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
+    """OpenBLAS's spinning workers took numba's cores (planner.threads): the L-BFGS-B rounds run
+    with BLAS limited to one thread, and the caller's setting is restored afterwards."""
+    import scipy.optimize
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    seen = []
+    real = scipy.optimize.minimize
+
+    def spy(*args, **kwargs):
+        seen.append(blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scipy.optimize, "minimize", spy)
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        tr = optimize_trajectory(room[0], init="straight", max_iterations=3, max_rounds=1)
+        after = blas_threads()
+    assert tr.iterations <= 3 and seen
+    assert all(t == [1] * len(t) for t in seen) and all(seen)
+    assert after == before == [2] * len(before)
