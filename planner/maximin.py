@@ -2,7 +2,11 @@
 
 ``maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2) -> MaximinResult``: over
 all collision-free ``xyz_yaw`` lattice paths from start to goal, the largest minimum of the
-field metric along the path (a bottleneck, or widest, path), and the shortest such path.
+field metric along the path (a bottleneck, or widest, path), and the shortest such path: a value
+some path reaches (a lower bound of the best achievable minimum).
+
+``maximin_upper_bound(scenario, yaw_bins=None, subdivision=None) -> MaximinBound``: a value no
+continuous path in the bounds exceeds (an upper bound; see its docstring for why it holds).
 
 The lattice
     Positions ``origin + step * (i, j, k)`` in the world's bounds (``Problem.lower`` / ``upper``)
@@ -47,8 +51,9 @@ from field.rotations import yaw_to_matrix
 from .api import problem_from_scenario
 from .worlds import load, world_and_field
 
-__all__ = ["BOUND_RESOLUTIONS", "CellBounds", "MAX_BOUND_NODES", "MAX_LATTICE_NODES", "MaximinBound", "MaximinResult", "cell_bounds", "lattice_bottleneck",
-           "maximin_path", "maximin_upper_bound", "shortest_path", "yaw_interval_bounds"]
+__all__ = ["BOUND_RESOLUTIONS", "CellBounds", "MAX_BOUND_NODES", "MAX_LATTICE_NODES", "MaximinBound",
+           "MaximinResult", "cell_bounds", "lattice_bottleneck", "maximin_path", "maximin_upper_bound",
+           "shortest_path", "yaw_interval_bounds"]
 
 log = logging.getLogger("planner")
 
