@@ -56,6 +56,7 @@ import scipy.optimize
 import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
+from field.threads import blas_single_threaded
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
 from ._cost_kernels import collision_terms, information_terms, limit_term, third_differences, third_differences_adjoint
@@ -63,7 +64,6 @@ from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
 from .result import draw_path_top_view, draw_scene_top_view, top_view_png, write_run_folder
-from .threads import blas_single_threaded
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
            "INITS", "BACKENDS", "dense_collision_check"]
@@ -670,7 +670,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     cost = TrajectoryCost(start, goal, n, duration0, n_samples, metric_grad, sdf, radius, problem.lower,
                           problem.upper, spec, threshold, R_body_cam, float(np.linalg.norm(goal_p - start_p)))
 
-    with blas_single_threaded():  # OpenBLAS's spinning threads would take numba's cores (planner.threads)
+    with blas_single_threaded():  # OpenBLAS's spinning threads would take numba's cores (field.threads)
         # initial control points: least squares fit of the initial guess (ends fixed)
         fit = BSpline(n, np.linspace(0.0, n - 3, 4 * n))
         Pf, yf = _resample(P0, yaw0, 4 * n)

@@ -51,3 +51,4 @@ def test_point_cloud_twin_matches_parallel():
     small = pc.metric(P, q, vis, metric="position_trace")
     big = pc.metric(np.vstack([P, P[:2]]), np.concatenate([q, q[:2]]), vis, metric="position_trace")
     np.testing.assert_allclose(small, big[:n], rtol=1e-12, atol=0.0)
+

@@ -392,7 +392,7 @@ def test_fused_terms_match_numpy_reference(room, case):
 
 
 def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
-    """OpenBLAS's spinning workers took numba's cores (planner.threads): the L-BFGS-B rounds run
+    """OpenBLAS's spinning workers took numba's cores (field.threads): the L-BFGS-B rounds run
     with BLAS limited to one thread, and the caller's setting is restored afterwards."""
     import scipy.optimize
     from threadpoolctl import threadpool_info, threadpool_limits
