@@ -59,9 +59,10 @@ log = logging.getLogger("planner")
 
 #: The largest lattice (positions x yaw bins) :func:`maximin_path` builds (about 40 bytes a node).
 MAX_LATTICE_NODES = 20_000_000
-#: The largest cell graph (cells x yaw intervals) :func:`maximin_upper_bound` builds (about 25 bytes a
-#: node: its bound, its place in the order, its union-find parent and flag).
-MAX_BOUND_NODES = 30_000_000
+#: The largest cell graph (cells x yaw intervals) :func:`maximin_upper_bound` builds: about 30 bytes a
+#: node at the peak (its bound, its place in the order, its union-find parent and flag, and the grid
+#: values before), measured 0.72 GB above the process for 24 M nodes; so at most about 0.5 GB.
+MAX_BOUND_NODES = 16_000_000
 #: Relative slack of "the step divides the voxel size" and of the first node's rounding.
 ALIGN_TOL = 1e-9
 #: Poses per batched metric call (groups of yaw bins).
@@ -567,7 +568,10 @@ def yaw_interval_bounds(values, degree):
         raise ValueError(f"yaw_bins: {K} intervals are too coarse for degree {degree} "
                          f"(degree^2 Delta^2 / 8 = {q:.3g} >= 0.5); use more")  # fmt: skip
     slack = q / (1.0 - q) * np.abs(V).max(axis=0)
-    return np.maximum(V, np.roll(V, -1, axis=0)) + slack, slack
+    bounds = np.roll(V, -1, axis=0)
+    np.maximum(bounds, V, out=bounds)
+    bounds += slack
+    return bounds, slack
 
 
 @dataclass(frozen=True)
@@ -658,16 +662,18 @@ def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins, subdivision=1):
     if not np.all(np.isfinite(V)):
         raise ValueError(f"objective.metric: the field's {metric} is not finite at some voxel centres")
     Ub, slack = yaw_interval_bounds(V, n_deg)
+    del V
     Ub = Ub.reshape(K, *cdims)
     U = np.full((K, *dims), -np.inf)
     for corner in ((0, 0, 0), (0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
         sl = tuple(slice(o, o + dims[a]) if int(shape[a]) > 1 else slice(0, 1) for a, o in enumerate(corner))
-        U = np.maximum(U, Ub[(slice(None), *sl)])
+        np.maximum(U, Ub[(slice(None), *sl)], out=U)
     return CellBounds(bounds=U, dims=dims, c0=lo_idx, first=first, step=vs, grid_shape=shape, slack=slack)
 
 
 #: :func:`maximin_upper_bound`'s ``(yaw_bins, subdivision)`` by default: the first that fits
-#: :data:`MAX_BOUND_NODES` (two walls: 7.1e6 nodes at the first; the room's 0.25 m voxels: the second).
+#: :data:`MAX_BOUND_NODES` (two walls: 7.1e6 nodes at the first; the warehouse: the second, 1.2e7;
+#: the room's 0.25 m voxels: the third).
 BOUND_RESOLUTIONS = ((512, 2), (256, 2), (256, 1), (64, 1))
 
 
