@@ -288,9 +288,42 @@ def _check_args(position_step, yaw_bins, edge_checks):
     step = position_step
     if step is not None and (isinstance(step, bool) or not isinstance(step, numbers.Real) or not 0 < step < math.inf):
         raise ValueError(f"position_step: must be a finite number > 0 (m) or None, got {position_step!r}")
-    for name, v, lo in (("yaw_bins", yaw_bins, 4), ("edge_checks", edge_checks, 0)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < lo:
-            raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
+    _check_int("yaw_bins", yaw_bins, 4)
+    _check_int("edge_checks", edge_checks, 0)
+
+
+def _check_int(name, value, lo, optional=False):
+    """``value`` an integer >= ``lo`` (or None when ``optional``), else ValueError naming ``name``."""
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
+        raise ValueError(f"{name}: must be an integer >= {lo}{' or None' if optional else ''}, got {value!r}")
+
+
+def _yaw_values(fld, metric, positions, R_body_cam, bins):
+    """``(bins, N)`` field metric (trilinear, clipped) at ``positions (N, 3)`` for the camera
+    ``Rz(2 pi b / bins) R_body_cam`` of every yaw bin: one batched call per group of yaw bins
+    (about ``_METRIC_BATCH`` poses). NaN where the field gives NaN."""
+    P = np.asarray(positions, dtype=np.float64)
+    n = len(P)
+    out = np.empty((bins, n))
+    R_yaw = yaw_to_matrix(2.0 * math.pi * np.arange(bins) / bins, R_body_cam)
+    group = max(1, min(bins, _METRIC_BATCH // max(n, 1)))
+    P_group = np.tile(P, (group, 1))
+    for b0 in range(0, bins, group):
+        nb = min(group, bins - b0)
+        v = fld.metric(P_group[: nb * n], np.repeat(R_yaw[b0 : b0 + nb], n, axis=0), metric=metric,
+                       interpolation="trilinear", outside="clip")  # fmt: skip
+        out[b0 : b0 + nb] = np.asarray(v).reshape(nb, n)
+    return out
+
+
+def _end_pose(fld, metric, R_body_cam, pose):
+    """``(position (3,), body yaw rad, own metric value)`` of a scenario start or goal pose."""
+    p, R_wb = np.asarray(pose.position, dtype=np.float64), np.asarray(pose.rotation(), dtype=np.float64)
+    yaw = float(np.arctan2(R_wb[1, 0], R_wb[0, 0]))
+    own = float(fld.metric(p, yaw_to_matrix(yaw, R_body_cam), metric=metric, interpolation="trilinear", outside="clip"))
+    return p, yaw, own
 
 
 def _segments_free(collision, a, b, spacing):
@@ -382,22 +415,10 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
         i0 = free_idx[ijk[free_idx, a] < shape[a] - 1]
         i0 = i0[free[i0 + strides[a]]]
         mask[i0[_segments_free(world.collision, P[i0], P[i0 + strides[a]], spacing)]] |= np.uint8(1 << a)
-    # node values: one batched metric call per group of yaw bins (about _METRIC_BATCH poses)
+    # node values at the free positions (NaN counts as not free)
     values = np.full((bins, n_pos), -np.inf)
-    group = max(1, min(bins, _METRIC_BATCH // max(n_free, 1)))
-    P_group, R_group = np.tile(P[free_idx], (group, 1)), np.empty((group, n_free, 3, 3))
-    R_yaw = yaw_to_matrix(2.0 * math.pi * np.arange(bins) / bins, R_body_cam)
-    for b0 in range(0, bins, group):
-        nb = min(group, bins - b0)
-        R_group[:nb] = R_yaw[b0 : b0 + nb, None]
-        v = fld.metric(
-            P_group[: nb * n_free],
-            R_group[:nb].reshape(-1, 3, 3),
-            metric=metric,
-            interpolation="trilinear",
-            outside="clip",
-        )
-        values[b0 : b0 + nb, free_idx] = np.where(np.isnan(v), -np.inf, v).reshape(nb, n_free)
+    v = _yaw_values(fld, metric, P[free_idx], R_body_cam, bins)
+    values[:, free_idx] = np.where(np.isnan(v), -np.inf, v)
     values = values.reshape(-1)
     common = dict(metric=metric, position_step=step, yaw_bins=bins, nodes=n_pos * bins, free_nodes=n_free * bins)
 
@@ -408,16 +429,12 @@ def maximin_path(scenario, position_step=None, yaw_bins=64, edge_checks=2):
 
     ends = []  # (position, yaw, lattice node, own value) of the start and the goal
     for label, pose in (("start", sc.start), ("goal", sc.goal)):
-        p, R_wb = np.asarray(pose.position, dtype=np.float64), np.asarray(pose.rotation(), dtype=np.float64)
-        yaw = float(np.arctan2(R_wb[1, 0], R_wb[0, 0]))
+        p, yaw, own = _end_pose(fld, metric, R_body_cam, pose)
         if not bool(np.asarray(world.collision.is_valid_many(p[None], None))[0]):
             return failed(f"the {label} position {p.tolist()} is in collision")
         q = _join(world.collision, P, free_idx, p, spacing)
         if q < 0:
             return failed(f"the {label} position {p.tolist()} has no free straight segment to a free lattice node")
-        own = float(
-            fld.metric(p, yaw_to_matrix(yaw, R_body_cam), metric=metric, interpolation="trilinear", outside="clip")
-        )
         b = round(yaw % (2 * math.pi) / (2 * math.pi / bins)) % bins
         ends.append((p, yaw, b * n_pos + q, -math.inf if math.isnan(own) else own))
     (ps, yaw_s, s, own_s), (pg, yaw_g, g, own_g) = ends
@@ -639,10 +656,7 @@ def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins, subdivision=1):
     K = int(yaw_bins)
     sub = int(subdivision)
     n_deg = int(fld.visibility.degree)
-    shape = np.array([(n - 1) * sub + 1 for n in fld.shape], np.int64)
-    vs = float(fld.voxel_size) / sub
-    first = np.asarray(fld.lower, np.float64) + 0.5 * float(fld.voxel_size)
-    dims, rng_ = _grid_dims(fld, lower, upper, sub)
+    dims, rng_, first, vs, shape = _grid_dims(fld, lower, upper, sub)
     n_cells = int(np.prod(dims))
     if n_cells * K > MAX_BOUND_NODES:
         raise ValueError(f"yaw_bins: {n_cells} cells x {K} intervals = {n_cells * K} nodes, more than "
@@ -652,13 +666,7 @@ def cell_bounds(fld, metric, R_body_cam, lower, upper, yaw_bins, subdivision=1):
     cdims = np.array([d + (1 if int(shape[a]) > 1 else 0) for a, d in enumerate(dims)], np.int64)
     ijk = np.stack(np.meshgrid(*(np.arange(m) for m in cdims), indexing="ij"), -1).reshape(-1, 3) + lo_idx
     C = first + vs * ijk
-    V = np.empty((K, len(C)))
-    R_yaw = yaw_to_matrix(2.0 * math.pi * np.arange(K) / K, np.asarray(R_body_cam, dtype=np.float64))
-    group = max(1, _METRIC_BATCH // max(len(C), 1))
-    for b0 in range(0, K, group):
-        nb = min(group, K - b0)
-        V[b0 : b0 + nb] = np.asarray(fld.metric(np.tile(C, (nb, 1)), np.repeat(R_yaw[b0 : b0 + nb], len(C), axis=0),
-                                                metric=metric, interpolation="trilinear", outside="clip")).reshape(nb, -1)
+    V = _yaw_values(fld, metric, C, np.asarray(R_body_cam, dtype=np.float64), K)
     if not np.all(np.isfinite(V)):
         raise ValueError(f"objective.metric: the field's {metric} is not finite at some voxel centres")
     Ub, slack = yaw_interval_bounds(V, n_deg)
@@ -678,13 +686,15 @@ BOUND_RESOLUTIONS = ((512, 2), (256, 2), (256, 1), (64, 1))
 
 
 def _grid_dims(fld, lower, upper, subdivision):
-    """Cells per axis of :func:`cell_bounds`'s grid meeting ``lower .. upper``: ``(dims (3,), ranges)``."""
+    """:func:`cell_bounds`'s grid meeting ``lower .. upper``: ``(dims (3,) cells per axis, ranges
+    [(c0, c1)] per axis, first (3,) m the first voxel centre, step m, grid_shape (3,) points)``."""
     sub = int(subdivision)
-    vs = float(fld.voxel_size) / sub
+    step = float(fld.voxel_size) / sub
     first = np.asarray(fld.lower, np.float64) + 0.5 * float(fld.voxel_size)
+    grid_shape = np.array([(int(n) - 1) * sub + 1 for n in fld.shape], np.int64)
     lo_b, hi_b = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
-    rng_ = [_cell_axis(lo_b[a], hi_b[a], first[a], vs, (int(n) - 1) * sub + 1) for a, n in enumerate(fld.shape)]
-    return np.array([c1 - c0 for c0, c1 in rng_], np.int64), rng_
+    rng_ = [_cell_axis(lo_b[a], hi_b[a], first[a], step, int(grid_shape[a])) for a in range(3)]
+    return np.array([c1 - c0 for c0, c1 in rng_], np.int64), rng_, first, step, grid_shape
 
 
 def maximin_upper_bound(scenario, yaw_bins=None, subdivision=None):
@@ -727,12 +737,8 @@ def maximin_upper_bound(scenario, yaw_bins=None, subdivision=None):
     """
     from field.metrics import SCALAR_KERNELS
 
-    if yaw_bins is not None and (isinstance(yaw_bins, bool) or not isinstance(yaw_bins, numbers.Integral)
-                                 or yaw_bins < 16):  # fmt: skip
-        raise ValueError(f"yaw_bins: must be an integer >= 16 or None, got {yaw_bins!r}")
-    if subdivision is not None and (isinstance(subdivision, bool) or not isinstance(subdivision, numbers.Integral)
-                                    or subdivision < 1):  # fmt: skip
-        raise ValueError(f"subdivision: must be an integer >= 1 or None, got {subdivision!r}")
+    _check_int("yaw_bins", yaw_bins, 16, optional=True)
+    _check_int("subdivision", subdivision, 1, optional=True)
     sc = load(scenario)
     world, fld = world_and_field(sc, need_field=True)
     problem = problem_from_scenario(sc, world=world, field=fld)
@@ -756,11 +762,7 @@ def maximin_upper_bound(scenario, yaw_bins=None, subdivision=None):
     U = cb.bounds.reshape(-1)
 
     def node_of(pose):
-        p = np.asarray(pose.position, dtype=np.float64)
-        R_wb = np.asarray(pose.rotation(), dtype=np.float64)
-        yaw = float(np.arctan2(R_wb[1, 0], R_wb[0, 0]))
-        own = float(fld.metric(p, yaw_to_matrix(yaw, R_body_cam), metric=metric, interpolation="trilinear",
-                               outside="clip"))  # fmt: skip
+        p, yaw, own = _end_pose(fld, metric, R_body_cam, pose)
         return int(cb.nodes(p[None], np.array([yaw]))[0]), own
 
     n_cells, slack = int(np.prod(cb.dims)), cb.slack
