@@ -561,7 +561,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     """
     from scenes import scenario_to_dict
 
-    from .api import options_from_scenario, problem_from_scenario
+    from .api import problem_from_scenario
     from .core import versions
     from .worlds import load
     from .worlds import world_and_field as _world_and_field
@@ -615,10 +615,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         # a lattice path turns in place: parametrize by arclength plus MAXIMIN_YAW_LENGTH per rad
         P0, yaw0 = _resample(np.asarray(mm.positions), np.unwrap(np.asarray(mm.yaws)),
                              max(8, int(math.ceil(mm.path_length / 0.05))), yaw_length=MAXIMIN_YAW_LENGTH)
-        opts = options_from_scenario(sc, seed=seed)
-        threshold = float(sc.objective.threshold) if sc.objective.threshold is not None else _planner_threshold(problem, opts)
-        mfn = problem.metric_backends[sc.objective.backend](metric, opts)
-        init_min = float(np.nanmin(np.asarray(mfn(P0, yaw_to_matrix(yaw0, R_body_cam)))))
+        threshold, init_min = _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam)
     else:
         for label, p in (("start", start_p), ("goal", goal_p)):
             if not bool(world.collision.is_valid_many(p[None], None)[0]):
@@ -628,14 +625,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         P0 = start_p + f[:, None] * (goal_p - start_p)
         dyaw = (yaw_g - yaw_s + math.pi) % (2 * math.pi) - math.pi
         yaw0 = yaw_s + f * dyaw
-        opts = options_from_scenario(sc, seed=seed)
-        if sc.objective.threshold is not None:
-            threshold = float(sc.objective.threshold)
-        else:
-            threshold = _planner_threshold(problem, opts)
-        mfn = problem.metric_backends[sc.objective.backend](metric, opts)
-        m0 = np.asarray(mfn(P0, yaw_to_matrix(yaw0, R_body_cam)))
-        init_min = float(np.nanmin(m0))
+        threshold, init_min = _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam)
     # the spline's end yaws follow the initial guess's unwrapping (the same rotations)
     yaw_s_u = yaw0[0] + ((yaw_s - yaw0[0] + math.pi) % (2 * math.pi) - math.pi)
     yaw_g_u = yaw0[-1] + ((yaw_g - yaw0[-1] + math.pi) % (2 * math.pi) - math.pi)
@@ -748,6 +738,18 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     )  # fmt: skip
     log.info(out.summary())
     return out
+
+
+def _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam):
+    """For an initial guess not from RRT*: the threshold (``objective.threshold`` or the RRT*
+    objective's default) and the guess's minimum of the scenario's objective metric (its
+    backend) at ``P0 (K, 3)``, body yaws ``yaw0 (K,)``."""
+    from .api import options_from_scenario
+
+    opts = options_from_scenario(sc, seed=seed)
+    threshold = float(sc.objective.threshold) if sc.objective.threshold is not None else _planner_threshold(problem, opts)
+    mfn = problem.metric_backends[sc.objective.backend](sc.objective.metric, opts)
+    return threshold, float(np.nanmin(np.asarray(mfn(P0, yaw_to_matrix(yaw0, R_body_cam)))))
 
 
 def _planner_threshold(problem, options):
