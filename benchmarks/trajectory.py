@@ -66,10 +66,10 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
 
     sc = load(name)
     world, _ = _world_and_field(sc, need_field=True)
-    rows = []
+    rows, guesses = [], {}
     budget = dict(max_iterations=int(rrt_iterations), time_limit=RRT_GUARD_TIME)
     for seed in seeds:
-        res = plan(sc, seed=seed, **budget)
+        res = guesses[seed] = plan(sc, seed=seed, **budget)
         if not res.solved:
             rows.append({"scenario": name, "seed": seed, "variant": "rrtstar", "solved": False})
             continue
@@ -94,7 +94,7 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
             if len(tr.positions) >= 2:
                 row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
             rows.append(row)
-    speed = speed_comparison(sc, plan(sc, seed=seeds[0], **budget), seeds[0], speed_iterations)
+    speed = speed_comparison(sc, guesses[seeds[0]], seeds[0], speed_iterations)  # the first seed's guess
     from planner.maximin import maximin_path, maximin_upper_bound
 
     mm = maximin_path(sc)
