@@ -127,7 +127,7 @@ def speed_comparison(sc, res, seed, iterations, repeats=3):
                 best = tr
         ev = int(best.stats["cost_evaluations"])
         out[backend] = {"optimization_time": best.optimization_time, "iterations": best.iterations,
-                        "cost_evaluations": ev, "metric_time": float(best.stats["metric_time"]),
+                        "cost_evaluations": ev, "metric_time": best.stats["metric_time"],
                         "per_iteration": best.optimization_time / max(best.iterations, 1),
                         "per_evaluation": best.optimization_time / max(ev, 1)}  # fmt: skip
     out["equal_iterations"] = out["field"]["iterations"] == out["pointcloud"]["iterations"]

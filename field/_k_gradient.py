@@ -103,7 +103,7 @@ def corner_weight(c, f, df):
 # ----------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def coeffs_grad(kind, L, params, scale, x, y, z, c, dc):
     """``c[k] = c_k(z)`` (K,) and ``dc[a, k] = d c_k / d z_a`` (3, K).
 
@@ -463,99 +463,163 @@ def metric_value_weights(packed, metric, Gw, A, V, lam):
 # ----------------------------------------------------------------------------------------------
 
 
+@njit(cache=True)
+def gradient_scratch(K, J):
+    """The scratch arrays of :func:`gradient_pose` for ``K`` coefficients and ``J`` packed entries."""
+    return (np.empty(K), np.empty((3, K)), np.empty(8), np.empty(8, dtype=np.int64), np.empty(J), np.empty((3, J)),
+            np.empty(J), np.empty(K), np.empty((6, 6)), np.empty((6, 6)), np.empty(6))  # fmt: skip
+
+
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _scalar_gradient_pose(kernel, lower, vs, shape, px, py, pz, zx, zy, zz, trilinear, c, dc, kin):
+    """:func:`gradient_pose` for a scalar kernel (``J = 1``: the metric is the interpolated value
+    itself, ``Gw = 1``), with the query coefficients ``c``, ``dc`` already computed. Per corner
+    one dot product ``t_c = c . kernel[row_c]`` and one accumulation ``kin += w_c kernel[row_c]``
+    (``kin (K,)`` scratch); then ``value = sum_c w_c t_c``, ``d_position[a] = sum_c (d w_c / d x_a)
+    t_c`` and ``dF/dz = dc kin``: 2 K multiply-adds a corner instead of 4 K. The same sums as the
+    general path in another order (equal to rounding; the tests compare both with the field's
+    queries and finite differences)."""
+    K = kernel.shape[1]
+    ny = shape[1]
+    nz = shape[2]
+    ix, fx, dfx, cnx = axis_weights(px, lower[0], vs, shape[0], trilinear)
+    iy, fy, dfy, cny = axis_weights(py, lower[1], vs, ny, trilinear)
+    iz, fz, dfz, cnz = axis_weights(pz, lower[2], vs, nz, trilinear)
+    for k in range(K):
+        kin[k] = 0.0
+    val = 0.0
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    for cx in range(cnx):
+        wx, gx = corner_weight(cx, fx, dfx)
+        for cy in range(cny):
+            wy, gy = corner_weight(cy, fy, dfy)
+            for cz in range(cnz):
+                wz, gz = corner_weight(cz, fz, dfz)
+                w = wx * wy * wz
+                w0 = gx * wy * wz
+                w1 = wx * gy * wz
+                w2 = wx * wy * gz
+                if w == 0.0 and w0 == 0.0 and w1 == 0.0 and w2 == 0.0:
+                    continue
+                row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                t = 0.0
+                for k in range(K):
+                    v = kernel[row, k, 0]
+                    t += c[k] * v
+                    kin[k] += w * v
+                val += w * t
+                d0 += w0 * t
+                d1 += w1 * t
+                d2 += w2 * t
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    for k in range(K):
+        g0 += dc[0, k] * kin[k]
+        g1 += dc[1, k] * kin[k]
+        g2 += dc[2, k] * kin[k]
+    return val, d0, d1, d2, zy * g2 - zz * g1, zz * g0 - zx * g2, zx * g1 - zy * g0
+
+
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def gradient_pose(kernel, lower, vs, shape, kind, L, params, scale, px, py, pz, zx, zy, zz, trilinear, metric,
+                  c, dc, corner_w, corner_row, packed, dpacked, Gw, s, A, Vm, lam):  # fmt: skip
+    """One pose of :func:`gradient_query`: position ``(px, py, pz)``, optical axis ``(zx, zy, zz)``
+    (``R_world_cam[:, 2]``; the metric depends on the rotation only through it). Returns
+    ``(value, d_position x, y, z, d_rotation x, y, z)`` (scalars: no array views in the caller's
+    loop, whose reference counting cost more than the arithmetic). The scratch arrays come
+    from :func:`gradient_scratch` (the kernel's K and J). Also the trajectory optimizer's fused
+    cost (:mod:`planner._cost_kernels`) calls it, one pose at a time.
+    """
+    K = kernel.shape[1]
+    J = kernel.shape[2]
+    ny = shape[1]
+    nz = shape[2]
+    coeffs_grad(kind, L, params, scale, zx, zy, zz, c, dc)
+    if J == 1:
+        return _scalar_gradient_pose(kernel, lower, vs, shape, px, py, pz, zx, zy, zz, trilinear, c, dc, s)
+    ix, fx, dfx, cnx = axis_weights(px, lower[0], vs, shape[0], trilinear)
+    iy, fy, dfy, cny = axis_weights(py, lower[1], vs, ny, trilinear)
+    iz, fz, dfz, cnz = axis_weights(pz, lower[2], vs, nz, trilinear)
+    for j in range(J):
+        packed[j] = 0.0
+        dpacked[0, j] = 0.0
+        dpacked[1, j] = 0.0
+        dpacked[2, j] = 0.0
+    n_corners = 0
+    for cx in range(cnx):
+        wx, gx = corner_weight(cx, fx, dfx)
+        for cy in range(cny):
+            wy, gy = corner_weight(cy, fy, dfy)
+            for cz in range(cnz):
+                wz, gz = corner_weight(cz, fz, dfz)
+                w = wx * wy * wz
+                w0 = gx * wy * wz
+                w1 = wx * gy * wz
+                w2 = wx * wy * gz
+                if w == 0.0 and w0 == 0.0 and w1 == 0.0 and w2 == 0.0:
+                    continue
+                row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
+                for j in range(J):
+                    acc = 0.0
+                    for k in range(K):
+                        acc += c[k] * kernel[row, k, j]
+                    packed[j] += w * acc
+                    dpacked[0, j] += w0 * acc
+                    dpacked[1, j] += w1 * acc
+                    dpacked[2, j] += w2 * acc
+                corner_w[n_corners] = w
+                corner_row[n_corners] = row
+                n_corners += 1
+    val = metric_value_weights(packed, metric, Gw, A, Vm, lam)
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    for j in range(J):
+        d0 += Gw[j] * dpacked[0, j]
+        d1 += Gw[j] * dpacked[1, j]
+        d2 += Gw[j] * dpacked[2, j]
+    # s_k = sum_j Gw_j kernel_k,j (interpolated); dF/dz_a = sum_k dc[a, k] s_k
+    for k in range(K):
+        s[k] = 0.0
+    for n_c in range(n_corners):
+        w = corner_w[n_c]
+        if w == 0.0:
+            continue
+        row = corner_row[n_c]
+        for k in range(K):
+            acc = 0.0
+            for j in range(J):
+                acc += Gw[j] * kernel[row, k, j]
+            s[k] += w * acc
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    for k in range(K):
+        g0 += dc[0, k] * s[k]
+        g1 += dc[1, k] * s[k]
+        g2 += dc[2, k] * s[k]
+    return val, d0, d1, d2, zy * g2 - zz * g1, zz * g0 - zx * g2, zx * g1 - zy * g0
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def gradient_query(kernel, lower, vs, shape, kind, L, params, scale, positions, rotations, trilinear, metric,
                    value, d_position, d_rotation):  # fmt: skip
-    """Metric value and analytic gradients per pose.
+    """Metric value and analytic gradients per pose (:func:`gradient_pose` each).
 
     kernel : (V, K, J); positions : (N, 3); rotations : (N, 3, 3) R_world_cam.
     value : (N,); d_position : (N, 3) (per m); d_rotation : (N, 3) (per rad, left/world
     perturbation ``R' = Exp(phi) R``): ``d_rotation = z x dF/dz``.
     """
     N = positions.shape[0]
-    K = kernel.shape[1]
-    J = kernel.shape[2]
-    nx = shape[0]
-    ny = shape[1]
-    nz = shape[2]
     n_chunks = (N + CHUNK - 1) // CHUNK
     for ch in prange(n_chunks):
-        c = np.empty(K)
-        dc = np.empty((3, K))
-        corner_w = np.empty(8)
-        corner_row = np.empty(8, dtype=np.int64)
-        packed = np.empty(J)
-        dpacked = np.empty((3, J))
-        Gw = np.empty(J)
-        s = np.empty(K)
-        A = np.empty((6, 6))
-        Vm = np.empty((6, 6))
-        lam = np.empty(6)
+        c, dc, corner_w, corner_row, packed, dpacked, Gw, s, A, Vm, lam = gradient_scratch(kernel.shape[1], kernel.shape[2])
         for q in range(ch * CHUNK, min(N, (ch + 1) * CHUNK)):
-            zx = rotations[q, 0, 2]
-            zy = rotations[q, 1, 2]
-            zz = rotations[q, 2, 2]
-            coeffs_grad(kind, L, params, scale, zx, zy, zz, c, dc)
-            ix, fx, dfx, cnx = axis_weights(positions[q, 0], lower[0], vs, nx, trilinear)
-            iy, fy, dfy, cny = axis_weights(positions[q, 1], lower[1], vs, ny, trilinear)
-            iz, fz, dfz, cnz = axis_weights(positions[q, 2], lower[2], vs, nz, trilinear)
-            for j in range(J):
-                packed[j] = 0.0
-                dpacked[0, j] = 0.0
-                dpacked[1, j] = 0.0
-                dpacked[2, j] = 0.0
-            n_corners = 0
-            for cx in range(cnx):
-                wx, gx = corner_weight(cx, fx, dfx)
-                for cy in range(cny):
-                    wy, gy = corner_weight(cy, fy, dfy)
-                    for cz in range(cnz):
-                        wz, gz = corner_weight(cz, fz, dfz)
-                        w = wx * wy * wz
-                        w0 = gx * wy * wz
-                        w1 = wx * gy * wz
-                        w2 = wx * wy * gz
-                        if w == 0.0 and w0 == 0.0 and w1 == 0.0 and w2 == 0.0:
-                            continue
-                        row = ((ix + cx) * ny + iy + cy) * nz + iz + cz
-                        for j in range(J):
-                            acc = 0.0
-                            for k in range(K):
-                                acc += c[k] * kernel[row, k, j]
-                            packed[j] += w * acc
-                            dpacked[0, j] += w0 * acc
-                            dpacked[1, j] += w1 * acc
-                            dpacked[2, j] += w2 * acc
-                        corner_w[n_corners] = w
-                        corner_row[n_corners] = row
-                        n_corners += 1
-            val = metric_value_weights(packed, metric, Gw, A, Vm, lam)
-            value[q] = val
-            for a in range(3):
-                acc = 0.0
-                for j in range(J):
-                    acc += Gw[j] * dpacked[a, j]
-                d_position[q, a] = acc
-            # s_k = sum_j Gw_j kernel_k,j (interpolated); dF/dz_a = sum_k dc[a, k] s_k
-            for k in range(K):
-                s[k] = 0.0
-            for n_c in range(n_corners):
-                w = corner_w[n_c]
-                if w == 0.0:
-                    continue
-                row = corner_row[n_c]
-                for k in range(K):
-                    acc = 0.0
-                    for j in range(J):
-                        acc += Gw[j] * kernel[row, k, j]
-                    s[k] += w * acc
-            g0 = 0.0
-            g1 = 0.0
-            g2 = 0.0
-            for k in range(K):
-                g0 += dc[0, k] * s[k]
-                g1 += dc[1, k] * s[k]
-                g2 += dc[2, k] * s[k]
-            d_rotation[q, 0] = zy * g2 - zz * g1
-            d_rotation[q, 1] = zz * g0 - zx * g2
-            d_rotation[q, 2] = zx * g1 - zy * g0
+            (value[q], d_position[q, 0], d_position[q, 1], d_position[q, 2], d_rotation[q, 0], d_rotation[q, 1],
+             d_rotation[q, 2]) = gradient_pose(kernel, lower, vs, shape, kind, L, params, scale, positions[q, 0],
+                                               positions[q, 1], positions[q, 2], rotations[q, 0, 2], rotations[q, 1, 2],
+                                               rotations[q, 2, 2], trilinear, metric, c, dc, corner_w, corner_row,
+                                               packed, dpacked, Gw, s, A, Vm, lam)  # fmt: skip

@@ -15,7 +15,14 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["collision_terms", "information_terms", "limit_term", "third_differences", "third_differences_adjoint"]
+from field._k_common import FASTMATH
+from field._k_gradient import gradient_pose, gradient_scratch
+from scenes._kernels import distance_at
+
+from ._spline_kernels import spline_adjoint, spline_apply
+
+__all__ = ["collision_terms", "information_terms", "limit_term", "third_differences", "third_differences_adjoint",
+           "fused_cost", "FUSED_TERMS"]
 
 
 @njit(cache=True)
@@ -137,3 +144,148 @@ def third_differences_adjoint(J, k, G, col0, ncol):
             G[i + 1, d] += 3.0 * v
             G[i + 2, d] -= 3.0 * v
             G[i + 3, d] += v
+
+
+# ----------------------------------------------------------------------------------------------
+# the whole cost of the field backend in one call
+# ----------------------------------------------------------------------------------------------
+#: Layout of :func:`fused_cost`'s packed arguments (the indices the caller fills).
+VEC_START, VEC_GOAL = 0, 1  # rows of ``ends (2, 4)``: x, y, z, yaw
+BOX_FIELD_LO, BOX_FIELD_HI, BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3, 4, 5  # rows of ``box (6, 3)``
+(S_H, S_K_POS, S_K_YAW, S_VOXEL, S_SDF_PITCH, S_THRESHOLD, S_SCALE, S_CAP, S_W_INFO, S_W_MIN, S_W_GAIN, S_TAU,
+ S_RADIUS, S_W_COLLISION, S_W_LIMIT, S_VMAX, S_AMAX) = range(17)  # fmt: skip
+N_SCALARS = 17
+I_KIND, I_DEGREE, I_TRILINEAR, I_METRIC, I_USE_SDF, I_INFO = range(6)  # entries of ``flags (6,)``
+#: ``flags[I_INFO]``: no information terms, the metric from the field, or given (``given (S, 5)``).
+INFO_NONE, INFO_FIELD, INFO_GIVEN = 0, 1, 2
+N_FLAGS = 6
+#: The order of :func:`fused_cost`'s term values (the names of :class:`planner.trajectory.TrajectoryCost`).
+FUSED_TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
+               "limits")  # fmt: skip
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _field_samples(Y, box, vs, flags, kernel, fshape, params, fscale, m, dp, dyaw):
+    """The metric ``m (S,)`` and its gradients ``dp (S, 3)``, ``dyaw (S,)`` at the samples
+    ``Y (S, 4)`` of :func:`fused_cost` (positions clipped into the field's box).
+
+    Serial on purpose: a one-chunk ``prange`` version ran 2x faster in a tight loop, but inside
+    L-BFGS-B (idle numba workers to wake between calls) the whole evaluation was slower
+    (105 vs 77 us, room) and it stalled for milliseconds when other threads held the cores.
+    """
+    S = Y.shape[0]
+    c, dc, corner_w, corner_row, packed, dpacked, Gw, s_, A, Vm, lam = gradient_scratch(kernel.shape[1], kernel.shape[2])
+    bx, by, bz = box[BOX_CAM_Z, 0], box[BOX_CAM_Z, 1], box[BOX_CAM_Z, 2]
+    trilinear = flags[I_TRILINEAR] != 0
+    for s in range(S):
+        p0 = min(max(Y[s, 0], box[BOX_FIELD_LO, 0]), box[BOX_FIELD_HI, 0])
+        p1 = min(max(Y[s, 1], box[BOX_FIELD_LO, 1]), box[BOX_FIELD_HI, 1])
+        p2 = min(max(Y[s, 2], box[BOX_FIELD_LO, 2]), box[BOX_FIELD_HI, 2])
+        cy = math.cos(Y[s, 3])
+        sy = math.sin(Y[s, 3])
+        m[s], dp[s, 0], dp[s, 1], dp[s, 2], _r0, _r1, dyaw[s] = gradient_pose(
+            kernel, box[BOX_FIELD_LO], vs, fshape, flags[I_KIND], flags[I_DEGREE], params, fscale, p0, p1, p2,
+            cy * bx - sy * by, sy * bx + cy * by, bz, trilinear, flags[I_METRIC], c, dc, corner_w, corner_row, packed,
+            dpacked, Gw, s_, A, Vm, lam)  # fmt: skip
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fscale, sdf_values, given):
+    """Every term of :class:`planner.trajectory.TrajectoryCost` in one call.
+
+    x : (4 (n - 6),) the interior control points; ``ends (2, 4)``: the start and goal pose (the
+    first and last three control points); ``W (3, S, 4)``, ``first (S,)``: the spline's basis
+    rows of derivative order 0, 1, 2 at the cost samples; ``box (6, 3)``: the field's box, the
+    planning bounds, the camera's optical axis in the body frame and the distance field's lower
+    corner (rows ``BOX_*``); ``scal (N_SCALARS,)`` and ``flags (N_FLAGS,)``: the scalars and
+    switches (``S_*``, ``I_*``); ``kernel, fshape, params, fscale``: the field's arrays as
+    :func:`field.gradients.field_arrays`; ``sdf_values (nx, ny, nz)``: the distance field;
+    ``given (S, 5)``: with ``flags[I_INFO] == INFO_GIVEN`` the metric and its gradients
+    ``(m, d_x, d_y, d_z, d_yaw)`` at the samples, computed by the caller (the point-cloud
+    backend), else unused.
+
+    With ``INFO_FIELD`` the metric and its gradient at each sample come from
+    :func:`field._k_gradient.gradient_pose` (positions clipped into the field's box, as
+    ``outside="clip"``; :func:`_field_samples`); the distance from
+    :func:`scenes._kernels.distance_at`; the per-sample terms from the kernels above. Returns
+    ``(terms (7,) in FUSED_TERMS order, gradient (4 (n - 6),))``; both NaN where ``x`` is not
+    finite (the grid lookups need finite positions).
+    """
+    nv = x.shape[0]
+    n = nv // 4 + 6
+    terms = np.zeros(7)
+    grad = np.empty(nv)
+    for i in range(nv):
+        if not math.isfinite(x[i]):
+            terms[:] = np.nan
+            grad[:] = np.nan
+            return terms, grad
+    C = np.empty((n, 4))
+    for i in range(3):
+        for a in range(4):
+            C[i, a] = ends[VEC_START, a]
+            C[n - 3 + i, a] = ends[VEC_GOAL, a]
+    for i in range(n - 6):
+        for a in range(4):
+            C[3 + i, a] = x[4 * i + a]
+    G = np.zeros((n, 4))
+    # smoothness (the jerk in u per segment is constant)
+    J = np.empty((n - 3, 4))
+    third_differences(C, J)
+    sp = 0.0
+    sy = 0.0
+    for i in range(n - 3):
+        sp += J[i, 0] * J[i, 0] + J[i, 1] * J[i, 1] + J[i, 2] * J[i, 2]
+        sy += J[i, 3] * J[i, 3]
+    terms[0] = scal[S_K_POS] * sp
+    terms[1] = scal[S_K_YAW] * sy
+    third_differences_adjoint(J, 2.0 * scal[S_K_POS], G, 0, 3)
+    third_differences_adjoint(J, 2.0 * scal[S_K_YAW], G, 3, 1)
+    # samples
+    S = first.shape[0]
+    Y = np.empty((S, 4))
+    spline_apply(W[0], first, C, Y)
+    P = np.ascontiguousarray(Y[:, :3])
+    gY = np.zeros((S, 4))
+    if flags[I_INFO] != INFO_NONE:
+        if flags[I_INFO] == INFO_FIELD:
+            m = np.empty(S)
+            dp = np.empty((S, 3))
+            dyaw = np.empty(S)
+            _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
+        else:
+            m = np.ascontiguousarray(given[:, 0])
+            dp = np.ascontiguousarray(given[:, 1:4])
+            dyaw = np.ascontiguousarray(given[:, 4])
+        v = information_terms(m, dp, dyaw, scal[S_THRESHOLD], scal[S_SCALE], scal[S_CAP], scal[S_W_INFO],
+                              scal[S_W_MIN], scal[S_W_GAIN], scal[S_TAU], gY)  # fmt: skip
+        terms[2], terms[3], terms[4] = v[0], v[1], v[2]
+    if scal[S_W_COLLISION] > 0.0:
+        use_sdf = flags[I_USE_SDF] != 0
+        d = np.empty(S if use_sdf else 0)
+        gd = np.empty((S if use_sdf else 0, 3))
+        if use_sdf:
+            slo = box[BOX_SDF_LO]
+            for s in range(S):
+                d[s], gd[s, 0], gd[s, 1], gd[s, 2] = distance_at(sdf_values, slo, scal[S_SDF_PITCH], P[s, 0], P[s, 1],
+                                                                 P[s, 2])  # fmt: skip
+        terms[5] = collision_terms(d, gd, P, scal[S_RADIUS], box[BOX_LO], box[BOX_HI], scal[S_W_COLLISION], use_sdf,
+                                   gY)  # fmt: skip
+    spline_adjoint(W[0], first, gY, G)
+    # limits
+    C3 = np.ascontiguousarray(C[:, :3])
+    G3 = np.zeros((n, 3))
+    V = np.empty((S, 3))
+    Gs = np.empty((S, 3))
+    h = scal[S_H]
+    val = 0.0
+    for order in range(1, 3):
+        spline_apply(W[order], first, C3, V)
+        val += limit_term(V, 1.0 / h**order, scal[S_VMAX] if order == 1 else scal[S_AMAX], scal[S_W_LIMIT], Gs)
+        spline_adjoint(W[order], first, Gs, G3)
+    terms[6] = val
+    for i in range(n - 6):
+        for a in range(3):
+            grad[4 * i + a] = G[3 + i, a] + G3[3 + i, a]
+        grad[4 * i + 3] = G[3 + i, 3]
+    return terms, grad

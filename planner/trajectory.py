@@ -59,7 +59,15 @@ from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from field.threads import blas_single_threaded
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
-from ._cost_kernels import collision_terms, information_terms, limit_term, third_differences, third_differences_adjoint
+from . import _cost_kernels as ck
+from ._cost_kernels import (
+    collision_terms,
+    fused_cost,
+    information_terms,
+    limit_term,
+    third_differences,
+    third_differences_adjoint,
+)
 from ._spline_kernels import spline_adjoint, spline_apply
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
@@ -74,6 +82,7 @@ log = logging.getLogger("planner")
 INITS = TRAJECTORY_INITS
 _IDENTITY = np.eye(3)
 _EMPTY1, _EMPTY3 = np.empty(0), np.empty((0, 3))  # the distance arguments of collision_terms without a distance field
+_NO_GIVEN = np.empty((0, 5))  # fused_cost's ``given`` when the field (or nothing) supplies the metric
 #: Information backends of the optimizer's cost: the objective's names.
 BACKENDS = BACKEND_NAMES
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
@@ -177,13 +186,19 @@ class TrajectoryCost:
     threshold : float, the threshold potential's threshold
     R_body_cam : (3, 3)
     length_ref : float, m (smoothness normalization)
+    fused : bool
+        Evaluate ``cost(x)`` in one numba call (:func:`planner._cost_kernels.fused_cost`)
+        instead of term by term (:meth:`terms`): with ``metric_grad`` from
+        :func:`field_metric_grad` the field is queried inside that call; any other backend (the
+        point cloud) is called first and its metric handed in, so both backends share the same
+        non-information machinery. A test pins the two paths to each other.
     """
 
     TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
              "limits")
 
     def __init__(self, start, goal, n, duration, n_samples, metric_grad, sdf, radius, lower, upper, spec, threshold,
-                 R_body_cam, length_ref):
+                 R_body_cam, length_ref, fused=True):
         if n < 7:
             raise ValueError(f"n: the trajectory needs at least 7 control points, got {n}")
         self.start = np.asarray(start, dtype=np.float64)
@@ -204,6 +219,69 @@ class TrajectoryCost:
         self.length_ref = max(float(length_ref), 1e-3)
         self.evaluations = 0
         self.metric_time = 0.0
+        # the whole cost in one numba call (planner._cost_kernels.fused_cost); a backend without
+        # field arrays (the point cloud) computes its metric first and hands it in
+        self._fused_field = getattr(metric_grad, "fused_arrays", None)
+        self._fused = self._fused_arguments(self._fused_field) if fused else None
+
+    #: Attributes the fused call's packed arguments are made from: setting one refreshes them
+    #: (the optimizer raises ``spec.min_information_weight`` between rounds; tests shorten the
+    #: duration). Set them, do not mutate their arrays in place.
+    _FUSED_INPUTS = frozenset(("start", "goal", "n", "duration", "h", "spline", "metric_grad", "sdf", "radius", "lower",
+                               "upper", "spec", "threshold", "scale", "R_body_cam", "length_ref"))  # fmt: skip
+
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+        if name in self._FUSED_INPUTS and self.__dict__.get("_fused") is not None:
+            if name == "metric_grad":
+                object.__setattr__(self, "_fused_field", getattr(value, "fused_arrays", None))
+            object.__setattr__(self, "_fused", self._fused_arguments(self._fused_field))
+
+    @property
+    def fused(self):
+        """True when :meth:`__call__` runs the one-call numba cost; :meth:`terms` is always
+        the term-by-term path."""
+        return self._fused is not None
+
+    def _fused_arguments(self, arrays):
+        """The packed arguments of :func:`planner._cost_kernels.fused_cost` (see its layout), less
+        ``x`` and ``given``."""
+        sp_, h, T = self.spec, self.h, self.duration
+        spl = self.spline
+        W = np.ascontiguousarray(np.stack([spl.weights(k) for k in range(3)]))
+        weights = [sp_.information_weight, sp_.min_information_weight, sp_.information_gain_weight]
+        info = ck.INFO_NONE
+        if self.metric_grad is not None and any(w != 0 for w in weights):
+            info = ck.INFO_FIELD if arrays is not None else ck.INFO_GIVEN
+        use_sdf = self.sdf is not None
+        box = np.zeros((6, 3))
+        scal = np.zeros(ck.N_SCALARS)
+        flags = np.zeros(ck.N_FLAGS, dtype=np.int64)
+        if arrays is not None:
+            box[ck.BOX_FIELD_LO], box[ck.BOX_FIELD_HI] = arrays["lower"], arrays["upper"]
+            scal[ck.S_VOXEL] = arrays["voxel_size"]
+            flags[ck.I_KIND], flags[ck.I_DEGREE] = arrays["kind"], arrays["degree"]
+            flags[ck.I_TRILINEAR], flags[ck.I_METRIC] = arrays["trilinear"], arrays["metric"]
+            field_args = (arrays["kernel"], arrays["shape"], arrays["params"], arrays["scale"])
+        else:
+            field_args = (np.zeros((1, 1, 1)), np.ones(3, dtype=np.int64), np.zeros(1), np.ones(1))
+        box[ck.BOX_LO], box[ck.BOX_HI] = self.lower, self.upper
+        box[ck.BOX_CAM_Z] = self.R_body_cam[:, 2]
+        if use_sdf:
+            box[ck.BOX_SDF_LO] = self.sdf.lower
+            scal[ck.S_SDF_PITCH] = self.sdf.pitch
+        flags[ck.I_USE_SDF], flags[ck.I_INFO] = use_sdf, info
+        scal[ck.S_H] = h
+        scal[ck.S_K_POS] = sp_.smoothness_weight * T**5 / (720.0 * self.length_ref**2) / h**5
+        scal[ck.S_K_YAW] = sp_.yaw_smoothness_weight * T**5 / 720.0 / h**5
+        scal[ck.S_THRESHOLD], scal[ck.S_SCALE], scal[ck.S_CAP] = self.threshold, self.scale, THRESHOLD_CAP
+        scal[ck.S_W_INFO], scal[ck.S_W_MIN], scal[ck.S_W_GAIN] = weights
+        scal[ck.S_TAU] = SOFTMIN_TAU
+        scal[ck.S_RADIUS], scal[ck.S_W_COLLISION] = self.radius, sp_.collision_weight
+        scal[ck.S_W_LIMIT], scal[ck.S_VMAX], scal[ck.S_AMAX] = sp_.limit_weight, sp_.max_speed, sp_.max_acceleration
+        sdf_values = self.sdf._values_c if use_sdf else np.zeros((2, 2, 2))
+        ends = np.stack([self.start, self.goal])
+        return (ends, W, spl._first, box, scal, flags) + field_args + (sdf_values,)
 
     # -- control points <-> variables -----------------------------------------------------
     def control_points(self, x):
@@ -290,6 +368,18 @@ class TrajectoryCost:
         return out, self.variables(G)
 
     def __call__(self, x):
+        if self._fused is not None:
+            x = np.asarray(x, dtype=np.float64)
+            given = _NO_GIVEN
+            if self._fused[5][ck.I_INFO] == ck.INFO_GIVEN:
+                P, _, Rc = self.poses(self.control_points(x))
+                t0 = time.perf_counter()
+                m, dp, dyaw = self.metric_grad(P, Rc)
+                self.metric_time += time.perf_counter() - t0
+                given = np.column_stack([m, dp, dyaw])
+            terms, g = fused_cost(x, *self._fused, given)
+            self.evaluations += 1
+            return float(sum(terms.tolist())), g
         parts, g = self.terms(x)
         return sum(parts.values()), g
 
@@ -297,18 +387,30 @@ class TrajectoryCost:
 # ----------------------------------------------------------------------------------------------
 # metric backends with gradients
 # ----------------------------------------------------------------------------------------------
-def field_metric_grad(fld, metric):
+class field_metric_grad:
     """``(positions, R_world_cam) -> (m, d_position, d_yaw)`` from :func:`field.gradient_evaluator`
-    (a yaw about world z: ``d_yaw = d_rotation[:, 2]``)."""
-    from field import gradient_evaluator
+    (a yaw about world z: ``d_yaw = d_rotation[:, 2]``; positions outside the field clipped).
 
-    evaluate = gradient_evaluator(fld, metric, outside="clip")
+    ``fused_arrays``: the field's arrays for :func:`planner._cost_kernels.fused_cost`, the one-call
+    cost that :class:`TrajectoryCost` uses with this backend (same metric, same clipping).
+    """
 
-    def fn(P, Rc):
-        g = evaluate(P, Rc)
+    def __init__(self, fld, metric):
+        from field import gradient_evaluator
+        from field.gradients import field_arrays, metric_code
+
+        self._evaluate = gradient_evaluator(fld, metric, outside="clip")
+        kernel, lower, vs, shape, kind, L, params, scale = field_arrays(fld)
+        self.fused_arrays = dict(
+            kernel=np.ascontiguousarray(kernel), lower=lower,
+            upper=np.asarray(fld.upper, dtype=np.float64), voxel_size=vs, shape=shape, kind=kind, degree=L,
+            params=params, scale=np.ascontiguousarray(scale, dtype=np.float64), trilinear=1,
+            metric=metric_code(fld, metric),
+        )  # fmt: skip
+
+    def __call__(self, P, Rc):
+        g = self._evaluate(P, Rc)
         return g.value, g.d_position, g.d_rotation[:, 2]
-
-    return fn
 
 
 def pointcloud_metric_grad(metric_fn, R_body_cam):
@@ -351,8 +453,9 @@ class TrajectoryResult:
     final value of each cost term (and ``total``); ``iterations`` L-BFGS-B iterations;
     ``optimization_time`` s in the optimizer (excludes the RRT* initial guess and setup).
     ``status``: ``solved`` | ``in_collision`` | ``no_initial_guess`` | ``invalid_start`` | ``invalid_goal``.
-    ``stats`` holds the diagnostics (``rounds``, ``cost_evaluations``, ``metric_time``, ``setup_time``,
-    ``maximin_value`` with ``init="maximin"``, ...).
+    ``stats`` holds the diagnostics (``rounds``, ``cost_evaluations``, ``metric_time`` (s in the
+    point-cloud backend's metric calls; None with the field, which is queried inside the one-call
+    cost), ``setup_time``, ``maximin_value`` with ``init="maximin"``, ...).
     """
 
     solved: bool
@@ -698,7 +801,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     terms, _ = cost.terms(x)
     terms["total"] = float(sum(terms.values()))
     stats.update(optimizer_message=str(sol.message), cost_evaluations=int(cost.evaluations),
-                 metric_time=cost.metric_time, initial_cost={k: float(v) for k, v in terms0.items()},
+                 metric_time=None if backend == "field" else cost.metric_time, initial_cost={k: float(v) for k, v in terms0.items()},
                  control_points=n, cost_samples=n_samples, nominal_duration=duration0, threshold=threshold)
 
     # time scaling: the limits on a dense sampling

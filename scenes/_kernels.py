@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 __all__ = ["points_vs_boxes", "trilinear_distance"]
@@ -48,6 +47,48 @@ def points_vs_boxes(points, centers, rotations, half, tol, inside, dist):
         dist[i] = math.sqrt(best)
 
 
+@njit(cache=True, inline="always")
+def _axis_cell(x, lo, pitch, n):
+    """One axis of :func:`distance_at`: ``(lower node index, fraction, inside)``."""
+    u = (x - lo) / pitch
+    ins = u >= 0.0 and u <= n - 1
+    if u < 0.0:
+        u = 0.0
+    elif u > n - 1:
+        u = n - 1.0
+    k = int(math.floor(u))
+    if k > n - 2:
+        k = n - 2
+    return k, u - k, ins
+
+
+@njit(cache=True, inline="always")
+def distance_at(values, lower, pitch, px, py, pz):
+    """Trilinear value and gradient of a node grid ``values (nx, ny, nz)`` at one point (m):
+    ``(d, d_x, d_y, d_z)`` (see :func:`trilinear_distance`). Also called per sample by the
+    trajectory optimizer's fused cost (:mod:`planner._cost_kernels`)."""
+    nx, ny, nz = values.shape
+    x0, fx, inx = _axis_cell(px, lower[0], pitch, nx)
+    y0, fy, iny = _axis_cell(py, lower[1], pitch, ny)
+    z0, fz, inz = _axis_cell(pz, lower[2], pitch, nz)
+    # along z, then y, then x (the same order as DistanceField's numpy reference)
+    c00 = values[x0, y0, z0] * (1 - fz) + values[x0, y0, z0 + 1] * fz
+    c01 = values[x0, y0 + 1, z0] * (1 - fz) + values[x0, y0 + 1, z0 + 1] * fz
+    c10 = values[x0 + 1, y0, z0] * (1 - fz) + values[x0 + 1, y0, z0 + 1] * fz
+    c11 = values[x0 + 1, y0 + 1, z0] * (1 - fz) + values[x0 + 1, y0 + 1, z0 + 1] * fz
+    d00 = values[x0, y0, z0 + 1] - values[x0, y0, z0]
+    d01 = values[x0, y0 + 1, z0 + 1] - values[x0, y0 + 1, z0]
+    d10 = values[x0 + 1, y0, z0 + 1] - values[x0 + 1, y0, z0]
+    d11 = values[x0 + 1, y0 + 1, z0 + 1] - values[x0 + 1, y0 + 1, z0]
+    c0 = c00 * (1 - fy) + c01 * fy
+    c1 = c10 * (1 - fy) + c11 * fy
+    d = c0 * (1 - fx) + c1 * fx
+    gx = c1 - c0
+    gy = (c01 - c00) * (1 - fx) + (c11 - c10) * fx
+    gz = (d00 * (1 - fy) + d01 * fy) * (1 - fx) + (d10 * (1 - fy) + d11 * fy) * fx
+    return d, (gx / pitch if inx else 0.0), (gy / pitch if iny else 0.0), (gz / pitch if inz else 0.0)
+
+
 @njit(cache=True)
 def trilinear_distance(values, lower, pitch, points, dist, grad):
     """Trilinear value and gradient of a node grid ``values (nx, ny, nz)`` at ``points (N, 3)`` m.
@@ -57,41 +98,6 @@ def trilinear_distance(values, lower, pitch, points, dist, grad):
     constant there). On a cell face the cell below is used except on the last face (one-sided).
     dist : (N,) m; grad : (N, 3) m per m (outputs).
     """
-    nx, ny, nz = values.shape
-    n = (nx, ny, nz)
     for i in range(points.shape[0]):
-        idx = np.empty(3, dtype=np.int64)
-        f = np.empty(3)
-        ins = np.empty(3, dtype=np.bool_)
-        for a in range(3):
-            u = (points[i, a] - lower[a]) / pitch
-            ins[a] = u >= 0.0 and u <= n[a] - 1
-            if u < 0.0:
-                u = 0.0
-            elif u > n[a] - 1:
-                u = n[a] - 1.0
-            k = int(math.floor(u))
-            if k > n[a] - 2:
-                k = n[a] - 2
-            idx[a] = k
-            f[a] = u - k
-        x0, y0, z0 = idx[0], idx[1], idx[2]
-        fx, fy, fz = f[0], f[1], f[2]
-        # along z, then y, then x (the same order as DistanceField's numpy reference)
-        c00 = values[x0, y0, z0] * (1 - fz) + values[x0, y0, z0 + 1] * fz
-        c01 = values[x0, y0 + 1, z0] * (1 - fz) + values[x0, y0 + 1, z0 + 1] * fz
-        c10 = values[x0 + 1, y0, z0] * (1 - fz) + values[x0 + 1, y0, z0 + 1] * fz
-        c11 = values[x0 + 1, y0 + 1, z0] * (1 - fz) + values[x0 + 1, y0 + 1, z0 + 1] * fz
-        d00 = values[x0, y0, z0 + 1] - values[x0, y0, z0]
-        d01 = values[x0, y0 + 1, z0 + 1] - values[x0, y0 + 1, z0]
-        d10 = values[x0 + 1, y0, z0 + 1] - values[x0 + 1, y0, z0]
-        d11 = values[x0 + 1, y0 + 1, z0 + 1] - values[x0 + 1, y0 + 1, z0]
-        c0 = c00 * (1 - fy) + c01 * fy
-        c1 = c10 * (1 - fy) + c11 * fy
-        dist[i] = c0 * (1 - fx) + c1 * fx
-        gx = c1 - c0
-        gy = (c01 - c00) * (1 - fx) + (c11 - c10) * fx
-        gz = (d00 * (1 - fy) + d01 * fy) * (1 - fx) + (d10 * (1 - fy) + d11 * fy) * fx
-        grad[i, 0] = gx / pitch if ins[0] else 0.0
-        grad[i, 1] = gy / pitch if ins[1] else 0.0
-        grad[i, 2] = gz / pitch if ins[2] else 0.0
+        dist[i], grad[i, 0], grad[i, 1], grad[i, 2] = distance_at(values, lower, pitch, points[i, 0], points[i, 1],
+                                                                  points[i, 2])  # fmt: skip

@@ -389,6 +389,56 @@ def test_fused_terms_match_numpy_reference(room, case):
     if case == "fast":
         assert "limits" in active
     np.testing.assert_allclose(g, g_ref, rtol=1e-9, atol=1e-9 * np.abs(g_ref).max())
+    # the one-call cost (the optimizer's): the same total and gradient
+    assert cost.fused
+    f_fused, g_fused = cost(x)
+    assert f_fused == pytest.approx(sum(ref.values()), rel=1e-11)
+    np.testing.assert_allclose(g_fused, g_ref, rtol=1e-9, atol=1e-9 * np.abs(g_ref).max())
+
+
+def test_fused_cost_with_a_given_metric_equals_terms(room):
+    """The point-cloud backend hands its metric to the one-call cost: the same total and gradient
+    as term by term (the same metric calls), at a point where every term is active."""
+    from field import PointCloudInformation
+    from scenes import camera_visibility, field_normals
+
+    sc, world, fld, sdf = room
+    pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(sc, world),
+                               perturbation=sc.field.perturbation)
+    vis = camera_visibility(sc)
+    cost, x = _cost(room, y=3.0, z=0.9, spec_changes={"information_gain_weight": 50.0, "max_speed": 0.3})
+    cost.metric_grad = pointcloud_metric_grad(lambda P, R: pc.metric(P, R, vis, metric=sc.objective.metric),
+                                              sc.camera.mount())  # fmt: skip
+    parts, g_terms = cost.terms(x)
+    assert all(parts[t] != 0 for t in TrajectoryCost.TERMS), parts
+    f, g = cost(x)
+    assert f == pytest.approx(sum(parts.values()), rel=1e-11)
+    np.testing.assert_allclose(g, g_terms, rtol=1e-9, atol=1e-9 * np.abs(g_terms).max())
+    assert cost.metric_time > 0
+
+
+def test_fused_cost_follows_attribute_changes_and_rejects_non_finite(room):
+    """Setting a weight, the duration or the threshold after construction changes the one-call
+    cost as it changes the terms (its packed arguments are rebuilt); a non-finite variable gives
+    NaN, not a lookup outside the grids."""
+    cost, x = _cost(room, y=3.0, z=0.9)
+    f0 = cost(x)[0]
+    for name, value in (("spec", dataclasses.replace(cost.spec, min_information_weight=123.0)), ("duration", 3.0),
+                        ("h", 3.0 / (cost.n - 3)), ("threshold", 9e6), ("scale", 9e6)):  # fmt: skip
+        setattr(cost, name, value)
+        parts, g_terms = cost.terms(x)
+        f, g = cost(x)
+        assert f == pytest.approx(sum(parts.values()), rel=1e-11), name
+        np.testing.assert_allclose(g, g_terms, rtol=1e-9, atol=1e-9 * np.abs(g_terms).max())
+    assert f != pytest.approx(f0)
+    bad = x.copy()
+    bad[5] = np.nan
+    f, g = cost(bad)
+    assert np.isnan(f) and np.isnan(g).all()
+    unfused = TrajectoryCost(cost.start, cost.goal, cost.n, cost.duration, len(cost.spline.u), cost.metric_grad,
+                             cost.sdf, cost.radius, cost.lower, cost.upper, cost.spec, cost.threshold, cost.R_body_cam,
+                             cost.length_ref, fused=False)  # fmt: skip
+    assert not unfused.fused and unfused(x)[0] == pytest.approx(sum(unfused.terms(x)[0].values()), rel=0)
 
 
 def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
