@@ -14,7 +14,8 @@ Each is localized in simulation (:mod:`planner.localization`, occlusion by the s
 polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their own samples
 (every 0.1 m of arclength). The field vs point-cloud optimization time is measured on the first
 seed at equal iterations (``--speed-iterations``, one L-BFGS-B round, after a warm-up of each
-backend). The lattice max-min (:func:`planner.maximin.maximin_path`) estimates the best minimum
+backend); in brackets the ratio of the cost function's own time per evaluation (without
+scipy's L-BFGS-B bookkeeping, which is the same for both backends). The lattice max-min (:func:`planner.maximin.maximin_path`) estimates the best minimum
 information any path reaches: where twice the smoothness-only minimum lies above it, the
 2x target of issue 15 cannot be met by any trajectory (up to the lattice's resolution). The
 upper bound (:func:`planner.maximin.maximin_upper_bound`) is certain: no path inside the bounds
@@ -128,11 +129,15 @@ def speed_comparison(sc, res, seed, iterations, repeats=3):
         ev = int(best.stats["cost_evaluations"])
         out[backend] = {"optimization_time": best.optimization_time, "iterations": best.iterations,
                         "cost_evaluations": ev, "metric_time": best.stats["metric_time"],
+                        "cost_time": float(best.stats["cost_time"]),
                         "per_iteration": best.optimization_time / max(best.iterations, 1),
                         "per_evaluation": best.optimization_time / max(ev, 1)}  # fmt: skip
     out["equal_iterations"] = out["field"]["iterations"] == out["pointcloud"]["iterations"]
     out["ratio_per_iteration"] = out["pointcloud"]["per_iteration"] / out["field"]["per_iteration"]
     out["ratio_per_evaluation"] = out["pointcloud"]["per_evaluation"] / out["field"]["per_evaluation"]
+    # the cost function alone (scipy's L-BFGS-B bookkeeping, the same for both, left out)
+    out["ratio_cost_function"] = ((out["pointcloud"]["cost_time"] / max(out["pointcloud"]["cost_evaluations"], 1))
+                                  / (out["field"]["cost_time"] / max(out["field"]["cost_evaluations"], 1)))  # fmt: skip
     return out
 
 
@@ -205,12 +210,14 @@ def markdown(summary):
     lines += ["", "| example | pairs | opt min >= RRT* min | loc. median <= RRT*'s | loc. failures <= RRT*'s | "
               "opt min >= 2x smooth-only | opt length <= 1.5x smooth-only | median min ratio vs smooth-only | "
               "lattice max-min | 2x smooth-only above it | upper bound | 2x smooth-only above it (infeasible) | "
-              "pointcloud / field time per iteration (per evaluation) |",
+              "pointcloud / field time per iteration (per evaluation) [cost function alone] |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
         p, sp, mm = s["pairs"], s["speed"], s.get("maximin")
         ratio = (f"{sp['ratio_per_iteration']:.1f}x ({sp['ratio_per_evaluation']:.1f}x)"
                  if "ratio_per_iteration" in sp else "n/a")  # fmt: skip
+        if "ratio_cost_function" in sp:
+            ratio += f" [{sp['ratio_cost_function']:.1f}x]"
         n = p["n"]
         mm_val = f"{mm['value']:.3g}" if mm else "n/a"
         mm_2x = f"{mm['pairs_2x_above_maximin']}/{n}" if mm else "n/a"

@@ -219,6 +219,7 @@ class TrajectoryCost:
         self.length_ref = max(float(length_ref), 1e-3)
         self.evaluations = 0
         self.metric_time = 0.0
+        self.cost_time = 0.0  # s in __call__ (the optimizer's calls of the cost function)
         # the whole cost in one numba call (planner._cost_kernels.fused_cost); a backend without
         # field arrays (the point cloud) computes its metric first and hands it in
         self._fused_field = getattr(metric_grad, "fused_arrays", None)
@@ -368,6 +369,12 @@ class TrajectoryCost:
         return out, self.variables(G)
 
     def __call__(self, x):
+        t_call = time.perf_counter()
+        f, g = self._evaluate(x)
+        self.cost_time += time.perf_counter() - t_call
+        return f, g
+
+    def _evaluate(self, x):
         if self._fused is not None:
             x = np.asarray(x, dtype=np.float64)
             given = _NO_GIVEN
@@ -455,7 +462,8 @@ class TrajectoryResult:
     ``status``: ``solved`` | ``in_collision`` | ``no_initial_guess`` | ``invalid_start`` | ``invalid_goal``.
     ``stats`` holds the diagnostics (``rounds``, ``cost_evaluations``, ``metric_time`` (s in the
     point-cloud backend's metric calls; None with the field, which is queried inside the one-call
-    cost), ``setup_time``, ``maximin_value`` with ``init="maximin"``, ...).
+    cost), ``cost_time`` (s in the optimizer's calls of the cost function; the rest of
+    ``optimization_time`` is scipy's), ``setup_time``, ``maximin_value`` with ``init="maximin"``, ...).
     """
 
     solved: bool
@@ -775,7 +783,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
         x0 = X0.ravel()
         terms0, _ = cost.terms(x0)
-        cost.metric_time, cost.evaluations = 0.0, 0  # the optimizer's own (the first call may compile)
+        cost.metric_time, cost.cost_time, cost.evaluations = 0.0, 0.0, 0  # the optimizer's own (the first call may compile)
         stats["setup_time"] = time.perf_counter() - t_setup0
 
         t0 = time.perf_counter()
@@ -801,7 +809,8 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     terms, _ = cost.terms(x)
     terms["total"] = float(sum(terms.values()))
     stats.update(optimizer_message=str(sol.message), cost_evaluations=int(cost.evaluations),
-                 metric_time=None if backend == "field" else cost.metric_time, initial_cost={k: float(v) for k, v in terms0.items()},
+                 metric_time=None if backend == "field" else cost.metric_time, cost_time=cost.cost_time,
+                 initial_cost={k: float(v) for k, v in terms0.items()},
                  control_points=n, cost_samples=n_samples, nominal_duration=duration0, threshold=threshold)
 
     # time scaling: the limits on a dense sampling

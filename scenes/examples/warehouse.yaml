@@ -45,3 +45,11 @@ planner:
   time_limit: 3.0
 objective:
   information_weight: 5.0
+trajectory:
+  # No yaw-jerk penalty here: between two shelf rows the camera must turn through a blind
+  # sector (every yaw between the aisle's two views sees 0-2 landmarks), and the default weight
+  # (0.01) spread that turn over metres of the crossing, where localization then failed
+  # (benchmarks/trajectory.py, 5 seeds: 23 failing samples pooled vs the RRT* polylines' 17;
+  # without the penalty 11 vs 16 on the three seeds that fail). The yaw stays a C2 cubic
+  # B-spline; its largest rate is 1.1-1.3 rad/s (0.2-0.4 with the default).
+  yaw_smoothness_weight: 0.0
