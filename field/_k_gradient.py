@@ -463,6 +463,19 @@ def metric_value_weights(packed, metric, Gw, A, V, lam):
 # ----------------------------------------------------------------------------------------------
 
 
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _axis_cross(dc, s, zx, zy, zz):
+    """``d_rotation = z x dF/dz`` with ``dF/dz_a = sum_k dc[a, k] s[k]`` (3 scalars)."""
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    for k in range(s.shape[0]):
+        g0 += dc[0, k] * s[k]
+        g1 += dc[1, k] * s[k]
+        g2 += dc[2, k] * s[k]
+    return zy * g2 - zz * g1, zz * g0 - zx * g2, zx * g1 - zy * g0
+
+
 @njit(cache=True)
 def gradient_scratch(K, J):
     """The scratch arrays of :func:`gradient_pose` for ``K`` coefficients and ``J`` packed entries."""
@@ -471,13 +484,15 @@ def gradient_scratch(K, J):
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _scalar_gradient_pose(kernel, lower, vs, shape, px, py, pz, zx, zy, zz, trilinear, c, dc, kin):
-    """:func:`gradient_pose` for a scalar kernel (``J = 1``: the metric is the interpolated value
-    itself, ``Gw = 1``), with the query coefficients ``c``, ``dc`` already computed. Per corner
-    one dot product ``t_c = c . kernel[row_c]`` and one accumulation ``kin += w_c kernel[row_c]``
-    (``kin (K,)`` scratch); then ``value = sum_c w_c t_c``, ``d_position[a] = sum_c (d w_c / d x_a)
-    t_c`` and ``dF/dz = dc kin``: 2 K multiply-adds a corner instead of 4 K. The same sums as the
-    general path in another order (equal to rounding; the tests compare both with the field's
+def scalar_corner_sums(kernel, lower, vs, shape, px, py, pz, trilinear, c, kin):
+    """The trilinear sums of :func:`gradient_pose` for a scalar kernel (``J = 1``: the metric is
+    the interpolated value itself, ``Gw = 1``) with coefficients ``c (K,)`` already computed.
+    Per corner one dot product ``t_c = c . kernel[row_c]`` and one accumulation
+    ``kin += w_c kernel[row_c]``; returns ``(value = sum_c w_c t_c, d_position (3 scalars:
+    sum_c (d w_c / d x_a) t_c))`` and leaves the interpolated kernel in ``kin (K,)`` (the caller
+    contracts it with ``dc/dz``, or with ``dc/dyaw`` for the trajectory optimizer's yaw table,
+    :mod:`planner._cost_kernels`). 2 K multiply-adds a corner instead of the general path's 4 K;
+    the same sums in another order (equal to rounding; the tests compare both with the field's
     queries and finite differences)."""
     K = kernel.shape[1]
     ny = shape[1]
@@ -513,14 +528,7 @@ def _scalar_gradient_pose(kernel, lower, vs, shape, px, py, pz, zx, zy, zz, tril
                 d0 += w0 * t
                 d1 += w1 * t
                 d2 += w2 * t
-    g0 = 0.0
-    g1 = 0.0
-    g2 = 0.0
-    for k in range(K):
-        g0 += dc[0, k] * kin[k]
-        g1 += dc[1, k] * kin[k]
-        g2 += dc[2, k] * kin[k]
-    return val, d0, d1, d2, zy * g2 - zz * g1, zz * g0 - zx * g2, zx * g1 - zy * g0
+    return val, d0, d1, d2
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
@@ -539,7 +547,8 @@ def gradient_pose(kernel, lower, vs, shape, kind, L, params, scale, px, py, pz, 
     nz = shape[2]
     coeffs_grad(kind, L, params, scale, zx, zy, zz, c, dc)
     if J == 1:
-        return _scalar_gradient_pose(kernel, lower, vs, shape, px, py, pz, zx, zy, zz, trilinear, c, dc, s)
+        val, d0, d1, d2 = scalar_corner_sums(kernel, lower, vs, shape, px, py, pz, trilinear, c, s)
+        return (val, d0, d1, d2) + _axis_cross(dc, s, zx, zy, zz)
     ix, fx, dfx, cnx = axis_weights(px, lower[0], vs, shape[0], trilinear)
     iy, fy, dfy, cny = axis_weights(py, lower[1], vs, ny, trilinear)
     iz, fz, dfz, cnz = axis_weights(pz, lower[2], vs, nz, trilinear)
@@ -594,14 +603,7 @@ def gradient_pose(kernel, lower, vs, shape, kind, L, params, scale, px, py, pz, 
             for j in range(J):
                 acc += Gw[j] * kernel[row, k, j]
             s[k] += w * acc
-    g0 = 0.0
-    g1 = 0.0
-    g2 = 0.0
-    for k in range(K):
-        g0 += dc[0, k] * s[k]
-        g1 += dc[1, k] * s[k]
-        g2 += dc[2, k] * s[k]
-    return val, d0, d1, d2, zy * g2 - zz * g1, zz * g0 - zx * g2, zx * g1 - zy * g0
+    return (val, d0, d1, d2) + _axis_cross(dc, s, zx, zy, zz)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from field._k_common import FASTMATH
-from field._k_gradient import gradient_pose, gradient_scratch
+from field._k_gradient import gradient_pose, gradient_scratch, scalar_corner_sums
 from scenes._kernels import distance_at
 
 from ._spline_kernels import spline_adjoint, spline_apply
@@ -156,8 +156,9 @@ BOX_FIELD_LO, BOX_FIELD_HI, BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3, 
  S_RADIUS, S_W_COLLISION, S_W_LIMIT, S_VMAX, S_AMAX) = range(17)  # fmt: skip
 N_SCALARS = 17
 I_KIND, I_DEGREE, I_TRILINEAR, I_METRIC, I_USE_SDF, I_INFO = range(6)  # entries of ``flags (6,)``
-#: ``flags[I_INFO]``: no information terms, the metric from the field, or given (``given (S, 5)``).
-INFO_NONE, INFO_FIELD, INFO_GIVEN = 0, 1, 2
+#: ``flags[I_INFO]``: no information terms, the metric from the field, given (``given (S, 5)``),
+#: or from the field's yaw table (``kernel`` is then :func:`yaw_table`'s ``(V, 2 D + 1, 1)``).
+INFO_NONE, INFO_FIELD, INFO_GIVEN, INFO_YAW = 0, 1, 2, 3
 N_FLAGS = 6
 #: The order of :func:`fused_cost`'s term values (the names of :class:`planner.trajectory.TrajectoryCost`).
 FUSED_TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
@@ -187,6 +188,45 @@ def _field_samples(Y, box, vs, flags, kernel, fshape, params, fscale, m, dp, dya
             kernel, box[BOX_FIELD_LO], vs, fshape, flags[I_KIND], flags[I_DEGREE], params, fscale, p0, p1, p2,
             cy * bx - sy * by, sy * bx + cy * by, bz, trilinear, flags[I_METRIC], c, dc, corner_w, corner_row, packed,
             dpacked, Gw, s_, A, Vm, lam)  # fmt: skip
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
+    """:func:`_field_samples` from a yaw table ``table (V, 2 D + 1, 1)`` (D = ``flags[I_DEGREE]``):
+    per voxel the metric as a trigonometric polynomial in the body yaw,
+    ``sum_j table[v, j] phi_j(yaw)`` with ``phi = (1, cos yaw, sin yaw, ..., cos D yaw, sin D yaw)``
+    (see :func:`planner.trajectory.yaw_table`). The trilinear sums of the field's scalar path
+    (:func:`field._k_gradient.scalar_corner_sums`) with ``phi`` for the coefficients; the yaw
+    derivative is ``phi' . kin``."""
+    S = Y.shape[0]
+    D = flags[I_DEGREE]
+    M = 2 * D + 1
+    phi = np.empty(M)
+    dphi = np.empty(M)
+    kin = np.empty(M)
+    trilinear = flags[I_TRILINEAR] != 0
+    phi[0] = 1.0
+    dphi[0] = 0.0
+    for s in range(S):
+        p0 = min(max(Y[s, 0], box[BOX_FIELD_LO, 0]), box[BOX_FIELD_HI, 0])
+        p1 = min(max(Y[s, 1], box[BOX_FIELD_LO, 1]), box[BOX_FIELD_HI, 1])
+        p2 = min(max(Y[s, 2], box[BOX_FIELD_LO, 2]), box[BOX_FIELD_HI, 2])
+        c1 = math.cos(Y[s, 3])
+        s1 = math.sin(Y[s, 3])
+        cm = 1.0
+        sm = 0.0
+        for j in range(1, D + 1):  # cos / sin of j yaw by the angle-addition recurrence
+            cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1
+            phi[2 * j - 1] = cm
+            phi[2 * j] = sm
+            dphi[2 * j - 1] = -j * sm
+            dphi[2 * j] = j * cm
+        m[s], dp[s, 0], dp[s, 1], dp[s, 2] = scalar_corner_sums(table, box[BOX_FIELD_LO], vs, fshape, p0, p1, p2,
+                                                                trilinear, phi, kin)  # fmt: skip
+        g = 0.0
+        for j in range(M):
+            g += dphi[j] * kin[j]
+        dyaw[s] = g
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -248,11 +288,14 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
     P = np.ascontiguousarray(Y[:, :3])
     gY = np.zeros((S, 4))
     if flags[I_INFO] != INFO_NONE:
-        if flags[I_INFO] == INFO_FIELD:
+        if flags[I_INFO] == INFO_FIELD or flags[I_INFO] == INFO_YAW:
             m = np.empty(S)
             dp = np.empty((S, 3))
             dyaw = np.empty(S)
-            _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
+            if flags[I_INFO] == INFO_YAW:
+                _yaw_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, m, dp, dyaw)
+            else:
+                _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
         else:
             m = np.ascontiguousarray(given[:, 0])
             dp = np.ascontiguousarray(given[:, 1:4])

@@ -57,6 +57,7 @@ import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from field.threads import blas_single_threaded
+from field.visibility import BASIS_QUADRATIC
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
 from . import _cost_kernels as ck
@@ -192,13 +193,19 @@ class TrajectoryCost:
         :func:`field_metric_grad` the field is queried inside that call; any other backend (the
         point cloud) is called first and its metric handed in, so both backends share the same
         non-information machinery. A test pins the two paths to each other.
+    yaw_table : bool
+        In the one-call cost, read a scalar field (``J = 1``) through its yaw table
+        (:meth:`field_metric_grad.yaw_table`: per voxel the metric as a trigonometric polynomial
+        of the body yaw, 2 D + 1 numbers instead of the K visibility coefficients; 5 instead of
+        10 for the quadratic basis, 13 instead of 49 at harmonic degree 6). Equal to the field's
+        own query to rounding (a test); False queries the field's kernel.
     """
 
     TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
              "limits")
 
     def __init__(self, start, goal, n, duration, n_samples, metric_grad, sdf, radius, lower, upper, spec, threshold,
-                 R_body_cam, length_ref, fused=True):
+                 R_body_cam, length_ref, fused=True, yaw_table=True):
         if n < 7:
             raise ValueError(f"n: the trajectory needs at least 7 control points, got {n}")
         self.start = np.asarray(start, dtype=np.float64)
@@ -223,6 +230,7 @@ class TrajectoryCost:
         # the whole cost in one numba call (planner._cost_kernels.fused_cost); a backend without
         # field arrays (the point cloud) computes its metric first and hands it in
         self._fused_field = getattr(metric_grad, "fused_arrays", None)
+        self._use_yaw_table = bool(yaw_table)
         self._fused = self._fused_arguments(self._fused_field) if fused else None
 
     #: Attributes the fused call's packed arguments are made from: setting one refreshes them
@@ -264,6 +272,10 @@ class TrajectoryCost:
             flags[ck.I_KIND], flags[ck.I_DEGREE] = arrays["kind"], arrays["degree"]
             flags[ck.I_TRILINEAR], flags[ck.I_METRIC] = arrays["trilinear"], arrays["metric"]
             field_args = (arrays["kernel"], arrays["shape"], arrays["params"], arrays["scale"])
+            table = self.metric_grad.yaw_table(self.R_body_cam[:, 2]) if self._use_yaw_table else None
+            if info == ck.INFO_FIELD and table is not None:
+                info, flags[ck.I_DEGREE] = ck.INFO_YAW, table[1]
+                field_args = (table[0],) + field_args[1:]
         else:
             field_args = (np.zeros((1, 1, 1)), np.ones(3, dtype=np.int64), np.zeros(1), np.ones(1))
         box[ck.BOX_LO], box[ck.BOX_HI] = self.lower, self.upper
@@ -415,9 +427,49 @@ class field_metric_grad:
             metric=metric_code(fld, metric),
         )  # fmt: skip
 
+        self._yaw_tables = {}
+
     def __call__(self, P, Rc):
         g = self._evaluate(P, Rc)
         return g.value, g.d_position, g.d_rotation[:, 2]
+
+    def yaw_table(self, axis_body):
+        """``(table (V, 2 D + 1, 1) float64, D)`` for a scalar kernel, None otherwise.
+
+        With the optical axis ``z(yaw) = Rz(yaw) axis_body`` (``axis_body = R_body_cam[:, 2]``),
+        the query coefficients ``c_k(z(yaw))`` are trigonometric polynomials of degree
+        ``D <= 2`` (quadratic basis) or ``D <= L`` (harmonic degree L: each harmonic is a
+        polynomial of degree <= L in z, and x, y are of degree 1 in cos, sin yaw). So per voxel
+        the metric is ``sum_j table[v, j] phi_j(yaw)``, ``phi = (1, cos yaw, sin yaw, ...,
+        cos D yaw, sin D yaw)``, exactly: the coefficients at ``2 D + 1`` equally spaced yaws,
+        solved against ``phi`` there. Built once per axis (a few ms) and cached.
+        """
+        from field._k_gradient import coeffs_grad
+
+        a = self.fused_arrays
+        kernel = a["kernel"]
+        if kernel.shape[2] != 1:
+            return None
+        b = np.asarray(axis_body, dtype=np.float64)
+        key = tuple(b.tolist())
+        if key not in self._yaw_tables:
+            D = 2 if a["kind"] == BASIS_QUADRATIC else int(a["degree"])
+            M = 2 * D + 1
+            K = kernel.shape[1]
+            psi = 2.0 * math.pi * np.arange(M) / M
+            A = np.empty((M, K))
+            c, dc = np.empty(K), np.empty((3, K))
+            for j, t in enumerate(psi):  # 2 D + 1 coefficient evaluations
+                coeffs_grad(a["kind"], a["degree"], a["params"], a["scale"], math.cos(t) * b[0] - math.sin(t) * b[1],
+                            math.sin(t) * b[0] + math.cos(t) * b[1], b[2], c, dc)  # fmt: skip
+                A[j] = c
+            Phi = np.ones((M, M))
+            for d in range(1, D + 1):
+                Phi[:, 2 * d - 1], Phi[:, 2 * d] = np.cos(d * psi), np.sin(d * psi)
+            T = np.linalg.solve(Phi, A)  # (M, K): phi-coefficients of each c_k
+            table = np.ascontiguousarray((kernel[:, :, 0] @ T.T)[:, :, None], dtype=np.float64)
+            self._yaw_tables[key] = (table, D)
+        return self._yaw_tables[key]
 
 
 def pointcloud_metric_grad(metric_fn, R_body_cam):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from field.rotations import yaw_to_matrix
 from planner.cli import main
 from planner.scenario import _world_and_field, example_scenarios, load
 from planner.trajectory import (
@@ -439,6 +440,52 @@ def test_fused_cost_follows_attribute_changes_and_rejects_non_finite(room):
                              cost.sdf, cost.radius, cost.lower, cost.upper, cost.spec, cost.threshold, cost.R_body_cam,
                              cost.length_ref, fused=False)  # fmt: skip
     assert not unfused.fused and unfused(x)[0] == pytest.approx(sum(unfused.terms(x)[0].values()), rel=0)
+
+
+@pytest.mark.parametrize("example", ["room", "two_walls"])
+def test_yaw_table_equals_the_field_query(room, example):
+    """The yaw table (quadratic basis in the room, harmonic degree 6 in two_walls) gives the
+    field's metric and its analytic position and yaw gradients at random poses, to rounding;
+    and the one-call cost through it equals the one through the field's kernel."""
+    from planner import _cost_kernels as ck
+
+    if example == "room":
+        sc, world, fld, sdf = room
+    else:
+        sc = load(example)
+        world, fld = _world_and_field(sc, need_field=True)
+    mg = field_metric_grad(fld, sc.objective.metric)
+    mount = sc.camera.mount()
+    table, D = mg.yaw_table(mount[:, 2])
+    assert D == (2 if example == "room" else 6) and table.shape == (fld.kernel_data.shape[0], 2 * D + 1, 1)
+    rng = np.random.default_rng(11)
+    S = 200
+    lo, hi = np.asarray(fld.lower), np.asarray(fld.upper)
+    Y = np.c_[lo - 0.3 + rng.random((S, 3)) * (hi - lo + 0.6), rng.uniform(-7.0, 7.0, S)]  # some outside the box
+    m_ref, dp_ref, dyaw_ref = mg(np.ascontiguousarray(Y[:, :3]), yaw_to_matrix(Y[:, 3], mount))
+    a = mg.fused_arrays
+    box = np.zeros((6, 3))
+    box[ck.BOX_FIELD_LO], box[ck.BOX_FIELD_HI] = a["lower"], a["upper"]
+    flags = np.zeros(ck.N_FLAGS, dtype=np.int64)
+    flags[ck.I_DEGREE], flags[ck.I_TRILINEAR] = D, 1
+    m, dp, dyaw = np.empty(S), np.empty((S, 3)), np.empty(S)
+    ck._yaw_samples(Y, box, a["voxel_size"], flags, table, a["shape"], m, dp, dyaw)
+    scale = np.abs(m_ref).max()
+    np.testing.assert_allclose(m, m_ref, rtol=1e-9, atol=1e-11 * scale)
+    np.testing.assert_allclose(dp, dp_ref, rtol=1e-8, atol=1e-10 * np.abs(dp_ref).max())
+    np.testing.assert_allclose(dyaw, dyaw_ref, rtol=1e-8, atol=1e-10 * np.abs(dyaw_ref).max())
+    assert np.abs(dyaw_ref).max() > 0 and np.abs(dp_ref).max() > 0
+    if example == "room":
+        cost, x = _cost(room, y=3.0, z=0.9)
+        assert cost._fused[5][ck.I_INFO] == ck.INFO_YAW
+        plain = TrajectoryCost(cost.start, cost.goal, cost.n, cost.duration, len(cost.spline.u), cost.metric_grad,
+                               cost.sdf, cost.radius, cost.lower, cost.upper, cost.spec, cost.threshold, cost.R_body_cam,
+                               cost.length_ref, yaw_table=False)  # fmt: skip
+        assert plain._fused[5][ck.I_INFO] == ck.INFO_FIELD
+        f1, g1 = cost(x)
+        f2, g2 = plain(x)
+        assert f1 == pytest.approx(f2, rel=1e-10)
+        np.testing.assert_allclose(g1, g2, rtol=1e-8, atol=1e-9 * np.abs(g2).max())
 
 
 def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
