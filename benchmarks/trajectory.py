@@ -111,8 +111,9 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
 def speed_comparison(sc, res, seed, iterations, repeats=3):
     """Field vs point-cloud optimization time at equal iterations: one L-BFGS-B round
     (``max_rounds=1``) of at most ``iterations`` iterations each, after a warm-up run of each
-    backend (compiled kernels, the distance field). Per iteration and per cost evaluation; the
-    field's time is the best of ``repeats`` runs, the point cloud's one run (seconds each)."""
+    backend (compiled kernels, the distance field). Per iteration and per cost evaluation; each
+    backend's time is the best of ``repeats`` runs (a single point-cloud run varied by up to 40 %
+    between benchmark runs on the 2-core VM)."""
     from planner import optimize_trajectory
 
     if not res.solved:
@@ -122,7 +123,7 @@ def speed_comparison(sc, res, seed, iterations, repeats=3):
     for backend in ("field", "pointcloud"):
         optimize_trajectory(sc, backend=backend, max_iterations=2, **kw)  # warm-up
         best = None
-        for _ in range(repeats if backend == "field" else 1):
+        for _ in range(repeats):
             tr = optimize_trajectory(sc, backend=backend, max_iterations=iterations, **kw)
             if best is None or tr.optimization_time < best.optimization_time:
                 best = tr
