@@ -165,6 +165,14 @@ FUSED_TERMS = ("smoothness", "yaw_smoothness", "information", "min_information",
                "limits")  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def _in_field_box(Y, s, box):
+    """Sample ``s``'s position clipped into the field's box (``outside="clip"``: 3 scalars)."""
+    return (min(max(Y[s, 0], box[BOX_FIELD_LO, 0]), box[BOX_FIELD_HI, 0]),
+            min(max(Y[s, 1], box[BOX_FIELD_LO, 1]), box[BOX_FIELD_HI, 1]),
+            min(max(Y[s, 2], box[BOX_FIELD_LO, 2]), box[BOX_FIELD_HI, 2]))  # fmt: skip
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def _field_samples(Y, box, vs, flags, kernel, fshape, params, fscale, m, dp, dyaw):
     """The metric ``m (S,)`` and its gradients ``dp (S, 3)``, ``dyaw (S,)`` at the samples
@@ -179,9 +187,7 @@ def _field_samples(Y, box, vs, flags, kernel, fshape, params, fscale, m, dp, dya
     bx, by, bz = box[BOX_CAM_Z, 0], box[BOX_CAM_Z, 1], box[BOX_CAM_Z, 2]
     trilinear = flags[I_TRILINEAR] != 0
     for s in range(S):
-        p0 = min(max(Y[s, 0], box[BOX_FIELD_LO, 0]), box[BOX_FIELD_HI, 0])
-        p1 = min(max(Y[s, 1], box[BOX_FIELD_LO, 1]), box[BOX_FIELD_HI, 1])
-        p2 = min(max(Y[s, 2], box[BOX_FIELD_LO, 2]), box[BOX_FIELD_HI, 2])
+        p0, p1, p2 = _in_field_box(Y, s, box)
         cy = math.cos(Y[s, 3])
         sy = math.sin(Y[s, 3])
         m[s], dp[s, 0], dp[s, 1], dp[s, 2], _r0, _r1, dyaw[s] = gradient_pose(
@@ -208,9 +214,7 @@ def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
     phi[0] = 1.0
     dphi[0] = 0.0
     for s in range(S):
-        p0 = min(max(Y[s, 0], box[BOX_FIELD_LO, 0]), box[BOX_FIELD_HI, 0])
-        p1 = min(max(Y[s, 1], box[BOX_FIELD_LO, 1]), box[BOX_FIELD_HI, 1])
-        p2 = min(max(Y[s, 2], box[BOX_FIELD_LO, 2]), box[BOX_FIELD_HI, 2])
+        p0, p1, p2 = _in_field_box(Y, s, box)
         c1 = math.cos(Y[s, 3])
         s1 = math.sin(Y[s, 3])
         cm = 1.0
