@@ -147,7 +147,7 @@ def third_differences_adjoint(J, k, G, col0, ncol):
 
 
 # ----------------------------------------------------------------------------------------------
-# the whole cost of the field backend in one call
+# the whole cost in one call
 # ----------------------------------------------------------------------------------------------
 #: Layout of :func:`fused_cost`'s packed arguments (the indices the caller fills).
 VEC_START, VEC_GOAL = 0, 1  # rows of ``ends (2, 4)``: x, y, z, yaw
@@ -157,10 +157,11 @@ BOX_FIELD_LO, BOX_FIELD_HI, BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3, 
 N_SCALARS = 17
 I_KIND, I_DEGREE, I_TRILINEAR, I_METRIC, I_USE_SDF, I_INFO = range(6)  # entries of ``flags (6,)``
 #: ``flags[I_INFO]``: no information terms, the metric from the field, given (``given (S, 5)``),
-#: or from the field's yaw table (``kernel`` is then :func:`yaw_table`'s ``(V, 2 D + 1, 1)``).
+#: or from the field's yaw table (``kernel`` is then
+#: :meth:`planner.trajectory.field_metric_grad.yaw_table`'s ``(V, 2 D + 1, 1)``).
 INFO_NONE, INFO_FIELD, INFO_GIVEN, INFO_YAW = 0, 1, 2, 3
 N_FLAGS = 6
-#: The order of :func:`fused_cost`'s term values (the names of :class:`planner.trajectory.TrajectoryCost`).
+#: The order of :func:`fused_cost`'s term values (:attr:`planner.trajectory.TrajectoryCost.TERMS`).
 FUSED_TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
                "limits")  # fmt: skip
 

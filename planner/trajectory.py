@@ -201,8 +201,7 @@ class TrajectoryCost:
         own query to rounding (a test); False queries the field's kernel.
     """
 
-    TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
-             "limits")
+    TERMS = ck.FUSED_TERMS  # the term names, in the one-call cost's order
 
     def __init__(self, start, goal, n, duration, n_samples, metric_grad, sdf, radius, lower, upper, spec, threshold,
                  R_body_cam, length_ref, fused=True, yaw_table=True):
@@ -426,7 +425,6 @@ class field_metric_grad:
             params=params, scale=np.ascontiguousarray(scale, dtype=np.float64), trilinear=1,
             metric=metric_code(fld, metric),
         )  # fmt: skip
-
         self._yaw_tables = {}
 
     def __call__(self, P, Rc):
