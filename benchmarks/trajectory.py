@@ -15,8 +15,8 @@ polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their o
 (every 0.1 m of arclength). The field vs point-cloud optimization time is measured on the first
 seed at equal iterations (``--speed-iterations``, one L-BFGS-B round, after a warm-up of each
 backend); in brackets the ratio of the cost function's own time per evaluation (without
-scipy's L-BFGS-B bookkeeping, which is the same for both backends). The lattice max-min (:func:`planner.maximin.maximin_path`) estimates the best minimum
-information any path reaches: where twice the smoothness-only minimum lies above it, the
+scipy's L-BFGS-B bookkeeping, which is the same for both backends). The lattice max-min
+(:func:`planner.maximin.maximin_path`) estimates the best minimum information any path reaches: where twice the smoothness-only minimum lies above it, the
 2x target of issue 15 cannot be met by any trajectory (up to the lattice's resolution). The
 upper bound (:func:`planner.maximin.maximin_upper_bound`) is certain: no path inside the bounds
 (collisions ignored) has a larger minimum, so where twice the smoothness-only minimum lies above

@@ -202,7 +202,7 @@ def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
     """:func:`_field_samples` from a yaw table ``table (V, 2 D + 1, 1)`` (D = ``flags[I_DEGREE]``):
     per voxel the metric as a trigonometric polynomial in the body yaw,
     ``sum_j table[v, j] phi_j(yaw)`` with ``phi = (1, cos yaw, sin yaw, ..., cos D yaw, sin D yaw)``
-    (see :func:`planner.trajectory.yaw_table`). The trilinear sums of the field's scalar path
+    (see :meth:`planner.trajectory.field_metric_grad.yaw_table`). The trilinear sums of the field's scalar path
     (:func:`field._k_gradient.scalar_corner_sums`) with ``phi`` for the coefficients; the yaw
     derivative is ``phi' . kin``."""
     S = Y.shape[0]

@@ -228,9 +228,8 @@ class TrajectoryCost:
         self.cost_time = 0.0  # s in __call__ (the optimizer's calls of the cost function)
         # the whole cost in one numba call (planner._cost_kernels.fused_cost); a backend without
         # field arrays (the point cloud) computes its metric first and hands it in
-        self._fused_field = getattr(metric_grad, "fused_arrays", None)
         self._use_yaw_table = bool(yaw_table)
-        self._fused = self._fused_arguments(self._fused_field) if fused else None
+        self._fused = self._fused_arguments() if fused else None
 
     #: Attributes the fused call's packed arguments are made from: setting one refreshes them
     #: (the optimizer raises ``spec.min_information_weight`` between rounds; tests shorten the
@@ -241,9 +240,7 @@ class TrajectoryCost:
     def __setattr__(self, name, value):
         object.__setattr__(self, name, value)
         if name in self._FUSED_INPUTS and self.__dict__.get("_fused") is not None:
-            if name == "metric_grad":
-                object.__setattr__(self, "_fused_field", getattr(value, "fused_arrays", None))
-            object.__setattr__(self, "_fused", self._fused_arguments(self._fused_field))
+            object.__setattr__(self, "_fused", self._fused_arguments())
 
     @property
     def fused(self):
@@ -251,9 +248,11 @@ class TrajectoryCost:
         the term-by-term path."""
         return self._fused is not None
 
-    def _fused_arguments(self, arrays):
+    def _fused_arguments(self):
         """The packed arguments of :func:`planner._cost_kernels.fused_cost` (see its layout), less
-        ``x`` and ``given``."""
+        ``x`` and ``given``; the field's arrays from ``metric_grad.fused_arrays`` (None for the
+        point cloud, whose metric is handed in)."""
+        arrays = getattr(self.metric_grad, "fused_arrays", None)
         sp_, h, T = self.spec, self.h, self.duration
         spl = self.spline
         W = np.ascontiguousarray(np.stack([spl.weights(k) for k in range(3)]))
