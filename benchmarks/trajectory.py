@@ -14,8 +14,8 @@ Each is localized in simulation (:mod:`planner.localization`, occlusion by the s
 polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their own samples
 (every 0.1 m of arclength). The field vs point-cloud optimization time is measured on the first
 seed at equal iterations (``--speed-iterations``, one L-BFGS-B round, after a warm-up of each
-backend); in brackets the ratio of the cost function's own time per evaluation (without
-scipy's L-BFGS-B bookkeeping, which is the same for both backends). The lattice max-min
+backend, each backend's best of 5 interleaved runs); in brackets the ratio of the cost function's
+own time per evaluation (without L-BFGS-B's own work, which is the same for both backends). The lattice max-min
 (:func:`planner.maximin.maximin_path`) estimates the best minimum information any path reaches: where twice the smoothness-only minimum lies above it, the
 2x target of issue 15 cannot be met by any trajectory (up to the lattice's resolution). The
 upper bound (:func:`planner.maximin.maximin_upper_bound`) is certain: no path inside the bounds
@@ -108,35 +108,39 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
     return rows, speed, maximin
 
 
-def speed_comparison(sc, res, seed, iterations, repeats=3):
+def speed_comparison(sc, res, seed, iterations, repeats=5):
     """Field vs point-cloud optimization time at equal iterations: one L-BFGS-B round
     (``max_rounds=1``) of at most ``iterations`` iterations each, after a warm-up run of each
     backend (compiled kernels, the distance field). Per iteration and per cost evaluation; each
-    backend's time is the best of ``repeats`` runs (a single point-cloud run varied by up to 40 %
-    between benchmark runs on the 2-core VM)."""
+    backend's time is the best of ``repeats`` runs, the two backends' runs interleaved (the 2-core
+    VM's speed drifts by up to 2x within a minute: back-to-back blocks of one backend's runs
+    measured the drift as much as the backends)."""
     from planner import optimize_trajectory
 
     if not res.solved:
         return {}
     kw = dict(seed=seed, initial_plan=res, max_rounds=1)
-    out = {}
-    for backend in ("field", "pointcloud"):
+    backends = ("field", "pointcloud")
+    for backend in backends:
         optimize_trajectory(sc, backend=backend, max_iterations=2, **kw)  # warm-up
-        best = None
-        for _ in range(repeats):
+    best = {}
+    for _ in range(repeats):
+        for backend in backends:
             tr = optimize_trajectory(sc, backend=backend, max_iterations=iterations, **kw)
-            if best is None or tr.optimization_time < best.optimization_time:
-                best = tr
-        ev = int(best.stats["cost_evaluations"])
-        out[backend] = {"optimization_time": best.optimization_time, "iterations": best.iterations,
-                        "cost_evaluations": ev, "metric_time": best.stats["metric_time"],
-                        "cost_time": float(best.stats["cost_time"]),
-                        "per_iteration": best.optimization_time / max(best.iterations, 1),
-                        "per_evaluation": best.optimization_time / max(ev, 1)}  # fmt: skip
+            if backend not in best or tr.optimization_time < best[backend].optimization_time:
+                best[backend] = tr
+    out = {}
+    for backend, tr in best.items():
+        ev = int(tr.stats["cost_evaluations"])
+        out[backend] = {"optimization_time": tr.optimization_time, "iterations": tr.iterations,
+                        "cost_evaluations": ev, "metric_time": tr.stats["metric_time"],
+                        "cost_time": float(tr.stats["cost_time"]), "driver": tr.stats["optimizer_driver"],
+                        "per_iteration": tr.optimization_time / max(tr.iterations, 1),
+                        "per_evaluation": tr.optimization_time / max(ev, 1)}  # fmt: skip
     out["equal_iterations"] = out["field"]["iterations"] == out["pointcloud"]["iterations"]
     out["ratio_per_iteration"] = out["pointcloud"]["per_iteration"] / out["field"]["per_iteration"]
     out["ratio_per_evaluation"] = out["pointcloud"]["per_evaluation"] / out["field"]["per_evaluation"]
-    # the cost function alone (scipy's L-BFGS-B bookkeeping, the same for both, left out)
+    # the cost function alone (L-BFGS-B's own work, the same for both, left out)
     out["ratio_cost_function"] = ((out["pointcloud"]["cost_time"] / max(out["pointcloud"]["cost_evaluations"], 1))
                                   / (out["field"]["cost_time"] / max(out["field"]["cost_evaluations"], 1)))  # fmt: skip
     return out

@@ -16,10 +16,10 @@ import numpy as np
 from numba import njit
 
 from field._k_common import FASTMATH
-from field._k_gradient import gradient_pose, gradient_scratch, scalar_corner_sums
+from field._k_gradient import axis_weights, corner_weight, gradient_pose, gradient_scratch
 from scenes._kernels import distance_at
 
-from ._spline_kernels import spline_adjoint, spline_apply
+from ._spline_kernels import spline_adjoint
 
 __all__ = ["collision_terms", "information_terms", "limit_term", "third_differences", "third_differences_adjoint",
            "fused_cost", "FUSED_TERMS"]
@@ -58,10 +58,12 @@ def information_terms(m, dp, dyaw, threshold, scale, cap, w_info, w_min, w_gain,
     info = 0.0
     lse_sum = 0.0
     gain = 0.0
+    ez = np.empty(S)  # exp(delta / tau - zmax), for the sum and the gradient
     for s in range(S):
         info += delta[s] * delta[s]
         if w_min != 0.0:
-            lse_sum += math.exp(delta[s] / tau - zmax)
+            ez[s] = math.exp(delta[s] / tau - zmax)
+            lse_sum += ez[s]
         ms = m[s]
         if w_gain != 0.0 and math.isfinite(ms) and ms > 0.0:
             gain += math.log1p(ms / scale)
@@ -69,7 +71,7 @@ def information_terms(m, dp, dyaw, threshold, scale, cap, w_info, w_min, w_gain,
     for s in range(S):
         g = w_info / S * 2.0 * delta[s] * ddm[s] if w_info != 0.0 else 0.0
         if w_min != 0.0:
-            g += w_min * math.exp(delta[s] / tau - zmax) / lse_sum * ddm[s]
+            g += w_min * ez[s] / lse_sum * ddm[s]
         ms = m[s]
         if w_gain != 0.0 and math.isfinite(ms) and ms > 0.0:
             g -= w_gain / S / (1.0 + ms / scale) / scale
@@ -84,7 +86,7 @@ def information_terms(m, dp, dyaw, threshold, scale, cap, w_info, w_min, w_gain,
 
 @njit(cache=True)
 def collision_terms(d, gd, P, radius, lower, upper, w, use_sdf, gY):
-    """``w * (sum max(radius - d, 0)^2 + sum of the squared excursions of P (S, 3) beyond
+    """``w * (sum max(radius - d, 0)^2 + sum of the squared excursions of P (S, >= 3: x, y, z read) beyond
     lower / upper (3,))``; ``d (S,)``, ``gd (S, 3)``: the distance field's values and gradients
     (read only when ``use_sdf``). Adds ``d / d(x, y, z)`` into ``gY[:, :3]``; returns the value."""
     val = 0.0
@@ -202,16 +204,24 @@ def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
     """:func:`_field_samples` from a yaw table ``table (V, 2 D + 1, 1)`` (D = ``flags[I_DEGREE]``):
     per voxel the metric as a trigonometric polynomial in the body yaw,
     ``sum_j table[v, j] phi_j(yaw)`` with ``phi = (1, cos yaw, sin yaw, ..., cos D yaw, sin D yaw)``
-    (see :meth:`planner.trajectory.field_metric_grad.yaw_table`). The trilinear sums of the field's scalar path
-    (:func:`field._k_gradient.scalar_corner_sums`) with ``phi`` for the coefficients; the yaw
-    derivative is ``phi' . kin``."""
+    (see :meth:`planner.trajectory.field_metric_grad.yaw_table`).
+
+    The trilinear sums of the field's scalar path (:func:`field._k_gradient.scalar_corner_sums`,
+    the same corner weights) with two contractions per corner, ``t = phi . T[row]`` and
+    ``u = phi' . T[row]``: value and position gradient from ``t``, the yaw derivative
+    ``sum_c w_c u_c`` from ``u``, all in scalars (the shared helper's accumulation of the
+    interpolated row into an array took 25 % longer here: 16-20 vs 13 us, 102 samples, room).
+    """
     S = Y.shape[0]
     D = flags[I_DEGREE]
     M = 2 * D + 1
+    T = table.reshape(table.shape[0], M)
     phi = np.empty(M)
     dphi = np.empty(M)
-    kin = np.empty(M)
     trilinear = flags[I_TRILINEAR] != 0
+    lo = box[BOX_FIELD_LO]
+    ny = fshape[1]
+    nz = fshape[2]
     phi[0] = 1.0
     dphi[0] = 0.0
     for s in range(S):
@@ -226,12 +236,72 @@ def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
             phi[2 * j] = sm
             dphi[2 * j - 1] = -j * sm
             dphi[2 * j] = j * cm
-        m[s], dp[s, 0], dp[s, 1], dp[s, 2] = scalar_corner_sums(table, box[BOX_FIELD_LO], vs, fshape, p0, p1, p2,
-                                                                trilinear, phi, kin)  # fmt: skip
-        g = 0.0
-        for j in range(M):
-            g += dphi[j] * kin[j]
-        dyaw[s] = g
+        ix, fx, dfx, cnx = axis_weights(p0, lo[0], vs, fshape[0], trilinear)
+        iy, fy, dfy, cny = axis_weights(p1, lo[1], vs, ny, trilinear)
+        iz, fz, dfz, cnz = axis_weights(p2, lo[2], vs, nz, trilinear)
+        val = 0.0
+        d0 = 0.0
+        d1 = 0.0
+        d2 = 0.0
+        dy = 0.0
+        for cx in range(cnx):
+            wx, gx = corner_weight(cx, fx, dfx)
+            for cy in range(cny):
+                wy, gy = corner_weight(cy, fy, dfy)
+                row0 = ((ix + cx) * ny + iy + cy) * nz + iz
+                for cz in range(cnz):
+                    wz, gz = corner_weight(cz, fz, dfz)
+                    t = 0.0
+                    u = 0.0
+                    for j in range(M):
+                        v = T[row0 + cz, j]
+                        t += phi[j] * v
+                        u += dphi[j] * v
+                    w = wx * wy * wz
+                    val += w * t
+                    d0 += gx * wy * wz * t
+                    d1 += wx * gy * wz * t
+                    d2 += wx * wy * gz * t
+                    dy += w * u
+        m[s] = val
+        dp[s, 0] = d0
+        dp[s, 1] = d1
+        dp[s, 2] = d2
+        dyaw[s] = dy
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _samples_and_limits(W, first, C, h, vmax, amax, wl, Y, G3):
+    """One pass over the samples: ``Y (S, 4) = W[0] C`` (the pose samples) and both limit terms
+    of :func:`limit_term` (speed from ``W[1]``, acceleration from ``W[2]``, scaled to time by
+    ``1 / h``, ``1 / h^2``), whose gradient is added into ``G3 (n, 3)`` (the adjoint of the
+    spline, applied per sample: no ``(S, 3)`` temporaries). Returns the limits' value."""
+    val = 0.0
+    inv = (1.0 / h, 1.0 / (h * h))
+    lim = (vmax, amax)
+    for s in range(first.shape[0]):
+        j = first[s]
+        for a in range(4):
+            Y[s, a] = W[0, s, 0] * C[j, a] + W[0, s, 1] * C[j + 1, a] + W[0, s, 2] * C[j + 2, a] + W[0, s, 3] * C[j + 3, a]
+        for order in range(1, 3):
+            ih = inv[order - 1]
+            L2 = lim[order - 1] * lim[order - 1]
+            v0 = (W[order, s, 0] * C[j, 0] + W[order, s, 1] * C[j + 1, 0] + W[order, s, 2] * C[j + 2, 0]
+                  + W[order, s, 3] * C[j + 3, 0]) * ih  # fmt: skip
+            v1 = (W[order, s, 0] * C[j, 1] + W[order, s, 1] * C[j + 1, 1] + W[order, s, 2] * C[j + 2, 1]
+                  + W[order, s, 3] * C[j + 3, 1]) * ih  # fmt: skip
+            v2 = (W[order, s, 0] * C[j, 2] + W[order, s, 1] * C[j + 1, 2] + W[order, s, 2] * C[j + 2, 2]
+                  + W[order, s, 3] * C[j + 3, 2]) * ih  # fmt: skip
+            e = (v0 * v0 + v1 * v1 + v2 * v2) / L2 - 1.0
+            if e > 0.0:
+                val += e * e
+                c = wl * 4.0 / L2 * ih * e
+                for k in range(4):
+                    wk = W[order, s, k] * c
+                    G3[j + k, 0] += wk * v0
+                    G3[j + k, 1] += wk * v1
+                    G3[j + k, 2] += wk * v2
+    return wl * val
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -286,11 +356,11 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
     terms[1] = scal[S_K_YAW] * sy
     third_differences_adjoint(J, 2.0 * scal[S_K_POS], G, 0, 3)
     third_differences_adjoint(J, 2.0 * scal[S_K_YAW], G, 3, 1)
-    # samples
+    # samples and the limits
     S = first.shape[0]
     Y = np.empty((S, 4))
-    spline_apply(W[0], first, C, Y)
-    P = np.ascontiguousarray(Y[:, :3])
+    G3 = np.zeros((n, 3))
+    terms[6] = _samples_and_limits(W, first, C, scal[S_H], scal[S_VMAX], scal[S_AMAX], scal[S_W_LIMIT], Y, G3)
     gY = np.zeros((S, 4))
     if flags[I_INFO] != INFO_NONE:
         if flags[I_INFO] == INFO_FIELD or flags[I_INFO] == INFO_YAW:
@@ -315,23 +385,11 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
         if use_sdf:
             slo = box[BOX_SDF_LO]
             for s in range(S):
-                d[s], gd[s, 0], gd[s, 1], gd[s, 2] = distance_at(sdf_values, slo, scal[S_SDF_PITCH], P[s, 0], P[s, 1],
-                                                                 P[s, 2])  # fmt: skip
-        terms[5] = collision_terms(d, gd, P, scal[S_RADIUS], box[BOX_LO], box[BOX_HI], scal[S_W_COLLISION], use_sdf,
+                d[s], gd[s, 0], gd[s, 1], gd[s, 2] = distance_at(sdf_values, slo, scal[S_SDF_PITCH], Y[s, 0], Y[s, 1],
+                                                                 Y[s, 2])  # fmt: skip
+        terms[5] = collision_terms(d, gd, Y, scal[S_RADIUS], box[BOX_LO], box[BOX_HI], scal[S_W_COLLISION], use_sdf,
                                    gY)  # fmt: skip
     spline_adjoint(W[0], first, gY, G)
-    # limits
-    C3 = np.ascontiguousarray(C[:, :3])
-    G3 = np.zeros((n, 3))
-    V = np.empty((S, 3))
-    Gs = np.empty((S, 3))
-    h = scal[S_H]
-    val = 0.0
-    for order in range(1, 3):
-        spline_apply(W[order], first, C3, V)
-        val += limit_term(V, 1.0 / h**order, scal[S_VMAX] if order == 1 else scal[S_AMAX], scal[S_W_LIMIT], Gs)
-        spline_adjoint(W[order], first, Gs, G3)
-    terms[6] = val
     for i in range(n - 6):
         for a in range(3):
             grad[4 * i + a] = G[3 + i, a] + G3[3 + i, a]

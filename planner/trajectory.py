@@ -37,7 +37,8 @@ central finite differences)
     - limits: ``limit_weight * sum_i max(0, |v_i|^2 / v_max^2 - 1)^2`` and the same for the
       acceleration.
 
-Solved with scipy's L-BFGS-B. The result is checked every ``check_spacing`` (0.05 m) with the
+Solved with scipy's L-BFGS-B (its compiled routine, driven by :func:`planner.lbfgsb.minimize_lbfgsb`
+without ``scipy.optimize.minimize``'s per-evaluation wrapper; the same iterates). The result is checked every ``check_spacing`` (0.05 m) with the
 scene's collision checker: a colliding trajectory is reported as not solved, with the reason.
 """
 
@@ -52,7 +53,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.optimize
 import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
@@ -70,6 +70,7 @@ from ._cost_kernels import (
     third_differences_adjoint,
 )
 from ._spline_kernels import spline_adjoint, spline_apply
+from .lbfgsb import minimize_lbfgsb
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
 from .result import draw_path_top_view, draw_scene_top_view, top_view_png, write_run_folder
@@ -512,7 +513,8 @@ class TrajectoryResult:
     ``stats`` holds the diagnostics (``rounds``, ``cost_evaluations``, ``metric_time`` (s in the
     point-cloud backend's metric calls; None with the field, which is queried inside the one-call
     cost), ``cost_time`` (s in the optimizer's calls of the cost function; the rest of
-    ``optimization_time`` is scipy's), ``setup_time``, ``maximin_value`` with ``init="maximin"``, ...).
+    ``optimization_time`` is L-BFGS-B's), ``optimizer_driver`` (``setulb`` or the ``minimize``
+    fallback, :mod:`planner.lbfgsb`), ``setup_time``, ``maximin_value`` with ``init="maximin"``, ...).
     """
 
     solved: bool
@@ -838,8 +840,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         t0 = time.perf_counter()
         x, iterations, rounds = x0, 0, 0
         while True:
-            sol = scipy.optimize.minimize(cost, x, jac=True, method="L-BFGS-B",
-                                          options={"maxiter": int(spec.max_iterations), "maxcor": 20})
+            sol = minimize_lbfgsb(cost, x, maxiter=int(spec.max_iterations), maxcor=20)
             x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
             info_weights = cost.spec.information_weight + cost.spec.min_information_weight + cost.spec.information_gain_weight
             if rounds >= spec.max_rounds or not info_weights:
@@ -857,7 +858,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     C = cost.control_points(x)
     terms, _ = cost.terms(x)
     terms["total"] = float(sum(terms.values()))
-    stats.update(optimizer_message=str(sol.message), cost_evaluations=int(cost.evaluations),
+    stats.update(optimizer_message=sol.message, optimizer_driver=sol.driver, cost_evaluations=int(cost.evaluations),
                  metric_time=None if backend == "field" else cost.metric_time, cost_time=cost.cost_time,
                  initial_cost={k: float(v) for k, v in terms0.items()},
                  control_points=n, cost_samples=n_samples, nominal_duration=duration0, threshold=threshold)

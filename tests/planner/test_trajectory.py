@@ -491,20 +491,21 @@ def test_yaw_table_equals_the_field_query(room, example):
 def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
     """OpenBLAS's spinning workers took numba's cores (field.threads): the L-BFGS-B rounds run
     with BLAS limited to one thread, and the caller's setting is restored afterwards."""
-    import scipy.optimize
     from threadpoolctl import threadpool_info, threadpool_limits
+
+    import planner.trajectory
 
     def blas_threads():
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
 
     seen = []
-    real = scipy.optimize.minimize
+    real = planner.trajectory.minimize_lbfgsb
 
     def spy(*args, **kwargs):
         seen.append(blas_threads())
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(scipy.optimize, "minimize", spy)
+    monkeypatch.setattr(planner.trajectory, "minimize_lbfgsb", spy)
     with threadpool_limits(limits=2, user_api="blas"):
         before = blas_threads()
         tr = optimize_trajectory(room[0], init="straight", max_iterations=3, max_rounds=1)
