@@ -270,6 +270,13 @@ def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
         dyaw[s] = dy
 
 
+@njit(cache=True, inline="always")
+def _basis_dot(W, order, s, C, j, a):
+    """Sample ``s``'s row of the basis of derivative ``order`` times column ``a`` of the control
+    points ``C[j:j + 4]`` (the row's four non-zeros)."""
+    return W[order, s, 0] * C[j, a] + W[order, s, 1] * C[j + 1, a] + W[order, s, 2] * C[j + 2, a] + W[order, s, 3] * C[j + 3, a]
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def _samples_and_limits(W, first, C, h, vmax, amax, wl, Y, G3):
     """One pass over the samples: ``Y (S, 4) = W[0] C`` (the pose samples) and both limit terms
@@ -282,16 +289,13 @@ def _samples_and_limits(W, first, C, h, vmax, amax, wl, Y, G3):
     for s in range(first.shape[0]):
         j = first[s]
         for a in range(4):
-            Y[s, a] = W[0, s, 0] * C[j, a] + W[0, s, 1] * C[j + 1, a] + W[0, s, 2] * C[j + 2, a] + W[0, s, 3] * C[j + 3, a]
+            Y[s, a] = _basis_dot(W, 0, s, C, j, a)
         for order in range(1, 3):
             ih = inv[order - 1]
             L2 = lim[order - 1] * lim[order - 1]
-            v0 = (W[order, s, 0] * C[j, 0] + W[order, s, 1] * C[j + 1, 0] + W[order, s, 2] * C[j + 2, 0]
-                  + W[order, s, 3] * C[j + 3, 0]) * ih  # fmt: skip
-            v1 = (W[order, s, 0] * C[j, 1] + W[order, s, 1] * C[j + 1, 1] + W[order, s, 2] * C[j + 2, 1]
-                  + W[order, s, 3] * C[j + 3, 1]) * ih  # fmt: skip
-            v2 = (W[order, s, 0] * C[j, 2] + W[order, s, 1] * C[j + 1, 2] + W[order, s, 2] * C[j + 2, 2]
-                  + W[order, s, 3] * C[j + 3, 2]) * ih  # fmt: skip
+            v0 = _basis_dot(W, order, s, C, j, 0) * ih
+            v1 = _basis_dot(W, order, s, C, j, 1) * ih
+            v2 = _basis_dot(W, order, s, C, j, 2) * ih
             e = (v0 * v0 + v1 * v1 + v2 * v2) / L2 - 1.0
             if e > 0.0:
                 val += e * e

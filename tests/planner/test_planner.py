@@ -237,7 +237,18 @@ def test_perception_aware_beats_length_only():
     assert aware.path_length <= 1.5 * base.path_length
 
 
-def test_cost_trace_and_progress(toy):
+@pytest.fixture(scope="module")
+def warm_toy(toy):
+    """The toy problem after one short run of every planner: the timed tests below measure the
+    time-limit logic, not numba compiling a planner's kernels on their first call (with a cold
+    cache that took PRM*'s first query past 1.7 s on the 2-core VM, inside a 0.6 s limit)."""
+    for planner in ("rrtstar", "rrtconnect", "bitstar", "prmstar"):
+        plan_problem(toy, _opts(planner=planner, max_iterations=20))
+    return toy
+
+
+def test_cost_trace_and_progress(warm_toy):
+    toy = warm_toy
     seen = []
     r = plan_problem(toy, _opts(max_iterations=None, time_limit=1.0, progress_interval=0.1), on_progress=seen.append)
     tr = r.cost_trace
@@ -250,7 +261,8 @@ def test_cost_trace_and_progress(toy):
     assert 1.0 <= r.planning_time < 1.5
 
 
-def test_time_limit_is_respected(toy):
+def test_time_limit_is_respected(warm_toy):
+    toy = warm_toy
     for planner in ("rrtstar", "bitstar", "prmstar"):
         r = plan_problem(toy, _opts(planner=planner, max_iterations=None, time_limit=0.6))
         assert r.planning_time < 1.2, planner
@@ -275,7 +287,8 @@ def test_start_or_goal_invalid(toy):
     assert r.status == "invalid_start" and "min_information" in r.message
 
 
-def test_unreachable_goal_and_zero_time(toy):
+def test_unreachable_goal_and_zero_time(warm_toy):
+    toy = warm_toy
     base = toy.valid_fn
 
     def walled(p, R):  # a wall across the room at x in [5.8, 6.2]

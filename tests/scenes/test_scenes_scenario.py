@@ -55,7 +55,14 @@ def _with(base, dotted, value):
     return d
 
 
-_DELETE = object()
+class _Delete:
+    """The sentinel "remove this key" (a stable repr: test ids must not hold an address)."""
+
+    def __repr__(self):
+        return "<delete>"
+
+
+_DELETE = _Delete()
 
 
 def _readme_example():
