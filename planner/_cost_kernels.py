@@ -22,7 +22,7 @@ from scenes._kernels import distance_at
 from ._spline_kernels import spline_adjoint
 
 __all__ = ["collision_terms", "information_terms", "limit_term", "third_differences", "third_differences_adjoint",
-           "fused_cost", "FUSED_TERMS"]
+           "field_given", "fused_cost", "FUSED_TERMS"]
 
 
 @njit(cache=True)
@@ -158,8 +158,9 @@ BOX_FIELD_LO, BOX_FIELD_HI, BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3, 
  S_RADIUS, S_W_COLLISION, S_W_LIMIT, S_VMAX, S_AMAX) = range(17)  # fmt: skip
 N_SCALARS = 17
 I_KIND, I_DEGREE, I_TRILINEAR, I_METRIC, I_USE_SDF, I_INFO = range(6)  # entries of ``flags (6,)``
-#: ``flags[I_INFO]``: no information terms, the metric from the field, given (``given (S, 5)``),
-#: or from the field's yaw table (``kernel`` is then
+#: ``flags[I_INFO]``: no information terms, the metric from the field (its general path, computed
+#: by :func:`field_given` into ``given``), given by the caller (``given (S, 5)``), or from the
+#: field's yaw table (``kernel`` is then
 #: :meth:`planner.trajectory.field_metric_grad.yaw_table`'s ``(V, 2 D + 1, 1)``).
 INFO_NONE, INFO_FIELD, INFO_GIVEN, INFO_YAW = 0, 1, 2, 3
 N_FLAGS = 6
@@ -308,6 +309,58 @@ def _samples_and_limits(W, first, C, h, vmax, amax, wl, Y, G3):
     return wl * val
 
 
+@njit(cache=True)
+def _control_points(x, ends):
+    """``C (n, 4)``: the first and last three rows the start and goal pose ``ends (2, 4)``, the
+    rows between them the interior control points ``x (4 (n - 6),)``."""
+    n = x.shape[0] // 4 + 6
+    C = np.empty((n, 4))
+    for i in range(3):
+        for a in range(4):
+            C[i, a] = ends[VEC_START, a]
+            C[n - 3 + i, a] = ends[VEC_GOAL, a]
+    for i in range(n - 6):
+        for a in range(4):
+            C[3 + i, a] = x[4 * i + a]
+    return C
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def field_given(x, ends, W, first, box, scal, flags, kernel, fshape, params, fscale):
+    """``given (S, 5)`` for :func:`fused_cost` with ``INFO_FIELD``: the metric and its gradients
+    ``(m, d_x, d_y, d_z, d_yaw)`` at the samples from the field's general path
+    (:func:`_field_samples`, :func:`field._k_gradient.gradient_pose`); the arguments as
+    :func:`fused_cost`'s. NaN where ``x`` is not finite.
+
+    A kernel of its own, called before :func:`fused_cost`: linked into that kernel, the general
+    path made its compile take 25-28 s instead of 7 s (room, 2-core VM), which every first
+    optimization paid even with a yaw table (the examples' fields), which does not use it.
+    """
+    S = first.shape[0]
+    given = np.empty((S, 5))
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            given[:] = np.nan
+            return given
+    C = _control_points(x, ends)
+    Y = np.empty((S, 4))
+    for s in range(S):
+        j = first[s]
+        for a in range(4):
+            Y[s, a] = _basis_dot(W, 0, s, C, j, a)
+    m = np.empty(S)
+    dp = np.empty((S, 3))
+    dyaw = np.empty(S)
+    _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
+    for s in range(S):
+        given[s, 0] = m[s]
+        given[s, 1] = dp[s, 0]
+        given[s, 2] = dp[s, 1]
+        given[s, 3] = dp[s, 2]
+        given[s, 4] = dyaw[s]
+    return given
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fscale, sdf_values, given):
     """Every term of :class:`planner.trajectory.TrajectoryCost` in one call.
@@ -319,13 +372,12 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
     corner (rows ``BOX_*``); ``scal (N_SCALARS,)`` and ``flags (N_FLAGS,)``: the scalars and
     switches (``S_*``, ``I_*``); ``kernel, fshape, params, fscale``: the field's arrays as
     :func:`field.gradients.field_arrays`; ``sdf_values (nx, ny, nz)``: the distance field;
-    ``given (S, 5)``: with ``flags[I_INFO] == INFO_GIVEN`` the metric and its gradients
-    ``(m, d_x, d_y, d_z, d_yaw)`` at the samples, computed by the caller (the point-cloud
-    backend), else unused.
+    ``given (S, 5)``: with ``flags[I_INFO]`` ``INFO_GIVEN`` or ``INFO_FIELD`` the metric and its
+    gradients ``(m, d_x, d_y, d_z, d_yaw)`` at the samples, computed by the caller (the
+    point-cloud backend; for the field's general path :func:`field_given`), else unused.
 
-    With ``INFO_FIELD`` the metric and its gradient at each sample come from
-    :func:`field._k_gradient.gradient_pose` (positions clipped into the field's box, as
-    ``outside="clip"``; :func:`_field_samples`); the distance from
+    With ``INFO_YAW`` the metric and its gradient at each sample come from the yaw table
+    (:func:`_yaw_samples`, positions clipped into the field's box, as ``outside="clip"``); the distance from
     :func:`scenes._kernels.distance_at`; the per-sample terms from the kernels above. Returns
     ``(terms (7,) in FUSED_TERMS order, gradient (4 (n - 6),))``; both NaN where ``x`` is not
     finite (the grid lookups need finite positions).
@@ -339,14 +391,7 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
             terms[:] = np.nan
             grad[:] = np.nan
             return terms, grad
-    C = np.empty((n, 4))
-    for i in range(3):
-        for a in range(4):
-            C[i, a] = ends[VEC_START, a]
-            C[n - 3 + i, a] = ends[VEC_GOAL, a]
-    for i in range(n - 6):
-        for a in range(4):
-            C[3 + i, a] = x[4 * i + a]
+    C = _control_points(x, ends)
     G = np.zeros((n, 4))
     # smoothness (the jerk in u per segment is constant)
     J = np.empty((n - 3, 4))
@@ -367,15 +412,12 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
     terms[6] = _samples_and_limits(W, first, C, scal[S_H], scal[S_VMAX], scal[S_AMAX], scal[S_W_LIMIT], Y, G3)
     gY = np.zeros((S, 4))
     if flags[I_INFO] != INFO_NONE:
-        if flags[I_INFO] == INFO_FIELD or flags[I_INFO] == INFO_YAW:
+        if flags[I_INFO] == INFO_YAW:
             m = np.empty(S)
             dp = np.empty((S, 3))
             dyaw = np.empty(S)
-            if flags[I_INFO] == INFO_YAW:
-                _yaw_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, m, dp, dyaw)
-            else:
-                _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
-        else:
+            _yaw_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, m, dp, dyaw)
+        else:  # INFO_GIVEN, INFO_FIELD (given by field_given)
             m = np.ascontiguousarray(given[:, 0])
             dp = np.ascontiguousarray(given[:, 1:4])
             dyaw = np.ascontiguousarray(given[:, 4])

@@ -387,9 +387,12 @@ class TrajectoryCost:
 
     def _evaluate(self, x):
         if self._fused is not None:
-            x = np.asarray(x, dtype=np.float64)
+            x = np.ascontiguousarray(x, dtype=np.float64)
             given = _NO_GIVEN
-            if self._fused[5][ck.I_INFO] == ck.INFO_GIVEN:
+            info = self._fused[5][ck.I_INFO]
+            if info == ck.INFO_FIELD:
+                given = ck.field_given(x, *self._fused[:10])
+            elif info == ck.INFO_GIVEN:
                 P, _, Rc = self.poses(self.control_points(x))
                 t0 = time.perf_counter()
                 m, dp, dyaw = self.metric_grad(P, Rc)
@@ -834,7 +837,8 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
         x0 = X0.ravel()
         terms0, _ = cost.terms(x0)
-        cost.metric_time, cost.cost_time, cost.evaluations = 0.0, 0.0, 0  # the optimizer's own (the first call may compile)
+        cost(x0)  # compiles the one-call cost on a cold numba cache (27 s in the room), outside optimization_time
+        cost.metric_time, cost.cost_time, cost.evaluations = 0.0, 0.0, 0  # the optimizer's own
         stats["setup_time"] = time.perf_counter() - t_setup0
 
         t0 = time.perf_counter()
