@@ -385,24 +385,37 @@ class TrajectoryCost:
         self.cost_time += time.perf_counter() - t_call
         return f, g
 
+    def cost_terms(self, x):
+        """``{term: value}`` of the cost the optimizer minimizes (the one-call cost where it is
+        used; :meth:`terms` is the term-by-term path the tests pin it to)."""
+        if self._fused is None:
+            return self.terms(x)[0]
+        terms, _ = self._fused_call(x)
+        return dict(zip(self.TERMS, terms.tolist()))
+
     def _evaluate(self, x):
         if self._fused is not None:
-            x = np.ascontiguousarray(x, dtype=np.float64)
-            given = _NO_GIVEN
-            info = self._fused[5][ck.I_INFO]
-            if info == ck.INFO_FIELD:
-                given = ck.field_given(x, *self._fused[:10])
-            elif info == ck.INFO_GIVEN:
-                P, _, Rc = self.poses(self.control_points(x))
-                t0 = time.perf_counter()
-                m, dp, dyaw = self.metric_grad(P, Rc)
-                self.metric_time += time.perf_counter() - t0
-                given = np.column_stack([m, dp, dyaw])
-            terms, g = fused_cost(x, *self._fused, given)
-            self.evaluations += 1
+            terms, g = self._fused_call(x)
             return float(sum(terms.tolist())), g
         parts, g = self.terms(x)
         return sum(parts.values()), g
+
+    def _fused_call(self, x):
+        """``(terms (7,) in TERMS order, gradient)`` from :func:`planner._cost_kernels.fused_cost`."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        given = _NO_GIVEN
+        info = self._fused[5][ck.I_INFO]
+        if info == ck.INFO_FIELD:
+            given = ck.field_given(x, *self._fused[:10])
+        elif info == ck.INFO_GIVEN:
+            P, _, Rc = self.poses(self.control_points(x))
+            t0 = time.perf_counter()
+            m, dp, dyaw = self.metric_grad(P, Rc)
+            self.metric_time += time.perf_counter() - t0
+            given = np.column_stack([m, dp, dyaw])
+        terms, g = fused_cost(x, *self._fused, given)
+        self.evaluations += 1
+        return terms, g
 
 
 # ----------------------------------------------------------------------------------------------
@@ -803,6 +816,9 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
 
     if backend == "field":
         metric_grad = field_metric_grad(fld, metric)
+
+        def metric_values(P, R):  # the field's query, as the planner's (values only)
+            return fld.metric(P, R, metric=metric, interpolation="trilinear", outside="clip")
     else:
         from field import PointCloudInformation
         from scenes import camera_visibility, field_normals
@@ -810,7 +826,10 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(sc, world),
                                    perturbation=sc.field.perturbation)
         vis = camera_visibility(sc)
-        metric_grad = pointcloud_metric_grad(lambda P, R: pc.metric(P, R, vis, metric=metric), R_body_cam)
+        def metric_values(P, R):
+            return pc.metric(P, R, vis, metric=metric)
+
+        metric_grad = pointcloud_metric_grad(metric_values, R_body_cam)
     from scenes.distance import distance_field
 
     key = ("sdf", float(spec.distance_pitch))
@@ -836,9 +855,17 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         rhs = Y - B @ fixed
         X0 = np.linalg.lstsq(B[:, 3:-3], rhs, rcond=None)[0]
         x0 = X0.ravel()
-        terms0, _ = cost.terms(x0)
-        cost(x0)  # compiles the one-call cost on a cold numba cache (27 s in the room), outside optimization_time
-        cost.metric_time, cost.cost_time, cost.evaluations = 0.0, 0.0, 0  # the optimizer's own
+        # the optimizer's own cost (this first call also compiles it on a cold numba cache, 10 s in
+        # the room, outside optimization_time)
+        terms0 = cost.cost_terms(x0)
+        cost.metric_time, cost.cost_time, cost.evaluations = 0.0, 0.0, 0  # the optimizer's calls only
+
+        def sampled_min(x):  # the minimum information at the reported samples (every sample_spacing)
+            Cx = cost.control_points(x)
+            Pq, _, Rq = cost.poses(Cx, BSpline(n, _u_at_spacing(n, Cx, spec.sample_spacing)))
+            return np.nanmin(np.asarray(metric_values(Pq, Rq), dtype=np.float64))
+
+        sampled_min(x0)  # compiled before the timer too
         stats["setup_time"] = time.perf_counter() - t_setup0
 
         t0 = time.perf_counter()
@@ -850,20 +877,18 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
             if rounds >= spec.max_rounds or not info_weights:
                 break
             # continuation: the minimum information must not fall below the initial guess's
-            u_q = _u_at_spacing(n, cost.control_points(x), spec.sample_spacing)
-            Pq, _, Rq = cost.poses(cost.control_points(x), BSpline(n, u_q))
-            mq = metric_grad(Pq, Rq)[0]
-            if not np.nanmin(mq) < init_min:
+            if not sampled_min(x) < init_min:
                 break
             cost.spec = dataclasses.replace(cost.spec, min_information_weight=ROUND_WEIGHT_FACTOR * max(cost.spec.min_information_weight, 1.0))
     opt_time = time.perf_counter() - t0
+    evaluations, metric_time, cost_time = int(cost.evaluations), cost.metric_time, cost.cost_time
     stats["rounds"] = rounds
     stats["final_min_information_weight"] = float(cost.spec.min_information_weight)
     C = cost.control_points(x)
-    terms, _ = cost.terms(x)
+    terms = cost.cost_terms(x)
     terms["total"] = float(sum(terms.values()))
-    stats.update(optimizer_message=sol.message, optimizer_driver=sol.driver, cost_evaluations=int(cost.evaluations),
-                 metric_time=None if backend == "field" else cost.metric_time, cost_time=cost.cost_time,
+    stats.update(optimizer_message=sol.message, optimizer_driver=sol.driver, cost_evaluations=evaluations,
+                 metric_time=None if backend == "field" else metric_time, cost_time=cost_time,
                  initial_cost={k: float(v) for k, v in terms0.items()},
                  control_points=n, cost_samples=n_samples, nominal_duration=duration0, threshold=threshold)
 
@@ -881,10 +906,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     # reported samples (every sample_spacing of arclength) and the dense check (check_spacing)
     u_out = _u_at_spacing(n, C, spec.sample_spacing)
     P, Rb, Rc = cost.poses(C, BSpline(n, u_out))
-    if backend == "pointcloud":
-        info = np.asarray(pc.metric(P, Rc, vis, metric=metric), dtype=np.float64)
-    else:
-        info = np.asarray(fld.metric(P, Rc, metric=metric, interpolation="trilinear", outside="clip"), dtype=np.float64)
+    info = np.asarray(metric_values(P, Rc), dtype=np.float64)
     u_chk = _u_at_spacing(n, C, spec.check_spacing)
     Pc, Rbc, _ = cost.poses(C, BSpline(n, u_chk))
     ok, why = dense_collision_check(world.collision, Pc, Rbc)

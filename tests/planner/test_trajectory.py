@@ -395,6 +395,10 @@ def test_fused_terms_match_numpy_reference(room, case):
     f_fused, g_fused = cost(x)
     assert f_fused == pytest.approx(sum(ref.values()), rel=1e-11)
     np.testing.assert_allclose(g_fused, g_ref, rtol=1e-9, atol=1e-9 * np.abs(g_ref).max())
+    fused_terms = cost.cost_terms(x)  # what the optimizer reports, term by term
+    assert list(fused_terms) == list(TrajectoryCost.TERMS)
+    for term, v in ref.items():
+        assert fused_terms[term] == pytest.approx(v, rel=1e-11, abs=1e-12), term
 
 
 def test_fused_cost_with_a_given_metric_equals_terms(room):
