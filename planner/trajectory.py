@@ -826,6 +826,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(sc, world),
                                    perturbation=sc.field.perturbation)
         vis = camera_visibility(sc)
+
         def metric_values(P, R):
             return pc.metric(P, R, vis, metric=metric)
 
