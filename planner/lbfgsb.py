@@ -10,9 +10,11 @@ with the same workspace, defaults and stopping rules, and calls ``fun_and_grad``
 iterates are the same numbers (``tests/planner/test_lbfgsb.py`` checks bit-identical ``x``,
 ``fun``, ``nit`` and ``nfev`` against ``minimize``).
 
-``setulb`` is scipy's private interface. Its argument list is checked once against the one this
-module was written for (scipy 1.15 - 1.17, the C port); on any other, :func:`minimize_lbfgsb`
-falls back to ``scipy.optimize.minimize`` (same results, slower) and logs that once.
+``setulb`` is scipy's private interface. Its argument list (the docstring's first line) is
+checked once against the one this module was written for (scipy 1.17's C routine, the only
+version tried); where it matches, the driver uses it, and on any other
+:func:`minimize_lbfgsb` falls back to ``scipy.optimize.minimize`` (same results, slower) and logs
+that once.
 """
 
 from __future__ import annotations

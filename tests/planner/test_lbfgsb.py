@@ -33,8 +33,9 @@ def _assert_same(res, sol):
 
 
 def _known_scipy():
+    """The scipy release the driver was written against and tried with (1.17)."""
     major, minor = (int(v) for v in scipy.__version__.split(".")[:2])
-    return (1, 15) <= (major, minor) < (1, 18)
+    return (major, minor) == (1, 17)
 
 
 def test_known_scipy_has_the_setulb_interface():
