@@ -19,7 +19,7 @@ from field._k_common import FASTMATH
 from field._k_gradient import axis_weights, corner_weight, gradient_pose, gradient_scratch
 from scenes._kernels import distance_at
 
-from ._spline_kernels import spline_adjoint
+from ._spline_kernels import spline_adjoint, spline_apply
 
 __all__ = ["collision_terms", "information_terms", "limit_term", "third_differences", "third_differences_adjoint",
            "field_given", "fused_cost", "FUSED_TERMS"]
@@ -342,22 +342,15 @@ def field_given(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsc
         if not math.isfinite(x[i]):
             given[:] = np.nan
             return given
-    C = _control_points(x, ends)
     Y = np.empty((S, 4))
-    for s in range(S):
-        j = first[s]
-        for a in range(4):
-            Y[s, a] = _basis_dot(W, 0, s, C, j, a)
+    spline_apply(W[0], first, _control_points(x, ends), Y)
     m = np.empty(S)
     dp = np.empty((S, 3))
     dyaw = np.empty(S)
     _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
-    for s in range(S):
-        given[s, 0] = m[s]
-        given[s, 1] = dp[s, 0]
-        given[s, 2] = dp[s, 1]
-        given[s, 3] = dp[s, 2]
-        given[s, 4] = dyaw[s]
+    given[:, 0] = m
+    given[:, 1:4] = dp
+    given[:, 4] = dyaw
     return given
 
 
