@@ -5,7 +5,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-__all__ = ["ROOT", "PACKAGES", "copy_packages", "small_two_walls_yaml"]
+__all__ = ["ROOT", "PACKAGES", "copy_packages", "small_two_walls_yaml", "run_bounded", "HOSTILE_AS_BYTES",
+           "HOSTILE_TIMEOUT_S"]
 
 #: The repository root.
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,3 +40,32 @@ goal: {{position: [7.0, 1.0, 1.2], yaw_deg: -90.0}}
 planner: {{name: rrtstar, space: xyz_yaw, time_limit: 20.0, max_iterations: {max_iterations}, validity_resolution: 0.02}}
 objective: {{information_weight: 1.0, metric: trace}}
 """
+
+
+#: The hostile-input harness' limits: no case of the suite may take more than this address space
+#: (the process is killed by the kernel's allocation failure instead of taking the machine) or time.
+HOSTILE_AS_BYTES = 2 * 2**30 + 2**30  # 2 GiB of data + about 1 GiB of interpreter, numba and library mappings
+HOSTILE_TIMEOUT_S = 60.0
+
+
+def run_bounded(code, *, as_bytes=HOSTILE_AS_BYTES, timeout=HOSTILE_TIMEOUT_S, cwd=None, env=None):
+    """Run Python ``code`` (a string) in a fresh interpreter under ``prlimit --as=as_bytes`` and a
+    wall-clock ``timeout`` (s); returns the ``subprocess.CompletedProcess`` (text output).
+
+    The hostile-input tests run each case through this, so a runaway allocation fails fast
+    (``MemoryError`` in the child) instead of taking the machine, and a hang fails the test by
+    ``subprocess.TimeoutExpired``. The child runs from the repository root with its packages.
+    """
+    import os
+    import subprocess
+    import sys
+
+    full_env = dict(os.environ)
+    full_env["PYTHONPATH"] = str(ROOT) + os.pathsep + full_env.get("PYTHONPATH", "")
+    full_env.setdefault("PYTHONHASHSEED", "0")
+    if env:
+        full_env.update(env)
+    cmd = [sys.executable, "-c", code]
+    if shutil.which("prlimit"):
+        cmd = ["prlimit", f"--as={int(as_bytes)}", "--", *cmd]
+    return subprocess.run(cmd, cwd=cwd or ROOT, env=full_env, capture_output=True, text=True, timeout=timeout)
