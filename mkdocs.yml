@@ -1,0 +1,89 @@
+site_name: fisher-field-planner
+site_description: Perception-aware motion planning with Fisher information fields
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+repo_url: ""
+exclude_docs: |
+  gen_benchmark_pages.py
+  __pycache__/
+hooks:
+  - docs/gen_benchmark_pages.py
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: ["."]
+          options:
+            allow_inspection: false
+            force_inspection: false
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            show_submodules: false
+            members_order: source
+            filters: ["!^_"]
+            show_if_no_docstring: false
+            heading_level: 2
+nav:
+  - Home: index.md
+  - User guide:
+      - Getting started: guide/getting-started.md
+      - Concepts and conventions: guide/concepts.md
+      - Scenarios and the CLI: guide/scenarios.md
+      - Scenario reference (scenes/README.md): guide/scenes-reference.md
+      - Scenario schema contract: scenario_schema.md
+      - Planning: guide/planning.md
+      - Trajectory optimization: guide/trajectory.md
+      - Localization: guide/localization.md
+      - Your own map: guide/own-map.md
+      - Tiled fields: guide/tiled-fields.md
+      - 3D view: guide/view.md
+  - API reference:
+      - Overview: api/index.md
+      - field: api/field.md
+      - field.InformationField: api/information-field.md
+      - scenes: api/scenes.md
+      - planner: api/planner.md
+      - planner.api: api/planner-api.md
+      - planner.trajectory: api/planner-trajectory.md
+  - Benchmarks:
+      - Overview: benchmarks/index.md
+      - Field vs point cloud: benchmarks/field_vs_pointcloud.md
+      - Metric validity: benchmarks/metric_validity.md
+      - Planning and localization: benchmarks/planning.md
+      - Planner backends: benchmarks/planner_backends.md
+      - Real map: benchmarks/real_map.md
+      - Scale: benchmarks/scale.md
+      - Trajectory optimization: benchmarks/trajectory.md
+      - Visibility accuracy: benchmarks/visibility_accuracy.md
+  - Reliability: reliability.md
+  - Known limitations: limitations.md
+  - Development and layout: development.md
+  - Changelog: changelog.md
