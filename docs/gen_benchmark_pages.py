@@ -1,1 +1,770 @@
-"""placeholder"""
+"""The benchmark pages' tables and measured numbers, generated from ``benchmarks/results/**.json``.
+
+The pages under ``docs/benchmarks/`` hold the prose (what was measured, the targets, caveats)
+and placeholders; this module fills them in, so no measured number is copied by hand:
+
+- a line ``<!-- generated: NAME -->`` is replaced by the markdown block ``NAME`` (a table, or
+  sentences quoting the JSON), see :data:`BLOCKS`;
+- ``{{ NAME }}`` inside a line is replaced by the value ``NAME`` (a number formatted for prose),
+  see :data:`VALUES`.
+
+An unknown name, a missing or unreadable JSON file fails the build (``mkdocs build --strict``).
+
+Used two ways:
+
+- as an MkDocs hook (``hooks:`` in ``mkdocs.yml``): ``on_page_markdown`` renders every page,
+  ``on_files`` adds the benchmark pictures (``benchmarks/results/**.png``) to the site under the
+  same relative path, ``benchmarks/results/...``;
+- as a script, ``python docs/gen_benchmark_pages.py --out DIR`` writes the rendered benchmark
+  pages to ``DIR`` (to read them without building the site).
+
+Only the standard library: the docs build needs no numba, no planner import.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Where the benchmark JSON lives (``render(..., results=...)`` takes another folder, for tests).
+RESULTS = ROOT / "benchmarks" / "results"
+PAGES = Path(__file__).resolve().parent / "benchmarks"
+
+BLOCK_RE = re.compile(r"^<!-- generated: ([A-Za-z0-9_.:-]+) -->$", re.MULTILINE)
+VALUE_RE = re.compile(r"\{\{ *([A-Za-z0-9_.:-]+) *\}\}")
+
+#: Planning result folders, newest convention first (each is one ``benchmarks.planning`` run).
+PLANNING_RUNS = ("planning_centred", "planning_colmap_room", "planning_paired_10seeds", "planning",
+                 "planning_warehouse_room_6s")
+#: The visibility models shown on the visibility page (every model is in the JSON).
+VISIBILITY_MODELS = ("quadratic_b0.9_r0.9", "quadratic_b0.5_r0.5", "harmonic_L6", "harmonic_L7", "harmonic_nonneg_L7")
+TRAJECTORY_VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight", "opt_maximin")
+
+
+class GenerationError(ValueError):
+    """A placeholder that cannot be filled: unknown name, missing file or key."""
+
+
+# ---------------------------------------------------------------- formatting
+
+
+def _finite(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def g3(v):
+    """3 significant digits; ``inf`` / ``nan`` spelled out, ``n/a`` for a missing value."""
+    if v is None:
+        return "n/a"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    if isinstance(v, float) and v != v:
+        return "nan"
+    return f"{v:.3g}"
+
+
+def g4(v):
+    return f"{v:.4g}" if _finite(v) else g3(v)
+
+
+def f2(v):
+    return f"{v:.2f}" if _finite(v) else g3(v)
+
+
+def signed2(v):
+    return f"{v:+.2f}" if _finite(v) else "n/a"
+
+
+def pct(v, digits=0):
+    return f"{100 * v:.{digits}f} %" if _finite(v) else g3(v)
+
+
+def ratio_x(v, digits=1):
+    return f"{v:.{digits}f}x" if _finite(v) else g3(v)
+
+
+def table(header, rows):
+    """A markdown table from a header list and rows of cells."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def passmiss(ok):
+    return "PASS" if ok else "MISS"
+
+
+# ---------------------------------------------------------------- loading
+
+
+class Results:
+    """The JSON files of one results folder, read once each (``json`` accepts ``Infinity`` / ``NaN``)."""
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self._cache = {}
+
+    def __call__(self, rel):
+        if rel not in self._cache:
+            path = self.folder / rel
+            try:
+                self._cache[rel] = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as e:
+                raise GenerationError(f"benchmark results {path}: {e}") from e
+        return self._cache[rel]
+
+
+def _machine_line(machine, versions=None, total_s=None):
+    parts = []
+    if machine:
+        cpu = machine.get("cpu_model") or machine.get("cpu")
+        if cpu:
+            cores = machine.get("cpu_count")
+            parts.append(f"{cpu}" + (f", {cores} cores" if cores else ""))
+        if machine.get("numba") or (versions and versions.get("numba")):
+            parts.append(f"numba {machine.get('numba') or versions.get('numba')}")
+    if versions and versions.get("numpy"):
+        parts.append(f"numpy {versions['numpy']}")
+    if total_s is not None and _finite(total_s):
+        parts.append(f"{total_s:.0f} s in all")
+    return "Recorded run: " + "; ".join(parts) + "." if parts else ""
+
+
+# ---------------------------------------------------------------- field vs point cloud
+
+_FVP_TARGET_LABELS = {
+    "trace_build_s": ("trace field build, all landmarks", "s"),
+    "info_build_s": ("info field build, all landmarks", "s"),
+    "trace_query_nearest_poses_per_s": ("trace query, nearest", "M poses/s"),
+    "info_logdet_trilinear_poses_per_s": ("info query + logdet, trilinear", "M poses/s"),
+    "single_pose_trace_us": ("single pose from Python, trace", "us"),
+    "single_pose_info_logdet_us": ("single pose from Python, info logdet", "us"),
+    "speedup_trace_field_vs_pc_cone": ("trace field vs exact point cloud (cone)", "x"),
+    "speedup_growth_loglog_slope_min": ("growth of that gap with landmarks (log-log slope), lower", ""),
+    "speedup_growth_loglog_slope_max": ("growth of that gap with landmarks (log-log slope), upper", ""),
+    "memory_trace_MB": ("memory, trace field, float64", "MB"),
+    "memory_info_MB": ("memory, info field, float64", "MB"),
+}
+
+
+def _fvp_value(v, unit):
+    if unit == "M poses/s":
+        return f"{v / 1e6:.3g} M poses/s"
+    if unit == "x":
+        return f"{v:.0f}x"
+    return f"{v:.3g} {unit}".strip()
+
+
+def fvp_targets(R):
+    d = R("field_vs_pointcloud.json")
+    rows = []
+    for t in d["targets"]:
+        label, unit = _FVP_TARGET_LABELS.get(t["name"], (t["name"], t.get("unit", "")))
+        scale = 1e6 if unit == "M poses/s" else 1.0
+        target = f"{t['op']} {t['target'] / scale:.3g} {unit}".rstrip()
+        rows.append([label, _fvp_value(t["value"], unit), target, passmiss(t["pass"])])
+    return table(["Table I figure", "measured", "target", ""], rows)
+
+
+def fvp_table1(R):
+    d = R("field_vs_pointcloud.json")
+    t = d["table1"]
+    b, q, pc, sp, mem, single = (t["build"], t["field_query"], t["pointcloud_query"], t["speedup_field_vs_pointcloud"],
+                                 t["memory"], t["single_pose"])  # fmt: skip
+    pairs = t["n_landmarks"] * t["n_voxels"]
+    rows = [
+        ["trace field build", f"{b['trace']['min_s']:.3g} s ({b['trace']['pairs_per_s'] / 1e6:.0f} M pairs/s)"],
+        ["info field build", f"{b['info']['min_s']:.3g} s ({b['info']['pairs_per_s'] / 1e6:.0f} M pairs/s)"],
+    ]
+    for key, label in (("trace_nearest", "trace query, nearest"), ("trace_trilinear", "trace query, trilinear"),
+                       ("info_logdet_nearest", "info query + logdet, nearest"),
+                       ("info_logdet_trilinear", "info query + logdet, trilinear"),
+                       ("info_matrix_trilinear", "info matrix query, trilinear")):  # fmt: skip
+        e = q[key]
+        rows.append([f"{label}, {t['n_poses']:,} poses", f"{e['min_s'] * 1e3:.3g} ms ({e['poses_per_s'] / 1e6:.3g} M poses/s)"])
+    for key, label in (("trace_cone", "exact point cloud, trace, cone"),
+                       ("trace_smooth", "exact point cloud, trace, the field's smooth model"),
+                       ("info_logdet_cone", "exact point cloud, logdet, cone")):  # fmt: skip
+        e = pc[key]
+        rows.append([f"{label} (timed on {e['n_poses']:,} poses)", f"{1e6 / e['poses_per_s']:.3g} us per pose "
+                     f"({e['poses_per_s'] / 1e3:.0f} k poses/s)"])  # fmt: skip
+    rows.append(["single pose from Python, trace / info logdet (median)",
+                 f"{single['trace_nearest']['median_us']:.2g} us / {single['info_logdet_nearest']['median_us']:.2g} us"])
+    rows.append(["trace field (nearest) vs point cloud (cone)", ratio_x(sp["trace_nearest_vs_cone"], 0)])
+    rows.append(["info logdet field (trilinear) vs point cloud (smooth model)",
+                 ratio_x(sp["info_logdet_trilinear_vs_smooth"], 0)])
+    rows.append(["memory, trace / info, float64", f"{mem['trace_field_bytes'] / 1e6:.1f} MB / "
+                 f"{mem['info_field_bytes'] / 1e6:.0f} MB"])  # fmt: skip
+    c = t["consistency"]
+    rows.append(["field == point cloud with the same model at voxel centres (max rel. error, trace / info)",
+                 f"{c['trace_nearest_max_rel_err']:.2g} / {c['info_nearest_max_rel_err']:.2g}"])
+    head = (f"{t['n_landmarks']:,} landmarks, {t['n_voxels']:,} voxels ({pairs / 1e6:.0f} M landmark-voxel pairs), "
+            f"{t['n_poses']:,} poses, best of {d['settings']['repeats']}.")  # fmt: skip
+    return head + "\n\n" + table(["figure", "measured"], rows)
+
+
+def fvp_sweep(R):
+    s = R("field_vs_pointcloud.json")["sweeps"]["landmarks"]
+    rows = []
+    for r in s["rows"]:
+        rows.append([f"{r['n_landmarks']:,}", f"{r['trace_build']['full_build_s']:.3g}",
+                     f"{r['info_build']['full_build_s']:.3g}", f"{r['trace_query_nearest']['s_per_pose'] * 1e9:.3g}",
+                     f"{r['pc_trace_cone']['s_per_pose'] * 1e6:.3g}", ratio_x(r["speedup_trace_nearest_vs_cone"], 0)])
+    out = table(["landmarks", "trace build s", "info build s", "trace query ns/pose", "point cloud (cone) us/pose",
+                 "field vs point cloud"], rows)  # fmt: skip
+    return out + f"\n\nLog-log slope of the speed-up against the landmarks: {s['speedup_loglog_slope']:.2f}."
+
+
+def fvp_reference(R):
+    ref = R("field_vs_pointcloud.json")["reference"]
+    vs = ref["vs_cpp"]
+
+    def cpp(v, scale=1.0, unit=""):
+        if isinstance(v, list):
+            return f"{v[0] * scale:.3g}-{v[1] * scale:.3g}{unit}"
+        return f"{v * scale:.3g}{unit}"
+
+    rows = [
+        ["trace build", f"{vs['trace_build_pairs_per_s']['ours'] / 1e6:.0f} M pairs/s",
+         cpp(vs["trace_build_pairs_per_s"]["cpp"], 1e-6, " M pairs/s")],
+        ["info build", f"{vs['info_build_pairs_per_s']['ours'] / 1e6:.0f} M pairs/s",
+         cpp(vs["info_build_pairs_per_s"]["cpp"], 1e-6, " M pairs/s")],
+        ["trace query, nearest, 500k poses", f"{vs['trace_query_nearest_500k_s']['ours'] * 1e3:.3g} ms",
+         cpp(vs["trace_query_nearest_500k_s"]["cpp"], 1e3, " ms")],
+        ["info matrix query, trilinear, 500k poses", f"{vs['info_matrix_trilinear_500k_s']['ours']:.3g} s",
+         cpp(vs["info_matrix_trilinear_500k_s"]["cpp"], 1, " s")],
+        ["direct query over the landmarks, 500k poses", f"{vs['direct_info_matrix_500k_s']['ours']:.3g} s",
+         cpp(vs["direct_info_matrix_500k_s"]["cpp"], 1, " s")],
+        ["memory, trace / info, 75k voxels", f"{vs['memory_trace_bytes_75k_voxels']['ours'] / 1e6:.1f} / "
+         f"{vs['memory_info_bytes_75k_voxels']['ours'] / 1e6:.0f} MB",
+         f"{vs['memory_trace_bytes_75k_voxels']['cpp'] / 1e6:.1f} / {vs['memory_info_bytes_75k_voxels']['cpp'] / 1e6:.0f} MB"],
+    ]
+    head = (f"{ref['n_voxels']:,} voxels x {ref['n_landmarks']} landmarks, {ref['n_poses']:,} poses. "
+            + ref.get("note", ""))  # fmt: skip
+    return head + "\n\n" + table(["figure", "ours", "reference C++"], rows)
+
+
+def fvp_incremental(R):
+    inc = R("field_vs_pointcloud.json")["incremental"]
+    rows = [["trace", f"{inc['trace']['min_s'] * 1e3:.3g} ms", f"1/{inc['trace']['rebuild_over_add']:.0f}"],
+            ["info", f"{inc['info']['min_s'] * 1e3:.3g} ms", f"1/{inc['info']['rebuild_over_add']:.0f}"],
+            [f"trace, {inc['max_range_m']:g} m range", f"{inc['trace_max_range']['min_s'] * 1e3:.3g} ms",
+             f"1/{inc['trace_max_range']['rebuild_over_add']:.0f}"],
+            [f"info, {inc['max_range_m']:g} m range", f"{inc['info_max_range']['min_s'] * 1e3:.3g} ms",
+             f"1/{inc['info_max_range']['rebuild_over_add']:.0f}"]]  # fmt: skip
+    frac = inc["trace_max_range"]["fraction_of_voxel_landmark_pairs_in_range"]
+    return (table([f"add_landmarks of {inc['batch']}", "time", "of a rebuild"], rows)
+            + f"\n\nAt {inc['max_range_m']:g} m range {pct(frac)} of the landmark-voxel pairs are in range; the "
+            f"trace build then takes {inc['trace_max_range']['build_min_s']:.3g} s.")
+
+
+def fvp_machine(R):
+    d = R("field_vs_pointcloud.json")
+    return _machine_line(d["machine"], None, d.get("total_s"))
+
+
+# ---------------------------------------------------------------- metric validity
+
+
+def _mv_scenes(d, attitude):
+    return [s for s in d["scenes"] if attitude in d["scenes"][s]["attitudes"]]
+
+
+def mv_spearman(R, target="position_error", attitude="yaw", key="spearman", sources=("exact", "field")):
+    d = R("metric_validity.json")
+    scenes = _mv_scenes(d, attitude)
+    pool = d["pooled"].get(attitude)
+    metrics = list(d["scenes"][scenes[0]]["attitudes"][attitude][key][sources[0]])
+    best = d["recommendation"]["metric"]
+    rows = []
+    for m in metrics:
+        for src in sources:
+            cells = [signed2(d["scenes"][s]["attitudes"][attitude][key][src][m][target]["rho"]) for s in scenes]
+            cells.append(signed2(pool[key][src][m][target]["rho"]) if pool else "n/a")
+            name = f"**{m}**" if m == best else m
+            rows.append([name, src] + cells)
+    return table(["metric", "source"] + scenes + ["pooled"], rows)
+
+
+def mv_localization(R):
+    d = R("metric_validity.json")
+    rows = []
+    for s, r in d["scenes"].items():
+        for a, ar in r["attitudes"].items():
+            loc = ar["localization"]
+            rows.append([s, a, f2(loc["failure_rate"]), f"{loc['median_position_error_m']:.4f}",
+                         f"{loc['median_rotation_error_deg']:.3f}", f2(ar["seeing_share"])])
+    st = d["settings"]
+    head = (f"Seed {d['seed']}, {st['poses']} poses x {st['trials']} trials per scene and attitude, "
+            f"{d['wall_s']['total']:.0f} s in all.")  # fmt: skip
+    return head + "\n\n" + table(["scene", "attitude", "failure rate", "median pos. err (m)", "median rot. err (deg)",
+                                  "seeing share"], rows)  # fmt: skip
+
+
+def mv_degenerate(R):
+    d = R("metric_validity.json")
+    rows = []
+    for s, r in d["scenes"].items():
+        if "yaw" not in r["attitudes"]:
+            continue
+        g = r["attitudes"]["yaw"]["degenerate"]
+        rows.append([s, r["field"]["visibility"], f2(g["exact"]["trace"]["zero"]), f2(g["field"]["trace"]["negative"]),
+                     f2(g["field"]["position_trace"]["negative"]), f2(g["field"]["logdet"]["minus_inf"]),
+                     f2(g["field"]["position_crb"]["zero"])])
+    return table(["scene", "field visibility", "exact trace = 0 (blind)", "field trace < 0", "field position_trace < 0",
+                  "field logdet = -inf", "field position_crb = 0"], rows)  # fmt: skip
+
+
+def mv_recommendation(R):
+    d = R("metric_validity.json")
+    rec, ex = d["recommendation"], d["recommendation_exact"]["score"]
+    rows = [[m, signed2(s), f2(rec["bootstrap_win_share"].get(m, 0.0)), signed2(ex.get(m))] for m, s in rec["score"].items()]
+    return (f"Recommended: **{rec['metric']}** (rule: {rec['rule']}).\n\n"
+            + table(["metric", "score (field, yaw)", "bootstrap win share", "score (exact, yaw)"], rows))
+
+
+def _mv_range(d, src, metric, target="position_error", attitude="yaw"):
+    vals = [d["scenes"][s]["attitudes"][attitude]["spearman"][src][metric][target]["rho"] for s in _mv_scenes(d, attitude)]
+    vals = [v for v in vals if _finite(v)]
+    lo, hi = max(vals), min(vals)  # correlations are negative: "lo" is the weakest
+    return f"{lo:+.2f} to {hi:+.2f}"
+
+
+def _mv_degenerate_range(d):
+    vals = [r["attitudes"]["yaw"]["degenerate"]["field"]["logdet"]["minus_inf"] for r in d["scenes"].values()
+            if "yaw" in r["attitudes"]]  # fmt: skip
+    return f"{100 * min(vals):.0f}-{100 * max(vals):.0f} %"
+
+
+# ---------------------------------------------------------------- planning
+
+
+def _exact_key(row):
+    return "exact_info_min" if "exact_info_min" in row else "exact_trace_min"
+
+
+def planning_summary(R, run):
+    d = R(f"{run}/results.json")
+    cols = ["scenario", "setting", "solved", "iterations", "path_length_m", "exact min", "loc_median_m", "loc_p90_m",
+            "failure_rate"]  # fmt: skip
+    rows = []
+    for r in d["summary"]:
+        rows.append([r["scenario"], r["setting"], f"{r['solved']}/{r['runs']}", g4(r["iterations"]),
+                     g4(r["path_length_m"]), g4(r[_exact_key(r)]), g4(r["loc_median_m"]), g4(r["loc_p90_m"]),
+                     pct(r["failure_rate"])])
+    return table(cols, rows)
+
+
+def planning_comparison(R, run):
+    d = R(f"{run}/results.json")
+    rows = [[c["scenario"], c["setting"], pct(c["median_error_reduction"]), f2(c["failure_rate_ratio"]),
+             f2(c["length_ratio"]), g3(c["exact_min_information_ratio"]), passmiss(c["pass"])] for c in d["comparison"]]
+    return table(["scenario", "setting", "median error reduction", "failure-rate ratio", "length ratio",
+                  "exact min-information ratio", "target (>=30 %, <=0.5, <=1.5x)"], rows)  # fmt: skip
+
+
+def planning_paired(R, run):
+    d = R(f"{run}/results.json")
+
+    def held(p, key):
+        n = len(p["seeds"])
+        u = p.get(f"{key}_unattainable", 0)
+        return f"{p[f'{key}_holds']}/{n}" + (f" ({u} unattainable)" if u else "")
+
+    rows = [[p["scenario"], p["setting"], ", ".join(g3(v) for v in p["length_ratio"]),
+             ", ".join(g3(v) for v in p["field_min_ratio"]), held(p, "field"),
+             ", ".join(g3(v) for v in p["exact_min_ratio"]), held(p, "exact")] for p in d["paired"]]
+    return table(["scenario", "setting", "length ratio (per seed)", "field min ratio", "holds (field)",
+                  "exact min ratio", "holds (exact)"], rows)  # fmt: skip
+
+
+def planning_facts(R, run):
+    """Sentences about one run: its settings, and per setting how many rows / pairs met the targets."""
+    d = R(f"{run}/results.json")
+    st = d["settings"]
+    lines = [f"`benchmarks/results/{run}/`: {', '.join(st['scenarios'])}; {len(st['seeds'])} seeds, "
+             f"{st['time_limit_s']:g} s per plan, {d['total_time_s']:.0f} s in all. Per setting:", ""]
+    for setting in [s for s in st["objective_settings"] if s != "length_only"]:
+        cmp = [c for c in d["comparison"] if c["setting"] == setting]
+        par = [p for p in d["paired"] if p["setting"] == setting]
+        pairs = sum(len(p["seeds"]) for p in par)
+
+        def held(key):
+            n = sum(p[f"{key}_holds"] for p in par)
+            u = sum(p.get(f"{key}_unattainable", 0) for p in par)
+            if all(all(v != v for v in p[f"{key}_min_ratio"]) for p in par):
+                return ("n/a (the length-only plans use another metric)" if key == "field"
+                        else "n/a (no seed with both plans solved and a defined ratio)")
+            return f"{n} of {pairs} pairs" + (f" ({u} of the misses unattainable)" if u else "")
+
+        lines.append(f"- `{setting}`: the localization target holds on {sum(c['pass'] for c in cmp)} of {len(cmp)} "
+                     f"scenarios; the paired 2x minimum by the field metric: {held('field')}, by the exact "
+                     f"measure: {held('exact')}.")
+    return "\n".join(lines)
+
+
+def planning_run(R, run):
+    """Everything about one planning run: facts, the three tables, its pictures."""
+    parts = [planning_facts(R, run), planning_summary(R, run), "Against the length-only plans (median error over all "
+             "poses, a failed pose counting as an infinite error):", planning_comparison(R, run),
+             "Paired by seed (the perception-aware plan's minimum information at least 2x the length-only plan's, "
+             "same seed, at most 1.5x its length):", planning_paired(R, run)]  # fmt: skip
+    for png in ("localization_cdf.png", "information_along_path.png", "cost_over_time.png"):
+        if (R.folder / run / png).exists():
+            parts.append(f"![{run}: {png[:-4].replace('_', ' ')}](results/{run}/{png})")
+    return "\n\n".join(parts)
+
+
+# ---------------------------------------------------------------- planner back ends
+
+
+def _backend_rows(d):
+    rows = []
+    for name, b in d["backends"].items():
+        rows.append([name, f"{b['planning_time_s']:.3g}", f"{b['us_per_motion_cost_call']:.3g}", b["iterations"],
+                     "yes" if b["fused_edge_costs"] else "no", "yes" if b["solved"] else "no", g3(b["path_length"])])
+    return table(["backend", "planning s", "us per motionCost", "iterations", "fused edges", "solved", "length m"], rows)
+
+
+def backends_table(R):
+    d = R("planner_backends.json")
+    return (f"{d['scenario']}, {d['landmarks']:,} landmarks, {d['planner']}, {d['iterations']} iterations, seed "
+            f"{d['seed']}, median of {d['repeats']}:\n\n" + _backend_rows(d))
+
+
+def backends_occlusion_table(R):
+    d = R("planner_backends_occlusion.json")
+    return (f"{d['scenario']}, {d['landmarks']:,} landmarks, {d['planner']}, {d['iterations']} iterations, "
+            f"{d['repeats']} run each:\n\n" + _backend_rows(d))
+
+
+def backends_facts(R):
+    d = R("planner_backends.json")
+    f, h, p = d["backends"]["field"], d["backends"]["field_harmonic6"], d["backends"]["pointcloud"]
+    o = R("planner_backends_occlusion.json")
+    of, op = o["backends"]["field"], o["backends"]["pointcloud+occlusion"]
+    return (f"The field with the paper's quadratic visibility plans in {f['planning_time_s']:.3g} s "
+            f"({f['us_per_motion_cost_call']:.2g} us per `motionCost`), the harmonic field (degree 6) in "
+            f"{h['planning_time_s']:.3g} s ({h['us_per_motion_cost_call']:.3g} us), the point cloud (exact cone, no "
+            f"occlusion) in {p['planning_time_s']:.3g} s ({p['us_per_motion_cost_call']:.3g} us): "
+            f"**{d['planning_time_ratio']:.1f}x** (target 20x; {d['planning_time_ratio_harmonic']:.1f}x against the "
+            f"harmonic field). The point cloud's time inside its metric alone is {d['pointcloud_metric_only_ratio']:.1f}x "
+            f"the field's whole planning time. With ray-cast occlusion the point cloud takes {op['planning_time_s']:.3g} s "
+            f"for {o['iterations']} iterations against the field's {of['planning_time_s'] * 1e3:.2g} ms "
+            f"({op['planning_time_s'] / of['planning_time_s']:.0f}x).")
+
+
+# ---------------------------------------------------------------- real map
+
+
+def real_map_table(R):
+    d = R("real_map.json")
+    labels = {"true_same": "true positions and normals of the same points",
+              "true_all": f"every true landmark (including the {d['n_true'] - d['n_colmap']} never tracked or filtered out)",
+              "colmap_true_normals": "COLMAP positions, true normals"}  # fmt: skip
+    c, n = d["spearman"]["cull_backfaces"], d["spearman"]["no_culling"]
+    rows = [[labels[k], f"{c[k]:.3f}", f"{n[k]:.3f}"] for k in labels]
+    return table(["reference", "with `cull_backfaces` (track vs true normals)", "without culling"], rows)
+
+
+def real_map_facts(R):
+    d = R("real_map.json")
+    return (f"{d['n_colmap']} of the {d['n_true']} true landmarks are in the model after the filters; median position "
+            f"error {d['position_error_median_m'] * 1e3:.1f} mm, median angle between track normals and true face "
+            f"normals {d['normal_angle_median_deg']:.0f} deg. The field's `{d['metric']}` from the COLMAP landmarks "
+            f"against the field from the true landmarks at the {d['n_free_voxels']} free voxels x {d['yaws']} "
+            "headings, Spearman rank correlation:")
+
+
+# ---------------------------------------------------------------- scale
+
+
+def _scale_rows(d):
+    s = d["site"]
+    rows = [["site", f"{' x '.join(f'{v:g}' for v in s['size_m'])} m, {s['buildings']} buildings"],
+            ["landmarks", f"{s['landmarks']:,}"],
+            ["voxels", f"{d['voxels'] / 1e6:.1f} M at {s['voxel_m']:g} m ({s['kernel']}, {s['dtype']}, "
+                       f"{s['max_range_m']:g} m range, {s['block_voxels']}^3 blocks)"]]  # fmt: skip
+    for b in d["builds"]:
+        rss = b["peak_rss_per_worker_mib"]
+        rows.append([f"build, {b['workers']} worker(s)",
+                     f"{b['seconds']:.1f} s; {b['blocks']:,} blocks, {b['reached_blocks']:,} reached, "
+                     f"{b['stored_blocks']:,} stored; {b['seconds_per_reached_block']:.3f} s per reached block; "
+                     f"peak {min(rss):.0f}-{max(rss):.0f} MiB per worker"])  # fmt: skip
+    rows.append(["on disk vs dense", f"{d['stored_bytes'] / 2**20:.0f} MiB vs {d['dense_bytes'] / 2**20:.0f} MiB "
+                 f"({pct(d['stored_fraction'])})"])  # fmt: skip
+    q = d["queries"]
+    rows.append([f"{q['poses']:,} random trilinear queries over the site",
+                 f"{q['cold_s']:.3g} s cold ({q['cold_us_per_pose']:.3g} us/pose), {q['warm_s']:.3g} s warm "
+                 f"({q['warm_us_per_pose']:.3g} us/pose); cache {q['cache']['entries']} entries, "
+                 f"{q['cache']['bytes'] / 2**20:.0f} MiB of {q['cache']['budget'] / 2**20:.0f} MiB"])  # fmt: skip
+    rows.append([f"{q['local_poses']:,} path-like queries", f"{q['local_cold_s']:.3g} s cold, "
+                 f"{q['local_warm_s'] * 1e3:.3g} ms warm"])  # fmt: skip
+    p = d["plan"]
+    rows.append(["RRT* plan on `field.path`", f"{'solved' if p['solved'] else 'not solved'} in {p['seconds']:.1f} s, "
+                 f"{p['path_length_m']:.0f} m"])  # fmt: skip
+    return rows
+
+
+def scale_table(R, which):
+    d = R(f"scale/{which}.json")
+    return table(["", f"`benchmarks/results/scale/{which}.json` ({d['cores']} cores)"], _scale_rows(d))
+
+
+# ---------------------------------------------------------------- trajectory
+
+
+def trajectory_variants(R):
+    t = R("trajectory/trajectory.json")
+    rows = []
+    for name, s in t["summary"].items():
+        for v in TRAJECTORY_VARIANTS:
+            r = s[v]
+            rows.append([name, v, r["solved"], g3(r["information_min"]), f2(r["path_length"]),
+                         f"{r['loc_median']:.4f}" if _finite(r["loc_median"]) else g3(r["loc_median"]),
+                         f"{r['loc_failure_rate']:.3f}" if _finite(r["loc_failure_rate"]) else g3(r["loc_failure_rate"]),
+                         "" if v == "rrtstar" else f2(r["optimization_time"])])
+    return table(["example", "variant", "solved", "min info (median)", "length m", "loc. median error m",
+                  "loc. failure rate", "opt. time s"], rows)  # fmt: skip
+
+
+def trajectory_targets(R):
+    t = R("trajectory/trajectory.json")
+    rows = []
+    for name, s in t["summary"].items():
+        p, sp, mm = s["pairs"], s["speed"], s.get("maximin")
+        n = p["n"]
+        ratio = (f"{sp['ratio_per_iteration']:.1f}x ({sp['ratio_per_evaluation']:.1f}x)" if "ratio_per_iteration" in sp
+                 else "n/a")  # fmt: skip
+        if "ratio_cost_function" in sp:
+            ratio += f" [{sp['ratio_cost_function']:.1f}x]"
+        rows.append([name, n, f"{p['min_ge_rrtstar']}/{n}", f"{p['loc_median_le_rrtstar']}/{n}",
+                     f"{p['loc_failure_le_rrtstar']}/{n}", f"{p['min_2x_smooth']}/{n}", f"{p['length_le_1.5x_smooth']}/{n}",
+                     f2(p["median_min_ratio_vs_smooth"]), g3(mm["value"]) if mm else "n/a",
+                     f"{mm['pairs_2x_above_maximin']}/{n}" if mm else "n/a",
+                     g3(mm.get("upper_bound")) if mm else "n/a",
+                     f"{mm['pairs_2x_above_upper_bound']}/{n}" if mm and "upper_bound" in mm else "n/a", ratio])
+    return table(["example", "pairs", "opt min >= RRT* min", "loc. median <= RRT*'s", "loc. failures <= RRT*'s",
+                  "opt min >= 2x smooth-only", "opt length <= 1.5x smooth-only", "median min ratio vs smooth-only",
+                  "lattice max-min", "2x smooth-only above it", "upper bound", "2x smooth-only above it (infeasible)",
+                  "pointcloud / field time per iteration (per evaluation) [cost function alone]"], rows)  # fmt: skip
+
+
+def trajectory_facts(R):
+    t = R("trajectory/trajectory.json")
+    S = t["summary"]
+    n_ex = len(S)
+    speed = ", ".join(f"{k} {v['speed']['ratio_per_iteration']:.0f}x" for k, v in S.items())
+    held20 = sum(v["speed"]["ratio_per_iteration"] >= 20 for v in S.values())
+    fail_pairs = sum(v["pairs"]["loc_failure_le_rrtstar"] for v in S.values())
+    pairs = sum(v["pairs"]["n"] for v in S.values())
+    med = ", ".join(f"{k} {1e3 * v['opt_rrtstar']['loc_median']:.1f} vs {1e3 * v['rrtstar']['loc_median']:.1f}"
+                    for k, v in S.items())  # fmt: skip
+    two_x = sum(v["pairs"]["min_2x_smooth"] == v["pairs"]["n"] for v in S.values())
+    min_ge = sum(v["pairs"]["min_ge_rrtstar"] for v in S.values())
+    return "\n".join([
+        f"- Seeds {t['seeds']}, {t['rrt_iterations']} RRT* iterations per guess, {t['total_time_s']:.0f} s in all.",
+        f"- Optimized minimum >= the RRT* path's: {min_ge} of {pairs} (example, seed) pairs.",
+        f"- Median localization error along `opt_rrtstar` vs the RRT* polyline (medians over seeds, mm): {med}.",
+        f"- Failure rate at most the polyline's: {fail_pairs} of {pairs} seed pairs.",
+        f"- 2x minimum vs smoothness-only in every seed: {two_x} of {n_ex} examples.",
+        f"- Field vs point cloud per iteration (target 20x): {speed}; at least 20x in {held20} of {n_ex} examples.",
+    ])  # fmt: skip
+
+
+# ---------------------------------------------------------------- visibility accuracy
+
+
+def visibility_table(R, which="visibility_accuracy"):
+    v = R(f"{which}.json")
+    rows = []
+    for sname, sres in v["scenes"].items():
+        for m in VISIBILITY_MODELS:
+            e = sres["models"].get(m)
+            if e is None:
+                continue
+            ct, cp, cl = e["cone/trace"], e["cone/position_trace"], e["cone/logdet"]
+            rows.append([sname, m, e["numbers_per_voxel_trace"], pct(ct["regret_p90"], 1), pct(cp["regret_p90"], 1),
+                         pct(cl["regret_p90"], 1), f"{ct['spearman_median']:.3f}", f"{cp['spearman_median']:.3f}",
+                         f"{cl['spearman_median']:.3f}" if _finite(cl["spearman_median"]) else g3(cl["spearman_median"])])
+    st = v["settings"]
+    rng = "unlimited range" if st["max_range_m"] is None else f"{st['max_range_m']:g} m range"
+    head = (f"{st['positions']} positions per scene, {st['landmarks']:,} landmarks, {st['half_fov_deg']:g} deg half-FoV, "
+            f"{rng}, positions {st['margin_m']:g} m from the walls, {st['directions']:,} directions:")  # fmt: skip
+    return head + "\n\n" + table(["scene", "model", "numbers / trace voxel", "p90 regret trace",
+                                  "p90 regret position_trace", "p90 regret logdet", "Spearman trace",
+                                  "Spearman position_trace", "Spearman logdet"], rows)  # fmt: skip
+
+
+def visibility_ceiling(R):
+    v = R("visibility_accuracy.json")
+    parts = []
+    for s, sres in v["scenes"].items():
+        c = sres["spearman_ceiling"]
+        l7 = sres["models"].get("harmonic_L7", {}).get("cone/trace", {}).get("spearman_median")
+        parts.append(f"{s} {c['cone/trace']['median']:.3f} / {c['cone/logdet']['median']:.3f}"
+                     + (f" (harmonic L = 7 trace: {l7:.3f})" if l7 is not None else ""))
+    return "Spearman ceiling per scene (median over positions, cone, trace / logdet): " + "; ".join(parts) + "."
+
+
+def visibility_targets(R, which="visibility_accuracy"):
+    v = R(f"{which}.json")
+    passed = [m for m, t in v["targets"].items() if t["pass"]]
+    return (f"Target (some L <= 7: p90 regret <= 5 % for trace and logdet and Spearman > 0.99 on every scene): "
+            f"{'PASS for ' + ', '.join(passed) if passed else 'MISS for every model'} "
+            f"({len(v['targets'])} models checked).")
+
+
+# ---------------------------------------------------------------- registry
+
+#: Block generators: ``<!-- generated: NAME -->`` lines.
+BLOCKS = {
+    "fvp.machine": fvp_machine,
+    "fvp.targets": fvp_targets,
+    "fvp.table1": fvp_table1,
+    "fvp.sweep": fvp_sweep,
+    "fvp.reference": fvp_reference,
+    "fvp.incremental": fvp_incremental,
+    "mv.position_error": lambda R: mv_spearman(R, "position_error"),
+    "mv.rotation_error": lambda R: mv_spearman(R, "rotation_error"),
+    "mv.failure_rate": lambda R: mv_spearman(R, "failure_rate"),
+    "mv.so3_position_error": lambda R: mv_spearman(R, "position_error", attitude="so3"),
+    "mv.localization": mv_localization,
+    "mv.degenerate": mv_degenerate,
+    "mv.recommendation": mv_recommendation,
+    "backends.table": backends_table,
+    "backends.occlusion_table": backends_occlusion_table,
+    "backends.facts": backends_facts,
+    "real_map.facts": real_map_facts,
+    "real_map.table": real_map_table,
+    "scale.quick": lambda R: scale_table(R, "scale_quick"),
+    "scale.full": lambda R: scale_table(R, "scale"),
+    "trajectory.variants": trajectory_variants,
+    "trajectory.targets": trajectory_targets,
+    "trajectory.facts": trajectory_facts,
+    "visibility.table": lambda R: visibility_table(R, "visibility_accuracy"),
+    "visibility.unlimited_table": lambda R: visibility_table(R, "visibility_accuracy_unlimited_range"),
+    "visibility.ceiling": visibility_ceiling,
+    "visibility.targets": lambda R: visibility_targets(R, "visibility_accuracy"),
+    "visibility.unlimited_targets": lambda R: visibility_targets(R, "visibility_accuracy_unlimited_range"),
+}
+for _run in PLANNING_RUNS:
+    BLOCKS[f"planning.{_run}"] = lambda R, run=_run: planning_run(R, run)
+
+
+def _fvp(R):
+    return R("field_vs_pointcloud.json")["table1"]
+
+
+def _mv(R):
+    return R("metric_validity.json")
+
+
+#: Inline values: ``{{ NAME }}``.
+VALUES = {
+    "fvp.speedup": lambda R: f"{_fvp(R)['speedup_field_vs_pointcloud']['trace_nearest_vs_cone']:.0f}x",
+    "fvp.landmarks": lambda R: f"{_fvp(R)['n_landmarks']:,}",
+    "fvp.slope": lambda R: f"{R('field_vs_pointcloud.json')['sweeps']['landmarks']['speedup_loglog_slope']:.2f}",
+    "fvp.pc_us": lambda R: f"{1e6 / _fvp(R)['pointcloud_query']['trace_cone']['poses_per_s']:.2g} us",
+    "fvp.trace_ns": lambda R: f"{1e9 * _fvp(R)['field_query']['trace_nearest']['min_s'] / _fvp(R)['n_poses']:.0f} ns",
+    "mv.best": lambda R: _mv(R)["recommendation"]["metric"],
+    "mv.field_position_trace_range": lambda R: _mv_range(_mv(R), "field", "position_trace"),
+    "mv.exact_crb_range": lambda R: _mv_range(_mv(R), "exact", "position_crb"),
+    "mv.field_crb_range": lambda R: _mv_range(_mv(R), "field", "position_crb"),
+    "mv.exact_trace_range": lambda R: _mv_range(_mv(R), "exact", "trace"),
+    "mv.field_trace_range": lambda R: _mv_range(_mv(R), "field", "trace"),
+    "mv.degenerate_range": lambda R: _mv_degenerate_range(_mv(R)),
+    "mv.bootstrap": lambda R: f"{_mv(R)['recommendation']['bootstrap_resamples']}",
+    "mv.bootstrap_win": lambda R: pct(_mv(R)["recommendation"]["bootstrap_win_share"][_mv(R)["recommendation"]["metric"]]),
+    "backends.ratio": lambda R: f"{R('planner_backends.json')['planning_time_ratio']:.1f}x",
+    "trajectory.speed_min": lambda R: ratio_x(min(v["speed"]["ratio_per_iteration"]
+                                                  for v in R("trajectory/trajectory.json")["summary"].values()), 0),
+    "trajectory.speed_max": lambda R: ratio_x(max(v["speed"]["ratio_per_iteration"]
+                                                  for v in R("trajectory/trajectory.json")["summary"].values()), 0),
+    "real_map.n_colmap": lambda R: str(R("real_map.json")["n_colmap"]),
+    "real_map.n_true": lambda R: str(R("real_map.json")["n_true"]),
+}
+
+
+# ---------------------------------------------------------------- rendering
+
+
+def render(text, results=RESULTS):
+    """``text`` with every placeholder filled from the JSON in ``results``; raises :class:`GenerationError`."""
+    R = Results(results)
+
+    def block(m):
+        fn = BLOCKS.get(m.group(1))
+        if fn is None:
+            raise GenerationError(f"unknown generated block {m.group(1)!r} (known: {', '.join(sorted(BLOCKS))})")
+        try:
+            return fn(R)
+        except (KeyError, TypeError, IndexError, ZeroDivisionError) as e:
+            raise GenerationError(f"generated block {m.group(1)!r}: {type(e).__name__}: {e}") from e
+
+    def value(m):
+        fn = VALUES.get(m.group(1))
+        if fn is None:
+            raise GenerationError(f"unknown generated value {m.group(1)!r} (known: {', '.join(sorted(VALUES))})")
+        try:
+            return fn(R)
+        except (KeyError, TypeError, IndexError, ZeroDivisionError) as e:
+            raise GenerationError(f"generated value {m.group(1)!r}: {type(e).__name__}: {e}") from e
+
+    return VALUE_RE.sub(value, BLOCK_RE.sub(block, text))
+
+
+def benchmark_pictures(results=RESULTS):
+    """Every ``*.png`` under the results folder, as paths relative to the repository root."""
+    return sorted(p.relative_to(ROOT).as_posix() for p in Path(results).rglob("*.png"))
+
+
+# ---------------------------------------------------------------- MkDocs hooks
+
+
+def on_files(files, config):
+    """Add the benchmark pictures to the site at ``benchmarks/results/...`` (beside the benchmark pages)."""
+    from mkdocs.structure.files import File
+
+    for rel in benchmark_pictures():
+        files.append(File(rel, src_dir=str(ROOT), dest_dir=config["site_dir"],
+                          use_directory_urls=config["use_directory_urls"]))  # fmt: skip
+    return files
+
+
+def on_page_markdown(markdown, page, config, files):
+    from mkdocs.exceptions import PluginError
+
+    try:
+        return render(markdown)
+    except GenerationError as e:
+        raise PluginError(f"{page.file.src_uri}: {e}") from e
+
+
+# ---------------------------------------------------------------- script
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Render the benchmark pages (docs/benchmarks/*.md) from the JSON.")
+    ap.add_argument("--out", required=True, help="folder for the rendered pages")
+    ap.add_argument("--results", default=str(RESULTS), help="benchmark results folder")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for page in sorted(PAGES.glob("*.md")):
+        try:
+            text = render(page.read_text(encoding="utf-8"), args.results)
+        except GenerationError as e:
+            print(f"{page.name}: {e}", file=sys.stderr)
+            return 1
+        (out / page.name).write_text(text, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
