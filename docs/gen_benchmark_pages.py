@@ -691,6 +691,36 @@ VALUES = {
 }
 
 
+def planning_brief(R, run, setting):
+    """One sentence: a setting's localization result and paired counts in a planning run."""
+    d = R(f"{run}/results.json")
+    c = next(c for c in d["comparison"] if c["setting"] == setting)
+    base = next(r for r in d["summary"] if r["setting"] == "length_only")
+    aware = next(r for r in d["summary"] if r["setting"] == setting)
+    par = [p for p in d["paired"] if p["setting"] == setting]
+    n = sum(len(p["seeds"]) for p in par)
+    return (f"median localization error -{pct(c['median_error_reduction'])}, failure rate "
+            f"{pct(base['failure_rate'])} -> {pct(aware['failure_rate'])}, length ratio {f2(c['length_ratio'])} "
+            f"(target >= 30 %, <= 0.5, <= 1.5x: {passmiss(c['pass'])}); paired 2x minimum information "
+            f"{sum(p['field_holds'] for p in par)}/{n} seeds (field) and {sum(p['exact_holds'] for p in par)}/{n} (exact)")
+
+
+def scale_brief(R, which):
+    d = R(f"scale/{which}.json")
+    b = d["builds"][-1]
+    return (f"{d['site']['landmarks']:,} landmarks, {d['voxels'] / 1e6:.1f} M voxels: built in {b['seconds']:.0f} s on "
+            f"{b['workers']} worker(s) ({b['seconds_per_reached_block']:.3f} s per reached block, peak "
+            f"{max(b['peak_rss_per_worker_mib']):.0f} MiB per worker), {d['stored_bytes'] / 2**20:.0f} MiB on disk vs "
+            f"{d['dense_bytes'] / 2**20:.0f} MiB dense")
+
+
+VALUES.update({
+    "planning.colmap_room": lambda R: planning_brief(R, "planning_colmap_room", "field_position_trace"),
+    "scale.quick": lambda R: scale_brief(R, "scale_quick"),
+    "scale.full": lambda R: scale_brief(R, "scale"),
+})
+
+
 # ---------------------------------------------------------------- rendering
 
 
