@@ -166,7 +166,7 @@ def fvp_targets(R):
     for t in d["targets"]:
         label, unit = _FVP_TARGET_LABELS.get(t["name"], (t["name"], t.get("unit", "")))
         scale = 1e6 if unit == "M poses/s" else 1.0
-        target = f"{t['op']} {t['target'] / scale:.3g} {unit}".rstrip()
+        target = f"{t['op']} {t['target'] / scale:.3g}" + ("x" if unit == "x" else f" {unit}".rstrip())
         rows.append([label, _fvp_value(t["value"], unit), target, passmiss(t["pass"])])
     return table(["Table I figure", "measured", "target", ""], rows)
 
@@ -484,6 +484,12 @@ def real_map_facts(R):
 # ---------------------------------------------------------------- scale
 
 
+def _span(values):
+    """``"a-b"`` of the rounded smallest and largest value, one number when they agree."""
+    lo, hi = f"{min(values):.0f}", f"{max(values):.0f}"
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
 def _scale_rows(d):
     s = d["site"]
     rows = [["site", f"{' x '.join(f'{v:g}' for v in s['size_m'])} m, {s['buildings']} buildings"],
@@ -495,7 +501,7 @@ def _scale_rows(d):
         rows.append([f"build, {b['workers']} worker(s)",
                      f"{b['seconds']:.1f} s; {b['blocks']:,} blocks, {b['reached_blocks']:,} reached, "
                      f"{b['stored_blocks']:,} stored; {b['seconds_per_reached_block']:.3f} s per reached block; "
-                     f"peak {min(rss):.0f}-{max(rss):.0f} MiB per worker"])  # fmt: skip
+                     f"peak {_span(rss)} MiB per worker"])  # fmt: skip
     rows.append(["on disk vs dense", f"{d['stored_bytes'] / 2**20:.0f} MiB vs {d['dense_bytes'] / 2**20:.0f} MiB "
                  f"({pct(d['stored_fraction'])})"])  # fmt: skip
     q = d["queries"]
