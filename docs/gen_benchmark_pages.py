@@ -727,6 +727,18 @@ VALUES.update({
 })
 
 
+def maximin_brackets(R):
+    """The lattice max-min and the upper bound per example, from the trajectory benchmark."""
+    S = R("trajectory/trajectory.json")["summary"]
+    return ", ".join(f"{k} {g3(v['maximin']['value'])} to {g3(v['maximin'].get('upper_bound'))}"
+                     for k, v in S.items() if v.get("maximin"))
+
+
+VALUES.update({
+    "trajectory.maximin_brackets": maximin_brackets,
+})
+
+
 # ---------------------------------------------------------------- rendering
 
 
