@@ -8,7 +8,6 @@ theme:
     - navigation.sections
     - navigation.top
     - content.code.copy
-repo_url: ""
 exclude_docs: |
   gen_benchmark_pages.py
   __pycache__/
