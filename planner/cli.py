@@ -112,6 +112,21 @@ def build_parser():
     b.add_argument("--overwrite", action="store_true", help="replace an existing store")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    x = sub.add_parser("export", help="export a plan or trajectory result folder as TUM, EuRoC or a ROS 2 bag")
+    x.add_argument("result_dir", help="folder written by `run` or `optimize`")
+    x.add_argument("--format", required=True, help="tum | euroc | rosbag2")
+    x.add_argument("--out", default=None,
+                   help="file to write (rosbag2: a folder; default: DIR/export_tum.txt, DIR/export_euroc.csv, "
+                        "DIR/export_rosbag2)")
+    x.add_argument("--frame", default=None, help="body (default) | camera: which pose, in the world frame")
+    x.add_argument("--speed", type=float, default=None,
+                   help="a planned path is timed at this speed, m/s (default 0.5; a trajectory has its own times)")
+    x.add_argument("--angular-speed", type=float, default=None,
+                   help="and at most this turn rate, rad/s (default 0.5)")
+    x.add_argument("--frame-id", default=None, help="header.frame_id of the bag's messages (default map)")
+    x.add_argument("--start-time", type=float, default=None, help="time of the first pose, s (default 0)")
+    x.add_argument("--force", action="store_true", help="replace an existing --out that is an earlier export")
+    x.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     return p
 
 
@@ -297,6 +312,21 @@ def _cmd_optimize(args):
     return EXIT_SOLVED if result.solved else EXIT_UNSOLVED
 
 
+def _cmd_export(args):
+    try:
+        from planner.export import export_result
+
+        options = {k: getattr(args, k) for k in ("frame", "speed", "angular_speed", "frame_id", "start_time")
+                   if getattr(args, k) is not None}  # fmt: skip
+        out, poses = export_result(args.result_dir, args.format, out=args.out, force=args.force, **options)
+    except (*_known_errors(), ImportError) as exc:
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
+        return EXIT_ERROR
+    sys.stdout.write(f"{args.result_dir}: {len(poses.times)} poses ({poses.kind}, {poses.frame} frame, "
+                     f"{poses.times[-1] - poses.times[0]:.2f} s) -> {out} ({args.format})\n")  # fmt: skip
+    return EXIT_SOLVED
+
+
 def _known_errors():
     """Expected failures, reported as one line and exit status 1: bad input (ValueError and
     ScenarioError, the JSON and Unicode errors included), the OSError family (a missing or
@@ -352,6 +382,8 @@ def main(argv=None):
         return _cmd_optimize(args)
     if args.command == "build-field":
         return _cmd_build_field(args)
+    if args.command == "export":
+        return _cmd_export(args)
 
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),
