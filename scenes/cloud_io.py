@@ -71,18 +71,74 @@ def _ply(path):
     return pts, normals
 
 
-def _las(path):
+#: Names (lower case, ``_`` dropped) of LAS extra dimensions read as the normal's x, y, z.
+LAS_NORMAL_NAMES = (("nx", "normalx"), ("ny", "normaly"), ("nz", "normalz"))
+
+
+def _import_laspy(path):
     try:
         import laspy
     except ImportError:
         raise ValueError(f"landmark file {path}: reading .las/.laz needs the optional package laspy "
                          "(pip install laspy; .laz also needs lazrs)") from None  # fmt: skip
-    try:
-        las = laspy.read(path)
-        pts = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)])
-    except Exception as exc:
-        raise ValueError(f"cannot read landmark file {path}: not a valid LAS/LAZ file ({type(exc).__name__})") from None
-    return pts, None
+    return laspy
+
+
+def _las_check_header(path, header, size):
+    """Refuse a header whose points cannot be in the file (a truncated file, a forged count) before
+    the points are read: laspy reads what is there and drops a partial last record silently."""
+    n = int(header.point_count)
+    if n > MAX_LANDMARKS:
+        raise ValueError(f"landmark file {path}: the LAS header declares {n} points, more than {MAX_LANDMARKS}")
+    if header.are_points_compressed:
+        return n
+    end = int(getattr(header, "start_of_first_evlr", 0) or 0) or size
+    room = end - int(header.offset_to_point_data)
+    need = n * int(header.point_format.size)
+    if room < need:
+        raise ValueError(f"cannot read landmark file {path}: truncated LAS file ({n} points of "
+                         f"{header.point_format.size} bytes need {need} bytes of point data, the file has {max(room, 0)})")  # fmt: skip
+    return n
+
+
+def _las_normals(las):
+    """``(M, 3)`` normals from the extra dimensions named in :data:`LAS_NORMAL_NAMES`, or None."""
+    names = {n.lower().replace("_", ""): n for n in las.point_format.extra_dimension_names}
+    cols = []
+    for options in LAS_NORMAL_NAMES:
+        found = next((names[o] for o in options if o in names), None)
+        if found is None:
+            return None
+        cols.append(np.asarray(las[found], dtype=np.float64).reshape(-1))
+    return np.column_stack(cols)
+
+
+def _las(path):
+    """Scaled ``x, y, z`` (float64, m) and the normals of a LAS/LAZ file (``laspy``)."""
+    from field.safe_io import open_regular
+
+    laspy = _import_laspy(path)
+    fh, size = open_regular(path, "landmark file", LANDMARK_FILE_MAX_BYTES)
+    with fh:
+        try:
+            with laspy.open(fh, closefd=False) as reader:
+                n = _las_check_header(path, reader.header, size)
+                if reader.header.are_points_compressed and not laspy.LazBackend.detect_available():
+                    raise ValueError(f"landmark file {path}: a compressed LAZ file needs a LAZ backend for laspy "
+                                     "(pip install lazrs)")  # fmt: skip
+                las = reader.read()
+            if len(las.points) != n:
+                raise ValueError(f"cannot read landmark file {path}: truncated LAS file "
+                                 f"({len(las.points)} of the {n} points in the header)")  # fmt: skip
+            pts = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)])
+            normals = _las_normals(las)
+        except ValueError as exc:
+            if str(exc).startswith(("cannot read landmark file", "landmark file")):
+                raise
+            raise ValueError(f"cannot read landmark file {path}: not a valid LAS/LAZ file ({type(exc).__name__})") from None
+        except Exception as exc:  # laspy raises many types for malformed files
+            raise ValueError(f"cannot read landmark file {path}: not a valid LAS/LAZ file ({type(exc).__name__})") from None
+    return pts, normals
 
 
 def load_point_cloud(path):
@@ -90,7 +146,9 @@ def load_point_cloud(path):
 
     PLY: the vertices (a mesh's faces are ignored); normals from the vertex properties
     ``nx, ny, nz`` when present (normalized), else None. LAS/LAZ: the scaled ``x, y, z``
-    (needs ``laspy``; no normals).
+    (needs ``laspy``; ``.laz`` also a LAZ backend, ``lazrs``), normals from the extra dimensions
+    ``nx, ny, nz`` (or ``normal_x, normal_y, normal_z``) when present; a header whose point count
+    the file cannot hold (truncated) is refused.
 
     Returns
     -------
