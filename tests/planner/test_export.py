@@ -1,0 +1,275 @@
+"""Export of plans and trajectories (planner.export, ``python -m planner export``): TUM, EuRoC and
+ROS 2 bags, each read back by an independent reader (evo, rosbags)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xyzw, xyzw_to_wxyz
+from planner.cli import main
+from planner.export import DEFAULT_OUT, EURO_C_HEADER, export_result
+
+file_interface = pytest.importorskip("evo.tools.file_interface")
+rosbag2 = pytest.importorskip("rosbags.rosbag2")
+
+H = math.sqrt(0.5)
+#: Golden rotations with hand-written scalar-last quaternions: 90 deg about +z, 120 deg about (1, 1, 1).
+RZ90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+RZ90_XYZW = [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
+R111 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+R111_XYZW = [0.5, 0.5, 0.5, 0.5]
+
+
+@pytest.fixture(scope="module")
+def plan_folder(tmp_path_factory):
+    from planner import plan
+
+    r = plan("room", max_iterations=200, seed=0)
+    assert r.solved, r.message
+    d = tmp_path_factory.mktemp("plan") / "res"
+    r.save(d, plot=False)
+    return d
+
+
+@pytest.fixture(scope="module")
+def trajectory(tmp_path_factory):
+    from planner.trajectory import optimize_trajectory
+
+    tr = optimize_trajectory("room", init="straight", max_iterations=3, max_rounds=1)
+    assert tr.solved, tr.message
+    d = tmp_path_factory.mktemp("traj") / "res"
+    tr.save(d, plot=False)
+    return tr, d
+
+
+def _csv(path):
+    rows = list(csv.reader(io.StringIO(path.read_text())))
+    return rows[0], np.array(rows[1:], dtype=np.float64)
+
+
+def _path_times(a, speed=0.5, angular_speed=0.5):
+    """Independent timing of path.csv rows: each segment max(length / speed, angle / angular_speed)."""
+    t = [0.0]
+    for p, q in zip(a[:-1], a[1:]):
+        R = quat_wxyz_to_matrix(p[3:7]).T @ quat_wxyz_to_matrix(q[3:7])
+        angle = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+        t.append(t[-1] + max(np.linalg.norm(q[:3] - p[:3]) / speed, angle / angular_speed))
+    return np.array(t)
+
+
+def _same_quats(got_wxyz, want_wxyz, atol):
+    """Equal as rotations (q and -q are the same): compare with the sign of w >= 0."""
+    g = np.where(got_wxyz[:, :1] < 0, -got_wxyz, got_wxyz)
+    w = np.where(want_wxyz[:, :1] < 0, -want_wxyz, want_wxyz)
+    np.testing.assert_allclose(g, w, rtol=0, atol=atol)
+
+
+def _golden_folder(tmp_path):
+    """A plan folder of two hand-written poses: camera R111, body RZ90, 1 m apart along x."""
+    from planner.result import write_run_folder
+
+    wxyz_c, wxyz_b = xyzw_to_wxyz(R111_XYZW), xyzw_to_wxyz(RZ90_XYZW)
+    lines = ["x,y,z,qw,qx,qy,qz,bw,bx,by,bz,information"]
+    for x in (1.0, 2.0):
+        lines.append(",".join(repr(float(v)) for v in (x, 3.0, 1.5, *wxyz_c, *wxyz_b, 7.0)))
+    meta = {"name": "golden", "solved": True, "status": "exact", "n_poses": 2}
+    return write_run_folder(tmp_path / "golden", {"path.csv": ("\n".join(lines) + "\n").encode()}, meta)
+
+
+# ----------------------------------------------------------------------------- quaternion convention
+def test_quaternion_order_helpers_golden():
+    np.testing.assert_allclose(wxyz_to_xyzw(matrix_to_quat_wxyz(RZ90)), RZ90_XYZW, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(wxyz_to_xyzw(matrix_to_quat_wxyz(R111)), R111_XYZW, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(quat_wxyz_to_matrix(xyzw_to_wxyz(RZ90_XYZW)), RZ90, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(quat_wxyz_to_matrix(xyzw_to_wxyz(R111_XYZW)), R111, rtol=0, atol=1e-15)
+    assert list(xyzw_to_wxyz([1.0, 2.0, 3.0, 4.0])) == [4.0, 1.0, 2.0, 3.0]
+    assert list(wxyz_to_xyzw([4.0, 1.0, 2.0, 3.0])) == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_golden_pose_round_trip_through_every_format(tmp_path):
+    d = _golden_folder(tmp_path)
+    out, _ = export_result(d, "tum", out=tmp_path / "b.tum")  # body frame by default
+    rows = [line for line in out.read_text().splitlines() if not line.startswith("#")]
+    assert rows == ["0.0 1.0 3.0 1.5 0.0 0.0 0.7071067811865476 0.7071067811865476",
+                    "2.0 2.0 3.0 1.5 0.0 0.0 0.7071067811865476 0.7071067811865476"]  # 1 m at 0.5 m/s
+    out, _ = export_result(d, "tum", out=tmp_path / "c.tum", frame="camera", speed=2.0, start_time=10.0)
+    rows = [line for line in out.read_text().splitlines() if not line.startswith("#")]
+    assert rows == ["10.0 1.0 3.0 1.5 0.5 0.5 0.5 0.5", "10.5 2.0 3.0 1.5 0.5 0.5 0.5 0.5"]
+    out, _ = export_result(d, "euroc", out=tmp_path / "b.csv")
+    lines = out.read_text().splitlines()
+    assert lines[0] == EURO_C_HEADER
+    assert lines[2:] == ["0,1.0,3.0,1.5,0.7071067811865476,0.0,0.0,0.7071067811865476",
+                         "2000000000,2.0,3.0,1.5,0.7071067811865476,0.0,0.0,0.7071067811865476"]  # w first
+    traj = file_interface.read_euroc_csv_trajectory(str(out))
+    np.testing.assert_allclose(traj.orientations_quat_wxyz, [xyzw_to_wxyz(RZ90_XYZW)] * 2, rtol=0, atol=1e-15)
+    out, _ = export_result(d, "rosbag2", out=tmp_path / "bag", frame="camera")
+    msgs = _bag_messages(out)
+    q = msgs["/plan/poses"][0][1].pose.orientation
+    assert (q.x, q.y, q.z, q.w) == (0.5, 0.5, 0.5, 0.5)
+
+
+# ----------------------------------------------------------------------------- read back by evo
+@pytest.mark.parametrize("frame", ["body", "camera"])
+def test_plan_as_tum_and_euroc_read_back_by_evo(plan_folder, tmp_path, frame):
+    header, a = _csv(plan_folder / "path.csv")
+    assert header[:11] == ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz"]
+    want_q = a[:, 7:11] if frame == "body" else a[:, 3:7]
+    want_t = _path_times(a)
+    assert len(a) >= 2 and np.all(np.diff(want_t) > 0)
+    out, poses = export_result(plan_folder, "tum", out=tmp_path / "p.tum", frame=frame)
+    assert poses.kind == "plan" and poses.frame == frame
+    traj = file_interface.read_tum_trajectory_file(str(out))
+    np.testing.assert_allclose(traj.positions_xyz, a[:, :3], rtol=0, atol=1e-9)
+    _same_quats(traj.orientations_quat_wxyz, want_q, 1e-8)  # path.csv holds 9 significant digits
+    np.testing.assert_allclose(traj.timestamps, want_t, rtol=1e-12, atol=1e-9)
+    out, _ = export_result(plan_folder, "euroc", out=tmp_path / "p.csv", frame=frame)
+    assert out.read_text().splitlines()[0] == EURO_C_HEADER
+    e = file_interface.read_euroc_csv_trajectory(str(out))
+    np.testing.assert_allclose(e.positions_xyz, traj.positions_xyz, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e.orientations_quat_wxyz, traj.orientations_quat_wxyz, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e.timestamps, traj.timestamps, rtol=0, atol=1e-9)
+
+
+def test_trajectory_body_and_camera_frames_read_back_by_evo(trajectory, tmp_path):
+    tr, d = trajectory
+    out, poses = export_result(d, "tum", out=tmp_path / "t.tum", frame="camera")
+    assert poses.kind == "trajectory"
+    header, a = _csv(d / "trajectory.csv")
+    assert header == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] and len(a) == len(tr.times)
+    cam = file_interface.read_tum_trajectory_file(str(out))
+    np.testing.assert_allclose(cam.timestamps, a[:, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cam.positions_xyz, a[:, 1:4], rtol=0, atol=1e-9)
+    _same_quats(cam.orientations_quat_wxyz, a[:, 4:8], 1e-8)
+    np.testing.assert_allclose(cam.timestamps, tr.times, rtol=1e-8, atol=0)  # trajectory.csv: 9 digits
+    np.testing.assert_allclose(quat_wxyz_to_matrix(cam.orientations_quat_wxyz), tr.rotations, rtol=0, atol=1e-7)
+    out, _ = export_result(d, "euroc", out=tmp_path / "t.csv")  # body: the optimizer's own R_world_body
+    body = file_interface.read_euroc_csv_trajectory(str(out))
+    np.testing.assert_allclose(body.timestamps, a[:, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(quat_wxyz_to_matrix(body.orientations_quat_wxyz), tr.body_rotations, rtol=0,
+                               atol=1e-7)  # fmt: skip
+    np.testing.assert_allclose(body.positions_xyz, cam.positions_xyz, rtol=0, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- ROS 2 bag
+def _bag_messages(path):
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    out = {}
+    with rosbag2.Reader(path) as reader:
+        for conn, stamp, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((stamp, ts.deserialize_cdr(raw, conn.msgtype), conn.msgtype))
+    return out
+
+
+@pytest.mark.parametrize("frame_id", [None, "odom"])
+def test_plan_as_rosbag2_read_back_by_rosbags(plan_folder, tmp_path, frame_id):
+    header, a = _csv(plan_folder / "path.csv")
+    kwargs = {} if frame_id is None else {"frame_id": frame_id}
+    out, poses = export_result(plan_folder, "rosbag2", out=tmp_path / "bag", **kwargs)
+    msgs = _bag_messages(out)
+    assert sorted(msgs) == ["/plan", "/plan/poses"]
+    assert len(msgs["/plan"]) == 1 and len(msgs["/plan/poses"]) == len(a)
+    stamp, plan_msg, msgtype = msgs["/plan"][0]
+    assert msgtype == "nav_msgs/msg/Path" and plan_msg.header.frame_id == (frame_id or "map")
+    assert len(plan_msg.poses) == len(a) and stamp == 0
+    want_ns = np.round(_path_times(a) * 1e9).astype(np.int64)
+    for k, (stamp, msg, msgtype) in enumerate(msgs["/plan/poses"]):
+        assert msgtype == "geometry_msgs/msg/PoseStamped" and msg.header.frame_id == (frame_id or "map")
+        assert stamp == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == poses.stamps_ns[k]
+        assert abs(stamp - want_ns[k]) <= 1
+        for m in (msg, plan_msg.poses[k]):
+            p, q = m.pose.position, m.pose.orientation
+            np.testing.assert_allclose([p.x, p.y, p.z], a[k, :3], rtol=0, atol=1e-9)
+            _same_quats(np.array([[q.w, q.x, q.y, q.z]]), a[k : k + 1, 7:11], 1e-8)
+
+
+# ----------------------------------------------------------------------------- refusals
+def test_existing_out_is_replaced_only_when_forced_and_ours(tmp_path):
+    d = _golden_folder(tmp_path)
+    foreign = tmp_path / "notes.txt"
+    foreign.write_text("# my notes\n")
+    for force in (False, True):
+        with pytest.raises(ValueError, match=r"^out: .*notes\.txt exists"):
+            export_result(d, "tum", out=foreign, force=force)
+    assert foreign.read_text() == "# my notes\n"
+    out, _ = export_result(d, "tum")
+    assert out == d / DEFAULT_OUT["tum"]
+    with pytest.raises(ValueError, match=r"^out: .* exists \(not overwritten; force"):
+        export_result(d, "tum")
+    out.write_text(out.read_text().replace("0.0 1.0 3.0", "9.0 1.0 3.0"))
+    export_result(d, "tum", force=True)
+    assert "\n0.0 1.0 3.0 1.5 " in out.read_text()
+    with pytest.raises(ValueError, match=r"^out: .* is not a regular file"):
+        export_result(d, "euroc", out=tmp_path)
+    bag, _ = export_result(d, "rosbag2")
+    with pytest.raises(ValueError, match=r"^out: .* exists \(not overwritten"):
+        export_result(d, "rosbag2")
+    export_result(d, "rosbag2", force=True, frame_id="odom")
+    assert _bag_messages(bag)["/plan"][0][1].header.frame_id == "odom"
+    other = tmp_path / "other_bag"
+    other.mkdir()
+    (other / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 8}\n")
+    with pytest.raises(ValueError, match=r"^out: .*other_bag exists and is not an export of fisher-field-planner"):
+        export_result(d, "rosbag2", out=other, force=True)
+    assert sorted(p.name for p in other.iterdir()) == ["metadata.yaml"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left behind
+
+
+def test_edited_foreign_or_unsolved_folder_is_refused(tmp_path):
+    d = _golden_folder(tmp_path)
+    text = (d / "path.csv").read_text()
+    (d / "path.csv").write_text(text.replace("7.0\n", "8.0\n", 1))
+    with pytest.raises(ValueError, match=r"^result_dir: .*path\.csv does not match result\.json \(run [0-9a-f]{32}\)"):
+        export_result(d, "tum")
+    (d / "path.csv").write_text(text)
+    meta = json.loads((d / "result.json").read_text())
+    (d / "result.json").write_text(json.dumps({**meta, "n_poses": 3}))
+    with pytest.raises(ValueError, match=r"^result_dir: .*path\.csv holds 2 poses but result\.json says 3"):
+        export_result(d, "euroc")
+    (d / "result.json").write_text(json.dumps({**meta, "solved": False, "status": "approximate"}))
+    with pytest.raises(ValueError, match=r"^result_dir: .* says the run was not solved \(status 'approximate'\)"):
+        export_result(d, "euroc")
+    (d / "result.json").write_text(json.dumps({k: v for k, v in meta.items() if k != "files"}))
+    with pytest.raises(ValueError, match=r"^result_dir: .*result\.json has no run id and file digests"):
+        export_result(d, "tum")
+    with pytest.raises(FileNotFoundError, match=r"^result_dir: .*nowhere does not exist"):
+        export_result(tmp_path / "nowhere", "tum")
+    with pytest.raises(ValueError, match=r"^format: must be one of tum, euroc, rosbag2, got 'kml'"):
+        export_result(d, "kml")
+    with pytest.raises(ValueError, match=r"^speed: must be a finite number > 0, got -1"):
+        export_result(_golden_folder(tmp_path / "g2"), "tum", speed=-1)
+    with pytest.raises(ValueError, match=r"^frame: must be one of body, camera, got 'world'"):
+        export_result(tmp_path / "g2" / "golden", "tum", frame="world")
+    with pytest.raises(ValueError, match=r"^frame_id: must be 1 to 256 characters"):
+        export_result(tmp_path / "g2" / "golden", "rosbag2", frame_id="map frame")
+    assert not (d / DEFAULT_OUT["tum"]).exists() and not (d / DEFAULT_OUT["euroc"]).exists()
+
+
+def test_cli_export_and_one_line_errors(tmp_path, capsys):
+    d = _golden_folder(tmp_path)
+    assert main(["export", str(d), "--format", "euroc", "--out", str(tmp_path / "e.csv"), "--speed", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out == f"{d}: 2 poses (plan, body frame, 1.00 s) -> {tmp_path / 'e.csv'} (euroc)\n"
+    assert (tmp_path / "e.csv").read_text().splitlines()[3].startswith("1000000000,2.0,")
+    cases = [
+        (["export", str(d), "--format", "kml"], "error: format: must be one of tum, euroc, rosbag2, got 'kml'"),
+        (["export", str(tmp_path / "missing"), "--format", "tum"],
+         f"error: result_dir: {tmp_path / 'missing'} does not exist"),
+        (["export", str(d / "path.csv"), "--format", "tum"], f"error: result_dir: {d / 'path.csv'} is not a folder"),
+        (["export", str(d), "--format", "tum", "--speed", "0"], "error: speed: must be a finite number > 0, got 0.0"),
+        (["export", str(d), "--format", "euroc", "--out", str(tmp_path / "e.csv")],
+         f"error: out: {tmp_path / 'e.csv'} exists (not overwritten; force / --force replaces an earlier export)"),
+        (["export", str(d)], "error: python -m planner export: the following arguments are required: --format"),
+    ]  # fmt: skip
+    for argv, line in cases:
+        assert main(argv) == 1
+        err = capsys.readouterr().err
+        assert err.startswith(line) and err.count("\n") == 1, err
+    assert main(["export", str(d), "--format", "euroc", "--out", str(tmp_path / "e.csv"), "--force"]) == 0
