@@ -144,3 +144,18 @@ except ValueError as exc:
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith(f"ERR landmark file {tmp_path / 'huge.las'}: the LAS header declares 4294967280 points, "
                                  "more than ")  # fmt: skip
+
+
+def test_laz_without_a_backend_names_the_missing_package(tmp_path, surface_world):
+    pts, _ = surface_world
+    _write_las(tmp_path / "good.las", pts[:10])
+    raw = bytearray((tmp_path / "good.las").read_bytes())
+    raw[104] |= 0x80  # the point format's compression bit: a LAZ file
+    (tmp_path / "c.laz").write_bytes(bytes(raw))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_scenario(tmp_path, "c.laz"))
+    head = f"landmarks.file: landmark file {tmp_path / 'c.laz'}: "
+    if laspy.LazBackend.detect_available():  # a backend decompresses (and refuses the uncompressed data)
+        assert str(info.value).startswith(f"landmarks.file: cannot read landmark file {tmp_path / 'c.laz'}: ")
+    else:
+        assert str(info.value) == head + "a compressed LAZ file needs a LAZ backend for laspy (pip install lazrs)"
