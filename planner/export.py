@@ -49,7 +49,7 @@ from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xy
 from field.safe_io import read_bounded
 
 __all__ = ["FORMATS", "FRAMES", "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_FRAME", "DEFAULT_FRAME_ID",
-           "DEFAULT_OUT", "EXPORT_MARKER", "EURO_C_HEADER", "ExportPoses", "read_poses", "export_result",
+           "DEFAULT_OUT", "EXPORT_MARKER", "EUROC_HEADER", "ExportPoses", "read_poses", "export_result",
            "tum_text", "euroc_text", "write_rosbag2"]  # fmt: skip
 
 log = logging.getLogger(__name__)
@@ -71,7 +71,7 @@ DEFAULT_OUT = {"tum": "export_tum.txt", "euroc": "export_euroc.csv", "rosbag2": 
 #: First words of the comment line (TUM, EuRoC) and the ``custom_data`` key (bag) that mark an export of ours.
 EXPORT_MARKER = "fisher-field-planner export"
 #: EuRoC's pose header (the dataset's ``vicon0/data.csv`` / ``leica0/data.csv`` columns).
-EURO_C_HEADER = "#timestamp [ns], p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z []"
+EUROC_HEADER = "#timestamp [ns], p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z []"
 #: ROS 2 topics of the bag.
 PATH_TOPIC, POSES_TOPIC = "/plan", "/plan/poses"
 
@@ -199,14 +199,13 @@ def _positions(a, path):
     return a.copy()
 
 
-def _mount(meta, d):
-    """``R_body_cam`` (3, 3) of the folder's checked ``scenario.yaml``."""
+def _mount(raw, d):
+    """``R_body_cam`` (3, 3) of the folder's checked ``scenario.yaml`` bytes ``raw`` (None: it has none)."""
     from scenes import ScenarioError, scenario_from_dict
     from scenes.scenario import load_yaml
 
-    if "scenario.yaml" not in meta["files"]:
+    if raw is None:
         raise ValueError(f"frame: 'body' needs the camera mounting, but {d} has no scenario.yaml; use frame 'camera'")
-    raw = _checked_bytes(meta, d, "scenario.yaml")
     try:
         scenario = scenario_from_dict(load_yaml(raw), base_dir=str(d), check_world=False)
     except ScenarioError as exc:
@@ -288,6 +287,8 @@ def read_poses(result_dir, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED, angular_spe
         raise ValueError(f"result_dir: {d / 'result.json'}: {count_key} must be an integer >= 0")
     path = d / name
     a = _parse_csv(_checked_bytes(meta, d, name), path, columns, expected)
+    # the scenario is checked too (an edited folder is refused as a whole); a trajectory's body frame needs it
+    scenario_raw = _checked_bytes(meta, d, "scenario.yaml") if "scenario.yaml" in files else None
     if kind == "plan":
         positions = _positions(a[:, 0:3], path)
         q_cam = _unit_quaternions(a[:, 3:7], path, "camera")
@@ -302,7 +303,7 @@ def read_poses(result_dir, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED, angular_spe
         positions = _positions(a[:, 1:4], path)
         q = _unit_quaternions(a[:, 4:8], path, "camera")
         if frame == "body":
-            R = quat_wxyz_to_matrix(q) @ _mount(meta, d).T  # R_world_body = R_world_cam R_body_cam^T
+            R = quat_wxyz_to_matrix(q) @ _mount(scenario_raw, d).T  # R_world_body = R_world_cam R_body_cam^T
             q = matrix_to_quat_wxyz(R).reshape(-1, 4)
         timing = "trajectory times"
     times = t + start_time
@@ -339,8 +340,8 @@ def tum_text(poses, source=""):
 
 
 def euroc_text(poses, source=""):
-    """EuRoC ground-truth CSV: :data:`EURO_C_HEADER`, our ``#`` line, then ``ns,x,y,z,qw,qx,qy,qz`` per pose."""
-    lines = [EURO_C_HEADER, _marker_line("euroc", poses, source)]
+    """EuRoC ground-truth CSV: :data:`EUROC_HEADER`, our ``#`` line, then ``ns,x,y,z,qw,qx,qy,qz`` per pose."""
+    lines = [EUROC_HEADER, _marker_line("euroc", poses, source)]
     for ns, p, a in zip(poses.stamps_ns, poses.positions, poses.q_wxyz):
         lines.append(",".join([str(int(ns)), *(_num(v) for v in (*p, *a))]))
     return "\n".join(lines) + "\n"

@@ -13,7 +13,7 @@ import pytest
 
 from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 from planner.cli import main
-from planner.export import DEFAULT_OUT, EURO_C_HEADER, export_result
+from planner.export import DEFAULT_OUT, EUROC_HEADER, export_result
 
 file_interface = pytest.importorskip("evo.tools.file_interface")
 rosbag2 = pytest.importorskip("rosbags.rosbag2")
@@ -70,15 +70,15 @@ def _same_quats(got_wxyz, want_wxyz, atol):
     np.testing.assert_allclose(g, w, rtol=0, atol=atol)
 
 
-def _golden_folder(tmp_path):
-    """A plan folder of two hand-written poses: camera R111, body RZ90, 1 m apart along x."""
+def _golden_folder(tmp_path, xs=(1.0, 2.0)):
+    """A plan folder of hand-written poses at ``x = xs`` (y 3, z 1.5): camera R111, body RZ90."""
     from planner.result import write_run_folder
 
     wxyz_c, wxyz_b = xyzw_to_wxyz(R111_XYZW), xyzw_to_wxyz(RZ90_XYZW)
     lines = ["x,y,z,qw,qx,qy,qz,bw,bx,by,bz,information"]
-    for x in (1.0, 2.0):
+    for x in xs:
         lines.append(",".join(repr(float(v)) for v in (x, 3.0, 1.5, *wxyz_c, *wxyz_b, 7.0)))
-    meta = {"name": "golden", "solved": True, "status": "exact", "n_poses": 2}
+    meta = {"name": "golden", "solved": True, "status": "exact", "n_poses": len(xs)}
     return write_run_folder(tmp_path / "golden", {"path.csv": ("\n".join(lines) + "\n").encode()}, meta)
 
 
@@ -103,7 +103,7 @@ def test_golden_pose_round_trip_through_every_format(tmp_path):
     assert rows == ["10.0 1.0 3.0 1.5 0.5 0.5 0.5 0.5", "10.5 2.0 3.0 1.5 0.5 0.5 0.5 0.5"]
     out, _ = export_result(d, "euroc", out=tmp_path / "b.csv")
     lines = out.read_text().splitlines()
-    assert lines[0] == EURO_C_HEADER
+    assert lines[0] == EUROC_HEADER
     assert lines[2:] == ["0,1.0,3.0,1.5,0.7071067811865476,0.0,0.0,0.7071067811865476",
                          "2000000000,2.0,3.0,1.5,0.7071067811865476,0.0,0.0,0.7071067811865476"]  # w first
     traj = file_interface.read_euroc_csv_trajectory(str(out))
@@ -112,6 +112,21 @@ def test_golden_pose_round_trip_through_every_format(tmp_path):
     msgs = _bag_messages(out)
     q = msgs["/plan/poses"][0][1].pose.orientation
     assert (q.x, q.y, q.z, q.w) == (0.5, 0.5, 0.5, 0.5)
+
+
+def test_path_timing_turns_and_repeated_poses(tmp_path):
+    from planner.result import write_run_folder
+
+    wxyz = [matrix_to_quat_wxyz(R) for R in (np.eye(3), RZ90, RZ90, RZ90)]
+    xs = (0.0, 0.0, 0.0, 3.0)  # a turn in place (pi / 2), the same pose again, 3 m straight
+    lines = ["x,y,z,qw,qx,qy,qz,bw,bx,by,bz,information"]
+    lines += [",".join(repr(float(v)) for v in (x, 0.0, 1.0, *q, *q, 1.0)) for x, q in zip(xs, wxyz)]
+    meta = {"name": "turns", "solved": True, "status": "exact", "n_poses": 4}
+    d = write_run_folder(tmp_path / "turns", {"path.csv": ("\n".join(lines) + "\n").encode()}, meta)
+    _, poses = export_result(d, "tum", speed=1.5, angular_speed=math.pi / 4)
+    np.testing.assert_allclose(poses.times, [0.0, 2.0, 4.0], rtol=0, atol=1e-12)  # the repeated pose dropped
+    assert list(poses.stamps_ns) == [0, 2_000_000_000, 4_000_000_000]
+    np.testing.assert_allclose(poses.positions[:, 0], [0.0, 0.0, 3.0])
 
 
 # ----------------------------------------------------------------------------- read back by evo
@@ -129,7 +144,7 @@ def test_plan_as_tum_and_euroc_read_back_by_evo(plan_folder, tmp_path, frame):
     _same_quats(traj.orientations_quat_wxyz, want_q, 1e-8)  # path.csv holds 9 significant digits
     np.testing.assert_allclose(traj.timestamps, want_t, rtol=1e-12, atol=1e-9)
     out, _ = export_result(plan_folder, "euroc", out=tmp_path / "p.csv", frame=frame)
-    assert out.read_text().splitlines()[0] == EURO_C_HEADER
+    assert out.read_text().splitlines()[0] == EUROC_HEADER
     e = file_interface.read_euroc_csv_trajectory(str(out))
     np.testing.assert_allclose(e.positions_xyz, traj.positions_xyz, rtol=0, atol=1e-9)
     np.testing.assert_allclose(e.orientations_quat_wxyz, traj.orientations_quat_wxyz, rtol=0, atol=1e-9)
