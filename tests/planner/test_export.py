@@ -267,6 +267,19 @@ def test_edited_foreign_or_unsolved_folder_is_refused(tmp_path):
     assert not (d / DEFAULT_OUT["tum"]).exists() and not (d / DEFAULT_OUT["euroc"]).exists()
 
 
+def test_edited_scenario_of_a_trajectory_folder_is_refused(trajectory, tmp_path):
+    import shutil
+
+    _, src = trajectory
+    d = shutil.copytree(src, tmp_path / "t")
+    with open(d / "scenario.yaml", "a") as fh:
+        fh.write("# edited\n")
+    for frame in ("camera", "body"):
+        with pytest.raises(ValueError, match=r"^result_dir: .*scenario\.yaml does not match result\.json"):
+            export_result(d, "tum", frame=frame)
+    assert sorted(p.name for p in d.iterdir()) == sorted(p.name for p in src.iterdir())
+
+
 def test_cli_export_and_one_line_errors(tmp_path, capsys):
     d = _golden_folder(tmp_path)
     assert main(["export", str(d), "--format", "euroc", "--out", str(tmp_path / "e.csv"), "--speed", "1"]) == 0
