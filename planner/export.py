@@ -48,6 +48,8 @@ from field.atomic import atomic_write
 from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xyzw
 from field.safe_io import read_bounded
 
+from . import limits
+
 __all__ = ["FORMATS", "FRAMES", "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_FRAME", "DEFAULT_FRAME_ID",
            "DEFAULT_OUT", "EXPORT_MARKER", "EUROC_HEADER", "ExportPoses", "read_poses", "export_result",
            "tum_text", "euroc_text", "write_rosbag2"]  # fmt: skip
@@ -115,9 +117,7 @@ class ExportPoses:
 
 
 def _read(path, what="result_dir"):
-    from .limits import MAX_RESULT_FILE_BYTES
-
-    return read_bounded(path, what, MAX_RESULT_FILE_BYTES)
+    return read_bounded(path, what, limits.MAX_RESULT_FILE_BYTES)
 
 
 def _read_meta(d):
@@ -135,7 +135,8 @@ def _read_meta(d):
     if not isinstance(meta, dict):
         raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
     files, run_id = meta.get("files"), meta.get("run_id")
-    if not isinstance(files, dict) or not all(isinstance(v, str) for v in files.values()) or not isinstance(run_id, str):
+    digests = isinstance(files, dict) and all(isinstance(v, str) for v in files.values())
+    if not digests or not isinstance(run_id, str):
         raise ValueError(f"result_dir: {path} has no run id and file digests (not written by this planner, or by "
                          "an older one: rerun it)")  # fmt: skip
     return meta
@@ -285,6 +286,9 @@ def read_poses(result_dir, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED, angular_spe
     expected = meta.get(count_key)
     if isinstance(expected, bool) or not isinstance(expected, int) or expected < 0:
         raise ValueError(f"result_dir: {d / 'result.json'}: {count_key} must be an integer >= 0")
+    if expected > limits.MAX_EXPORT_POSES:
+        raise ValueError(f"result_dir: {d / 'result.json'}: {expected} poses, more than the export limit "
+                         f"{limits.MAX_EXPORT_POSES}")  # fmt: skip
     path = d / name
     a = _parse_csv(_checked_bytes(meta, d, name), path, columns, expected)
     # the scenario is checked too (an edited folder is refused as a whole); a trajectory's body frame needs it
@@ -461,7 +465,8 @@ def _place_bag(poses, out, frame_id, source, replace):
 
 
 def export_result(result_dir, format, out=None, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED,
-                  angular_speed=DEFAULT_ANGULAR_SPEED, frame_id=DEFAULT_FRAME_ID, start_time=0.0, force=False):  # fmt: skip
+                  angular_speed=DEFAULT_ANGULAR_SPEED, frame_id=DEFAULT_FRAME_ID, start_time=0.0,
+                  force=False):  # fmt: skip
     """Export a plan or trajectory result folder as ``tum``, ``euroc`` or ``rosbag2``.
 
     Parameters

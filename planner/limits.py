@@ -29,3 +29,7 @@ RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
 #: The information objective is degenerate (an error) when the metric's spread over random
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).
 DEGENERATE_RTOL = 1e-9
+
+#: Most poses ``planner export`` writes (the rows of ``path.csv`` / ``trajectory.csv``): a bag's one
+#: ``nav_msgs/Path`` message holds them all (about 100 bytes a pose), and ROS tools load it whole.
+MAX_EXPORT_POSES = 1_000_000

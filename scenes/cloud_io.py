@@ -97,7 +97,8 @@ def _las_check_header(path, header, size):
     need = n * int(header.point_format.size)
     if room < need:
         raise ValueError(f"cannot read landmark file {path}: truncated LAS file ({n} points of "
-                         f"{header.point_format.size} bytes need {need} bytes of point data, the file has {max(room, 0)})")  # fmt: skip
+                         f"{header.point_format.size} bytes need {need} bytes of point data, "
+                         f"the file has {max(room, 0)})")  # fmt: skip
     return n
 
 
@@ -132,12 +133,11 @@ def _las(path):
                                  f"({len(las.points)} of the {n} points in the header)")  # fmt: skip
             pts = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)])
             normals = _las_normals(las)
-        except ValueError as exc:
-            if str(exc).startswith(("cannot read landmark file", "landmark file")):
-                raise
-            raise ValueError(f"cannot read landmark file {path}: not a valid LAS/LAZ file ({type(exc).__name__})") from None
         except Exception as exc:  # laspy raises many types for malformed files
-            raise ValueError(f"cannot read landmark file {path}: not a valid LAS/LAZ file ({type(exc).__name__})") from None
+            if isinstance(exc, ValueError) and str(exc).startswith(("cannot read landmark file", "landmark file")):
+                raise  # ours, above
+            raise ValueError(f"cannot read landmark file {path}: not a valid LAS/LAZ file "
+                             f"({type(exc).__name__})") from None
     return pts, normals
 
 

@@ -18,7 +18,6 @@ from planner.export import DEFAULT_OUT, EUROC_HEADER, export_result
 file_interface = pytest.importorskip("evo.tools.file_interface")
 rosbag2 = pytest.importorskip("rosbags.rosbag2")
 
-H = math.sqrt(0.5)
 #: Golden rotations with hand-written scalar-last quaternions: 90 deg about +z, 120 deg about (1, 1, 1).
 RZ90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 RZ90_XYZW = [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
@@ -265,6 +264,15 @@ def test_edited_foreign_or_unsolved_folder_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"^frame_id: must be 1 to 256 characters"):
         export_result(tmp_path / "g2" / "golden", "rosbag2", frame_id="map frame")
     assert not (d / DEFAULT_OUT["tum"]).exists() and not (d / DEFAULT_OUT["euroc"]).exists()
+
+
+def test_more_poses_than_the_export_limit_are_refused_before_reading(tmp_path, monkeypatch):
+    d = _golden_folder(tmp_path, xs=(1.0, 2.0, 3.0))
+    monkeypatch.setattr("planner.limits.MAX_EXPORT_POSES", 2)
+    with pytest.raises(ValueError, match=r"^result_dir: .*result\.json: 3 poses, more than the export limit 2$"):
+        export_result(d, "tum")
+    monkeypatch.setattr("planner.limits.MAX_EXPORT_POSES", 3)
+    assert len(export_result(d, "tum")[1].times) == 3
 
 
 def test_edited_scenario_of_a_trajectory_folder_is_refused(trajectory, tmp_path):

@@ -142,8 +142,8 @@ except ValueError as exc:
 """
     out = run_bounded(code)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.startswith(f"ERR landmark file {tmp_path / 'huge.las'}: the LAS header declares 4294967280 points, "
-                                 "more than ")  # fmt: skip
+    head = f"ERR landmark file {tmp_path / 'huge.las'}: the LAS header declares 4294967280 points, more than "
+    assert out.stdout.startswith(head)
 
 
 def test_laz_without_a_backend_names_the_missing_package(tmp_path, surface_world):
