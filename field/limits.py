@@ -33,6 +33,12 @@ MAX_TILED_VOXELS = 2 * 10**12
 
 #: Largest metadata record of a field file (bytes of its JSON, as a numpy unicode string).
 MAX_FIELD_META_BYTES = 4 * 2**20
+#: Largest metadata file of a tiled field store (``zarr.json``: the grid and one SHA-256 per stored
+#: block, ~90 bytes each: about 700,000 stored blocks, 23 billion voxels at 32^3 per block).
+MAX_TILED_META_BYTES = 64 * 2**20
+#: Bytes a tiled store's chunk file may exceed its uncompressed size by (the compressor's frame
+#: headers; an incompressible block grows by at most 1/64 of its size plus this).
+TILED_CHUNK_SLACK_BYTES = 4096
 
 #: Numbers per voxel of an info kernel per visibility basis function (the 6x6 upper triangle).
 INFO_NUMBERS = 21
@@ -72,5 +78,6 @@ def format_bytes(n):
     return f"{n:.3g} PiB"  # pragma: no cover
 
 
-__all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "field_bytes", "check_field_size",
+__all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "MAX_TILED_META_BYTES",
+           "TILED_CHUNK_SLACK_BYTES", "field_bytes", "check_field_size",
            "format_bytes"]

@@ -18,8 +18,16 @@ Store layout (a zarr group, a directory)::
       normals/               (M, 3) float64 (only with back-face culling)
 
 The metadata records the grid, kernel, visibility, ranges, dtype, block size, a SHA-256 per
-stored block (``blocks``; a block not listed is empty), one over the landmarks, and
-``complete``. A build writes ``map.zarr.tmp`` and renames it onto ``map.zarr`` only after
+stored block (``blocks``; a block not listed is empty), one over the landmarks, the world-side
+inputs it was built from (``inputs``: landmark count and hash, bounds, voxel size, kernel,
+visibility, sigma, ranges, perturbation; hashed in ``inputs_sha256``), a SHA-256 of each array's
+metadata document (``arrays``: shape, chunks, codecs, fill value, chunk keys) and ``complete``,
+all under one checksum (``meta_sha256``, over the canonical JSON of every other key) that
+:func:`open_tiled` verifies first: any edit of a ``zarr.json`` is refused. Every metadata
+document is read through :mod:`field.safe_io` (a regular file within
+:data:`field.limits.MAX_TILED_META_BYTES`), and every file of the store is ``stat``-ed before
+zarr reads any (a FIFO, a device, a symlink to one, or a chunk larger than a block plus slack is
+refused, naming the file); a block's chunk file is checked again before it is read. A build writes ``map.zarr.tmp`` and renames it onto ``map.zarr`` only after
 every block was written and ``complete`` set, so a half-written store is never taken for a
 whole one; an incremental update clears ``complete`` first and sets it last.
 :func:`open_tiled` refuses a store that is not a field, incomplete, or whose chunks do not
@@ -59,8 +67,16 @@ import numpy as np
 from . import kernels
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
-from .limits import INFO_NUMBERS, MAX_TILED_VOXELS, check_field_size, format_bytes
+from .limits import (
+    INFO_NUMBERS,
+    MAX_TILED_META_BYTES,
+    MAX_TILED_VOXELS,
+    TILED_CHUNK_SLACK_BYTES,
+    check_field_size,
+    format_bytes,
+)
 from .metrics import DEFAULT_PERTURBATION, SCALAR_KERNELS
+from .safe_io import check_regular_file, read_bounded
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
     apply_outside_policy,
@@ -71,14 +87,18 @@ from .validation import (
 )
 from .visibility import BASIS_QUADRATIC
 
-__all__ = ["TiledField", "TiledFieldError", "build_tiled", "open_tiled", "DEFAULT_BLOCK_VOXELS",
-           "DEFAULT_CACHE_BYTES", "SCALE_EXTRA_HINT"]
+__all__ = ["TiledField", "TiledFieldError", "build_tiled", "open_tiled", "field_inputs", "describe_input",
+           "DEFAULT_BLOCK_VOXELS", "DEFAULT_CACHE_BYTES", "SCALE_EXTRA_HINT"]
 
 log = logging.getLogger(__name__)
 
 FORMAT = "fisher-tiled-field"
-VERSION = 1
+#: 2: the whole metadata under one checksum (``meta_sha256``), the arrays' metadata documents'
+#: digests (``arrays``) and the build inputs (``inputs``); version 1 stores are refused (rebuild).
+VERSION = 2
 ATTR = "fisher_tiled_field"
+#: The metadata key holding the SHA-256 of the canonical JSON of all the other metadata keys.
+CHECKSUM_KEY = "meta_sha256"
 #: Voxels per block edge (a block of a float32 trace field: 32^3 x 10 x 4 B = 1.3 MB).
 DEFAULT_BLOCK_VOXELS = 32
 #: Default memory budget of a tiled field's block cache (bytes): raw blocks plus the haloed
@@ -391,9 +411,101 @@ def _progress(done, total, width=30):
     sys.stderr.flush()
 
 
-def _executor(client, n_workers=None):
+def _quiet_dask(spawn=False):
+    """Dask's loggers at WARNING unless this module logs at INFO (the CLI's ``-v``): its INFO lines
+    (cluster and worker start, ...) stay out of a normal run's output. With ``spawn`` (a local
+    cluster is about to start its worker processes, which read ``DASK_LOGGING__DISTRIBUTED`` from
+    their environment) the variable is set too; returns what :func:`_restore_env` puts back."""
+    if log.isEnabledFor(logging.INFO):
+        return {}
+    for name in ("distributed", "bokeh", "tornado"):
+        logger = logging.getLogger(name)
+        if logger.getEffectiveLevel() < logging.WARNING:
+            logger.setLevel(logging.WARNING)
+    if not spawn:
+        return {}
+    saved = {"DASK_LOGGING__DISTRIBUTED": os.environ.get("DASK_LOGGING__DISTRIBUTED")}
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = "warning"
+    return saved
+
+
+def _restore_env(saved):
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def _recv_exact(sock, n, deadline):
+    buf = bytearray()
+    while len(buf) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError("no complete handshake")
+        sock.settimeout(left)
+        part = sock.recv(min(n - len(buf), 1 << 16))
+        if not part:
+            raise ConnectionError("the connection was closed during the handshake")
+        buf += part
+    return bytes(buf)
+
+
+def _probe_scheduler(address, timeout, key):
+    """Refuse, within ``timeout`` s, a ``tcp://`` address that is not a Dask scheduler.
+
+    A Dask comm listener sends its handshake first: an 8-byte length, then the frame count and
+    the frames' lengths (``distributed.comm.tcp``). An HTTP server (a dashboard port) sends
+    nothing, or answers text whose first bytes read as an absurd length: both are refused here,
+    before ``distributed.Client`` would wait on or try to allocate them. Other schemes (tls, ws,
+    ucx) are left to ``distributed``'s own timeout.
+    """
+    import socket
+    import struct
+
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme != "tcp":
+        return
+    host, _, port_text = rest.rstrip("/").rpartition(":")
+    host = host.strip("[]")
+    try:
+        port = int(port_text)
+        if not (host and 0 < port < 65536):
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"{key}: a Dask scheduler address tcp://host:port, got {address!r}") from None
+    deadline = time.monotonic() + timeout
+    not_dask = f"{key}: {address!r} is not a Dask scheduler"
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            (total,) = struct.unpack("Q", _recv_exact(sock, 8, deadline))
+            if not 16 <= total <= 1 << 20:
+                raise ConnectionError(f"{not_dask} (its first bytes are no Dask handshake: a length of {total} bytes)")
+            body = _recv_exact(sock, total, deadline)
+            (nframes,) = struct.unpack_from("Q", body)
+            if not 1 <= nframes <= 64 or 8 * (1 + nframes) > total:
+                raise ConnectionError(f"{not_dask} (its first bytes are no Dask handshake)")
+            lengths = struct.unpack_from(f"{nframes}Q", body, 8)
+            if total > 8 * (1 + nframes) + sum(lengths):
+                raise ConnectionError(f"{not_dask} (its first bytes are no Dask handshake)")
+    except TimeoutError:
+        raise ConnectionError(f"{not_dask} (no Dask handshake within {timeout:g} s: a dashboard or another "
+                              "HTTP port?)") from None  # fmt: skip
+    except ConnectionError as exc:
+        if str(exc).startswith(key):
+            raise
+        raise ConnectionError(f"{key}: cannot reach the Dask scheduler at {address!r} within {timeout:g} s "
+                              f"({type(exc).__name__}: {str(exc)[:160]})") from None  # fmt: skip
+    except OSError as exc:
+        raise ConnectionError(f"{key}: cannot reach the Dask scheduler at {address!r} within {timeout:g} s "
+                              f"({type(exc).__name__}: {(exc.strerror or str(exc))[:160]})") from None  # fmt: skip
+
+
+def _executor(client, n_workers=None, key="client"):
     """``client``: None (a LocalCluster here), ``"inline"`` (this process), a scheduler address
-    (``"tcp://host:8786"``) or a ``distributed.Client``."""
+    (``"tcp://host:8786"``) or a ``distributed.Client``; ``key`` names it in errors."""
     if isinstance(client, str) and client == "inline":
         return _Inline()
     try:
@@ -404,17 +516,26 @@ def _executor(client, n_workers=None):
         return _Dask(client, own=False)
     if client is None:
         n = n_workers or max(1, min(os.cpu_count() or 1, 4))
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None)  # fmt: skip
-        return _Dask(distributed.Client(cluster), own=True)
-    if isinstance(client, str):
+        saved = _quiet_dask(spawn=True)
         try:
-            c = distributed.Client(client, timeout=SCHEDULER_TIMEOUT_S)
-        except (OSError, TimeoutError) as exc:
-            raise ConnectionError(f"scheduler: cannot reach the Dask scheduler at {client!r} within "
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                               dashboard_address=None)  # fmt: skip
+            return _Dask(distributed.Client(cluster), own=True)
+        finally:
+            _restore_env(saved)
+    if isinstance(client, str):
+        _quiet_dask()
+        t0 = time.monotonic()
+        _probe_scheduler(client, SCHEDULER_TIMEOUT_S, key)
+        left = max(1.0, SCHEDULER_TIMEOUT_S - (time.monotonic() - t0))
+        try:
+            c = distributed.Client(client, timeout=left)
+        except Exception as exc:
+            raise ConnectionError(f"{key}: cannot reach the Dask scheduler at {client!r} within "
                                   f"{SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}: {str(exc)[:200]})") from None
         return _Dask(c, own=True)
-    raise ValueError(f"client: None, 'inline', a scheduler address or a distributed.Client, got {type(client).__name__}")
+    raise ValueError(f"{key}: None, 'inline', a scheduler address or a distributed.Client, got "
+                     f"{type(client).__name__}")  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------------
@@ -447,31 +568,139 @@ def _points_checksum(landmarks, normals):
     return h.hexdigest()
 
 
+def _canonical(obj):
+    """Canonical JSON text of ``obj`` (sorted keys, no spaces, no NaN): what the checksums hash."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _sha256_text(text):
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+_META_NAMES = ("zarr.json", ".zarray", ".zattrs", ".zgroup")
+
+
+def _meta_file(path, node=None):
+    """The metadata document of the group (``node`` None) or of its array ``node``."""
+    base = path if node is None else os.path.join(path, node)
+    if _zarr_major() >= 3:
+        return os.path.join(base, "zarr.json")
+    return os.path.join(base, ".zattrs" if node is None else ".zarray")  # pragma: no cover
+
+
+def _read_json(file, what):
+    """The parsed JSON document ``file`` (a regular file of at most :data:`MAX_TILED_META_BYTES`);
+    ``ValueError`` naming ``what`` otherwise."""
+    data = read_bounded(file, what, MAX_TILED_META_BYTES)
+    try:
+        return json.loads(data)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ValueError(f"{what}: {file} is not valid JSON ({type(exc).__name__}: {str(exc)[:80]})") from None
+
+
+def _array_nodes(meta):
+    return ("kernels", "landmarks", "normals") if meta.get("cull_backfaces") else ("kernels", "landmarks")
+
+
+def _array_digests(path, meta):
+    """``{array: SHA-256 of the canonical JSON of its metadata document}`` (shape, chunks, dtype,
+    codecs, fill value, chunk key encoding: an edit of any changes what the chunks read as)."""
+    out = {}
+    for node in _array_nodes(meta):
+        file = _meta_file(path, node)
+        out[node] = _sha256_text(_canonical(_read_json(file, f"{path}: the {node} array's metadata")))
+    return out
+
+
+def _meta_digest(meta):
+    return _sha256_text(_canonical({k: v for k, v in meta.items() if k != CHECKSUM_KEY}))
+
+
 def _set_attrs(path, meta):
+    """Seal ``meta`` (the arrays' metadata digests, then the checksum over everything) and write it
+    as the group's attributes."""
     zarr = _zarr()
+    meta.pop(CHECKSUM_KEY, None)
+    meta["arrays"] = _array_digests(path, meta)
+    sealed = json.loads(json.dumps(meta, allow_nan=False))
+    sealed[CHECKSUM_KEY] = _meta_digest(sealed)
+    meta[CHECKSUM_KEY] = sealed[CHECKSUM_KEY]
     group = zarr.open_group(path, mode="r+")
-    group.attrs[ATTR] = json.loads(json.dumps(meta, allow_nan=False))
+    group.attrs[ATTR] = sealed
 
 
 def _read_meta(path):
-    zarr = _zarr()
+    """The store's metadata, read through :func:`field.safe_io.read_bounded` and verified: format,
+    version, the checksum over all of it, the arrays' metadata digests, ``complete``."""
     shown = os.fspath(path)
     if not os.path.isdir(shown):
         raise TiledFieldError(f"{shown}: no such tiled field store (a directory written by build_tiled)")
+    file = _meta_file(shown)
+    if not os.path.lexists(file):
+        raise TiledFieldError(f"{shown}: not a tiled field store (no {os.path.basename(file)})")
     try:
-        group = zarr.open_group(shown, mode="r")
-        attrs = group.attrs.asdict() if hasattr(group.attrs, "asdict") else dict(group.attrs)
-    except Exception as exc:
-        raise TiledFieldError(f"{shown}: not a tiled field store ({type(exc).__name__}: {str(exc)[:160]})") from None
-    meta = attrs.get(ATTR)
+        doc = _read_json(file, f"{shown}: the store's metadata")
+    except ValueError as exc:
+        raise TiledFieldError(f"{shown}: not a tiled field store ({exc})") from None
+    attrs = doc.get("attributes") if isinstance(doc, dict) and _zarr_major() >= 3 else doc
+    meta = attrs.get(ATTR) if isinstance(attrs, dict) else None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise TiledFieldError(f"{shown}: not a tiled field store (no {ATTR!r} attributes of format {FORMAT!r})")
     if meta.get("version") != VERSION:
-        raise TiledFieldError(f"{shown}: tiled field format version {meta.get('version')!r}, expected {VERSION}")
+        raise TiledFieldError(f"{shown}: tiled field format version {str(meta.get('version'))[:20]!r}, expected "
+                              f"{VERSION}; rebuild the store")  # fmt: skip
+    try:
+        ok = isinstance(meta.get(CHECKSUM_KEY), str) and _meta_digest(meta) == meta[CHECKSUM_KEY]
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise TiledFieldError(f"{shown}: the store's metadata ({file}) does not match its checksum ({CHECKSUM_KEY}): "
+                              "edited or corrupt; rebuild the store")  # fmt: skip
+    arrays = meta.get("arrays")
+    if not isinstance(arrays, dict):
+        raise TiledFieldError(f"{shown}: not a valid tiled field store: meta.arrays: missing")
+    for node in _array_nodes(meta):
+        afile = _meta_file(shown, node)
+        try:
+            digest = _sha256_text(_canonical(_read_json(afile, f"{shown}: the {node} array's metadata")))
+        except ValueError as exc:
+            raise TiledFieldError(str(exc)) from None
+        if digest != arrays.get(node):
+            raise TiledFieldError(f"{shown}: the {node} array's metadata ({afile}) does not match the checksum "
+                                  "recorded in the store's metadata: edited or corrupt; rebuild the store")  # fmt: skip
     if meta.get("complete") is not True:
         raise TiledFieldError(f"{shown}: an incomplete tiled field store (a build or update was interrupted); "
                               "rebuild it")  # fmt: skip
-    return group, meta
+    return meta
+
+
+def _chunk_bound(spec):
+    """Largest size (bytes) a kernels chunk file may have: one block uncompressed, plus slack."""
+    raw = int(np.prod(spec["block_voxels"])) * int(np.prod(_tail_shape(spec))) * np.dtype(spec["dtype"]).itemsize
+    return raw + raw // 64 + TILED_CHUNK_SLACK_BYTES
+
+
+def _points_chunk_bound(n_landmarks):
+    raw = max(1, min(int(n_landmarks), 1 << 20)) * 3 * 8
+    return raw + raw // 64 + TILED_CHUNK_SLACK_BYTES
+
+
+def _check_store_files(path, spec, n_landmarks):
+    """Stat every file of the store before zarr reads any (:func:`field.safe_io.check_regular_file`):
+    a FIFO, a device (also behind a symlink), a socket or a file over its role's size bound (a
+    metadata document, a kernels chunk, a landmarks chunk) is refused, as is a symlink to a folder
+    (zarr would read through it). ``ValueError`` naming the file."""
+    bounds = {"kernels": _chunk_bound(spec), "landmarks": _points_chunk_bound(n_landmarks),
+              "normals": _points_chunk_bound(n_landmarks)}  # fmt: skip
+    other = max(bounds.values())
+    for root, dirs, files in os.walk(path):
+        for d in dirs:
+            if os.path.islink(os.path.join(root, d)):
+                raise ValueError(f"{path}: store folder {os.path.join(root, d)} is a symbolic link, not a folder")
+        top = os.path.relpath(root, path).split(os.sep)[0]
+        for f in files:
+            bound = MAX_TILED_META_BYTES if f in _META_NAMES else bounds.get(top, other)
+            check_regular_file(os.path.join(root, f), f"{path}: store file", bound)
 
 
 _FIELD_KEYS = ("lower", "voxel_size", "shape", "kernel", "visibility", "sigma", "min_range", "max_range",
@@ -498,8 +727,10 @@ def _validate_meta(path, meta):
             if not (isinstance(digest, str) and len(digest) == 64):
                 raise ValueError(f"meta.blocks[{key}]: not a SHA-256 digest")
         n = meta.get("n_landmarks")
-        if not isinstance(n, int) or n < 0:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 0:
             raise ValueError("meta.n_landmarks: missing")
+        if not isinstance(meta.get("inputs"), dict):
+            raise ValueError("meta.inputs: missing")
     except (ValueError, KeyError, TypeError) as exc:
         raise TiledFieldError(f"{shown}: not a valid tiled field store: {exc}") from None
     checked["block_voxels"] = list(bv)
@@ -583,11 +814,70 @@ def _reached_blocks_fast(points, spec):
     return _reached_blocks((keys + 0.5) * cell, grown)
 
 
+def _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation):
+    """The world-side inputs of a build as canonical JSON values (see :func:`field_inputs`)."""
+    return json.loads(_canonical({
+        "n_landmarks": int(pts.shape[0]), "landmarks_sha256": _points_checksum(pts, nrm), "normals": nrm is not None,
+        "lower": np.asarray(lo, dtype=np.float64).tolist(), "upper": np.asarray(hi, dtype=np.float64).tolist(),
+        "voxel_size": float(vs), "kernel": kernel, "visibility": visibility.to_dict(), "sigma": float(sig),
+        "min_range": float(rmin), "max_range": None if rmax is None or math.isinf(rmax) else float(rmax),
+        "perturbation": perturbation,
+    }))  # fmt: skip
+
+
+def field_inputs(landmarks, lower, upper, voxel_size, visibility, *, kernel="trace", sigma=1.0, min_range=0.0,
+                 max_range=None, normals=None, perturbation=DEFAULT_PERTURBATION):  # fmt: skip
+    """The world-side inputs that determine a tiled field, as :func:`build_tiled` records them in
+    the store (``inputs``, hashed in ``inputs_sha256``): the landmark count and a SHA-256 of the
+    landmarks (M, 3) and normals, the bounds (m), voxel size (m), kernel, visibility, sigma, ranges
+    (m) and perturbation. Same arguments and checks as :func:`build_tiled`; compare with
+    :meth:`TiledField.input_differences`."""
+    from .field import check_build_args
+
+    pts, nrm, lo, hi, vs, sig, rmin, rmax, _, _ = check_build_args(
+        landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, np.float64,
+        perturbation,
+    )  # fmt: skip
+    return _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation)
+
+
+#: The inputs :meth:`TiledField.input_differences` compares, in the order it reports them (the
+#: bounds are not: a store over a larger box serves any planning box inside it).
+_COMPARED_INPUTS = ("n_landmarks", "landmarks_sha256", "normals", "voxel_size", "kernel", "visibility", "sigma",
+                    "min_range", "max_range", "perturbation")  # fmt: skip
+
+
+def _same_value(a, b):
+    """Equal JSON values, numbers to 1e-12 relative (a visibility fit's last bits may differ between machines)."""
+    if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None or isinstance(a, str) or isinstance(b, str):
+        return type(a) is type(b) and a == b
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-300)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_value(a[k], b[k]) for k in a)
+    return False
+
+
+def describe_input(key, value):
+    """A short phrase for an input of :func:`field_inputs` (``"800 landmarks"``, ``"max_range 3.0"``)."""
+    if key == "n_landmarks":
+        return f"{value} landmarks"
+    if key == "landmarks_sha256":
+        return f"landmarks at other positions (SHA-256 {str(value)[:12]}...)"
+    if key == "normals":
+        return "back-face culling (landmark normals)" if value else "no back-face culling"
+    if key == "visibility":
+        return f"visibility {_canonical(value)[:160]}"
+    return f"{key} {value}"
+
+
 def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kernel="trace", sigma=1.0,
                 min_range=0.0, max_range=None, dtype=np.float64, normals=None, perturbation=DEFAULT_PERTURBATION,
                 block_voxels=DEFAULT_BLOCK_VOXELS, client=None, n_workers=None, blocks_per_task=None,
                 progress=False, overwrite=False, cache_bytes=DEFAULT_CACHE_BYTES, numba_threads=1,
-                stats=None):  # fmt: skip
+                stats=None, client_key="client"):  # fmt: skip
     """Build a tiled field into the zarr store ``store`` (a directory) and open it.
 
     Same parameters and the same numbers as :meth:`InformationField.build` (the grid is
@@ -602,7 +892,11 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         None: a ``LocalCluster`` of ``n_workers`` processes (default: the cores, at most 4) on
         this machine, closed afterwards; ``"inline"``: in this process, no Dask; a scheduler
         address (``"tcp://host:8786"``, its workers must see ``store`` on a shared file
-        system); or a connected client.
+        system; anything else there, e.g. an HTTP server or a dashboard port, is refused within
+        :data:`SCHEDULER_TIMEOUT_S`); or a connected client. Dask's INFO logging is kept at
+        WARNING unless this module logs at INFO; no dashboard is started.
+    client_key : str
+        How errors about ``client`` name it (the CLI: ``"--scheduler"``).
     blocks_per_task : int or None
         Blocks per Dask task (None: about 4 tasks per worker, at most 64 blocks).
     progress : bool
@@ -645,7 +939,9 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         "min_range": float(rmin), "max_range": None if rmax is None or math.isinf(rmax) else float(rmax),
         "dtype": dt.name, "block_voxels": list(bv), "blocks": {}, "n_landmarks": int(pts.shape[0]),
         "cull_backfaces": nrm is not None,
+        "inputs": _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation),
     }  # fmt: skip
+    meta["inputs_sha256"] = _sha256_text(_canonical(meta["inputs"]))
     spec = _spec(meta)
     zarr = _zarr()
     if os.path.exists(tmp):
@@ -662,7 +958,7 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         _set_attrs(tmp, meta)
         reached = _reached_blocks_fast(pts, spec)
         buckets = _Buckets(pts, spec["max_range"], nrm)
-        executor = _executor(client, n_workers)
+        executor = _executor(client, n_workers, client_key)
         n_exec = len(executor.client.scheduler_info().get("workers", {})) if isinstance(executor, _Dask) else 1
         bpt = blocks_per_task or max(1, min(64, math.ceil(len(reached) / max(1, 4 * n_exec))))
         tasks = _plan_tasks(buckets, spec, reached, bpt)
@@ -712,10 +1008,12 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
 def open_tiled(store, mode="r", cache_bytes=DEFAULT_CACHE_BYTES):
     """Open a tiled field store written by :func:`build_tiled`.
 
-    Checks the metadata (format, version, ``complete``, the field's keys as
-    :meth:`InformationField.load` does) and the landmarks' checksum now, and each block's
-    checksum when the block is first read. ``mode="r+"`` allows ``add_landmarks`` /
-    ``remove_landmarks``.
+    Checks now: the metadata (format, version, the checksum over all of it, the arrays' metadata
+    documents against their recorded digests, ``complete``, the field's keys as
+    :meth:`InformationField.load` does), every file of the store by ``stat`` (regular files
+    within their size bounds: no FIFO, device or oversize chunk is ever opened) and the
+    landmarks' checksum; each block's chunk file is checked again, and its checksum verified,
+    when the block is first read. ``mode="r+"`` allows ``add_landmarks`` / ``remove_landmarks``.
 
     Raises
     ------
@@ -724,15 +1022,21 @@ def open_tiled(store, mode="r", cache_bytes=DEFAULT_CACHE_BYTES):
     if mode not in ("r", "r+"):
         raise ValueError(f"mode: 'r' or 'r+', got {mode!r}")
     path = os.path.abspath(os.fspath(store))
-    group, raw = _read_meta(path)
+    raw = _read_meta(path)
     checked = _validate_meta(path, raw)
+    spec = _spec({**checked, "visibility": checked["visibility"]})
     try:
+        _check_store_files(path, spec, raw["n_landmarks"])
+    except ValueError as exc:
+        raise TiledFieldError(str(exc)) from None
+    zarr = _zarr()
+    try:
+        group = zarr.open_group(path, mode="r")
         arr = _open_kernels(path, "r" if mode == "r" else "r+")
         lm = np.asarray(group["landmarks"][...], dtype=np.float64)
         nrm = np.asarray(group["normals"][...], dtype=np.float64) if raw.get("cull_backfaces") else None
     except Exception as exc:
         raise TiledFieldError(f"{path}: not a valid tiled field store ({type(exc).__name__}: {str(exc)[:160]})") from None
-    spec = _spec({**checked, "visibility": checked["visibility"]})
     expect = (*checked["shape"], *_tail_shape(spec))
     if tuple(arr.shape) != expect or np.dtype(arr.dtype) != np.dtype(checked["dtype"]) or \
             tuple(arr.chunks) != (*checked["block_voxels"], *_tail_shape(spec)):  # fmt: skip
@@ -870,6 +1174,19 @@ class TiledField:
     def clear_cache(self):
         self._cache.clear()
 
+    @property
+    def inputs(self):
+        """The world-side inputs the store was built from (:func:`field_inputs`), a copy."""
+        return json.loads(_canonical(self._raw["inputs"]))
+
+    def input_differences(self, inputs):
+        """``[(key, built, given), ...]``: the inputs (a :func:`field_inputs` dict) that differ from
+        the ones the store was built from, in a fixed order (count before positions); the bounds are
+        not compared (a planning box inside the store's is served on the store's grid)."""
+        built = self._raw["inputs"]
+        return [(k, built.get(k), inputs.get(k)) for k in _COMPARED_INPUTS
+                if not _same_value(built.get(k), inputs.get(k))]  # fmt: skip
+
     def __repr__(self):
         return (f"TiledField({self.path!r}, kernel={self.kernel!r}, shape={self.shape}, voxel_size={self.voxel_size}, "
                 f"blocks={len(self._blocks)}/{int(np.prod(self.n_blocks))} stored, landmarks={self._landmarks.shape[0]})")
@@ -877,6 +1194,13 @@ class TiledField:
     # --------------------------------------------------------------------------------- blocks
     def _block_range(self, b):
         return _block_range(self._spec, b)
+
+    def _chunk_file(self, b):
+        """The file holding block ``b``'s chunk (zarr's chunk key encoding of ``(i, j, k, 0[, 0])``)."""
+        coords = (*b, *(0 for _ in _tail_shape(self._spec)))
+        encode = getattr(getattr(self._arr, "metadata", None), "encode_chunk_key", None)
+        rel = encode(coords) if encode is not None else ".".join(str(c) for c in coords)  # pragma: no branch
+        return os.path.join(self.path, "kernels", *rel.split("/"))
 
     def read_block(self, b):
         """The kernels of block ``b`` as ``(bx, by, bz, K[, 21])`` (zeros when not stored), verified
@@ -892,6 +1216,10 @@ class TiledField:
         if digest is None:
             block = np.zeros((*(hi[a] - lo[a] for a in range(3)), *tail), dtype=self.dtype)
         else:
+            try:
+                check_regular_file(self._chunk_file(b), f"{self.path}: block {key}", _chunk_bound(self._spec))
+            except ValueError as exc:
+                raise TiledFieldError(f"{exc} (the chunk cannot be read); rebuild the store") from None
             try:
                 block = np.ascontiguousarray(self._arr[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
             except Exception as exc:
@@ -1076,8 +1404,11 @@ class TiledField:
         _write_points(group, "landmarks", self._landmarks)
         if self._normals is not None:
             _write_points(group, "normals", self._normals)
-        self._raw.update({"blocks": dict(self._blocks), "n_landmarks": int(self._landmarks.shape[0]),
-                          "landmarks_checksum": _points_checksum(self._landmarks, self._normals), "complete": True})
+        digest = _points_checksum(self._landmarks, self._normals)
+        n = int(self._landmarks.shape[0])
+        inputs = dict(self._raw["inputs"], n_landmarks=n, landmarks_sha256=digest)
+        self._raw.update({"blocks": dict(self._blocks), "n_landmarks": n, "landmarks_checksum": digest,
+                          "inputs": inputs, "inputs_sha256": _sha256_text(_canonical(inputs)), "complete": True})
         _set_attrs(self.path, self._raw)
 
     def add_landmarks(self, points, normals=None):
