@@ -518,8 +518,12 @@ def _executor(client, n_workers=None, key="client"):
         n = n_workers or max(1, min(os.cpu_count() or 1, 4))
         saved = _quiet_dask(spawn=True)
         try:
+            # no dashboard; the scheduler's HTTP server (health routes, started regardless) on an
+            # ephemeral loopback port instead of 8787
             cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                               dashboard_address=None)  # fmt: skip
+                                               dashboard_address=None,
+                                               scheduler_kwargs={"dashboard": False,
+                                                                 "dashboard_address": "127.0.0.1:0"})  # fmt: skip
             return _Dask(distributed.Client(cluster), own=True)
         finally:
             _restore_env(saved)

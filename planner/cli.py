@@ -136,6 +136,7 @@ def _cmd_build_field(args):
             max_range=field_max_range(sc), dtype=args.dtype, normals=field_normals(sc, world),
             perturbation=sc.field.perturbation, block_voxels=args.block_voxels, client=args.scheduler,
             n_workers=args.workers, progress=not args.quiet, overwrite=args.overwrite, stats=stats,
+            client_key="--scheduler",
         )  # fmt: skip
     except (*_known_errors(), ImportError) as exc:
         sys.stderr.write(f"error: {_one_line(exc)}\n")

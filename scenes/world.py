@@ -434,9 +434,18 @@ def tiled_field_of(scenario, world):
     The planner's fused edge kernels need one contiguous field, so the blocks covering the
     planning box are materialized (refused, naming ``field.lower/upper``, beyond
     ``field.limits.MAX_FIELD_BYTES``). The store's kernel must answer ``objective.metric``.
+
+    The store must have been built for this scenario's world-side inputs (recorded in the store,
+    :func:`field.tiled.field_inputs`): the same landmarks (count, then positions and normals),
+    ``field.voxel_size``, kernel, visibility, camera sigma, ``camera.min_range``, field range,
+    ``field.cull_backfaces`` and ``field.perturbation``; the planning box must lie inside its
+    bounds. Otherwise a ``ScenarioError`` names ``field.path`` and the first differing input
+    (``field.path: map.zarr was built for 800 landmarks, the scenario has 400``). To rebuild
+    the store for the scenario, run ``python -m planner build-field SCENARIO --overwrite``.
     """
     from field import open_tiled
     from field.metrics import metric_for_kernel
+    from field.tiled import describe_input, field_inputs
 
     path = field_store_path(scenario)
     try:
@@ -450,6 +459,20 @@ def tiled_field_of(scenario, world):
     except ValueError as exc:
         raise ScenarioError("field.path", f"{path}: {str(exc).split(': ', 1)[-1]}") from None
     lo, hi = world.bounds
+    normals, visibility = field_normals(scenario, world), field_visibility(scenario)
+    try:
+        inputs = field_inputs(world.landmarks, lo, hi, scenario.field.voxel_size, visibility,
+                              kernel=scenario.field_kernel, sigma=world.camera_sigma,
+                              min_range=scenario.camera.min_range, max_range=field_max_range(scenario),
+                              normals=normals, perturbation=scenario.field.perturbation)
+    except ValueError as exc:
+        raise ScenarioError("field.path", str(exc)) from None
+    diffs = tiled.input_differences(inputs)
+    if diffs:
+        key, built, given = diffs[0]
+        raise ScenarioError("field.path", f"{path} was built for {describe_input(key, built)}, the scenario has "
+                            f"{describe_input(key, given)}; rebuild it for this scenario: python -m planner "
+                            "build-field SCENARIO --overwrite")  # fmt: skip
     if np.any(lo < tiled.lower - 1e-9) or np.any(hi > tiled.upper + 1e-9):
         raise ScenarioError("field.lower", f"the planning box {lo.tolist()} .. {hi.tolist()} is not inside the tiled "
                             f"field {path} ({tiled.lower.tolist()} .. {tiled.upper.tolist()})")  # fmt: skip

@@ -286,23 +286,100 @@ def test_not_a_field(tmp_path):
         open_tiled(tmp_path / "other.zarr")
 
 
-def _edit_meta(store, fn):
+def _edit_meta(store, fn, reseal=False):
+    """Edit the store's metadata with ``fn``; ``reseal``: recompute its checksum (a forged store
+    whose values the value checks must still refuse)."""
     path = store / "zarr.json"
     doc = json.load(open(path))
-    fn(doc["attributes"]["fisher_tiled_field"])
+    meta = doc["attributes"]["fisher_tiled_field"]
+    fn(meta)
+    if reseal:
+        meta[tiled_mod.CHECKSUM_KEY] = tiled_mod._meta_digest(meta)
     json.dump(doc, open(path, "w"))
 
 
 def test_incomplete_and_bad_meta(store):
-    _edit_meta(store, lambda m: m.update(complete=False))
+    _edit_meta(store, lambda m: m.update(complete=False), reseal=True)
     with pytest.raises(TiledFieldError, match="incomplete"):
         open_tiled(store)
-    _edit_meta(store, lambda m: m.update(complete=True, kernel="nope"))
+    _edit_meta(store, lambda m: m.update(complete=True, kernel="nope"), reseal=True)
     with pytest.raises(TiledFieldError, match="kernel"):
         open_tiled(store)
-    _edit_meta(store, lambda m: m.update(kernel="trace", blocks={"99.0.0": "0" * 64}))
+    _edit_meta(store, lambda m: m.update(kernel="trace", blocks={"99.0.0": "0" * 64}), reseal=True)
     with pytest.raises(TiledFieldError, match="outside the grid"):
         open_tiled(store)
+    _edit_meta(store, lambda m: m.update(version=1))
+    with pytest.raises(TiledFieldError, match="format version '1', expected 2; rebuild the store"):
+        open_tiled(store)
+
+
+def _drop_block(m):
+    m["blocks"].pop(sorted(m["blocks"])[0])
+
+
+# the edits of the issue (a dropped block reads as zeros, a relabelled kernel, a changed visibility
+# or voxel size) and the other keys: every one is refused by the checksum over all the metadata
+META_EDITS = {
+    "drop_block": _drop_block,
+    "kernel": lambda m: m.update(kernel="position_trace"),
+    "visibility_a2": lambda m: m["visibility"].update(a2=-5.0),
+    "voxel_size": lambda m: m.update(voxel_size=0.5),
+    "dtype": lambda m: m.update(dtype="float32"),
+    "perturbation": lambda m: m.update(perturbation="centred" if m["perturbation"] == "global" else "global"),
+    "sigma": lambda m: m.update(sigma=2 * m["sigma"]),
+    "max_range": lambda m: m.update(max_range=None),
+    "lower": lambda m: m.update(lower=[m["lower"][0] + 0.1, *m["lower"][1:]]),
+    "block_voxels": lambda m: m.update(block_voxels=[8, 8, 8]),
+    "landmarks_checksum": lambda m: m.update(landmarks_checksum="0" * 64),
+    "inputs": lambda m: m["inputs"].update(n_landmarks=800),
+    "arrays": lambda m: m["arrays"].update(kernels="0" * 64),
+    "checksum": lambda m: m.update(meta_sha256="0" * 64),
+    "extra_key": lambda m: m.update(note="x"),
+}
+
+
+@pytest.mark.parametrize("edit", sorted(META_EDITS))
+def test_any_metadata_edit_is_refused(store, edit):
+    _edit_meta(store, META_EDITS[edit])
+    with pytest.raises(TiledFieldError) as info:
+        open_tiled(store)
+    msg = str(info.value)
+    assert msg.startswith(f"{store}: the store's metadata ({store / 'zarr.json'}) does not match its checksum"), msg
+    assert "\n" not in msg
+
+
+@pytest.mark.parametrize("node,edit", [
+    ("kernels", lambda d: d.update(fill_value=1.0)),
+    ("kernels", lambda d: d["chunk_key_encoding"]["configuration"].update(separator=".")),
+    ("kernels", lambda d: d.update(codecs=d["codecs"][:1])),
+    ("landmarks", lambda d: d.update(shape=[d["shape"][0] - 1, 3])),
+])  # fmt: skip
+def test_array_metadata_edit_is_refused(store, node, edit):
+    path = store / node / "zarr.json"
+    doc = json.load(open(path))
+    edit(doc)
+    json.dump(doc, open(path, "w"))
+    with pytest.raises(TiledFieldError, match=f"^{store}: the {node} array's metadata .* does not match the checksum "
+                                              "recorded in the store's metadata"):  # fmt: skip
+        open_tiled(store)
+
+
+def test_store_records_its_inputs(tmp_path):
+    pts, _ = _landmarks(50, seed=9)
+    vis = _vis("quadratic")
+    t = build_tiled(pts, LOWER, UPPER, VS, vis, tmp_path / "m.zarr", block_voxels=4, client="inline", **KW)
+    same = tiled_mod.field_inputs(pts, LOWER, UPPER, VS, vis, **KW)
+    assert t.inputs == same and open_tiled(tmp_path / "m.zarr").input_differences(same) == []
+    fewer = tiled_mod.field_inputs(pts[:40], LOWER, UPPER, VS, vis, **KW)
+    assert t.input_differences(fewer)[0] == ("n_landmarks", 50, 40)
+    moved = tiled_mod.field_inputs(pts + 0.01, LOWER, UPPER, VS, vis, **KW)
+    assert [d[0] for d in t.input_differences(moved)] == ["landmarks_sha256"]
+    other = tiled_mod.field_inputs(pts, LOWER, UPPER, 0.5, vis, sigma=SIGMA, min_range=0.05, max_range=2.0)
+    assert t.input_differences(other) == [("voxel_size", VS, 0.5), ("max_range", RMAX, 2.0)]
+    assert tiled_mod.describe_input("n_landmarks", 800) == "800 landmarks"
+    t.add_landmarks(pts[:3] + 0.5)  # an update records the new landmarks
+    grown = tiled_mod.field_inputs(np.concatenate([pts, pts[:3] + 0.5]), LOWER, UPPER, VS, vis, **KW)
+    assert open_tiled(tmp_path / "m.zarr").input_differences(grown) == []
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "delete"])
@@ -361,3 +438,212 @@ def test_field_imports_without_the_scale_extra():
             "import field\nfrom field import build_tiled, open_tiled\nprint('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "ok" in out.stdout, out.stderr
+
+
+# ------------------------------------------------------------------------------------------------ hostile files
+
+# Each case runs in a subprocess under an address-space limit and a timeout (tests.helpers.run_bounded):
+# the old reads hung on a FIFO and read /dev/zero without end.
+_HOSTILE_CHILD = r"""
+import json, os, shutil, sys
+import numpy as np
+from field import open_tiled
+cases, src, work, ref = json.loads(os.environ["CASES"])
+ref = np.load(ref)
+out = {}
+for name, op in cases:
+    dst = os.path.join(work, name)
+    shutil.copytree(src, dst, symlinks=True)
+    kind, rel, arg = op
+    target = os.path.join(dst, rel)
+    if kind == "fifo":
+        os.unlink(target); os.mkfifo(target)
+    elif kind == "symlink":
+        os.unlink(target); os.symlink(arg, target)
+    elif kind == "oversize":
+        with open(target, "r+b") as fh:
+            fh.truncate(int(arg))
+    elif kind == "folder":
+        os.unlink(target); os.mkdir(target)
+    elif kind == "delete":
+        os.unlink(target)
+    elif kind == "rename":
+        os.replace(target, os.path.join(dst, arg))
+    elif kind == "swap":
+        other = os.path.join(dst, arg)
+        os.replace(target, target + ".x"); os.replace(other, target); os.replace(target + ".x", other)
+    elif kind == "extra":
+        open(target, "wb").write(b"not a chunk")
+    elif kind == "json":
+        doc = json.load(open(target))
+        node = doc
+        *path, last = arg[0]
+        for k in path:
+            node = node[k]
+        if arg[1] == "__delete__":
+            node.pop(last, None)
+        else:
+            node[last] = arg[1]
+        json.dump(doc, open(target, "w"))
+    elif kind == "text":
+        open(target, "w").write(arg)
+    try:
+        data = open_tiled(dst).subfield().kernel_data
+        out[name] = "equal" if np.array_equal(data, ref) else "different"
+    except ValueError as exc:
+        out[name] = "ValueError: " + str(exc)
+    except Exception as exc:
+        out[name] = "other " + type(exc).__name__ + ": " + str(exc)
+print(json.dumps(out))
+"""
+
+
+def _hostile(store, tmp_path, cases):
+    from tests.helpers import run_bounded
+
+    ref = tmp_path / "ref.npy"
+    np.save(ref, open_tiled(store).subfield().kernel_data)
+    work = tmp_path / "work"
+    work.mkdir()
+    env = {"CASES": json.dumps([cases, str(store), str(work), str(ref)])}
+    res = run_bounded(_HOSTILE_CHILD, timeout=60, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _rel_chunks(store):
+    return [os.path.relpath(c, store) for c in _chunk_files(store)]
+
+
+def test_hostile_chunk_files_are_refused_by_name(store, tmp_path):
+    chunk = _rel_chunks(store)[3]
+    cases = [
+        ("fifo", ["fifo", chunk, None]),
+        ("dev_zero", ["symlink", chunk, "/dev/zero"]),
+        ("oversize", ["oversize", chunk, 2**30]),
+        ("folder", ["folder", chunk, None]),
+        ("meta_fifo", ["fifo", "zarr.json", None]),
+        ("meta_dev_zero", ["symlink", "zarr.json", "/dev/zero"]),
+        ("kernels_meta_fifo", ["fifo", "kernels/zarr.json", None]),
+        ("landmarks_chunk_fifo", ["fifo", _rel_chunks_of(store, "landmarks")[0], None]),
+    ]
+    out = _hostile(store, tmp_path, cases)
+    for name, (_, rel, _) in cases:
+        msg = out[name]
+        assert msg.startswith(f"ValueError: {tmp_path / 'work' / name}: "), (name, msg)
+        assert os.path.join(name, rel) in msg and "\n" not in msg, (name, msg)
+        kind = {"fifo": "a FIFO", "dev_zero": "a character device", "oversize": "more than the limit",
+                "folder": "a folder"}.get(name, "a FIFO" if "fifo" in name else "character device")
+        assert kind in msg, (name, msg)
+
+
+def _rel_chunks_of(store, node):
+    out = []
+    for root, _, files in os.walk(store / node):
+        out += [os.path.relpath(os.path.join(root, f), store) for f in files if f != "zarr.json"]
+    return sorted(out)
+
+
+def test_chunk_swapped_after_open_is_refused(store):
+    f = open_tiled(store)
+    chunk = _chunk_files(store)[2]
+    os.unlink(chunk)
+    os.mkfifo(chunk)
+    with pytest.raises(TiledFieldError, match=f"block .*: {chunk} is a FIFO, not a regular file"):
+        f.subfield()
+
+
+def test_fuzz_mutated_stores(store, tmp_path):
+    """Edited metadata keys and values, dropped, renamed, swapped and replaced chunks, FIFOs and
+    /dev/zero: each store opens with the original numbers or raises a one-line ValueError."""
+    rng = np.random.default_rng(0)
+    chunks = _rel_chunks(store)
+    meta = json.load(open(store / "zarr.json"))["attributes"]["fisher_tiled_field"]
+    values = [None, 0, -5, 0.5, 1e308, "x", [], {}, True, [1, 2, 3]]
+    cases = []
+    for key in sorted(meta):
+        cases.append((f"del_{key}", ["json", "zarr.json", [["attributes", "fisher_tiled_field", key], "__delete__"]]))
+        v = values[int(rng.integers(len(values)))]
+        cases.append((f"set_{key}", ["json", "zarr.json", [["attributes", "fisher_tiled_field", key], v]]))
+    for key in ("shape", "chunk_grid", "data_type", "fill_value", "codecs", "zarr_format"):
+        v = values[int(rng.integers(len(values)))]
+        cases.append((f"kernels_{key}", ["json", "kernels/zarr.json", [[key], v]]))
+    cases += [
+        ("meta_garbage", ["text", "zarr.json", "{not json"]),
+        ("meta_deep", ["text", "zarr.json", "[" * 100000]),
+        ("kernels_meta_garbage", ["text", "kernels/zarr.json", "[]"]),
+        ("drop_chunk", ["delete", chunks[0], None]),
+        ("rename_chunk", ["rename", chunks[1], "kernels/c/99"]),
+        ("swap_chunks", ["swap", chunks[2], chunks[3]]),
+        ("fifo_chunk", ["fifo", chunks[4], None]),
+        ("zero_chunk", ["symlink", chunks[5], "/dev/zero"]),
+        ("null_chunk", ["symlink", chunks[6], "/dev/null"]),
+        ("extra_file", ["extra", "kernels/c/notes.txt", None]),  # not read: opens with the original numbers
+    ]
+    out = _hostile(store, tmp_path, cases)
+    assert out.pop("extra_file") == "equal"
+    assert len(out) == len(cases) - 1
+    for name, msg in out.items():
+        assert msg.startswith(f"ValueError: {tmp_path / 'work' / name}"), (name, msg)
+        assert "\n" not in msg and len(msg) < 600, (name, msg)
+
+
+# ------------------------------------------------------------------------------------------------ scheduler
+
+
+def _serve(handler_factory):
+    import socketserver
+    import threading
+
+    server = socketserver.ThreadingTCPServer(("127.0.0.1", 0), handler_factory)
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
+
+
+@pytest.mark.timeout(40)
+@pytest.mark.parametrize("server", ["http", "eager_text"])
+def test_scheduler_that_is_not_dask(tmp_path, monkeypatch, server):
+    """An HTTP server waits for a request (no handshake within the timeout); a proxy that answers
+    text at once (read by Dask as a frame length of 3 EiB): one line naming the key, in time."""
+    import http.server
+    import socketserver
+    import time
+
+    pytest.importorskip("distributed")
+
+    class Eager(socketserver.BaseRequestHandler):
+        def handle(self):
+            self.request.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
+
+    monkeypatch.setattr(tiled_mod, "SCHEDULER_TIMEOUT_S", 2.0)
+    srv = _serve(http.server.SimpleHTTPRequestHandler if server == "http" else Eager)
+    addr = f"tcp://127.0.0.1:{srv.server_address[1]}"
+    pts, _ = _landmarks(20)
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(ConnectionError) as info:
+            build_tiled(pts, LOWER, UPPER, VS, _vis("quadratic"), tmp_path / "m.zarr", client=addr,
+                        client_key="--scheduler", **KW)  # fmt: skip
+    finally:
+        srv.shutdown()
+    elapsed = time.monotonic() - t0
+    msg = str(info.value)
+    assert msg.startswith(f"--scheduler: {addr!r} is not a Dask scheduler ("), msg
+    assert ("no Dask handshake within 2 s" if server == "http" else "a length of") in msg
+    assert "\n" not in msg and elapsed < 2.0 + 3.0
+    assert not os.path.exists(tmp_path / "m.zarr") and not os.path.exists(tmp_path / "m.zarr.tmp")
+
+
+def test_local_cluster_is_quiet():
+    """Without -v no Dask INFO line reaches stderr (scheduler, nanny and worker processes)."""
+    from tests.helpers import run_bounded
+
+    pytest.importorskip("distributed")
+    code = ("import logging\nlogging.basicConfig(level=logging.WARNING)\nfrom field import tiled\n"
+            "ex = tiled._executor(None, 1)\nassert ex.client.submit(lambda: 41 + 1).result() == 42\n"
+            "assert ':8787' not in ex.client.dashboard_link, ex.client.dashboard_link\n"
+            "ex.close()\nprint('ok')")  # fmt: skip
+    res = run_bounded(code, timeout=90, as_bytes=8 * 2**30)
+    assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
+    assert "INFO" not in res.stderr and "distributed." not in res.stderr, res.stderr[-2000:]

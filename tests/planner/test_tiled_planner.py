@@ -82,3 +82,57 @@ def test_planning_box_too_big_for_a_dense_subfield(tmp_path, monkeypatch):
     sc = load_scenario(y)
     with pytest.raises(ScenarioError, match="field.lower/upper"):
         build_field(sc, build_world(sc))
+
+
+def test_store_built_for_other_inputs_is_refused(tmp_path, capsys):
+    """A store serves only the scenario inputs it was built from; build-field --overwrite rebuilds it."""
+    y = tmp_path / "s.yaml"
+    y.write_text(SMALL % ", path: map.zarr")
+    assert main(["build-field", str(y), "--scheduler", "inline", "--quiet"]) == 0
+    store = tmp_path / "map.zarr"
+    cases = {
+        "count": (("count: 600", "count: 300"), f"field.path: {store} was built for 600 landmarks, the scenario has 300"),
+        "textured": (("textured_only: true", "textured_only: false"),
+                     f"field.path: {store} was built for landmarks at other positions"),
+        "range": (("max_range: 3.0", "max_range: 2.0"),
+                  f"field.path: {store} was built for max_range 3.0, the scenario has max_range 2.0"),
+        "voxel": (("voxel_size: 0.5", "voxel_size: 0.25"),
+                  f"field.path: {store} was built for voxel_size 0.5, the scenario has voxel_size 0.25"),
+    }  # fmt: skip
+    for name, ((old, new), expected) in cases.items():
+        other = tmp_path / f"{name}.yaml"
+        other.write_text((SMALL % ", path: map.zarr").replace(old, new))
+        sc = load_scenario(other)
+        with pytest.raises(ScenarioError) as info:
+            build_field(sc, build_world(sc))
+        assert str(info.value).startswith(expected), (name, str(info.value))
+        assert str(info.value).endswith("rebuild it for this scenario: python -m planner build-field SCENARIO "
+                                        "--overwrite")  # fmt: skip
+    assert main(["run", str(tmp_path / "count.yaml"), "--out", str(tmp_path / "o"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: field.path: {store} was built for 600 landmarks, the scenario has 300")
+    assert err.count("\n") == 1
+    # rebuilt for the other scenario, the store serves it
+    assert main(["build-field", str(tmp_path / "count.yaml"), "--scheduler", "inline", "--quiet", "--overwrite"]) == 0
+    sc = load_scenario(tmp_path / "count.yaml")
+    assert build_field(sc, build_world(sc)).landmarks.shape == (300, 3)
+
+
+def test_build_field_scheduler_not_dask_names_the_option(tmp_path, capsys, monkeypatch):
+    import socket
+
+    pytest.importorskip("distributed")
+    import field.tiled
+
+    monkeypatch.setattr(field.tiled, "SCHEDULER_TIMEOUT_S", 1.0)
+    y = tmp_path / "s.yaml"
+    y.write_text(SMALL % "")
+    with socket.socket() as silent:  # listens, never answers (like a dashboard port waiting for a request)
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        addr = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        assert main(["build-field", str(y), "--out", str(tmp_path / "m.zarr"), "--scheduler", addr, "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err == f"error: --scheduler: {addr!r} is not a Dask scheduler (no Dask handshake within 1 s: a dashboard " \
+                  "or another HTTP port?)\n"  # fmt: skip
+    assert not (tmp_path / "m.zarr").exists()
