@@ -647,3 +647,15 @@ def test_local_cluster_is_quiet():
     res = run_bounded(code, timeout=90, as_bytes=8 * 2**30)
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
     assert "INFO" not in res.stderr and "distributed." not in res.stderr, res.stderr[-2000:]
+
+
+def test_scheduler_address_of_a_dask_scheduler_is_accepted(dask_client):
+    """The handshake probe passes a real scheduler: the address connects and runs tasks."""
+    addr = dask_client.scheduler.address
+    assert addr.startswith("tcp://")
+    tiled_mod._probe_scheduler(addr, 5.0, "client")
+    ex = tiled_mod._executor(addr, key="--scheduler")
+    try:
+        assert ex.run(lambda a, b: a * b, [(6, 7), (2, 3)], progress=False) == [42, 6]
+    finally:
+        ex.close()
