@@ -27,11 +27,15 @@ all under one checksum (``meta_sha256``, over the canonical JSON of every other 
 document is read through :mod:`field.safe_io` (a regular file within
 :data:`field.limits.MAX_TILED_META_BYTES`), and every file of the store is ``stat``-ed before
 zarr reads any (a FIFO, a device, a symlink to one, or a chunk larger than a block plus slack is
-refused, naming the file); a block's chunk file is checked again before it is read. A build writes ``map.zarr.tmp`` and renames it onto ``map.zarr`` only after
-every block was written and ``complete`` set, so a half-written store is never taken for a
-whole one; an incremental update clears ``complete`` first and sets it last.
-:func:`open_tiled` refuses a store that is not a field, incomplete, or whose chunks do not
-match their checksums (read lazily: a block is verified when it is first read).
+refused, naming the file); a block's chunk file is checked again before it is read. Planning on
+a store (``field.path``, :func:`scenes.world.tiled_field_of`) compares its ``inputs`` with the
+scenario's (:meth:`TiledField.input_differences`).
+
+A build writes ``map.zarr.tmp`` and renames it onto ``map.zarr`` only after every block was
+written and ``complete`` set, so a half-written store is never taken for a whole one; an
+incremental update clears ``complete`` first and sets it last. :func:`open_tiled` refuses a
+store that is not a field, incomplete, edited, or whose chunks do not match their checksums
+(read lazily: a block is verified when it is first read).
 
 Queries (:meth:`TiledField.metric`, ``information``, ``gradient``, ``best_view``) group the
 positions by block and answer each group from a small dense :class:`InformationField` over the

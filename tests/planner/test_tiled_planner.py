@@ -91,7 +91,8 @@ def test_store_built_for_other_inputs_is_refused(tmp_path, capsys):
     assert main(["build-field", str(y), "--scheduler", "inline", "--quiet"]) == 0
     store = tmp_path / "map.zarr"
     cases = {
-        "count": (("count: 600", "count: 300"), f"field.path: {store} was built for 600 landmarks, the scenario has 300"),
+        "count": (("count: 600", "count: 300"),
+                  f"field.path: {store} was built for 600 landmarks, the scenario has 300"),
         "textured": (("textured_only: true", "textured_only: false"),
                      f"field.path: {store} was built for landmarks at other positions"),
         "range": (("max_range: 3.0", "max_range: 2.0"),
