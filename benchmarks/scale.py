@@ -65,19 +65,27 @@ def site(size, height, n_landmarks, seed=0, street=12.0, lot=28.0):
     return boxes, pts, nrm
 
 
-def _build(pts, lower, upper, store, n_workers):
+def _build(sc, lower, upper, store, n_workers):
+    """Build the site's store for the scenario ``sc`` (the same inputs ``build-field`` uses: the
+    scenario's visibility, sigma, ranges, normals and perturbation, so that planning on it with
+    ``field.path`` finds the store it asks for) over the whole site ``lower``..``upper``."""
     import distributed
 
-    from field import QuadraticVisibility, build_tiled
+    from field import build_tiled
+    from planner.api import world_and_field
+    from scenes import field_max_range, field_normals, field_visibility
 
+    world, _ = world_and_field(sc, need_field=False)
     cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                        dashboard_address=None)  # fmt: skip
     client = distributed.Client(cluster)
     try:
         stats = {}
-        t = build_tiled(pts, lower, upper, VOXEL, QuadraticVisibility.from_fov(math.radians(45)), store,
-                        kernel="trace", sigma=1.0 / 300.0, min_range=0.1, max_range=MAX_RANGE, dtype=np.float32,
-                        block_voxels=BLOCK, client=client, progress=True, overwrite=True, stats=stats)  # fmt: skip
+        t = build_tiled(world.landmarks, lower, upper, sc.field.voxel_size, field_visibility(sc), store,
+                        kernel=sc.field_kernel, sigma=world.camera_sigma, min_range=sc.camera.min_range,
+                        max_range=field_max_range(sc), dtype=np.float32, normals=field_normals(sc, world),
+                        perturbation=sc.field.perturbation, block_voxels=BLOCK, client=client, progress=True,
+                        overwrite=True, stats=stats)  # fmt: skip
     finally:
         client.close()
         cluster.close()
@@ -118,11 +126,12 @@ def _queries(t, n=100_000, seed=1):
             "local_poses": 10_000, "local_cold_s": cold_local, "local_warm_s": warm_local}  # fmt: skip
 
 
-def _plan(boxes, pts, store, size, height, work, seed=0):
-    """RRT* along the first street (y in [2, 10] m), x from 4 m to size - 4 m, on the tiled store."""
+def _write_scenario(boxes, pts, store, size, height, work, seed=0):
+    """The site's scenario (mesh, landmarks and YAML written into ``work``): RRT* along the first
+    street (y in [2, 10] m), x from 4 m to size - 4 m, on the tiled store ``store``."""
     import trimesh
 
-    from planner import plan
+    from planner.api import load
 
     mesh = trimesh.util.concatenate([trimesh.creation.box(bounds=b) for b in boxes])
     mesh.export(work / "site.obj")
@@ -143,10 +152,16 @@ planner: {{name: rrtstar, space: xyz_yaw, time_limit: 30.0, max_iterations: 400,
 objective: {{information_weight: 1.0, metric: trace}}
 """
     (work / "site.yaml").write_text(yaml)
+    return load(work / "site.yaml"), [lower, upper]
+
+
+def _plan(scenario_path, planning_box):
+    from planner import plan
+
     t0 = time.perf_counter()
-    res = plan(work / "site.yaml")
+    res = plan(scenario_path)
     return {"seconds": time.perf_counter() - t0, "solved": bool(res.solved), "path_length_m": float(res.path_length),
-            "cost": float(res.cost), "planning_box": [lower, upper]}  # fmt: skip
+            "cost": float(res.cost), "planning_box": planning_box}  # fmt: skip
 
 
 def main(argv=None):
@@ -165,9 +180,10 @@ def main(argv=None):
                     "kernel": "trace", "dtype": "float32", "max_range_m": MAX_RANGE, "block_voxels": BLOCK},
            "cores": os.cpu_count(), "builds": []}  # fmt: skip
     store = work / "site.zarr"
+    sc, planning_box = _write_scenario(boxes, pts, store, size, height, work)
     t = None
     for w in args.workers:
-        t, rec = _build(pts, lower, upper, store, w)
+        t, rec = _build(sc, lower, upper, store, w)
         out["builds"].append(rec)
         print(json.dumps(rec))
     out["voxels"] = t.n_voxels
@@ -176,7 +192,7 @@ def main(argv=None):
     out["stored_fraction"] = t.stored_nbytes / t.dense_nbytes
     out["queries"] = _queries(t)
     print(json.dumps(out["queries"]))
-    out["plan"] = _plan(boxes, pts, store, size, height, work)
+    out["plan"] = _plan(work / "site.yaml", planning_box)
     print(json.dumps(out["plan"]))
     dest = Path(args.out)
     dest.mkdir(parents=True, exist_ok=True)
