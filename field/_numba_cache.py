@@ -187,5 +187,90 @@ def ensure_cache():
     return FIELD_CACHE_FALLBACK
 
 
+#: Seconds a process waits for another process that compiles the same kernel signature before it
+#: compiles on its own (see :func:`install_compile_lock`).
+COMPILE_LOCK_WAIT_S = 900.0
+
+
+def _lock_path(cache, sig):
+    folder = getattr(cache, "_cache_path", None)
+    index = getattr(cache, "_index_name", None)
+    if not folder or not index:
+        return None
+    digest = hashlib.sha256(repr(sig).encode()).hexdigest()[:16]
+    return os.path.join(folder, f"{index}.{digest}.lock")
+
+
+def install_compile_lock():
+    """One compile per kernel signature across processes (idempotent; POSIX only).
+
+    Two processes that need the same uncached kernel (the test suite's workers, Dask workers, two
+    runs started together) would each compile it. With this, the compile of one of the packages'
+    cached kernels for a signature takes an exclusive ``flock`` on a lock file in the kernel's
+    cache folder: a second process waits for it (at most :data:`COMPILE_LOCK_WAIT_S`), then
+    finds the kernel in numba's cache and loads it instead of compiling. A lock is released when
+    its compile ends, also by an exception, and by the kernel when a process dies. Nested compiles
+    (a kernel's callees) take their own locks, in call order, so the call graph orders them and
+    two processes cannot wait on each other. Nothing changes when caching is off.
+    """
+    try:
+        import fcntl
+        import time
+
+        from numba.core import dispatcher, sigutils
+    except ImportError:  # pragma: no cover - not POSIX, or another numba
+        return False
+    cls = dispatcher.Dispatcher
+    if getattr(cls.compile, "_fisher_locked", False):
+        return True
+    original = cls.compile
+    held = set()
+
+    def compile(self, sig):
+        cache = getattr(self, "_cache", None)
+        py_func = getattr(self, "py_func", None)
+        if cache is None or py_func is None or not _ours(py_func.__code__.co_filename):
+            return original(self, sig)
+        try:
+            args, _ = sigutils.normalize_signature(sig)
+            if self.overloads.get(tuple(args)) is not None:
+                return original(self, sig)
+        except Exception:  # an unusual signature: numba reports it
+            return original(self, sig)
+        path = _lock_path(cache, sig)
+        if path is None or path in held:
+            return original(self, sig)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            return original(self, sig)
+        try:
+            deadline = time.monotonic() + COMPILE_LOCK_WAIT_S
+            while True:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() > deadline:
+                        log.warning("waited %.0f s for another process compiling %s; compiling here",
+                                    COMPILE_LOCK_WAIT_S, py_func.__qualname__)  # fmt: skip
+                        break
+                    time.sleep(0.05)
+                except OSError:
+                    break
+            held.add(path)
+            try:
+                return original(self, sig)
+            finally:
+                held.discard(path)
+        finally:
+            os.close(fd)  # releases the flock
+
+    compile._fisher_locked = True
+    cls.compile = compile
+    return True
+
+
 install_keyed_locators()
 ensure_cache()
+install_compile_lock()
