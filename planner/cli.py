@@ -6,7 +6,12 @@
 ``python -m planner build-field SCENARIO --out map.zarr`` (the field as a tiled store built on
 Dask, :mod:`field.tiled`; plan on it with ``field.path: map.zarr``).
 
-Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved.
+Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 2 not solved,
+130 interrupted (Ctrl-C: the line ``interrupted`` on stderr).
+
+``--out`` of ``run``/``optimize`` is a new folder or a result folder of ours (its ``result.json``
+run record); replacing an earlier run there needs ``--force``, and a folder holding files that no
+run wrote is refused even then (:func:`planner.result.check_out_folder`).
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
 one-line summary goes to stdout.
 """
@@ -25,6 +30,10 @@ from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 __all__ = ["main", "build_parser"]
 
 EXIT_SOLVED, EXIT_ERROR, EXIT_UNSOLVED = 0, 1, 2
+#: Exit status after Ctrl-C (SIGINT): 128 + the signal number, as a shell reports it.
+EXIT_INTERRUPTED = 130
+_FORCE_HELP = ("replace the earlier run in --out (a result folder of ours only; files that no run wrote are "
+               "never deleted)")
 
 
 class UsageError(Exception):
@@ -43,7 +52,8 @@ def build_parser():
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="plan a scenario and write result.json, path.csv, plan.png")
     r.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
-    r.add_argument("--out", required=True, help="output folder (created)")
+    r.add_argument("--out", required=True, help="output folder: a new one, or a result folder of ours (with --force)")
+    r.add_argument("--force", action="store_true", help=_FORCE_HELP)
     r.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     r.add_argument("--time-limit", type=float, default=None, help="planning time limit, s")
     r.add_argument("--max-iterations", type=int, default=None, help="planner iteration limit")
@@ -63,7 +73,8 @@ def build_parser():
     o = sub.add_parser("optimize", help="optimize a smooth trajectory (B-spline in x, y, z, yaw) on the field's "
                                         "gradients; writes result.json, trajectory.csv, trajectory.png")
     o.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
-    o.add_argument("--out", required=True, help="output folder (created)")
+    o.add_argument("--out", required=True, help="output folder: a new one, or a result folder of ours (with --force)")
+    o.add_argument("--force", action="store_true", help=_FORCE_HELP)
     o.add_argument("--init", choices=TRAJECTORY_INITS, default=None,
                    help="initial guess (default: the scenario's trajectory.init, rrtstar)")
     o.add_argument("--backend", choices=BACKEND_NAMES, default="field",
@@ -276,9 +287,21 @@ def _cmd_view(args):
     return EXIT_SOLVED
 
 
+def _check_out(args):
+    """``--out`` checked before the work (planning takes minutes): the error line, or None."""
+    from planner.result import check_out_folder
+
+    try:
+        check_out_folder(args.out, force=args.force)
+    except (ValueError, OSError) as exc:
+        return f"error: {_one_line(exc)}\n"
+    return None
+
+
 def _cmd_optimize(args):
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        sys.stderr.write(f"error: --out: {args.out} exists and is not a folder\n")
+    bad = _check_out(args)
+    if bad:
+        sys.stderr.write(bad)
         return EXIT_ERROR
     overrides = {"backend": args.backend}
     if args.seed is not None:
@@ -289,7 +312,7 @@ def _cmd_optimize(args):
         from planner.trajectory import optimize_trajectory
 
         result = optimize_trajectory(args.scenario, init=args.init, **overrides)
-        result.save(args.out, plot=not args.no_plot)
+        result.save(args.out, plot=not args.no_plot, force=args.force)
     except _known_errors() as exc:
         sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
@@ -300,8 +323,10 @@ def _cmd_optimize(args):
 def _known_errors():
     """Expected failures, reported as one line and exit status 1: bad input (ValueError and
     ScenarioError, the JSON and Unicode errors included), the OSError family (a missing or
-    unreadable file, an ``--out`` that is a file, a full disk) and MemoryError."""
-    errs = [ValueError, OSError, MemoryError]
+    unreadable file, an ``--out`` that is a file, a full disk, a folder locked by another
+    writer), MemoryError and RecursionError (input nested too deeply, a ``result.json`` of
+    thousands of nested lists)."""
+    errs = [ValueError, OSError, MemoryError, RecursionError]
     try:
         from scenes import ScenarioError
 
@@ -312,9 +337,15 @@ def _known_errors():
 
 
 def _one_line(exc):
-    """The first line of an exception's message (its type for an empty one), at most 500 characters."""
+    """The first line of an exception's message (its type for an empty one), whole up to
+    :data:`planner.limits.MAX_ERROR_LINE_CHARS`; a longer one keeps its start and its end (where
+    the cause is) and loses the middle."""
+    from planner.limits import MAX_ERROR_LINE_CHARS
+
     if isinstance(exc, MemoryError):
         text = f"out of memory ({str(exc).strip() or 'MemoryError'})"
+    elif isinstance(exc, RecursionError):
+        text = f"input nested too deeply ({str(exc).strip() or 'RecursionError'})"
     elif isinstance(exc, OSError) and exc.strerror:
         where = f": {exc.filename}" if exc.filename else ""
         text = f"{exc.strerror}{where}"
@@ -322,11 +353,32 @@ def _one_line(exc):
         text = str(exc).strip() or type(exc).__name__
     lines = text.splitlines() or [type(exc).__name__]
     line = lines[0]
-    return line if len(line) <= 500 else line[:497] + "..."
+    if len(line) <= MAX_ERROR_LINE_CHARS:
+        return line
+    cut = " [... {} characters left out ...] "
+    keep = MAX_ERROR_LINE_CHARS - len(cut.format(len(line)))
+    head = keep // 3
+    tail = keep - head
+    return line[:head] + cut.format(len(line) - head - tail) + line[-tail:]
 
 
 def main(argv=None):
-    """Entry point; returns the exit status (0 solved, 1 error, 2 not solved)."""
+    """Entry point; returns the exit status (0 solved, 1 error, 2 not solved, 130 interrupted).
+
+    Ctrl-C (SIGINT, ``KeyboardInterrupt``) at any point prints the one line ``interrupted`` on
+    stderr, no traceback; a run being saved is then either complete or absent."""
+    progress = []
+    try:
+        return _main(argv, progress)
+    except KeyboardInterrupt:
+        for p in progress:
+            p.close()
+        sys.stderr.write("interrupted\n")
+        sys.stderr.flush()
+        return EXIT_INTERRUPTED
+
+
+def _main(argv, progress_printers):
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -361,8 +413,9 @@ def main(argv=None):
         v = getattr(args, attr)
         if v is not None:
             overrides[key] = v
-    if os.path.exists(args.out) and not os.path.isdir(args.out):  # before planning, not after
-        sys.stderr.write(f"error: --out: {args.out} exists and is not a folder\n")
+    bad = _check_out(args)  # before planning, not after
+    if bad:
+        sys.stderr.write(bad)
         return EXIT_ERROR
     if args.view:  # before planning: a missing optional dependency is one line, not a lost plan
         try:
@@ -373,13 +426,15 @@ def main(argv=None):
             sys.stderr.write(f"error: --view: {exc}\n")
             return EXIT_ERROR
     progress = None if args.quiet else _ProgressPrinter(sys.stderr)
+    if progress is not None:
+        progress_printers.append(progress)
     try:
         from planner.api import plan
 
         result = plan(args.scenario, on_progress=progress, **overrides)
         if progress is not None:
             progress.close()
-        result.save(args.out, plot=not args.no_plot, view=args.view)
+        result.save(args.out, plot=not args.no_plot, view=args.view, force=args.force)
     except _known_errors() as exc:
         if progress is not None:
             progress.close()

@@ -302,7 +302,16 @@ def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusio
     _check_eval_budget(t, float(spacing), len(world.landmarks), occlusion)
     seed = int(meta.get("seed", 0)) if seed is None else int(seed)
     ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
-    if write:
+    if write:  # under the writers' lock, and only beside the run that was evaluated
+        from .limits import MAX_RESULT_FILE_BYTES
+        from .result import read_json_record, folder_lock
+
         summary = {"result_dir": str(d), "run_id": meta.get("run_id"), **ev.summary(), "per_pose": ev.per_pose()}
-        atomic_write_bytes(d / "localization.json", (json.dumps(summary, indent=2) + "\n").encode())
+        with folder_lock(d):
+            now = read_json_record(d / "result.json", MAX_RESULT_FILE_BYTES)
+            if now is None or now.get("run_id") != meta.get("run_id"):
+                held = "no complete run" if now is None else f"run {now.get('run_id')}"
+                raise ValueError(f"result_dir: {d} now holds {held}, not run {meta.get('run_id')} that was "
+                                 "evaluated (written meanwhile); localization.json not written, evaluate again")
+            atomic_write_bytes(d / "localization.json", (json.dumps(summary, indent=2) + "\n").encode())
     return ev

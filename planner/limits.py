@@ -29,3 +29,16 @@ RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
 #: The information objective is degenerate (an error) when the metric's spread over random
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).
 DEGENERATE_RTOL = 1e-9
+
+#: Files that later commands add to a run's result folder beside the run's own record
+#: (``planner evaluate`` writes ``localization.json``, ``planner view DIR`` writes ``view.html``):
+#: recognized as ours by their content (:func:`planner.result.check_out_folder`), never by name alone.
+COMPANION_FILES = ("localization.json", "view.html")
+
+#: Seconds a writer into a result folder (``run``/``optimize --out``, ``evaluate``) waits for the
+#: lock held by another writer into a folder of the same parent before it is refused (one line).
+OUT_LOCK_TIMEOUT_S = 60.0
+
+#: Longest error line the CLI prints (characters); a longer one keeps its start and its end (the
+#: cause) and loses the middle.
+MAX_ERROR_LINE_CHARS = 1000

@@ -16,7 +16,8 @@ import numpy as np
 from field.atomic import atomic_write
 from field.rotations import matrix_to_quat_wxyz
 
-__all__ = ["PlanResult", "PlotContext", "atomic_write_bytes"]
+__all__ = ["PlanResult", "PlotContext", "atomic_write_bytes", "check_out_folder", "folder_lock", "write_run_folder",
+           "OutFolderState"]
 
 
 @dataclass(frozen=True)
@@ -172,43 +173,50 @@ class PlanResult:
                 w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
         return buf.getvalue()
 
-    def save(self, directory, plot=True, run_id=None, view=False):
+    def save(self, directory, plot=True, run_id=None, view=False, force=False):
         """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
         ``directory``, as one run.
 
-        The files are written into a temporary folder next to ``directory`` first. A new
-        ``directory`` is then that folder, renamed into place (all files or none). An existing
-        one gets the new files by rename, ``result.json`` last, after ``result.json`` and every
-        result file of an earlier run that this run does not write (a ``plan.png``, a
-        ``localization.json``) were removed: at every moment the folder holds either no
-        ``result.json`` or one run's complete set. ``result.json`` records the run id and the
-        SHA-256 of each file, which ``planner evaluate`` checks.
+        ``directory`` must be a new (or empty) folder, or a result folder of ours; one that holds
+        an earlier run is replaced only with ``force=True``, and a folder holding files no run
+        wrote is refused even then (:func:`check_out_folder`, ``ValueError`` naming ``--out``).
+        The files are written into a temporary folder next to ``directory`` first, under the
+        folder's writers' lock (:func:`write_run_folder`): a new ``directory`` is that folder
+        renamed into place (all files or none); in an existing one, at every moment the folder
+        holds either no ``result.json`` or one run's complete set. ``result.json`` records the run
+        id and the SHA-256 of each file, which ``planner evaluate`` checks.
+
+        A picture that fails to render does not lose the run: the other files are saved, a
+        warning is logged and ``result.json``'s ``missing_pictures`` records the reason.
 
         ``view=True`` also writes ``view.html``, the interactive 3D view (:func:`planner.view.write_view`;
-        needs plotly, ``pip install -e '.[view]'``, and the scenario).
+        needs plotly, ``pip install -e '.[view]'``, and the scenario), as one of the run's files.
 
         Returns the directory as a :class:`pathlib.Path`.
         """
-        d = Path(directory)
-        if d.exists() and not d.is_dir():
-            raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+        d = out_folder(directory)
+        check_out_folder(d, force=force)  # before the picture and the view are rendered
+        if view and self.scenario is None:
+            raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
         files = {"path.csv": self.path_csv().encode()}
         if self.scenario is not None:
             import yaml
 
             files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
+        meta = self.to_dict()
         if plot:
-            files["plan.png"] = self.render_png()
-        write_run_folder(d, files, self.to_dict(), run_id)
+            render_picture(files, meta, "plan.png", self.render_png)
+        extra = None
         if view:
-            if self.scenario is None:
-                raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
             if len(self.positions):
                 from .view import VIEW_FILE, write_view
 
-                write_view(d, d / VIEW_FILE)  # after the run's files are in place (it reads them)
+                def extra(folder):  # in the temporary folder, after the run's files (it reads them)
+                    write_view(folder, folder / VIEW_FILE)
+                    return [VIEW_FILE]
             else:
                 logging.getLogger(__name__).warning("view: no path (%s); view.html not written", self.status)
+        write_run_folder(d, files, meta, run_id, force=force, extra=extra)
         return d
 
     # -- picture ------------------------------------------------------------------------
@@ -232,6 +240,21 @@ class PlanResult:
         else:
             title += f"\nnot solved: {self.status}"
         return top_view_png(fig, ax, title)
+
+
+def render_picture(files, meta, name, render):
+    """Add the picture ``render()`` (PNG bytes) to a run's ``files`` as ``name``; when rendering
+    fails (any exception: a bad font, a title matplotlib cannot lay out, ...) log a warning and
+    record the reason in ``meta["missing_pictures"][name]`` instead, so that the run is saved
+    without it."""
+    try:
+        files[name] = render()
+    except Exception as exc:  # noqa: BLE001 - a picture must never lose the run
+        text = str(exc).strip()
+        reason = f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
+        logging.getLogger(__name__).warning("%s: the picture could not be rendered (%s); the run is saved without it",
+                                            name, reason)  # fmt: skip
+        meta.setdefault("missing_pictures", {})[name] = reason
 
 
 def _umask():
@@ -265,11 +288,11 @@ def draw_path_top_view(fig, ax, positions, rotations, information, metric):
 
 
 def top_view_png(fig, ax, title):
-    """Finish a top view (equal axes in m, ``title``, legend) and return it as PNG bytes."""
+    """Finish a top view (equal axes in m, ``title`` as plain text, legend) and return it as PNG bytes."""
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, usetex=False, parse_math=False)  # plain text: a name may hold "$"
     ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
@@ -311,16 +334,240 @@ def draw_scene_top_view(ax, ctx):
     ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
 
 
-def write_run_folder(directory, files, meta, run_id=None):
+# ----------------------------------------------------------------------------- result folders
+#: The journal a writer puts into an existing result folder before it changes anything there: the
+#: names of every file of ours the folder may hold until the new run's ``result.json`` is in place
+#: (a writer killed midway leaves it, and the next writer recognizes the folder by it).
+JOURNAL_FILE = ".planner-write.json"
+
+
+def _temp_pattern(name):
+    """Regex of the temporary names ``tempfile.mkdtemp``/``mkstemp`` give next to ``name``
+    (``.NAME.XXXXXXXX.tmp``; our run folders and atomic file writes)."""
+    import re
+
+    return re.compile(rf"^\.{re.escape(name)}\.[a-z0-9_]{{8}}\.tmp$")
+
+
+def out_folder(directory):
+    """The ``--out`` folder as a :class:`pathlib.Path`, after the checks that need no file system
+    state: refuses ``None``, an empty string (an unset shell variable: it would name the current
+    folder) and the current folder itself (``ValueError`` naming ``--out``)."""
+    import os
+
+    if directory is None or (isinstance(directory, (str, bytes)) and not os.fsdecode(directory)):
+        raise ValueError(f"--out: must name a folder for the run, got {directory!r} "
+                         "(an empty name would write into the current folder)")  # fmt: skip
+    d = Path(os.fsdecode(directory))
+    try:
+        here = os.path.samefile(d, os.getcwd()) if d.exists() else False
+    except OSError:
+        here = False
+    if here:
+        raise ValueError(f"--out: {directory} is the current folder; give a new folder for the run")
+    return d
+
+
+def read_json_record(path, max_bytes):
+    """The JSON object in the regular file ``path`` (at most ``max_bytes``), or None when it is
+    missing, not a regular file, too large, not UTF-8 JSON or not an object."""
+    from field.safe_io import read_bounded
+
+    try:
+        data = json.loads(read_bounded(path, "--out", max_bytes).decode("utf-8"))
+    except (OSError, ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _record_names(meta):
+    """Names of the run files a ``result.json`` (or journal) record lists, or None when ``meta``
+    is not a run record of ours (a string ``run_id`` and a ``files`` mapping)."""
+    from .limits import RUN_FILES
+
+    if not isinstance(meta, dict) or not isinstance(meta.get("run_id"), str) or not isinstance(meta.get("files"), dict):
+        return None
+    return {n for n in meta["files"] if n in RUN_FILES} | {"result.json"}
+
+
+def _is_companion(path):
+    """``path`` is a file a later command of ours added to the folder: a ``localization.json`` of
+    ``planner evaluate`` (its first key ``result_dir``) or a ``view.html`` of ``planner view``
+    (its ``<title>...: 3D view</title>``)."""
+    import os
+    import stat
+
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return False
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False
+    if path.name == "localization.json":
+        return head.startswith(b'{\n  "result_dir": ')
+    if path.name == "view.html":
+        return b": 3D view</title>" in head and b"<html" in head.lower()
+    return False
+
+
+@dataclass(frozen=True)
+class OutFolderState:
+    """What :func:`check_out_folder` found at an ``--out`` folder.
+
+    ``exists``: the folder exists. ``run_id``: the run whose complete set it holds (None: none).
+    ``ours``: names of the files in it that our writers wrote (removable when replaced),
+    ``temporaries``: stale temporary files of ours in it (``.NAME.XXXXXXXX.tmp``, the journal).
+    """
+
+    exists: bool
+    run_id: str | None = None
+    ours: frozenset = frozenset()
+    temporaries: frozenset = frozenset()
+
+
+def check_out_folder(directory, force=False):
+    """Check that a run may be written into ``directory`` (the ``--out`` of ``run``/``optimize``).
+
+    Allowed: a new folder; an empty folder; a result folder of ours -- recognized by its run
+    record (a ``result.json`` with our ``run_id`` and ``files``, or the journal of a writer that
+    was killed midway) -- whose every file is ours (the record's files, ``result.json``, the
+    ``localization.json``/``view.html`` of later commands, stale temporaries). A folder that holds
+    a complete earlier run is replaced only with ``force=True`` (``--force``). Refused
+    (``ValueError`` naming ``--out``): an empty name, the current folder, a file, a folder that
+    is not a result folder of ours, and a result folder that also holds files no run wrote --
+    these are never deleted, even with ``force``.
+
+    Returns an :class:`OutFolderState`.
+    """
+    import os
+
+    from .limits import MAX_RESULT_FILE_BYTES, RUN_FILES
+
+    d = out_folder(directory)
+    if not os.path.lexists(d):
+        return OutFolderState(exists=False)
+    if not d.is_dir():
+        raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+    try:
+        entries = sorted(p.name for p in d.iterdir())
+    except OSError as exc:
+        raise ValueError(f"--out: cannot list {d}: {exc.strerror or type(exc).__name__}") from None
+    if not entries:
+        return OutFolderState(exists=True)
+    meta = read_json_record(d / "result.json", MAX_RESULT_FILE_BYTES) if "result.json" in entries else None
+    names = _record_names(meta)
+    journal = _record_names(read_json_record(d / JOURNAL_FILE, MAX_RESULT_FILE_BYTES)) if JOURNAL_FILE in entries else None
+    if names is None and journal is None:
+        why = "its result.json is not a run record of the planner" if "result.json" in entries else "no result.json"
+        raise ValueError(f"--out: {d} is a folder that is not a result folder of the planner ({why}); "
+                         "give a new folder for the run")  # fmt: skip
+    names = (names or set()) | (journal or set())
+    ours, temporaries, foreign = set(), set(), []
+    temp = [_temp_pattern(n) for n in (*RUN_FILES, JOURNAL_FILE)]
+    for name in entries:
+        p = d / name
+        regular = p.is_file() and not p.is_symlink()
+        if name == JOURNAL_FILE or (regular and any(t.match(name) for t in temp)):
+            temporaries.add(name)
+        elif regular and (name in names or _is_companion(p)):
+            ours.add(name)
+        else:
+            foreign.append(name)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise ValueError(f"--out: {d} is a result folder that also holds files no run wrote ({shown}); they are "
+                         "never deleted: give a new folder for the run")  # fmt: skip
+    run_id = meta["run_id"] if _record_names(meta) is not None else None
+    if run_id is not None and not force:
+        raise ValueError(f"--out: {d} already holds run {run_id}; pass --force (force=True) to replace it, "
+                         "or give a new folder")  # fmt: skip
+    return OutFolderState(exists=True, run_id=run_id, ours=frozenset(ours), temporaries=frozenset(temporaries))
+
+
+@contextlib.contextmanager
+def folder_lock(directory, timeout=None):
+    """Hold the writers' lock of the result folder ``directory`` (a context manager).
+
+    The lock is an exclusive ``fcntl.flock`` on the folder's parent folder (which exists before
+    the result folder does, and where its temporary folders live; no lock file is left behind):
+    writers into folders of one parent -- ``run``/``optimize`` and the ``localization.json`` of
+    ``evaluate`` -- take turns. Waits up to ``timeout`` s (default
+    :data:`planner.limits.OUT_LOCK_TIMEOUT_S`), then raises ``TimeoutError`` (one line naming
+    ``--out``). Yields the parent folder (an absolute :class:`pathlib.Path`).
+    """
+    import fcntl
+    import os
+    import time
+
+    from .limits import OUT_LOCK_TIMEOUT_S
+
+    parent = Path(os.path.realpath(directory)).parent
+    parent.mkdir(parents=True, exist_ok=True)
+    wait = OUT_LOCK_TIMEOUT_S if timeout is None else float(timeout)
+    fd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(f"--out: {directory} is being written by another process (its lock on "
+                                       f"{parent} was held for more than {wait:g} s); try again later") from None
+                time.sleep(0.05)
+        try:
+            yield parent
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
+def _clean_stale_temporaries(d, state):
+    """Remove what killed writers left (call with :func:`folder_lock` held: every writer creates
+    its temporaries under the lock, so each one found is stale): temporary run folders
+    ``.NAME.XXXXXXXX.tmp`` next to ``d`` that hold only run files, and the stale temporary files
+    of ours inside ``d`` (``state.temporaries`` but the journal, which the next write replaces)."""
+    import os
+    import shutil
+
+    from .limits import RUN_FILES
+
+    log = logging.getLogger(__name__)
+    pattern = _temp_pattern(d.name)
+    for p in d.parent.iterdir():
+        if not pattern.match(p.name) or p.is_symlink() or not p.is_dir():
+            continue
+        try:
+            inside = list(p.iterdir())
+        except OSError:
+            continue
+        if all(q.name in RUN_FILES and q.is_file() and not q.is_symlink() for q in inside):
+            shutil.rmtree(p, ignore_errors=True)
+            log.info("--out: removed %s, a temporary folder left by an interrupted writer", p)
+    for name in state.temporaries - {JOURNAL_FILE}:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(d / name)
+
+
+def write_run_folder(directory, files, meta, run_id=None, force=False, extra=None):
     """Write one run's ``files`` (``{name: bytes}``) and its ``result.json`` into ``directory``.
 
+    ``directory`` must be a new (or empty) folder or a result folder of ours
+    (:func:`check_out_folder`; one holding a complete earlier run only with ``force=True``).
     ``result.json`` is ``meta`` plus the run id (a new UUID unless given) and the SHA-256 of each
-    file. The files are written into a temporary folder next to ``directory`` first; a new
-    ``directory`` is that folder renamed into place (all files or none). Into an existing one,
-    ``result.json`` and every file of an earlier run of either kind (:data:`planner.limits.RUN_FILES`)
-    that this run does not write are removed first and the new files moved in, ``result.json``
-    last: at every moment the folder holds no ``result.json`` or one run's complete set. Used by
-    :meth:`PlanResult.save` and :meth:`planner.trajectory.TrajectoryResult.save`.
+    file. Everything happens under the folder's writers' lock (:func:`folder_lock`), after the
+    temporary folders of killed writers were removed. The files are written into a temporary
+    folder next to ``directory`` first; ``extra`` (a callable ``f(folder) -> names``) may then add
+    files there (the 3D view, which reads the run's files), and they join the record. A new
+    ``directory`` is that folder renamed into place (all files or none). Into an existing one: a
+    journal of every file name of ours is written first, then ``result.json`` and the files of
+    ours that this run does not write are removed (never a file no run wrote), the new files moved
+    in, ``result.json`` last, and the journal removed: at every moment the folder holds no
+    ``result.json`` or one run's complete set. Used by :meth:`PlanResult.save` and
+    :meth:`planner.trajectory.TrajectoryResult.save`.
 
     Returns the directory as a :class:`pathlib.Path`.
     """
@@ -330,47 +577,63 @@ def write_run_folder(directory, files, meta, run_id=None):
     import tempfile
     import uuid
 
-    from .limits import RUN_FILES
-
-    d = Path(directory)
-    if d.exists() and not d.is_dir():
-        raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+    d = out_folder(directory)
+    check_out_folder(d, force=force)  # fail before the lock wait on what needs no lock
     meta = dict(meta)
     meta["run_id"] = uuid.uuid4().hex if run_id is None else str(run_id)
     meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
     files = dict(files)
-    files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
-    parent = d.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
-    try:
-        for name, data in files.items():
-            with open(tmp / name, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.chmod(tmp, 0o777 & ~_umask())
-        for name in files:
-            os.chmod(tmp / name, 0o666 & ~_umask())
-        placed = False
-        if not d.exists():
-            try:
-                os.rename(tmp, d)  # the whole set at once
-                placed = True
-            except OSError:
-                if not d.is_dir():
-                    raise
-        if not placed:
-            # an existing folder: withdraw the old run's marker first, then its other files
-            for name in ("result.json", *[n for n in RUN_FILES if n != "result.json"]):
-                if name not in files or name == "result.json":
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(d / name)
-            for name in [n for n in files if n != "result.json"] + ["result.json"]:
-                os.replace(tmp / name, d / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+    def record(folder):
+        with open(folder / "result.json", "wb") as fh:
+            fh.write((json.dumps(meta, indent=2) + "\n").encode())
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    real = Path(os.path.realpath(d))
+    with folder_lock(real):
+        state = check_out_folder(d, force=force)  # again, now that no other writer can change it
+        _clean_stale_temporaries(real, state)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent))
+        try:
+            for name, data in files.items():
+                with open(tmp / name, "wb") as fh:
+                    fh.write(data)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            record(tmp)
+            if extra is not None:
+                for name in extra(tmp):
+                    meta["files"][name] = hashlib.sha256((tmp / name).read_bytes()).hexdigest()
+                    files[name] = None
+                record(tmp)
+            files["result.json"] = None
+            os.chmod(tmp, 0o777 & ~_umask())
+            for name in files:
+                os.chmod(tmp / name, 0o666 & ~_umask())
+            if not state.exists:
+                os.rename(tmp, real)  # the whole set at once
+            else:
+                _replace_run(real, tmp, files, state)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     return d
+
+
+def _replace_run(d, tmp, files, state):
+    """Move the run in ``tmp`` into the existing result folder ``d`` (see :func:`write_run_folder`)."""
+    import os
+
+    journal = {"run_id": json.loads((tmp / "result.json").read_text())["run_id"],
+               "files": {n: "" for n in sorted(state.ours | set(files))}}  # fmt: skip
+    atomic_write(d / JOURNAL_FILE, json.dumps(journal, indent=2) + "\n")
+    # withdraw the old run's marker first, then the other files of ours this run does not write
+    for name in ["result.json", *sorted(state.ours - set(files))]:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(d / name)
+    for name in [n for n in files if n != "result.json"] + ["result.json"]:
+        os.replace(tmp / name, d / name)
+    os.unlink(d / JOURNAL_FILE)
 
 
 def atomic_write_bytes(path, data):

@@ -73,7 +73,8 @@ from ._spline_kernels import spline_adjoint, spline_apply
 from .lbfgsb import minimize_lbfgsb
 from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
 from .objective import THRESHOLD_CAP
-from .result import draw_path_top_view, draw_scene_top_view, top_view_png, write_run_folder
+from .result import (check_out_folder, draw_path_top_view, draw_scene_top_view, out_folder, render_picture,
+                     top_view_png, write_run_folder)
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
            "INITS", "BACKENDS", "dense_collision_check"]
@@ -622,20 +623,25 @@ class TrajectoryResult:
             title += f"\nnot solved: {self.status}"
         return top_view_png(fig, ax, title)
 
-    def save(self, directory, plot=True, run_id=None):
+    def save(self, directory, plot=True, run_id=None, force=False):
         """Write ``result.json``, ``trajectory.csv``, ``scenario.yaml`` (when known) and (``plot``)
-        ``trajectory.png`` into ``directory`` as one run: the same temp-folder-and-rename scheme as
-        :meth:`planner.PlanResult.save` (``result.json`` with the run id and the SHA-256 of each
-        file, written last; stale result files of an earlier run, of either kind, removed first).
+        ``trajectory.png`` into ``directory`` as one run: the same rules and scheme as
+        :meth:`planner.PlanResult.save` (a new folder or a result folder of ours, an earlier run
+        replaced only with ``force=True``, files no run wrote never deleted; the writers' lock;
+        ``result.json`` with the run id and the SHA-256 of each file, written last; a picture that
+        fails to render recorded in ``missing_pictures``, the run saved without it).
         Returns the directory as a :class:`pathlib.Path`."""
+        d = out_folder(directory)
+        check_out_folder(d, force=force)  # before the picture is rendered
         files = {"trajectory.csv": self.trajectory_csv().encode()}
         if self.scenario is not None:
             import yaml
 
             files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
+        meta = self.to_dict()
         if plot:
-            files["trajectory.png"] = self.render_png()
-        return write_run_folder(directory, files, self.to_dict(), run_id)
+            render_picture(files, meta, "trajectory.png", self.render_png)
+        return write_run_folder(d, files, meta, run_id, force=force)
 
 
 # ----------------------------------------------------------------------------------------------
