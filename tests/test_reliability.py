@@ -304,9 +304,9 @@ def test_rerun_into_an_old_folder_leaves_only_the_new_run(two_results, tmp_path)
     a, b = two_results
     out = tmp_path / "out"
     a.save(out, plot=True)
-    (out / "localization.json").write_text("{}")  # an evaluation of run a
     first = json.loads((out / "result.json").read_text())
-    b.save(out, plot=False)
+    (out / "localization.json").write_text(json.dumps({"result_dir": str(out), "run_id": first["run_id"]}, indent=2))
+    b.save(out, plot=False, force=True)  # an evaluation of run a (above) goes with it
     meta = json.loads((out / "result.json").read_text())
     assert meta["run_id"] != first["run_id"] and meta["seed"] == 2
     assert sorted(p.name for p in out.iterdir()) == ["path.csv", "result.json", "scenario.yaml"]
@@ -356,7 +356,7 @@ def test_save_killed_midway_leaves_no_mixed_set(two_results, tmp_path, monkeypat
 
     monkeypatch.setattr(os, "replace", dying_replace)
     with pytest.raises(OSError):
-        b.save(out, plot=True)
+        b.save(out, plot=True, force=True)
     monkeypatch.undo()
     # the old run's marker was withdrawn before any file of the new run arrived
     assert not (out / "result.json").exists()
@@ -394,6 +394,9 @@ def test_cli_one_line_errors(two_results, small_yaml, tmp_path, capsys, monkeypa
     a.save(d, plot=False)
     for name, content in (("result.json", "{not json"), ("result.json", "[1, 2]"),
                           ("scenario.yaml", "name: [unclosed\n"), ("path.csv", "garbage\n")):
+        import shutil
+
+        shutil.rmtree(d)  # a mangled result.json makes the folder no result folder of ours: not rewritable
         a.save(d, plot=False)
         (d / name).write_text(content)
         code, out, err = _cli(capsys, "evaluate", str(d))
