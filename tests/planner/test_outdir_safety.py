@@ -333,7 +333,7 @@ def test_a_mathtext_name_saves_every_file_and_a_failed_picture_loses_nothing(res
     from planner.result import PlanResult
 
     a, _ = results
-    named = dataclasses.replace(a, name=r"$\undefinedmacro{x}$ costs $5")
+    named = dataclasses.replace(a, name=r"$\undefinedmacro{x}$ costs $5 and $2")
     d = named.save(tmp_path / "math")
     meta = _one_complete_run(d)
     assert set(meta["files"]) == {"path.csv", "scenario.yaml", "plan.png"} and "missing_pictures" not in meta
