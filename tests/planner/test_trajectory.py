@@ -236,11 +236,11 @@ def test_room_end_to_end_and_save(tmp_path):
     assert r.information_min >= r.initial_information_min
     assert np.all(np.diff(r.times) > 0) and r.times[-1] == pytest.approx(r.duration)
     # save over an earlier `run` result: one run per folder
+    from planner.result import write_run_folder
+
     out = tmp_path / "res"
-    out.mkdir()
-    (out / "path.csv").write_text("stale")
-    (out / "plan.png").write_text("stale")
-    r.save(out)
+    write_run_folder(out, {"path.csv": b"stale", "plan.png": b"stale"}, {"seed": 0})  # an earlier `run`
+    r.save(out, force=True)  # replacing an earlier run needs force
     names = sorted(p.name for p in out.iterdir())
     assert names == ["result.json", "scenario.yaml", "trajectory.csv", "trajectory.png"]
     meta = json.loads((out / "result.json").read_text())
