@@ -304,7 +304,7 @@ def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusio
     ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
     if write:  # under the writers' lock, and only beside the run that was evaluated
         from .limits import MAX_RESULT_FILE_BYTES
-        from .result import read_json_record, folder_lock
+        from .outfolder import folder_lock, read_json_record
 
         summary = {"result_dir": str(d), "run_id": meta.get("run_id"), **ev.summary(), "per_pose": ev.per_pose()}
         with folder_lock(d):
