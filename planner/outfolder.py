@@ -145,21 +145,23 @@ def check_out_folder(directory, force=False):
         return OutFolderState(exists=False)
     if not d.is_dir():
         raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+    has_record = os.path.lexists(d / "result.json")
+    meta = read_json_record(d / "result.json", MAX_RESULT_FILE_BYTES) if has_record else None
+    names = _record_names(meta)
+    journal = None
+    if os.path.lexists(d / JOURNAL_FILE):  # a writer was killed while it replaced a run here
+        journal = _record_names(read_json_record(d / JOURNAL_FILE, MAX_RESULT_FILE_BYTES))
     try:
+        if names is None and journal is None:  # not ours: only whether it is empty (a home folder is large)
+            with os.scandir(d) as it:
+                if next(it, None) is None:
+                    return OutFolderState(exists=True)
+            why = "its result.json is not a run record of the planner" if has_record else "no result.json"
+            raise ValueError(f"--out: {d} is a folder that is not a result folder of the planner ({why}); "
+                             "give a new folder for the run")  # fmt: skip
         entries = sorted(p.name for p in d.iterdir())
     except OSError as exc:
         raise ValueError(f"--out: cannot list {d}: {exc.strerror or type(exc).__name__}") from None
-    if not entries:
-        return OutFolderState(exists=True)
-    meta = read_json_record(d / "result.json", MAX_RESULT_FILE_BYTES) if "result.json" in entries else None
-    names = _record_names(meta)
-    journal = None
-    if JOURNAL_FILE in entries:  # a writer was killed while it replaced a run here
-        journal = _record_names(read_json_record(d / JOURNAL_FILE, MAX_RESULT_FILE_BYTES))
-    if names is None and journal is None:
-        why = "its result.json is not a run record of the planner" if "result.json" in entries else "no result.json"
-        raise ValueError(f"--out: {d} is a folder that is not a result folder of the planner ({why}); "
-                         "give a new folder for the run")  # fmt: skip
     names = (names or set()) | (journal or set())
     ours, temporaries, foreign = set(), set(), []
     temp = [_temp_pattern(n) for n in (*RUN_FILES, JOURNAL_FILE)]

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from itertools import product
 
 import pytest
 
@@ -95,10 +96,12 @@ def test_a_foreign_folder_is_refused_even_with_force(small_yaml, results, tmp_pa
     d = tmp_path / "mine"
     _put(d, {"view.html": USER_FILES["view.html"], "notes.txt": USER_FILES["notes.txt"]})
     before = _contents(d)
-    for force in ((), ("--force",)):
-        code, out, err = _cli(capsys, "run", small_yaml, "--out", d, "--quiet", *force)
+    for command, force in product((("run", small_yaml, "--quiet"), ("optimize", "room")), ((), ("--force",))):
+        t0 = time.perf_counter()
+        code, out, err = _cli(capsys, *command, "--out", d, *force)
         assert code == 1 and err == (f"error: --out: {d} is a folder that is not a result folder of the planner "
-                                     "(no result.json); give a new folder for the run\n")  # fmt: skip
+                                     "(no result.json); give a new folder for the run\n"), command  # fmt: skip
+        assert time.perf_counter() - t0 < 5.0  # before planning / optimizing
     # a result.json that is not our run record (no run_id / files) does not make the folder ours
     (d / "result.json").write_text('{"n_poses": 3}')
     before["result.json"] = b'{"n_poses": 3}'
@@ -132,8 +135,11 @@ def test_our_result_folder_is_replaced_only_with_force(small_yaml, results, tmp_
     message = f"--out: {d} already holds run {first['run_id']}; pass --force (force=True) to replace it"
     with pytest.raises(ValueError, match="^" + message.replace("(", r"\(").replace(")", r"\)")):
         b.save(d, plot=False)
-    code, out, err = _cli(capsys, "run", small_yaml, "--out", d, "--quiet", "--no-plot")
-    assert code == 1 and err.startswith(f"error: {message}") and err.count("\n") == 1
+    for command in (("run", small_yaml, "--quiet", "--no-plot"), ("optimize", "room", "--no-plot")):
+        t0 = time.perf_counter()
+        code, out, err = _cli(capsys, *command, "--out", d)
+        assert code == 1 and err.startswith(f"error: {message}") and err.count("\n") == 1, command
+        assert time.perf_counter() - t0 < 5.0  # before planning / optimizing
     assert _contents(d) == before
     code, out, err = _cli(capsys, "run", small_yaml, "--out", d, "--quiet", "--no-plot", "--force", "--seed", "5")
     assert code == 0, err
