@@ -33,3 +33,16 @@ DEGENERATE_RTOL = 1e-9
 #: Most poses ``planner export`` writes (the rows of ``path.csv`` / ``trajectory.csv``): a bag's one
 #: ``nav_msgs/Path`` message holds them all (about 100 bytes a pose), and ROS tools load it whole.
 MAX_EXPORT_POSES = 1_000_000
+
+#: Files that later commands add to a run's result folder beside the run's own record
+#: (``planner evaluate`` writes ``localization.json``, ``planner view DIR`` writes ``view.html``):
+#: recognized as ours by their content (:func:`planner.result.check_out_folder`), never by name alone.
+COMPANION_FILES = ("localization.json", "view.html")
+
+#: Seconds a writer into a result folder (``run``/``optimize --out``, ``evaluate``) waits for the
+#: lock held by another writer into a folder of the same parent before it is refused (one line).
+OUT_LOCK_TIMEOUT_S = 60.0
+
+#: Longest error line the CLI prints (characters); a longer one keeps its start and its end (the
+#: cause) and loses the middle.
+MAX_ERROR_LINE_CHARS = 1000

@@ -2,21 +2,21 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
-import json
 import logging
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from field.atomic import atomic_write
 from field.rotations import matrix_to_quat_wxyz
 
-__all__ = ["PlanResult", "PlotContext", "atomic_write_bytes"]
+from .outfolder import OutFolderState, check_out_folder, folder_lock, out_folder, write_run_folder
+
+__all__ = ["PlanResult", "PlotContext", "atomic_write_bytes", "check_out_folder", "folder_lock", "out_folder",
+           "write_run_folder", "OutFolderState"]
 
 
 @dataclass(frozen=True)
@@ -172,43 +172,50 @@ class PlanResult:
                 w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
         return buf.getvalue()
 
-    def save(self, directory, plot=True, run_id=None, view=False):
+    def save(self, directory, plot=True, run_id=None, view=False, force=False):
         """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
         ``directory``, as one run.
 
-        The files are written into a temporary folder next to ``directory`` first. A new
-        ``directory`` is then that folder, renamed into place (all files or none). An existing
-        one gets the new files by rename, ``result.json`` last, after ``result.json`` and every
-        result file of an earlier run that this run does not write (a ``plan.png``, a
-        ``localization.json``) were removed: at every moment the folder holds either no
-        ``result.json`` or one run's complete set. ``result.json`` records the run id and the
-        SHA-256 of each file, which ``planner evaluate`` checks.
+        ``directory`` must be a new (or empty) folder, or a result folder of ours; one that holds
+        an earlier run is replaced only with ``force=True``, and a folder holding files no run
+        wrote is refused even then (:func:`check_out_folder`, ``ValueError`` naming ``--out``).
+        The files are written into a temporary folder next to ``directory`` first, under the
+        folder's writers' lock (:func:`write_run_folder`): a new ``directory`` is that folder
+        renamed into place (all files or none); in an existing one, at every moment the folder
+        holds either no ``result.json`` or one run's complete set. ``result.json`` records the run
+        id and the SHA-256 of each file, which ``planner evaluate`` checks.
+
+        A picture that fails to render does not lose the run: the other files are saved, a
+        warning is logged and ``result.json``'s ``missing_pictures`` records the reason.
 
         ``view=True`` also writes ``view.html``, the interactive 3D view (:func:`planner.view.write_view`;
-        needs plotly, ``pip install -e '.[view]'``, and the scenario).
+        needs plotly, ``pip install -e '.[view]'``, and the scenario), as one of the run's files.
 
         Returns the directory as a :class:`pathlib.Path`.
         """
-        d = Path(directory)
-        if d.exists() and not d.is_dir():
-            raise NotADirectoryError(f"--out: {d} exists and is not a folder")
+        d = out_folder(directory)
+        check_out_folder(d, force=force)  # before the picture and the view are rendered
+        if view and self.scenario is None:
+            raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
         files = {"path.csv": self.path_csv().encode()}
         if self.scenario is not None:
             import yaml
 
             files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
+        meta = self.to_dict()
         if plot:
-            files["plan.png"] = self.render_png()
-        write_run_folder(d, files, self.to_dict(), run_id)
+            render_picture(files, meta, "plan.png", self.render_png)
+        extra = None
         if view:
-            if self.scenario is None:
-                raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
             if len(self.positions):
                 from .view import VIEW_FILE, write_view
 
-                write_view(d, d / VIEW_FILE)  # after the run's files are in place (it reads them)
+                def extra(folder):  # in the temporary folder, after the run's files (it reads them)
+                    write_view(folder, folder / VIEW_FILE)
+                    return [VIEW_FILE]
             else:
                 logging.getLogger(__name__).warning("view: no path (%s); view.html not written", self.status)
+        write_run_folder(d, files, meta, run_id, force=force, extra=extra)
         return d
 
     # -- picture ------------------------------------------------------------------------
@@ -234,12 +241,19 @@ class PlanResult:
         return top_view_png(fig, ax, title)
 
 
-def _umask():
-    import os
-
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def render_picture(files, meta, name, render):
+    """Add the picture ``render()`` (PNG bytes) to a run's ``files`` as ``name``; when rendering
+    fails (any exception: a bad font, a title matplotlib cannot lay out, ...) log a warning and
+    record the reason in ``meta["missing_pictures"][name]`` instead, so that the run is saved
+    without it."""
+    try:
+        files[name] = render()
+    except Exception as exc:  # noqa: BLE001 - a picture must never lose the run
+        text = str(exc).strip()
+        reason = f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
+        logging.getLogger(__name__).warning("%s: the picture could not be rendered (%s); the run is saved without it",
+                                            name, reason)  # fmt: skip
+        meta.setdefault("missing_pictures", {})[name] = reason
 
 
 def draw_path_top_view(fig, ax, positions, rotations, information, metric):
@@ -265,11 +279,11 @@ def draw_path_top_view(fig, ax, positions, rotations, information, metric):
 
 
 def top_view_png(fig, ax, title):
-    """Finish a top view (equal axes in m, ``title``, legend) and return it as PNG bytes."""
+    """Finish a top view (equal axes in m, ``title`` as plain text, legend) and return it as PNG bytes."""
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, usetex=False, parse_math=False)  # plain text: a name may hold "$"
     ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
@@ -309,68 +323,6 @@ def draw_scene_top_view(ax, ctx):
     ax.plot(*ctx.goal[:2], "r*", ms=13, label="goal")
     ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
     ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
-
-
-def write_run_folder(directory, files, meta, run_id=None):
-    """Write one run's ``files`` (``{name: bytes}``) and its ``result.json`` into ``directory``.
-
-    ``result.json`` is ``meta`` plus the run id (a new UUID unless given) and the SHA-256 of each
-    file. The files are written into a temporary folder next to ``directory`` first; a new
-    ``directory`` is that folder renamed into place (all files or none). Into an existing one,
-    ``result.json`` and every file of an earlier run of either kind (:data:`planner.limits.RUN_FILES`)
-    that this run does not write are removed first and the new files moved in, ``result.json``
-    last: at every moment the folder holds no ``result.json`` or one run's complete set. Used by
-    :meth:`PlanResult.save` and :meth:`planner.trajectory.TrajectoryResult.save`.
-
-    Returns the directory as a :class:`pathlib.Path`.
-    """
-    import hashlib
-    import os
-    import shutil
-    import tempfile
-    import uuid
-
-    from .limits import RUN_FILES
-
-    d = Path(directory)
-    if d.exists() and not d.is_dir():
-        raise NotADirectoryError(f"--out: {d} exists and is not a folder")
-    meta = dict(meta)
-    meta["run_id"] = uuid.uuid4().hex if run_id is None else str(run_id)
-    meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
-    files = dict(files)
-    files["result.json"] = (json.dumps(meta, indent=2) + "\n").encode()
-    parent = d.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", suffix=".tmp", dir=parent))
-    try:
-        for name, data in files.items():
-            with open(tmp / name, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.chmod(tmp, 0o777 & ~_umask())
-        for name in files:
-            os.chmod(tmp / name, 0o666 & ~_umask())
-        placed = False
-        if not d.exists():
-            try:
-                os.rename(tmp, d)  # the whole set at once
-                placed = True
-            except OSError:
-                if not d.is_dir():
-                    raise
-        if not placed:
-            # an existing folder: withdraw the old run's marker first, then its other files
-            for name in ("result.json", *[n for n in RUN_FILES if n != "result.json"]):
-                if name not in files or name == "result.json":
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(d / name)
-            for name in [n for n in files if n != "result.json"] + ["result.json"]:
-                os.replace(tmp / name, d / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return d
 
 
 def atomic_write_bytes(path, data):
