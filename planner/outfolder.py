@@ -104,7 +104,21 @@ def _is_companion(path):
         return head.startswith(b'{\n  "result_dir": ')
     if path.name == "view.html":
         return b": 3D view</title>" in head and b"<html" in head.lower()
-    return False
+    return _is_export(path)
+
+
+def _is_export(path):
+    """``path`` is an export of ours at its default place in the folder (``planner export``:
+    ``export_tum.txt`` / ``export_euroc.csv`` with the export's marker line, or an
+    ``export_rosbag2`` bag folder whose metadata carries it)."""
+    from .export import DEFAULT_OUT, _is_our_bag, _is_our_file
+
+    if path.name not in DEFAULT_OUT.values() or path.is_symlink():
+        return False
+    try:
+        return _is_our_bag(path) if path.is_dir() else _is_our_file(path)
+    except (OSError, ValueError):
+        return False
 
 
 @dataclass(frozen=True)
@@ -170,7 +184,7 @@ def check_out_folder(directory, force=False):
         regular = p.is_file() and not p.is_symlink()
         if name == JOURNAL_FILE or (regular and any(t.match(name) for t in temp)):
             temporaries.add(name)
-        elif regular and (name in names or _is_companion(p)):
+        elif (regular and (name in names or _is_companion(p))) or (p.is_dir() and _is_export(p)):
             ours.add(name)
         else:
             foreign.append(name)
@@ -329,8 +343,14 @@ def _replace_run(d, tmp, files, state):
     atomic_write(d / JOURNAL_FILE, json.dumps(journal, indent=2) + "\n")
     # withdraw the old run's marker first, then the other files of ours this run does not write
     for name in ["result.json", *sorted(state.ours - set(files))]:
+        p = d / name
+        if p.is_dir() and not p.is_symlink():  # an export_rosbag2 bag of the old run (checked ours)
+            import shutil
+
+            shutil.rmtree(p, ignore_errors=True)
+            continue
         with contextlib.suppress(FileNotFoundError):
-            os.unlink(d / name)
+            os.unlink(p)
     for name in [n for n in files if n != "result.json"] + ["result.json"]:
         os.replace(tmp / name, d / name)
     os.unlink(d / JOURNAL_FILE)

@@ -309,3 +309,25 @@ def test_cli_export_and_one_line_errors(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith(line) and err.count("\n") == 1, err
     assert main(["export", str(d), "--format", "euroc", "--out", str(tmp_path / "e.csv"), "--force"]) == 0
+
+
+def test_exports_in_a_result_folder_are_ours_and_a_forced_rerun_removes_them(tmp_path):
+    """Exports at their default place belong to the run: a forced rerun into the folder replaces them
+    (they described the old run's poses); a file of that name without our marker is a user's and
+    is never deleted."""
+    from planner.export import DEFAULT_OUT, export_result
+    from planner.result import write_run_folder
+
+    d = _golden_folder(tmp_path)
+    for fmt in ("tum", "euroc", "rosbag2"):
+        export_result(d, fmt)
+    assert all((d / name).exists() for name in DEFAULT_OUT.values())
+    meta = {"name": "golden", "solved": True, "status": "exact", "n_poses": 1}
+    body = b"x,y,z,qw,qx,qy,qz,bw,bx,by,bz,information\n1,3,1.5,1,0,0,0,1,0,0,0,7\n"
+    write_run_folder(d, {"path.csv": body}, meta, force=True)
+    assert sorted(p.name for p in d.iterdir()) == ["path.csv", "result.json"]
+    export_result(d, "tum")
+    (d / "export_tum.txt").write_text("my own notes\n")  # a user's file under an export's name
+    with pytest.raises(ValueError, match=r"also holds files no run wrote \(export_tum\.txt\)"):
+        write_run_folder(d, {"path.csv": body}, meta, force=True)
+    assert (d / "export_tum.txt").read_text() == "my own notes\n"
