@@ -29,11 +29,11 @@ from __future__ import annotations
 
 import logging
 import os
-import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .colmap_files import MODEL_FILES, check_model_files
 from .tolerances import MAX_LANDMARKS
 
 __all__ = [
@@ -57,10 +57,8 @@ COLMAP_EXTRA = "colmap"
 #: Largest total size of a model's files (keeps a mistaken folder from eating the RAM).
 COLMAP_MAX_BYTES = 1 << 30
 
-_BIN_FILES = ("cameras.bin", "images.bin", "points3D.bin")
-_TXT_FILES = ("cameras.txt", "images.txt", "points3D.txt")
-# smallest record of each binary file (after its uint64 count): COLMAP's write_binary layout
-_MIN_RECORD = {"cameras.bin": 24, "images.bin": 64, "points3D.bin": 43, "rigs.bin": 8, "frames.bin": 68}
+_BIN_FILES = MODEL_FILES["bin"][:3]
+_TXT_FILES = MODEL_FILES["txt"][:3]
 _SIMILARITY_TOL = 1e-6
 
 
@@ -213,36 +211,19 @@ def _model_files(path):
     fmt = next((k for k, files in (("bin", _BIN_FILES), ("txt", _TXT_FILES)) if all(f in names for f in files)), None)
     if fmt is None:
         raise ColmapError("path", f"not a COLMAP model: {path} has no cameras/images/points3D .bin or .txt files")
-    total = 0
-    for f in names:
-        if f.endswith("." + fmt):
-            total += os.path.getsize(os.path.join(path, f))
-    if total > COLMAP_MAX_BYTES:
-        raise ColmapError("path", f"COLMAP model {path}: {total} bytes, more than the limit of {COLMAP_MAX_BYTES}")
-    if fmt == "bin":  # a corrupt count makes pycolmap allocate without bound: check it first
-        for f, rec in _MIN_RECORD.items():
-            p = os.path.join(path, f)
-            if not os.path.isfile(p):
-                continue
-            size = os.path.getsize(p)
-            with open(p, "rb") as fh:
-                head = fh.read(8)
-            if len(head) < 8:
-                raise ColmapError("path", f"corrupt COLMAP model {path}: {f} is truncated ({size} bytes)")
-            (count,) = struct.unpack("<Q", head)
-            if count * rec > size - 8:
-                raise ColmapError("path", f"corrupt COLMAP model {path}: {f} declares {count} records, more than "
-                                          f"its {size} bytes can hold")  # fmt: skip
     return fmt
 
 
 def read_colmap(path):
     """The ``pycolmap.Reconstruction`` of a model folder (binary or text, current or older
     format); :class:`ColmapError` (key ``path``) for a missing folder, a folder that is not a
-    model, or a corrupt file; ImportError naming the extra when pycolmap is missing."""
+    model, a file that is not a regular file, or a corrupt file (every file is walked record by
+    record first, :func:`scenes.colmap_files.check_model_files`, so that pycolmap never
+    allocates from an unchecked count); ImportError naming the extra when pycolmap is missing."""
     path = os.path.abspath(os.fspath(path))
-    _model_files(path)
+    fmt = _model_files(path)
     pycolmap = _require_pycolmap()
+    check_model_files(path, fmt, COLMAP_MAX_BYTES, lambda message: ColmapError("path", message))
     try:
         rec = pycolmap.Reconstruction(path)
     except Exception as exc:  # pycolmap raises ValueError / RuntimeError / MemoryError for corrupt files

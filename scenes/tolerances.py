@@ -50,3 +50,8 @@ YAML_MAX_BYTES = 16 * 2**20
 #: Largest landmark file (bytes) and mesh file (bytes) the loaders read.
 LANDMARK_FILE_MAX_BYTES = 128 * 2**20
 MESH_FILE_MAX_BYTES = 512 * 2**20
+
+#: Largest ``| |q| - 1 |`` accepted for a rotation quaternion of a COLMAP model (images, frames,
+#: rig sensors): COLMAP writes unit quaternions; a zero, non-finite or far-from-unit one is a
+#: corrupt file, not a rotation.
+COLMAP_QUAT_TOL = 1e-3
