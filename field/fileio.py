@@ -28,6 +28,7 @@ import zipfile
 import numpy as np
 
 from .limits import MAX_FIELD_BYTES, MAX_FIELD_META_BYTES, MAX_FIELD_VOXELS
+from .safe_io import open_regular
 from .tolerances import NORMAL_TOL
 from .visibility import visibility_from_dict
 
@@ -265,10 +266,17 @@ def read_field_file(path, expected_format, expected_versions):
 
 
 def _read(path, expected_format, expected_versions):
-    if not os.path.isfile(path):
-        raise _Bad("is not a regular file")
+    try:  # a FIFO or a device (also behind a symlink) is refused by stat before it is opened
+        fh, _ = open_regular(path, "field file")
+    except ValueError as exc:
+        raise _Bad(str(exc).split(": ", 1)[-1]) from None
+    with fh:  # every read below goes through this one descriptor, checked by fstat
+        return _read_open(fh, expected_format, expected_versions)
+
+
+def _read_open(fh, expected_format, expected_versions):
     try:
-        zf = zipfile.ZipFile(path)
+        zf = zipfile.ZipFile(fh)
     except (OSError, zipfile.BadZipFile, ValueError) as exc:
         raise _Bad(f"is not a saved InformationField (not an .npz archive: {type(exc).__name__})") from None
     with zf:
@@ -289,7 +297,8 @@ def _read(path, expected_format, expected_versions):
             raise _Bad("meta: expected a JSON string of at most "
                        f"{MAX_FIELD_META_BYTES // 4} characters")  # fmt: skip
         headers = {n: _member_header(zf, n) for n in ("data", "landmarks", "normals") if n in members}
-    with np.load(path, allow_pickle=False) as npz:
+    fh.seek(0)
+    with np.load(fh, allow_pickle=False) as npz:
         try:
             meta_raw = json.loads(str(_read_member(npz, "meta")))
         except json.JSONDecodeError as exc:

@@ -144,14 +144,14 @@ _PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", 
 
 
 def _read_limited(path, what):
+    """The bytes of ``path`` (a regular file of at most ``MAX_RESULT_FILE_BYTES``: a FIFO or a
+    device is refused by ``stat`` before it is opened); ``ValueError`` naming ``what``."""
+    from field.safe_io import read_bounded
+
     from .limits import MAX_RESULT_FILE_BYTES
 
     try:
-        size = os.path.getsize(path)
-        if size > MAX_RESULT_FILE_BYTES:
-            raise ValueError(f"{what}: {path} is {size} bytes, more than the limit {MAX_RESULT_FILE_BYTES}")
-        with open(path, "rb") as fh:
-            return fh.read()
+        return read_bounded(path, what, MAX_RESULT_FILE_BYTES)
     except OSError as exc:
         raise ValueError(f"{what}: cannot read {path}: {exc.strerror or type(exc).__name__}") from None
 

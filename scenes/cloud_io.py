@@ -9,11 +9,16 @@
 
 from __future__ import annotations
 
+import io
 import os
+import re
+import struct
 
 import numpy as np
 
-from .tolerances import LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS
+from field.safe_io import check_regular_file, read_bounded
+
+from .tolerances import LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS, PLY_MAX_HEADER_BYTES
 
 __all__ = ["POINT_CLOUD_EXTENSIONS", "load_point_cloud"]
 
@@ -26,11 +31,12 @@ def _ext(path):
 
 
 def _check_file(path):
-    if not os.path.isfile(path):
+    """A missing file is FileNotFoundError; a FIFO, a device, a socket or a folder (also behind a
+    symlink) or a file over :data:`LANDMARK_FILE_MAX_BYTES` is ValueError, found by ``stat``
+    before anything opens the file."""
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"landmark file not found: {path}")
-    size = os.path.getsize(path)
-    if size > LANDMARK_FILE_MAX_BYTES:
-        raise ValueError(f"landmark file {path}: {size} bytes, more than the limit of {LANDMARK_FILE_MAX_BYTES}")
+    check_regular_file(path, "landmark file", LANDMARK_FILE_MAX_BYTES)
 
 
 def _finish(path, pts, normals):
@@ -50,16 +56,171 @@ def _finish(path, pts, normals):
     return pts, normals
 
 
+# PLY scalar types -> struct format characters
+_PLY_TYPES = {"char": "b", "int8": "b", "uchar": "B", "uint8": "B", "short": "h", "int16": "h", "ushort": "H",
+              "uint16": "H", "int": "i", "int32": "i", "uint": "I", "uint32": "I", "float": "f", "float32": "f",
+              "double": "d", "float64": "d"}  # fmt: skip
+_PLY_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
+_COUNT = re.compile(r"^[0-9]+$")
+
+
+def _ply_header(path, data):
+    """``(format, elements, body offset)`` of a PLY file's bytes; ``elements`` is a list of
+    ``(name, count, props)``, ``props`` a list of ``(name, type)`` or ``(name, count type, item type)``."""
+
+    def bad(msg):
+        return ValueError(f"landmark file {path}: {msg}")
+
+    if not (data.startswith(b"ply\n") or data.startswith(b"ply\r\n")):
+        raise bad("not a PLY file (no 'ply' first line)")
+    end = data.find(b"end_header", 0, PLY_MAX_HEADER_BYTES)
+    nl = data.find(b"\n", end) if end >= 0 else -1
+    if end < 0 or nl < 0:
+        raise bad(f"PLY header without an end_header line in its first {PLY_MAX_HEADER_BYTES} bytes")
+    try:
+        lines = data[:end].decode("ascii").splitlines()
+    except UnicodeDecodeError as exc:
+        raise bad(f"PLY header is not ASCII text (byte {exc.start})") from None
+    if data[end:nl].strip() != b"end_header":
+        raise bad(f"PLY header line {len(lines) + 1}: expected end_header")
+    fmt, elements = None, []
+    for k, line in enumerate(lines[1:], start=2):
+        tok = line.split()
+        if not tok or tok[0] in ("comment", "obj_info"):
+            continue
+        if tok[0] == "format":
+            if len(tok) != 3 or tok[1] not in _PLY_FORMATS or fmt is not None:
+                raise bad(f"PLY header line {k}: expected 'format ascii|binary_little_endian|binary_big_endian 1.0'")
+            fmt = tok[1]
+        elif tok[0] == "element":
+            if len(tok) != 3:
+                raise bad(f"PLY header line {k}: expected 'element NAME COUNT'")
+            if not _COUNT.match(tok[2]):
+                shown = tok[2] if re.match(r"^[+-]?[0-9]+$", tok[2]) else "a non-integer"
+                raise bad(f"PLY header line {k}: element {tok[1]!s:.40} count must be a non-negative integer, "
+                          f"got {shown}")  # fmt: skip
+            elements.append((tok[1], int(tok[2]), []))
+        elif tok[0] == "property":
+            if not elements:
+                raise bad(f"PLY header line {k}: property before any element")
+            if len(tok) == 3 and tok[1] in _PLY_TYPES:
+                elements[-1][2].append((tok[2], tok[1]))
+            elif len(tok) == 5 and tok[1] == "list" and tok[2] in _PLY_TYPES and tok[3] in _PLY_TYPES:
+                if _PLY_TYPES[tok[2]] in "fd":
+                    raise bad(f"PLY header line {k}: a list count must have an integer type")
+                elements[-1][2].append((tok[4], tok[2], tok[3]))
+            else:
+                raise bad(f"PLY header line {k}: expected 'property TYPE NAME' or 'property list TYPE TYPE NAME' "
+                          "with PLY types")  # fmt: skip
+        else:
+            raise bad(f"PLY header line {k}: unexpected line")
+    if fmt is None:
+        raise bad("PLY header without a format line")
+    vertex = next((e for e in elements if e[0] == "vertex"), None)
+    if vertex is None:
+        raise bad("PLY file without an element vertex")
+    names = {p[0]: p for p in vertex[2]}
+    if not all(c in names and len(names[c]) == 2 for c in "xyz"):
+        raise bad("PLY element vertex without scalar x, y and z properties")
+    if vertex[1] > MAX_LANDMARKS:
+        raise bad(f"PLY header declares {vertex[1]} vertices, more than {MAX_LANDMARKS}")
+    return fmt, elements, nl + 1
+
+
+def _ply_binary_rows(path, data, pos, endian, name, count, props):
+    """Offset after the ``count`` rows of a binary element with list properties."""
+    sizes = [(struct.Struct(endian + _PLY_TYPES[p[1]]), struct.calcsize(endian + _PLY_TYPES[p[-1]])) for p in props]
+    is_list = [len(p) == 3 for p in props]
+    min_row = sum(c.size for c, _ in sizes)
+    if count > (len(data) - pos) // min_row:
+        raise ValueError(f"landmark file {path}: PLY element {name}: {count} rows declared, more than the "
+                         f"{len(data) - pos} bytes left can hold")  # fmt: skip
+    for i in range(count):
+        for (cs, item), lst in zip(sizes, is_list):
+            if pos + cs.size > len(data):
+                raise ValueError(f"landmark file {path}: PLY element {name} row {i}: truncated")
+            if lst:
+                (n,) = cs.unpack_from(data, pos)
+                pos += cs.size
+                if n < 0 or n * item > len(data) - pos:
+                    raise ValueError(f"landmark file {path}: PLY element {name} row {i}: list length {n} does not "
+                                     f"fit in the {len(data) - pos} bytes left")  # fmt: skip
+                pos += n * item
+            else:
+                pos += cs.size
+    return pos
+
+
+def _ply_check_binary(path, data, pos, endian, elements):
+    for name, count, props in elements:
+        if any(len(p) == 3 for p in props):
+            pos = _ply_binary_rows(path, data, pos, endian, name, count, props)
+            continue
+        row = sum(struct.calcsize(endian + _PLY_TYPES[p[1]]) for p in props)
+        left = len(data) - pos
+        if count * row > left:
+            raise ValueError(f"landmark file {path}: PLY element {name}: {count} rows of {row} bytes need "
+                             f"{count * row} bytes, the body has {left} left")  # fmt: skip
+        pos += count * row
+    if pos != len(data):
+        raise ValueError(f"landmark file {path}: PLY body: {len(data) - pos} bytes after the elements the header "
+                         "declares")  # fmt: skip
+
+
+def _ply_check_ascii(path, data, pos, elements):
+    try:
+        lines = data[pos:].decode("ascii").splitlines()
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"landmark file {path}: PLY body is not ASCII text (byte {pos + exc.start})") from None
+    at = 0
+    for name, count, props in elements:
+        for i in range(count):
+            while at < len(lines) and not lines[at].strip():
+                at += 1
+            if at == len(lines):
+                raise ValueError(f"landmark file {path}: PLY element {name}: the header declares {count} rows, "
+                                 f"the body holds {i}")  # fmt: skip
+            tok = lines[at].split()
+            at += 1
+            k = 0
+            for p in props:
+                if len(p) == 3:
+                    n = int(tok[k]) if k < len(tok) and _COUNT.match(tok[k]) else -1
+                    if n < 0:
+                        k = len(tok) + 1
+                        break
+                    k += 1 + n
+                else:
+                    k += 1
+            if k != len(tok):
+                raise ValueError(f"landmark file {path}: PLY element {name} row {i}: the values do not match the "
+                                 "properties of the header")  # fmt: skip
+    extra = sum(1 for line in lines[at:] if line.strip())
+    if extra:
+        raise ValueError(f"landmark file {path}: PLY body: {extra} row(s) more than the header declares")
+
+
 def _ply(path):
+    """Points and normals of a PLY file, after its header counts are checked against its body
+    (every element's rows, binary or ASCII: no row missing, none extra, no trailing bytes)."""
     import trimesh
 
+    data = read_bounded(path, "landmark file", LANDMARK_FILE_MAX_BYTES)
+    fmt, elements, pos = _ply_header(path, data)
+    if fmt == "ascii":
+        _ply_check_ascii(path, data, pos, elements)
+    else:
+        _ply_check_binary(path, data, pos, _PLY_FORMATS[fmt], elements)
+    n_vertices = next(e[1] for e in elements if e[0] == "vertex")
     try:
-        obj = trimesh.load(path, file_type="ply", process=False)
+        obj = trimesh.load(io.BytesIO(data), file_type="ply", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files
         raise ValueError(f"cannot read landmark file {path}: not a valid PLY file ({type(exc).__name__})") from None
     if not isinstance(obj, (trimesh.PointCloud, trimesh.Trimesh)):
         raise ValueError(f"landmark file {path}: no vertices")
     pts = np.asarray(obj.vertices)
+    if len(pts) != n_vertices:
+        raise ValueError(f"landmark file {path}: read {len(pts)} vertices, the PLY header declares {n_vertices}")
     normals = None
     raw = obj.metadata.get("_ply_raw", {}) if isinstance(obj.metadata, dict) else {}
     vertex = raw.get("vertex", {}) if isinstance(raw, dict) else {}

@@ -12,6 +12,8 @@ import re
 import numpy as np
 from scipy.spatial import cKDTree
 
+from field.safe_io import check_regular_file, read_bounded
+
 from .geometry import points_in_boxes
 from .tolerances import BOUNDS_TOL, INSIDE_TOL, LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS, SAMPLE_OVERSAMPLE
 
@@ -185,15 +187,11 @@ def load_landmarks(path):
     FileNotFoundError, ValueError (malformed file, wrong shape, non-finite values, bad header)
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"landmark file not found: {path}")
+    # a FIFO, a device or a socket (also behind a symlink) is refused by stat, before it is opened;
     # messages name the file and the line, never the file's content
-    try:
-        size = os.path.getsize(path)
-    except OSError as exc:
-        raise ValueError(f"cannot read landmark file {path}: {exc.strerror or type(exc).__name__}") from None
-    if size > LANDMARK_FILE_MAX_BYTES:
-        raise ValueError(f"landmark file {path}: {size} bytes, more than the limit of {LANDMARK_FILE_MAX_BYTES}")
+    check_regular_file(path, "landmark file", LANDMARK_FILE_MAX_BYTES)
     expected = None
     from .cloud_io import POINT_CLOUD_EXTENSIONS, load_point_cloud
 
@@ -216,10 +214,7 @@ def load_landmarks(path):
             raise ValueError(f"cannot read landmark file {path}: truncated or corrupt ({type(exc).__name__})") from None
     else:
         try:
-            with open(path, "rb") as fh:
-                text = fh.read().decode("utf-8")
-        except OSError as exc:
-            raise ValueError(f"cannot read landmark file {path}: {exc.strerror or type(exc).__name__}") from None
+            text = read_bounded(path, "landmark file", LANDMARK_FILE_MAX_BYTES).decode("utf-8")
         except UnicodeDecodeError as exc:
             raise ValueError(f"cannot read landmark file {path}: not UTF-8 text (byte {exc.start})") from None
         lines = text.splitlines()

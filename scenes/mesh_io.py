@@ -8,6 +8,8 @@ import os
 import numpy as np
 import trimesh
 
+from field.safe_io import check_regular_file
+
 from .geometry import assemble
 from .tolerances import MESH_FILE_MAX_BYTES
 
@@ -58,7 +60,7 @@ def load_mesh(path, scale=1.0, transform=None):
         Unreadable or empty file, bad ``scale`` or ``transform``.
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"mesh file not found: {path}")
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"scale: must be a finite number > 0, got {scale!r}")
@@ -66,9 +68,8 @@ def load_mesh(path, scale=1.0, transform=None):
     if ext not in trimesh.available_formats():
         raise ValueError(f"mesh file {path}: unsupported format {ext!r}; trimesh reads "
                          f"{', '.join(sorted(trimesh.available_formats()))}")  # fmt: skip
-    size = os.path.getsize(path)
-    if size > MESH_FILE_MAX_BYTES:
-        raise ValueError(f"mesh file {path}: {size} bytes, more than the limit of {MESH_FILE_MAX_BYTES}")
+    # a FIFO, a device or a socket (also behind a symlink) is refused by stat, before trimesh opens it
+    check_regular_file(path, "mesh file", MESH_FILE_MAX_BYTES)
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files

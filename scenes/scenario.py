@@ -844,9 +844,14 @@ def load_scenario(path, check_world=True):
         Any problem with the file; the message starts with the YAML path of the key.
     """
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
+    from field.safe_io import open_regular
+
+    try:  # a FIFO or a device (also behind a symlink) is refused by stat before it is opened
+        fh, _ = open_regular(path, f"cannot read scenario file {path}")
+        with fh:
             raw = fh.read(YAML_MAX_BYTES + 1)
+    except ValueError as exc:
+        raise ScenarioError("", str(exc)) from None
     except OSError as exc:
         raise ScenarioError("", f"cannot read scenario file {path}: {exc.strerror or type(exc).__name__}") from None
     try:

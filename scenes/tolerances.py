@@ -55,3 +55,6 @@ MESH_FILE_MAX_BYTES = 512 * 2**20
 #: rig sensors): COLMAP writes unit quaternions; a zero, non-finite or far-from-unit one is a
 #: corrupt file, not a rotation.
 COLMAP_QUAT_TOL = 1e-3
+
+#: Largest PLY header (bytes, up to and including ``end_header``) the point-cloud reader parses.
+PLY_MAX_HEADER_BYTES = 1 * 2**20

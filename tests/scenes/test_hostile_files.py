@@ -41,12 +41,13 @@ OUT = {}
 def case(name, fn):
     signal.alarm(10)
     try:
-        r = fn()
-        OUT[name] = ["ok", repr(r)[:200]]
+        try:
+            out = ["ok", repr(fn())[:200]]
+        finally:
+            signal.alarm(0)
     except BaseException as exc:
-        OUT[name] = [type(exc).__name__, str(exc)]
-    finally:
-        signal.alarm(0)
+        out = [type(exc).__name__, str(exc)[:2000]]
+    OUT[name] = out
 """
 
 
@@ -204,3 +205,165 @@ def test_corrupt_colmap_model_is_refused_naming_file_and_record(colmap_results, 
 def test_unchanged_colmap_copy_still_loads(colmap_results):
     _, out = colmap_results
     assert out["unchanged"] == ["ok", "1368"]
+
+
+# ----------------------------------------------------------------------------- non-regular files
+@pytest.fixture(scope="module")
+def special_results(tmp_path_factory):
+    root = tmp_path_factory.mktemp("hostile_special")
+    paths = {}
+    for name in ("lm.txt", "lm.npy", "lm.ply", "mesh.obj", "field.npz", "scenario.yaml", "path.csv"):
+        p = root / f"fifo_{name}"
+        os.mkfifo(p)
+        paths[f"fifo_{name}"] = str(p)
+        z = root / f"zero_{name}"
+        os.symlink("/dev/zero", z)
+        paths[f"zero_{name}"] = str(z)
+    for kind in ("fifo", "zero"):
+        d = root / f"{kind}_model"
+        shutil.copytree(MODEL, d)
+        (d / "points3D.bin").unlink()
+        os.mkfifo(d / "points3D.bin") if kind == "fifo" else os.symlink("/dev/zero", d / "points3D.bin")
+        paths[f"{kind}_model"] = str(d)
+    body = f"""
+    P = {json.dumps(paths)}
+    from scenes import load_landmarks, load_mesh, load_scenario
+    from scenes.cloud_io import load_point_cloud
+    from scenes.landmark_sources import colmap_model
+    from field import InformationField
+    from planner.evaluate import read_path_csv
+    for kind in ("fifo", "zero"):
+        for name in ("lm.txt", "lm.npy", "lm.ply"):
+            case(f"{{kind}}_landmarks_{{name}}", lambda p=P[f"{{kind}}_{{name}}"]: load_landmarks(p))
+        case(f"{{kind}}_point_cloud", lambda p=P[f"{{kind}}_lm.ply"]: load_point_cloud(p))
+        case(f"{{kind}}_mesh", lambda p=P[f"{{kind}}_mesh.obj"]: load_mesh(p))
+        case(f"{{kind}}_field", lambda p=P[f"{{kind}}_field.npz"]: InformationField.load(p))
+        case(f"{{kind}}_scenario", lambda p=P[f"{{kind}}_scenario.yaml"]: load_scenario(p))
+        case(f"{{kind}}_result_path_csv", lambda p=P[f"{{kind}}_path.csv"]: read_path_csv(p))
+        spec = types.SimpleNamespace(path=P[f"{{kind}}_model"], min_track_length=1, max_reprojection_error=None,
+                                     scale=1.0, transform=None)
+        case(f"{{kind}}_colmap", lambda spec=spec: colmap_model(spec))
+    """
+    return paths, _run_cases(body, root)
+
+
+def _special_expected(paths, case):
+    kind = case.split("_", 1)[0]
+    what = "a FIFO" if kind == "fifo" else "a character device"
+    file = {"landmarks_lm.txt": "lm.txt", "landmarks_lm.npy": "lm.npy", "landmarks_lm.ply": "lm.ply",
+            "point_cloud": "lm.ply", "mesh": "mesh.obj", "field": "field.npz", "scenario": "scenario.yaml",
+            "result_path_csv": "path.csv"}.get(case.split("_", 1)[1])  # fmt: skip
+    if case.endswith("colmap"):
+        d = paths[f"{kind}_model"]
+        return ["ScenarioError", f"landmarks.path: COLMAP model {d}: {d}/points3D.bin is {what}, not a regular file"]
+    p = paths[f"{kind}_{file}"]
+    tail = f"{p} is {what}, not a regular file"
+    if case.endswith(("landmarks_lm.txt", "landmarks_lm.npy", "landmarks_lm.ply", "point_cloud")):
+        return ["ValueError", f"landmark file: {tail}"]
+    if case.endswith("mesh"):
+        return ["ValueError", f"mesh file: {tail}"]
+    if case.endswith("field"):
+        return ["ValueError", f"path: field file {p}: {tail}"]
+    if case.endswith("scenario"):
+        return ["ScenarioError", f"cannot read scenario file {p}: {tail}"]
+    return ["ValueError", f"path: {tail}"]
+
+
+SPECIAL_CASES = [f"{k}_{c}" for k in ("fifo", "zero") for c in (
+    "landmarks_lm.txt", "landmarks_lm.npy", "landmarks_lm.ply", "point_cloud", "mesh", "field", "scenario",
+    "result_path_csv", "colmap")]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", SPECIAL_CASES)
+def test_fifo_and_device_are_refused_before_opening(special_results, name):
+    paths, out = special_results
+    assert out[name] == _special_expected(paths, name)
+
+
+# ----------------------------------------------------------------------------- PLY header counts
+N_PLY = 1500
+
+
+def _ply_bytes(encoding):
+    import trimesh
+
+    pts = np.random.default_rng(5).uniform(-2.0, 2.0, (N_PLY, 3))
+    return trimesh.PointCloud(pts).export(file_type="ply", encoding=encoding)
+
+
+def _ply_cases(root):
+    cases = {}
+
+    def add(name, data, message):
+        p = os.path.join(root, f"{name}.ply")
+        with open(p, "wb") as fh:
+            fh.write(data)
+        cases[name] = (p, message)
+
+    count = f"element vertex {N_PLY}".encode()
+    for enc in ("binary", "ascii"):
+        raw = _ply_bytes(enc)
+        add(f"{enc}_vertex_minus_5", raw.replace(count, b"element vertex -5"),
+            "PLY header line 4: element vertex count must be a non-negative integer, got -5")
+        add(f"{enc}_vertex_not_integer", raw.replace(count, b"element vertex 1.5e3"),
+            "PLY header line 4: element vertex count must be a non-negative integer, got a non-integer")
+        add(f"{enc}_vertex_huge", raw.replace(count, b"element vertex 1000000000000"),
+            "PLY header declares 1000000000000 vertices, more than 1000000")
+        add(f"{enc}_vertex_one_more", raw.replace(count, f"element vertex {N_PLY + 1}".encode()),
+            f"PLY element vertex: {N_PLY + 1} rows of 12 bytes need {12 * (N_PLY + 1)} bytes, the body has "
+            f"{12 * N_PLY} left" if enc == "binary" else
+            f"PLY element vertex: the header declares {N_PLY + 1} rows, the body holds {N_PLY}")
+        add(f"{enc}_vertex_one_fewer", raw.replace(count, f"element vertex {N_PLY - 1}".encode()),
+            "PLY body: 12 bytes after the elements the header declares" if enc == "binary" else
+            "PLY body: 1 row(s) more than the header declares")
+    raw = _ply_bytes("binary")
+    add("binary_truncated", raw[:-7], f"PLY element vertex: {N_PLY} rows of 12 bytes need {12 * N_PLY} bytes, "
+                                      f"the body has {12 * N_PLY - 7} left")  # fmt: skip
+    add("binary_trailing", raw + b"\x00" * 3, "PLY body: 3 bytes after the elements the header declares")
+    add("no_end_header", raw.replace(b"end_header", b"end_headex"),
+        "PLY header without an end_header line in its first 1048576 bytes")
+    cases["good_binary"] = (os.path.join(root, "good.ply"), None)
+    with open(cases["good_binary"][0], "wb") as fh:
+        fh.write(raw)
+    return cases
+
+
+@pytest.fixture(scope="module")
+def ply_results(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("hostile_ply"))
+    cases = _ply_cases(root)
+    yaml_text = textwrap.dedent(_scenario_with_landmark_file(cases["binary_vertex_minus_5"][0]))
+    body = f"""
+    from scenes.cloud_io import load_point_cloud
+    from scenes import parse_scenario
+    for name, p in {json.dumps({k: v[0] for k, v in cases.items()})}.items():
+        case(name, lambda p=p: load_point_cloud(p)[0].shape)
+    case("scenario_landmarks_file", lambda: parse_scenario({yaml_text!r}, check_world=False))
+    """
+    return cases, _run_cases(body, root)
+
+
+def _scenario_with_landmark_file(path):
+    from tests.helpers import small_two_walls_yaml
+
+    text = small_two_walls_yaml(10, 100)
+    return text.replace("landmarks: {count: 10, textured_only: true}", f"landmarks: {{source: file, file: {path}}}")
+
+
+PLY_CASES = [f"{e}_{c}" for e in ("binary", "ascii") for c in (
+    "vertex_minus_5", "vertex_not_integer", "vertex_huge", "vertex_one_more", "vertex_one_fewer")] + [
+    "binary_truncated", "binary_trailing", "no_end_header"]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", PLY_CASES)
+def test_ply_header_counts_are_checked_against_the_body(ply_results, name):
+    cases, out = ply_results
+    p, message = cases[name]
+    assert out[name] == ["ValueError", f"landmark file {p}: {message}"]
+
+
+def test_ply_error_names_landmarks_file_in_a_scenario(ply_results):
+    cases, out = ply_results
+    p, message = cases["binary_vertex_minus_5"]
+    assert out["scenario_landmarks_file"] == ["ScenarioError", f"landmarks.file: landmark file {p}: {message}"]
+    assert out["good_binary"] == ["ok", f"({N_PLY}, 3)"]
