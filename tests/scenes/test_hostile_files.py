@@ -367,3 +367,129 @@ def test_ply_error_names_landmarks_file_in_a_scenario(ply_results):
     p, message = cases["binary_vertex_minus_5"]
     assert out["scenario_landmarks_file"] == ["ScenarioError", f"landmarks.file: landmark file {p}: {message}"]
     assert out["good_binary"] == ["ok", f"({N_PLY}, 3)"]
+
+
+# ----------------------------------------------------------------------------- fuzz
+_FUZZ = """
+import io, shutil, struct, tempfile
+import numpy as np
+from hypothesis import HealthCheck, given, settings, strategies as st
+from scenes.colmap import ColmapError, load_colmap
+from scenes.cloud_io import load_point_cloud
+
+MODEL, PLYS, N_PLY = {model!r}, {plys!r}, {n_ply}
+FILES = {{n: open(os.path.join(MODEL, n), "rb").read() for n in sorted(os.listdir(MODEL))}}
+COUNTS = {counts!r}  # file -> [(offset, struct format)] of its count and length fields
+WORK = tempfile.mkdtemp()
+SEEN = {{"ok": 0, "error": 0}}
+VALUES = st.one_of(st.sampled_from([0, 1, 2, 3, 2**16, 2**28, 2**31, 2**32 - 1]), st.integers(0, 2**32 - 1))
+
+
+def mutate(data, b):
+    op = data.draw(st.sampled_from(["count", "count", "overwrite", "truncate", "append"]))
+    if op == "count" and b["counts"]:
+        off, fmt = data.draw(st.sampled_from(b["counts"]))
+        v = data.draw(VALUES if fmt != "<Q" else st.one_of(VALUES, st.sampled_from([2**63, 2**64 - 1])))
+        struct.pack_into(fmt, b["bytes"], off, v % (256 ** struct.calcsize(fmt)))
+    elif op in ("count", "overwrite"):
+        at = data.draw(st.integers(0, len(b["bytes"]) - 1))
+        k = data.draw(st.integers(1, 8))
+        b["bytes"][at:at + k] = data.draw(st.binary(min_size=k, max_size=k))
+    elif op == "truncate":
+        del b["bytes"][data.draw(st.integers(0, len(b["bytes"]) - 1)):]
+    else:
+        b["bytes"] += data.draw(st.binary(min_size=1, max_size=64))
+
+
+def one_line(exc):
+    msg = str(exc)
+    assert "\\n" not in msg and "MemoryError" not in msg, msg
+    SEEN["error"] += 1
+
+
+@settings(max_examples=70, derandomize=True, database=None, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.data())
+def fuzz_colmap(data):
+    name = data.draw(st.sampled_from(sorted(FILES)))
+    b = {{"bytes": bytearray(FILES[name]), "counts": COUNTS.get(name, [])}}
+    mutate(data, b)
+    d = os.path.join(WORK, "model")
+    shutil.rmtree(d, ignore_errors=True)
+    shutil.copytree(MODEL, d)
+    with open(os.path.join(d, name), "wb") as fh:
+        fh.write(b["bytes"])
+    try:
+        m = load_colmap(d, min_track_length=1)
+        SEEN["ok"] += 1
+        assert len(m.points) > 0 and np.isfinite(m.points).all() and np.isfinite(m.normals).all()
+        assert np.isfinite(m.camera_centers).all() and not (m.errors < 0).any()
+    except ColmapError as exc:
+        one_line(exc)
+
+
+@settings(max_examples=40, derandomize=True, database=None, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.data())
+def fuzz_ply(data):
+    raw = PLYS[data.draw(st.sampled_from(sorted(PLYS)))]
+    op = data.draw(st.sampled_from(["count", "count", "truncate", "append"]))
+    if op == "count":
+        new = data.draw(st.one_of(st.integers(-10, 2 * N_PLY), st.sampled_from(["1e3", "x", "-0", "99999999999",
+                                                                              str(2**64)])))
+        raw = raw.replace(f"element vertex {{N_PLY}}".encode(), f"element vertex {{new}}".encode())
+    elif op == "truncate":
+        raw = raw[:data.draw(st.integers(0, len(raw) - 1))]
+    else:
+        raw = raw + data.draw(st.binary(min_size=1, max_size=64))
+    p = os.path.join(WORK, "cloud.ply")
+    with open(p, "wb") as fh:
+        fh.write(raw)
+    try:
+        pts, _ = load_point_cloud(p)
+        SEEN["ok"] += 1
+        assert len(pts) == N_PLY, len(pts)
+    except ValueError as exc:
+        one_line(exc)
+
+
+fuzz_colmap()
+fuzz_ply()
+print("FUZZ", json.dumps(SEEN))
+"""
+
+
+def _count_fields(model):
+    """``{file: [(offset, format)]}`` of the count and length fields of a binary model."""
+    out = {}
+    pts = open(os.path.join(model, "points3D.bin"), "rb").read()
+    out["points3D.bin"] = [(0, "<Q")] + [(o + 43, "<Q") for o in _point_offsets(pts)] + [
+        (o + 51, "<I") for o in _point_offsets(pts)]  # fmt: skip
+    imgs = open(os.path.join(model, "images.bin"), "rb").read()
+    fields, pos = [(0, "<Q")], 8
+    for _ in range(struct.unpack_from("<Q", imgs, 0)[0]):
+        fields.append((pos + 60, "<I"))  # camera_id
+        end = imgs.index(b"\0", pos + 64)
+        fields.append((end + 1, "<Q"))
+        pos = end + 9 + 24 * struct.unpack_from("<Q", imgs, end + 1)[0]
+    out["images.bin"] = fields
+    out["cameras.bin"] = [(0, "<Q"), (12, "<I")]
+    out["frames.bin"] = [(0, "<Q"), (12, "<I"), (8 + 64, "<I")]
+    out["rigs.bin"] = [(0, "<Q"), (12, "<I")]
+    return out
+
+
+def test_fuzz_mutated_colmap_and_ply_files_load_or_raise_one_line(tmp_path):
+    pycolmap.set_random_seed(7)
+    o = pycolmap.SyntheticDatasetOptions()
+    o.num_points3D = 25
+    o.num_frames_per_rig = 3
+    o.num_cameras_per_rig = 2
+    model = tmp_path / "model"
+    model.mkdir()
+    pycolmap.synthesize_dataset(o).write_binary(str(model))
+    plys = {enc: _ply_bytes(enc) for enc in ("binary", "ascii")}
+    code = _FUZZ.format(model=str(model), plys=plys, n_ply=N_PLY, counts=_count_fields(str(model)))
+    proc = run_bounded("import json, os\n" + code, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    seen = json.loads(proc.stdout.split("FUZZ", 1)[1])
+    print(seen)
+    assert seen["error"] >= 50 and seen["ok"] >= 1, seen  # both outcomes are exercised
