@@ -216,30 +216,48 @@ def _check_tracks(name, image_ids, point_ids, lengths, elements, points2d):
     raise _Bad(f"{name} record {k} (point3D_id {int(point_ids[k])}): the track {what}")
 
 
+_POINT_DTYPE = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"), ("tl", "<u8")])
+
+
 def _points3d_bin(data, points2d):
     cur = _Cursor("points3D.bin", data)
     n = cur.count(_POINT.size, "points")
     if n > MAX_LANDMARKS:
         raise cur.bad("header", f"declares {n} points, more than {MAX_LANDMARKS}")
-    ids = np.zeros(n, dtype=np.int64)
-    lengths = np.zeros(n, dtype=np.int64)
-    tracks = []
+    # the record chain (each offset depends on the previous track length): one unpack per record,
+    # the headers and the tracks gathered as slices; the values are checked vectorized below
+    view = memoryview(data)
+    heads, tracks = [], []
+    size, pos, head = len(data), cur.pos, _POINT.size
+    unpack_tl = struct.Struct("<Q").unpack_from
     for k in range(n):
-        pid, x, y, z, _r, _g, _b, err, tl = cur.take(_POINT, f"record {k}")
-        rec = f"record {k} (point3D_id {pid})"
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            raise cur.bad(rec, "non-finite point coordinates")
-        why = _error_problem(err)
-        if why:
-            raise cur.bad(rec, why)
-        start = cur.skip(tl, _TRACK_EL_BYTES, "track length", rec)
-        tracks.append(data[start : cur.pos])
-        ids[k] = np.int64(pid) if pid < 2**63 else -1
-        lengths[k] = tl
+        if pos + head > size:
+            cur.pos = pos
+            cur.take(_POINT, f"record {k}")  # raises: truncated
+        (tl,) = unpack_tl(data, pos + head - 8)
+        if tl > (size - pos - head) // _TRACK_EL_BYTES:
+            (pid,) = _U64.unpack_from(data, pos)
+            cur.pos = pos + head
+            cur.skip(tl, _TRACK_EL_BYTES, "track length", f"record {k} (point3D_id {pid})")  # raises
+        heads.append(view[pos : pos + head])
+        end = pos + head + _TRACK_EL_BYTES * tl
+        tracks.append(view[pos + head : end])
+        pos = end
+    cur.pos = pos
     cur.end(n, "points")
-    _unique("points3D.bin", ids, "point3D_id")
+    rec = np.frombuffer(b"".join(heads), dtype=_POINT_DTYPE)
+    ids = rec["id"]
+    bad_xyz = ~np.isfinite(rec["xyz"]).all(axis=1)
+    err = rec["error"]
+    bad_err = ~np.isfinite(err) | ((err < 0) & (err != _NO_ERROR))
+    bad = bad_xyz | bad_err
+    if bad.any():
+        k = int(np.argmax(bad))
+        why = "non-finite point coordinates" if bad_xyz[k] else _error_problem(float(err[k]))
+        raise _Bad(f"points3D.bin record {k} (point3D_id {int(ids[k])}): {why}")
+    _unique("points3D.bin", ids.astype(np.int64), "point3D_id")
     el = np.frombuffer(b"".join(tracks), dtype="<u4").reshape(-1, 2).astype(np.int64)
-    _check_tracks("points3D.bin", el[:, 0], ids, lengths, el[:, 1], points2d)
+    _check_tracks("points3D.bin", el[:, 0], ids, rec["tl"].astype(np.int64), el[:, 1], points2d)
 
 
 def _sensor_pose(cur, rec):
