@@ -20,7 +20,7 @@ from field.safe_io import check_regular_file, read_bounded
 
 from .tolerances import LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS, PLY_MAX_HEADER_BYTES
 
-__all__ = ["POINT_CLOUD_EXTENSIONS", "load_point_cloud"]
+__all__ = ["POINT_CLOUD_EXTENSIONS", "load_point_cloud", "check_ply_bytes"]
 
 #: Extensions read as point clouds (lower case).
 POINT_CLOUD_EXTENSIONS = (".ply", ".las", ".laz")
@@ -64,12 +64,12 @@ _PLY_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian":
 _COUNT = re.compile(r"^[0-9]+$")
 
 
-def _ply_header(path, data):
+def _ply_header(path, data, label, max_vertices):
     """``(format, elements, body offset)`` of a PLY file's bytes; ``elements`` is a list of
     ``(name, count, props)``, ``props`` a list of ``(name, type)`` or ``(name, count type, item type)``."""
 
     def bad(msg):
-        return ValueError(f"landmark file {path}: {msg}")
+        return ValueError(f"{label} {path}: {msg}")
 
     if not (data.startswith(b"ply\n") or data.startswith(b"ply\r\n")):
         raise bad("not a PLY file (no 'ply' first line)")
@@ -122,28 +122,28 @@ def _ply_header(path, data):
     names = {p[0]: p for p in vertex[2]}
     if not all(c in names and len(names[c]) == 2 for c in "xyz"):
         raise bad("PLY element vertex without scalar x, y and z properties")
-    if vertex[1] > MAX_LANDMARKS:
-        raise bad(f"PLY header declares {vertex[1]} vertices, more than {MAX_LANDMARKS}")
+    if max_vertices is not None and vertex[1] > max_vertices:
+        raise bad(f"PLY header declares {vertex[1]} vertices, more than {max_vertices}")
     return fmt, elements, nl + 1
 
 
-def _ply_binary_rows(path, data, pos, endian, name, count, props):
+def _ply_binary_rows(path, data, pos, endian, name, count, props, label):
     """Offset after the ``count`` rows of a binary element with list properties."""
     sizes = [(struct.Struct(endian + _PLY_TYPES[p[1]]), struct.calcsize(endian + _PLY_TYPES[p[-1]])) for p in props]
     is_list = [len(p) == 3 for p in props]
     min_row = sum(c.size for c, _ in sizes)
     if count > (len(data) - pos) // min_row:
-        raise ValueError(f"landmark file {path}: PLY element {name}: {count} rows declared, more than the "
+        raise ValueError(f"{label} {path}: PLY element {name}: {count} rows declared, more than the "
                          f"{len(data) - pos} bytes left can hold")  # fmt: skip
     for i in range(count):
         for (cs, item), lst in zip(sizes, is_list):
             if pos + cs.size > len(data):
-                raise ValueError(f"landmark file {path}: PLY element {name} row {i}: truncated")
+                raise ValueError(f"{label} {path}: PLY element {name} row {i}: truncated")
             if lst:
                 (n,) = cs.unpack_from(data, pos)
                 pos += cs.size
                 if n < 0 or n * item > len(data) - pos:
-                    raise ValueError(f"landmark file {path}: PLY element {name} row {i}: list length {n} does not "
+                    raise ValueError(f"{label} {path}: PLY element {name} row {i}: list length {n} does not "
                                      f"fit in the {len(data) - pos} bytes left")  # fmt: skip
                 pos += n * item
             else:
@@ -151,34 +151,34 @@ def _ply_binary_rows(path, data, pos, endian, name, count, props):
     return pos
 
 
-def _ply_check_binary(path, data, pos, endian, elements):
+def _ply_check_binary(path, data, pos, endian, elements, label):
     for name, count, props in elements:
         if any(len(p) == 3 for p in props):
-            pos = _ply_binary_rows(path, data, pos, endian, name, count, props)
+            pos = _ply_binary_rows(path, data, pos, endian, name, count, props, label)
             continue
         row = sum(struct.calcsize(endian + _PLY_TYPES[p[1]]) for p in props)
         left = len(data) - pos
         if count * row > left:
-            raise ValueError(f"landmark file {path}: PLY element {name}: {count} rows of {row} bytes need "
+            raise ValueError(f"{label} {path}: PLY element {name}: {count} rows of {row} bytes need "
                              f"{count * row} bytes, the body has {left} left")  # fmt: skip
         pos += count * row
     if pos != len(data):
-        raise ValueError(f"landmark file {path}: PLY body: {len(data) - pos} bytes after the elements the header "
+        raise ValueError(f"{label} {path}: PLY body: {len(data) - pos} bytes after the elements the header "
                          "declares")  # fmt: skip
 
 
-def _ply_check_ascii(path, data, pos, elements):
+def _ply_check_ascii(path, data, pos, elements, label):
     try:
         lines = data[pos:].decode("ascii").splitlines()
     except UnicodeDecodeError as exc:
-        raise ValueError(f"landmark file {path}: PLY body is not ASCII text (byte {pos + exc.start})") from None
+        raise ValueError(f"{label} {path}: PLY body is not ASCII text (byte {pos + exc.start})") from None
     at = 0
     for name, count, props in elements:
         for i in range(count):
             while at < len(lines) and not lines[at].strip():
                 at += 1
             if at == len(lines):
-                raise ValueError(f"landmark file {path}: PLY element {name}: the header declares {count} rows, "
+                raise ValueError(f"{label} {path}: PLY element {name}: the header declares {count} rows, "
                                  f"the body holds {i}")  # fmt: skip
             tok = lines[at].split()
             at += 1
@@ -193,11 +193,26 @@ def _ply_check_ascii(path, data, pos, elements):
                 else:
                     k += 1
             if k != len(tok):
-                raise ValueError(f"landmark file {path}: PLY element {name} row {i}: the values do not match the "
+                raise ValueError(f"{label} {path}: PLY element {name} row {i}: the values do not match the "
                                  "properties of the header")  # fmt: skip
     extra = sum(1 for line in lines[at:] if line.strip())
     if extra:
-        raise ValueError(f"landmark file {path}: PLY body: {extra} row(s) more than the header declares")
+        raise ValueError(f"{label} {path}: PLY body: {extra} row(s) more than the header declares")
+
+
+def check_ply_bytes(path, data, label="landmark file", max_vertices=MAX_LANDMARKS):
+    """Check a PLY file's bytes before a parser sees them: the header (format, elements with
+    non-negative integer counts, PLY property types, a vertex element with x, y, z, at most
+    ``max_vertices`` vertices or None for no limit) and every element's rows against the body
+    (binary: the exact byte count, list lengths within the bytes left; ASCII: one row per line,
+    values matching the properties; no row missing, none extra, no trailing bytes).
+    ``ValueError`` ``"<label> <path>: ..."``; returns the number of vertices."""
+    fmt, elements, pos = _ply_header(path, data, label, max_vertices)
+    if fmt == "ascii":
+        _ply_check_ascii(path, data, pos, elements, label)
+    else:
+        _ply_check_binary(path, data, pos, _PLY_FORMATS[fmt], elements, label)
+    return next(e[1] for e in elements if e[0] == "vertex")
 
 
 def _ply(path):
@@ -206,12 +221,7 @@ def _ply(path):
     import trimesh
 
     data = read_bounded(path, "landmark file", LANDMARK_FILE_MAX_BYTES)
-    fmt, elements, pos = _ply_header(path, data)
-    if fmt == "ascii":
-        _ply_check_ascii(path, data, pos, elements)
-    else:
-        _ply_check_binary(path, data, pos, _PLY_FORMATS[fmt], elements)
-    n_vertices = next(e[1] for e in elements if e[0] == "vertex")
+    n_vertices = check_ply_bytes(path, data)
     try:
         obj = trimesh.load(io.BytesIO(data), file_type="ply", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files

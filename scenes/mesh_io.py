@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import os
 
 import numpy as np
 import trimesh
 
-from field.safe_io import check_regular_file
+from field.safe_io import check_regular_file, read_bounded
 
 from .geometry import assemble
 from .tolerances import MESH_FILE_MAX_BYTES
@@ -70,8 +71,17 @@ def load_mesh(path, scale=1.0, transform=None):
                          f"{', '.join(sorted(trimesh.available_formats()))}")  # fmt: skip
     # a FIFO, a device or a socket (also behind a symlink) is refused by stat, before trimesh opens it
     check_regular_file(path, "mesh file", MESH_FILE_MAX_BYTES)
+    data = None
+    if ext == "ply":  # header counts checked against the body first; trimesh parses the checked bytes
+        from .cloud_io import check_ply_bytes
+
+        data = read_bounded(path, "mesh file", MESH_FILE_MAX_BYTES)
+        check_ply_bytes(path, data, "mesh file", max_vertices=None)
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        if data is not None:
+            mesh = trimesh.load(io.BytesIO(data), file_type="ply", force="mesh", process=False)
+        else:
+            mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files
         # the exception text may quote the file (or name an optional module trimesh tried as a
         # fallback reader): report the file, its format and the exception type only

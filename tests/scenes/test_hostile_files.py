@@ -322,6 +322,14 @@ def _ply_cases(root):
     add("binary_trailing", raw + b"\x00" * 3, "PLY body: 3 bytes after the elements the header declares")
     add("no_end_header", raw.replace(b"end_header", b"end_headex"),
         "PLY header without an end_header line in its first 1048576 bytes")
+    import trimesh
+
+    mesh = trimesh.creation.icosphere().export(file_type="ply")
+    n_faces = 1280
+    add("mesh_face_count_huge", mesh.replace(f"element face {n_faces}".encode(), b"element face 99999999"),
+        f"PLY element face: 99999999 rows declared, more than the {n_faces * 13} bytes left can hold")
+    add("mesh_face_one_fewer", mesh.replace(f"element face {n_faces}".encode(), f"element face {n_faces - 1}".encode()),
+        "PLY body: 13 bytes after the elements the header declares")
     cases["good_binary"] = (os.path.join(root, "good.ply"), None)
     with open(cases["good_binary"][0], "wb") as fh:
         fh.write(raw)
@@ -336,8 +344,10 @@ def ply_results(tmp_path_factory):
     body = f"""
     from scenes.cloud_io import load_point_cloud
     from scenes import parse_scenario
+    from scenes import load_mesh
     for name, p in {json.dumps({k: v[0] for k, v in cases.items()})}.items():
-        case(name, lambda p=p: load_point_cloud(p)[0].shape)
+        load = load_mesh if name.startswith("mesh_") else (lambda p: load_point_cloud(p)[0].shape)
+        case(name, lambda p=p, load=load: load(p))
     case("scenario_landmarks_file", lambda: parse_scenario({yaml_text!r}, check_world=False))
     """
     return cases, _run_cases(body, root)
@@ -360,6 +370,13 @@ def test_ply_header_counts_are_checked_against_the_body(ply_results, name):
     cases, out = ply_results
     p, message = cases[name]
     assert out[name] == ["ValueError", f"landmark file {p}: {message}"]
+
+
+@pytest.mark.parametrize("name", ["mesh_face_count_huge", "mesh_face_one_fewer"])
+def test_ply_mesh_header_counts_are_checked_against_the_body(ply_results, name):
+    cases, out = ply_results
+    p, message = cases[name]
+    assert out[name] == ["ValueError", f"mesh file {p}: {message}"]
 
 
 def test_ply_error_names_landmarks_file_in_a_scenario(ply_results):
