@@ -4,7 +4,9 @@
 :func:`scenes.landmark_sources.load_landmark_points` dispatches on the extension to it or to
 :func:`scenes.landmarks.load_landmarks` (text, ``.npy``). Errors are ``ValueError`` /
 ``FileNotFoundError`` naming the file, never quoting its contents; the size limits of
-:mod:`scenes.tolerances` apply.
+:mod:`scenes.tolerances` apply. A FIFO or a device is refused by ``stat`` before it is opened
+(:mod:`field.safe_io`); a PLY file's header counts are checked against its body
+(:func:`check_ply_bytes`) before trimesh parses the same bytes.
 """
 
 from __future__ import annotations

@@ -19,6 +19,12 @@ then ``x_world = A (scale x_model) + t`` for a similarity ``transform = [[A, t],
 (``A = s R``, ``R`` a rotation): points and camera centres move, normals turn by ``R``, pixel
 errors and intrinsics are unchanged.
 
+Before pycolmap sees a model, every file it reads is refused when it is not a regular file
+(FIFO, device) and walked record by record (:mod:`scenes.colmap_files`): counts and lengths
+against the bytes left, no truncation or trailing bytes, finite unit quaternions, finite
+translations and coordinates, reprojection errors ``>= 0`` (or ``-1``, not computed), existing
+cameras, rigs and track images; a problem names the file and the record.
+
 Errors are :class:`ColmapError` (a ``ValueError``) whose ``key`` names the argument at fault
 (``path``, ``min_track_length``, ``max_reprojection_error``, ``scale``, ``transform``,
 ``camera_id``); the scenario maps it to ``landmarks.<key>`` / ``camera.colmap_camera_id``.
