@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import os
+import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -229,12 +230,13 @@ def read_colmap(path):
     path = os.path.abspath(os.fspath(path))
     fmt = _model_files(path)
     pycolmap = _require_pycolmap()
-    check_model_files(path, fmt, COLMAP_MAX_BYTES, lambda message: ColmapError("path", message))
-    try:
-        rec = pycolmap.Reconstruction(path)
-    except Exception as exc:  # pycolmap raises ValueError / RuntimeError / MemoryError for corrupt files
-        raise ColmapError("path", f"cannot read COLMAP model {path}: corrupt or unsupported files "
-                                  f"({type(exc).__name__})") from None  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="colmap-model-") as private:  # pycolmap reads the checked bytes
+        check_model_files(path, fmt, COLMAP_MAX_BYTES, lambda message: ColmapError("path", message), private)
+        try:
+            rec = pycolmap.Reconstruction(private)
+        except Exception as exc:  # pycolmap raises ValueError / RuntimeError / MemoryError for corrupt files
+            raise ColmapError("path", f"cannot read COLMAP model {path}: corrupt or unsupported files "
+                                      f"({type(exc).__name__})") from None  # fmt: skip
     return rec
 
 

@@ -466,14 +466,16 @@ _WALKERS = {
 }
 
 
-def check_model_files(folder, fmt, max_bytes, error):
+def check_model_files(folder, fmt, max_bytes, error, copy_to=None):
     """Check the ``fmt`` (``"bin"`` / ``"txt"``) model files of ``folder`` record by record.
 
     Every file pycolmap reads is refused first when it is not a regular file (FIFO, device,
     socket, folder, also behind a symlink) or when the files together exceed ``max_bytes``;
     then each is read (bounded by its ``fstat`` size) and walked. ``error(message)`` builds the
     exception raised (a :class:`~scenes.colmap.ColmapError` with key ``path``); the message
-    names the folder, the file and the record.
+    names the folder, the file and the record. With ``copy_to`` (a private folder) the checked
+    bytes are written there, so that pycolmap reads exactly what was checked (a file swapped
+    for a FIFO or a larger file after the check never reaches it).
     """
     names = MODEL_FILES[fmt]
     paths = {n: os.path.join(folder, n) for n in names}
@@ -490,9 +492,13 @@ def check_model_files(folder, fmt, max_bytes, error):
 
     def read(n):
         try:
-            return read_bounded(paths[n], f"COLMAP model {folder}", max_bytes)
+            data = read_bounded(paths[n], f"COLMAP model {folder}", max_bytes)
         except ValueError as exc:
             raise error(str(exc)) from None
+        if copy_to is not None:
+            with open(os.path.join(copy_to, n), "wb") as fh:
+                fh.write(data)
+        return data
 
     try:
         camera_ids = cams(read(names[0]))

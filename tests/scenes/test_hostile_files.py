@@ -510,3 +510,25 @@ def test_fuzz_mutated_colmap_and_ply_files_load_or_raise_one_line(tmp_path):
     seen = json.loads(proc.stdout.split("FUZZ", 1)[1])
     print(seen)
     assert seen["error"] >= 50 and seen["ok"] >= 1, seen  # both outcomes are exercised
+
+
+def test_pycolmap_reads_the_checked_bytes_not_a_file_swapped_after_the_check(tmp_path):
+    d = tmp_path / "model"
+    shutil.copytree(MODEL, d)
+    body = f"""
+    import scenes.colmap as colmap
+    from scenes import colmap_files
+    check = colmap_files.check_model_files
+
+    def check_then_swap(folder, *args, **kwargs):  # points3D.bin becomes a FIFO once it is checked
+        out = check(folder, *args, **kwargs)
+        os.remove(os.path.join(folder, "points3D.bin"))
+        os.mkfifo(os.path.join(folder, "points3D.bin"))
+        return out
+
+    colmap.check_model_files = check_then_swap
+    case("swapped", lambda: len(colmap.load_colmap({str(d)!r}, min_track_length=1).points))
+    """
+    out = _run_cases(body, tmp_path)
+    assert out["swapped"] == ["ok", "1368"]
+    assert os.path.exists(d / "points3D.bin") and not os.path.isfile(d / "points3D.bin")  # the swap happened
