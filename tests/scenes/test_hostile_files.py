@@ -212,7 +212,7 @@ def test_unchanged_colmap_copy_still_loads(colmap_results):
 def special_results(tmp_path_factory):
     root = tmp_path_factory.mktemp("hostile_special")
     paths = {}
-    for name in ("lm.txt", "lm.npy", "lm.ply", "mesh.obj", "field.npz", "scenario.yaml", "path.csv"):
+    for name in ("lm.txt", "lm.npy", "lm.ply", "lm.las", "mesh.obj", "field.npz", "scenario.yaml", "path.csv"):
         p = root / f"fifo_{name}"
         os.mkfifo(p)
         paths[f"fifo_{name}"] = str(p)
@@ -236,6 +236,7 @@ def special_results(tmp_path_factory):
         for name in ("lm.txt", "lm.npy", "lm.ply"):
             case(f"{{kind}}_landmarks_{{name}}", lambda p=P[f"{{kind}}_{{name}}"]: load_landmarks(p))
         case(f"{{kind}}_point_cloud", lambda p=P[f"{{kind}}_lm.ply"]: load_point_cloud(p))
+        case(f"{{kind}}_point_cloud_las", lambda p=P[f"{{kind}}_lm.las"]: load_point_cloud(p))
         case(f"{{kind}}_mesh", lambda p=P[f"{{kind}}_mesh.obj"]: load_mesh(p))
         case(f"{{kind}}_field", lambda p=P[f"{{kind}}_field.npz"]: InformationField.load(p))
         case(f"{{kind}}_scenario", lambda p=P[f"{{kind}}_scenario.yaml"]: load_scenario(p))
@@ -251,14 +252,14 @@ def _special_expected(paths, case):
     kind = case.split("_", 1)[0]
     what = "a FIFO" if kind == "fifo" else "a character device"
     file = {"landmarks_lm.txt": "lm.txt", "landmarks_lm.npy": "lm.npy", "landmarks_lm.ply": "lm.ply",
-            "point_cloud": "lm.ply", "mesh": "mesh.obj", "field": "field.npz", "scenario": "scenario.yaml",
+            "point_cloud": "lm.ply", "point_cloud_las": "lm.las", "mesh": "mesh.obj", "field": "field.npz", "scenario": "scenario.yaml",
             "result_path_csv": "path.csv"}.get(case.split("_", 1)[1])  # fmt: skip
     if case.endswith("colmap"):
         d = paths[f"{kind}_model"]
         return ["ScenarioError", f"landmarks.path: COLMAP model {d}: {d}/points3D.bin is {what}, not a regular file"]
     p = paths[f"{kind}_{file}"]
     tail = f"{p} is {what}, not a regular file"
-    if case.endswith(("landmarks_lm.txt", "landmarks_lm.npy", "landmarks_lm.ply", "point_cloud")):
+    if case.endswith(("landmarks_lm.txt", "landmarks_lm.npy", "landmarks_lm.ply", "point_cloud", "point_cloud_las")):
         return ["ValueError", f"landmark file: {tail}"]
     if case.endswith("mesh"):
         return ["ValueError", f"mesh file: {tail}"]
@@ -270,7 +271,7 @@ def _special_expected(paths, case):
 
 
 SPECIAL_CASES = [f"{k}_{c}" for k in ("fifo", "zero") for c in (
-    "landmarks_lm.txt", "landmarks_lm.npy", "landmarks_lm.ply", "point_cloud", "mesh", "field", "scenario",
+    "landmarks_lm.txt", "landmarks_lm.npy", "landmarks_lm.ply", "point_cloud", "point_cloud_las", "mesh", "field", "scenario",
     "result_path_csv", "colmap")]  # fmt: skip
 
 
