@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import os
 
 import numpy as np
 import trimesh
+
+from field.safe_io import check_regular_file, read_bounded
 
 from .geometry import assemble
 from .tolerances import MESH_FILE_MAX_BYTES
@@ -58,7 +61,7 @@ def load_mesh(path, scale=1.0, transform=None):
         Unreadable or empty file, bad ``scale`` or ``transform``.
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"mesh file not found: {path}")
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"scale: must be a finite number > 0, got {scale!r}")
@@ -66,11 +69,19 @@ def load_mesh(path, scale=1.0, transform=None):
     if ext not in trimesh.available_formats():
         raise ValueError(f"mesh file {path}: unsupported format {ext!r}; trimesh reads "
                          f"{', '.join(sorted(trimesh.available_formats()))}")  # fmt: skip
-    size = os.path.getsize(path)
-    if size > MESH_FILE_MAX_BYTES:
-        raise ValueError(f"mesh file {path}: {size} bytes, more than the limit of {MESH_FILE_MAX_BYTES}")
+    # a FIFO, a device or a socket (also behind a symlink) is refused by stat, before trimesh opens it
+    check_regular_file(path, "mesh file", MESH_FILE_MAX_BYTES)
+    data = None
+    if ext == "ply":  # header counts checked against the body first; trimesh parses the checked bytes
+        from .cloud_io import check_ply_bytes
+
+        data = read_bounded(path, "mesh file", MESH_FILE_MAX_BYTES)
+        check_ply_bytes(path, data, "mesh file", max_vertices=None)
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        if data is not None:
+            mesh = trimesh.load(io.BytesIO(data), file_type="ply", force="mesh", process=False)
+        else:
+            mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files
         # the exception text may quote the file (or name an optional module trimesh tried as a
         # fallback reader): report the file, its format and the exception type only
