@@ -37,6 +37,23 @@ def check_transform(transform, name="transform"):
     return T
 
 
+def check_stl_bytes(path, data):
+    """``ValueError`` unless ``data`` (the bytes of ``path``) is an STL file: binary (an 80-byte
+    header, a uint32 triangle count ``n`` and exactly ``84 + 50 n`` bytes) or ASCII (``solid``
+    first, ``facet`` and ``endsolid`` in the text). trimesh reads any byte soup as a binary STL
+    of whatever it finds; this is checked first so a corrupt file is named as such."""
+    if len(data) >= 84:
+        n = int.from_bytes(data[80:84], "little")
+        if len(data) == 84 + 50 * n:
+            return
+    head = data[:1024].lstrip().lower()
+    if head.startswith(b"solid") and b"facet" in data[:65536].lower() and b"endsolid" in data[-1024:].lower():
+        return
+    size = len(data)
+    need = f"; its binary header's count {int.from_bytes(data[80:84], 'little')} needs {84 + 50 * int.from_bytes(data[80:84], 'little')} bytes" if size >= 84 else ""
+    raise ValueError(f"cannot read mesh file {path}: not a valid STL file ({size} bytes{need}; not ASCII STL either)")
+
+
 def load_mesh(path, scale=1.0, transform=None):
     """Load a mesh file as one triangle mesh, scaled then transformed.
 
@@ -77,9 +94,12 @@ def load_mesh(path, scale=1.0, transform=None):
 
         data = read_bounded(path, "mesh file", MESH_FILE_MAX_BYTES)
         check_ply_bytes(path, data, "mesh file", max_vertices=None)
+    if ext == "stl":  # the binary header's triangle count against the size, else ASCII STL
+        data = read_bounded(path, "mesh file", MESH_FILE_MAX_BYTES)
+        check_stl_bytes(path, data)
     try:
         if data is not None:
-            mesh = trimesh.load(io.BytesIO(data), file_type="ply", force="mesh", process=False)
+            mesh = trimesh.load(io.BytesIO(data), file_type=ext, force="mesh", process=False)
         else:
             mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for malformed files
