@@ -109,6 +109,16 @@ def test_truncated_npy_landmarks_and_random_bytes_mesh(tmp_path):
     with pytest.raises(ValueError, match=r"random\.stl: not a valid STL file") as exc:
         load_mesh(rnd)
     assert "module" not in str(exc.value).lower()
+    import trimesh
+
+    box = tmp_path / "box.stl"
+    trimesh.creation.box().export(box)
+    assert len(load_mesh(box).faces) == 12
+    cut = tmp_path / "cut.stl"
+    cut.write_bytes(box.read_bytes()[:-10])  # one triangle short of its header's count
+    with pytest.raises(ValueError, match=r"cut\.stl: not a valid STL file \(674 bytes; its binary header's count 12 "
+                                         r"needs 684 bytes"):
+        load_mesh(cut)
 
 
 # ----------------------------------------------------------------------------- field files
