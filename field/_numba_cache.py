@@ -211,8 +211,11 @@ def install_compile_lock():
     finds the kernel in numba's cache and loads it instead of compiling. A lock is released when
     its compile ends, also by an exception, and by the kernel when a process dies. Nested compiles
     (a kernel's callees) take their own locks, in call order, so the call graph orders them and
-    two processes cannot wait on each other. Nothing changes when caching is off.
+    two processes cannot wait on each other. Nothing changes when caching is off. The environment
+    variable ``FISHER_NUMBA_COMPILE_LOCK=0`` turns it off (each process compiles on its own).
     """
+    if os.environ.get("FISHER_NUMBA_COMPILE_LOCK", "1") == "0":
+        return False
     try:
         import fcntl
         import time
