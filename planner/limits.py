@@ -14,6 +14,11 @@ MAX_EDGE_SAMPLES = 100_000
 #: ``scenario.yaml``.
 MAX_RESULT_FILE_BYTES = 256 * 2**20
 
+#: Largest ``localization.json`` the 3D view reads (bytes). ``evaluate`` writes about 200 bytes
+#: per pose, so :data:`MAX_EVAL_POSES` poses stay under 64 MiB; a bigger file is refused
+#: before it is parsed (a compact JSON list of numbers takes ~16x its size as Python objects).
+MAX_LOCALIZATION_FILE_BYTES = 64 * 2**20
+
 #: Seconds past ``time_limit`` that planning plus post-processing (simplification,
 #: reorientation, the reported path) may take: the post-processing runs against the deadline
 #: ``time_limit + POSTPROCESS_SLACK_S`` and is skipped (recorded in ``stats``) once it is past.

@@ -187,61 +187,193 @@ def _even_subset(n, k):
     return np.unique(np.round(np.linspace(0, n - 1, k)).astype(np.int64))
 
 
+def _esc(s):
+    """``s`` as literal text in plotly's pseudo-HTML (titles, legend names, hover texts, slider
+    labels): ``&``, ``<`` and ``>`` escaped, so ``<a href>``, ``<b style>``, ``<br>`` in a
+    user's string (a scenario name, a surface label, a planner or metric name read from a file)
+    show as typed instead of becoming links, styles or line breaks. Quotes stay as they are:
+    without a ``<`` there is no tag for them to matter in, and plotly decodes only a few named
+    entities (``&quot;`` would show literally)."""
+    return _html.escape(str(s), quote=False)
+
+
+def _path_information(d, meta, n_poses):
+    """(K,) float64: the ``information`` column of ``d/path.csv`` (NaN where empty), read once
+    more within :data:`planner.limits.MAX_RESULT_FILE_BYTES` and checked against the same
+    SHA-256 as :func:`planner.evaluate.read_result_dir` checked (so it is the same file)."""
+    import hashlib
+
+    from field.safe_io import read_bounded
+
+    from .limits import MAX_RESULT_FILE_BYTES
+
+    path = d / "path.csv"
+    raw = read_bounded(path, "result_dir", MAX_RESULT_FILE_BYTES)
+    files = meta.get("files")
+    if files is not None and hashlib.sha256(raw).hexdigest() != files.get("path.csv"):
+        raise ValueError(f"result_dir: {path} does not match result.json (run {meta.get('run_id')}): "
+                         "changed while it was read")  # fmt: skip
+    info = []
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"path: {path} is not UTF-8 text (byte {exc.start})") from None
+    for k, line in enumerate(text.splitlines()[1:], start=2):
+        if not line.strip():
+            continue
+        try:
+            info.append(float(line.split(",")[11] or "nan"))
+        except (IndexError, ValueError):
+            raise ValueError(f"path: {path}, line {k}: no information value") from None
+    if len(info) != n_poses:
+        raise ValueError(f"path: {path} holds {len(info)} poses but result.json says {n_poses} (changed while read)")
+    return np.asarray(info, dtype=np.float64)
+
+
+#: ``result.json`` keys the page shows, and the types each may hold (None: absent or null).
+_SUMMARY_TYPES = {"planner": (str,), "metric": (str,), "path_length": (int, float), "information_min": (int, float),
+                  "information_mean": (int, float), "seed": (int,)}  # fmt: skip
+
+
+def _summary(meta, path):
+    """The headline values of ``result.json`` (``path``) the page shows, type-checked: a value
+    of another type is a ValueError naming the file and the key (never its content)."""
+    out = {}
+    for key, types in _SUMMARY_TYPES.items():
+        v = meta.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, types)):
+            want = "a string" if types == (str,) else "a number"
+            raise ValueError(f"result_dir: {path}: {key} must be {want} or null, got {type(v).__name__}")
+        out[key] = v
+    return out
+
+
+def _localization_error(loc, msg):
+    return ValueError(f"localization: {loc}: {msg}")
+
+
+def _number_list(loc, key, v, n, allow_none):
+    """(n,) float64 from the JSON list ``v`` of numbers (None -> NaN where ``allow_none``)."""
+    if not isinstance(v, list) or len(v) != n:
+        raise _localization_error(loc, f"per_pose.{key} must be a list of {n} numbers")
+    out = np.empty(n, dtype=np.float64)
+    for i, x in enumerate(v):
+        if x is None and allow_none:
+            out[i] = np.nan
+        elif isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise _localization_error(loc, f"per_pose.{key}[{i}] must be a finite number"
+                                           + (" or null" if allow_none else ""))  # fmt: skip
+        else:
+            out[i] = x
+    return out
+
+
+def _read_localization(d, meta):
+    """``(positions (S, 3), position error (S,) m, status names, document)`` of
+    ``d/localization.json``, or None.
+
+    The file is used only if it is this run's: a regular file within
+    :data:`planner.limits.MAX_LOCALIZATION_FILE_BYTES`, valid JSON, and its ``run_id`` equal to
+    ``result.json``'s. A file of another run (an ``evaluate`` of the previous plan that finished
+    after a new ``run`` into the folder), or one that no run id ties to this plan, is ignored
+    with a warning naming it: the plan is still shown, without localization errors. A file that
+    is not a regular file, too big, not JSON, or of this run but malformed is a ValueError naming
+    the file and the key (never its content)."""
+    from field.safe_io import read_bounded
+
+    from .limits import MAX_EVAL_POSES, MAX_LOCALIZATION_FILE_BYTES
+    from .localization import FAILURE_NAMES
+
+    loc = d / "localization.json"
+    if not os.path.lexists(loc):
+        return None
+    raw = read_bounded(loc, "localization", MAX_LOCALIZATION_FILE_BYTES)
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise _localization_error(loc, f"not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise _localization_error(loc, f"not valid JSON (line {exc.lineno}, column {exc.colno})") from None
+    except RecursionError:
+        raise _localization_error(loc, "nested too deeply") from None
+    if not isinstance(data, dict):
+        raise _localization_error(loc, "not a localization.json written by `evaluate` (not an object)")
+    run_id, own = data.get("run_id"), meta.get("run_id")
+    if not isinstance(own, str):
+        log.warning("%s ignored: result.json has no run id to tie it to this plan; rerun `python -m planner evaluate %s`",
+                    loc, d)  # fmt: skip
+        return None
+    if run_id != own:
+        shown = run_id if isinstance(run_id, str) and len(run_id) <= 64 and run_id.isalnum() else "unknown"
+        log.warning("%s ignored: it is of run %s, not of this plan's run %s (left from an earlier run); "
+                    "rerun `python -m planner evaluate %s`", loc, shown, own, d)  # fmt: skip
+        return None
+    per = data.get("per_pose")
+    if per is None:
+        log.warning("%s has no per-pose errors (written before the 3D view); rerun `python -m planner evaluate %s`",
+                    loc, d)  # fmt: skip
+        return None
+    if not isinstance(per, dict):
+        raise _localization_error(loc, "per_pose must be an object")
+    pos = per.get("positions")
+    if not isinstance(pos, list) or not pos or len(pos) > MAX_EVAL_POSES:
+        raise _localization_error(loc, f"per_pose.positions must be a list of 1 to {MAX_EVAL_POSES} [x, y, z]")
+    S = len(pos)
+    flat = []
+    for i, p in enumerate(pos):
+        if not isinstance(p, list) or len(p) != 3:
+            raise _localization_error(loc, f"per_pose.positions[{i}] must be [x, y, z]")
+        flat.extend(p)
+    positions = _number_list(loc, "positions", flat, 3 * S, allow_none=False).reshape(S, 3)
+    error = _number_list(loc, "position_error_m", per.get("position_error_m"), S, allow_none=True)
+    status = per.get("status", ["ok"] * S)
+    names = set(FAILURE_NAMES.values())
+    if not isinstance(status, list) or len(status) != S:
+        raise _localization_error(loc, f"per_pose.status must be a list of {S} names")
+    for i, s in enumerate(status):
+        if not isinstance(s, str) or s not in names:
+            raise _localization_error(loc, f"per_pose.status[{i}] must be one of {sorted(names)}")
+    return positions, error, list(status), data
+
+
 def _read_result_dir(d):
-    """Scenario, world, result meta, path (positions, rotations, information) and the
-    evaluation (or None) of a result folder, rebuilt like ``planner.evaluate`` does."""
-    import csv
-
-    import yaml
-
-    from scenes import scenario_from_dict
-
-    from .evaluate import read_path_csv
+    """Scenario, world, result summary (:func:`_summary`), path (positions, rotations, information) and the
+    evaluation (or None) of a result folder, read through ``evaluate``'s checked reader
+    (:func:`planner.evaluate.read_result_dir`: file sizes, the run's SHA-256 of ``path.csv``
+    and ``scenario.yaml``, the pose count, the scenario through the budgeted YAML parser) and
+    :func:`_read_localization`."""
+    from .evaluate import read_result_dir
     from .worlds import world_and_field as _world_and_field
 
     if not d.is_dir():
         raise FileNotFoundError(f"source: {d} is not a folder")
-    for name in ("result.json", "path.csv", "scenario.yaml"):
-        if not (d / name).is_file():
-            raise FileNotFoundError(f"source: {d / name} is missing (not a result folder of `python -m planner run`)")
-    try:
-        meta = json.loads((d / "result.json").read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"source: {d / 'result.json'} is not valid JSON ({exc})") from None
-    scenario = scenario_from_dict(yaml.safe_load((d / "scenario.yaml").read_text()), base_dir=str(d), check_world=False)
+    meta, scenario, t, R = read_result_dir(d)
+    summary = _summary(meta, d / "result.json")
+    info = _path_information(d, meta, len(t))
+    evaluation = _read_localization(d, meta)
     world = _world_and_field(scenario, need_field=False)[0]
-    t, R = read_path_csv(d / "path.csv")
-    with open(d / "path.csv", newline="") as fh:
-        info = np.array([float(r.get("information", "nan") or "nan") for r in csv.DictReader(fh)])
-    evaluation = None
-    loc = d / "localization.json"
-    if loc.is_file():
-        try:
-            data = json.loads(loc.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"source: {loc} is not valid JSON ({exc})") from None
-        per = data.get("per_pose")
-        if per:
-            pos = np.asarray(per["positions"], dtype=np.float64).reshape(-1, 3)
-            err = np.array([np.nan if v is None else float(v) for v in per["position_error_m"]])
-            evaluation = (pos, err, list(per.get("status", ["ok"] * len(err))), data)
-        else:
-            log.warning("%s has no per-pose errors (written before the 3D view); rerun `python -m planner evaluate %s`",
-                        loc, d)  # fmt: skip
-    return scenario, world, meta, t, R, info, evaluation
+    return scenario, world, summary, t, R, info, evaluation
 
 
 def _load_source(source):
     """``("result", Path)`` or ``("scenario", Scenario)``, raising a ValueError naming the path."""
     from .worlds import load
 
+    from field.safe_io import check_regular_file
+    from scenes.tolerances import YAML_MAX_BYTES
+
     if hasattr(source, "planner") and hasattr(source, "scene"):
         return "scenario", source
+    if not isinstance(source, (str, os.PathLike)):
+        raise ValueError(f"source: expected a result folder, a scenario YAML path or an example name, "
+                         f"got {type(source).__name__}")  # fmt: skip
     p = Path(source)
     if p.is_dir():
         return "result", p
-    if p.is_file() and p.suffix.lower() not in (".yaml", ".yml"):
-        raise ValueError(f"source: {p} is neither a result folder nor a scenario YAML file")
+    if os.path.lexists(p):  # a FIFO or a device would block or never end: refused before the loader opens it
+        check_regular_file(p, "source", YAML_MAX_BYTES)
+        if p.suffix.lower() not in (".yaml", ".yml"):
+            raise ValueError(f"source: {p} is neither a result folder nor a scenario YAML file")
     try:
         return "scenario", load(source)
     except FileNotFoundError:
@@ -352,9 +484,8 @@ def view_data(source, *, budget=None, z=None, field=True):
     kind, obj = _load_source(source)
     evaluation, summary = None, {}
     if kind == "result":
-        scenario, world, meta, t, R, info, evaluation = _read_result_dir(obj)
-        metric = str(meta.get("metric") or scenario.objective.metric)
-        summary = {k: meta.get(k) for k in ("planner", "path_length", "information_min", "information_mean", "seed")}
+        scenario, world, summary, t, R, info, evaluation = _read_result_dir(obj)
+        metric = str(summary.pop("metric") or scenario.objective.metric)
         src = str(obj)
         fld = _world_and_field(scenario, need_field=True)[1] if field else None
     else:
@@ -393,8 +524,7 @@ def view_data(source, *, budget=None, z=None, field=True):
     ev_pos = ev_err = None
     if evaluation is not None:
         ev_pos, ev_err, ev_status, _ = evaluation
-        d2 = ((t[pose_index][:, None, :] - ev_pos[None, :, :]) ** 2).sum(axis=2)
-        near = np.argmin(d2, axis=1)
+        near = np.array([np.argmin(((ev_pos - t[k]) ** 2).sum(axis=1)) for k in pose_index], dtype=np.int64)
         pose_error = ev_err[near]
         pose_status = [ev_status[i] for i in near]
 
@@ -483,14 +613,14 @@ def _fmt(v, unit=""):
 
 def _pose_text(data, j):
     k = int(data.pose_index[j])
-    parts = [f"{data.pose_names[j]}" + (f" along the path ({k + 1}/{len(data.positions)})" if data.kind == "result"
-                                        else "")]  # fmt: skip
-    parts.append(f"{data.metric} {_fmt(data.pose_information[j])}")
+    parts = [_esc(data.pose_names[j]) + (f" along the path ({k + 1}/{len(data.positions)})" if data.kind == "result"
+                                         else "")]  # fmt: skip
+    parts.append(f"{_esc(data.metric)} {_fmt(data.pose_information[j])}")
     parts.append(f"{len(data.seen[j])} landmarks seen")
     if data.pose_error is not None:
         e = data.pose_error[j]
         st = data.pose_status[j]
-        parts.append(f"localization error {_fmt(1000 * e if e == e else e, ' mm')}" + ("" if st == "ok" else f" ({st})"))
+        parts.append(f"localization error {_fmt(1000 * e if e == e else e, ' mm')}" + ("" if st == "ok" else f" ({_esc(st)})"))
     return "selected pose: " + ", ".join(parts)
 
 
@@ -522,21 +652,22 @@ def build_figure(data, budget=None):
         traces.append(go.Scatter3d(
             x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="markers",
             marker=dict(size=1.6, color=_LABEL_COLOURS[c % len(_LABEL_COLOURS)], opacity=0.55),
-            name=f"landmarks: {lab}" if lab else "landmarks", legendgroup="landmarks", hoverinfo="skip",
+            name=f"landmarks: {_esc(lab)}" if lab else "landmarks", legendgroup="landmarks", hoverinfo="skip",
         ))  # fmt: skip
 
-    # path coloured by information
+    # path coloured by information (every user string through _esc: plotly reads its pseudo-HTML)
+    metric, field_metric = _esc(data.metric), _esc(data.field_metric)
     K = len(data.positions)
     if data.kind == "result" and K >= 2:
         pi = _even_subset(K, budget.max_path_points)
         p = data.positions[pi]
         cv, pre = _colour_values(data.information[pi])
         traces.append(go.Scatter3d(
-            x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="lines+markers", name=f"path ({data.metric})",
+            x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="lines+markers", name=f"path ({metric})",
             line=dict(width=7, color=_r(cv), colorscale="Viridis"),
             marker=dict(size=2.5, color=_r(cv), colorscale="Viridis", showscale=True,
-                        colorbar=dict(title=dict(text=f"path: {pre}{data.metric}"), x=1.0, len=0.45, y=0.77)),
-            text=[f"{data.arc_length[i]:.2f} m, {data.metric} {_fmt(data.information[i])}" for i in pi],
+                        colorbar=dict(title=dict(text=f"path: {pre}{metric}"), x=1.0, len=0.45, y=0.77)),
+            text=[f"{data.arc_length[i]:.2f} m, {metric} {_fmt(data.information[i])}" for i in pi],
             hoverinfo="text",
         ))  # fmt: skip
         if len(data.frustum_index):
@@ -576,10 +707,10 @@ def build_figure(data, budget=None):
         seg = np.stack([fp, head, np.full_like(fp, np.nan)], axis=1).reshape(-1, 3)
         traces.append(go.Scatter3d(
             x=_r(fp[:, 0]), y=_r(fp[:, 1]), z=_r(fp[:, 2]), mode="markers",
-            name=f"field at z = {data.field_z:.2f} m ({data.field_metric}, best view)", legendgroup="field",
+            name=f"field at z = {data.field_z:.2f} m ({field_metric}, best view)", legendgroup="field",
             marker=dict(size=4, symbol="square", color=_r(cv), colorscale="Plasma", opacity=0.8, showscale=True,
-                        colorbar=dict(title=dict(text=f"field: {pre}{data.field_metric}"), x=1.0, len=0.45, y=0.25)),
-            text=[f"{data.field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text",
+                        colorbar=dict(title=dict(text=f"field: {pre}{field_metric}"), x=1.0, len=0.45, y=0.25)),
+            text=[f"{field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text",
         ))  # fmt: skip
         traces.append(go.Scatter3d(
             x=_r(seg[:, 0]), y=_r(seg[:, 1]), z=_r(seg[:, 2]), mode="lines", name="best view directions",
@@ -618,7 +749,7 @@ def build_figure(data, budget=None):
         fx, fy, fz = steps_frustum[j]
         sx, sy, sz = steps_seen[j]
         steps.append(dict(
-            method="update", label=data.pose_names[j],
+            method="update", label=_esc(data.pose_names[j]),
             args=[{"x": [fx, sx], "y": [fy, sy], "z": [fz, sz]}, {"title.text": _title(data, j)}, [i_frustum, i_seen]],
         ))  # fmt: skip
 
@@ -661,10 +792,10 @@ def _cell_step(p):
 
 
 def _title(data, j):
-    head = f"<b>{data.name}</b>: " + ("plan" if data.kind == "result" else "scenario (before planning)")
+    head = f"<b>{_esc(data.name)}</b>: " + ("plan" if data.kind == "result" else "scenario (before planning)")
     s = data.summary
     if data.kind == "result" and s.get("path_length") is not None:
-        head += f" ({s.get('planner')}, length {float(s['path_length']):.2f} m, min {data.metric} " \
+        head += f" ({_esc(s.get('planner'))}, length {float(s['path_length']):.2f} m, min {_esc(data.metric)} " \
                 f"{_fmt(s.get('information_min'))})"  # fmt: skip
     return head + "<br><sup>" + _pose_text(data, j) + "</sup>"
 
