@@ -300,8 +300,8 @@ def _read_localization(d, meta):
         raise _localization_error(loc, "not a localization.json written by `evaluate` (not an object)")
     run_id, own = data.get("run_id"), meta.get("run_id")
     if not isinstance(own, str):
-        log.warning("%s ignored: result.json has no run id to tie it to this plan; rerun `python -m planner evaluate %s`",
-                    loc, d)  # fmt: skip
+        log.warning("%s ignored: result.json has no run id to tie it to this plan; "
+                    "rerun `python -m planner evaluate %s`", loc, d)  # fmt: skip
         return None
     if run_id != own:
         shown = run_id if isinstance(run_id, str) and len(run_id) <= 64 and run_id.isalnum() else "unknown"
@@ -319,12 +319,11 @@ def _read_localization(d, meta):
     if not isinstance(pos, list) or not pos or len(pos) > MAX_EVAL_POSES:
         raise _localization_error(loc, f"per_pose.positions must be a list of 1 to {MAX_EVAL_POSES} [x, y, z]")
     S = len(pos)
-    flat = []
     for i, p in enumerate(pos):
-        if not isinstance(p, list) or len(p) != 3:
-            raise _localization_error(loc, f"per_pose.positions[{i}] must be [x, y, z]")
-        flat.extend(p)
-    positions = _number_list(loc, "positions", flat, 3 * S, allow_none=False).reshape(S, 3)
+        if not isinstance(p, list) or len(p) != 3 or not all(
+                not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c) for c in p):
+            raise _localization_error(loc, f"per_pose.positions[{i}] must be [x, y, z] of finite numbers")
+    positions = np.array(pos, dtype=np.float64).reshape(S, 3)
     error = _number_list(loc, "position_error_m", per.get("position_error_m"), S, allow_none=True)
     status = per.get("status", ["ok"] * S)
     names = set(FAILURE_NAMES.values())
@@ -620,7 +619,8 @@ def _pose_text(data, j):
     if data.pose_error is not None:
         e = data.pose_error[j]
         st = data.pose_status[j]
-        parts.append(f"localization error {_fmt(1000 * e if e == e else e, ' mm')}" + ("" if st == "ok" else f" ({_esc(st)})"))
+        parts.append(f"localization error {_fmt(1000 * e if e == e else e, ' mm')}"
+                     + ("" if st == "ok" else f" ({_esc(st)})"))  # fmt: skip
     return "selected pose: " + ", ".join(parts)
 
 

@@ -4,6 +4,7 @@ browser (headless Chromium; skipped with a reason when none is installed)."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import sys
 
@@ -48,12 +49,19 @@ LAYERS = ("scene mesh", "landmarks", "path (trace)", "camera frustums", "camera 
 
 
 @pytest.fixture(scope="module")
-def result_dir(tmp_path_factory):
-    """A planned, saved (with view.html) and evaluated result folder."""
+def planned(tmp_path_factory):
+    """``(folder, PlanResult)`` of the small scenario, planned once for the module."""
     root = tmp_path_factory.mktemp("view")
     (root / "small.yaml").write_text(SMALL)
     r = plan(root / "small.yaml", seed=1)
     assert r.solved
+    return root, r
+
+
+@pytest.fixture(scope="module")
+def result_dir(planned):
+    """A planned, saved (with view.html) and evaluated result folder."""
+    root, r = planned
     d = r.save(root / "plan", plot=False, view=True)
     assert (d / VIEW_FILE).is_file()  # PlanResult.save(view=True)
     evaluate_result_dir(d)
@@ -265,3 +273,269 @@ def test_worst_case_page_within_budget(result_dir):
     assert len(fig.data[[t.name for t in fig.data].index("path (trace)")].x) <= budget.max_path_points
     size = len(render_html(big, budget).encode())
     assert size < 20e6, f"{size / 1e6:.1f} MB"
+
+
+# ------------------------------------------------------------------------------------------------
+# Hostile result folders: what `evaluate` refuses, `view` refuses too; user strings are escaped
+# ------------------------------------------------------------------------------------------------
+
+#: Markup in every user-controlled string: a link, a style, an image with a handler.
+MARKUP = '<a href="http://x">L</a><b style="color:red">B</b><img src=x onerror=alert(1)>'
+
+
+def _esc(s):
+    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _copy_result(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst)
+    (dst / VIEW_FILE).unlink(missing_ok=True)
+    return dst
+
+
+def _view_cli_error(capsys, d):
+    """``python -m planner view d``'s exit status and stderr (the CLI's main, in process)."""
+    capsys.readouterr()
+    code = main(["view", str(d), "--no-field"])
+    return code, capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def markup_dir(planned):
+    """A result folder of the small plan whose scenario name, and result.json's planner and
+    metric names, hold :data:`MARKUP` (result.json is the run's record, not digest-checked);
+    evaluated, so its localization.json is this run's."""
+    import dataclasses
+
+    root, r = planned
+    name = "room " + MARKUP
+    r2 = dataclasses.replace(r, name=name, scenario={**r.scenario, "name": name})
+    d = r2.save(root / "markup", plot=False)
+    evaluate_result_dir(d)
+    meta = json.loads((d / "result.json").read_text())
+    meta.update(planner="rrt " + MARKUP, metric="trace " + MARKUP)
+    (d / "result.json").write_text(json.dumps(meta))
+    return d
+
+
+def _markup_data(markup_dir):
+    """The markup folder's ViewData with every landmark's surface label holding markup too."""
+    import dataclasses
+
+    data = view_data(markup_dir, field=False)
+    labels = np.array(["wall " + MARKUP, "floor " + MARKUP], dtype=object)[np.arange(len(data.landmarks)) % 2]
+    return dataclasses.replace(data, landmark_labels=labels)
+
+
+def test_markup_in_user_strings_is_escaped(markup_dir):
+    import html as html_mod
+
+    data = _markup_data(markup_dir)
+    assert data.name == "room " + MARKUP and data.summary["planner"] == "rrt " + MARKUP
+    fig = build_figure(data)
+    esc = _esc(MARKUP)
+    title = fig.layout.title.text
+    assert title.startswith(f"<b>room {esc}</b>: plan (rrt {esc}, length ")
+    assert f"min trace {esc} " in title and "<a" not in title and "<img" not in title
+    names = _names(fig)
+    assert f"landmarks: wall {esc}" in names and f"landmarks: floor {esc}" in names
+    assert f"path (trace {esc})" in names
+    path = fig.data[names.index(f"path (trace {esc})")]
+    assert path.marker.colorbar.title.text == f"path: trace {esc}"
+    assert all(f"trace {esc} " in t for t in path.text)
+    for step in fig.layout.sliders[0].steps:
+        assert "<a" not in step.args[1]["title.text"] and "<a" not in step.label
+    html = render_html(data)
+    assert f"<title>room {html_mod.escape(MARKUP)}: 3D view</title>" in html
+    # plotly writes "<" as \u003c in its JSON: no user "<" reaches the page, only escaped text
+    for raw in (r"\u003ca href", r"\u003cb style", r"\u003cimg"):
+        assert raw not in html, raw
+    assert html.count(r'&lt;a href=\"http:\u002f\u002fx\"&gt;L&lt;\u002fa&gt;') >= 4  # and "/" as \u002f
+
+
+DOM_PROBE = """<script>
+window.addEventListener('load', function () { setTimeout(function () {
+  var gd = document.querySelector('.js-plotly-plot'), out = {};
+  var t = document.querySelector('.gtitle');
+  out.title = t ? t.textContent : null;
+  out.legend = Array.prototype.map.call(document.querySelectorAll('.legendtext'),
+                                        function (e) { return e.textContent; });
+  out.links = Array.prototype.filter.call(document.querySelectorAll('a'), function (a) {
+    return (a.getAttribute('href') || a.getAttribute('xlink:href') || '').indexOf('http://x') >= 0; }).length;
+  out.images = document.querySelectorAll('img').length;
+  var pre = document.createElement('pre'); pre.id = 'view-probe'; pre.textContent = JSON.stringify(out);
+  document.body.appendChild(pre);
+}, 2000); });
+</script>"""
+
+
+@pytest.mark.skipif(find_browser() is None, reason="no chromium on PATH (apt-get install chromium; .ci/run installs it)")
+def test_markup_not_injected_in_browser(markup_dir, tmp_path):
+    """The live page's DOM (headless Chromium, --dump-dom): no link, no injected style, no image
+    from the user's strings; the title and the legend show them as literal text."""
+    import html as html_mod
+
+    page = tmp_path / "markup.html"
+    page.write_text(render_html(_markup_data(markup_dir)).replace("<head>", "<head>" + DOM_PROBE, 1))
+    res = run_browser(page.resolve().as_uri(), "--dump-dom", window_size=(1200, 800), budget_ms=8000)
+    dom = res.stdout
+    m = re.search(r'<pre id="view-probe">(.*?)</pre>', dom, re.S)
+    assert m, f"the page did not finish (exit {res.returncode}): {res.stderr[-500:]}"
+    probe = json.loads(html_mod.unescape(m.group(1)))
+    assert not re.search(r'<a\b[^>]*href="http://x"', dom), "a link from a user string is in the DOM"
+    assert not re.search(r'<[a-zA-Z][^<>]*style="[^"]*(?:color|fill): ?red', dom), "a user string's style in the DOM"
+    assert not re.search(r"<img\b", dom), "an image from a user string is in the DOM"
+    assert probe["links"] == 0 and probe["images"] == 0
+    assert probe["title"].startswith(f"room {MARKUP}: plan (rrt {MARKUP}, length "), probe["title"]
+    assert f"landmarks: wall {MARKUP}" in probe["legend"] and f"path (trace {MARKUP})" in probe["legend"]
+    assert f"<title>room {_esc(MARKUP)}: 3D view</title>" in dom  # a text node: quotes stay as they are
+
+
+@pytest.mark.parametrize("name, edit", [
+    ("path.csv", lambda text: text.replace("\n", "\n" + text.splitlines()[1].replace("1", "2", 1) + "\n", 1)),
+    ("path.csv", lambda text: text[:-1] + "5\n"),
+    ("scenario.yaml", lambda text: text.replace("landmarks:", "landmarks:  ", 1)),
+    ("scenario.yaml", lambda text: text + "# edited\n"),
+])  # fmt: skip
+def test_edited_result_file_refused(result_dir, tmp_path, capsys, name, edit):
+    d = _copy_result(result_dir, tmp_path / "edited")
+    (d / name).write_text(edit((d / name).read_text()))
+    with pytest.raises(ValueError, match=re.escape(f"{d / name} does not match result.json")):
+        view_data(d, field=False)
+    code, err = _view_cli_error(capsys, d)
+    assert code == 1 and err.startswith("error: ") and err.count("\n") == 1 and str(d / name) in err
+
+
+LOCALIZATION_CASES = {
+    "not JSON": ("{not json", "not valid JSON (line 1, column 2)"),
+    "not an object": ("[1, 2]", "not a localization.json written by `evaluate` (not an object)"),
+    "per_pose a list": ('{"run_id": RUN, "per_pose": [1]}', "per_pose must be an object"),
+    "positions a string": ('{"run_id": RUN, "per_pose": {"positions": "abc"}}', "per_pose.positions must be a list"),
+    "positions not numbers": ('{"run_id": RUN, "per_pose": {"positions": [[0, "1", 2]], "position_error_m": [0.1]}}',
+                              "per_pose.positions[0] must be [x, y, z] of finite numbers"),
+    "a position of two": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1]], "position_error_m": [0.1]}}',
+                          "per_pose.positions[0] must be [x, y, z] of finite numbers"),
+    "errors missing": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1, 2]]}}',
+                       "per_pose.position_error_m must be a list of 1 numbers"),
+    "errors too few": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1, 2], [0, 1, 3]], "position_error_m": [0.1]}}',
+                       "per_pose.position_error_m must be a list of 2 numbers"),
+    "error a string": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1, 2]], "position_error_m": ["x"]}}',
+                       "per_pose.position_error_m[0] must be a finite number or null"),
+    "unknown status": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1, 2]], "position_error_m": [null], '
+                       '"status": ["<b>bad</b>"]}}', "per_pose.status[0] must be one of"),
+    "not UTF-8": (b'{"run_id": "\xff"}', "not UTF-8 text (byte 12)"),
+    "nested too deeply": ("[" * 100_000, "nested too deeply"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", LOCALIZATION_CASES)
+def test_malformed_localization_is_one_line(result_dir, tmp_path, capsys, case):
+    text, message = LOCALIZATION_CASES[case]
+    d = _copy_result(result_dir, tmp_path / "loc")
+    run_id = json.loads((d / "result.json").read_text())["run_id"]
+    loc = d / "localization.json"
+    if isinstance(text, bytes):
+        loc.write_bytes(text)
+    else:
+        loc.write_text(text.replace("RUN", json.dumps(run_id)))
+    with pytest.raises(ValueError, match=re.escape(f"localization: {loc}: {message}")):
+        view_data(d, field=False)
+    code, err = _view_cli_error(capsys, d)
+    assert code == 1 and err == f"error: {err[7:].splitlines()[0]}\n" and f"localization: {loc}: {message}" in err
+
+
+def test_localization_file_limits(result_dir, tmp_path, capsys):
+    """A localization.json over the size limit, or a FIFO / device in its place, is refused by
+    its size or kind before it is read (a subprocess under the hostile-input limits)."""
+    from planner.limits import MAX_LOCALIZATION_FILE_BYTES
+    from tests.helpers import run_bounded
+
+    d = _copy_result(result_dir, tmp_path / "big")
+    loc = d / "localization.json"
+    with open(loc, "r+b") as fh:
+        fh.truncate(MAX_LOCALIZATION_FILE_BYTES + 1)
+    code, err = _view_cli_error(capsys, d)
+    assert code == 1 and err == (f"error: localization: {loc} is {MAX_LOCALIZATION_FILE_BYTES + 1} bytes, "
+                                 f"more than the limit {MAX_LOCALIZATION_FILE_BYTES}\n")  # fmt: skip
+    fifo = _copy_result(result_dir, tmp_path / "fifo_src")
+    (fifo / "localization.json").unlink()
+    os.mkfifo(fifo / "localization.json")
+    dev = _copy_result(result_dir, tmp_path / "dev")
+    (dev / "localization.json").unlink()
+    (dev / "localization.json").symlink_to("/dev/zero")
+    code = (f"import sys; from planner.cli import main; "
+            f"sys.exit(main(['view', {str(fifo)!r}, '--no-field']) + 10 * main(['view', {str(dev)!r}, '--no-field']))")
+    res = run_bounded(code)
+    assert res.returncode == 11, res.stderr[-2000:]
+    lines = res.stderr.strip().splitlines()
+    assert lines == [f"error: localization: {fifo / 'localization.json'} is a FIFO, not a regular file",
+                     f"error: localization: {dev / 'localization.json'} is a character device, not a regular file"]
+
+
+RESULT_JSON_CASES = {
+    "not JSON": (lambda m: "{", "result.json is not valid JSON (line 1, column 2)"),
+    "not an object": (lambda m: "[1]", "not a result.json written by the planner (not an object)"),
+    "n_poses a string": (lambda m: json.dumps({**m, "n_poses": "x"}), "n_poses must be an integer >= 0"),
+    "n_poses off": (lambda m: json.dumps({**m, "n_poses": m["n_poses"] + 1}), "truncated, or from another run"),
+    "path_length a string": (lambda m: json.dumps({**m, "path_length": "abc"}),
+                             "path_length must be a number or null, got str"),
+    "information_min a list": (lambda m: json.dumps({**m, "information_min": [1]}),
+                               "information_min must be a number or null, got list"),
+    "planner a list": (lambda m: json.dumps({**m, "planner": ["<a>"]}), "planner must be a string or null, got list"),
+    "metric a number": (lambda m: json.dumps({**m, "metric": 3}), "metric must be a string or null, got int"),
+    "files not digests": (lambda m: json.dumps({**m, "files": [1]}), "files must map file names to SHA-256 digests"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", RESULT_JSON_CASES)
+def test_malformed_result_json_is_one_line(result_dir, tmp_path, capsys, case):
+    edit, message = RESULT_JSON_CASES[case]
+    d = _copy_result(result_dir, tmp_path / "res")
+    (d / "result.json").write_text(edit(json.loads((d / "result.json").read_text())))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        view_data(d, field=False)
+    code, err = _view_cli_error(capsys, d)
+    assert code == 1 and err.startswith("error: ") and err.count("\n") == 1 and message in err
+    assert str(d) in err
+
+
+def test_stale_localization_not_rendered(planned, result_dir, tmp_path, caplog):
+    """An evaluation of another run (left beside a new run's result.json) is not drawn: the page
+    shows the plan without localization errors and a warning names the file."""
+    _, r = planned
+    d = r.save(tmp_path / "rerun", plot=False)  # the same plan, saved again: a new run id
+    loc = d / "localization.json"
+    loc.write_bytes((result_dir / "localization.json").read_bytes())
+    old = json.loads(loc.read_text())["run_id"]
+    new = json.loads((d / "result.json").read_text())["run_id"]
+    assert old != new
+    with caplog.at_level("WARNING", logger="planner.view"):
+        data = view_data(d, field=False)
+    assert data.evaluated_positions is None and data.pose_error is None and data.pose_status is None
+    assert [r.getMessage() for r in caplog.records if r.name == "planner.view"] == [
+        f"{loc} ignored: it is of run {old}, not of this plan's run {new} (left from an earlier run); "
+        f"rerun `python -m planner evaluate {d}`"]
+    html = render_html(data)
+    assert "localization error" not in html
+    # the same file with this run's id is drawn
+    loc.write_text(loc.read_text().replace(old, new))
+    assert view_data(d, field=False).pose_error is not None
+
+
+def test_scenario_source_must_be_a_regular_file(tmp_path):
+    """A FIFO or a device given as the scenario is refused by its kind, not opened (the old
+    loader blocked on a FIFO); in a subprocess under the hostile-input limits."""
+    from tests.helpers import run_bounded
+
+    fifo = tmp_path / "s.yaml"
+    os.mkfifo(fifo)
+    dev = tmp_path / "z.yaml"
+    dev.symlink_to("/dev/zero")
+    code = (f"import sys; from planner.cli import main; "
+            f"sys.exit(main(['view', {str(fifo)!r}]) + 10 * main(['view', {str(dev)!r}]))")
+    res = run_bounded(code, timeout=30)
+    assert res.returncode == 11, res.stderr[-2000:]
+    assert res.stderr.strip().splitlines() == [f"error: source: {fifo} is a FIFO, not a regular file",
+                                               f"error: source: {dev} is a character device, not a regular file"]
