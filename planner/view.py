@@ -25,6 +25,16 @@ Which landmarks a pose sees is the localization simulation's camera
 with occlusion by the scene (``world.occlusion.visible``). What is drawn is decimated to a
 :class:`ViewBudget` so that big scenes stay usable; the visibility counts use every landmark.
 
+A result folder is trusted no more than ``evaluate`` trusts it: it is read through
+:func:`planner.evaluate.read_result_dir` (file sizes, the run id's SHA-256 of ``path.csv`` and
+``scenario.yaml``, the pose count, the scenario through the budgeted YAML parser), so an edited
+or foreign file is refused naming it. ``localization.json`` is drawn only when it is this run's
+(its ``run_id`` equals ``result.json``'s); one of another run is ignored with a warning naming
+it, a malformed one (not JSON, too big, bad ``per_pose``) is a one-line ValueError naming the
+file and the key. Every user string on the page (scenario name, surface labels, planner and
+metric names, ...) is HTML-escaped: plotly reads ``<a>``, ``<b>``, ``<br>``, ``<span style>`` in
+its titles, legend and hover texts.
+
 plotly is optional (``pip install -e '.[view]'``) and imported only inside the entry points.
 """
 
@@ -35,6 +45,7 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -56,6 +67,8 @@ VIEW_FILE = "view.html"
 UNLIMITED_RANGE_FRUSTUM_M = 1.0
 #: Coordinates written to the page are rounded to this many decimals (m): 1 mm.
 COORD_DECIMALS = 3
+#: Characters a scenario name may keep in the default file name (others become ``_``).
+_SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]")
 #: Landmark-pose pairs per batch of the visibility test (bounds the temporary memory).
 VISIBILITY_CHUNK_PAIRS = 2_000_000
 
@@ -346,7 +359,10 @@ def _read_result_dir(d):
 
     if not d.is_dir():
         raise FileNotFoundError(f"source: {d} is not a folder")
-    meta, scenario, t, R = read_result_dir(d)
+    try:
+        meta, scenario, t, R = read_result_dir(d)
+    except RecursionError:  # json.loads of a deeply nested result.json
+        raise ValueError(f"result_dir: {d / 'result.json'}: nested too deeply") from None
     summary = _summary(meta, d / "result.json")
     info = _path_information(d, meta, len(t))
     evaluation = _read_localization(d, meta)
@@ -811,7 +827,7 @@ def default_out_path(source):
     if not hasattr(source, "scene") and Path(source).is_dir():
         return Path(source) / VIEW_FILE
     name = getattr(source, "name", None) or Path(str(source)).stem
-    return Path(f"view_{name}.html")
+    return Path(f"view_{_SAFE_NAME.sub('_', str(name))}.html")  # a scenario's name: no "/" or ".." leaves the folder
 
 
 def write_view(source, out_path=None, *, budget=None, z=None, field=True):

@@ -486,6 +486,7 @@ RESULT_JSON_CASES = {
     "planner a list": (lambda m: json.dumps({**m, "planner": ["<a>"]}), "planner must be a string or null, got list"),
     "metric a number": (lambda m: json.dumps({**m, "metric": 3}), "metric must be a string or null, got int"),
     "files not digests": (lambda m: json.dumps({**m, "files": [1]}), "files must map file names to SHA-256 digests"),
+    "nested too deeply": (lambda m: "[" * 100_000, "result.json: nested too deeply"),
 }  # fmt: skip
 
 
@@ -539,3 +540,14 @@ def test_scenario_source_must_be_a_regular_file(tmp_path):
     assert res.returncode == 11, res.stderr[-2000:]
     assert res.stderr.strip().splitlines() == [f"error: source: {fifo} is a FIFO, not a regular file",
                                                f"error: source: {dev} is a character device, not a regular file"]
+
+
+def test_default_out_path_of_a_hostile_name():
+    """A scenario's name makes the default file name: no folder part, no markup characters."""
+    from types import SimpleNamespace
+
+    from planner.view import default_out_path
+
+    sc = SimpleNamespace(name='../../etc/<b style="x">n</b>', scene="builtin")
+    assert str(default_out_path(sc)) == "view_.._.._etc__b_style__x__n__b_.html"
+    assert str(default_out_path(SimpleNamespace(name="room_2.v1", scene="builtin"))) == "view_room_2.v1.html"
