@@ -551,3 +551,21 @@ def test_default_out_path_of_a_hostile_name():
     sc = SimpleNamespace(name='../../etc/<b style="x">n</b>', scene="builtin")
     assert str(default_out_path(sc)) == "view_.._.._etc__b_style__x__n__b_.html"
     assert str(default_out_path(SimpleNamespace(name="room_2.v1", scene="builtin"))) == "view_room_2.v1.html"
+
+
+def test_module_cli_malformed_localization_one_line(result_dir, tmp_path):
+    """``python -m planner view DIR`` in its own process: exit 1, one line on stderr naming the file."""
+    import subprocess
+
+    from tests.helpers import ROOT
+
+    d = _copy_result(result_dir, tmp_path / "cli")
+    loc = d / "localization.json"
+    loc.write_text('{"run_id": ' + json.dumps(json.loads((d / "result.json").read_text())["run_id"])
+                   + ', "per_pose": {"positions": [[0, 1, 2]], "status": ["ok"]}}')  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    res = subprocess.run([sys.executable, "-m", "planner", "view", str(d), "--no-field"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 1 and res.stdout == ""
+    assert res.stderr == f"error: localization: {loc}: per_pose.position_error_m must be a list of 1 numbers\n"
+    assert not (d / VIEW_FILE).exists()
