@@ -249,16 +249,31 @@ _SUMMARY_TYPES = {"planner": (str,), "metric": (str,), "path_length": (int, floa
 
 
 def _summary(meta, path):
-    """The headline values of ``result.json`` (``path``) the page shows, type-checked: a value
-    of another type is a ValueError naming the file and the key (never its content)."""
+    """The headline values of ``result.json`` (``path``) the page shows, type-checked (the
+    lengths and information values as floats): a value of another type, or an integer beyond
+    the float range, is a ValueError naming the file and the key (never its content)."""
     out = {}
     for key, types in _SUMMARY_TYPES.items():
         v = meta.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, types)):
             want = "a string" if types == (str,) else "a number"
             raise ValueError(f"result_dir: {path}: {key} must be {want} or null, got {type(v).__name__}")
+        if v is not None and float in types:
+            if not _is_number(v, finite=False):
+                raise ValueError(f"result_dir: {path}: {key} must be a number within the float range")
+            v = float(v)
         out[key] = v
     return out
+
+
+def _is_number(x, finite=True):
+    """``x`` is a JSON number (int or float, not bool) that converts to a float (``finite``:
+    a finite one); a huge integer is refused without converting it (no OverflowError)."""
+    if isinstance(x, bool):
+        return False
+    if isinstance(x, int):
+        return -1e308 < x < 1e308
+    return isinstance(x, float) and (math.isfinite(x) or not finite)
 
 
 def _localization_error(loc, msg):
@@ -273,7 +288,7 @@ def _number_list(loc, key, v, n, allow_none):
     for i, x in enumerate(v):
         if x is None and allow_none:
             out[i] = np.nan
-        elif isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        elif not _is_number(x):
             raise _localization_error(loc, f"per_pose.{key}[{i}] must be a finite number"
                                            + (" or null" if allow_none else ""))  # fmt: skip
         else:
@@ -333,8 +348,7 @@ def _read_localization(d, meta):
         raise _localization_error(loc, f"per_pose.positions must be a list of 1 to {MAX_EVAL_POSES} [x, y, z]")
     S = len(pos)
     for i, p in enumerate(pos):
-        if not isinstance(p, list) or len(p) != 3 or not all(
-                not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c) for c in p):
+        if not isinstance(p, list) or len(p) != 3 or not all(_is_number(c) for c in p):
             raise _localization_error(loc, f"per_pose.positions[{i}] must be [x, y, z] of finite numbers")
     positions = np.array(pos, dtype=np.float64).reshape(S, 3)
     error = _number_list(loc, "position_error_m", per.get("position_error_m"), S, allow_none=True)
@@ -372,10 +386,10 @@ def _read_result_dir(d):
 
 def _load_source(source):
     """``("result", Path)`` or ``("scenario", Scenario)``, raising a ValueError naming the path."""
-    from .worlds import load
-
     from field.safe_io import check_regular_file
     from scenes.tolerances import YAML_MAX_BYTES
+
+    from .worlds import load
 
     if hasattr(source, "planner") and hasattr(source, "scene"):
         return "scenario", source

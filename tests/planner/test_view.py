@@ -415,6 +415,9 @@ LOCALIZATION_CASES = {
     "positions a string": ('{"run_id": RUN, "per_pose": {"positions": "abc"}}', "per_pose.positions must be a list"),
     "positions not numbers": ('{"run_id": RUN, "per_pose": {"positions": [[0, "1", 2]], "position_error_m": [0.1]}}',
                               "per_pose.positions[0] must be [x, y, z] of finite numbers"),
+    "a huge integer": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1%s, 2]], "position_error_m": [0.1]}}'
+                       % ("0" * 400),
+                       "per_pose.positions[0] must be [x, y, z] of finite numbers"),
     "a position of two": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1]], "position_error_m": [0.1]}}',
                           "per_pose.positions[0] must be [x, y, z] of finite numbers"),
     "errors missing": ('{"run_id": RUN, "per_pose": {"positions": [[0, 1, 2]]}}',
@@ -483,6 +486,8 @@ RESULT_JSON_CASES = {
                              "path_length must be a number or null, got str"),
     "information_min a list": (lambda m: json.dumps({**m, "information_min": [1]}),
                                "information_min must be a number or null, got list"),
+    "path_length a huge integer": (lambda m: json.dumps({**m, "path_length": 10**400}),
+                                   "path_length must be a number within the float range"),
     "planner a list": (lambda m: json.dumps({**m, "planner": ["<a>"]}), "planner must be a string or null, got list"),
     "metric a number": (lambda m: json.dumps({**m, "metric": 3}), "metric must be a string or null, got int"),
     "files not digests": (lambda m: json.dumps({**m, "files": [1]}), "files must map file names to SHA-256 digests"),
