@@ -207,6 +207,8 @@ def _read_result_json(path):
         raise ValueError(f"result_dir: {path} is not UTF-8 text (byte {exc.start})") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"result_dir: {path} is not valid JSON (line {exc.lineno}, column {exc.colno})") from None
+    except RecursionError:
+        raise ValueError(f"result_dir: {path} is nested too deeply to be a result.json written by the planner") from None
     if not isinstance(meta, dict):
         raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
     n = meta.get("n_poses")

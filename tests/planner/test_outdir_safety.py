@@ -313,8 +313,8 @@ def test_deeply_nested_result_json_is_one_line(results, tmp_path, capsys):
     results[0].save(d, plot=False)
     (d / "result.json").write_text('{"n_poses": 1, "deep": ' + "[" * 200_000 + "]" * 200_000 + "}")
     code, out, err = _cli(capsys, "evaluate", d)
-    assert code == 1 and err.startswith("error: input nested too deeply (maximum recursion depth exceeded")
-    assert err.count("\n") == 1
+    assert code == 1, err
+    assert err == f"error: result_dir: {d / 'result.json'} is nested too deeply to be a result.json written by the planner\n"
 
 
 def test_long_messages_keep_their_cause():
