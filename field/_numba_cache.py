@@ -194,7 +194,7 @@ COMPILE_LOCK_WAIT_S = 900.0
 
 def _lock_path(cache, sig):
     folder = getattr(cache, "_cache_path", None)
-    index = getattr(cache, "_index_name", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_name", None)
     if not folder or not index:
         return None
     digest = hashlib.sha256(repr(sig).encode()).hexdigest()[:16]
