@@ -58,3 +58,49 @@ def test_editing_a_callee_in_another_module_recompiles_the_cached_caller(package
 
     (dst / "field" / "_cache_probe_callee.py").write_text(CALLEE.format(value=2))  # edit the callee only
     assert _run(dst, env)[0] == 1002
+
+
+SLOW_CALLEE = """from numba import njit
+
+
+@njit(cache=True)
+def probe_slow(x):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * {value}
+    return s
+"""
+
+RACE = """import sys, time
+import numpy as np
+import field, field._cache_probe_slow as m
+while time.time() < float(sys.argv[1]):
+    time.sleep(0.005)
+print(m.probe_slow(np.ones(3)), sum(m.probe_slow.stats.cache_misses.values()))
+"""
+
+
+def _race(dst, env, n=2):
+    import time
+
+    start = f"{time.time() + 4.0:.3f}"  # both processes call the kernel at the same moment
+    procs = [subprocess.Popen([sys.executable, "-c", RACE, start], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env=env, cwd=dst) for _ in range(n)]  # fmt: skip
+    outs = [p.communicate(timeout=240) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
+    return [tuple(float(v) for v in o[0].split()) for o in outs]
+
+
+def test_two_processes_compile_a_kernel_once(package_copy, tmp_path):
+    """The compile lock: two processes that need the same uncached kernel at the same moment
+    compile it once; the second loads the first's compiled code (one cache miss in all). With
+    the lock off (``FISHER_NUMBA_COMPILE_LOCK=0``) each process compiles (two misses)."""
+    (package_copy / "field" / "_cache_probe_slow.py").write_text(SLOW_CALLEE.format(value=2.0))
+    for lock, misses in (("1", 1.0), ("0", 2.0)):
+        cache = tmp_path / f"cache_{lock}"
+        cache.mkdir()
+        env = {**os.environ, "PYTHONPATH": str(package_copy), "NUMBA_CACHE_DIR": str(cache),
+               "FISHER_NUMBA_COMPILE_LOCK": lock}  # fmt: skip
+        got = _race(package_copy, env)
+        assert [v for v, _ in got] == [6.0, 6.0]
+        assert sum(m for _, m in got) == misses, (lock, got)
