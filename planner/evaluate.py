@@ -22,7 +22,7 @@ from field.rotations import quat_wxyz_to_matrix
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
-           "DEFAULT_SPACING", "read_result_dir", "read_path_csv"]  # fmt: skip
+           "DEFAULT_SPACING", "read_result_dir", "read_path_csv", "evaluation_bytes"]  # fmt: skip
 
 #: Pose spacing (m) along the path for the evaluation.
 DEFAULT_SPACING = 0.1
@@ -121,7 +121,16 @@ def evaluate_path(scenario, world, positions, rotations, seed, spacing=DEFAULT_S
     Returns
     -------
     Evaluation
+
+    Raises
+    ------
+    ValueError : ``spacing`` asks for more poses, pose-landmark pairs or estimated bytes
+        (:func:`evaluation_bytes`) than the limits of :mod:`planner.limits` (before allocating).
     """
+    if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
+    noise_model = localization_options(scenario, **overrides).noise_model
+    _check_eval_budget(np.asarray(positions, dtype=np.float64), spacing, len(world.landmarks), occlusion, noise_model)
     t, R = resample_path(positions, rotations, spacing)
     res = localize_poses(scenario, world, t, R, seed, occlusion, **overrides)
     return Evaluation(res, t, R, float(spacing), bool(occlusion))
@@ -135,9 +144,10 @@ def localize_poses(scenario, world, positions, rotations, seed, occlusion=True, 
     Returns a :class:`planner.localization.LocalizationResult`.
     """
     camera = localization_camera(scenario)
-    mask = world.occlusion.visible(positions, world.landmarks) if occlusion else None
     opts = localization_options(scenario, **overrides)
-    return simulate_localization(positions, rotations, world.landmarks, camera, opts, seed=seed, visible_mask=mask)
+    # the occlusion is tested chunk by chunk inside the simulation (bounded memory, no (K, M) mask)
+    return simulate_localization(positions, rotations, world.landmarks, camera, opts, seed=seed,
+                                 occlusion=world.occlusion if occlusion else None)
 
 
 _PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"]
@@ -270,20 +280,43 @@ def read_result_dir(result_dir):
     return meta, scenario, t, R
 
 
-def _check_eval_budget(t, spacing, n_landmarks, occlusion):
+#: Bytes per pose of the evaluation beyond the simulation (:func:`planner.localization.localization_bytes`):
+#: the per-pose record's Python lists and numbers (~300) and the JSON encoder's chunks, text and
+#: its UTF-8 copy (~1700) of ``localization.json``.
+RECORD_BYTES = 2048
+
+
+def evaluation_bytes(n_poses, n_landmarks, occlusion=True, noise_model="pixel"):
+    """Estimated peak working bytes of evaluating ``n_poses`` poses against ``n_landmarks``
+    landmarks: the simulation's per-pose arrays and one chunk of pose-landmark pairs (bounded
+    whatever the spacing; :func:`planner.localization.localization_bytes`) plus the per-pose
+    record written to ``localization.json`` (:data:`RECORD_BYTES` each)."""
+    from .localization import localization_bytes
+
+    return localization_bytes(n_poses, n_landmarks, noise_model, occlusion) + int(n_poses) * RECORD_BYTES
+
+
+def _check_eval_budget(t, spacing, n_landmarks, occlusion, noise_model="pixel"):
+    """Refuse a ``spacing`` whose poses along the path ``t (K, 3)``, pose-landmark pairs or
+    estimated bytes pass :data:`planner.limits.MAX_EVAL_POSES`, ``MAX_EVAL_PAIRS`` or
+    ``MAX_EVAL_BYTES`` (``ValueError`` naming ``spacing`` / ``--spacing``), before allocating."""
     from field.limits import format_bytes
 
-    from .limits import MAX_EVAL_MASK_BYTES, MAX_EVAL_POSES
+    from .limits import MAX_EVAL_BYTES, MAX_EVAL_PAIRS, MAX_EVAL_POSES
 
     length = float(np.linalg.norm(np.diff(t, axis=0), axis=1).sum()) if len(t) > 1 else 0.0
-    n = int(math.ceil(length / spacing)) + 1
+    n = max(int(math.ceil(length / spacing)), 1) + 1 if len(t) > 1 else 1  # resample_path's count
+    head = f"spacing: {spacing:g} m along the {length:.4g} m path gives {n} poses"
     if n > MAX_EVAL_POSES:
-        raise ValueError(f"spacing: {spacing} m along the {length:.4g} m path gives {n} poses, more than "
-                         f"{MAX_EVAL_POSES}; choose a larger --spacing")  # fmt: skip
-    if occlusion and n * n_landmarks > MAX_EVAL_MASK_BYTES:
-        raise ValueError(f"spacing: {n} poses x {n_landmarks} landmarks need an occlusion mask of about "
-                         f"{format_bytes(n * n_landmarks)}, more than {format_bytes(MAX_EVAL_MASK_BYTES)}; "
-                         "choose a larger --spacing")  # fmt: skip
+        raise ValueError(f"{head}, more than {MAX_EVAL_POSES}; choose a larger --spacing")
+    pairs = n * int(n_landmarks)
+    if pairs > MAX_EVAL_PAIRS:
+        raise ValueError(f"{head} x {n_landmarks} landmarks = {pairs} pose-landmark pairs (projections, occlusion "
+                         f"rays, solver), more than {MAX_EVAL_PAIRS}; choose a larger --spacing")  # fmt: skip
+    nbytes = evaluation_bytes(n, n_landmarks, occlusion, noise_model)
+    if nbytes > MAX_EVAL_BYTES:
+        raise ValueError(f"{head} x {n_landmarks} landmarks, an estimated {format_bytes(nbytes)} of working memory, "
+                         f"more than {format_bytes(MAX_EVAL_BYTES)}; choose a larger --spacing")  # fmt: skip
 
 
 def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusion=True, write=True, **overrides):
@@ -299,7 +332,6 @@ def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusio
     d = Path(result_dir)
     meta, scenario, t, R = read_result_dir(d)
     world = build_world(scenario)
-    _check_eval_budget(t, float(spacing), len(world.landmarks), occlusion)
     seed = int(meta.get("seed", 0)) if seed is None else int(seed)
     ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
     if write:

@@ -29,3 +29,34 @@ RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
 #: The information objective is degenerate (an error) when the metric's spread over random
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).
 DEGENERATE_RTOL = 1e-9
+
+#: Largest number of B-spline control points a trajectory optimization may use
+#: (``length / trajectory.control_spacing + 3``): the initial fit is a dense ``(4 n, n)``
+#: least-squares problem (``O(n^2)`` bytes, ``O(n^3)`` time: 1000 points take about 3 s).
+MAX_TRAJECTORY_CONTROL_POINTS = 1000
+
+#: Largest number of cost samples (``length / trajectory.sample_spacing``) the optimizer
+#: evaluates per cost call (each L-BFGS-B evaluation queries the field at all of them).
+MAX_TRAJECTORY_COST_SAMPLES = 200_000
+
+#: Largest number of reported samples (``length / trajectory.sample_spacing``) and of densely
+#: checked poses (``length / trajectory.check_spacing``) of one optimized trajectory, each.
+MAX_TRAJECTORY_SAMPLES = 1_000_000
+
+#: Largest estimated working memory (bytes) of one trajectory optimization
+#: (:func:`planner.trajectory.trajectory_budget`: the fit, the fine parametrization, the cost,
+#: reported and checked samples).
+MAX_TRAJECTORY_BYTES = 2**30
+
+#: Pose-landmark pairs per chunk of the localization simulation (:func:`planner.localization.simulate_localization`
+#: processes ``max(1, LOCALIZATION_CHUNK_PAIRS // M)`` poses at a time): bounds its working memory
+#: (about 1.6 kB per pair, :func:`planner.localization.localization_bytes`) whatever the spacing.
+LOCALIZATION_CHUNK_PAIRS = 2**15
+
+#: Largest estimated working memory (bytes) of one evaluation (``planner evaluate``): the
+#: per-pose arrays and records plus one chunk (:func:`planner.evaluate.evaluation_bytes`).
+MAX_EVAL_BYTES = 2 * 2**30
+
+#: Largest number of pose-landmark pairs (poses x landmarks: the projections, occlusion rays and
+#: solver work) of one evaluation; bounds its time (about 1 s per million pairs on one core).
+MAX_EVAL_PAIRS = 200_000_000

@@ -39,6 +39,8 @@ __all__ = [
     "pose_errors",
     "NOISE_MODELS",
     "INIT_MODES",
+    "localization_chunk",
+    "localization_bytes",
 ]
 
 NOISE_MODELS = ("pixel", "bearing")
@@ -250,9 +252,59 @@ def visible_landmarks(positions, rotations, landmarks, camera, visible_mask=None
     return vis
 
 
+def localization_chunk(n_landmarks):
+    """Poses per chunk of :func:`simulate_localization`: ``LOCALIZATION_CHUNK_PAIRS // M`` (at
+    least 1), so that one chunk's pose-landmark arrays stay under a constant whatever the number
+    of poses."""
+    from .limits import LOCALIZATION_CHUNK_PAIRS
+
+    return max(1, LOCALIZATION_CHUNK_PAIRS // max(int(n_landmarks), 1))
+
+
+def localization_bytes(n_poses, n_landmarks, noise_model="pixel", occlusion=False):
+    """Estimated peak working bytes of :func:`simulate_localization` over ``n_poses`` poses and
+    ``n_landmarks`` landmarks (``occlusion``: with an occlusion object's ray casting per chunk).
+
+    The per-pose results (:data:`POSE_BYTES` each) plus one chunk of ``localization_chunk(M)``
+    poses times M landmarks (:data:`PAIR_BYTES` per pose-landmark pair, the bearing model's
+    :data:`BEARING_PAIR_BYTES`, the occlusion's :data:`OCCLUSION_PAIR_BYTES`). Tested against
+    tracemalloc's measured peak (at least it, at most 4 times it)."""
+    K, M = int(n_poses), int(n_landmarks)
+    pairs = min(K, localization_chunk(M)) * M
+    per_pair = PAIR_BYTES + (BEARING_PAIR_BYTES if noise_model == "bearing" else 0)
+    per_pair += OCCLUSION_PAIR_BYTES if occlusion else 0
+    return K * POSE_BYTES + pairs * per_pair
+
+
+#: Bytes per pose of the simulation's per-pose arrays: true, perturbed and estimated positions
+#: and rotations (4 x (24 + 72)), errors, counts, status and masks (~10 x 8), the caller's
+#: resampled path (96) and the slerp's temporaries (~100).
+POSE_BYTES = 4 * 96 + 80 + 96 + 104
+#: Bytes per pose-landmark pair of one chunk (pixel model): the visibility test ((., 3) offsets
+#: and camera-frame points, u, v, range, 8 boolean masks: 24 + 24 + 24 + 8), the measurements
+#: (offsets, camera points, pixels and noise: 24 + 24 + 16 + 16 + 16), and the solver's arrays
+#: per visible pair: gathered landmarks and measurements (24 + 16 + 8 index), and per cost
+#: evaluation offsets, camera points, the (3, 3) cross matrix, the (3, 6) point Jacobian and its
+#: two halves, the (2, 3) projection Jacobian, residuals and the (2, 6) Jacobian with its
+#: temporaries (24 + 24 + 72 + 144 + 144 + 48 + 16 + 3 x 96), held twice (current and trial).
+PAIR_BYTES = 80 + 96 + 48 + 2 * (24 + 24 + 72 + 144 + 144 + 48 + 16 + 3 * 96)
+#: Extra bytes per pair of the bearing noise model: unit bearings, tangent bases (3, 2) of the
+#: true and the noisy bearing, their cross-product temporaries, the projector (3, 3) per cost
+#: evaluation (24 + 2 x 48 + 72 + 72, the last two held twice).
+BEARING_PAIR_BYTES = 24 + 2 * 48 + 2 * (72 + 72)
+#: Bytes per pair of the occlusion test (:meth:`scenes.occlusion.Occlusion.visible` on a chunk):
+#: offsets, directions and their temporaries, origins and the selected copies (6 x 24), range,
+#: hit distance, the mask (3 x 8 + 2), the intersector's (., 3) hit locations and indices (48).
+OCCLUSION_PAIR_BYTES = 6 * 24 + 26 + 48
+
+
 def simulate_localization(positions, rotations, landmarks, camera, options=None, rng=None, visible_mask=None,
-                          seed=None):  # fmt: skip
+                          seed=None, occlusion=None):  # fmt: skip
     """Localize a camera at every pose of a path against noisy landmark measurements.
+
+    The poses are processed in chunks of :func:`localization_chunk` poses (the random draws are
+    the same as one batch's), so the working memory is bounded by :func:`localization_bytes`
+    whatever the number of poses.
 
     Parameters
     ----------
@@ -264,11 +316,15 @@ def simulate_localization(positions, rotations, landmarks, camera, options=None,
     rng : numpy.random.Generator (or pass ``seed``)
     visible_mask : (K, M) bool, optional: occlusion (False: hidden by the scene)
     seed : int, optional: recorded in the result; used to make ``rng`` if ``rng`` is None
+    occlusion : scenes.occlusion.Occlusion, optional: occlusion by the scene, tested chunk by
+        chunk (``occlusion.visible(positions, landmarks)``; the same as passing its whole mask)
 
     Returns
     -------
     LocalizationResult
     """
+    import copy
+
     opts = options or LocalizationOptions()
     if not isinstance(camera, PinholeCamera):
         raise ValueError(f"camera: must be a field.PinholeCamera, got {type(camera).__name__}")
@@ -278,36 +334,52 @@ def simulate_localization(positions, rotations, landmarks, camera, options=None,
         rng = np.random.default_rng(seed)
     t_true, R_true, single, _ = as_poses(positions, rotations)
     lm = as_points(landmarks, "landmarks")
-    K = t_true.shape[0]
-    if visible_mask is not None and np.shape(visible_mask) != (K, lm.shape[0]):
-        raise ValueError(f"visible_mask: expected shape ({K}, {lm.shape[0]}), got {np.shape(visible_mask)}")
-    vis = visible_landmarks(t_true, R_true, lm, camera, visible_mask)
-    n_vis = vis.sum(axis=1)
+    K, M = t_true.shape[0], lm.shape[0]
+    if visible_mask is not None and np.shape(visible_mask) != (K, M):
+        raise ValueError(f"visible_mask: expected shape ({K}, {M}), got {np.shape(visible_mask)}")
+    if visible_mask is not None and occlusion is not None:
+        raise ValueError("occlusion: pass either visible_mask or occlusion, not both")
+    step = localization_chunk(M)
 
-    # Measurements (drawn for every pose up front so results do not depend on the init mode).
-    meas, dirs = _measure(t_true, R_true, lm, camera, opts, rng)
+    # Measurements are drawn for every pose before the initial guesses (so results do not depend
+    # on the init mode): a copy of the generator draws them chunk by chunk, the generator itself
+    # skips past them (the same draws) and then draws the initial-guess perturbations.
+    rng_meas = copy.deepcopy(rng)
+    for lo in range(0, K, step):
+        rng.standard_normal(size=(min(K, lo + step) - lo, M, 2))
     t0, R0 = _perturb(t_true, R_true, opts, rng)
 
     t_est = np.full((K, 3), np.nan)
     R_est = np.full((K, 3, 3), np.nan)
-    status = np.where(n_vis < opts.min_landmarks, FAIL_TOO_FEW, OK).astype(np.int64)
-    solvable = status == OK
-    if opts.init == "truth_noise":
-        idx = np.flatnonzero(solvable)
-        if idx.size:
-            di = None if dirs is None else dirs[idx]
-            te, Re, ok = _solve(t0[idx], R0[idx], lm, vis[idx], meas[idx], di, camera, opts)
-            t_est[idx], R_est[idx] = te, Re
-            status[idx[~ok]] = FAIL_DIVERGED
-    else:
-        prev_ok = False
-        for k in range(K):  # tracking: each pose starts from the previous estimate
-            if not solvable[k]:
+    status = np.full(K, OK, dtype=np.int64)
+    n_vis = np.zeros(K, dtype=np.int64)
+    prev_ok = False
+    for lo in range(0, K, step):
+        hi = min(K, lo + step)
+        mask = visible_mask[lo:hi] if visible_mask is not None else None
+        if occlusion is not None:
+            mask = occlusion.visible(t_true[lo:hi], lm)
+        vis = visible_landmarks(t_true[lo:hi], R_true[lo:hi], lm, camera, mask)
+        n_vis[lo:hi] = vis.sum(axis=1)
+        meas, dirs = _measure(t_true[lo:hi], R_true[lo:hi], lm, camera, opts, rng_meas)
+        solvable = n_vis[lo:hi] >= opts.min_landmarks
+        status[lo:hi][~solvable] = FAIL_TOO_FEW
+        if opts.init == "truth_noise":
+            idx = np.flatnonzero(solvable)
+            if idx.size:
+                di = None if dirs is None else dirs[idx]
+                te, Re, ok = _solve(t0[lo + idx], R0[lo + idx], lm, vis[idx], meas[idx], di, camera, opts)
+                t_est[lo + idx], R_est[lo + idx] = te, Re
+                status[lo + idx[~ok]] = FAIL_DIVERGED
+            continue
+        for j in range(hi - lo):  # tracking: each pose starts from the previous estimate
+            k = lo + j
+            if not solvable[j]:
                 prev_ok = False
                 continue
             ti, Ri = (t_est[k - 1 : k], R_est[k - 1 : k]) if prev_ok else (t0[k : k + 1], R0[k : k + 1])
-            dk = None if dirs is None else dirs[k : k + 1]
-            te, Re, ok = _solve(ti, Ri, lm, vis[k : k + 1], meas[k : k + 1], dk, camera, opts)
+            dk = None if dirs is None else dirs[j : j + 1]
+            te, Re, ok = _solve(ti, Ri, lm, vis[j : j + 1], meas[j : j + 1], dk, camera, opts)
             t_est[k], R_est[k] = te[0], Re[0]
             if not ok[0]:
                 status[k] = FAIL_DIVERGED
@@ -320,7 +392,7 @@ def simulate_localization(positions, rotations, landmarks, camera, options=None,
         pos_err[has], rot_err[has] = pose_errors(t_est[has], R_est[has], t_true[has], R_true[has])
     diverged = has & ((pos_err > opts.divergence_position) | (rot_err > opts.divergence_rotation))
     status[diverged] = FAIL_DIVERGED
-    return LocalizationResult(pos_err, rot_err, n_vis.astype(np.int64), status, t_est, R_est, seed, opts)
+    return LocalizationResult(pos_err, rot_err, n_vis, status, t_est, R_est, seed, opts)
 
 
 def _measure(t, R, lm, camera, opts, rng):

@@ -106,6 +106,19 @@ class Occlusion:
         n, m = len(p), len(lm)
         if n == 0 or m == 0:
             return np.zeros((n, m), dtype=bool)
+        # chunks of poses with at most RAY_CHUNK rays (one pose if it alone has more): the
+        # (rays, 3) float64 temporaries stay bounded whatever the number of poses
+        step = max(1, RAY_CHUNK // m)
+        if n <= step:
+            return self._visible_chunk(p, lm)
+        out = np.empty((n, m), dtype=bool)
+        for k in range(0, n, step):
+            out[k : k + step] = self._visible_chunk(p[k : k + step], lm)
+        return out
+
+    def _visible_chunk(self, p, lm):
+        """:meth:`visible` for checked, non-empty ``p`` (N, 3) and ``lm`` (M, 3): (N, M) bool."""
+        n, m = len(p), len(lm)
         vec = (lm[None, :, :] - p[:, None, :]).reshape(-1, 3)
         dist = np.linalg.norm(vec, axis=1)
         tiny = dist < self.abs_tol
