@@ -129,8 +129,9 @@ def evaluate_path(scenario, world, positions, rotations, seed, spacing=DEFAULT_S
     """
     if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
         raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
-    noise_model = localization_options(scenario, **overrides).noise_model
-    _check_eval_budget(np.asarray(positions, dtype=np.float64), spacing, len(world.landmarks), occlusion, noise_model)
+    opts = localization_options(scenario, **overrides)
+    _check_eval_budget(np.asarray(positions, dtype=np.float64), spacing, len(world.landmarks), occlusion,
+                       opts.noise_model, opts.init)
     t, R = resample_path(positions, rotations, spacing)
     res = localize_poses(scenario, world, t, R, seed, occlusion, **overrides)
     return Evaluation(res, t, R, float(spacing), bool(occlusion))
@@ -286,17 +287,17 @@ def read_result_dir(result_dir):
 RECORD_BYTES = 2048
 
 
-def evaluation_bytes(n_poses, n_landmarks, occlusion=True, noise_model="pixel"):
+def evaluation_bytes(n_poses, n_landmarks, occlusion=True, noise_model="pixel", init="truth_noise"):
     """Estimated peak working bytes of evaluating ``n_poses`` poses against ``n_landmarks``
     landmarks: the simulation's per-pose arrays and one chunk of pose-landmark pairs (bounded
     whatever the spacing; :func:`planner.localization.localization_bytes`) plus the per-pose
     record written to ``localization.json`` (:data:`RECORD_BYTES` each)."""
     from .localization import localization_bytes
 
-    return localization_bytes(n_poses, n_landmarks, noise_model, occlusion) + int(n_poses) * RECORD_BYTES
+    return localization_bytes(n_poses, n_landmarks, noise_model, occlusion, init) + int(n_poses) * RECORD_BYTES
 
 
-def _check_eval_budget(t, spacing, n_landmarks, occlusion, noise_model="pixel"):
+def _check_eval_budget(t, spacing, n_landmarks, occlusion, noise_model="pixel", init="truth_noise"):
     """Refuse a ``spacing`` whose poses along the path ``t (K, 3)``, pose-landmark pairs or
     estimated bytes pass :data:`planner.limits.MAX_EVAL_POSES`, ``MAX_EVAL_PAIRS`` or
     ``MAX_EVAL_BYTES`` (``ValueError`` naming ``spacing`` / ``--spacing``), before allocating."""
@@ -313,7 +314,7 @@ def _check_eval_budget(t, spacing, n_landmarks, occlusion, noise_model="pixel"):
     if pairs > MAX_EVAL_PAIRS:
         raise ValueError(f"{head} x {n_landmarks} landmarks = {pairs} pose-landmark pairs (projections, occlusion "
                          f"rays, solver), more than {MAX_EVAL_PAIRS}; choose a larger --spacing")  # fmt: skip
-    nbytes = evaluation_bytes(n, n_landmarks, occlusion, noise_model)
+    nbytes = evaluation_bytes(n, n_landmarks, occlusion, noise_model, init)
     if nbytes > MAX_EVAL_BYTES:
         raise ValueError(f"{head} x {n_landmarks} landmarks, an estimated {format_bytes(nbytes)} of working memory, "
                          f"more than {format_bytes(MAX_EVAL_BYTES)}; choose a larger --spacing")  # fmt: skip

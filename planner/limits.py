@@ -50,13 +50,14 @@ MAX_TRAJECTORY_BYTES = 2**30
 
 #: Pose-landmark pairs per chunk of the localization simulation (:func:`planner.localization.simulate_localization`
 #: processes ``max(1, LOCALIZATION_CHUNK_PAIRS // M)`` poses at a time): bounds its working memory
-#: (about 1.6 kB per pair, :func:`planner.localization.localization_bytes`) whatever the spacing.
+#: (under 2 kB per pair, :func:`planner.localization.localization_bytes`) whatever the spacing.
 LOCALIZATION_CHUNK_PAIRS = 2**15
 
 #: Largest estimated working memory (bytes) of one evaluation (``planner evaluate``): the
 #: per-pose arrays and records plus one chunk (:func:`planner.evaluate.evaluation_bytes`).
 MAX_EVAL_BYTES = 2 * 2**30
 
-#: Largest number of pose-landmark pairs (poses x landmarks: the projections, occlusion rays and
-#: solver work) of one evaluation; bounds its time (about 1 s per million pairs on one core).
+#: Largest number of pose-landmark pairs (poses x landmarks: the projections, measurements and
+#: occlusion rays, vectorized) of one evaluation; bounds their time (the pose count bounds the
+#: solver's, which is per pose: tens of ms each when tracking, ``init="previous"``).
 MAX_EVAL_PAIRS = 200_000_000

@@ -261,41 +261,59 @@ def localization_chunk(n_landmarks):
     return max(1, LOCALIZATION_CHUNK_PAIRS // max(int(n_landmarks), 1))
 
 
-def localization_bytes(n_poses, n_landmarks, noise_model="pixel", occlusion=False):
+def localization_bytes(n_poses, n_landmarks, noise_model="pixel", occlusion=False, init="truth_noise"):
     """Estimated peak working bytes of :func:`simulate_localization` over ``n_poses`` poses and
-    ``n_landmarks`` landmarks (``occlusion``: with an occlusion object's ray casting per chunk).
+    ``n_landmarks`` landmarks (``occlusion``: with an occlusion object's ray casting per chunk;
+    ``init``: ``truth_noise`` solves a chunk's poses together, ``previous`` one pose at a time).
 
-    The per-pose results (:data:`POSE_BYTES` each) plus one chunk of ``localization_chunk(M)``
-    poses times M landmarks (:data:`PAIR_BYTES` per pose-landmark pair, the bearing model's
-    :data:`BEARING_PAIR_BYTES`, the occlusion's :data:`OCCLUSION_PAIR_BYTES`). Tested against
-    tracemalloc's measured peak (at least it, at most 4 times it)."""
+    The per-pose results (:data:`POSE_BYTES` each), and for one chunk of ``localization_chunk(M)``
+    poses times M landmarks the arrays it keeps (:data:`PAIR_KEEP_BYTES` per pose-landmark pair)
+    plus the largest of its phases (visibility and measurements :data:`PAIR_PHASE_BYTES`, ray
+    casting :data:`OCCLUSION_PAIR_BYTES`) plus the solver's :data:`SOLVE_PAIR_BYTES` per pair it
+    solves at once (all visible). The bearing model adds its ``BEARING_*`` bytes. Tested against
+    tracemalloc's measured peak (at least it, at most 4 times it; the Embree ray engine)."""
     K, M = int(n_poses), int(n_landmarks)
     pairs = min(K, localization_chunk(M)) * M
-    per_pair = PAIR_BYTES + (BEARING_PAIR_BYTES if noise_model == "bearing" else 0)
-    per_pair += OCCLUSION_PAIR_BYTES if occlusion else 0
-    return K * POSE_BYTES + pairs * per_pair
+    solved = pairs if init == "truth_noise" else min(K, 1) * M
+    bearing = noise_model == "bearing"
+    keep = PAIR_KEEP_BYTES + (BEARING_KEEP_BYTES if bearing else 0)
+    phase = max(BEARING_PHASE_BYTES if bearing else PAIR_PHASE_BYTES, OCCLUSION_PAIR_BYTES if occlusion else 0)
+    solve = SOLVE_PAIR_BYTES + (BEARING_SOLVE_BYTES if bearing else 0)
+    return K * POSE_BYTES + pairs * (keep + phase) + solved * solve
 
 
 #: Bytes per pose of the simulation's per-pose arrays: true, perturbed and estimated positions
 #: and rotations (4 x (24 + 72)), errors, counts, status and masks (~10 x 8), the caller's
 #: resampled path (96) and the slerp's temporaries (~100).
 POSE_BYTES = 4 * 96 + 80 + 96 + 104
-#: Bytes per pose-landmark pair of one chunk (pixel model): the visibility test ((., 3) offsets
-#: and camera-frame points, u, v, range, 8 boolean masks: 24 + 24 + 24 + 8), the measurements
-#: (offsets, camera points, pixels and noise: 24 + 24 + 16 + 16 + 16), and the solver's arrays
-#: per visible pair: gathered landmarks and measurements (24 + 16 + 8 index), and per cost
-#: evaluation offsets, camera points, the (3, 3) cross matrix, the (3, 6) point Jacobian and its
-#: two halves, the (2, 3) projection Jacobian, residuals and the (2, 6) Jacobian with its
-#: temporaries (24 + 24 + 72 + 144 + 144 + 48 + 16 + 3 x 96), held twice (current and trial).
-PAIR_BYTES = 80 + 96 + 48 + 2 * (24 + 24 + 72 + 144 + 144 + 48 + 16 + 3 * 96)
-#: Extra bytes per pair of the bearing noise model: unit bearings, tangent bases (3, 2) of the
-#: true and the noisy bearing, their cross-product temporaries, the projector (3, 3) per cost
-#: evaluation (24 + 2 x 48 + 72 + 72, the last two held twice).
-BEARING_PAIR_BYTES = 24 + 2 * 48 + 2 * (72 + 72)
+#: Bytes per pose-landmark pair a chunk keeps: the visibility mask (1) and the pixel
+#: measurements (16).
+PAIR_KEEP_BYTES = 1 + 16
+#: The bearing model keeps (., 3) bearings and their (., 3, 2) tangent bases instead of pixels.
+BEARING_KEEP_BYTES = 24 + 48 - 16
+#: Bytes per pair of the largest transient phase of a chunk (pixel model): the visibility test's
+#: (., 3) offsets and camera-frame points, u, v, range and boolean masks (24 + 24 + 3 x 8 + 8), or
+#: the measurement's offsets, camera points, pixels, their temporaries and noise (24 + 24 + 5 x 16).
+PAIR_PHASE_BYTES = 128
+#: The bearing model's measurement phase: offsets, camera points, unit bearings (3 x 24), the
+#: tangent basis with its cross-product temporaries (48 + 3 x 24), noise (16), noisy bearings and
+#: their tangent basis (24 + 48 + 3 x 24) and norms.
+BEARING_PHASE_BYTES = 3 * 24 + 48 + 72 + 16 + 24 + 48 + 72 + 32
+#: Bytes per pair the solver holds for the poses it solves at once: gathered landmarks,
+#: measurements, order and mask (24 + 16 + 8 + 1 + 7), and per cost evaluation (current and
+#: trial, so twice) offsets, camera points, the (3, 3) cross matrix, the (3, 6) point Jacobian
+#: and its two halves, the (2, 3) projection Jacobian, residuals and the (2, 6) Jacobian with
+#: its temporaries (24 + 24 + 72 + 144 + 144 + 48 + 16 + 3 x 96).
+SOLVE_PAIR_BYTES = 56 + 2 * (24 + 24 + 72 + 144 + 144 + 48 + 16 + 3 * 96)
+#: The bearing model's solver adds the gathered tangent bases (48), and per cost evaluation the
+#: bearings, norms and the (3, 3) projector (2 x (24 + 8 + 72)).
+BEARING_SOLVE_BYTES = 48 + 2 * (24 + 8 + 72)
 #: Bytes per pair of the occlusion test (:meth:`scenes.occlusion.Occlusion.visible` on a chunk):
-#: offsets, directions and their temporaries, origins and the selected copies (6 x 24), range,
-#: hit distance, the mask (3 x 8 + 2), the intersector's (., 3) hit locations and indices (48).
-OCCLUSION_PAIR_BYTES = 6 * 24 + 26 + 48
+#: offsets, range, near-mask, the division's temporaries and directions (24 + 8 + 1 + 8 + 24 +
+#: 24), origins and the selected copies of origins and directions (3 x 24), hit distances and
+#: the comparison (8 + 8 + 1), and the Embree intersector's copies: unit directions, float32
+#: rays, hit locations and indices, their offsets (~330).
+OCCLUSION_PAIR_BYTES = 512
 
 
 def simulate_localization(positions, rotations, landmarks, camera, options=None, rng=None, visible_mask=None,

@@ -28,6 +28,7 @@ def room():
 
 
 def _measure(fn):
+    """``(fn(), peak bytes tracemalloc traced during the call)``."""
     tracemalloc.start()
     try:
         out = fn()
@@ -105,7 +106,11 @@ def test_trajectory_estimate_bounds_the_measured_peak(room, changes, dominant):
 
     from planner.trajectory import optimize_trajectory, trajectory_budget
 
-    r, peak = _measure(lambda: optimize_trajectory(room, init="straight", max_iterations=3, max_rounds=1, **changes))
+    def run():
+        return optimize_trajectory(room, init="straight", max_iterations=3, max_rounds=1, **changes)
+
+    run()  # a kernel's first dispatch at these sizes (numba's typing and cache load, once) is not the budget's
+    r, peak = _measure(run)
     assert r.solved, r.message
     b = trajectory_budget(r.initial_path_length, dataclasses.replace(room.trajectory, **changes))
     assert b["control_points"] == r.stats["control_points"] and b["cost_samples"] == r.stats["cost_samples"]
@@ -207,24 +212,32 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
     for K in (600, 2400):
         t = np.c_[np.linspace(-0.5, 0.5, K), np.zeros((K, 2))]
         R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
+        simulate_localization(t, R, lm, cam, opts, seed=1)  # numba's first dispatch of a kernel (~16 MB, once)
         res, peak = _measure(lambda: simulate_localization(t, R, lm, cam, opts, seed=1))
         assert (res.n_visible == 256).all()
-        est = localization_bytes(K, 256, noise_model)
+        est = localization_bytes(K, 256, noise_model, init=init)
         assert peak <= est <= ESTIMATE_FACTOR * peak, (K, est, peak)
 
 
-def test_evaluate_estimate_bounds_the_measured_peak(tmp_path):
+@pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="the estimate is Embree's")
+def test_evaluate_estimate_bounds_the_measured_peak(tmp_path, monkeypatch):
     """``evaluate_result_dir`` with occlusion and the localization.json write at two spacings
-    (121 and 1201 poses x 600 landmarks): the peak is within the estimate, which grows only by
-    the per-pose bytes."""
-    from planner.evaluate import evaluate_result_dir, evaluation_bytes, read_result_dir
-    from scenes import build_world
+    (121 and 601 poses x the landmarks; the world built beforehand): the peak is within the
+    estimate, which grows only by the per-pose bytes (the old code's ray arrays grew with K x M)."""
+    import scenes
+    from planner.evaluate import evaluate_result_dir, evaluation_bytes, localization_options, read_result_dir
 
     d = _write_result_dir(tmp_path / "plan", 600)
-    M = len(build_world(read_result_dir(d)[1]).landmarks)
+    sc = read_result_dir(d)[1]
+    world = scenes.build_world(sc)
+    monkeypatch.setattr(scenes, "build_world", lambda scenario: world)  # the world is the scenario's budget
+    M = len(world.landmarks)
     assert M > 300
-    for spacing, n in ((0.05, 121), (0.005, 1201)):
-        ev, peak = _measure(lambda: evaluate_result_dir(d, spacing=spacing))
-        assert len(ev.positions) == n
-        est = evaluation_bytes(n, M, occlusion=True)
+    opts = localization_options(sc, max_iterations=3)
+    assert opts.init == "previous"
+    evaluate_result_dir(d, spacing=0.05, max_iterations=3)  # numba's first dispatch of its kernels (once)
+    for spacing, n in ((0.05, 121), (0.01, 601)):
+        ev, peak = _measure(lambda: evaluate_result_dir(d, spacing=spacing, max_iterations=3))
+        assert len(ev.positions) == n and (d / "localization.json").is_file()
+        est = evaluation_bytes(n, M, occlusion=True, noise_model=opts.noise_model, init=opts.init)
         assert peak <= est <= ESTIMATE_FACTOR * peak, (spacing, est, peak)
