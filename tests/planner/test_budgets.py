@@ -209,6 +209,9 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
     lm = np.c_[rng.uniform(-3, 3, (256, 2)), rng.uniform(6, 9, 256)]
     cam = PinholeCamera(300.0, 300.0, 320.0, 240.0, 640, 480, 0.1, 50.0)
     opts = LocalizationOptions(init=init, noise_model=noise_model, max_iterations=5)
+    from planner.localization import POSE_BYTES
+
+    peaks = {}
     for K in (600, 2400):
         t = np.c_[np.linspace(-0.5, 0.5, K), np.zeros((K, 2))]
         R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
@@ -217,6 +220,8 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
         assert (res.n_visible == 256).all()
         est = localization_bytes(K, 256, noise_model, init=init)
         assert peak <= est <= ESTIMATE_FACTOR * peak, (K, est, peak)
+        peaks[K] = peak
+    assert peaks[2400] - peaks[600] <= 1800 * POSE_BYTES  # per pose only, not per pose-landmark pair
 
 
 @pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="the estimate is Embree's")
@@ -225,7 +230,8 @@ def test_evaluate_estimate_bounds_the_measured_peak(tmp_path, monkeypatch):
     (121 and 601 poses x the landmarks; the world built beforehand): the peak is within the
     estimate, which grows only by the per-pose bytes (the old code's ray arrays grew with K x M)."""
     import scenes
-    from planner.evaluate import evaluate_result_dir, evaluation_bytes, localization_options, read_result_dir
+    from planner.evaluate import RECORD_BYTES, evaluate_result_dir, evaluation_bytes, localization_options, read_result_dir
+    from planner.localization import POSE_BYTES
 
     d = _write_result_dir(tmp_path / "plan", 600)
     sc = read_result_dir(d)[1]
@@ -236,8 +242,68 @@ def test_evaluate_estimate_bounds_the_measured_peak(tmp_path, monkeypatch):
     opts = localization_options(sc, max_iterations=3)
     assert opts.init == "previous"
     evaluate_result_dir(d, spacing=0.05, max_iterations=3)  # numba's first dispatch of its kernels (once)
+    peaks = {}
     for spacing, n in ((0.05, 121), (0.01, 601)):
         ev, peak = _measure(lambda: evaluate_result_dir(d, spacing=spacing, max_iterations=3))
         assert len(ev.positions) == n and (d / "localization.json").is_file()
         est = evaluation_bytes(n, M, occlusion=True, noise_model=opts.noise_model, init=opts.init)
         assert peak <= est <= ESTIMATE_FACTOR * peak, (spacing, est, peak)
+        peaks[n] = peak
+    assert peaks[601] - peaks[121] <= 480 * (POSE_BYTES + RECORD_BYTES)  # per pose only
+
+
+@pytest.mark.parametrize("init", ["previous", "truth_noise"])
+@pytest.mark.parametrize("noise_model", ["pixel", "bearing"])
+def test_chunked_localization_equals_one_batch(monkeypatch, init, noise_model):
+    """Chunks of 3 poses give the one batch's draws and results (tracking exactly; the batched
+    solver to rounding: its sums run over the chunk's padded landmark count), and the generator
+    ends in the same state."""
+    import numpy as np
+
+    import planner.limits
+    from field import PinholeCamera
+    from planner.localization import LocalizationOptions, simulate_localization
+
+    rng = np.random.default_rng(0)
+    lm = np.c_[rng.uniform(-3, 3, (300, 2)), rng.uniform(4, 8, 300)]
+    K = 57
+    t = np.c_[np.linspace(-1, 1, K), np.zeros((K, 2))]
+    R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
+    mask = rng.uniform(size=(K, 300)) > 0.3
+    cam = PinholeCamera(300.0, 300.0, 320.0, 240.0, 640, 480, 0.1, 20.0)
+    opts = LocalizationOptions(init=init, noise_model=noise_model)
+    out = {}
+    for chunk in (10**9, 1000):  # one batch; 3 poses per chunk
+        monkeypatch.setattr(planner.limits, "LOCALIZATION_CHUNK_PAIRS", chunk)
+        g = np.random.default_rng(5)
+        out[chunk] = simulate_localization(t, R, lm, cam, opts, rng=g, visible_mask=mask), g.standard_normal(4)
+    (a, ga), (b, gb) = out[10**9], out[1000]
+    assert np.array_equal(ga, gb)
+    assert np.array_equal(a.status, b.status) and np.array_equal(a.n_visible, b.n_visible)
+    tol = 0.0 if init == "previous" else 1e-8
+    np.testing.assert_allclose(b.position_error, a.position_error, rtol=0, atol=tol)
+    np.testing.assert_allclose(b.estimated_rotations, a.estimated_rotations, rtol=0, atol=tol)
+
+
+def test_occlusion_is_chunked_over_poses(monkeypatch):
+    """``Occlusion.visible`` casts at most RAY_CHUNK rays per pose chunk: the same mask as one
+    cast, with a peak of one chunk's rays plus the (N, M) mask (the old code's (N M, 3) float64
+    arrays grew with the poses)."""
+    import numpy as np
+
+    import scenes.occlusion as occ_mod
+    from planner.localization import OCCLUSION_PAIR_BYTES
+    from scenes.builtin import two_walls
+
+    g = two_walls(length=8.0, width=5.0, height=2.5)
+    occ = occ_mod.Occlusion(g.mesh)
+    rng = np.random.default_rng(2)
+    P = np.c_[rng.uniform(0.5, 7.5, (2000, 1)), rng.uniform(0.5, 4.5, (2000, 1)), np.full((2000, 1), 1.2)]
+    lm = np.c_[rng.uniform(0, 8, (250, 1)), rng.uniform(0, 5, (250, 1)), rng.uniform(0, 2.5, (250, 1))]
+    whole = occ.visible(P, lm)  # 500000 rays: one chunk of RAY_CHUNK
+    assert 0.05 < whole.mean() < 0.95
+    monkeypatch.setattr(occ_mod, "RAY_CHUNK", 25_000)  # 100 poses per chunk
+    occ.visible(P[:10], lm)
+    part, peak = _measure(lambda: occ.visible(P, lm))
+    assert np.array_equal(part, whole)
+    assert peak <= 25_000 * OCCLUSION_PAIR_BYTES + whole.nbytes, peak
