@@ -299,7 +299,8 @@ def test_occlusion_is_chunked_over_poses(monkeypatch):
     occ = occ_mod.Occlusion(g.mesh)
     rng = np.random.default_rng(2)
     P = np.c_[rng.uniform(0.5, 7.5, (2000, 1)), rng.uniform(0.5, 4.5, (2000, 1)), np.full((2000, 1), 1.2)]
-    lm = np.c_[rng.uniform(0, 8, (250, 1)), rng.uniform(0, 5, (250, 1)), rng.uniform(0, 2.5, (250, 1))]
+    # landmarks between the walls (seen) and behind them (hidden: the walls are at y = 0 and y = 5)
+    lm = np.c_[rng.uniform(0, 8, (250, 1)), rng.uniform(-2, 7, (250, 1)), rng.uniform(0.1, 2.4, (250, 1))]
     whole = occ.visible(P, lm)  # 500000 rays: one chunk of RAY_CHUNK
     assert 0.05 < whole.mean() < 0.95
     monkeypatch.setattr(occ_mod, "RAY_CHUNK", 25_000)  # 100 poses per chunk
