@@ -129,9 +129,11 @@ def evaluate_path(scenario, world, positions, rotations, seed, spacing=DEFAULT_S
     """
     if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
         raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
+    from field.validation import as_poses
+
     opts = localization_options(scenario, **overrides)
-    _check_eval_budget(np.asarray(positions, dtype=np.float64), spacing, len(world.landmarks), occlusion,
-                       opts.noise_model, opts.init)
+    positions, rotations, _, _ = as_poses(positions, rotations)  # shapes and finite values, before the count
+    _check_eval_budget(positions, spacing, len(world.landmarks), occlusion, opts.noise_model, opts.init)
     t, R = resample_path(positions, rotations, spacing)
     res = localize_poses(scenario, world, t, R, seed, occlusion, **overrides)
     return Evaluation(res, t, R, float(spacing), bool(occlusion))
