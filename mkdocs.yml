@@ -64,6 +64,7 @@ nav:
       - Your own map: guide/own-map.md
       - Tiled fields: guide/tiled-fields.md
       - 3D view: guide/view.md
+      - Export (TUM, EuRoC, ROS 2 bags; LAS in): guide/export.md
   - API reference:
       - Overview: api/index.md
       - field: api/field.md
