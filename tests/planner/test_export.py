@@ -204,6 +204,23 @@ def test_plan_as_rosbag2_read_back_by_rosbags(plan_folder, tmp_path, frame_id):
             _same_quats(np.array([[q.w, q.x, q.y, q.z]]), a[k : k + 1, 7:11], 1e-8)
 
 
+def test_trajectory_as_rosbag2_read_back_by_rosbags(trajectory, tmp_path):
+    """An optimized trajectory's bag: its own times (ns), the body attitude, the map frame."""
+    tr, d = trajectory
+    out, poses = export_result(d, "rosbag2", out=tmp_path / "tbag")
+    msgs = _bag_messages(out)
+    assert len(msgs["/plan"]) == 1 and len(msgs["/plan/poses"]) == len(tr.times)
+    plan_msg = msgs["/plan"][0][1]
+    assert plan_msg.header.frame_id == "map" and len(plan_msg.poses) == len(tr.times)
+    for k, (stamp, msg, msgtype) in enumerate(msgs["/plan/poses"]):
+        assert msgtype == "geometry_msgs/msg/PoseStamped" and msg.header.frame_id == "map"
+        assert abs(stamp - tr.times[k] * 1e9) <= 1e-8 * tr.times[k] * 1e9 + 1  # trajectory.csv: 9 digits
+        p, q = msg.pose.position, msg.pose.orientation
+        np.testing.assert_allclose([p.x, p.y, p.z], tr.positions[k], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(quat_wxyz_to_matrix(np.array([q.w, q.x, q.y, q.z])), tr.body_rotations[k],
+                                   rtol=0, atol=1e-7)  # fmt: skip
+
+
 # ----------------------------------------------------------------------------- refusals
 def test_existing_out_is_replaced_only_when_forced_and_ours(tmp_path):
     d = _golden_folder(tmp_path)
