@@ -373,10 +373,7 @@ def _read_result_dir(d):
 
     if not d.is_dir():
         raise FileNotFoundError(f"source: {d} is not a folder")
-    try:
-        meta, scenario, t, R = read_result_dir(d)
-    except RecursionError:  # json.loads of a deeply nested result.json
-        raise ValueError(f"result_dir: {d / 'result.json'}: nested too deeply") from None
+    meta, scenario, t, R = read_result_dir(d)  # a deeply nested result.json is its ValueError too
     summary = _summary(meta, d / "result.json")
     info = _path_information(d, meta, len(t))
     evaluation = _read_localization(d, meta)

@@ -231,5 +231,5 @@ def test_cli_field_and_run_space(tmp_path, capsys):
     assert main(["run", "two_walls", "--out", str(d), "--space", "xyz_best_yaw", "--max-iterations", "60",
                  "--time-limit", "30", "--quiet", "--no-plot"]) == 0
     assert '"space": "xyz_best_yaw"' in (d / "result.json").read_text()
-    assert main(["run", "two_walls", "--out", str(d), "--space", "nope", "--quiet"]) == 1
+    assert main(["run", "two_walls", "--out", str(d), "--space", "nope", "--quiet", "--force"]) == 1
     assert "planner.space" in capsys.readouterr().err

@@ -491,7 +491,7 @@ RESULT_JSON_CASES = {
     "planner a list": (lambda m: json.dumps({**m, "planner": ["<a>"]}), "planner must be a string or null, got list"),
     "metric a number": (lambda m: json.dumps({**m, "metric": 3}), "metric must be a string or null, got int"),
     "files not digests": (lambda m: json.dumps({**m, "files": [1]}), "files must map file names to SHA-256 digests"),
-    "nested too deeply": (lambda m: "[" * 100_000, "result.json: nested too deeply"),
+    "nested too deeply": (lambda m: "[" * 100_000, "result.json is nested too deeply"),
 }  # fmt: skip
 
 
