@@ -35,8 +35,9 @@ from .validation import (
     as_points,
     as_poses,
     check_outside_policy,
+    check_sigma,
+    check_voxel_size,
     optional_range,
-    positive_number,
 )
 from .visibility import BASIS_QUADRATIC
 
@@ -640,12 +641,12 @@ def check_build_args(landmarks, normals, lower, upper, voxel_size, visibility, k
     pts = as_points(landmarks, "landmarks")
     nrm = as_normals(normals, pts.shape[0])
     lo, hi = as_bounds(lower, upper)
-    vs = positive_number(voxel_size, "voxel_size")
+    vs = check_voxel_size(voxel_size)
     if kernel not in KERNELS:
         raise ValueError(f"kernel: must be one of {KERNELS}, got {kernel!r}")
     check_perturbation(perturbation)
     _check_visibility(visibility)
-    sig = positive_number(sigma, "sigma")
+    sig = check_sigma(sigma)
     rmin, rmax = optional_range(min_range, max_range)
     dt = np.dtype(dtype)
     if dt not in (np.dtype(np.float64), np.dtype(np.float32)):

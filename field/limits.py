@@ -8,6 +8,7 @@ for machines with more or less memory.
 
 from __future__ import annotations
 
+import math
 import os
 
 
@@ -72,5 +73,78 @@ def format_bytes(n):
     return f"{n:.3g} PiB"  # pragma: no cover
 
 
+# --------------------------------------------------------------------------- physical ranges
+# Parseable values outside these ranges are refused at the public entry points (the scenario
+# schema, ``InformationField.build``, ``PointCloudInformation``) with the key and the value:
+# inside them every number the field computes stays finite and normal in float64.
+
+#: Largest coordinate magnitude (m) of a landmark, a bounds corner, a start or goal position, a
+#: mesh vertex or a translation: 1000 km, so squared distances (<= 1.2e13 m^2) and their sums
+#: over a million landmarks stay far inside float64 (and lose no more than about 1e-10 m).
+MAX_COORDINATE = 1e6
+
+#: Half field of view (degrees) for which the quadratic visibility fit is well conditioned.
+#: ``QuadraticVisibility.from_fov`` solves ``[[1, -1, 1], [c^2, c, 1], [1, 1, 1]] a = rhs`` with
+#: ``c = cos(half_fov)``; its 2-norm condition number is 8.15 at 45 deg, 3.2 at 90 deg,
+#: 4.2e3 at 2 and 178 deg, 1.7e4 at 1 and 179 deg, 1.7e12 at 1e-4 deg (it grows as
+#: ``1 / (1 - |c|)``), and the coefficients grow alike: ``|a2| = 328 b`` at 2 deg, ``1.3e11 b``
+#: at 1e-4 deg, where the field's information is -1e18 (the fit cancels, not the scene).
+MIN_HALF_FOV_DEG = 2.0
+MAX_HALF_FOV_DEG = 178.0
+#: The same range in radians.
+MIN_HALF_FOV = math.radians(MIN_HALF_FOV_DEG)
+MAX_HALF_FOV = math.radians(MAX_HALF_FOV_DEG)
+
+#: Bearing noise (rad): ``sigma = pixel_noise / focal_length`` must lie in this range, so that
+#: the information weight ``1 / sigma^2`` (<= 1e18) is finite and normal and a field of a million
+#: landmarks at 1 mm (<= 1e30 per entry) stays finite even in float32. Above pi rad the noise is
+#: wider than every bearing.
+MIN_SIGMA = 1e-9
+MAX_SIGMA = math.pi
+
+#: Smallest ``max_range`` (m): 1 mm; a shorter range sees no landmark a voxel can resolve (and
+#: below about 1e-300 the landmark buckets of a build cannot be formed).
+MIN_RANGE = 1e-3
+#: Largest ``min_range`` / ``max_range`` (m): the diagonal of the coordinate box
+#: (``2 sqrt(3) MAX_COORDINATE``, rounded up).
+MAX_RANGE = 4e6
+
+#: Smallest voxel edge (m) of a field: 1 mm (the voxel count is bounded separately).
+MIN_VOXEL_SIZE = 1e-3
+
+#: Range of a uniform scale (landmark file or COLMAP model, mesh file), dimensionless.
+MIN_SCALE = 1e-6
+MAX_SCALE = 1e6
+
+#: Range of a focal length (px) of a camera (``focal_length_px``, ``fx``, ``fy``; ``|cx|``,
+#: ``|cy|`` <= MAX_FOCAL_PX too): a 1e7 px focal length is a 0.003 deg field of view on a
+#: 1000 px image, a 1 px one a 1000 px image seen over 180 deg.
+MIN_FOCAL_PX = 1.0
+MAX_FOCAL_PX = 1e7
+
+#: Range of the pixel noise (px, standard deviation of an image measurement). With the focal
+#: length range above, one of the two at its default and the other anywhere in its range gives a
+#: bearing noise inside [MIN_SIGMA, MAX_SIGMA]; the ratio itself is checked too.
+MIN_PIXEL_NOISE = 1e-6
+MAX_PIXEL_NOISE = 100.0
+
+#: Largest ``|yaw_deg|`` of a start or goal pose (ten turns; beyond it degrees lose precision).
+MAX_YAW_DEG = 3600.0
+
+#: Smallest trajectory speed limit (m/s) and acceleration limit (m/s^2): with them a 1000 km
+#: path lasts at most 1e9 s and its time grid stays finite (smaller limits overflow the timing).
+MIN_SPEED = 1e-3
+MIN_ACCELERATION = 1e-3
+
+#: Largest ``|objective.threshold|`` (in the metric's unit). Within the ranges above no metric
+#: of a field exceeds about 1e216 (``det`` of entries <= 1e36); larger thresholds are never
+#: reached. A threshold inside the bound that no sampled pose's metric crosses is refused by
+#: the planner (``planner.core.check_threshold_informative``).
+MAX_THRESHOLD = 1e250
+
+
 __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "field_bytes", "check_field_size",
-           "format_bytes"]
+           "format_bytes", "MAX_COORDINATE", "MIN_HALF_FOV_DEG", "MAX_HALF_FOV_DEG", "MIN_HALF_FOV", "MAX_HALF_FOV",
+           "MIN_SIGMA", "MAX_SIGMA", "MIN_RANGE", "MAX_RANGE", "MIN_VOXEL_SIZE", "MIN_SCALE", "MAX_SCALE", "MAX_FOCAL_PX",
+           "MIN_FOCAL_PX", "MIN_PIXEL_NOISE", "MAX_PIXEL_NOISE", "MAX_YAW_DEG",
+           "MIN_SPEED", "MIN_ACCELERATION", "MAX_THRESHOLD"]

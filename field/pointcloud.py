@@ -14,7 +14,7 @@ import numpy as np
 
 from . import kernels
 from .metrics import DEFAULT_PERTURBATION, check_perturbation, get_metric
-from .validation import as_normals, as_points, as_poses, optional_range, positive_number
+from .validation import as_normals, as_points, as_poses, check_sigma, optional_range
 from .visibility import ConeVisibility, PinholeCamera
 
 __all__ = ["PointCloudInformation"]
@@ -41,7 +41,7 @@ class PointCloudInformation:
     def __init__(self, landmarks, sigma=1.0, normals=None, perturbation=DEFAULT_PERTURBATION):
         self.perturbation = check_perturbation(perturbation)
         self.landmarks = as_points(landmarks, "landmarks")
-        self.sigma = positive_number(sigma, "sigma")
+        self.sigma = check_sigma(sigma)
         self.normals = as_normals(normals, self.landmarks.shape[0])
         # n . p per landmark: the back-face test n . (t - p) > 0 is then one matrix product
         self._pn = None if self.normals is None else np.einsum("ij,ij->i", self.landmarks, self.normals)

@@ -11,12 +11,13 @@ import math
 import numpy as np
 
 from . import kernels
+from .limits import MAX_COORDINATE, MAX_RANGE, MAX_SIGMA, MIN_RANGE, MIN_SIGMA, MIN_VOXEL_SIZE
 from .tolerances import BOUNDS_TOL, NORMAL_TOL, ORTHONORMAL_TOL
 
 _NO_BOX = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, np.inf])
 
 __all__ = ["as_points", "as_poses", "as_bounds", "positive_number", "optional_range", "apply_outside_policy",
-           "check_outside_policy", "OUTSIDE_POLICIES"]
+           "check_outside_policy", "OUTSIDE_POLICIES", "check_sigma", "check_voxel_size"]
 
 _POSE_PROBLEMS = {
     kernels.POSE_NONFINITE_POSITION: ("positions", "is not finite"),
@@ -29,7 +30,8 @@ _POSE_PROBLEMS = {
 
 
 def as_points(points, name="landmarks", allow_empty=False):
-    """``(M, 3) float64`` C-contiguous copy-or-view of ``points``; validates shape and finiteness."""
+    """``(M, 3) float64`` C-contiguous copy-or-view of ``points``; validates shape, finiteness and
+    that every coordinate lies within ``+-MAX_COORDINATE`` m (:mod:`field.limits`)."""
     try:
         arr = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError):
@@ -44,7 +46,17 @@ def as_points(points, name="landmarks", allow_empty=False):
     if bad.any():
         i = int(np.argmax(bad))
         raise ValueError(f"{name}[{i}]: is not finite, got {arr[i].tolist()}")
+    _check_coordinates(arr, name)
     return np.ascontiguousarray(arr)
+
+
+def _check_coordinates(arr, name, single=False):
+    far = np.abs(arr).max(axis=-1) > MAX_COORDINATE if arr.size else np.zeros(0, bool)
+    if np.any(far):
+        if single:
+            raise ValueError(f"{name}: coordinates must be within +-{MAX_COORDINATE} m, got {arr.tolist()}")
+        i = int(np.argmax(far))
+        raise ValueError(f"{name}[{i}]: coordinates must be within +-{MAX_COORDINATE} m, got {arr[i].tolist()}")
 
 
 def as_normals(normals, n_points, name="normals"):
@@ -143,6 +155,7 @@ def _vec3(value, name):
         raise ValueError(f"{name}: expected 3 numbers, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise ValueError(f"{name}: must be finite, got {arr.tolist()}")
+    _check_coordinates(arr, name, single=True)
     return arr.copy()
 
 
@@ -157,14 +170,35 @@ def positive_number(value, name):
     return out
 
 
+def check_sigma(sigma, name="sigma"):
+    """The bearing noise ``float(sigma)`` (rad) within ``[MIN_SIGMA, MAX_SIGMA]``
+    (:mod:`field.limits`: the information ``1 / sigma^2`` finite and normal), else ``ValueError``."""
+    value = positive_number(sigma, name)
+    if not MIN_SIGMA <= value <= MAX_SIGMA:
+        raise ValueError(f"{name}: must be in [{MIN_SIGMA:g}, {MAX_SIGMA:g}] rad (1 / sigma^2 finite and normal), "
+                         f"got {sigma!r}")
+    return value
+
+
+def check_voxel_size(voxel_size, name="voxel_size"):
+    """``float(voxel_size)`` (m), finite and at least ``MIN_VOXEL_SIZE``, else ``ValueError``."""
+    value = positive_number(voxel_size, name)
+    if value < MIN_VOXEL_SIZE:
+        raise ValueError(f"{name}: must be >= {MIN_VOXEL_SIZE} m, got {voxel_size!r}")
+    return value
+
+
 def optional_range(min_range, max_range):
-    """``(min_range, max_range)`` as floats, ``max_range = inf`` for None; validates order."""
+    """``(min_range, max_range)`` as floats, ``max_range = inf`` for None; validates order and the
+    ranges ``min_range in [0, MAX_RANGE]``, ``max_range in [MIN_RANGE, MAX_RANGE]`` (m)."""
     try:
         lo = float(min_range)
     except (TypeError, ValueError):
         raise ValueError(f"min_range: must be a number >= 0 (m), got {min_range!r}") from None
     if not (math.isfinite(lo) and lo >= 0.0):
         raise ValueError(f"min_range: must be a finite number >= 0 (m), got {min_range!r}")
+    if lo > MAX_RANGE:
+        raise ValueError(f"min_range: must be in [0, {MAX_RANGE}] m, got {min_range!r}")
     if max_range is None:
         return lo, math.inf
     try:
@@ -173,6 +207,8 @@ def optional_range(min_range, max_range):
         raise ValueError(f"max_range: must be a number (m) or None, got {max_range!r}") from None
     if math.isnan(hi) or hi <= lo:
         raise ValueError(f"max_range: must be > min_range={lo} (m) or None, got {max_range!r}")
+    if not MIN_RANGE <= hi <= MAX_RANGE:
+        raise ValueError(f"max_range: must be in [{MIN_RANGE}, {MAX_RANGE}] m or None, got {max_range!r}")
     return lo, hi
 
 

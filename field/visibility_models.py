@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .limits import MAX_HALF_FOV, MAX_HALF_FOV_DEG, MIN_HALF_FOV, MIN_HALF_FOV_DEG
 from .validation import optional_range
 
 __all__ = [
@@ -42,12 +43,18 @@ BASIS_HARMONIC = 1
 
 
 def check_half_fov(half_fov, name="half_fov"):
+    """``float(half_fov)`` (rad) within ``[MIN_HALF_FOV, MAX_HALF_FOV]`` (:mod:`field.limits`), the
+    range where the quadratic visibility fit is well conditioned, else ``ValueError``."""
     try:
         value = float(half_fov)
     except (TypeError, ValueError):
         raise ValueError(f"{name}: must be a number in (0, pi) radians, got {half_fov!r}") from None
     if not (0.0 < value < math.pi):
         raise ValueError(f"{name}: must be in (0, pi) radians, got {half_fov!r}")
+    if not MIN_HALF_FOV <= value <= MAX_HALF_FOV:
+        raise ValueError(f"{name}: must be in [{MIN_HALF_FOV:.6g}, {MAX_HALF_FOV:.6g}] rad ({MIN_HALF_FOV_DEG} to "
+                         f"{MAX_HALF_FOV_DEG} deg; the quadratic visibility fit is ill-conditioned outside), "
+                         f"got {half_fov!r}")
     return value
 
 

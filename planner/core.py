@@ -25,22 +25,23 @@ import numpy as np
 import ompl.base as ob
 import ompl.util as ou
 
+from field.limits import MAX_THRESHOLD
 from field.metrics import DEFAULT_METRIC, DEFAULT_PERTURBATION
 from field.rotations import CAMERA_FORWARD_MOUNT
 
 from .backends import BACKENDS
-from .limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S
+from .limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S, SAME_POSITION_TOL
 from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
 from .planners import get_planner, run_tree_planner
 from .reorient import reorient_path
 from .result import PlanResult, PlotContext
 from .roadmap import run_prmstar
 from .simplify import shortcut_path
-from .spaces import SPACES, make_space
+from .spaces import SPACES, check_level_attitude, make_space
 from .validity import BatchedMotionValidator, Validity
 
 __all__ = ["PlanOptions", "Problem", "plan_problem", "versions", "seed_ompl", "OVERRIDE_KEYS", "DegenerateObjectiveError",
-           "check_informative"]
+           "check_informative", "check_threshold_informative"]
 
 log = logging.getLogger("planner")
 
@@ -124,13 +125,13 @@ class PlanOptions:
         if self.range is not None:
             _number("planner.range", self.range, lo=0.0, lo_open=True)
         if self.min_information is not None:
-            _number("planner.min_information", self.min_information)
+            _number("planner.min_information", self.min_information, lo=-MAX_THRESHOLD, hi=MAX_THRESHOLD)
         _number("objective.information_weight", self.information_weight, lo=0.0)
         _number("objective.length_weight", self.length_weight, lo=0.0)
         if self.information_weight == 0 and self.length_weight == 0:
             raise ValueError("objective: length_weight and information_weight cannot both be 0")
         if self.threshold is not None:
-            _number("objective.threshold", self.threshold)
+            _number("objective.threshold", self.threshold, lo=-MAX_THRESHOLD, hi=MAX_THRESHOLD)
         _number("objective.eps", self.eps, lo=0.0, lo_open=True)
         _number("objective.threshold_percentile", self.threshold_percentile, lo=0.0, hi=100.0)
         if self.interpolation not in ("nearest", "trilinear"):
@@ -293,6 +294,48 @@ def check_informative(sample, metric, backend):
             "box; set objective.information_weight: 0 to plan length only)")  # fmt: skip
 
 
+def check_threshold_informative(sample, shaping, metric, backend):
+    """Raise :class:`DegenerateObjectiveError` naming ``objective.threshold`` when the threshold
+    shaping of the metric ``sample`` (random valid poses) is the same at every pose: a threshold
+    below the metric everywhere (cost 0) or so far above it that the deficits do not differ
+    (within ``DEGENERATE_RTOL``); the plan would be length-only."""
+    from .limits import DEGENERATE_RTOL
+
+    m = sample[np.isfinite(sample)]
+    if m.size < 2:
+        return  # check_informative reports it
+    cost = np.asarray(shaping(m), dtype=np.float64)
+    spread = float(cost.max() - cost.min())
+    if spread <= DEGENERATE_RTOL * float(np.abs(cost).max()) or not np.any(cost):
+        t = shaping.threshold
+        where = "below" if t < float(m.min()) else ("above" if t > float(m.max()) else "within")
+        raise DegenerateObjectiveError(
+            f"objective.threshold: {t!r} lies {where} the range of {metric} ({backend}) over {m.size} random valid "
+            f"poses [{float(m.min()):.6g}, {float(m.max()):.6g}]: the threshold cost is the same everywhere and the "
+            "plan would be length-only; choose a threshold inside the metric's range (or null: the planner's "
+            "default percentile)")  # fmt: skip
+
+
+def _check_endpoints(problem, space_name):
+    """Start and goal attitudes the space can represent, and no pure rotation: ``ValueError``
+    naming the YAML key (``start.quaternion_wxyz``, ``goal.position``)."""
+    if getattr(SPACES[space_name], "level_body", False):
+        for label, q in (("start", problem.start_quaternion_wxyz), ("goal", problem.goal_quaternion_wxyz)):
+            check_level_attitude(q, f"{label}.quaternion_wxyz", space_name)
+    p0 = np.asarray(problem.start_position, dtype=np.float64)
+    p1 = np.asarray(problem.goal_position, dtype=np.float64)
+    if np.all(np.abs(p1 - p0) <= SAME_POSITION_TOL):
+        q0 = np.asarray(problem.start_quaternion_wxyz, dtype=np.float64)
+        q1 = np.asarray(problem.goal_quaternion_wxyz, dtype=np.float64)
+        dot = abs(float(np.dot(q0 / np.linalg.norm(q0), q1 / np.linalg.norm(q1))))
+        angle = math.degrees(2.0 * math.acos(min(1.0, dot)))
+        if angle > 0.0 and not SPACES[space_name].table_kind:
+            raise ValueError(
+                f"goal.position: equals start.position {np.round(p0, 6).tolist()} with an attitude turned by "
+                f"{angle:.4g} deg: a pure rotation in place is not a path the planner plans (its cost and information "
+                "would be those of a single pose); move the goal, or give the goal the start's attitude")  # fmt: skip
+
+
 def _unsolved(status, message, options, problem, t_setup, vers, extra_stats=None, **kw):
     empty3 = np.zeros((0, 3))
     return PlanResult(
@@ -418,6 +461,7 @@ def _setup(problem, options, table=None, table_time=0.0):
             f"objective.backend: {options.backend!r} is not available for this problem; "
             f"have {sorted(problem.metric_backends)}"
         )
+    _check_endpoints(problem, options.space)
     seed_ompl(options.seed)
     rng = np.random.default_rng(options.seed)
     space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam, table=table)
@@ -440,6 +484,8 @@ def _setup(problem, options, table=None, table_time=0.0):
                                     np.random.default_rng([options.seed, 18]), 512)
         check_informative(sample, options.metric, options.backend)
     shaping = make_shaping(options.shaping, options.metric, threshold, options.eps)
+    if options.information_weight > 0 and options.shaping == "threshold" and options.threshold is not None:
+        check_threshold_informative(sample, shaping, options.metric, options.backend)
     evaluator = EdgeEvaluator(space, metric_fn, shaping, options.length_weight, options.information_weight,
                               step_m, step_rad)
     kw = {"threshold": threshold}

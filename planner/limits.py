@@ -29,3 +29,13 @@ RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
 #: The information objective is degenerate (an error) when the metric's spread over random
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).
 DEGENERATE_RTOL = 1e-9
+
+#: Largest tilt (deg) of a start or goal attitude, away from a pure rotation about world +z,
+#: accepted by the level-body spaces (``xyz_yaw``, ``xyz_best_yaw``); a larger tilt is refused
+#: naming the key (it would silently become its yaw). 0.01 deg absorbs a quaternion written with
+#: four or five decimals.
+YAW_TILT_TOL_DEG = 0.01
+
+#: Two start and goal positions closer than this (m) are the same position: with different
+#: attitudes that is a pure rotation, which the planner refuses (it plans translations).
+SAME_POSITION_TOL = 1e-9

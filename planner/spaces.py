@@ -63,6 +63,8 @@ from . import _kernels
 from ._kernels import edge_poses_se3, edge_poses_table_axis, edge_poses_table_yaw, edge_poses_yaw, look_at_rows
 
 __all__ = [
+    "attitude_tilt_deg",
+    "check_level_attitude",
     "SE3Space",
     "XYZYawSpace",
     "XYZBestYawSpace",
@@ -272,8 +274,32 @@ class SE3Space(_SpaceBase):
         return np.concatenate([p, q], axis=1)
 
 
+def attitude_tilt_deg(quaternion_wxyz):
+    """Tilt (deg) of the attitude ``R_world_body`` of a quaternion (scalar first): the angle
+    between the body's +z axis and world +z (0 for a pure yaw)."""
+    R = quat_wxyz_to_matrix(np.asarray(quaternion_wxyz, dtype=np.float64))
+    return math.degrees(math.atan2(math.hypot(R[0, 2], R[1, 2]), R[2, 2]))
+
+
+def check_level_attitude(quaternion_wxyz, name, space_name):
+    """Refuse an attitude that is not a pure yaw (within :data:`planner.limits.YAW_TILT_TOL_DEG`)
+    for a level-body space: ``ValueError`` naming ``name`` (the YAML key) with the tilt."""
+    from .limits import YAW_TILT_TOL_DEG
+
+    tilt = attitude_tilt_deg(quaternion_wxyz)
+    if tilt > YAW_TILT_TOL_DEG:
+        q = np.round(np.asarray(quaternion_wxyz, dtype=np.float64), 6).tolist()
+        raise ValueError(
+            f"{name}: {q} is tilted {tilt:.4g} deg from a pure rotation about world +z; the {space_name} space "
+            f"keeps the body level (only yaw; tilt tolerance {YAW_TILT_TOL_DEG} deg): give a yaw (yaw_deg) or use "
+            "planner.space: se3")  # fmt: skip
+
+
 class XYZYawSpace(_SpaceBase):
     """``RealVectorStateSpace(3) + SO2StateSpace``; coords ``x y z yaw`` (yaw in rad)."""
+
+    #: The body stays level: a start or goal attitude must be a pure yaw.
+    level_body = True
 
     fused_edge_cost = staticmethod(_kernels.edge_cost_yaw)
 
@@ -413,6 +439,8 @@ class XYZBestYawSpace(_TableSpace):
     """``xyz_best_yaw``: positions; body yaw = the interpolated best yaw (level body)."""
 
     table_kind = "best_yaw"
+    #: The body stays level: a start or goal attitude must be a pure yaw.
+    level_body = True
 
     def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None):
         super().__init__(lower, upper, R_body_cam, table, "xyz_best_yaw")

@@ -22,6 +22,26 @@ import numpy as np
 import yaml
 
 from field.atomic import atomic_write
+from field.limits import (
+    MAX_COORDINATE,
+    MAX_FOCAL_PX,
+    MAX_HALF_FOV_DEG,
+    MAX_PIXEL_NOISE,
+    MAX_RANGE,
+    MAX_SCALE,
+    MAX_SIGMA,
+    MAX_THRESHOLD,
+    MAX_YAW_DEG,
+    MIN_ACCELERATION,
+    MIN_FOCAL_PX,
+    MIN_HALF_FOV_DEG,
+    MIN_PIXEL_NOISE,
+    MIN_RANGE,
+    MIN_SCALE,
+    MIN_SIGMA,
+    MIN_SPEED,
+    MIN_VOXEL_SIZE,
+)
 from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric, metric_for_kernel
 from field.metrics import KERNELS as FIELD_KERNELS
 
@@ -125,6 +145,28 @@ def _check_range(path, v, m):
         raise ScenarioError(path, f"must be <= {m['le']}, got {v!r}")
 
 
+#: Range metadata of one coordinate (m): within +-MAX_COORDINATE.
+_COORD = dict(gt=None, ge=-MAX_COORDINATE, lt=None, le=MAX_COORDINATE)
+
+
+def _check_translation(path, matrix):
+    """The translation column of a 4x4 ``matrix`` (rows) within +-MAX_COORDINATE (m)."""
+    for i in range(3):
+        t = matrix[i][3]
+        if not abs(t) <= MAX_COORDINATE:
+            raise ScenarioError(f"{path}[{i}][3]", f"translation must be within +-{MAX_COORDINATE} m, got {t!r}")
+
+
+def _check_fov(path, half_fov_deg, what=""):
+    """``half_fov_deg`` within [MIN_HALF_FOV_DEG, MAX_HALF_FOV_DEG], where the field's quadratic
+    visibility fit is well conditioned (``field.limits``)."""
+    if not MIN_HALF_FOV_DEG <= half_fov_deg <= MAX_HALF_FOV_DEG:
+        prefix = f"{what} {half_fov_deg:.3g} deg " if what else ""
+        got = "" if what else f", got {half_fov_deg!r}"
+        raise ScenarioError(path, f"{prefix}must be in [{MIN_HALF_FOV_DEG}, {MAX_HALF_FOV_DEG}] deg (the quadratic "
+                                  f"visibility fit is ill-conditioned outside){got}")  # fmt: skip
+
+
 def _vector(path, value, n):
     if not isinstance(value, (list, tuple)) or len(value) != n:
         raise ScenarioError(path, f"expected a list of {n} numbers, got {_type_name(value)} {value!r}")
@@ -208,6 +250,9 @@ def _parse_value(path, value, m, base_dir):
                 raise ScenarioError(f"{path}[{i}]", f"expected [lower, upper] (two lists of 3 numbers), got {pair!r}")
             lo = _vector(f"{path}[{i}][0]", pair[0], 3)
             hi = _vector(f"{path}[{i}][1]", pair[1], 3)
+            for j, corner in enumerate((lo, hi)):
+                for a, v in enumerate(corner):
+                    _check_range(f"{path}[{i}][{j}][{a}]", v, _COORD)
             if not all(h > lo_ for lo_, h in zip(lo, hi)):
                 raise ScenarioError(f"{path}[{i}]", f"upper must exceed lower on every axis, got {lo} {hi}")
             out.append((lo, hi))
@@ -260,13 +305,15 @@ class SceneSpec:
     mesh: str | None = _f(
         None, kind="path", nullable=True,
         doc="Mesh file (OBJ/STL/PLY/GLB/GLTF/OFF, anything trimesh reads), relative to the YAML file.")
-    scale: float = _f(1.0, kind="float", gt=0.0, doc="Uniform scale of the mesh file, applied first (mesh only).")
+    scale: float = _f(1.0, kind="float", ge=MIN_SCALE, le=MAX_SCALE,
+                      doc="Uniform scale of the mesh file, applied first (mesh only).")
     transform: tuple | None = _f(
         None, kind="mat4", nullable=True,
         doc="4x4 row-major affine matrix (last row 0 0 0 1) applied after the scale, file to world (mesh only).")
     solids: tuple = _f(
         (), kind="boxes", unit="m",
-        doc="Extra solid axis-aligned boxes `[[x0, y0, z0], [x1, y1, z1]]` added to the scene (mesh and inside test).")
+        doc="Extra solid axis-aligned boxes `[[x0, y0, z0], [x1, y1, z1]]` added to the scene (mesh and inside test); "
+            "coordinates within +-1e6 m.")
 
     def _check(self, path, raw):
         if (self.builtin is None) == (self.mesh is None):
@@ -287,6 +334,8 @@ class SceneSpec:
                                         f"unknown parameter of builtin {self.builtin!r}; expected one of {names}")
         if self.transform is not None:
             from .mesh_io import check_transform
+
+            _check_translation(f"{path}.transform", self.transform)
 
             try:
                 check_transform(self.transform)
@@ -321,7 +370,7 @@ class LandmarkSpec:
     max_reprojection_error: float | None = _f(
         None, kind="float", nullable=True, gt=0.0, unit="px",
         doc="Keep COLMAP points whose mean reprojection error is at most this; null = no limit (source colmap only).")
-    scale: float = _f(1.0, kind="float", gt=0.0,
+    scale: float = _f(1.0, kind="float", ge=MIN_SCALE, le=MAX_SCALE,
                       doc="Uniform scale of the loaded landmarks (file or colmap), applied first.")
     transform: tuple | None = _f(
         None, kind="mat4", nullable=True,
@@ -333,6 +382,8 @@ class LandmarkSpec:
             raise ScenarioError(f"{path}.file", "required when landmarks.source is file")
         if self.source != "file" and self.file is not None:
             raise ScenarioError(f"{path}.file", "only used with landmarks.source: file")
+        if self.transform is not None:
+            _check_translation(f"{path}.transform", self.transform)
         from .landmark_sources import check_landmark_spec
 
         check_landmark_spec(self, path, raw)
@@ -356,24 +407,29 @@ class CameraSpec:
 
     model: str = _f("cone", kind="str", choices=("cone", "pinhole"),
                     doc="Exact visibility: `cone` (half-angle `half_fov_deg`) or `pinhole` (image rectangle).")
-    half_fov_deg: float = _f(45.0, kind="float", gt=0.0, lt=180.0, unit="deg", doc="Cone half-angle (cone model).")
-    fx: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
+    half_fov_deg: float = _f(45.0, kind="float", gt=0.0, lt=180.0, unit="deg",
+                             doc="Cone half-angle (cone model), in [2, 178] deg (field.limits: where the quadratic "
+                                 "visibility fit is well conditioned).")
+    fx: float | None = _f(None, kind="float", nullable=True, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Focal length x (pinhole model, required there).")
-    fy: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="px",
+    fy: float | None = _f(None, kind="float", nullable=True, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Focal length y (pinhole model, required there).")
-    cx: float | None = _f(None, kind="float", nullable=True, unit="px",
+    cx: float | None = _f(None, kind="float", nullable=True, ge=-MAX_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Principal point x (pinhole model, required there).")
-    cy: float | None = _f(None, kind="float", nullable=True, unit="px",
+    cy: float | None = _f(None, kind="float", nullable=True, ge=-MAX_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Principal point y (pinhole model, required there).")
     width: int | None = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
                                      doc="Image width (pinhole model, required there).")
     height: int | None = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
                                       doc="Image height (pinhole model, required there).")
-    pixel_noise: float = _f(1.0, kind="float", gt=0.0, unit="px", doc="Standard deviation of an image measurement.")
-    focal_length_px: float = _f(300.0, kind="float", gt=0.0, unit="px",
+    pixel_noise: float = _f(1.0, kind="float", ge=MIN_PIXEL_NOISE, le=MAX_PIXEL_NOISE, unit="px",
+                            doc="Standard deviation of an image measurement; the bearing noise pixel_noise / focal "
+                                "length must lie in [1e-9, pi] rad.")
+    focal_length_px: float = _f(300.0, kind="float", ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                 doc="Focal length turning pixel noise into bearing noise (cone model).")
-    min_range: float = _f(0.0, kind="float", ge=0.0, unit="m", doc="Landmarks closer than this are not seen.")
-    max_range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
+    min_range: float = _f(0.0, kind="float", ge=0.0, le=MAX_RANGE, unit="m",
+                          doc="Landmarks closer than this are not seen.")
+    max_range: float | None = _f(None, kind="float", nullable=True, ge=MIN_RANGE, le=MAX_RANGE, unit="m",
                                            doc="Landmarks further than this are not seen; null = unlimited.")
     colmap_camera_id: int | None = _f(
         None, kind="int", nullable=True, ge=0,
@@ -392,6 +448,17 @@ class CameraSpec:
                     raise ScenarioError(f"{path}.{k}", "required when camera.model is pinhole")
         if self.max_range is not None and self.max_range <= self.min_range:
             raise ScenarioError(f"{path}.max_range", f"must be > camera.min_range ({self.min_range}), got {self.max_range}")
+        if self.model == "cone":
+            _check_fov(f"{path}.half_fov_deg", self.half_fov_deg)
+        elif None not in (self.fx, self.fy, self.cx, self.cy, self.width, self.height):
+            _check_fov(f"{path}.fx", math.degrees(self.half_fov()), "the pinhole's half field of view")
+        if None not in (self.fx, self.fy) or self.model == "cone":
+            sigma = self.sigma()
+            if not MIN_SIGMA <= sigma <= MAX_SIGMA:
+                ratio = "pixel_noise / focal_length_px" if self.model == "cone" else "pixel_noise / sqrt(fx fy)"
+                raise ScenarioError(f"{path}.pixel_noise", f"the bearing noise {ratio} = {sigma:.6g} rad must be in "
+                                                           f"[{MIN_SIGMA:g}, {MAX_SIGMA:g}] rad (the information "
+                                                           "1 / sigma^2 finite and normal)")  # fmt: skip
 
     def mount(self):
         """(3, 3) float64 ``R_body_cam`` of the mounting."""
@@ -438,10 +505,10 @@ class VisibilitySpec:
 class FieldSpec:
     """The Fisher information field (``field:``). Its box also bounds the planner's states."""
 
-    voxel_size: float = _f(0.25, kind="float", gt=0.0, le=100.0, unit="m", doc="Edge of a field voxel.")
-    lower: tuple | None = _f(None, kind="vec3", nullable=True, unit="m",
+    voxel_size: float = _f(0.25, kind="float", ge=MIN_VOXEL_SIZE, le=100.0, unit="m", doc="Edge of a field voxel.")
+    lower: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
-    upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m",
+    upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
                                        doc="Upper corner of the field and planning box; null = scene bounds.")
     kernel: str = _f("auto", kind="str", choices=("auto", *FIELD_KERNELS),
                      doc="`auto`: the cheapest kernel that answers objective.metric; `trace`: trace kernel (metric "
@@ -452,7 +519,7 @@ class FieldSpec:
                                "origin); `global`: about the world origin, the paper's form (for reproducing it).")
     visibility: VisibilitySpec = _f(kind="spec", spec=VisibilitySpec, doc="Smooth visibility model of the field.")
     max_range: float | None = _f(
-        None, kind="float", nullable=True, gt=0.0, unit="m",
+        None, kind="float", nullable=True, ge=MIN_RANGE, le=MAX_RANGE, unit="m",
         doc="Landmarks further from a voxel add nothing; null = camera.max_range.")
     path: str | None = _f(
         None, kind="str", nullable=True,
@@ -500,8 +567,10 @@ class RobotSpec:
 class PoseSpec:
     """A body pose (``start:``, ``goal:``): position plus either a yaw or a quaternion."""
 
-    position: tuple = _f(kind="vec3", unit="m", doc="Body origin in the world frame (required).")
-    yaw_deg: float = _f(0.0, kind="float", unit="deg", doc="Rotation of the body about world +z (body x = forward).")
+    position: tuple = _f(kind="vec3", unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
+                         doc="Body origin in the world frame (required).")
+    yaw_deg: float = _f(0.0, kind="float", unit="deg", ge=-MAX_YAW_DEG, le=MAX_YAW_DEG,
+                        doc="Rotation of the body about world +z (body x = forward).")
     quaternion_wxyz: tuple | None = _f(
         None, kind="vec4", nullable=True,
         doc="Scalar-first quaternion of R_world_body (normalized on use); replaces yaw_deg (give only one).")
@@ -549,7 +618,7 @@ class PlannerSpec:
                         doc="Max-min reorientation of the solution's headings (positions kept; only with "
                             "information_weight > 0 and the `xyz_yaw` / `se3` spaces).")
     min_information: float | None = _f(
-        None, kind="float", nullable=True,
+        None, kind="float", nullable=True, ge=-MAX_THRESHOLD, le=MAX_THRESHOLD,
         doc="States whose information metric is below this are invalid; null = no such test.")
 
 
@@ -563,8 +632,10 @@ class ObjectiveSpec:
                      doc="Information metric (see the README's metrics table); must be answered by field.kernel.")
     shaping: str = _f("threshold", kind="str", choices=SHAPING_NAMES,
                       doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
-    threshold: float | None = _f(None, kind="float", nullable=True,
-                                           doc="Metric value of the threshold shaping; null = planner default.")
+    threshold: float | None = _f(None, kind="float", nullable=True, ge=-MAX_THRESHOLD, le=MAX_THRESHOLD,
+                                           doc="Metric value of the threshold shaping; null = planner default. "
+                                               "|threshold| <= 1e250, and the planner refuses one that no sampled "
+                                               "pose's metric crosses (the plan would be length only).")
     eps: float = _f(1e-6, kind="float", gt=0.0, doc="Regularizer of the inverse shaping.")
     backend: str = _f("field", kind="str", choices=BACKEND_NAMES,
                       doc="Information from the `field` or from the exact landmark `pointcloud`.")
@@ -595,8 +666,8 @@ class TrajectorySpec:
     init: str = _f("rrtstar", kind="str", choices=TRAJECTORY_INITS,
                    doc="Initial guess: the RRT* solution of the scenario, the straight line start -> goal, or the "
                        "lattice max-min path (planner.maximin: the widest path of the field metric).")
-    max_speed: float = _f(1.0, kind="float", gt=0.0, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
-    max_acceleration: float = _f(1.0, kind="float", gt=0.0, le=1000.0, unit="m/s^2",
+    max_speed: float = _f(1.0, kind="float", ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
+    max_acceleration: float = _f(1.0, kind="float", ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
                                  doc="Acceleration limit of the body origin.")
     control_spacing: float = _f(0.5, kind="float", gt=0.0, unit="m",
                                 doc="Spacing of the B-spline control points along the initial guess.")
