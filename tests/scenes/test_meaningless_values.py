@@ -110,7 +110,7 @@ def test_sigma_from_pixel_noise_and_focal_length_in_range():
 
 def test_values_inside_the_ranges_still_load():
     for key, value in [("camera.half_fov_deg", 2.0), ("camera.half_fov_deg", 178.0), ("camera.max_range", 0.001),
-                       ("landmarks.scale", 1e6), ("trajectory.max_speed", 1e-3), ("objective.threshold", -1e250),
+                       ("field.voxel_size", 1e-3), ("trajectory.max_speed", 1e-3), ("objective.threshold", -1e250),
                        ("camera.pixel_noise", 1e-6), ("camera.focal_length_px", 1e7)]:
         assert isinstance(scenario_from_dict(_with(MINIMAL, key, value), check_world=False), Scenario), key
 
