@@ -305,7 +305,7 @@ class SceneSpec:
     mesh: str | None = _f(
         None, kind="path", nullable=True,
         doc="Mesh file (OBJ/STL/PLY/GLB/GLTF/OFF, anything trimesh reads), relative to the YAML file.")
-    scale: float = _f(1.0, kind="float", ge=MIN_SCALE, le=MAX_SCALE,
+    scale: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SCALE, le=MAX_SCALE,
                       doc="Uniform scale of the mesh file, applied first (mesh only).")
     transform: tuple | None = _f(
         None, kind="mat4", nullable=True,
@@ -370,7 +370,7 @@ class LandmarkSpec:
     max_reprojection_error: float | None = _f(
         None, kind="float", nullable=True, gt=0.0, unit="px",
         doc="Keep COLMAP points whose mean reprojection error is at most this; null = no limit (source colmap only).")
-    scale: float = _f(1.0, kind="float", ge=MIN_SCALE, le=MAX_SCALE,
+    scale: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SCALE, le=MAX_SCALE,
                       doc="Uniform scale of the loaded landmarks (file or colmap), applied first.")
     transform: tuple | None = _f(
         None, kind="mat4", nullable=True,
@@ -410,9 +410,9 @@ class CameraSpec:
     half_fov_deg: float = _f(45.0, kind="float", gt=0.0, lt=180.0, unit="deg",
                              doc="Cone half-angle (cone model), in [2, 178] deg (field.limits: where the quadratic "
                                  "visibility fit is well conditioned).")
-    fx: float | None = _f(None, kind="float", nullable=True, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
+    fx: float | None = _f(None, kind="float", nullable=True, gt=0.0, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Focal length x (pinhole model, required there).")
-    fy: float | None = _f(None, kind="float", nullable=True, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
+    fy: float | None = _f(None, kind="float", nullable=True, gt=0.0, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Focal length y (pinhole model, required there).")
     cx: float | None = _f(None, kind="float", nullable=True, ge=-MAX_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                     doc="Principal point x (pinhole model, required there).")
@@ -422,14 +422,14 @@ class CameraSpec:
                                      doc="Image width (pinhole model, required there).")
     height: int | None = _f(None, kind="int", nullable=True, gt=0, le=100_000, unit="px",
                                       doc="Image height (pinhole model, required there).")
-    pixel_noise: float = _f(1.0, kind="float", ge=MIN_PIXEL_NOISE, le=MAX_PIXEL_NOISE, unit="px",
+    pixel_noise: float = _f(1.0, kind="float", gt=0.0, ge=MIN_PIXEL_NOISE, le=MAX_PIXEL_NOISE, unit="px",
                             doc="Standard deviation of an image measurement; the bearing noise pixel_noise / focal "
                                 "length must lie in [1e-9, pi] rad.")
-    focal_length_px: float = _f(300.0, kind="float", ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
+    focal_length_px: float = _f(300.0, kind="float", gt=0.0, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
                                 doc="Focal length turning pixel noise into bearing noise (cone model).")
     min_range: float = _f(0.0, kind="float", ge=0.0, le=MAX_RANGE, unit="m",
                           doc="Landmarks closer than this are not seen.")
-    max_range: float | None = _f(None, kind="float", nullable=True, ge=MIN_RANGE, le=MAX_RANGE, unit="m",
+    max_range: float | None = _f(None, kind="float", nullable=True, gt=0.0, ge=MIN_RANGE, le=MAX_RANGE, unit="m",
                                            doc="Landmarks further than this are not seen; null = unlimited.")
     colmap_camera_id: int | None = _f(
         None, kind="int", nullable=True, ge=0,
@@ -505,7 +505,7 @@ class VisibilitySpec:
 class FieldSpec:
     """The Fisher information field (``field:``). Its box also bounds the planner's states."""
 
-    voxel_size: float = _f(0.25, kind="float", ge=MIN_VOXEL_SIZE, le=100.0, unit="m", doc="Edge of a field voxel.")
+    voxel_size: float = _f(0.25, kind="float", gt=0.0, ge=MIN_VOXEL_SIZE, le=100.0, unit="m", doc="Edge of a field voxel.")
     lower: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
     upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
@@ -519,7 +519,7 @@ class FieldSpec:
                                "origin); `global`: about the world origin, the paper's form (for reproducing it).")
     visibility: VisibilitySpec = _f(kind="spec", spec=VisibilitySpec, doc="Smooth visibility model of the field.")
     max_range: float | None = _f(
-        None, kind="float", nullable=True, ge=MIN_RANGE, le=MAX_RANGE, unit="m",
+        None, kind="float", nullable=True, gt=0.0, ge=MIN_RANGE, le=MAX_RANGE, unit="m",
         doc="Landmarks further from a voxel add nothing; null = camera.max_range.")
     path: str | None = _f(
         None, kind="str", nullable=True,
@@ -666,8 +666,8 @@ class TrajectorySpec:
     init: str = _f("rrtstar", kind="str", choices=TRAJECTORY_INITS,
                    doc="Initial guess: the RRT* solution of the scenario, the straight line start -> goal, or the "
                        "lattice max-min path (planner.maximin: the widest path of the field metric).")
-    max_speed: float = _f(1.0, kind="float", ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
-    max_acceleration: float = _f(1.0, kind="float", ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
+    max_speed: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
+    max_acceleration: float = _f(1.0, kind="float", gt=0.0, ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
                                  doc="Acceleration limit of the body origin.")
     control_spacing: float = _f(0.5, kind="float", gt=0.0, unit="m",
                                 doc="Spacing of the B-spline control points along the initial guess.")
