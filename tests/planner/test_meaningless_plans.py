@@ -39,7 +39,7 @@ def scenario():
 def test_tilted_start_attitude_is_refused_in_a_level_body_space(space):
     # 90 deg roll about x (0.7071 = cos 45 deg): the old code planned it as yaw 0
     sc = _scenario((START, "start: {position: [1.0, 1.0, 1.2], quaternion_wxyz: [0.7071, 0.7071, 0.0, 0.0]}"))
-    with pytest.raises(ValueError, match=r"^start\.quaternion_wxyz: \[0\.7071, 0\.7071, 0\.0, 0\.0\] is tilted 90 deg "
+    with pytest.raises(ValueError, match=r"^start\.quaternion_wxyz: \[0\.707107, 0\.707107, 0\.0, 0\.0\] is tilted 90 deg "
                                          rf"from a pure rotation about world \+z; the {space} space keeps the body "
                                          r"level"):
         planner.plan(sc, space=space)
@@ -85,8 +85,10 @@ def test_threshold_inside_the_metric_range_still_plans(scenario):
 
 def test_range_that_sees_no_landmark_is_degenerate_naming_max_range():
     sc = _scenario((CAMERA, "camera: {model: cone, half_fov_deg: 45.0, max_range: 0.05}"))
-    with pytest.raises(DegenerateObjectiveError, match=r"^objective\.metric: trace \(field\) is zero at all .*"
-                                                        r"camera\.max_range.*cause: the field is zero in every voxel"):
+    with pytest.raises(DegenerateObjectiveError, match=r"^objective\.metric: trace \(field\) is zero at all .*; cause: "
+                                                        r"the field is zero in every voxel; every landmark is further "
+                                                        r"than the range cut-off 0\.05 m \(field\.max_range / "
+                                                        r"camera\.max_range\)"):
         planner.plan(sc)
 
 
