@@ -505,7 +505,8 @@ class VisibilitySpec:
 class FieldSpec:
     """The Fisher information field (``field:``). Its box also bounds the planner's states."""
 
-    voxel_size: float = _f(0.25, kind="float", gt=0.0, ge=MIN_VOXEL_SIZE, le=100.0, unit="m", doc="Edge of a field voxel.")
+    voxel_size: float = _f(0.25, kind="float", gt=0.0, ge=MIN_VOXEL_SIZE, le=100.0, unit="m",
+                           doc="Edge of a field voxel.")
     lower: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
     upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,

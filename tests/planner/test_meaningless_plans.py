@@ -39,9 +39,9 @@ def scenario():
 def test_tilted_start_attitude_is_refused_in_a_level_body_space(space):
     # 90 deg roll about x (0.7071 = cos 45 deg): the old code planned it as yaw 0
     sc = _scenario((START, "start: {position: [1.0, 1.0, 1.2], quaternion_wxyz: [0.7071, 0.7071, 0.0, 0.0]}"))
-    with pytest.raises(ValueError, match=r"^start\.quaternion_wxyz: \[0\.707107, 0\.707107, 0\.0, 0\.0\] is tilted 90 deg "
-                                         rf"from a pure rotation about world \+z; the {space} space keeps the body "
-                                         r"level"):
+    with pytest.raises(ValueError, match=r"^start\.quaternion_wxyz: \[0\.707107, 0\.707107, 0\.0, 0\.0\] is tilted "
+                                         rf"90 deg from a pure rotation about world \+z; the {space} space keeps the "
+                                         r"body level"):
         planner.plan(sc, space=space)
 
 

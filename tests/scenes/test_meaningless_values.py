@@ -129,8 +129,10 @@ def _vis():
     (dict(max_range=1e-300), r"^max_range: must be in \[0\.001, 4000000\.0\] m or None, got 1e-300$"),
     (dict(min_range=1e300), r"^min_range: must be in \[0, 4000000\.0\] m, got 1e\+300$"),
     (dict(voxel_size=1e-300), r"^voxel_size: must be >= 0\.001 m, got 1e-300$"),
-    (dict(landmarks=[[1e300, 0.0, 0.0]]), r"^landmarks\[0\]: coordinates must be within \+-1000000\.0 m, got \[1e\+300, 0\.0, 0\.0\]$"),
-    (dict(upper=[1e300, 3.0, 3.0]), r"^upper: coordinates must be within \+-1000000\.0 m, got \[1e\+300, 3\.0, 3\.0\]$"),
+    (dict(landmarks=[[1e300, 0.0, 0.0]]),
+     r"^landmarks\[0\]: coordinates must be within \+-1000000\.0 m, got \[1e\+300, 0\.0, 0\.0\]$"),
+    (dict(upper=[1e300, 3.0, 3.0]),
+     r"^upper: coordinates must be within \+-1000000\.0 m, got \[1e\+300, 3\.0, 3\.0\]$"),
 ])
 def test_field_build_refuses_meaningless_arguments(kwargs, pattern):
     args = dict(landmarks=LM, lower=[0.0, 0.0, 0.0], upper=[3.0, 3.0, 3.0], voxel_size=1.0, visibility=_vis(),
@@ -143,7 +145,8 @@ def test_field_build_refuses_meaningless_arguments(kwargs, pattern):
 
 @pytest.mark.parametrize("half_fov", [1e-6, math.pi - 1e-6])
 def test_visibility_models_refuse_an_ill_conditioned_fov(half_fov):
-    pattern = r"^half_fov: must be in \[0\.0349066, 3\.10669\] rad \(2\.0 to 178\.0 deg; the quadratic visibility fit is ill-conditioned outside\)"
+    pattern = (r"^half_fov: must be in \[0\.0349066, 3\.10669\] rad \(2\.0 to 178\.0 deg; the quadratic visibility "
+               r"fit is ill-conditioned outside\)")
     with pytest.raises(ValueError, match=pattern):
         QuadraticVisibility.from_fov(half_fov)
     with pytest.raises(ValueError, match=pattern):
