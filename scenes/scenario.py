@@ -39,6 +39,7 @@ from field.limits import (
     MIN_RANGE,
     MIN_SCALE,
     MIN_SIGMA,
+    MIN_SPACING,
     MIN_SPEED,
     MIN_VOXEL_SIZE,
 )
@@ -670,15 +671,16 @@ class TrajectorySpec:
     max_speed: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
     max_acceleration: float = _f(1.0, kind="float", gt=0.0, ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
                                  doc="Acceleration limit of the body origin.")
-    control_spacing: float = _f(0.5, kind="float", gt=0.0, unit="m",
+    control_spacing: float = _f(0.5, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
                                 doc="Spacing of the B-spline control points along the initial guess.")
-    sample_spacing: float = _f(0.1, kind="float", gt=0.0, unit="m",
+    sample_spacing: float = _f(0.1, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
                                doc="Spacing of the cost samples along the initial guess.")
-    check_spacing: float = _f(0.05, kind="float", gt=0.0, unit="m",
+    check_spacing: float = _f(0.05, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
                               doc="Spacing of the dense collision check of the result.")
     clearance: float = _f(0.1, kind="float", ge=0.0, unit="m",
                           doc="Extra clearance beyond the robot's radius + margin below which the collision cost acts.")
-    distance_pitch: float = _f(0.1, kind="float", gt=0.0, unit="m", doc="Node spacing of the scene's distance field.")
+    distance_pitch: float = _f(0.1, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
+                               doc="Node spacing of the scene's distance field.")
     smoothness_weight: float = _f(1.0, kind="float", ge=0.0,
                                   doc="Weight of the integrated squared jerk (1 = the minimum-jerk straight line).")
     yaw_smoothness_weight: float = _f(0.01, kind="float", ge=0.0, doc="Weight of the integrated squared yaw jerk.")
