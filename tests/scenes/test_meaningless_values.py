@@ -2,6 +2,7 @@
 (the schema of scenes/scenario.py and the public field API); nothing silently plans nonsense."""
 
 import copy
+import json
 import math
 import re
 
@@ -10,11 +11,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from field import InformationField, PointCloudInformation, QuadraticVisibility
+from field import PointCloudInformation, QuadraticVisibility
 from field.limits import MAX_COORDINATE, MAX_HALF_FOV, MAX_SIGMA, MIN_HALF_FOV, MIN_SIGMA
 from field.visibility import ConeVisibility
 from scenes import Scenario, ScenarioError, scenario_from_dict
 from scenes.scenario import iter_schema
+from tests.helpers import run_bounded
 
 MINIMAL = {
     "name": "t",
@@ -123,11 +125,7 @@ def test_values_inside_the_ranges_still_load():
 LM = np.array([[1.0, 1.0, 1.0], [2.0, 1.5, 1.0]])
 
 
-def _vis():
-    return QuadraticVisibility.from_fov(0.8)
-
-
-@pytest.mark.parametrize("kwargs, pattern", [
+BUILD_CASES = [
     (dict(sigma=1e-200), r"^sigma: must be in \[1e-09, 3\.14159\] rad \(1 / sigma\^2 finite and normal\), got 1e-200$"),
     (dict(sigma=1e200), r"^sigma: must be in \[1e-09, 3\.14159\] rad .*got 1e\+200$"),
     (dict(max_range=1e-300), r"^max_range: must be in \[0\.001, 4000000\.0\] m or None, got 1e-300$"),
@@ -137,14 +135,32 @@ def _vis():
      r"^landmarks\[0\]: coordinates must be within \+-1000000\.0 m, got \[1e\+300, 0\.0, 0\.0\]$"),
     (dict(upper=[1e300, 3.0, 3.0]),
      r"^upper: coordinates must be within \+-1000000\.0 m, got \[1e\+300, 3\.0, 3\.0\]$"),
-])
-def test_field_build_refuses_meaningless_arguments(kwargs, pattern):
-    args = dict(landmarks=LM, lower=[0.0, 0.0, 0.0], upper=[3.0, 3.0, 3.0], voxel_size=1.0, visibility=_vis(),
-                sigma=0.01)
+]
+
+_BUILD_CODE = """
+import json
+from field import InformationField, QuadraticVisibility
+out = []
+for kwargs in {cases!r}:
+    args = dict(landmarks=[[1.0, 1.0, 1.0], [2.0, 1.5, 1.0]], lower=[0.0, 0.0, 0.0], upper=[3.0, 3.0, 3.0],
+                voxel_size=1.0, visibility=QuadraticVisibility.from_fov(0.8), sigma=0.01)
     args.update(kwargs)
-    with pytest.raises(ValueError) as exc:
+    try:
         InformationField.build(**args)
-    assert re.search(pattern, str(exc.value)), str(exc.value)
+        out.append("built")
+    except ValueError as exc:
+        out.append(str(exc))
+print(json.dumps(out))
+"""
+
+
+def test_field_build_refuses_meaningless_arguments():
+    # in a bounded subprocess: before the fix max_range=1e-300 did not return (landmark buckets)
+    r = run_bounded(_BUILD_CODE.format(cases=[k for k, _ in BUILD_CASES]), timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    messages = json.loads(r.stdout.strip().splitlines()[-1])
+    for (kwargs, pattern), msg in zip(BUILD_CASES, messages, strict=True):
+        assert re.search(pattern, msg), (kwargs, msg)
 
 
 @pytest.mark.parametrize("half_fov", [1e-6, math.pi - 1e-6])
