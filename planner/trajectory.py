@@ -57,7 +57,6 @@ import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from field.threads import blas_single_threaded
-from field.visibility import BASIS_QUADRATIC
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
 from . import _cost_kernels as ck
@@ -71,12 +70,37 @@ from ._cost_kernels import (
 )
 from ._spline_kernels import spline_adjoint, spline_apply
 from .lbfgsb import minimize_lbfgsb
-from .limits import TRAJECTORY_FILES  # the files of a trajectory result folder (re-exported)
+from .limits import (
+    MAX_TRAJECTORY_SAMPLES,
+    TRAJECTORY_FILES,  # the files of a trajectory result folder (re-exported)
+)
 from .objective import THRESHOLD_CAP
-from .result import draw_path_top_view, draw_scene_top_view, top_view_png, write_run_folder
+from .result import (
+    check_out_folder,
+    draw_path_top_view,
+    draw_scene_top_view,
+    out_folder,
+    render_picture,
+    top_view_png,
+    write_run_folder,
+)
+from .trajectory_budget import (  # noqa: F401 - trajectory_budget re-exported
+    CHECK_BYTES,
+    SAMPLE_BYTES,
+    _check_count,
+    _spacing_count,
+    check_trajectory_budget,
+    trajectory_budget,
+)
+from .trajectory_metrics import (  # noqa: F401 - re-exported
+    PC_STEP_POSITION,
+    PC_STEP_YAW,
+    field_metric_grad,
+    pointcloud_metric_grad,
+)
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
-           "INITS", "BACKENDS", "dense_collision_check"]
+           "INITS", "BACKENDS", "dense_collision_check", "trajectory_budget", "check_trajectory_budget"]
 
 log = logging.getLogger("planner")
 
@@ -89,8 +113,6 @@ _NO_GIVEN = np.empty((0, 5))  # fused_cost's ``given`` when the field (or nothin
 BACKENDS = BACKEND_NAMES
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
 SOFTMIN_TAU = 0.05
-#: Finite-difference steps of the point-cloud backend's gradient (m, rad).
-PC_STEP_POSITION, PC_STEP_YAW = 1e-4, 1e-4
 #: Slack of the limit check after time scaling (relative).
 LIMIT_TOL = 1e-6
 #: ``init="maximin"``: metres of parameter per radian of an in-place lattice turn when the
@@ -419,100 +441,6 @@ class TrajectoryCost:
 
 
 # ----------------------------------------------------------------------------------------------
-# metric backends with gradients
-# ----------------------------------------------------------------------------------------------
-class field_metric_grad:
-    """``(positions, R_world_cam) -> (m, d_position, d_yaw)`` from :func:`field.gradient_evaluator`
-    (a yaw about world z: ``d_yaw = d_rotation[:, 2]``; positions outside the field clipped).
-
-    ``fused_arrays``: the field's arrays for :func:`planner._cost_kernels.fused_cost`, the one-call
-    cost that :class:`TrajectoryCost` uses with this backend (same metric, same clipping).
-    """
-
-    def __init__(self, fld, metric):
-        from field import gradient_evaluator
-        from field.gradients import field_arrays, metric_code
-
-        self._evaluate = gradient_evaluator(fld, metric, outside="clip")
-        kernel, lower, vs, shape, kind, L, params, scale = field_arrays(fld)
-        self.fused_arrays = dict(
-            kernel=np.ascontiguousarray(kernel), lower=lower,
-            upper=np.asarray(fld.upper, dtype=np.float64), voxel_size=vs, shape=shape, kind=kind, degree=L,
-            params=params, scale=np.ascontiguousarray(scale, dtype=np.float64), trilinear=1,
-            metric=metric_code(fld, metric),
-        )  # fmt: skip
-        self._yaw_tables = {}
-
-    def __call__(self, P, Rc):
-        g = self._evaluate(P, Rc)
-        return g.value, g.d_position, g.d_rotation[:, 2]
-
-    def yaw_table(self, axis_body):
-        """``(table (V, 2 D + 1, 1) float64, D)`` for a scalar kernel, None otherwise.
-
-        With the optical axis ``z(yaw) = Rz(yaw) axis_body`` (``axis_body = R_body_cam[:, 2]``),
-        the query coefficients ``c_k(z(yaw))`` are trigonometric polynomials of degree
-        ``D <= 2`` (quadratic basis) or ``D <= L`` (harmonic degree L: each harmonic is a
-        polynomial of degree <= L in z, and x, y are of degree 1 in cos, sin yaw). So per voxel
-        the metric is ``sum_j table[v, j] phi_j(yaw)``, ``phi = (1, cos yaw, sin yaw, ...,
-        cos D yaw, sin D yaw)``, exactly: the coefficients at ``2 D + 1`` equally spaced yaws,
-        solved against ``phi`` there. Built once per axis (a few ms) and cached.
-        """
-        from field._k_gradient import coeffs_grad
-
-        a = self.fused_arrays
-        kernel = a["kernel"]
-        if kernel.shape[2] != 1:
-            return None
-        b = np.asarray(axis_body, dtype=np.float64)
-        key = tuple(b.tolist())
-        if key not in self._yaw_tables:
-            D = 2 if a["kind"] == BASIS_QUADRATIC else int(a["degree"])
-            M = 2 * D + 1
-            K = kernel.shape[1]
-            psi = 2.0 * math.pi * np.arange(M) / M
-            A = np.empty((M, K))
-            c, dc = np.empty(K), np.empty((3, K))
-            for j, t in enumerate(psi):  # 2 D + 1 coefficient evaluations
-                coeffs_grad(a["kind"], a["degree"], a["params"], a["scale"], math.cos(t) * b[0] - math.sin(t) * b[1],
-                            math.sin(t) * b[0] + math.cos(t) * b[1], b[2], c, dc)  # fmt: skip
-                A[j] = c
-            Phi = np.ones((M, M))
-            for d in range(1, D + 1):
-                Phi[:, 2 * d - 1], Phi[:, 2 * d] = np.cos(d * psi), np.sin(d * psi)
-            T = np.linalg.solve(Phi, A)  # (M, K): phi-coefficients of each c_k
-            table = np.ascontiguousarray((kernel[:, :, 0] @ T.T)[:, :, None], dtype=np.float64)
-            self._yaw_tables[key] = (table, D)
-        return self._yaw_tables[key]
-
-
-def pointcloud_metric_grad(metric_fn, R_body_cam):
-    """The same from an exact metric ``metric_fn(positions, R_world_cam)`` by central finite
-    differences (one batched call of 9 S poses: the samples, +-x, +-y, +-z, +-yaw)."""
-    hp, hy = PC_STEP_POSITION, PC_STEP_YAW
-
-    def fn(P, Rc):
-        S = len(P)
-        Ps = [P]
-        Rs = [Rc]
-        for a in range(3):
-            for s in (1.0, -1.0):
-                Q = P.copy()
-                Q[:, a] += s * hp
-                Ps.append(Q)
-                Rs.append(Rc)
-        for s in (1.0, -1.0):
-            Ps.append(P)
-            Rs.append(yaw_to_matrix(np.full(S, s * hy), _IDENTITY) @ Rc)  # Exp(s h e_z) R
-        m = np.asarray(metric_fn(np.concatenate(Ps), np.concatenate(Rs)), dtype=np.float64).reshape(9, S)
-        dp = np.stack([(m[1 + 2 * a] - m[2 + 2 * a]) / (2 * hp) for a in range(3)], axis=1)
-        dyaw = (m[7] - m[8]) / (2 * hy)
-        return m[0], dp, dyaw
-
-    return fn
-
-
-# ----------------------------------------------------------------------------------------------
 # result
 # ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -530,7 +458,10 @@ class TrajectoryResult:
     point-cloud backend's metric calls; None with the field, which is queried inside the one-call
     cost), ``cost_time`` (s in the optimizer's calls of the cost function; the rest of
     ``optimization_time`` is L-BFGS-B's), ``optimizer_driver`` (``setulb`` or the ``minimize``
-    fallback, :mod:`planner.lbfgsb`), ``setup_time``, ``maximin_value`` with ``init="maximin"``, ...).
+    fallback, :mod:`planner.lbfgsb`), ``setup_time`` (s from the call to the optimizer's start: the
+    world, the initial guess, the fit, the first cost call), ``postprocess_time`` (s of the time
+    scaling, the reported samples and the dense check), ``total_time`` (s of the whole call; the
+    summary reports it with its parts), ``maximin_value`` with ``init="maximin"``, ...).
     """
 
     solved: bool
@@ -568,7 +499,10 @@ class TrajectoryResult:
     def summary(self):
         head = f"{self.name or 'trajectory'}: "
         if self.solved:
-            return (head + f"optimized ({self.init} init, {self.backend}) in {self.optimization_time:.2f} s, "
+            total = self.stats.get("total_time", self.optimization_time)
+            setup = self.stats.get("setup_time", 0.0)
+            return (head + f"optimized ({self.init} init, {self.backend}) in {total:.2f} s (setup {setup:.2f} s, "
+                    f"L-BFGS-B {self.optimization_time:.2f} s, checks {self.stats.get('postprocess_time', 0.0):.2f} s), "
                     f"{self.iterations} iterations, length {self.path_length:.2f} m, duration {self.duration:.2f} s, "
                     f"max speed {self.max_speed:.2f} m/s, {self.metric} min {self.information_min:.4g} "
                     f"(initial {self.initial_information_min:.4g}) (seed {self.seed})")
@@ -622,20 +556,25 @@ class TrajectoryResult:
             title += f"\nnot solved: {self.status}"
         return top_view_png(fig, ax, title)
 
-    def save(self, directory, plot=True, run_id=None):
+    def save(self, directory, plot=True, run_id=None, force=False):
         """Write ``result.json``, ``trajectory.csv``, ``scenario.yaml`` (when known) and (``plot``)
-        ``trajectory.png`` into ``directory`` as one run: the same temp-folder-and-rename scheme as
-        :meth:`planner.PlanResult.save` (``result.json`` with the run id and the SHA-256 of each
-        file, written last; stale result files of an earlier run, of either kind, removed first).
+        ``trajectory.png`` into ``directory`` as one run: the same rules and scheme as
+        :meth:`planner.PlanResult.save` (a new folder or a result folder of ours, an earlier run
+        replaced only with ``force=True``, files no run wrote never deleted; the writers' lock;
+        ``result.json`` with the run id and the SHA-256 of each file, written last; a picture that
+        fails to render recorded in ``missing_pictures``, the run saved without it).
         Returns the directory as a :class:`pathlib.Path`."""
+        d = out_folder(directory)
+        check_out_folder(d, force=force)  # before the picture is rendered
         files = {"trajectory.csv": self.trajectory_csv().encode()}
         if self.scenario is not None:
             import yaml
 
             files["scenario.yaml"] = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None).encode()
+        meta = self.to_dict()
         if plot:
-            files["trajectory.png"] = self.render_png()
-        return write_run_folder(directory, files, self.to_dict(), run_id)
+            render_picture(files, meta, "trajectory.png", self.render_png)
+        return write_run_folder(d, files, meta, run_id, force=force)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -670,11 +609,19 @@ def _fine_u(n, per_segment=40):
     return np.linspace(0.0, n - 3, (n - 3) * per_segment + 1)
 
 
-def _u_at_spacing(spline_n, C, spacing):
-    """Parameters u at arclength steps <= ``spacing`` (ends included)."""
+def _u_at_spacing(spline_n, C, spacing, key="trajectory.sample_spacing"):
+    """Parameters u at arclength steps <= ``spacing`` (ends included).
+
+    The count ``length / spacing + 1`` is checked against :data:`planner.limits.MAX_TRAJECTORY_SAMPLES`
+    and its bytes against ``MAX_TRAJECTORY_BYTES`` before anything of that size is allocated
+    (the optimized trajectory may be longer than the initial guess the first check used);
+    the error names ``key``.
+    """
     u = _fine_u(spline_n)
     P = BSpline(spline_n, u).basis(0) @ C[:, :3]
     s = _arclength(P)
+    _check_count(key, spacing, float(s[-1]), "optimized trajectory", _spacing_count(float(s[-1]), spacing),
+                 "samples", MAX_TRAJECTORY_SAMPLES, SAMPLE_BYTES if key.endswith("sample_spacing") else CHECK_BYTES)
     k = max(1, int(math.ceil(s[-1] / spacing)))
     out = np.interp(np.linspace(0.0, s[-1], k + 1), s + 1e-12 * np.arange(len(s)), u)
     out[0], out[-1] = 0.0, spline_n - 3
@@ -757,6 +704,10 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
     seed = int(seed)
     metric = sc.objective.metric
+    # every path from start to goal is at least their distance long: absurd spacings are refused
+    # before the world, the field or the initial guess is built (and again on the guess's length)
+    line = float(np.linalg.norm(np.asarray(sc.goal.position, dtype=np.float64) - np.asarray(sc.start.position)))
+    check_trajectory_budget(line, spec, "start-goal line")
     t_setup0 = time.perf_counter()
     world, fld = _world_and_field(sc, need_field=True)
     problem = problem_from_scenario(sc)
@@ -808,6 +759,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     yaw_s_u = yaw0[0] + ((yaw_s - yaw0[0] + math.pi) % (2 * math.pi) - math.pi)
     yaw_g_u = yaw0[-1] + ((yaw_g - yaw0[-1] + math.pi) % (2 * math.pi) - math.pi)
     length0 = float(_arclength(P0)[-1])
+    check_trajectory_budget(length0, spec, "initial guess")
     n = max(7, int(math.ceil(length0 / spec.control_spacing)) + 3)
     n_samples = max(2 * (n - 3), int(math.ceil(length0 / spec.sample_spacing))) + 1
     duration0 = _nominal_duration(length0, spec.max_speed, spec.max_acceleration)
@@ -881,7 +833,8 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
             if not sampled_min(x) < init_min:
                 break
             cost.spec = dataclasses.replace(cost.spec, min_information_weight=ROUND_WEIGHT_FACTOR * max(cost.spec.min_information_weight, 1.0))
-    opt_time = time.perf_counter() - t0
+    t_post0 = time.perf_counter()
+    opt_time = t_post0 - t0
     evaluations, metric_time, cost_time = int(cost.evaluations), cost.metric_time, cost.cost_time
     stats["rounds"] = rounds
     stats["final_min_information_weight"] = float(cost.spec.min_information_weight)
@@ -908,12 +861,15 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     u_out = _u_at_spacing(n, C, spec.sample_spacing)
     P, Rb, Rc = cost.poses(C, BSpline(n, u_out))
     info = np.asarray(metric_values(P, Rc), dtype=np.float64)
-    u_chk = _u_at_spacing(n, C, spec.check_spacing)
+    u_chk = _u_at_spacing(n, C, spec.check_spacing, "trajectory.check_spacing")
     Pc, Rbc, _ = cost.poses(C, BSpline(n, u_chk))
     ok, why = dense_collision_check(world.collision, Pc, Rbc)
     ends_err = max(float(np.abs(P[0] - start_p).max()), float(np.abs(P[-1] - goal_p).max()))
     stats["end_position_error"] = ends_err
     stats["checked_poses"] = int(len(Pc))
+    t_end = time.perf_counter()
+    stats["postprocess_time"] = t_end - t_post0
+    stats["total_time"] = t_end - t_setup0
     finite = info[np.isfinite(info)]
     out = TrajectoryResult(
         solved=bool(ok), status="solved" if ok else "in_collision", message=why,
