@@ -34,6 +34,16 @@ RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
 #: valid poses is at most this fraction of its largest magnitude (or the metric is 0 there).
 DEGENERATE_RTOL = 1e-9
 
+#: Largest tilt (deg) of a start or goal attitude, away from a pure rotation about world +z,
+#: accepted by the level-body spaces (``xyz_yaw``, ``xyz_best_yaw``); a larger tilt is refused
+#: naming the key (it would silently become its yaw). 0.01 deg absorbs a quaternion written with
+#: four or five decimals.
+YAW_TILT_TOL_DEG = 0.01
+
+#: Two start and goal positions closer than this (m) are the same position: with different
+#: attitudes that is a pure rotation, which the planner refuses (it plans translations).
+SAME_POSITION_TOL = 1e-9
+
 #: Most poses ``planner export`` writes (the rows of ``path.csv`` / ``trajectory.csv``): a bag's one
 #: ``nav_msgs/Path`` message holds them all (about 100 bytes a pose), and ROS tools load it whole.
 MAX_EXPORT_POSES = 1_000_000
