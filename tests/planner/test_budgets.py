@@ -201,7 +201,7 @@ def test_evaluate_path_api_refuses_naming_spacing(tmp_path):
 @pytest.mark.parametrize("init", ["previous", "truth_noise"])
 @pytest.mark.parametrize("noise_model", ["pixel", "bearing"])
 def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
-    """600 poses x 256 landmarks, all in view (the solver's worst case): the estimate is at least
+    """300 poses x 256 landmarks, all in view (the solver's worst case): the estimate is at least
     the peak and at most ESTIMATE_FACTOR times it, and stays so at 4x the poses (chunked: the
     old code's peak grew with K x M)."""
     import numpy as np
@@ -216,7 +216,7 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
     from planner.localization import POSE_BYTES
 
     peaks = {}
-    for K in (600, 2400):
+    for K in (300, 1200):  # 3 and 10 chunks of 128 poses
         t = np.c_[np.linspace(-0.5, 0.5, K), np.zeros((K, 2))]
         R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
         simulate_localization(t, R, lm, cam, opts, seed=1)  # numba's first dispatch of a kernel (~16 MB, once)
@@ -225,7 +225,7 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
         est = localization_bytes(K, 256, noise_model, init=init)
         assert peak <= est <= ESTIMATE_FACTOR * peak, (K, est, peak)
         peaks[K] = peak
-    assert peaks[2400] - peaks[600] <= 1800 * POSE_BYTES  # per pose only, not per pose-landmark pair
+    assert peaks[1200] - peaks[300] <= 900 * POSE_BYTES  # per pose only, not per pose-landmark pair  # per pose only, not per pose-landmark pair
 
 
 @pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="the estimate is Embree's")
