@@ -141,9 +141,14 @@ MAX_YAW_DEG = 3600.0
 #: path lasts at most 1e9 s and its time grid stays finite (smaller limits overflow the timing).
 MIN_SPEED = 1e-3
 MIN_ACCELERATION = 1e-3
-#: Smallest trajectory spacing (m: control points, cost samples, collision checks, distance
-#: field nodes): below it the sample counts of a path overflow (``int(length / spacing)``).
+#: Smallest distance-field pitch (m, ``trajectory.distance_pitch``): the grid's node count grows
+#: with the cube of its inverse.
 MIN_SPACING = 1e-3
+#: Smallest trajectory spacing (m: ``trajectory.control_spacing``, ``sample_spacing``,
+#: ``check_spacing``): keeps ``length / spacing`` an exact integer count for any path within
+#: :data:`MAX_COORDINATE`; the counts themselves are bounded by the trajectory budget
+#: (``planner/limits.py``: control points, samples, checked poses, bytes), which names the key.
+MIN_TRAJECTORY_SPACING = 1e-6
 
 #: Largest ``|objective.threshold|`` (in the metric's unit). Within the ranges above no metric
 #: of a field exceeds about 1e216 (``det`` of entries <= 1e36); larger thresholds are never
@@ -157,7 +162,8 @@ __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD
            "MIN_SIGMA", "MAX_SIGMA", "MIN_RANGE", "MAX_RANGE", "MIN_VOXEL_SIZE", "MIN_SCALE", "MAX_SCALE",
            "MAX_FOCAL_PX",
            "MIN_FOCAL_PX", "MIN_PIXEL_NOISE", "MAX_PIXEL_NOISE", "MAX_YAW_DEG",
-           "MIN_SPEED", "MIN_ACCELERATION", "MIN_SPACING", "MAX_THRESHOLD"]
+           "MIN_SPEED", "MIN_ACCELERATION", "MIN_SPACING", "MIN_TRAJECTORY_SPACING",
+           "MAX_THRESHOLD"]
 
 __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "MAX_TILED_META_BYTES",
            "TILED_CHUNK_SLACK_BYTES", "field_bytes", "check_field_size",

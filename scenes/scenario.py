@@ -40,6 +40,7 @@ from field.limits import (
     MIN_SCALE,
     MIN_SIGMA,
     MIN_SPACING,
+    MIN_TRAJECTORY_SPACING,
     MIN_SPEED,
     MIN_VOXEL_SIZE,
 )
@@ -671,11 +672,11 @@ class TrajectorySpec:
     max_speed: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
     max_acceleration: float = _f(1.0, kind="float", gt=0.0, ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
                                  doc="Acceleration limit of the body origin.")
-    control_spacing: float = _f(0.5, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
+    control_spacing: float = _f(0.5, kind="float", gt=0.0, ge=MIN_TRAJECTORY_SPACING, unit="m",
                                 doc="Spacing of the B-spline control points along the initial guess.")
-    sample_spacing: float = _f(0.1, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
+    sample_spacing: float = _f(0.1, kind="float", gt=0.0, ge=MIN_TRAJECTORY_SPACING, unit="m",
                                doc="Spacing of the cost samples along the initial guess.")
-    check_spacing: float = _f(0.05, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
+    check_spacing: float = _f(0.05, kind="float", gt=0.0, ge=MIN_TRAJECTORY_SPACING, unit="m",
                               doc="Spacing of the dense collision check of the result.")
     clearance: float = _f(0.1, kind="float", ge=0.0, unit="m",
                           doc="Extra clearance beyond the robot's radius + margin below which the collision cost acts.")

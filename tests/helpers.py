@@ -46,26 +46,50 @@ objective: {{information_weight: 1.0, metric: trace}}
 #: (the process is killed by the kernel's allocation failure instead of taking the machine) or time.
 HOSTILE_AS_BYTES = 2 * 2**30 + 2**30  # 2 GiB of data + about 1 GiB of interpreter, numba and library mappings
 HOSTILE_TIMEOUT_S = 60.0
+#: ... and no case may reach this resident set (peak RSS, measured by the child at its exit).
+HOSTILE_RSS_BYTES = 2 * 2**30
+
+#: Run first in the child of :func:`run_bounded`: at exit, the peak resident set goes to a file.
+_RSS_PRELUDE = (
+    "import atexit as _a, os as _o, resource as _r\n"
+    "_a.register(lambda: open(_o.environ['FISHER_TEST_MAXRSS_FILE'], 'w').write("
+    "str(_r.getrusage(_r.RUSAGE_SELF).ru_maxrss * 1024)))\n"
+)
 
 
-def run_bounded(code, *, as_bytes=HOSTILE_AS_BYTES, timeout=HOSTILE_TIMEOUT_S, cwd=None, env=None):
+def run_bounded(code, *, as_bytes=HOSTILE_AS_BYTES, timeout=HOSTILE_TIMEOUT_S, cwd=None, env=None,
+                max_rss=HOSTILE_RSS_BYTES):
     """Run Python ``code`` (a string) in a fresh interpreter under ``prlimit --as=as_bytes`` and a
     wall-clock ``timeout`` (s); returns the ``subprocess.CompletedProcess`` (text output).
 
     The hostile-input tests run each case through this, so a runaway allocation fails fast
     (``MemoryError`` in the child) instead of taking the machine, and a hang fails the test by
-    ``subprocess.TimeoutExpired``. The child runs from the repository root with its packages.
+    ``subprocess.TimeoutExpired``. The child's peak resident set (written by the child at its
+    exit) must stay at most ``max_rss`` bytes, else ``AssertionError``. The child runs from the
+    repository root with its packages.
     """
     import os
     import subprocess
     import sys
+    import tempfile
 
     full_env = dict(os.environ)
     full_env["PYTHONPATH"] = str(ROOT) + os.pathsep + full_env.get("PYTHONPATH", "")
     full_env.setdefault("PYTHONHASHSEED", "0")
     if env:
         full_env.update(env)
-    cmd = [sys.executable, "-c", code]
+    fd, rss_file = tempfile.mkstemp(prefix="fisher-maxrss-")
+    os.close(fd)
+    full_env["FISHER_TEST_MAXRSS_FILE"] = rss_file
+    cmd = [sys.executable, "-c", _RSS_PRELUDE + code]
     if shutil.which("prlimit"):
         cmd = ["prlimit", f"--as={int(as_bytes)}", "--", *cmd]
-    return subprocess.run(cmd, cwd=cwd or ROOT, env=full_env, capture_output=True, text=True, timeout=timeout)
+    try:
+        proc = subprocess.run(cmd, cwd=cwd or ROOT, env=full_env, capture_output=True, text=True, timeout=timeout)
+        with open(rss_file) as fh:
+            text = fh.read().strip()
+    finally:
+        os.unlink(rss_file)
+    if text:  # empty when the child died without running its exit handlers (a signal)
+        assert int(text) <= max_rss, f"the child's peak resident set {int(text) / 2**20:.0f} MiB > {max_rss / 2**20:.0f} MiB"
+    return proc

@@ -41,9 +41,9 @@ def _measure(fn):
 # trajectory optimization
 # ------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("key, value, unit", [
-    ("control_spacing", 1e-9, "control points"),
-    ("sample_spacing", 1e-9, "cost samples"),
-    ("check_spacing", 1e-9, "checked poses"),
+    ("control_spacing", 1e-6, "control points"),
+    ("sample_spacing", 1e-6, "cost samples"),
+    ("check_spacing", 1e-6, "checked poses"),
 ])  # fmt: skip
 def test_absurd_trajectory_spacing_is_refused_fast_naming_the_key(key, value, unit):
     code = f"""
@@ -63,8 +63,8 @@ except ValueError as exc:
     assert line.startswith("REFUSED "), r.stdout[-2000:]
     _, seconds, msg = line.split(" ", 2)
     assert float(seconds) < REFUSE_S
-    # the straight start-goal line of the room is 8 m: 8e9 intervals
-    assert msg.startswith(f"trajectory.{key}: 1e-09 m along the 8 m start-goal line gives 800000000")
+    # the straight start-goal line of the room is 8 m: 8e6 intervals (the schema's smallest spacing)
+    assert msg.startswith(f"trajectory.{key}: 1e-06 m along the 8 m start-goal line gives 800000")
     assert f" {unit} (about " in msg and "B), more than the limits" in msg
     assert msg.endswith(f"choose a larger trajectory.{key}")
 
