@@ -217,10 +217,11 @@ def install_compile_lock():
     if os.environ.get("FISHER_NUMBA_COMPILE_LOCK", "1") == "0":
         return False
     try:
-        import fcntl
-        import time
+        import fcntl  # noqa: F401 - POSIX only
 
         from numba.core import dispatcher, sigutils
+
+        from .atomic import flock_exclusive
     except ImportError:  # pragma: no cover - not POSIX, or another numba
         return False
     cls = dispatcher.Dispatcher
@@ -248,19 +249,12 @@ def install_compile_lock():
         except OSError:
             return original(self, sig)
         try:
-            deadline = time.monotonic() + COMPILE_LOCK_WAIT_S
-            while True:
-                try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                    break
-                except BlockingIOError:
-                    if time.monotonic() > deadline:
-                        log.warning("waited %.0f s for another process compiling %s; compiling here",
-                                    COMPILE_LOCK_WAIT_S, py_func.__qualname__)  # fmt: skip
-                        break
-                    time.sleep(0.05)
-                except OSError:
-                    break
+            try:
+                if not flock_exclusive(fd, COMPILE_LOCK_WAIT_S):
+                    log.warning("waited %.0f s for another process compiling %s; compiling here",
+                                COMPILE_LOCK_WAIT_S, py_func.__qualname__)  # fmt: skip
+            except OSError:  # a file system without flock: compile unlocked
+                pass
             held.add(path)
             try:
                 return original(self, sig)

@@ -11,7 +11,7 @@ import contextlib
 import os
 import tempfile
 
-__all__ = ["atomic_write", "atomic_path"]
+__all__ = ["atomic_write", "atomic_path", "flock_exclusive"]
 
 
 def _umask():
@@ -47,3 +47,21 @@ def atomic_write(path, data):
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(data)
+
+
+def flock_exclusive(fd, timeout, poll=0.05):
+    """Take an exclusive ``fcntl.flock`` on the open descriptor ``fd``, waiting at most ``timeout``
+    seconds (polling every ``poll`` s). True when taken, False when the wait ran out (POSIX only;
+    an ``OSError`` of the lock call itself propagates). Released by ``LOCK_UN`` or by closing ``fd``."""
+    import fcntl
+    import time
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(poll)

@@ -18,6 +18,7 @@ from field import PinholeCamera
 from field.atomic import atomic_write as atomic_write_bytes
 from field.rotations import quat_wxyz_to_matrix
 
+from .csvio import parse_planner_csv
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
@@ -175,29 +176,8 @@ def read_path_csv(path, expected_poses=None):
     (from ``result.json``) must match the row count. Messages name the file and the line, never
     its content.
     """
-    raw = _read_limited(path, "path")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"path: {path} is not UTF-8 text (byte {exc.start})") from None
-    lines = text.splitlines()
-    if not lines or lines[0].strip().split(",") != _PATH_COLUMNS:
-        raise ValueError(f"path: {path} is not a path.csv written by the planner (header line)")
-    rows = []
-    for k, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        if len(parts) != len(_PATH_COLUMNS):
-            raise ValueError(f"path: {path}, line {k}: expected {len(_PATH_COLUMNS)} values, got {len(parts)}")
-        try:
-            vals = [float(v) for v in parts]
-        except ValueError:
-            raise ValueError(f"path: {path}, line {k}: not numbers") from None
-        rows.append(vals)
-    if not rows:
-        raise ValueError(f"path: {path} holds no poses (was the plan solved?)")
-    a = np.array(rows, dtype=np.float64)
+    a = parse_planner_csv(_read_limited(path, "path"), path, _PATH_COLUMNS, "path",
+                          empty=" (was the plan solved?)")  # fmt: skip
     if not np.isfinite(a[:, :11]).all():
         k = int(np.argmax(~np.isfinite(a[:, :11]).all(axis=1)))
         raise ValueError(f"path: {path}, pose {k}: non-finite position or quaternion")

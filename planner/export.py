@@ -49,6 +49,7 @@ from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xy
 from field.safe_io import read_bounded
 
 from . import limits
+from .csvio import parse_planner_csv
 
 __all__ = ["FORMATS", "FRAMES", "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_FRAME", "DEFAULT_FRAME_ID",
            "DEFAULT_OUT", "EXPORT_MARKER", "EUROC_HEADER", "ExportPoses", "read_poses", "export_result",
@@ -152,34 +153,6 @@ def _checked_bytes(meta, d, name):
         raise ValueError(f"result_dir: {path} does not match result.json (run {meta['run_id']}): "
                          "changed, truncated or from another run")  # fmt: skip
     return raw
-
-
-def _parse_csv(raw, path, columns, expected_rows):
-    """(N, len(columns)) float64 of a planner CSV (header checked, every value a finite number)."""
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"result_dir: {path} is not UTF-8 text (byte {exc.start})") from None
-    lines = text.splitlines()
-    if not lines or lines[0].strip().split(",") != columns:
-        raise ValueError(f"result_dir: {path} is not a {path.name} written by the planner (header line)")
-    rows = []
-    for k, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        if len(parts) != len(columns):
-            raise ValueError(f"result_dir: {path}, line {k}: expected {len(columns)} values, got {len(parts)}")
-        try:
-            rows.append([float(v) for v in parts])
-        except ValueError:
-            raise ValueError(f"result_dir: {path}, line {k}: not numbers") from None
-    if not rows:
-        raise ValueError(f"result_dir: {path} holds no poses")
-    if expected_rows is not None and len(rows) != expected_rows:
-        raise ValueError(f"result_dir: {path} holds {len(rows)} poses but result.json says {expected_rows} "
-                         "(truncated, or from another run)")  # fmt: skip
-    return np.array(rows, dtype=np.float64)
 
 
 def _unit_quaternions(q, path, what):
@@ -290,7 +263,7 @@ def read_poses(result_dir, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED, angular_spe
         raise ValueError(f"result_dir: {d / 'result.json'}: {expected} poses, more than the export limit "
                          f"{limits.MAX_EXPORT_POSES}")  # fmt: skip
     path = d / name
-    a = _parse_csv(_checked_bytes(meta, d, name), path, columns, expected)
+    a = parse_planner_csv(_checked_bytes(meta, d, name), path, columns, "result_dir", expected)
     # the scenario is checked too (an edited folder is refused as a whole); a trajectory's body frame needs it
     scenario_raw = _checked_bytes(meta, d, "scenario.yaml") if "scenario.yaml" in files else None
     if kind == "plan":

@@ -212,7 +212,8 @@ def folder_lock(directory, timeout=None):
     """
     import fcntl
     import os
-    import time
+
+    from field.atomic import flock_exclusive
 
     from .limits import OUT_LOCK_TIMEOUT_S
 
@@ -221,16 +222,9 @@ def folder_lock(directory, timeout=None):
     wait = OUT_LOCK_TIMEOUT_S if timeout is None else float(timeout)
     fd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY)
     try:
-        deadline = time.monotonic() + wait
-        while True:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() >= deadline:
-                    raise TimeoutError(f"--out: {directory} is being written by another process (its lock on "
-                                       f"{parent} was held for more than {wait:g} s); try again later") from None
-                time.sleep(0.05)
+        if not flock_exclusive(fd, wait):
+            raise TimeoutError(f"--out: {directory} is being written by another process (its lock on "
+                               f"{parent} was held for more than {wait:g} s); try again later")
         try:
             yield parent
         finally:
