@@ -394,7 +394,7 @@ def planning_facts(R, run):
         par = [p for p in d["paired"] if p["setting"] == setting]
         pairs = sum(len(p["seeds"]) for p in par)
 
-        def held(key):
+        def held(key, par=par, pairs=pairs):
             n = sum(p[f"{key}_holds"] for p in par)
             u = sum(p.get(f"{key}_unattainable", 0) for p in par)
             if all(all(v != v for v in p[f"{key}_min_ratio"]) for p in par):

@@ -40,8 +40,8 @@ from field.limits import (
     MIN_SCALE,
     MIN_SIGMA,
     MIN_SPACING,
-    MIN_TRAJECTORY_SPACING,
     MIN_SPEED,
+    MIN_TRAJECTORY_SPACING,
     MIN_VOXEL_SIZE,
 )
 from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric, metric_for_kernel
