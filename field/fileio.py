@@ -303,6 +303,8 @@ def _read_open(fh, expected_format, expected_versions):
             meta_raw = json.loads(str(_read_member(npz, "meta")))
         except json.JSONDecodeError as exc:
             raise _Bad(f"meta: not valid JSON (position {exc.pos})") from None
+        except RecursionError:
+            raise _Bad("meta: nested too deeply to be a field's metadata") from None
         meta = _check_meta(meta_raw, expected_format, expected_versions)
         vis = meta["visibility"]
         n_voxels = math.prod(meta["shape"])

@@ -583,3 +583,22 @@ def test_fuzz_mutated_result_folders_evaluate_or_raise_one_line(two_results, tmp
     assert len(t) == meta["n_poses"]
     if name != "result.json":  # the digest pins path.csv and scenario.yaml: only a no-op mutation passes
         assert mutated == raw
+
+
+def test_field_file_with_deeply_nested_metadata_is_a_value_error(tmp_path):
+    """JSON nested past the interpreter's recursion limit in a field file's metadata: one
+    ValueError naming the file, not a RecursionError."""
+    import json
+
+    from field import InformationField
+
+    path = tmp_path / "f.npz"
+    _small_field().save(path)
+    with np.load(path) as npz:
+        parts = {k: npz[k] for k in npz.files}
+    text = json.dumps(json.loads(str(parts.pop("meta"))))
+    text = text[:-1] + ', "deep": ' + "[" * 30_000 + "]" * 30_000 + "}"
+    out = tmp_path / "deep.npz"
+    np.savez(out, meta=np.array(text), **parts)
+    with pytest.raises(ValueError, match=r"deep\.npz.*meta: nested too deeply to be a field's metadata"):
+        InformationField.load(out)
