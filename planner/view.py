@@ -841,6 +841,27 @@ def default_out_path(source):
     return Path(f"view_{_SAFE_NAME.sub('_', str(name))}.html")  # a scenario's name: no "/" or ".." leaves the folder
 
 
+def _check_not_foreign(out):
+    """``ValueError`` when ``out`` exists and is not a 3D view the planner wrote (its
+    ``<title>...: 3D view</title>``): a user's file is never overwritten."""
+    import os
+    import stat
+
+    try:
+        st = os.lstat(out)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise ValueError(f"out_path: cannot check {out}: {exc.strerror or type(exc).__name__}") from None
+    head = b""
+    if stat.S_ISREG(st.st_mode):
+        with open(out, "rb") as fh:
+            head = fh.read(4096)
+    if not (b": 3D view</title>" in head and b"<html" in head.lower()):
+        raise ValueError(f"out_path: {out} exists and is not a 3D view written by the planner; it is never "
+                         "overwritten: give another file")  # fmt: skip
+
+
 def write_view(source, out_path=None, *, budget=None, z=None, field=True):
     """Write the interactive 3D view of ``source`` as one self-contained HTML file (atomic).
 
@@ -866,6 +887,7 @@ def write_view(source, out_path=None, *, budget=None, z=None, field=True):
     out = Path(out_path) if out_path is not None else default_out_path(source)
     if out.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"out_path: must end in .html, got {str(out)!r}")
+    _check_not_foreign(out)
     data = view_data(source, budget=budget, z=z, field=field)
     atomic_write(out, render_html(data, budget))
     log.info("3D view of %s -> %s (%.1f MB)", data.source, out, out.stat().st_size / 1e6)

@@ -574,3 +574,21 @@ def test_module_cli_malformed_localization_one_line(result_dir, tmp_path):
     assert res.returncode == 1 and res.stdout == ""
     assert res.stderr == f"error: localization: {loc}: per_pose.position_error_m must be a list of 1 numbers\n"
     assert not (d / VIEW_FILE).exists()
+
+
+def test_a_users_file_is_never_overwritten(result_dir, tmp_path, capsys):
+    """``view`` replaces a 3D view of ours (``DIR/view.html`` again) but never a user's file at
+    its output path (one line, exit 1, the file untouched)."""
+    from planner.cli import main
+
+    own = tmp_path / "again.html"
+    own.write_bytes((result_dir / VIEW_FILE).read_bytes())
+    assert main(["view", str(result_dir), "--out", str(own), "--no-field"]) == 0
+    notes = tmp_path / "notes.html"
+    notes.write_text("<html><title>my notes</title></html>\n")
+    capsys.readouterr()
+    assert main(["view", str(result_dir), "--out", str(notes), "--no-field"]) == 1
+    err = capsys.readouterr().err
+    assert err == (f"error: out_path: {notes} exists and is not a 3D view written by the planner; it is never "
+                   "overwritten: give another file\n")
+    assert notes.read_text() == "<html><title>my notes</title></html>\n"
