@@ -211,8 +211,9 @@ def install_compile_lock():
     finds the kernel in numba's cache and loads it instead of compiling. A lock is released when
     its compile ends, also by an exception, and by the kernel when a process dies. Nested compiles
     (a kernel's callees) take their own locks, in call order, so the call graph orders them and
-    two processes cannot wait on each other. Nothing changes when caching is off. The environment
-    variable ``FISHER_NUMBA_COMPILE_LOCK=0`` turns it off (each process compiles on its own).
+    two processes cannot wait on each other; within a process the file locks are taken under
+    numba's own compiler lock, so two threads cannot either. Nothing changes when caching is off.
+    The environment variable ``FISHER_NUMBA_COMPILE_LOCK=0`` turns it off (each process compiles on its own).
     """
     if os.environ.get("FISHER_NUMBA_COMPILE_LOCK", "1") == "0":
         return False
@@ -220,6 +221,7 @@ def install_compile_lock():
         import fcntl  # noqa: F401 - POSIX only
 
         from numba.core import dispatcher, sigutils
+        from numba.core.compiler_lock import global_compiler_lock
 
         from .atomic import flock_exclusive
     except ImportError:  # pragma: no cover - not POSIX, or another numba
@@ -248,20 +250,23 @@ def install_compile_lock():
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError:
             return original(self, sig)
-        try:
+        # numba's own (re-entrant, in-process) compiler lock first: no other thread of this
+        # process compiles while this one holds or waits for a file lock
+        with global_compiler_lock:
             try:
-                if not flock_exclusive(fd, COMPILE_LOCK_WAIT_S):
-                    log.warning("waited %.0f s for another process compiling %s; compiling here",
-                                COMPILE_LOCK_WAIT_S, py_func.__qualname__)  # fmt: skip
-            except OSError:  # a file system without flock: compile unlocked
-                pass
-            held.add(path)
-            try:
-                return original(self, sig)
+                try:
+                    if not flock_exclusive(fd, COMPILE_LOCK_WAIT_S):
+                        log.warning("waited %.0f s for another process compiling %s; compiling here",
+                                    COMPILE_LOCK_WAIT_S, py_func.__qualname__)  # fmt: skip
+                except OSError:  # a file system without flock: compile unlocked
+                    pass
+                held.add(path)
+                try:
+                    return original(self, sig)
+                finally:
+                    held.discard(path)
             finally:
-                held.discard(path)
-        finally:
-            os.close(fd)  # releases the flock
+                os.close(fd)  # releases the flock
 
     compile._fisher_locked = True
     cls.compile = compile
