@@ -1,10 +1,12 @@
-"""The CSV files a result folder holds (``path.csv``, ``trajectory.csv``), read back checked."""
+"""The files a result folder holds (``result.json``, ``path.csv``, ``trajectory.csv``), parsed back checked."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
-__all__ = ["parse_planner_csv"]
+__all__ = ["parse_planner_csv", "parse_result_json"]
 
 
 def parse_planner_csv(raw, path, columns, key, expected_rows=None, empty=""):
@@ -36,3 +38,20 @@ def parse_planner_csv(raw, path, columns, key, expected_rows=None, empty=""):
         raise ValueError(f"{key}: {path} holds {len(rows)} poses but result.json says {expected_rows} "
                          "(truncated, or from another run)")  # fmt: skip
     return np.array(rows, dtype=np.float64)
+
+
+def parse_result_json(raw, path):
+    """The JSON object of a ``result.json`` (``raw`` its bytes); ``ValueError`` naming ``path``
+    (key ``result_dir``) when it is not UTF-8, not JSON, nested past the recursion limit or not
+    an object. The record's own keys are checked by the callers."""
+    try:
+        meta = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"result_dir: {path} is not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"result_dir: {path} is not valid JSON (line {exc.lineno}, column {exc.colno})") from None
+    except RecursionError:
+        raise ValueError(f"result_dir: {path} is nested too deeply to be a result.json written by the planner") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
+    return meta

@@ -18,7 +18,7 @@ from field import PinholeCamera
 from field.atomic import atomic_write as atomic_write_bytes
 from field.rotations import quat_wxyz_to_matrix
 
-from .csvio import parse_planner_csv
+from .csvio import parse_planner_csv, parse_result_json
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
@@ -192,17 +192,7 @@ def read_path_csv(path, expected_poses=None):
 
 
 def _read_result_json(path):
-    raw = _read_limited(path, "result_dir")
-    try:
-        meta = json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"result_dir: {path} is not UTF-8 text (byte {exc.start})") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"result_dir: {path} is not valid JSON (line {exc.lineno}, column {exc.colno})") from None
-    except RecursionError:
-        raise ValueError(f"result_dir: {path} is nested too deeply to be a result.json written by the planner") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
+    meta = parse_result_json(_read_limited(path, "result_dir"), path)
     n = meta.get("n_poses")
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise ValueError(f"result_dir: {path}: n_poses must be an integer >= 0")

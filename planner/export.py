@@ -32,7 +32,6 @@ whose ``metadata.yaml`` ``custom_data``, carries :data:`EXPORT_MARKER`).
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import math
 import os
@@ -49,7 +48,7 @@ from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xy
 from field.safe_io import read_bounded
 
 from . import limits
-from .csvio import parse_planner_csv
+from .csvio import parse_planner_csv, parse_result_json
 
 __all__ = ["FORMATS", "FRAMES", "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_FRAME", "DEFAULT_FRAME_ID",
            "DEFAULT_OUT", "EXPORT_MARKER", "EUROC_HEADER", "ExportPoses", "read_poses", "export_result",
@@ -126,15 +125,7 @@ def _read_meta(d):
     if not path.is_file():
         raise FileNotFoundError(f"result_dir: {path} is missing (not a result folder of `python -m planner run` "
                                 "or `optimize`)")  # fmt: skip
-    raw = _read(path)
-    try:
-        meta = json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"result_dir: {path} is not UTF-8 text (byte {exc.start})") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"result_dir: {path} is not valid JSON (line {exc.lineno}, column {exc.colno})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
+    meta = parse_result_json(_read(path), path)
     files, run_id = meta.get("files"), meta.get("run_id")
     digests = isinstance(files, dict) and all(isinstance(v, str) for v in files.values())
     if not digests or not isinstance(run_id, str):
