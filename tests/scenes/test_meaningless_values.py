@@ -1,7 +1,6 @@
 """Parseable but physically meaningless scenario values are refused with their YAML key and value
 (the schema of scenes/scenario.py and the public field API); nothing silently plans nonsense."""
 
-import copy
 import json
 import math
 import re
@@ -17,23 +16,7 @@ from field.visibility import ConeVisibility
 from scenes import Scenario, ScenarioError, scenario_from_dict
 from scenes.scenario import iter_schema
 from tests.helpers import run_bounded
-
-MINIMAL = {
-    "name": "t",
-    "scene": {"builtin": "room", "params": {"size": [6.0, 6.0, 3.0]}},
-    "start": {"position": [1.0, 1.0, 1.5]},
-    "goal": {"position": [5.0, 5.0, 1.5], "yaw_deg": 90.0},
-}
-
-
-def _with(base, dotted, value):
-    d = copy.deepcopy(base)
-    keys = dotted.split(".")
-    node = d
-    for k in keys[:-1]:
-        node = node.setdefault(k, {})
-    node[keys[-1]] = value
-    return d
+from tests.scenes.test_scenes_scenario import MINIMAL, _with  # the schema tests' minimal scenario
 
 
 def _error(d, check_world=False):
