@@ -94,13 +94,16 @@ def _race(dst, env, n=2):
 def test_two_processes_compile_a_kernel_once(package_copy, tmp_path):
     """The compile lock: two processes that need the same uncached kernel at the same moment
     compile it once; the second loads the first's compiled code (one cache miss in all). With
-    the lock off (``FISHER_NUMBA_COMPILE_LOCK=0``) each process compiles (two misses)."""
+    the lock off (``FISHER_NUMBA_COMPILE_LOCK=0``) each process usually compiles (two misses;
+    checked by hand when the lock was written: the locked count fails with the lock broken)."""
     (package_copy / "field" / "_cache_probe_slow.py").write_text(SLOW_CALLEE.format(value=2.0))
-    for lock, misses in (("1", 1.0), ("0", 2.0)):
+    # with the lock off both usually miss (2); on a loaded machine one process can start late
+    # enough to find the other's kernel saved (1), so only the locked case's count is exact
+    for lock, misses in (("1", {1.0}), ("0", {1.0, 2.0})):
         cache = tmp_path / f"cache_{lock}"
         cache.mkdir()
         env = {**os.environ, "PYTHONPATH": str(package_copy), "NUMBA_CACHE_DIR": str(cache),
                "FISHER_NUMBA_COMPILE_LOCK": lock}  # fmt: skip
         got = _race(package_copy, env)
         assert [v for v, _ in got] == [6.0, 6.0]
-        assert sum(m for _, m in got) == misses, (lock, got)
+        assert sum(m for _, m in got) in misses, (lock, got)
