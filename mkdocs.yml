@@ -72,7 +72,7 @@ nav:
       - scenes: api/scenes.md
       - planner: api/planner.md
       - planner.api: api/planner-api.md
-      - planner.trajectory: api/planner-trajectory.md
+      - planner.trajectory.optimize: api/planner-trajectory.md
   - Benchmarks:
       - Overview: benchmarks/index.md
       - Field vs point cloud: benchmarks/field_vs_pointcloud.md

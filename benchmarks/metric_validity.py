@@ -10,11 +10,11 @@ metric of :data:`field.metrics.METRICS`
   (:func:`scenes.camera_visibility`), occlusion by the scene (``world.occlusion.visible``) and
   the field's back-face normals (:func:`scenes.field_normals`),
 - ``exact_pinhole``: the same with the pinhole camera the localization simulation uses
-  (:func:`planner.evaluate.localization_camera`; a cone scenario's image is inscribed in the cone),
+  (:func:`planner.evaluation.evaluate.localization_camera`; a cone scenario's image is inscribed in the cone),
 - ``field``: from the scenario's field built with ``kernel="info"`` (trilinear queries),
 - ``field_scalar``: ``trace`` / ``position_trace`` from their own scalar kernels,
 
-and simulates localization (:func:`planner.localization.simulate_localization`, the
+and simulates localization (:func:`planner.evaluation.localization.simulate_localization`, the
 scenario's camera and ``localization:`` options with ``init="truth_noise"``, occlusion
 included) ``--trials`` times per pose, all poses of a scene tiled into one batched call. Per
 pose: the median position error and median rotation error over the successful trials, the
@@ -132,7 +132,7 @@ def spearman(x, y):
 
 
 def per_pose_outcomes(result, trials):
-    """Per-pose outcomes of a tiled :class:`planner.localization.LocalizationResult`.
+    """Per-pose outcomes of a tiled :class:`planner.evaluation.localization.LocalizationResult`.
 
     ``result`` holds ``trials`` consecutive rows per pose (``np.repeat`` order).
 
@@ -253,7 +253,7 @@ def scene_fields(scenario, world):
 def pose_metrics(scenario, world, fields, positions, rotations, visible_mask):
     """``{source: {metric: (P,) float64}}`` for the sources of :data:`SOURCES`."""
     from field import METRICS, SCALAR_KERNELS, PointCloudInformation
-    from planner.evaluate import localization_camera
+    from planner.evaluation.evaluate import localization_camera
     from scenes import camera_visibility, field_normals
 
     cloud = PointCloudInformation(world.landmarks, sigma=world.camera_sigma, normals=field_normals(scenario, world),
@@ -271,8 +271,8 @@ def pose_metrics(scenario, world, fields, positions, rotations, visible_mask):
 
 def localize(scenario, world, positions, rotations, visible_mask, trials, rng, seed):
     """``trials`` noisy localizations per pose, all poses tiled into one batched solve."""
-    from planner.evaluate import localization_camera, localization_options
-    from planner.localization import simulate_localization
+    from planner.evaluation.evaluate import localization_camera, localization_options
+    from planner.evaluation.localization import simulate_localization
 
     camera = localization_camera(scenario)
     opts = localization_options(scenario, init="truth_noise")
@@ -566,7 +566,7 @@ def run(scene_names=SCENES, n_poses=200, trials=20, seed=0, attitudes=ATTITUDES,
         "ties": "average ranks; -inf (logdet of a singular information) ranks lowest, zeros tie; NaN pairs dropped",
         "sources": {
             "exact": "point cloud, scenario camera model (scenes.camera_visibility), occlusion, field normals",
-            "exact_pinhole": "point cloud, the localization's pinhole camera (planner.evaluate.localization_camera), "
+            "exact_pinhole": "point cloud, the localization's pinhole camera (planner.evaluation.evaluate.localization_camera), "
                              "occlusion, field normals",
             "field": "the scenario's field built with kernel='info', trilinear",
             "field_scalar": "trace / position_trace from their own scalar kernels, trilinear",

@@ -10,7 +10,7 @@ per backend. The field build time is reported separately (it is paid once per sc
 
 Each backend is planned ``--repeats`` times (default 3) and the median run is reported: single
 runs of the fast field-backed planner vary by tens of percent on a shared machine. The field's
-edges are evaluated by one fused numba call each (``planner._kernels.edge_cost_*``); the point
+edges are evaluated by one fused numba call each (``planner.sampling._kernels.edge_cost_*``); the point
 cloud's take the general path (numba edge poses, one point-cloud call, numpy shaping), so the
 script also prints the point cloud's time inside its metric alone over the field's planning
 time: the ratio it would reach at the least had its edges been fused too.
@@ -35,7 +35,7 @@ HARMONIC_DEGREE = 6
 def run(scenario_name="two_walls", landmarks=5000, iterations=300, planner="rrtstar", seed=0, occlusion=False,
         repeats=3):
     from planner.api import load, options_from_scenario, problem_from_scenario
-    from planner.core import plan_problem
+    from planner.sampling.core import plan_problem
 
     base = load(scenario_name)
     base = dataclasses.replace(base, landmarks=dataclasses.replace(base.landmarks, count=int(landmarks),

@@ -3,7 +3,7 @@
 For a set of scenarios (the examples, warehouse included), planners and objective settings
 (length only; field-backed information with the default position trace, trace / logdet /
 min_eig; point-cloud-backed information), several seeds each, this script plans, simulates a
-camera localizing along every path (:mod:`planner.localization`, occlusion by the scene
+camera localizing along every path (:mod:`planner.evaluation.localization`, occlusion by the scene
 included) and reports:
 
 - planning time, iterations, path length, min / mean information (the setting's own metric)
@@ -111,7 +111,7 @@ def run_one(task):
     """Plan one (scenario, setting, planner, seed) and evaluate it. Runs in a worker process."""
     from field import PointCloudInformation
     from planner import plan
-    from planner.evaluate import DEFAULT_SPACING, evaluate_path
+    from planner.evaluation.evaluate import DEFAULT_SPACING, evaluate_path
     from scenes import camera_visibility
 
     name, setting_name, planner_name, seed, time_limit = task

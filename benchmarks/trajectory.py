@@ -8,17 +8,17 @@ For every example scenario and seed:
 - ``smooth_rrtstar``: the same initial guess, smoothness only (``information_weight`` and
   ``min_information_weight`` 0);
 - ``opt_straight``: the straight line optimized (information-aware);
-- ``opt_maximin``: the lattice max-min path (:mod:`planner.maximin`) optimized (information-aware).
+- ``opt_maximin``: the lattice max-min path (:mod:`planner.trajectory.maximin`) optimized (information-aware).
 
-Each is localized in simulation (:mod:`planner.localization`, occlusion by the scene): the
+Each is localized in simulation (:mod:`planner.evaluation.localization`, occlusion by the scene): the
 polyline resampled every ``sample_spacing`` (0.1 m), the trajectories at their own samples
 (every 0.1 m of arclength). The field vs point-cloud optimization time is measured on the first
 seed at equal iterations (``--speed-iterations``, one L-BFGS-B round, after a warm-up of each
 backend, each backend's best of 5 interleaved runs); in brackets the ratio of the cost function's
 own time per evaluation (without L-BFGS-B's own work, which is the same for both backends). The lattice max-min
-(:func:`planner.maximin.maximin_path`) estimates the best minimum information any path reaches: where twice the smoothness-only minimum lies above it, the
+(:func:`planner.trajectory.maximin.maximin_path`) estimates the best minimum information any path reaches: where twice the smoothness-only minimum lies above it, the
 2x target of issue 15 cannot be met by any trajectory (up to the lattice's resolution). The
-upper bound (:func:`planner.maximin.maximin_upper_bound`) is certain: no path inside the bounds
+upper bound (:func:`planner.trajectory.maximin.maximin_upper_bound`) is certain: no path inside the bounds
 (collisions ignored) has a larger minimum, so where twice the smoothness-only minimum lies above
 it, the 2x target is infeasible.
 
@@ -41,7 +41,7 @@ VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight", "opt_max
 
 def _localize(sc, world, P, R, seed):
     """Localization (occlusion on) at exactly the poses ``P, R``: the row's loc_* fields."""
-    from planner.evaluate import localize_poses
+    from planner.evaluation.evaluate import localize_poses
 
     res = localize_poses(sc, world, P, R, seed)
     return {"loc_median": float(res.median_position_error), "loc_failure_rate": float(res.failure_rate),
@@ -63,7 +63,7 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
     from planner import optimize_trajectory, plan
     from planner.api import load
     from planner.api import world_and_field as _world_and_field
-    from planner.localization import resample_path
+    from planner.evaluation.localization import resample_path
 
     sc = load(name)
     world, _ = _world_and_field(sc, need_field=True)
@@ -96,7 +96,7 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
                 row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
             rows.append(row)
     speed = speed_comparison(sc, guesses[seeds[0]], seeds[0], speed_iterations)  # the first seed's guess
-    from planner.maximin import maximin_path, maximin_upper_bound
+    from planner.trajectory.optimize.maximin import maximin_path, maximin_upper_bound
 
     mm = maximin_path(sc)
     ub = maximin_upper_bound(sc, *bound_resolution)
@@ -153,7 +153,7 @@ def _med(rows, key):
 
 def summarize(rows, speeds, maximin=None):
     """Per example: the variants' medians over seeds, the paired targets, the speed ratio and the
-    lattice max-min estimate (:mod:`planner.maximin`)."""
+    lattice max-min estimate (:mod:`planner.trajectory.maximin`)."""
     maximin = maximin or {}
     out = {}
     for name in dict.fromkeys(r["scenario"] for r in rows):
@@ -194,7 +194,7 @@ def summarize(rows, speeds, maximin=None):
         if mm is not None:
             # 2x the smoothness-only minimum above the best minimum any lattice path reaches: the
             # 2x target cannot be met by any trajectory (up to the lattice's resolution)
-            # ... and above the certified upper bound (planner.maximin.maximin_upper_bound): no path
+            # ... and above the certified upper bound (planner.trajectory.maximin.maximin_upper_bound): no path
             # in the bounds reaches it, whatever its resolution
             ub = mm.get("upper_bound", math.nan)
             s["maximin"] = dict(mm, pairs_2x_above_maximin=sum(2 * p["smooth_min"] > mm["value"] for p in pairs),
@@ -265,7 +265,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from field.atomic import atomic_write
-    from planner.core import versions
+    from planner.sampling.core import versions
 
     atomic_write(out / "trajectory.json", json.dumps({"rows": rows, "summary": summary, "seeds": seeds,
                                                       "rrt_iterations": args.rrt_iterations,

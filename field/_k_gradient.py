@@ -491,7 +491,7 @@ def scalar_corner_sums(kernel, lower, vs, shape, px, py, pz, trilinear, c, kin):
     ``kin += w_c kernel[row_c]``; returns ``(value = sum_c w_c t_c, d_position (3 scalars:
     sum_c (d w_c / d x_a) t_c))`` and leaves the interpolated kernel in ``kin (K,)`` (the caller
     contracts it with ``dc/dz``, or with ``dc/dyaw`` for the trajectory optimizer's yaw table,
-    :mod:`planner._cost_kernels`). 2 K multiply-adds a corner instead of the general path's 4 K;
+    :mod:`planner.trajectory._cost_kernels`). 2 K multiply-adds a corner instead of the general path's 4 K;
     the same sums in another order (equal to rounding; the tests compare both with the field's
     queries and finite differences)."""
     K = kernel.shape[1]
@@ -539,7 +539,7 @@ def gradient_pose(kernel, lower, vs, shape, kind, L, params, scale, px, py, pz, 
     ``(value, d_position x, y, z, d_rotation x, y, z)`` (scalars: no array views in the caller's
     loop, whose reference counting cost more than the arithmetic). The scratch arrays come
     from :func:`gradient_scratch` (the kernel's K and J). Also the trajectory optimizer's fused
-    cost (:mod:`planner._cost_kernels`) calls it, one pose at a time.
+    cost (:mod:`planner.trajectory._cost_kernels`) calls it, one pose at a time.
     """
     K = kernel.shape[1]
     J = kernel.shape[2]

@@ -153,7 +153,7 @@ MIN_TRAJECTORY_SPACING = 1e-6
 #: Largest ``|objective.threshold|`` (in the metric's unit). Within the ranges above no metric
 #: of a field exceeds about 1e216 (``det`` of entries <= 1e36); larger thresholds are never
 #: reached. A threshold inside the bound that no sampled pose's metric crosses is refused by
-#: the planner (``planner.core.check_threshold_informative``).
+#: the planner (``planner.sampling.core.check_threshold_informative``).
 MAX_THRESHOLD = 1e250
 
 

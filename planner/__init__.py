@@ -12,19 +12,19 @@ Public API::
 
 Orientation-optimal planning: ``plan(..., space="xyz_best_yaw")`` plans positions only, with
 the body yaw at each position the field's best yaw there (solved at the voxel centers,
-interpolated; :mod:`planner.bestview`); ``space="xyz_best_view"`` the same for a freely
+interpolated; :mod:`planner.sampling.bestview`); ``space="xyz_best_view"`` the same for a freely
 rotating camera. :func:`plot_field_top_view` draws the best view direction per voxel cell
 (paper Fig. 3); ``python -m planner field SCENARIO --out FILE.png`` writes it.
 """
 
-from field import _numba_cache  # noqa: F401, I001  (first: a writable numba cache before any kernel)
-from .bestview import OrientationTable
-from .core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem, versions
-from .objective import METRICS, SHAPINGS, EdgeEvaluator, InformationObjective
-from .planners import PLANNERS
-from .plots import plot_field_top_view, save_field_top_view
-from .result import PlanResult, PlotContext
-from .spaces import SPACES
+import field  # noqa: F401, I001  (first: field sets up a writable numba cache before any kernel)
+from .sampling.bestview import OrientationTable
+from .sampling.core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem, versions
+from .sampling.objective import METRICS, SHAPINGS, EdgeEvaluator, InformationObjective
+from .sampling.planners import PLANNERS
+from .presentation.plots import plot_field_top_view, save_field_top_view
+from .results.result import PlanResult, PlotContext
+from .sampling.spaces import SPACES
 
 __all__ = [
     "plan",
@@ -60,15 +60,15 @@ def plan(scenario, **overrides):
 
 
 def optimize_trajectory(scenario, init=None, **overrides):
-    """Optimize a smooth trajectory for a scenario; see :func:`planner.trajectory.optimize_trajectory`."""
-    from .trajectory import optimize_trajectory as _optimize
+    """Optimize a smooth trajectory for a scenario; see :func:`planner.trajectory.optimize.optimize_trajectory`."""
+    from .trajectory.optimize import optimize_trajectory as _optimize
 
     return _optimize(scenario, init=init, **overrides)
 
 
 def __getattr__(name):
     if name == "TrajectoryResult":
-        from .trajectory import TrajectoryResult
+        from .trajectory.optimize import TrajectoryResult
 
         return TrajectoryResult
     raise AttributeError(f"module 'planner' has no attribute {name!r}")

@@ -1,5 +1,5 @@
-"""The planner's scenario API: scenario -> :class:`planner.core.Problem` + :class:`planner.core.PlanOptions`,
-and ``plan`` (``planner.scenario``, its old name, still imports it).
+"""The planner's scenario API: scenario -> :class:`planner.sampling.core.Problem` + :class:`planner.sampling.core.PlanOptions`,
+and ``plan``.
 
 ``plan(scenario_or_path, **overrides)``: ``scenario_or_path`` is a ``scenes.Scenario``, a
 YAML path, or the name of an example in ``scenes/examples`` (``"room"``). Overrides are
@@ -18,9 +18,9 @@ import logging
 
 import numpy as np
 
-from .backends import CollisionValidity, FieldBackend, PointCloudBackend
-from .core import OVERRIDE_KEYS, DegenerateObjectiveError, PlanOptions, Problem, plan_problem
-from .result import PlotContext
+from .results.result import PlotContext
+from .sampling.backends import CollisionValidity, FieldBackend, PointCloudBackend
+from .sampling.core import OVERRIDE_KEYS, DegenerateObjectiveError, PlanOptions, Problem, plan_problem
 from .worlds import _WORLD_CACHE, _world_key, example_scenarios, load, world_and_field  # noqa: F401 (API)
 
 __all__ = ["plan", "load", "options_from_scenario", "problem_from_scenario", "example_scenarios",
@@ -47,7 +47,7 @@ def options_from_scenario(scenario, **overrides):
 
 def problem_from_scenario(scenario, world=None, field=None):
     """:class:`Problem` of a scenario (world and field built, or cached, when not given)."""
-    # orientation tables (planner.bestview) live with the cached world and field when the
+    # orientation tables (planner.sampling.bestview) live with the cached world and field when the
     # field comes from that cache, so replanning a scenario does not solve them again
     cache = {}
     if world is None:
@@ -90,7 +90,7 @@ def plan(scenario, on_progress=None, **overrides):
     Parameters
     ----------
     scenario : scenes.Scenario, YAML path, or example name
-    on_progress : callable ``planner.planners.Progress -> None`` or None
+    on_progress : callable ``planner.sampling.planners.Progress -> None`` or None
     **overrides : PlanOptions fields (``seed``, ``time_limit``, ``information_weight``,
         ``planner``, ``max_iterations``, ``metric``, ``backend``, ...)
 

@@ -2,7 +2,7 @@
 ``python -m planner evaluate RESULT_DIR``, ``python -m planner field SCENARIO --out FILE.png``
 (top view of the field's best view direction) and ``python -m planner view DIR|SCENARIO``
 (interactive 3D view, self-contained HTML), ``python -m planner optimize SCENARIO --out DIR``
-(smooth trajectory optimized on the field's gradients, :mod:`planner.trajectory`),
+(smooth trajectory optimized on the field's gradients, :mod:`planner.trajectory.optimize`),
 ``python -m planner build-field SCENARIO --out map.zarr`` (the field as a tiled store built on
 Dask, :mod:`field.tiled`; plan on it with ``field.path: map.zarr``).
 
@@ -11,7 +11,7 @@ Exit status: 0 solved, 1 error (bad scenario or arguments: one line on stderr), 
 
 ``--out`` of ``run``/``optimize`` is a new folder or a result folder of ours (its ``result.json``
 run record); replacing an earlier run there needs ``--force``, and a folder holding files that no
-run wrote is refused even then (:func:`planner.result.check_out_folder`).
+run wrote is refused even then (:func:`planner.results.result.check_out_folder`).
 Progress lines (elapsed, iterations, best cost) go to stderr while planning; the final
 one-line summary goes to stdout.
 """
@@ -144,7 +144,8 @@ def build_parser():
 def _cmd_build_field(args):
     try:
         from field import build_tiled
-        from planner.scenario import _world_and_field, load
+        from planner.worlds import load
+        from planner.worlds import world_and_field as _world_and_field
         from scenes import field_max_range, field_normals, field_visibility
         from scenes.world import field_store_path
 
@@ -215,9 +216,9 @@ class _ProgressPrinter:
 
 
 def _cmd_list(out):
-    from planner.objective import METRICS, SHAPINGS
-    from planner.planners import PLANNERS
-    from planner.spaces import SPACES
+    from planner.sampling.objective import METRICS, SHAPINGS
+    from planner.sampling.planners import PLANNERS
+    from planner.sampling.spaces import SPACES
     from scenes.builtin import BUILTIN_SCENES
 
     scene_names = sorted(BUILTIN_SCENES)
@@ -238,7 +239,7 @@ def _cmd_list(out):
 
 
 def _cmd_evaluate(args):
-    from planner.evaluate import evaluate_result_dir
+    from planner.evaluation.evaluate import evaluate_result_dir
 
     if not args.spacing > 0:
         sys.stderr.write(f"error: --spacing: must be > 0 m, got {args.spacing}\n")
@@ -264,7 +265,7 @@ def _cmd_field(args):
         import numpy as np
 
         from planner.api import load, world_and_field
-        from planner.plots import save_field_top_view
+        from planner.presentation.plots import save_field_top_view
 
         sc = load(args.scenario)
         world, fld = world_and_field(sc, need_field=True)
@@ -284,7 +285,7 @@ def _cmd_field(args):
 
 def _cmd_view(args):
     try:
-        from planner.view import screenshot, write_view
+        from planner.presentation.view import screenshot, write_view
 
         out = write_view(args.source, args.out, z=args.z, field=not args.no_field)
         if args.screenshot:
@@ -305,7 +306,7 @@ def _cmd_view(args):
 
 def _check_out(args):
     """``--out`` checked before the work (planning takes minutes): the error line, or None."""
-    from planner.result import check_out_folder
+    from planner.results.result import check_out_folder
 
     try:
         check_out_folder(args.out, force=args.force)
@@ -325,7 +326,7 @@ def _cmd_optimize(args):
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
     try:
-        from planner.trajectory import optimize_trajectory
+        from planner.trajectory.optimize import optimize_trajectory
 
         result = optimize_trajectory(args.scenario, init=args.init, **overrides)
         result.save(args.out, plot=not args.no_plot, force=args.force)
@@ -338,7 +339,7 @@ def _cmd_optimize(args):
 
 def _cmd_export(args):
     try:
-        from planner.export import export_result
+        from planner.results.export import export_result
 
         options = {k: getattr(args, k) for k in ("frame", "speed", "angular_speed", "frame_id", "start_time")
                    if getattr(args, k) is not None}  # fmt: skip
@@ -423,21 +424,10 @@ def _main(argv, progress_printers):
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
-    if args.command == "list":
-        return _cmd_list(sys.stdout)
-    if args.command == "evaluate":
-        return _cmd_evaluate(args)
-    if args.command == "field":
-        return _cmd_field(args)
-    if args.command == "view":
-        return _cmd_view(args)
-    if args.command == "optimize":
-        return _cmd_optimize(args)
-    if args.command == "build-field":
-        return _cmd_build_field(args)
-    if args.command == "export":
-        return _cmd_export(args)
+    return COMMANDS[args.command](args, progress_printers)
 
+
+def _cmd_run(args, progress_printers):
     overrides = {}
     for key, attr in (("seed", "seed"), ("time_limit", "time_limit"), ("max_iterations", "max_iterations"),
                       ("information_weight", "information_weight"), ("planner", "planner"),
@@ -452,7 +442,7 @@ def _main(argv, progress_printers):
         return EXIT_ERROR
     if args.view:  # before planning: a missing optional dependency is one line, not a lost plan
         try:
-            from planner.view import _import_plotly
+            from planner.presentation.view import _import_plotly
 
             _import_plotly()
         except ImportError as exc:
@@ -467,7 +457,12 @@ def _main(argv, progress_printers):
         result = plan(args.scenario, on_progress=progress, **overrides)
         if progress is not None:
             progress.close()
-        result.save(args.out, plot=not args.no_plot, view=args.view, force=args.force)
+        extra = None
+        if args.view and len(result.positions):
+            from planner.presentation.view import add_view as extra
+        elif args.view:
+            logging.getLogger("planner").warning("view: no path (%s); view.html not written", result.status)
+        result.save(args.out, plot=not args.no_plot, force=args.force, extra=extra)
     except _known_errors() as exc:
         if progress is not None:
             progress.close()
@@ -475,3 +470,17 @@ def _main(argv, progress_printers):
         return EXIT_ERROR
     sys.stdout.write(result.summary() + f" -> {args.out}\n")
     return EXIT_SOLVED if result.solved else EXIT_UNSOLVED
+
+
+#: The CLI's commands: name -> handler ``(args, progress_printers) -> exit status``
+#: (the parser's sub-commands in :func:`build_parser` carry the same names).
+COMMANDS = {
+    "run": _cmd_run,
+    "optimize": lambda args, _progress: _cmd_optimize(args),
+    "list": lambda args, _progress: _cmd_list(sys.stdout),
+    "view": lambda args, _progress: _cmd_view(args),
+    "evaluate": lambda args, _progress: _cmd_evaluate(args),
+    "field": lambda args, _progress: _cmd_field(args),
+    "build-field": lambda args, _progress: _cmd_build_field(args),
+    "export": lambda args, _progress: _cmd_export(args),
+}

@@ -25,7 +25,7 @@ POSTPROCESS_SLACK_S = 0.5
 
 #: The names of the files a result folder holds (``PlanResult.save``, ``planner evaluate``).
 RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json", "view.html")
-#: Files of a trajectory result folder (:meth:`planner.trajectory.TrajectoryResult.save`).
+#: Files of a trajectory result folder (:meth:`planner.trajectory.optimize.TrajectoryResult.save`).
 TRAJECTORY_FILES = ("result.json", "trajectory.csv", "scenario.yaml", "trajectory.png")
 #: Every file of a run of either kind: what a new run into an old folder removes when it does not write it.
 RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))
@@ -50,7 +50,7 @@ MAX_EXPORT_POSES = 1_000_000
 
 #: Files that later commands add to a run's result folder beside the run's own record
 #: (``planner evaluate`` writes ``localization.json``, ``planner view DIR`` writes ``view.html``):
-#: recognized as ours by their content (:func:`planner.result.check_out_folder`), never by name alone.
+#: recognized as ours by their content (:func:`planner.results.result.check_out_folder`), never by name alone.
 COMPANION_FILES = ("localization.json", "view.html")
 
 #: Seconds a writer into a result folder (``run``/``optimize --out``, ``evaluate``) waits for the
@@ -75,17 +75,17 @@ MAX_TRAJECTORY_COST_SAMPLES = 200_000
 MAX_TRAJECTORY_SAMPLES = 1_000_000
 
 #: Largest estimated working memory (bytes) of one trajectory optimization
-#: (:func:`planner.trajectory.trajectory_budget`: the fit, the fine parametrization, the cost,
+#: (:func:`planner.trajectory.optimize.trajectory_budget`: the fit, the fine parametrization, the cost,
 #: reported and checked samples).
 MAX_TRAJECTORY_BYTES = 2**30
 
-#: Pose-landmark pairs per chunk of the localization simulation (:func:`planner.localization.simulate_localization`
+#: Pose-landmark pairs per chunk of the localization simulation (:func:`planner.evaluation.localization.simulate_localization`
 #: processes ``max(1, LOCALIZATION_CHUNK_PAIRS // M)`` poses at a time): bounds its working memory
-#: (under 2 kB per pair, :func:`planner.localization.localization_bytes`) whatever the spacing.
+#: (under 2 kB per pair, :func:`planner.evaluation.localization.localization_bytes`) whatever the spacing.
 LOCALIZATION_CHUNK_PAIRS = 2**15
 
 #: Largest estimated working memory (bytes) of one evaluation (``planner evaluate``): the
-#: per-pose arrays and records plus one chunk (:func:`planner.evaluate.evaluation_bytes`).
+#: per-pose arrays and records plus one chunk (:func:`planner.evaluation.evaluate.evaluation_bytes`).
 MAX_EVAL_BYTES = 2 * 2**30
 
 #: Largest number of pose-landmark pairs (poses x landmarks: the projections, measurements and

@@ -2,7 +2,7 @@
 
 The one cache of :class:`scenes.World` and :class:`field.InformationField` objects (keyed on the
 scenario's landmarks, camera, field, resolved field kernel, robot and master seed), shared by
-:mod:`planner.api`, :mod:`planner.view` and :mod:`planner.trajectory`. It imports only ``scenes``,
+:mod:`planner.api`, :mod:`planner.presentation.view` and :mod:`planner.trajectory.optimize`. It imports only ``scenes``,
 so every planner module can use it without an import cycle.
 """
 

@@ -13,7 +13,7 @@ See ``scenes/README.md`` for the scenario schema.
 #: Folder of the example scenarios (one YAML per built-in scene).
 import os as _os
 
-from field import _numba_cache  # noqa: F401, I001  (first: a writable numba cache before any kernel)
+import field  # noqa: F401, I001  (first: field sets up a writable numba cache before any kernel)
 
 from .builtin import BUILTIN_SCENES, corridor, four_walls, room, two_walls, warehouse
 from .collision import ROBOT_SHAPES, CollisionChecker

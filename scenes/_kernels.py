@@ -66,7 +66,7 @@ def _axis_cell(x, lo, pitch, n):
 def distance_at(values, lower, pitch, px, py, pz):
     """Trilinear value and gradient of a node grid ``values (nx, ny, nz)`` at one point (m):
     ``(d, d_x, d_y, d_z)`` (see :func:`trilinear_distance`). Also called per sample by the
-    trajectory optimizer's fused cost (:mod:`planner._cost_kernels`)."""
+    trajectory optimizer's fused cost (:mod:`planner.trajectory._cost_kernels`)."""
     nx, ny, nz = values.shape
     x0, fx, inx = _axis_cell(px, lower[0], pitch, nx)
     y0, fy, iny = _axis_cell(py, lower[1], pitch, ny)

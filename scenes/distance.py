@@ -1,6 +1,6 @@
 """Signed distance field of a scene on a regular grid, with trilinear interpolation and its gradient.
 
-Used by the trajectory optimizer (:mod:`planner.trajectory`) for its collision cost.
+Used by the trajectory optimizer (:mod:`planner.trajectory.optimize`) for its collision cost.
 
 The grid's nodes are ``lower + i * pitch`` over the planning bounds padded by ``pad``. Node
 values:

@@ -87,14 +87,10 @@ __all__ = [
     "dump_scenario",
     "iter_schema",
     "load_yaml",
-    "BUILTIN_NAMES",
     "PLANNER_NAMES",
     "METRIC_NAMES",
 ]
 
-#: Old names of the vocabularies (defined in :mod:`scenes.vocabulary`).
-BUILTIN_NAMES = SCENE_NAMES
-MOUNTINGS = MOUNTING_NAMES
 
 _MAX_INT = 2**63 - 1
 
@@ -668,7 +664,7 @@ class TrajectorySpec:
 
     init: str = _f("rrtstar", kind="str", choices=TRAJECTORY_INITS,
                    doc="Initial guess: the RRT* solution of the scenario, the straight line start -> goal, or the "
-                       "lattice max-min path (planner.maximin: the widest path of the field metric).")
+                       "lattice max-min path (planner.trajectory.maximin: the widest path of the field metric).")
     max_speed: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
     max_acceleration: float = _f(1.0, kind="float", gt=0.0, ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
                                  doc="Acceleration limit of the body origin.")

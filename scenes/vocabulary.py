@@ -13,12 +13,12 @@ vocabulary          names                                 registry (implementati
 metrics             :data:`METRIC_NAMES`                  ``field.metrics.METRICS`` (defines them)
 scenes              :data:`SCENE_NAMES`                   ``scenes.builtin.BUILTIN_SCENES`` (defines)
 robot shapes        :data:`ROBOT_SHAPES`                  ``scenes.collision.ROBOT_SHAPES`` (defines)
-planners            :data:`PLANNER_NAMES`                 ``planner.planners.PLANNERS``
-spaces              :data:`SPACE_NAMES`                   ``planner.spaces.SPACES``
-shapings            :data:`SHAPING_NAMES`                 ``planner.objective.SHAPINGS``
-metric backends     :data:`BACKEND_NAMES`                 ``planner.backends.BACKENDS``
-camera mountings    :data:`MOUNTING_NAMES`                ``planner.spaces.MOUNTINGS``
-trajectory inits    :data:`TRAJECTORY_INITS`              ``planner.trajectory.INITS``
+planners            :data:`PLANNER_NAMES`                 ``planner.sampling.planners.PLANNERS``
+spaces              :data:`SPACE_NAMES`                   ``planner.sampling.spaces.SPACES``
+shapings            :data:`SHAPING_NAMES`                 ``planner.sampling.objective.SHAPINGS``
+metric backends     :data:`BACKEND_NAMES`                 ``planner.sampling.backends.BACKENDS``
+camera mountings    :data:`MOUNTING_NAMES`                ``planner.sampling.spaces.MOUNTINGS``
+trajectory inits    :data:`TRAJECTORY_INITS`              ``planner.trajectory.optimize.INITS``
 =================  ===================================  ==========================================
 """
 

@@ -90,7 +90,7 @@ def test_find_cycle_finds_a_cycle():
 
 def test_no_import_cycle():
     mods = project_modules()
-    assert {"field", "scenes.scenario", "planner.core"} <= set(mods)
+    assert {"field", "scenes.scenario", "planner.sampling.core"} <= set(mods)
     cycle = find_cycle(import_graph(mods))
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
@@ -116,3 +116,25 @@ def test_generated_info_quadratic_kernel_matches_its_generator(repo_root):
 
     committed = (repo_root / "field" / "_k_build_info_quadratic.py").read_text(encoding="utf-8")
     assert gen.generate() == committed, "run `python -m field._gen_info_quadratic` (or fix the generator)"
+
+
+def _is_private(module):
+    return any(part.startswith("_") and not part.startswith("__") for part in module.split("."))
+
+
+def cross_package_private_imports(graph):
+    """``importer -> imported`` where a module imports a private module (a dotted path with a
+    ``_name`` part) of another top-level package."""
+    return sorted(f"{m} -> {t}" for m, ts in graph.items() for t in ts
+                  if t.split(".")[0] != m.split(".")[0] and _is_private(t))
+
+
+def test_cross_package_private_import_rule_finds_one():
+    assert cross_package_private_imports({"planner.x": {"field._k_common", "field.kernels"}}) == [
+        "planner.x -> field._k_common"]
+    assert cross_package_private_imports({"field.x": {"field._k_common"}}) == []
+
+
+def test_no_import_of_another_packages_private_module():
+    bad = cross_package_private_imports(import_graph(project_modules()))
+    assert not bad, bad

@@ -325,7 +325,7 @@ def test_rerun_into_an_old_folder_leaves_only_the_new_run(two_results, tmp_path)
 
 
 def test_evaluate_refuses_mixed_or_truncated_folders(two_results, tmp_path):
-    from planner.evaluate import read_result_dir
+    from planner.evaluation.evaluate import read_result_dir
 
     a, b = two_results
     a.save(tmp_path / "a", plot=False)
@@ -370,7 +370,7 @@ def test_save_killed_midway_leaves_no_mixed_set(two_results, tmp_path, monkeypat
     monkeypatch.undo()
     # the old run's marker was withdrawn before any file of the new run arrived
     assert not (out / "result.json").exists()
-    from planner.evaluate import read_result_dir
+    from planner.evaluation.evaluate import read_result_dir
 
     with pytest.raises(FileNotFoundError, match="result.json is missing"):
         read_result_dir(out)
@@ -447,7 +447,7 @@ def test_field_budget_counts_bytes_not_voxels():
 
 def test_validity_resolution_and_evaluation_spacing_budgets(two_results, tmp_path):
     from planner import PlanOptions
-    from planner.evaluate import evaluate_result_dir
+    from planner.evaluation.evaluate import evaluate_result_dir
 
     with pytest.raises(ValueError, match=r"^planner\.validity_resolution: 1e-09 cuts a motion .* more than 100000"):
         PlanOptions(validity_resolution=1e-9)
@@ -466,7 +466,7 @@ def test_validity_resolution_and_evaluation_spacing_budgets(two_results, tmp_pat
 ])
 def test_a_field_without_information_is_an_error_naming_the_cause(tmp_path, change, cause):
     from planner import plan
-    from planner.core import DegenerateObjectiveError
+    from planner.sampling.core import DegenerateObjectiveError
 
     p = tmp_path / "s.yaml"
     p.write_text(SMALL.replace(*change))
@@ -567,7 +567,7 @@ def test_fuzz_mutated_field_files_load_or_raise_value_error(saved_field, tmp_pat
        cut=st.integers(0, 200), insert=st.binary(max_size=8))
 def test_fuzz_mutated_result_folders_evaluate_or_raise_one_line(two_results, tmp_path_factory, name, pos, cut,
                                                                 insert):
-    from planner.evaluate import read_result_dir
+    from planner.evaluation.evaluate import read_result_dir
 
     d = tmp_path_factory.mktemp("res")
     two_results[0].save(d, plot=False)

@@ -11,12 +11,12 @@ import pytest
 pytest.importorskip("ompl")
 
 from field.metrics import METRICS  # noqa: E402
-from planner.backends import BACKENDS  # noqa: E402
-from planner.objective import SHAPINGS  # noqa: E402
-from planner.planners import PLANNERS  # noqa: E402
-from planner.spaces import MOUNTINGS, SPACES  # noqa: E402
-from planner.trajectory import BACKENDS as TRAJECTORY_BACKENDS  # noqa: E402
-from planner.trajectory import INITS  # noqa: E402
+from planner.sampling.backends import BACKENDS  # noqa: E402
+from planner.sampling.objective import SHAPINGS  # noqa: E402
+from planner.sampling.planners import PLANNERS  # noqa: E402
+from planner.sampling.spaces import MOUNTINGS, SPACES  # noqa: E402
+from planner.trajectory.optimize import BACKENDS as TRAJECTORY_BACKENDS  # noqa: E402
+from planner.trajectory.optimize import INITS  # noqa: E402
 from scenes import vocabulary as v  # noqa: E402
 from scenes.builtin import BUILTIN_SCENES  # noqa: E402
 from scenes.collision import ROBOT_SHAPES  # noqa: E402

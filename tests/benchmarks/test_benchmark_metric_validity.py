@@ -53,7 +53,7 @@ def test_spearman_matches_scipy_with_ties_and_minus_inf():
 
 
 def test_per_pose_outcomes_of_tiled_trials():
-    from planner.localization import FAIL_DIVERGED, FAIL_TOO_FEW, OK, LocalizationResult
+    from planner.evaluation.localization import FAIL_DIVERGED, FAIL_TOO_FEW, OK, LocalizationResult
 
     # pose 0: all fine; pose 1: one of four diverged; pose 2: blind
     pos = np.array([0.1, 0.3, 0.2, 0.4, 0.01, 0.9, 0.03, 0.02, np.nan, np.nan, np.nan, np.nan])

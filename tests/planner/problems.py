@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from planner.core import Problem, yaw_quaternion_wxyz
-from planner.result import PlotContext
+from planner.results.result import PlotContext
+from planner.sampling.core import Problem, yaw_quaternion_wxyz
 
 __all__ = ["toy_problem", "tradeoff_problem", "pillar_valid_fn"]
 

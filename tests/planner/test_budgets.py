@@ -19,7 +19,7 @@ REFUSE_S = 3.0
 
 @pytest.fixture(scope="module")
 def room():
-    from planner.trajectory import optimize_trajectory
+    from planner.trajectory.optimize import optimize_trajectory
     from planner.worlds import load
 
     sc = load("room")
@@ -48,7 +48,7 @@ def _measure(fn):
 def test_absurd_trajectory_spacing_is_refused_fast_naming_the_key(key, value, unit):
     code = f"""
 import time
-from planner.trajectory import optimize_trajectory
+from planner.trajectory.optimize import optimize_trajectory
 from planner.worlds import load
 sc = load("room")
 t0 = time.perf_counter()
@@ -80,7 +80,7 @@ def test_count_limits_keep_the_estimate_under_the_byte_limit(room):
         MAX_TRAJECTORY_COST_SAMPLES,
         MAX_TRAJECTORY_SAMPLES,
     )
-    from planner.trajectory import check_trajectory_budget
+    from planner.trajectory.optimize import check_trajectory_budget
 
     L = 8.0
     def spacing(key, count):  # the spacing that gives ``count`` (n = ceil(L / s) + 3, samples ceil(L / s) + 1)
@@ -108,7 +108,7 @@ def test_count_limits_keep_the_estimate_under_the_byte_limit(room):
 def test_trajectory_estimate_bounds_the_measured_peak(room, changes, dominant):
     import dataclasses
 
-    from planner.trajectory import optimize_trajectory, trajectory_budget
+    from planner.trajectory.optimize import optimize_trajectory, trajectory_budget
 
     def run():
         return optimize_trajectory(room, init="straight", max_iterations=3, max_rounds=1, **changes)
@@ -125,7 +125,7 @@ def test_trajectory_estimate_bounds_the_measured_peak(room, changes, dominant):
 
 
 def test_summary_reports_the_whole_time_and_its_parts(room):
-    from planner.trajectory import optimize_trajectory
+    from planner.trajectory.optimize import optimize_trajectory
 
     r = optimize_trajectory(room, init="straight", max_iterations=3, max_rounds=1)
     st = r.stats
@@ -186,7 +186,7 @@ print("RC", rc, round(time.perf_counter() - t0, 3))
 def test_evaluate_path_api_refuses_naming_spacing(tmp_path):
     import numpy as np
 
-    from planner.evaluate import evaluate_path, read_result_dir
+    from planner.evaluation.evaluate import evaluate_path, read_result_dir
     from scenes import build_world
 
     _, sc, t, R = read_result_dir(_write_result_dir(tmp_path / "plan", 200))
@@ -207,13 +207,13 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
     import numpy as np
 
     from field import PinholeCamera
-    from planner.localization import LocalizationOptions, localization_bytes, simulate_localization
+    from planner.evaluation.localization import LocalizationOptions, localization_bytes, simulate_localization
 
     rng = np.random.default_rng(0)
     lm = np.c_[rng.uniform(-3, 3, (256, 2)), rng.uniform(6, 9, 256)]
     cam = PinholeCamera(300.0, 300.0, 320.0, 240.0, 640, 480, 0.1, 50.0)
     opts = LocalizationOptions(init=init, noise_model=noise_model, max_iterations=5)
-    from planner.localization import POSE_BYTES
+    from planner.evaluation.localization import POSE_BYTES
 
     peaks = {}
     for K in (300, 1200):  # 3 and 10 chunks of 128 poses
@@ -234,14 +234,14 @@ def test_evaluate_estimate_bounds_the_measured_peak(tmp_path, monkeypatch):
     (121 and 601 poses x the landmarks; the world built beforehand): the peak is within the
     estimate, which grows only by the per-pose bytes (the old code's ray arrays grew with K x M)."""
     import scenes
-    from planner.evaluate import (
+    from planner.evaluation.evaluate import (
         RECORD_BYTES,
         evaluate_result_dir,
         evaluation_bytes,
         localization_options,
         read_result_dir,
     )
-    from planner.localization import POSE_BYTES
+    from planner.evaluation.localization import POSE_BYTES
 
     d = _write_result_dir(tmp_path / "plan", 600)
     sc = read_result_dir(d)[1]
@@ -272,7 +272,7 @@ def test_chunked_localization_equals_one_batch(monkeypatch, init, noise_model):
 
     import planner.limits
     from field import PinholeCamera
-    from planner.localization import LocalizationOptions, simulate_localization
+    from planner.evaluation.localization import LocalizationOptions, simulate_localization
 
     rng = np.random.default_rng(0)
     lm = np.c_[rng.uniform(-3, 3, (300, 2)), rng.uniform(4, 8, 300)]
@@ -302,7 +302,7 @@ def test_occlusion_is_chunked_over_poses(monkeypatch):
     import numpy as np
 
     import scenes.occlusion as occ_mod
-    from planner.localization import OCCLUSION_PAIR_BYTES
+    from planner.evaluation.localization import OCCLUSION_PAIR_BYTES
     from scenes.builtin import two_walls
 
     g = two_walls(length=8.0, width=5.0, height=2.5)

@@ -1,4 +1,4 @@
-"""Export of plans and trajectories (planner.export, ``python -m planner export``): TUM, EuRoC and
+"""Export of plans and trajectories (planner.results.export, ``python -m planner export``): TUM, EuRoC and
 ROS 2 bags, each read back by an independent reader (evo, rosbags)."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 
 from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 from planner.cli import main
-from planner.export import DEFAULT_OUT, EUROC_HEADER, export_result
+from planner.results.export import DEFAULT_OUT, EUROC_HEADER, export_result
 
 file_interface = pytest.importorskip("evo.tools.file_interface")
 rosbag2 = pytest.importorskip("rosbags.rosbag2")
@@ -38,7 +38,7 @@ def plan_folder(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trajectory(tmp_path_factory):
-    from planner.trajectory import optimize_trajectory
+    from planner.trajectory.optimize import optimize_trajectory
 
     tr = optimize_trajectory("room", init="straight", max_iterations=3, max_rounds=1)
     assert tr.solved, tr.message
@@ -71,7 +71,7 @@ def _same_quats(got_wxyz, want_wxyz, atol):
 
 def _golden_folder(tmp_path, xs=(1.0, 2.0)):
     """A plan folder of hand-written poses at ``x = xs`` (y 3, z 1.5): camera R111, body RZ90."""
-    from planner.result import write_run_folder
+    from planner.results.result import write_run_folder
 
     wxyz_c, wxyz_b = xyzw_to_wxyz(R111_XYZW), xyzw_to_wxyz(RZ90_XYZW)
     lines = ["x,y,z,qw,qx,qy,qz,bw,bx,by,bz,information"]
@@ -114,7 +114,7 @@ def test_golden_pose_round_trip_through_every_format(tmp_path):
 
 
 def test_path_timing_turns_and_repeated_poses(tmp_path):
-    from planner.result import write_run_folder
+    from planner.results.result import write_run_folder
 
     wxyz = [matrix_to_quat_wxyz(R) for R in (np.eye(3), RZ90, RZ90, RZ90)]
     xs = (0.0, 0.0, 0.0, 3.0)  # a turn in place (pi / 2), the same pose again, 3 m straight
@@ -332,8 +332,8 @@ def test_exports_in_a_result_folder_are_ours_and_a_forced_rerun_removes_them(tmp
     """Exports at their default place belong to the run: a forced rerun into the folder replaces them
     (they described the old run's poses); a file of that name without our marker is a user's and
     is never deleted."""
-    from planner.export import DEFAULT_OUT, export_result
-    from planner.result import write_run_folder
+    from planner.results.export import DEFAULT_OUT, export_result
+    from planner.results.result import write_run_folder
 
     d = _golden_folder(tmp_path)
     for fmt in ("tum", "euroc", "rosbag2"):

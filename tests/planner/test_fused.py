@@ -2,8 +2,8 @@
 
 - ``field.kernels.points_metric`` (one pose at a time, for numba callers) against the field's
   batched query;
-- the planner's one-call edge costs (``planner._kernels.edge_cost_yaw`` / ``edge_cost_se3``)
-  against :meth:`planner.objective.EdgeEvaluator.edge_cost`'s general path (numba poses, one
+- the planner's one-call edge costs (``planner.sampling._kernels.edge_cost_yaw`` / ``edge_cost_se3``)
+  against :meth:`planner.sampling.objective.EdgeEvaluator.edge_cost`'s general path (numba poses, one
   metric call, numpy shaping and trapezoid);
 - the collision pre-pass kernel ``scenes._kernels.points_vs_boxes`` against the numpy
   formulas (``box_local_abs``).
@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 
 from field import HarmonicVisibility, InformationField, QuadraticVisibility
 from field.kernels import points_metric
-from planner.objective import EdgeEvaluator, InformationObjective, InverseShaping, ThresholdShaping
-from planner.spaces import make_space
+from planner.sampling.objective import EdgeEvaluator, InformationObjective, InverseShaping, ThresholdShaping
+from planner.sampling.spaces import make_space
 from scenes.geometry import Box, box_arrays, box_local_abs, points_in_boxes, points_vs_boxes
 
 ROUNDING_RTOL = 1e-12  # the same sums in another order (fast-math reassociation, recurrences)

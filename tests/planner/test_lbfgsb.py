@@ -1,14 +1,14 @@
-"""planner.lbfgsb: the lean L-BFGS-B driver gives scipy.optimize.minimize's iterates."""
+"""planner.trajectory.lbfgsb: the lean L-BFGS-B driver gives scipy.optimize.minimize's iterates."""
 
 import numpy as np
 import pytest
 import scipy
 import scipy.optimize
 
-from planner import lbfgsb
-from planner.lbfgsb import minimize_lbfgsb
-from planner.scenario import _world_and_field, load
-from planner.trajectory import TrajectoryCost, field_metric_grad
+from planner.api import load
+from planner.api import world_and_field as _world_and_field
+from planner.trajectory.optimize import TrajectoryCost, field_metric_grad, lbfgsb
+from planner.trajectory.optimize.lbfgsb import minimize_lbfgsb
 from scenes.distance import distance_field
 
 

@@ -8,7 +8,7 @@ from scipy.optimize import least_squares
 
 from field import PinholeCamera, PointCloudInformation
 from field.rotations import look_at, so3_exp
-from planner.localization import (
+from planner.evaluation.localization import (
     FAIL_DIVERGED,
     FAIL_TOO_FEW,
     LocalizationOptions,

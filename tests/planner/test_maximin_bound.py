@@ -1,4 +1,4 @@
-"""The upper bound on the best achievable minimum information (planner.maximin.maximin_upper_bound)."""
+"""The upper bound on the best achievable minimum information (planner.trajectory.maximin.maximin_upper_bound)."""
 
 import dataclasses
 import math
@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import planner.maximin as maximin
+import planner.trajectory.optimize.maximin as maximin
 from field.rotations import yaw_to_matrix
 from planner.api import problem_from_scenario
-from planner.maximin import maximin_path, maximin_upper_bound, yaw_interval_bounds
+from planner.trajectory.optimize.maximin import maximin_path, maximin_upper_bound, yaw_interval_bounds
 from planner.worlds import load, world_and_field
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import planner
-from planner.core import DegenerateObjectiveError, PlanOptions
+from planner.sampling.core import DegenerateObjectiveError, PlanOptions
 from scenes import ScenarioError, parse_scenario
 from tests.helpers import ROOT, small_two_walls_yaml
 

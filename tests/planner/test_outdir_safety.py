@@ -155,7 +155,7 @@ def test_our_result_folder_is_replaced_only_with_force(small_yaml, results, tmp_
 
 # ----------------------------------------------------------------------------- writers take turns
 def test_concurrent_writers_are_serialized_and_leave_one_complete_run(results, tmp_path, monkeypatch):
-    from planner.result import write_run_folder
+    from planner.results.result import write_run_folder
 
     d = tmp_path / "out"
     real_replace = os.replace
@@ -206,7 +206,7 @@ def test_concurrent_writers_are_serialized_and_leave_one_complete_run(results, t
 
 def test_a_writer_refuses_after_waiting_for_a_held_lock(results, tmp_path, monkeypatch):
     import planner.limits
-    from planner.result import folder_lock
+    from planner.results.result import folder_lock
 
     monkeypatch.setattr(planner.limits, "OUT_LOCK_TIMEOUT_S", 0.3)
     d = tmp_path / "out"
@@ -223,7 +223,7 @@ def test_a_writer_refuses_after_waiting_for_a_held_lock(results, tmp_path, monke
 
 _KILLED_WRITER = r"""
 import os, signal, sys
-from planner.result import write_run_folder
+from planner.results.result import write_run_folder
 real = os.replace
 calls = []
 def dying_replace(src, dst):
@@ -259,7 +259,7 @@ def test_stale_temporaries_of_a_killed_writer_are_cleaned_by_the_next(results, t
 
 
 def test_evaluate_refuses_to_write_beside_a_newer_run(results, tmp_path, monkeypatch):
-    import planner.evaluate as ev_mod
+    import planner.evaluation.evaluate as ev_mod
 
     a, b = results
     d = tmp_path / "res"
@@ -336,7 +336,7 @@ def test_long_messages_keep_their_cause():
 # ----------------------------------------------------------------------------- pictures
 def test_a_mathtext_name_saves_every_file_and_a_failed_picture_loses_nothing(results, tmp_path, monkeypatch,
                                                                               caplog):
-    from planner.result import PlanResult
+    from planner.results.result import PlanResult
 
     a, _ = results
     named = dataclasses.replace(a, name=r"$\undefinedmacro{x}$ costs $5 and $2")
@@ -349,7 +349,7 @@ def test_a_mathtext_name_saves_every_file_and_a_failed_picture_loses_nothing(res
         raise RuntimeError("no font\nsecond line")
 
     monkeypatch.setattr(PlanResult, "render_png", broken)
-    with caplog.at_level(logging.WARNING, logger="planner.result"):
+    with caplog.at_level(logging.WARNING, logger="planner.results.result"):
         d = a.save(tmp_path / "nopic")
     meta = _one_complete_run(d)
     assert set(meta["files"]) == {"path.csv", "scenario.yaml"}

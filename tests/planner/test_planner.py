@@ -15,11 +15,17 @@ import pytest
 
 from field.rotations import CAMERA_FORWARD_MOUNT, quat_wxyz_to_matrix, yaw_to_matrix
 from planner import METRICS, PLANNERS, SHAPINGS, PlanOptions, Problem, plan_problem
-from planner.core import dense_path, seed_ompl, yaw_quaternion_wxyz
-from planner.objective import EdgeEvaluator, InformationObjective, InverseShaping, ThresholdShaping, make_shaping
-from planner.simplify import path_min_metric, shortcut_path
-from planner.spaces import SE3Space, XYZYawSpace, make_space
-from planner.validity import Validity
+from planner.sampling.core import dense_path, seed_ompl, yaw_quaternion_wxyz
+from planner.sampling.objective import (
+    EdgeEvaluator,
+    InformationObjective,
+    InverseShaping,
+    ThresholdShaping,
+    make_shaping,
+)
+from planner.sampling.simplify import path_min_metric, shortcut_path
+from planner.sampling.spaces import SE3Space, XYZYawSpace, make_space
+from planner.sampling.validity import Validity
 from tests.planner.problems import toy_problem, tradeoff_problem
 
 LO = np.zeros(3)

@@ -12,13 +12,14 @@ pytest.importorskip("scenes")
 from field import best_view, best_yaw  # noqa: E402
 from field.rotations import look_at, yaw_to_matrix  # noqa: E402
 from planner import PlanOptions, plan, plan_problem  # noqa: E402
-from planner._kernels import look_at_rows  # noqa: E402
-from planner.bestview import OrientationTable, orientation_table  # noqa: E402
+from planner.api import load, problem_from_scenario  # noqa: E402
+from planner.api import world_and_field as _world_and_field
 from planner.cli import main  # noqa: E402
-from planner.objective import EdgeEvaluator, ThresholdShaping  # noqa: E402
-from planner.plots import layer_index, plot_field_top_view, save_field_top_view  # noqa: E402
-from planner.scenario import _world_and_field, load, problem_from_scenario  # noqa: E402
-from planner.spaces import SPACES, make_space  # noqa: E402
+from planner.presentation.plots import layer_index, plot_field_top_view, save_field_top_view  # noqa: E402
+from planner.sampling._kernels import look_at_rows  # noqa: E402
+from planner.sampling.bestview import OrientationTable, orientation_table  # noqa: E402
+from planner.sampling.objective import EdgeEvaluator, ThresholdShaping  # noqa: E402
+from planner.sampling.spaces import SPACES, make_space  # noqa: E402
 from scenes import ScenarioError, scenario_from_dict, scenario_to_dict  # noqa: E402
 from tests.planner.problems import toy_problem  # noqa: E402
 
@@ -101,7 +102,7 @@ def test_table_space_edges_match_batched_path(two_walls, name):
     a, b = sp.random_coords(rng, 2)
     n = 17
     P, R = sp.edge_poses(a, b, n)
-    coords = sp._interp_rows(np.repeat(a[None], n + 1, 0), np.repeat(b[None], n + 1, 0), np.arange(n + 1) / n)
+    coords = sp.interp_rows(np.repeat(a[None], n + 1, 0), np.repeat(b[None], n + 1, 0), np.arange(n + 1) / n)
     P2, R2 = sp.poses(coords)
     np.testing.assert_allclose(P, P2, atol=1e-14)
     np.testing.assert_allclose(R, R2, atol=1e-13)

@@ -13,8 +13,8 @@ import pytest
 scenes = pytest.importorskip("scenes")
 
 from planner import plan  # noqa: E402
+from planner.api import example_scenarios  # noqa: E402
 from planner.cli import main  # noqa: E402
-from planner.scenario import example_scenarios  # noqa: E402
 from tests.helpers import ROOT as HELPERS_ROOT  # noqa: E402
 from tests.helpers import small_two_walls_yaml  # noqa: E402
 

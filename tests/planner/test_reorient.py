@@ -1,4 +1,4 @@
-"""Max-min reorientation of a planned path's headings (planner.reorient)."""
+"""Max-min reorientation of a planned path's headings (planner.sampling.reorient)."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 
 from field.rotations import quat_wxyz_to_matrix, xyzw_to_wxyz, yaw_to_matrix
 from planner import PlanOptions, plan_problem
-from planner.objective import EdgeEvaluator, ThresholdShaping
-from planner.reorient import REORIENT_BINS, best_offsets, reorient_path
-from planner.spaces import SE3Space, XYZYawSpace
-from planner.validity import Validity
+from planner.sampling.objective import EdgeEvaluator, ThresholdShaping
+from planner.sampling.reorient import REORIENT_BINS, best_offsets, reorient_path
+from planner.sampling.spaces import SE3Space, XYZYawSpace
+from planner.sampling.validity import Validity
 from tests.planner.problems import toy_problem, tradeoff_problem
 
 
@@ -170,7 +170,7 @@ def test_reorientation_bad_input():
 
 def test_reorientation_bounds_the_grid_of_a_long_path(monkeypatch):
     """A path that would need more than REORIENT_MAX_SAMPLES samples is resampled coarser."""
-    import planner.reorient as ro
+    import planner.sampling.reorient as ro
 
     monkeypatch.setattr(ro, "REORIENT_MAX_SAMPLES", 50)
     problem = toy_problem(n_landmarks=300, pillar=False, voxel_size=0.5)

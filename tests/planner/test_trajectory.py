@@ -1,4 +1,4 @@
-"""Trajectory optimization (planner.trajectory, scenes.distance, `python -m planner optimize`)."""
+"""Trajectory optimization (planner.trajectory.optimize, scenes.distance, `python -m planner optimize`)."""
 
 import csv
 import dataclasses
@@ -11,9 +11,10 @@ import pytest
 import yaml
 
 from field.rotations import yaw_to_matrix
+from planner.api import example_scenarios, load
+from planner.api import world_and_field as _world_and_field
 from planner.cli import main
-from planner.scenario import _world_and_field, example_scenarios, load
-from planner.trajectory import (
+from planner.trajectory.optimize import (
     BSpline,
     TrajectoryCost,
     dense_collision_check,
@@ -208,7 +209,7 @@ def test_straight_init_is_reproducible():
 
 
 def test_maximin_init_starts_from_the_lattice_path():
-    from planner.maximin import maximin_path
+    from planner.trajectory.optimize.maximin import maximin_path
 
     sc = load("room")
     mm = maximin_path(sc)
@@ -236,7 +237,7 @@ def test_room_end_to_end_and_save(tmp_path):
     assert r.information_min >= r.initial_information_min
     assert np.all(np.diff(r.times) > 0) and r.times[-1] == pytest.approx(r.duration)
     # save over an earlier `run` result: one run per folder
-    from planner.result import write_run_folder
+    from planner.results.result import write_run_folder
 
     out = tmp_path / "res"
     write_run_folder(out, {"path.csv": b"stale", "plan.png": b"stale"}, {"seed": 0})  # an earlier `run`
@@ -309,8 +310,8 @@ def _reference_terms(cost, x):
 
     import scipy.sparse as sps
 
-    from planner.objective import THRESHOLD_CAP
-    from planner.trajectory import SOFTMIN_TAU
+    from planner.sampling.objective import THRESHOLD_CAP
+    from planner.trajectory.optimize import SOFTMIN_TAU
 
     C = cost.control_points(x)
     G = np.zeros_like(C)
@@ -451,7 +452,7 @@ def test_yaw_table_equals_the_field_query(room, example):
     """The yaw table (quadratic basis in the room, harmonic degree 6 in two_walls) gives the
     field's metric and its analytic position and yaw gradients at random poses, to rounding;
     and the one-call cost through it equals the one through the field's kernel."""
-    from planner import _cost_kernels as ck
+    from planner.trajectory.optimize import _cost_kernels as ck
 
     if example == "room":
         sc, world, fld, sdf = room
@@ -497,19 +498,19 @@ def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
     with BLAS limited to one thread, and the caller's setting is restored afterwards."""
     from threadpoolctl import threadpool_info, threadpool_limits
 
-    import planner.trajectory
+    import planner.trajectory.optimize
 
     def blas_threads():
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
 
     seen = []
-    real = planner.trajectory.minimize_lbfgsb
+    real = planner.trajectory.optimize.minimize_lbfgsb
 
     def spy(*args, **kwargs):
         seen.append(blas_threads())
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(planner.trajectory, "minimize_lbfgsb", spy)
+    monkeypatch.setattr(planner.trajectory.optimize, "minimize_lbfgsb", spy)
     with threadpool_limits(limits=2, user_api="blas"):
         before = blas_threads()
         tr = optimize_trajectory(room[0], init="straight", max_iterations=3, max_rounds=1)

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from planner import plan
-from planner.scenario import example_scenarios
+from planner.api import example_scenarios
 from scenes import build_world, load_scenario
 
 SHIFT = np.array([100.0, 50.0, 0.0])

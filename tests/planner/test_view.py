@@ -15,11 +15,12 @@ pytest.importorskip("plotly")
 
 from planner import plan  # noqa: E402
 from planner.cli import build_parser, main  # noqa: E402
-from planner.evaluate import evaluate_result_dir, localization_camera  # noqa: E402
-from planner.localization import visible_landmarks  # noqa: E402
-from planner.view import (  # noqa: E402
+from planner.evaluation.evaluate import evaluate_result_dir, localization_camera  # noqa: E402
+from planner.evaluation.localization import visible_landmarks  # noqa: E402
+from planner.presentation.view import (  # noqa: E402
     VIEW_FILE,
     ViewBudget,
+    add_view,
     build_figure,
     find_browser,
     render_html,
@@ -62,8 +63,8 @@ def planned(tmp_path_factory):
 def result_dir(planned):
     """A planned, saved (with view.html) and evaluated result folder."""
     root, r = planned
-    d = r.save(root / "plan", plot=False, view=True)
-    assert (d / VIEW_FILE).is_file()  # PlanResult.save(view=True)
+    d = r.save(root / "plan", plot=False, extra=add_view)
+    assert (d / VIEW_FILE).is_file()  # PlanResult.save(extra=add_view)
     evaluate_result_dir(d)
     write_view(d)  # again, now with the localization errors
     return d
@@ -84,7 +85,7 @@ def test_html_self_contained_with_layers(result_dir):
 
 
 def test_seen_landmarks_equal_visible_landmarks(result_dir):
-    from planner.scenario import _world_and_field
+    from planner.api import world_and_field as _world_and_field
     from scenes import load_scenario
 
     data = view_data(result_dir, field=False)
@@ -517,10 +518,10 @@ def test_stale_localization_not_rendered(planned, result_dir, tmp_path, caplog):
     old = json.loads(loc.read_text())["run_id"]
     new = json.loads((d / "result.json").read_text())["run_id"]
     assert old != new
-    with caplog.at_level("WARNING", logger="planner.view"):
+    with caplog.at_level("WARNING", logger="planner.presentation.view"):
         data = view_data(d, field=False)
     assert data.evaluated_positions is None and data.pose_error is None and data.pose_status is None
-    assert [r.getMessage() for r in caplog.records if r.name == "planner.view"] == [
+    assert [r.getMessage() for r in caplog.records if r.name == "planner.presentation.view"] == [
         f"{loc} ignored: it is of run {old}, not of this plan's run {new} (left from an earlier run); "
         f"rerun `python -m planner evaluate {d}`"]
     html = render_html(data)
@@ -551,7 +552,7 @@ def test_default_out_path_of_a_hostile_name():
     """A scenario's name makes the default file name: no folder part, no markup characters."""
     from types import SimpleNamespace
 
-    from planner.view import default_out_path
+    from planner.presentation.view import default_out_path
 
     sc = SimpleNamespace(name='../../etc/<b style="x">n</b>', scene="builtin")
     assert str(default_out_path(sc)) == "view_.._.._etc__b_style__x__n__b_.html"

@@ -231,7 +231,7 @@ def special_results(tmp_path_factory):
     from scenes.cloud_io import load_point_cloud
     from scenes.landmark_sources import colmap_model
     from field import InformationField
-    from planner.evaluate import read_path_csv
+    from planner.evaluation.evaluate import read_path_csv
     for kind in ("fifo", "zero"):
         for name in ("lm.txt", "lm.npy", "lm.ply"):
             case(f"{{kind}}_landmarks_{{name}}", lambda p=P[f"{{kind}}_{{name}}"]: load_landmarks(p))

@@ -19,7 +19,7 @@ class Validity:
 
     Parameters
     ----------
-    space : planner.spaces adapter
+    space : planner.sampling.spaces adapter
     valid_fn : callable ``(positions (N, 3) m, R_world_body (N, 3, 3)) -> (N,) bool`` or None
         The collision checker (e.g. ``world.collision.is_valid_many``); None = free space.
         With a ``needs_rotations = False`` attribute it is called with ``None`` rotations.

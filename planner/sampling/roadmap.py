@@ -75,8 +75,8 @@ def roadmap_query(coords, ii, jj, start, goal, space, validity, evaluator, cache
     ----------
     coords : (V, D) milestone coords; ii, jj : (E,) edge endpoints (undirected)
     start, goal : (D,) coords
-    space, validity, evaluator : the planning space adapter, :class:`planner.validity.Validity`,
-        :class:`planner.objective.EdgeEvaluator`
+    space, validity, evaluator : the planning space adapter, :class:`planner.sampling.validity.Validity`,
+        :class:`planner.sampling.objective.EdgeEvaluator`
     cache : dict mapping ``(coords tuple, coords tuple)`` -> edge cost (updated in place)
 
     Returns
@@ -131,7 +131,7 @@ def run_prmstar(si, pdef, space, validity, evaluator, read, start, goal, time_li
     objective (path length): the information costs are computed here, not by OMPL.
     ``max_iterations`` limits the number of milestones (reproducible with a fixed seed).
     """
-    from planner.planners import Progress  # local: avoid an import cycle at module load
+    from planner.sampling.planners import Progress  # local: avoid an import cycle at module load
 
     prm = og.PRMstar(si)
     prm.setProblemDefinition(pdef)

@@ -1,9 +1,9 @@
 """The planner's seams to the world: metric backends and the collision test, as small classes
-with explicit attributes (what :class:`planner.core.Problem` is made of for a scenario).
+with explicit attributes (what :class:`planner.sampling.core.Problem` is made of for a scenario).
 
 - :class:`FieldMetric` / :class:`PointCloudMetric`: ``metric_fn(positions (N, 3), R_world_cam
   (N, 3, 3)) -> (N,)``. ``point_query`` is the field's fused query (the planner's one-call edge
-  costs, :meth:`planner.objective.EdgeEvaluator.fused_kernel`), None for the point cloud.
+  costs, :meth:`planner.sampling.objective.EdgeEvaluator.fused_kernel`), None for the point cloud.
 - :class:`FieldBackend` / :class:`PointCloudBackend`: ``backend(metric, options) -> metric_fn``,
   the values of ``Problem.metric_backends``; :data:`BACKENDS` registers them by the scenario's
   ``objective.backend`` name (names: :data:`scenes.vocabulary.BACKEND_NAMES`).

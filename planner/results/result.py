@@ -1,4 +1,4 @@
-"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``, optionally ``view.html``)."""
+"""Planning result: dataclass, atomic save (``result.json``, ``path.csv``, ``plan.png``, and files an ``extra`` writer adds)."""
 
 from __future__ import annotations
 
@@ -172,7 +172,7 @@ class PlanResult:
                 w.writerow([*(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), f"{m:.9g}"])
         return buf.getvalue()
 
-    def save(self, directory, plot=True, run_id=None, view=False, force=False):
+    def save(self, directory, plot=True, run_id=None, force=False, extra=None):
         """Write ``result.json``, ``path.csv``, ``scenario.yaml`` (when known) and (``plot=True``) ``plan.png`` into
         ``directory``, as one run.
 
@@ -188,15 +188,14 @@ class PlanResult:
         A picture that fails to render does not lose the run: the other files are saved, a
         warning is logged and ``result.json``'s ``missing_pictures`` records the reason.
 
-        ``view=True`` also writes ``view.html``, the interactive 3D view (:func:`planner.view.write_view`;
-        needs plotly, ``pip install -e '.[view]'``, and the scenario), as one of the run's files.
+        ``extra``: ``None``, or ``callable(folder) -> list of file names`` that writes more of the
+        run's files into the temporary folder after the run's own (it may read them), e.g.
+        :func:`planner.presentation.view.add_view` for ``view.html``.
 
         Returns the directory as a :class:`pathlib.Path`.
         """
         d = out_folder(directory)
         check_out_folder(d, force=force)  # before the picture and the view are rendered
-        if view and self.scenario is None:
-            raise ValueError("view: the 3D view needs the planned scenario (plan a scenario with planner.plan)")
         files = {"path.csv": self.path_csv().encode()}
         if self.scenario is not None:
             import yaml
@@ -205,16 +204,6 @@ class PlanResult:
         meta = self.to_dict()
         if plot:
             render_picture(files, meta, "plan.png", self.render_png)
-        extra = None
-        if view:
-            if len(self.positions):
-                from .view import VIEW_FILE, write_view
-
-                def extra(folder):  # in the temporary folder, after the run's files (it reads them)
-                    write_view(folder, folder / VIEW_FILE)
-                    return [VIEW_FILE]
-            else:
-                logging.getLogger(__name__).warning("view: no path (%s); view.html not written", self.status)
         write_run_folder(d, files, meta, run_id, force=force, extra=extra)
         return d
 

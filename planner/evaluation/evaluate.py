@@ -2,7 +2,7 @@
 
 A saved plan (``result.json``, ``path.csv``, ``scenario.yaml``) is resampled at a fixed
 spacing and a simulated camera localizes at every pose against the scenario's landmarks,
-with occlusion by the scene (see :mod:`planner.localization`).
+with occlusion by the scene (see :mod:`planner.evaluation.localization`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from field import PinholeCamera
 from field.atomic import atomic_write as atomic_write_bytes
 from field.rotations import quat_wxyz_to_matrix
 
-from .csvio import parse_planner_csv, parse_result_json
+from ..results.csvio import parse_planner_csv, parse_result_json
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
@@ -66,7 +66,7 @@ class Evaluation:
 
     Attributes
     ----------
-    localization : planner.localization.LocalizationResult
+    localization : planner.evaluation.localization.LocalizationResult
     positions : (S, 3) float64, the resampled true path (m)
     rotations : (S, 3, 3) float64, ``R_world_cam``
     spacing : float, m
@@ -144,7 +144,7 @@ def localize_poses(scenario, world, positions, rotations, seed, occlusion=True, 
     resamples a path first): the scenario's camera and ``localization:`` options.
 
     positions : (K, 3) float64, m; rotations : (K, 3, 3) float64, ``R_world_cam``.
-    Returns a :class:`planner.localization.LocalizationResult`.
+    Returns a :class:`planner.evaluation.localization.LocalizationResult`.
     """
     camera = localization_camera(scenario)
     opts = localization_options(scenario, **overrides)
@@ -161,7 +161,7 @@ def _read_limited(path, what):
     device is refused by ``stat`` before it is opened); ``ValueError`` naming ``what``."""
     from field.safe_io import read_bounded
 
-    from .limits import MAX_RESULT_FILE_BYTES
+    from ..limits import MAX_RESULT_FILE_BYTES
 
     try:
         return read_bounded(path, what, MAX_RESULT_FILE_BYTES)
@@ -254,7 +254,7 @@ def read_result_dir(result_dir):
     return meta, scenario, t, R
 
 
-#: Bytes per pose of the evaluation beyond the simulation (:func:`planner.localization.localization_bytes`):
+#: Bytes per pose of the evaluation beyond the simulation (:func:`planner.evaluation.localization.localization_bytes`):
 #: the per-pose record's Python lists and numbers (~300) and the JSON encoder's chunks, text and
 #: its UTF-8 copy (~1700) of ``localization.json``.
 RECORD_BYTES = 2048
@@ -263,7 +263,7 @@ RECORD_BYTES = 2048
 def evaluation_bytes(n_poses, n_landmarks, occlusion=True, noise_model="pixel", init="truth_noise"):
     """Estimated peak working bytes of evaluating ``n_poses`` poses against ``n_landmarks``
     landmarks: the simulation's per-pose arrays and one chunk of pose-landmark pairs (bounded
-    whatever the spacing; :func:`planner.localization.localization_bytes`) plus the per-pose
+    whatever the spacing; :func:`planner.evaluation.localization.localization_bytes`) plus the per-pose
     record written to ``localization.json`` (:data:`RECORD_BYTES` each)."""
     from .localization import localization_bytes
 
@@ -276,7 +276,7 @@ def _check_eval_budget(t, spacing, n_landmarks, occlusion, noise_model="pixel", 
     ``MAX_EVAL_BYTES`` (``ValueError`` naming ``spacing`` / ``--spacing``), before allocating."""
     from field.limits import format_bytes
 
-    from .limits import MAX_EVAL_BYTES, MAX_EVAL_PAIRS, MAX_EVAL_POSES
+    from ..limits import MAX_EVAL_BYTES, MAX_EVAL_PAIRS, MAX_EVAL_POSES
 
     length = float(np.linalg.norm(np.diff(t, axis=0), axis=1).sum()) if len(t) > 1 else 0.0
     n = max(int(math.ceil(length / spacing)), 1) + 1 if len(t) > 1 else 1  # resample_path's count
@@ -309,8 +309,8 @@ def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusio
     seed = int(meta.get("seed", 0)) if seed is None else int(seed)
     ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
     if write:  # under the writers' lock, and only beside the run that was evaluated
-        from .limits import MAX_RESULT_FILE_BYTES
-        from .outfolder import folder_lock, read_json_record
+        from ..limits import MAX_RESULT_FILE_BYTES
+        from ..results.outfolder import folder_lock, read_json_record
 
         summary = {"result_dir": str(d), "run_id": meta.get("run_id"), **ev.summary(), "per_pose": ev.per_pose()}
         with folder_lock(d):

@@ -256,7 +256,7 @@ def localization_chunk(n_landmarks):
     """Poses per chunk of :func:`simulate_localization`: ``LOCALIZATION_CHUNK_PAIRS // M`` (at
     least 1), so that one chunk's pose-landmark arrays stay under a constant whatever the number
     of poses."""
-    from .limits import LOCALIZATION_CHUNK_PAIRS
+    from ..limits import LOCALIZATION_CHUNK_PAIRS
 
     return max(1, LOCALIZATION_CHUNK_PAIRS // max(int(n_landmarks), 1))
 

@@ -29,12 +29,12 @@ from field.limits import MAX_THRESHOLD
 from field.metrics import DEFAULT_METRIC, DEFAULT_PERTURBATION
 from field.rotations import CAMERA_FORWARD_MOUNT
 
+from ..limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S, SAME_POSITION_TOL
+from ..results.result import PlanResult, PlotContext
 from .backends import BACKENDS
-from .limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S, SAME_POSITION_TOL
 from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
 from .planners import get_planner, run_tree_planner
 from .reorient import reorient_path
-from .result import PlanResult, PlotContext
 from .roadmap import run_prmstar
 from .simplify import shortcut_path
 from .spaces import SPACES, check_level_attitude, make_space
@@ -63,7 +63,7 @@ class PlanOptions:
     validity_resolution: float = 0.01
     range: float | None = None
     simplify: bool = False
-    #: Max-min reorientation of the solution's headings (:mod:`planner.reorient`); it runs when
+    #: Max-min reorientation of the solution's headings (:mod:`planner.sampling.reorient`); it runs when
     #: information_weight > 0 and the space has a free heading (``xyz_yaw``, ``se3``).
     reorient: bool = True
     min_information: float | None = None
@@ -190,7 +190,7 @@ class Problem:
         The information field (built lazily). The orientation-optimal spaces
         (``xyz_best_yaw``, ``xyz_best_view``) take their best orientations from it.
     cache : dict
-        Per-problem cache (the orientation tables of :mod:`planner.bestview`).
+        Per-problem cache (the orientation tables of :mod:`planner.sampling.bestview`).
     perturbation : str
         The convention of the information the backends compute (``"centred"`` or ``"global"``,
         :data:`field.metrics.PERTURBATIONS`); recorded in the result.
@@ -276,7 +276,7 @@ class DegenerateObjectiveError(ValueError):
 def check_informative(sample, metric, backend):
     """Raise :class:`DegenerateObjectiveError` when the metric is the same at every sampled pose
     (zero everywhere, or constant within ``DEGENERATE_RTOL`` of its magnitude)."""
-    from .limits import DEGENERATE_RTOL
+    from ..limits import DEGENERATE_RTOL
 
     m = sample[np.isfinite(sample)]
     if m.size < 2:
@@ -299,7 +299,7 @@ def check_threshold_informative(sample, shaping, metric, backend):
     shaping of the metric ``sample`` (random valid poses) is the same at every pose: a threshold
     below the metric everywhere (cost 0) or so far above it that the deficits do not differ
     (within ``DEGENERATE_RTOL``); the plan would be length-only."""
-    from .limits import DEGENERATE_RTOL
+    from ..limits import DEGENERATE_RTOL
 
     m = sample[np.isfinite(sample)]
     if m.size < 2:
@@ -393,7 +393,7 @@ def _plan_problem(problem, options, on_progress=None, table=None, table_time=0.0
     ----------
     problem : Problem
     options : PlanOptions
-    on_progress : callable ``planner.planners.Progress -> None`` or None
+    on_progress : callable ``planner.sampling.planners.Progress -> None`` or None
 
     Returns
     -------

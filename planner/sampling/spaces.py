@@ -19,7 +19,7 @@ Two spaces are offered (registry :data:`SPACES`):
     Orientation-optimal planning for a level body: ``RealVectorStateSpace(3)``, positions
     only; the body yaw at a position is the **best yaw** there for the fixed camera mounting
     (:func:`field.best_yaw` of the planning metric), solved at the field's voxel centers and
-    interpolated between them (:class:`planner.bestview.OrientationTable`). The scenario's
+    interpolated between them (:class:`planner.sampling.bestview.OrientationTable`). The scenario's
     start/goal yaw is ignored (their yaw is the best yaw too); path length is the position
     length (no yaw term).
 ``xyz_best_view``
@@ -104,21 +104,17 @@ class _SpaceBase:
     name: str = ""
     dim: int = 0
 
-    #: ``None``, or the :data:`planner.bestview.TABLE_KINDS` entry the space needs (then the
+    #: ``None``, or the :data:`planner.sampling.bestview.TABLE_KINDS` entry the space needs (then the
     #: constructor takes ``table=``).
     table_kind = None
 
     #: ``None``, or the numba kernel ``(a, b, cfg, data) -> cost`` that evaluates one motion of
-    #: this space against a field in one call (:mod:`planner._kernels`, ``edge_cost_*``).
+    #: this space against a field in one call (:mod:`planner.sampling._kernels`, ``edge_cost_*``).
     fused_edge_cost = None
 
     #: ``None``, or ``(coords (N, D), delta (N,) rad) -> coords``: the same poses with the body
-    #: turned by ``delta`` about the world's vertical axis (:mod:`planner.reorient`).
+    #: turned by ``delta`` about the world's vertical axis (:mod:`planner.sampling.reorient`).
     yaw_offset = None
-
-    def _interp_rows(self, a, b, t):
-        """Old name of :meth:`interp_rows`."""
-        return self.interp_rows(a, b, t)
 
     def segment_counts(self, ca, cb, step_m, step_rad):
         """Segments ``(E,) int >= 1`` of each motion ``ca[e] -> cb[e]`` so that no segment
@@ -284,7 +280,7 @@ def attitude_tilt_deg(quaternion_wxyz):
 def check_level_attitude(quaternion_wxyz, name, space_name):
     """Refuse an attitude that is not a pure yaw (within :data:`planner.limits.YAW_TILT_TOL_DEG`)
     for a level-body space: ``ValueError`` naming ``name`` (the YAML key) with the tilt."""
-    from .limits import YAW_TILT_TOL_DEG
+    from ..limits import YAW_TILT_TOL_DEG
 
     tilt = attitude_tilt_deg(quaternion_wxyz)
     if tilt > YAW_TILT_TOL_DEG:
@@ -390,7 +386,7 @@ class XYZYawSpace(_SpaceBase):
 
 class _TableSpace(_SpaceBase):
     """Positions only (``RealVectorStateSpace(3)``, coords ``x y z``); the attitude at a
-    position comes from an :class:`planner.bestview.OrientationTable`."""
+    position comes from an :class:`planner.sampling.bestview.OrientationTable`."""
 
     def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None, name=""):
         if table is None:
@@ -508,7 +504,7 @@ SPACES = {"se3": SE3Space, "xyz_yaw": XYZYawSpace, "xyz_best_yaw": XYZBestYawSpa
 def make_space(name, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, table=None):
     """Build the space adapter ``name`` (a key of :data:`SPACES`).
 
-    ``table``: the :class:`planner.bestview.OrientationTable` of the orientation-optimal spaces
+    ``table``: the :class:`planner.sampling.bestview.OrientationTable` of the orientation-optimal spaces
     (``SPACES[name].table_kind`` says which kind; ignored by the others).
     """
     try:

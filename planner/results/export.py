@@ -21,7 +21,7 @@ a planned path has none, so it is timed at a constant speed: each segment takes
 :data:`DEFAULT_ANGULAR_SPEED`); a pose that repeats the previous one (no time between them) is
 dropped. ``start_time`` (s) is added to every timestamp.
 
-The folder is read through the checks of :mod:`planner.evaluate` (sizes, the SHA-256 of each
+The folder is read through the checks of :mod:`planner.evaluation.evaluate` (sizes, the SHA-256 of each
 file recorded in ``result.json``, the row counts, unit quaternions), each file once: an edited,
 truncated or foreign folder is refused with a one-line ``ValueError``. The export is written
 atomically (a temporary file or folder renamed into place); an existing ``out`` is refused unless
@@ -47,7 +47,7 @@ from field.atomic import atomic_write
 from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xyzw
 from field.safe_io import read_bounded
 
-from . import limits
+from .. import limits
 from .csvio import parse_planner_csv, parse_result_json
 
 __all__ = ["FORMATS", "FRAMES", "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_FRAME", "DEFAULT_FRAME_ID",
@@ -81,7 +81,7 @@ _BAG_MARKER_KEY = "fisher_field_planner_export"
 _FRAME_ID_RE = re.compile(r"^[A-Za-z0-9_./-]{1,256}$")
 _PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"]
 _TRAJECTORY_COLUMNS = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
-_UNIT_TOL = 1e-3  # the quaternion norm tolerance of planner.evaluate.read_path_csv
+_UNIT_TOL = 1e-3  # the quaternion norm tolerance of planner.evaluation.evaluate.read_path_csv
 _MAX_NS = 2**63 - 1
 
 

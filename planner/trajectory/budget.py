@@ -1,4 +1,4 @@
-"""Memory and work budget of a trajectory optimization (:func:`planner.trajectory.optimize_trajectory`):
+"""Memory and work budget of a trajectory optimization (:func:`planner.trajectory.optimize.optimize_trajectory`):
 the control points, cost samples, reported samples and densely checked poses that the
 ``trajectory.control_spacing``, ``sample_spacing`` and ``check_spacing`` imply along a length,
 their estimated bytes, and the refusal naming the key before anything of that size is allocated
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .limits import (
+from ..limits import (
     MAX_TRAJECTORY_BYTES,
     MAX_TRAJECTORY_CONTROL_POINTS,
     MAX_TRAJECTORY_COST_SAMPLES,

@@ -21,12 +21,12 @@ layer switchable from the legend:
 - start, goal, a legend, colour bars, axes in metres.
 
 Which landmarks a pose sees is the localization simulation's camera
-(:func:`planner.evaluate.localization_camera`, :func:`planner.localization.visible_landmarks`)
+(:func:`planner.evaluation.evaluate.localization_camera`, :func:`planner.evaluation.localization.visible_landmarks`)
 with occlusion by the scene (``world.occlusion.visible``). What is drawn is decimated to a
 :class:`ViewBudget` so that big scenes stay usable; the visibility counts use every landmark.
 
 A result folder is trusted no more than ``evaluate`` trusts it: it is read through
-:func:`planner.evaluate.read_result_dir` (file sizes, the run id's SHA-256 of ``path.csv`` and
+:func:`planner.evaluation.evaluate.read_result_dir` (file sizes, the run id's SHA-256 of ``path.csv`` and
 ``scenario.yaml``, the pose count, the scenario through the budgeted YAML parser), so an edited
 or foreign file is refused naming it. ``localization.json`` is drawn only when it is this run's
 (its ``run_id`` equals ``result.json``'s); one of another run is ignored with a warning naming
@@ -56,7 +56,7 @@ import numpy as np
 
 from field.atomic import atomic_write
 
-__all__ = ["ViewBudget", "ViewData", "view_data", "build_figure", "render_html", "write_view", "default_out_path",
+__all__ = ["ViewBudget", "ViewData", "view_data", "build_figure", "render_html", "write_view", "add_view", "default_out_path",
            "find_browser", "run_browser", "screenshot", "frustum_corners", "frustum_lines", "VIEW_FILE"]
 
 log = logging.getLogger(__name__)
@@ -213,12 +213,12 @@ def _esc(s):
 def _path_information(d, meta, n_poses):
     """(K,) float64: the ``information`` column of ``d/path.csv`` (NaN where empty), read once
     more within :data:`planner.limits.MAX_RESULT_FILE_BYTES` and checked against the same
-    SHA-256 as :func:`planner.evaluate.read_result_dir` checked (so it is the same file)."""
+    SHA-256 as :func:`planner.evaluation.evaluate.read_result_dir` checked (so it is the same file)."""
     import hashlib
 
     from field.safe_io import read_bounded
 
-    from .limits import MAX_RESULT_FILE_BYTES
+    from ..limits import MAX_RESULT_FILE_BYTES
 
     path = d / "path.csv"
     raw = read_bounded(path, "result_dir", MAX_RESULT_FILE_BYTES)
@@ -309,8 +309,8 @@ def _read_localization(d, meta):
     the file and the key (never its content)."""
     from field.safe_io import read_bounded
 
-    from .limits import MAX_EVAL_POSES, MAX_LOCALIZATION_FILE_BYTES
-    from .localization import FAILURE_NAMES
+    from ..evaluation.localization import FAILURE_NAMES
+    from ..limits import MAX_EVAL_POSES, MAX_LOCALIZATION_FILE_BYTES
 
     loc = d / "localization.json"
     if not os.path.lexists(loc):
@@ -365,11 +365,11 @@ def _read_localization(d, meta):
 def _read_result_dir(d):
     """Scenario, world, result summary (:func:`_summary`), path (positions, rotations, information) and the
     evaluation (or None) of a result folder, read through ``evaluate``'s checked reader
-    (:func:`planner.evaluate.read_result_dir`: file sizes, the run's SHA-256 of ``path.csv``
+    (:func:`planner.evaluation.evaluate.read_result_dir`: file sizes, the run's SHA-256 of ``path.csv``
     and ``scenario.yaml``, the pose count, the scenario through the budgeted YAML parser) and
     :func:`_read_localization`."""
-    from .evaluate import read_result_dir
-    from .worlds import world_and_field as _world_and_field
+    from ..evaluation.evaluate import read_result_dir
+    from ..worlds import world_and_field as _world_and_field
 
     if not d.is_dir():
         raise FileNotFoundError(f"source: {d} is not a folder")
@@ -386,7 +386,7 @@ def _load_source(source):
     from field.safe_io import check_regular_file
     from scenes.tolerances import YAML_MAX_BYTES
 
-    from .worlds import load
+    from ..worlds import load
 
     if hasattr(source, "planner") and hasattr(source, "scene"):
         return "scenario", source
@@ -438,7 +438,7 @@ def frustum_lines(positions, rotations, corners):
 
 def _visible(world, positions, rotations, camera):
     """(K, M) bool: the localization camera's visibility with occlusion, in bounded chunks."""
-    from .localization import visible_landmarks
+    from ..evaluation.localization import visible_landmarks
 
     M = len(world.landmarks)
     step = max(1, VISIBILITY_CHUNK_PAIRS // max(M, 1))
@@ -501,8 +501,8 @@ def view_data(source, *, budget=None, z=None, field=True):
         A folder that is not a result folder, a file that is not a scenario, a bad scenario;
         the message names the path.
     """
-    from .evaluate import localization_camera
-    from .worlds import world_and_field as _world_and_field
+    from ..evaluation.evaluate import localization_camera
+    from ..worlds import world_and_field as _world_and_field
 
     budget = ViewBudget() if budget is None else budget
     if not isinstance(budget, ViewBudget):
@@ -860,6 +860,13 @@ def _check_not_foreign(out):
     if not (b": 3D view</title>" in head and b"<html" in head.lower()):
         raise ValueError(f"out_path: {out} exists and is not a 3D view written by the planner; it is never "
                          "overwritten: give another file")  # fmt: skip
+
+
+def add_view(folder):
+    """Write ``view.html`` into a result folder being saved (``PlanResult.save(..., extra=add_view)``):
+    the run's files are already there. Returns ``[VIEW_FILE]``."""
+    write_view(folder, Path(folder) / VIEW_FILE)
+    return [VIEW_FILE]
 
 
 def write_view(source, out_path=None, *, budget=None, z=None, field=True):

@@ -1,7 +1,7 @@
-"""numba kernels of the trajectory optimizer's uniform cubic B-spline (:mod:`planner.trajectory`).
+"""numba kernels of the trajectory optimizer's uniform cubic B-spline (:mod:`planner.trajectory.optimize`).
 
 A sample's basis row has four consecutive non-zeros: ``weights (S, 4)`` at control points
-``first[s] .. first[s] + 3``. No validation here: :class:`planner.trajectory.BSpline` builds
+``first[s] .. first[s] + 3``. No validation here: :class:`planner.trajectory.optimize.BSpline` builds
 the arrays.
 """
 

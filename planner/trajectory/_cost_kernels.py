@@ -1,4 +1,4 @@
-"""numba kernels of the trajectory optimizer's per-sample cost terms (:class:`planner.trajectory.TrajectoryCost`).
+"""numba kernels of the trajectory optimizer's per-sample cost terms (:class:`planner.trajectory.optimize.TrajectoryCost`).
 
 Each kernel returns its term's value and accumulates ``d term / d sample`` into a caller's
 array (``gY (S, 4)``: x, y, z, yaw; or ``(S, 3)``), which the spline's adjoint then maps to the
@@ -161,10 +161,10 @@ I_KIND, I_DEGREE, I_TRILINEAR, I_METRIC, I_USE_SDF, I_INFO = range(6)  # entries
 #: ``flags[I_INFO]``: no information terms, the metric from the field (its general path, computed
 #: by :func:`field_given` into ``given``), given by the caller (``given (S, 5)``), or from the
 #: field's yaw table (``kernel`` is then
-#: :meth:`planner.trajectory.field_metric_grad.yaw_table`'s ``(V, 2 D + 1, 1)``).
+#: :meth:`planner.trajectory.optimize.field_metric_grad.yaw_table`'s ``(V, 2 D + 1, 1)``).
 INFO_NONE, INFO_FIELD, INFO_GIVEN, INFO_YAW = 0, 1, 2, 3
 N_FLAGS = 6
-#: The order of :func:`fused_cost`'s term values (:attr:`planner.trajectory.TrajectoryCost.TERMS`).
+#: The order of :func:`fused_cost`'s term values (:attr:`planner.trajectory.optimize.TrajectoryCost.TERMS`).
 FUSED_TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
                "limits")  # fmt: skip
 
@@ -205,7 +205,7 @@ def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
     """:func:`_field_samples` from a yaw table ``table (V, 2 D + 1, 1)`` (D = ``flags[I_DEGREE]``):
     per voxel the metric as a trigonometric polynomial in the body yaw,
     ``sum_j table[v, j] phi_j(yaw)`` with ``phi = (1, cos yaw, sin yaw, ..., cos D yaw, sin D yaw)``
-    (see :meth:`planner.trajectory.field_metric_grad.yaw_table`).
+    (see :meth:`planner.trajectory.optimize.field_metric_grad.yaw_table`).
 
     The trilinear sums of the field's scalar path (:func:`field._k_gradient.scalar_corner_sums`,
     the same corner weights) with two contractions per corner, ``t = phi . T[row]`` and
@@ -356,7 +356,7 @@ def field_given(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsc
 
 @njit(cache=True, fastmath=FASTMATH)
 def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fscale, sdf_values, given):
-    """Every term of :class:`planner.trajectory.TrajectoryCost` in one call.
+    """Every term of :class:`planner.trajectory.optimize.TrajectoryCost` in one call.
 
     x : (4 (n - 6),) the interior control points; ``ends (2, 4)``: the start and goal pose (the
     first and last three control points); ``W (3, S, 4)``, ``first (S,)``: the spline's basis

@@ -1,6 +1,6 @@
 """Result folders (``--out``): which folders a run may be written into, the writers' lock, and
 the one-run-at-a-time write (:func:`write_run_folder`, used by :meth:`planner.PlanResult.save` and
-:meth:`planner.trajectory.TrajectoryResult.save`).
+:meth:`planner.trajectory.optimize.TrajectoryResult.save`).
 
 A run goes into a new (or empty) folder, or into a result folder of ours -- recognized by its run
 record, a ``result.json`` with our ``run_id`` and ``files`` -- whose every file one of our
@@ -79,7 +79,7 @@ def read_json_record(path, max_bytes):
 def _record_names(meta):
     """Names of the run files a ``result.json`` (or journal) record lists, or None when ``meta``
     is not a run record of ours (a string ``run_id`` and a ``files`` mapping)."""
-    from .limits import RUN_FILES
+    from ..limits import RUN_FILES
 
     if not isinstance(meta, dict) or not isinstance(meta.get("run_id"), str) or not isinstance(meta.get("files"), dict):
         return None
@@ -152,7 +152,7 @@ def check_out_folder(directory, force=False):
     """
     import os
 
-    from .limits import MAX_RESULT_FILE_BYTES, RUN_FILES
+    from ..limits import MAX_RESULT_FILE_BYTES, RUN_FILES
 
     d = out_folder(directory)
     if not os.path.lexists(d):
@@ -215,7 +215,7 @@ def folder_lock(directory, timeout=None):
 
     from field.atomic import flock_exclusive
 
-    from .limits import OUT_LOCK_TIMEOUT_S
+    from ..limits import OUT_LOCK_TIMEOUT_S
 
     parent = Path(os.path.realpath(directory)).parent
     parent.mkdir(parents=True, exist_ok=True)
@@ -241,7 +241,7 @@ def _clean_stale_temporaries(d, state):
     import os
     import shutil
 
-    from .limits import RUN_FILES
+    from ..limits import RUN_FILES
 
     log = logging.getLogger(__name__)
     pattern = _temp_pattern(d.name)
@@ -275,7 +275,7 @@ def write_run_folder(directory, files, meta, run_id=None, force=False, extra=Non
     ours that this run does not write are removed (never a file no run wrote), the new files moved
     in, ``result.json`` last, and the journal removed: at every moment the folder holds no
     ``result.json`` or one run's complete set. Used by :meth:`PlanResult.save` and
-    :meth:`planner.trajectory.TrajectoryResult.save`.
+    :meth:`planner.trajectory.optimize.TrajectoryResult.save`.
 
     Returns the directory as a :class:`pathlib.Path`.
     """

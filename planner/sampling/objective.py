@@ -11,7 +11,7 @@ batched call, and :meth:`EdgeEvaluator.edge_costs` evaluates many edges in one c
 
 The metric is an abstract batched callable ``metric_fn(positions (N, 3) m, R_world_cam
 (N, 3, 3)) -> (N,)``, so the same objective is backed by the information field or by the
-exact point cloud (see :mod:`planner.backends`).
+exact point cloud (see :mod:`planner.sampling.backends`).
 
 Why not ``StateCostIntegralObjective``: with these nanobind bindings a Python override of its
 ``stateCost`` is ignored when OMPL calls from C++, so the objective silently becomes path
@@ -158,7 +158,7 @@ class EdgeEvaluator:
 
     Parameters
     ----------
-    space : planner.spaces adapter (``SE3Space`` / ``XYZYawSpace``)
+    space : planner.sampling.spaces adapter (``SE3Space`` / ``XYZYawSpace``)
     metric_fn : callable ``(positions (N, 3), R_world_cam (N, 3, 3)) -> (N,)`` or None
         None is allowed when ``information_weight == 0``.
     shaping : callable ``(N,) metric -> (N,) cost`` (:data:`SHAPINGS`)

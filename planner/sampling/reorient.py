@@ -24,7 +24,7 @@ view at 3-16 % of its median, while the field's best heading there sees plenty).
 
 Because the all-zero offset sequence (the planned path) is one of the candidates, the minimum
 over the samples never drops. The returned path is kept only if, sampled the way the planner
-reports paths (:func:`planner.simplify.path_min_metric`), its minimum is not below the planned path's
+reports paths (:func:`planner.sampling.simplify.path_min_metric`), its minimum is not below the planned path's
 (and, for robots whose attitude matters, every motion is valid); otherwise the planned path
 is returned unchanged with the reason.
 """
@@ -166,9 +166,9 @@ def reorient_path(waypoints, space, validity, evaluator):
     ----------
     waypoints : (W, D) float64, coords of the planned path (``W >= 2``)
     space : a planner space with ``yaw_offset`` (``xyz_yaw``, ``se3``)
-    validity : planner.validity.Validity (attitude-dependent robots: candidates and the final
+    validity : planner.sampling.validity.Validity (attitude-dependent robots: candidates and the final
         motions are checked)
-    evaluator : planner.objective.EdgeEvaluator (its metric and shaping; the path's minimum is
+    evaluator : planner.sampling.objective.EdgeEvaluator (its metric and shaping; the path's minimum is
         taken at its validity resolution, as the planner reports paths)
 
     Returns

@@ -20,7 +20,7 @@ central finite differences)
       ``yaw_smoothness_weight * T^5 / 720 * integral yaw'''^2 dt``;
     - information: at ``S`` samples (every ``sample_spacing`` of the initial guess), the
       planner's threshold potential ``c(m) = min(max(thr - m, 0) / |thr|, 10)^2``
-      (:class:`planner.objective.ThresholdShaping`, the same threshold as the RRT* objective)
+      (:class:`planner.sampling.objective.ThresholdShaping`, the same threshold as the RRT* objective)
       of the metric ``m``: ``information_weight * mean_i c(m_i)`` plus the soft maximum of the
       deficits ``min_information_weight * tau * log sum_i exp(delta_i / tau)``
       (``delta_i = min(max(thr - m_i, 0) / |thr|, 10)``, ``tau = 0.05``), a soft max-min term,
@@ -37,7 +37,7 @@ central finite differences)
     - limits: ``limit_weight * sum_i max(0, |v_i|^2 / v_max^2 - 1)^2`` and the same for the
       acceleration.
 
-Solved with scipy's L-BFGS-B (its compiled routine, driven by :func:`planner.lbfgsb.minimize_lbfgsb`
+Solved with scipy's L-BFGS-B (its compiled routine, driven by :func:`planner.trajectory.lbfgsb.minimize_lbfgsb`
 without ``scipy.optimize.minimize``'s per-evaluation wrapper; the same iterates). The result is checked every ``check_spacing`` (0.05 m) with the
 scene's collision checker: a colliding trajectory is reported as not solved, with the reason.
 """
@@ -59,6 +59,20 @@ from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from field.threads import blas_single_threaded
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
+from ..limits import (
+    MAX_TRAJECTORY_SAMPLES,
+    TRAJECTORY_FILES,  # the files of a trajectory result folder (re-exported)
+)
+from ..results.result import (
+    check_out_folder,
+    draw_path_top_view,
+    draw_scene_top_view,
+    out_folder,
+    render_picture,
+    top_view_png,
+    write_run_folder,
+)
+from ..sampling.objective import THRESHOLD_CAP
 from . import _cost_kernels as ck
 from ._cost_kernels import (
     collision_terms,
@@ -69,22 +83,7 @@ from ._cost_kernels import (
     third_differences_adjoint,
 )
 from ._spline_kernels import spline_adjoint, spline_apply
-from .lbfgsb import minimize_lbfgsb
-from .limits import (
-    MAX_TRAJECTORY_SAMPLES,
-    TRAJECTORY_FILES,  # the files of a trajectory result folder (re-exported)
-)
-from .objective import THRESHOLD_CAP
-from .result import (
-    check_out_folder,
-    draw_path_top_view,
-    draw_scene_top_view,
-    out_folder,
-    render_picture,
-    top_view_png,
-    write_run_folder,
-)
-from .trajectory_budget import (  # noqa: F401 - trajectory_budget re-exported
+from .budget import (  # noqa: F401 - trajectory_budget re-exported
     CHECK_BYTES,
     SAMPLE_BYTES,
     _check_count,
@@ -92,7 +91,8 @@ from .trajectory_budget import (  # noqa: F401 - trajectory_budget re-exported
     check_trajectory_budget,
     trajectory_budget,
 )
-from .trajectory_metrics import (  # noqa: F401 - re-exported
+from .lbfgsb import minimize_lbfgsb
+from .metrics import (  # noqa: F401 - re-exported
     PC_STEP_POSITION,
     PC_STEP_YAW,
     field_metric_grad,
@@ -142,7 +142,7 @@ class BSpline:
     ``basis(order)`` is a sparse ``(S, n)`` matrix: ``basis(k) @ C`` is the k-th derivative in
     ``u`` at the samples (divide by ``h^k`` for time derivatives). ``apply(order, C)`` computes
     the same product and ``adjoint(order, G_samples, G)`` accumulates its transpose, both with
-    the banded numba kernels of :mod:`planner._spline_kernels` (the optimizer's hot path; a
+    the banded numba kernels of :mod:`planner.trajectory._spline_kernels` (the optimizer's hot path; a
     test pins them to the sparse matrices).
     """
 
@@ -211,7 +211,7 @@ class TrajectoryCost:
     R_body_cam : (3, 3)
     length_ref : float, m (smoothness normalization)
     fused : bool
-        Evaluate ``cost(x)`` in one numba call (:func:`planner._cost_kernels.fused_cost`)
+        Evaluate ``cost(x)`` in one numba call (:func:`planner.trajectory._cost_kernels.fused_cost`)
         instead of term by term (:meth:`terms`): with ``metric_grad`` from
         :func:`field_metric_grad` the field is queried inside that call; any other backend (the
         point cloud) is called first and its metric handed in, so both backends share the same
@@ -249,7 +249,7 @@ class TrajectoryCost:
         self.evaluations = 0
         self.metric_time = 0.0
         self.cost_time = 0.0  # s in __call__ (the optimizer's calls of the cost function)
-        # the whole cost in one numba call (planner._cost_kernels.fused_cost); a backend without
+        # the whole cost in one numba call (planner.trajectory._cost_kernels.fused_cost); a backend without
         # field arrays (the point cloud) computes its metric first and hands it in
         self._use_yaw_table = bool(yaw_table)
         self._fused = self._fused_arguments() if fused else None
@@ -272,7 +272,7 @@ class TrajectoryCost:
         return self._fused is not None
 
     def _fused_arguments(self):
-        """The packed arguments of :func:`planner._cost_kernels.fused_cost` (see its layout), less
+        """The packed arguments of :func:`planner.trajectory._cost_kernels.fused_cost` (see its layout), less
         ``x`` and ``given``; the field's arrays from ``metric_grad.fused_arrays`` (None for the
         point cloud, whose metric is handed in)."""
         arrays = getattr(self.metric_grad, "fused_arrays", None)
@@ -423,7 +423,7 @@ class TrajectoryCost:
         return sum(parts.values()), g
 
     def _fused_call(self, x):
-        """``(terms (7,) in TERMS order, gradient)`` from :func:`planner._cost_kernels.fused_cost`."""
+        """``(terms (7,) in TERMS order, gradient)`` from :func:`planner.trajectory._cost_kernels.fused_cost`."""
         x = np.ascontiguousarray(x, dtype=np.float64)
         given = _NO_GIVEN
         info = self._fused[5][ck.I_INFO]
@@ -458,7 +458,7 @@ class TrajectoryResult:
     point-cloud backend's metric calls; None with the field, which is queried inside the one-call
     cost), ``cost_time`` (s in the optimizer's calls of the cost function; the rest of
     ``optimization_time`` is L-BFGS-B's), ``optimizer_driver`` (``setulb`` or the ``minimize``
-    fallback, :mod:`planner.lbfgsb`), ``setup_time`` (s from the call to the optimizer's start: the
+    fallback, :mod:`planner.trajectory.lbfgsb`), ``setup_time`` (s from the call to the optimizer's start: the
     world, the initial guess, the fit, the first cost call), ``postprocess_time`` (s of the time
     scaling, the reported samples and the dense check), ``total_time`` (s of the whole call; the
     summary reports it with its parts), ``maximin_value`` with ``init="maximin"``, ...).
@@ -509,7 +509,7 @@ class TrajectoryResult:
         return head + f"not solved ({self.status}): {self.message} (seed {self.seed})"
 
     def to_dict(self):
-        from .result import _json_value
+        from ..results.result import _json_value
 
         out = {k: _json_value(getattr(self, k)) for k in (
             "name", "solved", "status", "message", "init", "backend", "metric", "threshold", "seed",
@@ -665,7 +665,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
         Initial guess (None: the scenario's ``trajectory.init``, default ``rrtstar``): the RRT*
         solution of :func:`planner.plan` (the scenario's planner settings and objective, the
         given ``seed``), the straight line start -> goal with the yaw interpolated, or the
-        lattice max-min path of :func:`planner.maximin.maximin_path` (its defaults; in-place
+        lattice max-min path of :func:`planner.trajectory.maximin.maximin_path` (its defaults; in-place
         turns resampled at :data:`MAXIMIN_YAW_LENGTH` m per rad).
     initial_plan : planner.PlanResult or None
         With ``init="rrtstar"``: this solved plan of the same scenario as the initial guess
@@ -686,10 +686,10 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     """
     from scenes import scenario_to_dict
 
-    from .api import problem_from_scenario
-    from .core import versions
-    from .worlds import load
-    from .worlds import world_and_field as _world_and_field
+    from ..api import problem_from_scenario
+    from ..sampling.core import versions
+    from ..worlds import load
+    from ..worlds import world_and_field as _world_and_field
 
     sc = load(scenario)
     spec = _check_overrides(sc, overrides)
@@ -722,7 +722,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     yaw_g = float(_yaw_of(sc.goal.rotation()))
     stats = {}
     if init == "rrtstar":
-        from .api import plan
+        from ..api import plan
 
         res = plan(sc, seed=seed) if initial_plan is None else initial_plan
         if not res.solved:
@@ -786,7 +786,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     from scenes.distance import distance_field
 
     key = ("sdf", float(spec.distance_pitch))
-    from .worlds import _WORLD_CACHE, _world_key
+    from ..worlds import _WORLD_CACHE, _world_key
 
     cache = _WORLD_CACHE.get(_world_key(sc), {})
     sdf = cache.get(key)
@@ -889,7 +889,7 @@ def _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam):
     """For an initial guess not from RRT*: the threshold (``objective.threshold`` or the RRT*
     objective's default) and the guess's minimum of the scenario's objective metric (its
     backend) at ``P0 (K, 3)``, body yaws ``yaw0 (K,)``."""
-    from .api import options_from_scenario
+    from ..api import options_from_scenario
 
     opts = options_from_scenario(sc, seed=seed)
     threshold = float(sc.objective.threshold) if sc.objective.threshold is not None else _planner_threshold(problem, opts)
@@ -898,10 +898,10 @@ def _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam):
 
 
 def _planner_threshold(problem, options):
-    """The RRT* objective's default threshold (same draw as :func:`planner.core.plan_problem`)."""
-    from .core import _default_threshold, _metric_sample
-    from .spaces import make_space
-    from .validity import Validity
+    """The RRT* objective's default threshold (same draw as :func:`planner.sampling.core.plan_problem`)."""
+    from ..sampling.core import _default_threshold, _metric_sample
+    from ..sampling.spaces import make_space
+    from ..sampling.validity import Validity
 
     rng = np.random.default_rng(options.seed)
     space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam)

@@ -1,6 +1,6 @@
 """Orientation-optimal planning: the best orientation at the field's voxel centers, interpolated.
 
-The spaces ``xyz_best_yaw`` and ``xyz_best_view`` (:mod:`planner.spaces`) plan positions only;
+The spaces ``xyz_best_yaw`` and ``xyz_best_view`` (:mod:`planner.sampling.spaces`) plan positions only;
 the camera attitude at a position is the best one there. Solving for it per edge sample is too
 slow inside RRT* (about 11 us per pose for the exact quadratic-trace yaw, about 200 us for the
 harmonic / info-kernel search), so :class:`OrientationTable` solves once per

@@ -1,4 +1,4 @@
-"""Metric backends with gradients for trajectory optimization (:mod:`planner.trajectory`):
+"""Metric backends with gradients for trajectory optimization (:mod:`planner.trajectory.optimize`):
 ``(positions (S, 3), R_world_cam (S, 3, 3)) -> (metric (S,), d_position (S, 3), d_yaw (S,))``
 from the field's analytic gradients or, for the exact point cloud, by central differences."""
 
@@ -25,7 +25,7 @@ class field_metric_grad:
     """``(positions, R_world_cam) -> (m, d_position, d_yaw)`` from :func:`field.gradient_evaluator`
     (a yaw about world z: ``d_yaw = d_rotation[:, 2]``; positions outside the field clipped).
 
-    ``fused_arrays``: the field's arrays for :func:`planner._cost_kernels.fused_cost`, the one-call
+    ``fused_arrays``: the field's arrays for :func:`planner.trajectory._cost_kernels.fused_cost`, the one-call
     cost that :class:`TrajectoryCost` uses with this backend (same metric, same clipping).
     """
 

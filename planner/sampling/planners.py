@@ -9,7 +9,7 @@ time for the progress callback and the cost trace. Sampling only reads planner s
 run with an iteration limit is reproducible for a fixed seed.
 
 PRM* is not driven by ``solve`` (its roadmap thread calls back into Python and deadlocks):
-see :mod:`planner.roadmap`.
+see :mod:`planner.sampling.roadmap`.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class PlannerSpec:
         Whether the planner optimizes the objective (RRTConnect only finds a feasible path).
     kind : str
         ``"tree"`` (driven by ``solve``) or ``"roadmap"`` (PRM*, driven by
-        :func:`planner.roadmap.run_prmstar`).
+        :func:`planner.sampling.roadmap.run_prmstar`).
     needs_length_weight : bool
         Informed samplers need the cost to bound the path length (``length_weight > 0``).
     description : str

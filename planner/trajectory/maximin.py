@@ -48,8 +48,8 @@ from numba import njit
 
 from field.rotations import yaw_to_matrix
 
-from .api import problem_from_scenario
-from .worlds import load, world_and_field
+from ..api import problem_from_scenario
+from ..worlds import load, world_and_field
 
 __all__ = ["BOUND_RESOLUTIONS", "CellBounds", "MAX_BOUND_NODES", "MAX_LATTICE_NODES", "MaximinBound",
            "MaximinResult", "cell_bounds", "lattice_bottleneck", "maximin_path", "maximin_upper_bound",

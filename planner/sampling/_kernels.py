@@ -1,6 +1,6 @@
 """numba kernels for the OMPL callback path: the camera poses along one edge in one call.
 
-They reproduce :meth:`planner.spaces.SE3Space.interp_rows` / ``XYZYawSpace.interp_rows``
+They reproduce :meth:`planner.sampling.spaces.SE3Space.interp_rows` / ``XYZYawSpace.interp_rows``
 followed by ``poses`` exactly (tested), without the dozen small numpy temporaries.
 """
 
@@ -262,7 +262,7 @@ def _threshold_one(x, threshold, scale, cap):
 def threshold_cost(m, threshold, scale, cap):
     """``min(max(threshold - m, 0) / scale, cap) ** 2`` per sample; NaN and ``-inf`` cost ``cap**2``.
 
-    The threshold shaping of :class:`planner.objective.ThresholdShaping` in one call (a numpy
+    The threshold shaping of :class:`planner.sampling.objective.ThresholdShaping` in one call (a numpy
     expression on the ~10 samples of an edge costs several microseconds of small temporaries).
     """
     out = np.empty(m.shape[0])
@@ -327,7 +327,7 @@ def _translation(a, b):
 @njit(cache=True, fastmath=_FM)
 def edge_cost_yaw(a, b, cfg, data):
     """Cost of the xyz+yaw motion ``a -> b`` (coords tuples ``(x, y, z, yaw)``), divided by
-    ``cfg[CFG_COST_SCALE]``: :meth:`planner.objective.EdgeEvaluator.edge_cost` in one call.
+    ``cfg[CFG_COST_SCALE]``: :meth:`planner.sampling.objective.EdgeEvaluator.edge_cost` in one call.
 
     The ``n + 1`` poses of :func:`edge_poses_yaw` (the yaw's cosine and sine by the rotation
     recurrence, equal to rounding), the field metric at each

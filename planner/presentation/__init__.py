@@ -1,0 +1,3 @@
+"""Presentation: matplotlib plots (``plots``) and the self-contained interactive 3D view
+(``view``). Nothing below this layer imports it.
+"""

@@ -1,0 +1,4 @@
+"""Trajectory optimization on the field's gradients: a B-spline in x, y, z and yaw, optimized by
+L-BFGS-B (``optimize``), its fused cost kernels, its memory budget, the field metric's gradients
+along it (``metrics``) and the lattice max-min path with its upper bound (``maximin``).
+"""
