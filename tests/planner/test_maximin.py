@@ -7,8 +7,8 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-import planner.trajectory.optimize.maximin as maximin
-from planner.trajectory.optimize.maximin import lattice_bottleneck, maximin_path, shortest_path
+import planner.trajectory.maximin as maximin
+from planner.trajectory.maximin import lattice_bottleneck, maximin_path, shortest_path
 from planner.worlds import load, world_and_field
 
 

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import planner.trajectory.optimize.maximin as maximin
+import planner.trajectory.maximin as maximin
 from field.rotations import yaw_to_matrix
 from planner.api import problem_from_scenario
-from planner.trajectory.optimize.maximin import maximin_path, maximin_upper_bound, yaw_interval_bounds
+from planner.trajectory.maximin import maximin_path, maximin_upper_bound, yaw_interval_bounds
 from planner.worlds import load, world_and_field
 
 

@@ -209,7 +209,7 @@ def test_straight_init_is_reproducible():
 
 
 def test_maximin_init_starts_from_the_lattice_path():
-    from planner.trajectory.optimize.maximin import maximin_path
+    from planner.trajectory.maximin import maximin_path
 
     sc = load("room")
     mm = maximin_path(sc)
@@ -452,7 +452,7 @@ def test_yaw_table_equals_the_field_query(room, example):
     """The yaw table (quadratic basis in the room, harmonic degree 6 in two_walls) gives the
     field's metric and its analytic position and yaw gradients at random poses, to rounding;
     and the one-call cost through it equals the one through the field's kernel."""
-    from planner.trajectory.optimize import _cost_kernels as ck
+    from planner.trajectory import _cost_kernels as ck
 
     if example == "room":
         sc, world, fld, sdf = room
