@@ -58,3 +58,8 @@ COLMAP_QUAT_TOL = 1e-3
 
 #: Largest PLY header (bytes, up to and including ``end_header``) the point-cloud reader parses.
 PLY_MAX_HEADER_BYTES = 1 * 2**20
+
+#: Largest image side (px) of :mod:`scenes.render`, and the most pixels one render call returns
+#: (N images of W x H px; one byte each, plus float64 temporaries of one image at a time).
+RENDER_MAX_SIDE = 16_384
+RENDER_MAX_PIXELS = 1 << 30
