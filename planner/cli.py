@@ -93,12 +93,17 @@ def build_parser():
     w.add_argument("--no-field", action="store_true", help="do not build or draw the field")
     w.add_argument("--screenshot", default=None, help="also write a PNG screenshot (headless chromium)")
     w.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
-    e = sub.add_parser("evaluate", help="simulate localization along a saved plan (writes localization.json)")
+    e = sub.add_parser("evaluate", help="localize along a saved plan, simulated or real (writes localization.json)")
     e.add_argument("result_dir", help="folder written by `run`")
     e.add_argument("--seed", type=int, default=None, help="simulation seed (default: the plan's)")
     e.add_argument("--spacing", type=float, default=0.1, help="pose spacing along the path, m")
     e.add_argument("--no-occlusion", action="store_true", help="ignore occlusion by the scene")
     e.add_argument("--init", choices=("previous", "truth_noise"), default=None, help="initial guess mode")
+    e.add_argument("--localizer", default="simulated",
+                   help="simulated (default) | colmap: rendered images, SIFT, RANSAC PnP against a map with "
+                        "descriptors; also writes localization_estimated.tum / localization_true.tum")
+    e.add_argument("--map", default=None, help="feature map (.npz) for --localizer colmap (default: the scenario's "
+                                               "COLMAP model, else the scene's map, reconstructed once and cached)")
     e.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     f = sub.add_parser("field", help="top view of the field: best view direction and information per cell (PNG)")
     f.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
@@ -239,15 +244,19 @@ def _cmd_list(out):
 
 
 def _cmd_evaluate(args):
-    from planner.evaluation.evaluate import evaluate_result_dir
+    from planner.evaluation.evaluate import check_localizer, evaluate_result_dir
 
     if not args.spacing > 0:
         sys.stderr.write(f"error: --spacing: must be > 0 m, got {args.spacing}\n")
         return EXIT_ERROR
     overrides = {} if args.init is None else {"init": args.init}
     try:
+        check_localizer(args.localizer, "--localizer")
+        if args.localizer == "colmap" and overrides:
+            raise ValueError("--init: only used with --localizer simulated")
         ev = evaluate_result_dir(args.result_dir, seed=args.seed, spacing=args.spacing,
-                                 occlusion=not args.no_occlusion, **overrides)  # fmt: skip
+                                 occlusion=not args.no_occlusion, localizer=args.localizer, feature_map=args.map,
+                                 **overrides)  # fmt: skip
     except _known_errors() as exc:
         sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
@@ -255,7 +264,8 @@ def _cmd_evaluate(args):
     sys.stdout.write(
         f"{args.result_dir}: {s['poses']} poses, failure rate {100 * s['failure_rate']:.1f} %, "
         f"position error median {s['median_position_error_m']:.4f} m / p90 {s['p90_position_error_m']:.4f} m, "
-        f"rotation error median {s['median_rotation_error_deg']:.3f} deg -> localization.json\n"
+        f"rotation error median {s['median_rotation_error_deg']:.3f} deg ({args.localizer}) -> localization.json"
+        + (", localization_estimated.tum, localization_true.tum" if args.localizer == "colmap" else "") + "\n"
     )
     return EXIT_SOLVED
 

@@ -49,9 +49,10 @@ SAME_POSITION_TOL = 1e-9
 MAX_EXPORT_POSES = 1_000_000
 
 #: Files that later commands add to a run's result folder beside the run's own record
-#: (``planner evaluate`` writes ``localization.json``, ``planner view DIR`` writes ``view.html``):
-#: recognized as ours by their content (:func:`planner.results.result.check_out_folder`), never by name alone.
-COMPANION_FILES = ("localization.json", "view.html")
+#: (``planner evaluate`` writes ``localization.json``, with ``--localizer colmap`` also the two TUM
+#: trajectories, ``planner view DIR`` writes ``view.html``): recognized as ours by their content
+#: (:func:`planner.results.result.check_out_folder`), never by name alone.
+COMPANION_FILES = ("localization.json", "localization_estimated.tum", "localization_true.tum", "view.html")
 
 #: Seconds a writer into a result folder (``run``/``optimize --out``, ``evaluate``) waits for the
 #: lock held by another writer into a folder of the same parent before it is refused (one line).
@@ -92,3 +93,19 @@ MAX_EVAL_BYTES = 2 * 2**30
 #: occlusion rays, vectorized) of one evaluation; bounds their time (the pose count bounds the
 #: solver's, which is per pose: tens of ms each when tracking, ``init="previous"``).
 MAX_EVAL_PAIRS = 200_000_000
+
+#: The real localizer (:mod:`planner.evaluation.colmap_localizer`, ``evaluate --localizer colmap``):
+#: a pose whose RANSAC PnP keeps fewer inliers than this is a failure (``too_few_inliers``).
+COLMAP_MIN_INLIERS = 12
+#: ... and one whose estimate is farther than this from the true pose (m, deg) is a failure
+#: (``error_above_threshold``): a pose a robot would not trust.
+COLMAP_MAX_POSITION_ERROR_M = 0.25
+COLMAP_MAX_ROTATION_ERROR_DEG = 5.0
+#: Lowe's ratio of the descriptor matching: best map point's distance below this times the second best.
+LOWE_RATIO = 0.8
+#: Image-descriptor x map-descriptor distances per chunk of the matcher (float32, 4 bytes each, and
+#: a per-point reduction of the same size): bounds its working memory to ~64 MiB whatever the map.
+MATCH_CHUNK_PAIRS = 2**23
+#: Largest number of poses the real localizer is asked to localize along one path (each is a rendered
+#: image, SIFT and matching: about a second or two on these CPUs); a smaller spacing is refused.
+MAX_COLMAP_EVAL_POSES = 20_000

@@ -63,3 +63,11 @@ PLY_MAX_HEADER_BYTES = 1 * 2**20
 #: (N images of W x H px; one byte each, plus float64 temporaries of one image at a time).
 RENDER_MAX_SIDE = 16_384
 RENDER_MAX_PIXELS = 1 << 30
+
+#: Largest feature map file (``.npz``, :func:`scenes.feature_map.load_feature_map`; also the most
+#: bytes its arrays may expand to) and COLMAP database (:func:`scenes.feature_map.feature_map_from_colmap`)
+#: read, in bytes, and the most descriptors one map (or one database) may hold (128 bytes each:
+#: 1 GiB; a room's map of 15,000 points holds about 90,000).
+FEATURE_MAP_MAX_BYTES = 2**30 + 2**28
+FEATURE_DB_MAX_BYTES = 8 * 2**30
+FEATURE_MAP_MAX_DESCRIPTORS = 2**23

@@ -1,8 +1,13 @@
 """Localization evaluation of planned paths (``python -m planner evaluate RESULT_DIR``).
 
 A saved plan (``result.json``, ``path.csv``, ``scenario.yaml``) is resampled at a fixed
-spacing and a simulated camera localizes at every pose against the scenario's landmarks,
-with occlusion by the scene (see :mod:`planner.evaluation.localization`).
+spacing and localized at every pose by one of :data:`LOCALIZERS`:
+
+* ``simulated`` (the default): a simulated camera against the scenario's landmarks, with
+  occlusion by the scene (:mod:`planner.evaluation.localization`);
+* ``colmap``: the real localizer, rendered images, SIFT, matching against a map with
+  descriptors and RANSAC PnP (:mod:`planner.evaluation.colmap_localizer`); it also writes the
+  true and the estimated trajectory as TUM files beside ``localization.json``.
 """
 
 from __future__ import annotations
@@ -22,10 +27,13 @@ from ..results.csvio import parse_planner_csv, parse_result_json
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
-           "DEFAULT_SPACING", "read_result_dir", "read_path_csv", "evaluation_bytes"]  # fmt: skip
+           "DEFAULT_SPACING", "read_result_dir", "read_path_csv", "evaluation_bytes", "LOCALIZERS",
+           "ColmapEvaluation", "evaluate_path_colmap"]  # fmt: skip
 
 #: Pose spacing (m) along the path for the evaluation.
 DEFAULT_SPACING = 0.1
+#: The localizers of ``evaluate`` (``--localizer``); the first is the default.
+LOCALIZERS = ("simulated", "colmap")
 
 
 def localization_camera(scenario):
@@ -293,31 +301,163 @@ def _check_eval_budget(t, spacing, n_landmarks, occlusion, noise_model="pixel", 
                          f"more than {format_bytes(MAX_EVAL_BYTES)}; choose a larger --spacing")  # fmt: skip
 
 
-def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusion=True, write=True, **overrides):
+def check_localizer(localizer, flag="localizer"):
+    """``localizer`` if it is one of :data:`LOCALIZERS`, else ``ValueError`` naming ``flag`` and the choices."""
+    if not isinstance(localizer, str) or localizer not in LOCALIZERS:
+        raise ValueError(f"{flag}: expected one of {', '.join(LOCALIZERS)}, got {localizer!r}")
+    return localizer
+
+
+@dataclass
+class ColmapEvaluation:
+    """A real-localizer evaluation of one path: :class:`planner.evaluation.colmap_localizer.ColmapLocalizationResult`
+    ``localization``, the resampled true path ``positions (S, 3)`` / ``rotations (S, 3, 3)``, the
+    ``spacing`` (m) and the map's ``map_source``."""
+
+    localization: object
+    positions: np.ndarray
+    rotations: np.ndarray
+    spacing: float
+    map_source: str
+
+    def summary(self):
+        out = self.localization.summary()
+        out.update({"spacing_m": self.spacing, "map": self.map_source})
+        return out
+
+    def per_pose(self):
+        return self.localization.per_pose()
+
+
+def evaluate_path_colmap(scenario, world, positions, rotations, spacing=DEFAULT_SPACING, feature_map=None,
+                         options=None, cache_dir=None):  # fmt: skip
+    """Localize along a path with the real localizer (:mod:`planner.evaluation.colmap_localizer`).
+
+    Parameters
+    ----------
+    scenario, world : the plan's scenario and ``scenes.build_world(scenario)``
+    positions : (K, 3) float64, m; rotations : (K, 3, 3) float64, ``R_world_cam``
+    spacing : float, m, between the localized poses (:func:`resample_path`)
+    feature_map : a :class:`scenes.feature_map.FeatureMap`, the path of its ``.npz``, or None:
+        :func:`planner.evaluation.colmap_localizer.localization_map` (the scenario's COLMAP model,
+        else the scene's cached reconstruction)
+    options : ColmapLocalizerOptions or None; cache_dir : the map cache folder (None: the default)
+
+    Returns
+    -------
+    ColmapEvaluation
+
+    Raises
+    ------
+    ValueError : a spacing giving more than :data:`planner.limits.MAX_COLMAP_EVAL_POSES` poses
+        (before any work), a pose inside a solid (naming it), a map without descriptors.
+    """
+    from field.validation import as_poses
+    from scenes.feature_map import FeatureMap, load_feature_map
+
+    from ..limits import MAX_COLMAP_EVAL_POSES
+    from .colmap_localizer import ColmapLocalizer, localization_map
+
+    if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
+    positions, rotations, _, _ = as_poses(positions, rotations)
+    length = float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()) if len(positions) > 1 else 0.0
+    n = max(int(math.ceil(length / spacing)), 1) + 1 if len(positions) > 1 else 1
+    if n > MAX_COLMAP_EVAL_POSES:
+        raise ValueError(f"spacing: {spacing:g} m along the {length:.4g} m path gives {n} poses, more than "
+                         f"{MAX_COLMAP_EVAL_POSES} for the colmap localizer (an image each); choose a larger --spacing")
+    t, R = resample_path(positions, rotations, spacing)
+    camera = localization_camera(scenario)
+    if feature_map is None:
+        fmap = localization_map(scenario, world, camera, cache_dir)
+    elif isinstance(feature_map, FeatureMap):
+        fmap = feature_map
+    else:
+        fmap = load_feature_map(feature_map)
+    res = ColmapLocalizer(world, fmap, camera, options).localize(R, t)
+    return ColmapEvaluation(res, t, R, float(spacing), str(fmap.source))
+
+
+def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusion=True, write=True,
+                        localizer="simulated", feature_map=None, cache_dir=None, **overrides):  # fmt: skip
     """Evaluate a saved plan folder; writes ``localization.json`` there (atomically) if ``write``.
 
     ``seed`` defaults to the plan's seed. The folder is validated first (:func:`read_result_dir`):
     a ``path.csv`` or ``scenario.yaml`` of another run, or a truncated one, is refused.
+
+    ``localizer`` is one of :data:`LOCALIZERS`. ``simulated``: :func:`evaluate_path`
+    (``occlusion`` and ``overrides``, :class:`LocalizationOptions` fields, apply). ``colmap``:
+    :func:`evaluate_path_colmap` with ``feature_map`` and ``cache_dir`` (``seed`` seeds RANSAC;
+    ``overrides`` are :class:`planner.evaluation.colmap_localizer.ColmapLocalizerOptions`
+    fields); it also writes the TUM files :data:`planner.evaluation.colmap_localizer.TUM_FILES`.
+    ``localization.json`` names the localizer (``"localizer"``); a write of one localizer removes
+    the TUM files of an earlier ``colmap`` evaluation (ours only, recognized by their marker line).
     """
     from scenes import build_world
 
+    check_localizer(localizer)
     if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
         raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
+    if localizer == "colmap":
+        from .colmap_localizer import ColmapLocalizerOptions
+
+        if not occlusion:
+            raise ValueError("occlusion: the colmap localizer renders images (occlusion is exact); "
+                             "--no-occlusion is only for --localizer simulated")  # fmt: skip
+        try:
+            ColmapLocalizerOptions(**overrides)  # bad options fail before the folder is read
+        except TypeError as exc:
+            raise ValueError(f"localizer: {exc} (with --localizer colmap)") from None
+    elif feature_map is not None:
+        raise ValueError("feature_map: only used with the colmap localizer (--map needs --localizer colmap)")
     d = Path(result_dir)
     meta, scenario, t, R = read_result_dir(d)
     world = build_world(scenario)
     seed = int(meta.get("seed", 0)) if seed is None else int(seed)
-    ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
+    files = {}
+    if localizer == "colmap":
+        from .colmap_localizer import ColmapLocalizerOptions, tum_files
+
+        options = ColmapLocalizerOptions(**{"seed": seed % 2**31, **overrides})
+        ev = evaluate_path_colmap(scenario, world, t, R, spacing, feature_map, options, cache_dir)
+        files = {name: text.encode() for name, text in tum_files(ev.localization, meta.get("run_id")).items()}
+    else:
+        ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)
     if write:  # under the writers' lock, and only beside the run that was evaluated
         from ..limits import MAX_RESULT_FILE_BYTES
         from ..results.outfolder import folder_lock, read_json_record
 
-        summary = {"result_dir": str(d), "run_id": meta.get("run_id"), **ev.summary(), "per_pose": ev.per_pose()}
+        summary = {"result_dir": str(d), "run_id": meta.get("run_id"), "localizer": localizer, **ev.summary(),
+                   "per_pose": ev.per_pose()}  # fmt: skip
         with folder_lock(d):
             now = read_json_record(d / "result.json", MAX_RESULT_FILE_BYTES)
             if now is None or now.get("run_id") != meta.get("run_id"):
                 held = "no complete run" if now is None else f"run {now.get('run_id')}"
                 raise ValueError(f"result_dir: {d} now holds {held}, not run {meta.get('run_id')} that was "
                                  "evaluated (written meanwhile); localization.json not written, evaluate again")
-            atomic_write_bytes(d / "localization.json", (json.dumps(summary, indent=2) + "\n").encode())
+            _write_evaluation(d, summary, files)
     return ev
+
+
+def _write_evaluation(d, summary, files):
+    """``localization.json`` and the localizer's extra ``files`` (``{name: bytes}``) into ``d``
+    (each atomically; the TUM files of an earlier colmap evaluation that this one does not write
+    are removed first, when ours), ``localization.json`` last."""
+    import contextlib
+    import os
+
+    from ..results.outfolder import is_localization_tum
+    from .colmap_localizer import TUM_FILES
+
+    for name in TUM_FILES.values():
+        if name not in files and is_localization_tum(d / name):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(d / name)
+    for name in files:
+        p = d / name
+        if os.path.lexists(p) and not is_localization_tum(p):
+            raise ValueError(f"result_dir: {p} exists and is not a trajectory file of ours; it is never "
+                             "overwritten: move it away and evaluate again")  # fmt: skip
+    for name, data in files.items():
+        atomic_write_bytes(d / name, data)
+    atomic_write_bytes(d / "localization.json", (json.dumps(summary, indent=2) + "\n").encode())

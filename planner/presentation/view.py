@@ -309,6 +309,7 @@ def _read_localization(d, meta):
     the file and the key (never its content)."""
     from field.safe_io import read_bounded
 
+    from ..evaluation.colmap_localizer import COLMAP_FAILURE_NAMES
     from ..evaluation.localization import FAILURE_NAMES
     from ..limits import MAX_EVAL_POSES, MAX_LOCALIZATION_FILE_BYTES
 
@@ -353,7 +354,7 @@ def _read_localization(d, meta):
     positions = np.array(pos, dtype=np.float64).reshape(S, 3)
     error = _number_list(loc, "position_error_m", per.get("position_error_m"), S, allow_none=True)
     status = per.get("status", ["ok"] * S)
-    names = set(FAILURE_NAMES.values())
+    names = set(FAILURE_NAMES.values()) | set(COLMAP_FAILURE_NAMES.values())  # either localizer's
     if not isinstance(status, list) or len(status) != S:
         raise _localization_error(loc, f"per_pose.status must be a list of {S} names")
     for i, s in enumerate(status):

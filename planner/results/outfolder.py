@@ -88,8 +88,9 @@ def _record_names(meta):
 
 def _is_companion(path):
     """``path`` is a file a later command of ours added to the folder: a ``localization.json`` of
-    ``planner evaluate`` (its first key ``result_dir``) or a ``view.html`` of ``planner view``
-    (its ``<title>...: 3D view</title>``)."""
+    ``planner evaluate`` (its first key ``result_dir``), the TUM trajectories of ``planner
+    evaluate --localizer colmap`` (:func:`is_localization_tum`) or a ``view.html`` of ``planner
+    view`` (its ``<title>...: 3D view</title>``)."""
     import os
     import stat
 
@@ -104,7 +105,34 @@ def _is_companion(path):
         return head.startswith(b'{\n  "result_dir": ')
     if path.name == "view.html":
         return b": 3D view</title>" in head and b"<html" in head.lower()
+    if path.name in _localization_tum_names():
+        return is_localization_tum(path)
     return _is_export(path)
+
+
+def _localization_tum_names():
+    from ..evaluation.colmap_localizer import TUM_FILES
+
+    return set(TUM_FILES.values())
+
+
+def is_localization_tum(path):
+    """``path`` is a regular file (not a symlink) whose first line is the marker line of the TUM
+    trajectories of ``planner evaluate --localizer colmap``
+    (:data:`planner.evaluation.colmap_localizer.TUM_MARKER`)."""
+    import os
+    import stat
+
+    from ..evaluation.colmap_localizer import TUM_MARKER
+
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return False
+        with open(path, "rb") as fh:
+            head = fh.read(len(TUM_MARKER) + 2)
+    except OSError:
+        return False
+    return head.startswith(TUM_MARKER.encode() + b":")
 
 
 def _is_export(path):
