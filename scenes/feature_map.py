@@ -25,7 +25,9 @@ Arrays (world frame, m)
 from __future__ import annotations
 
 import io
+import json
 import logging
+import math
 import os
 import zipfile
 from dataclasses import dataclass
@@ -34,8 +36,8 @@ import numpy as np
 
 from .tolerances import FEATURE_DB_MAX_BYTES, FEATURE_MAP_MAX_BYTES, FEATURE_MAP_MAX_DESCRIPTORS
 
-__all__ = ["FeatureMap", "feature_map_from_colmap", "load_feature_map", "find_database", "DESCRIPTOR_SIZE",
-           "NO_DESCRIPTORS"]  # fmt: skip
+__all__ = ["FeatureMap", "feature_map_from_colmap", "feature_map_from_reconstruction", "load_feature_map",
+           "find_descriptors", "DESCRIPTOR_SIZE", "NO_DESCRIPTORS"]  # fmt: skip
 
 log = logging.getLogger(__name__)
 
@@ -43,8 +45,14 @@ log = logging.getLogger(__name__)
 DESCRIPTOR_SIZE = 128
 #: The start of the error for a map (model, database, file) that carries no descriptors.
 NO_DESCRIPTORS = "map has no descriptors"
-#: The database file names looked for beside a model folder (:func:`find_database`).
+#: The database file names looked for beside a model folder (:func:`find_descriptors`).
 DATABASE_NAMES = ("database.db",)
+#: The per-point descriptors file of :mod:`scenes.reconstruction` (``point3D_ids (M,) int64``,
+#: ``descriptors (M, 128) uint8``: the mean of each track's descriptors).
+POINT_DESCRIPTORS_FILE = "descriptors.npz"
+#: The report of :mod:`scenes.reconstruction` beside its ``sparse/`` model (its ``alignment``
+#: holds ``landmarks.scale`` and ``landmarks.transform``, model -> world).
+RECONSTRUCTION_REPORT = "reconstruction.json"
 
 _FORMAT = "fisher-field-planner feature map 1"
 _KEYS = ("format", "points", "point_ids", "descriptors", "owners")
@@ -129,15 +137,18 @@ def _check_arrays(points, point_ids, descriptors, owners, where):
 # -- from a COLMAP reconstruction ----------------------------------------------------------------
 
 
-def find_database(model_path):
-    """The COLMAP database of a model folder: ``database.db`` in the folder, its parent or its
-    grandparent (``project/database.db`` with ``project/sparse`` or ``project/sparse/0``), or None."""
+def find_descriptors(model_path):
+    """The descriptor source of a model folder, or None: a COLMAP ``database.db`` in the folder,
+    its parent or its grandparent (``project/database.db`` with ``project/sparse`` or
+    ``project/sparse/0``) or in ``work/`` beside the folder, else a ``descriptors.npz`` (one
+    descriptor per point, :mod:`scenes.reconstruction`'s) in the folder or its parent."""
     d = os.path.abspath(os.fspath(model_path))
-    for folder in (d, os.path.dirname(d), os.path.dirname(os.path.dirname(d))):
-        for name in DATABASE_NAMES:
-            p = os.path.join(folder, name)
-            if os.path.lexists(p):
-                return p
+    up = os.path.dirname(d)
+    for p in (*(os.path.join(f, n) for f in (d, up, os.path.dirname(up)) for n in DATABASE_NAMES),
+              *(os.path.join(up, "work", n) for n in DATABASE_NAMES),
+              *(os.path.join(f, POINT_DESCRIPTORS_FILE) for f in (d, up))):  # fmt: skip
+        if os.path.lexists(p):
+            return p
     return None
 
 
@@ -183,14 +194,16 @@ def _read_database(db_path):
     return names, out
 
 
-def feature_map_from_colmap(model_path, database_path=None, scale=1.0, transform=None, min_track_length=2,
+def feature_map_from_colmap(model_path, descriptors_path=None, scale=1.0, transform=None, min_track_length=2,
                             max_reprojection_error=None):  # fmt: skip
     """The :class:`FeatureMap` of a COLMAP reconstruction (module docstring).
 
     Parameters
     ----------
     model_path : the model folder (``cameras``, ``images``, ``points3D`` .bin or .txt)
-    database_path : its COLMAP database, or None: :func:`find_database` beside the model
+    descriptors_path : its COLMAP database (the descriptors of every track element), or a
+        ``descriptors.npz`` of one descriptor per point (:mod:`scenes.reconstruction`), or None:
+        :func:`find_descriptors` beside the model
     scale, transform : the similarity model -> world (``x_world = A (scale x_model) + t``, as
         ``landmarks.scale`` / ``landmarks.transform``)
     min_track_length, max_reprojection_error : the point filters of :func:`scenes.colmap.load_colmap`
@@ -198,18 +211,37 @@ def feature_map_from_colmap(model_path, database_path=None, scale=1.0, transform
     Raises
     ------
     ValueError
-        ``map has no descriptors: ...`` (no database, no descriptors in it, no point of the model
-        with a descriptor), ``database: ...`` (unreadable, not COLMAP's, of another model),
-        :class:`scenes.colmap.ColmapError` for the model and the arguments.
+        ``map has no descriptors: ...`` (no database or descriptors file, none in it, no point of
+        the model with a descriptor), ``database: ...`` (unreadable, not COLMAP's, of another
+        model), :class:`scenes.colmap.ColmapError` for the model and the arguments.
     """
-    from .colmap import load_colmap, read_colmap
+    from .colmap import load_colmap
 
     model = load_colmap(model_path, min_track_length, max_reprojection_error, scale, transform)
-    db = database_path if database_path is not None else find_database(model.path)
-    if db is None:
-        raise ValueError(f"{NO_DESCRIPTORS}: no COLMAP database ({' or '.join(DATABASE_NAMES)}) beside the model "
-                         f"{model.path} (a map for the real localizer needs the database its features were "
-                         "extracted into)")  # fmt: skip
+    src = os.fspath(descriptors_path) if descriptors_path is not None else find_descriptors(model.path)
+    if src is None:
+        raise ValueError(f"{NO_DESCRIPTORS}: no COLMAP database ({' or '.join(DATABASE_NAMES)}) or "
+                         f"{POINT_DESCRIPTORS_FILE} beside the model {model.path} (a map for the real localizer needs "
+                         "the database its features were extracted into)")  # fmt: skip
+    if src.endswith(".npz"):
+        owners, desc = _point_descriptors(model, src)
+    else:
+        owners, desc = _track_descriptors(model, src)
+    if len(desc) == 0:
+        raise ValueError(f"{NO_DESCRIPTORS}: no point of the model {model.path} has a descriptor in {src}")
+    has = np.bincount(owners, minlength=len(model.points)) > 0
+    keep = np.flatnonzero(has)
+    remap = np.cumsum(has) - 1
+    log.info("feature map of %s: %d points (%d without a descriptor dropped), %d descriptors from %s",
+             model.path, len(keep), int((~has).sum()), len(desc), src)  # fmt: skip
+    return FeatureMap(points=np.ascontiguousarray(model.points[keep]), point_ids=model.point_ids[keep].astype(np.int64),
+                      descriptors=desc, owners=remap[owners].astype(np.int64), source=str(model.path))  # fmt: skip
+
+
+def _track_descriptors(model, db):
+    """``(owners (D,), descriptors (D, 128))``: every track element's descriptor from the database."""
+    from .colmap import read_colmap
+
     names, descs = _read_database(db)
     rec = read_colmap(model.path)
     for iid in model.image_ids:
@@ -225,17 +257,45 @@ def feature_map_from_colmap(model_path, database_path=None, scale=1.0, transform
                 continue
             owners.append(k)
             rows.append(d[int(e.point2D_idx)])
-    if not rows:
-        raise ValueError(f"{NO_DESCRIPTORS}: no point of the model {model.path} has a descriptor in {db}")
-    owners = np.asarray(owners, dtype=np.int64)
-    desc = np.stack(rows).astype(np.uint8)
-    has = np.bincount(owners, minlength=len(model.points)) > 0
-    keep = np.flatnonzero(has)
-    remap = np.cumsum(has) - 1
-    log.info("feature map of %s: %d points (%d without a descriptor dropped), %d descriptors from %s",
-             model.path, len(keep), int((~has).sum()), len(desc), db)  # fmt: skip
-    return FeatureMap(points=np.ascontiguousarray(model.points[keep]), point_ids=model.point_ids[keep].astype(np.int64),
-                      descriptors=desc, owners=remap[owners].astype(np.int64), source=str(model.path))  # fmt: skip
+    desc = np.stack(rows).astype(np.uint8) if rows else np.zeros((0, DESCRIPTOR_SIZE), dtype=np.uint8)
+    return np.asarray(owners, dtype=np.int64), desc
+
+
+def _point_descriptors(model, path):
+    """``(owners (D,), descriptors (D, 128))`` from a per-point ``descriptors.npz``."""
+    a = _read_npz(path, "descriptors", ("point3D_ids", "descriptors"), "is not a descriptors file")
+    ids, desc = a["point3D_ids"], a["descriptors"]
+    if ids.ndim != 1 or ids.dtype.kind not in "iu" or desc.dtype != np.uint8 or desc.shape != (len(ids), DESCRIPTOR_SIZE):
+        raise ValueError(f"descriptors: {path}: expected point3D_ids (M,) integers and descriptors (M, "
+                         f"{DESCRIPTOR_SIZE}) uint8, got {ids.dtype} {ids.shape} and {desc.dtype} {desc.shape}")
+    order = np.argsort(ids, kind="stable")
+    ids, desc = ids[order].astype(np.int64), desc[order]
+    pos = np.searchsorted(ids, model.point_ids)
+    pos = np.minimum(pos, max(len(ids) - 1, 0))
+    found = np.flatnonzero(ids[pos] == model.point_ids) if len(ids) else np.zeros(0, dtype=np.int64)
+    return found.astype(np.int64), np.ascontiguousarray(desc[pos[found]])
+
+
+def feature_map_from_reconstruction(folder):
+    """The :class:`FeatureMap` of a reconstruction folder of :mod:`scenes.reconstruction`
+    (``sparse/``, ``descriptors.npz`` or a database, ``reconstruction.json`` whose ``alignment``
+    gives ``landmarks.scale`` / ``landmarks.transform``), in the world frame."""
+    from field.safe_io import read_bounded
+
+    from .tolerances import YAML_MAX_BYTES
+
+    folder = os.fspath(folder)
+    report = os.path.join(folder, RECONSTRUCTION_REPORT)
+    try:
+        doc = json.loads(read_bounded(report, "reconstruction", YAML_MAX_BYTES).decode("utf-8"))
+        align = doc["alignment"]
+        scale, transform = float(align["landmarks.scale"]), align["landmarks.transform"]
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ValueError) and str(exc).startswith("reconstruction:"):
+            raise
+        raise ValueError(f"reconstruction: {report} is not a reconstruction report with an alignment "
+                         f"({type(exc).__name__})") from None  # fmt: skip
+    return feature_map_from_colmap(os.path.join(folder, "sparse"), None, scale, transform, 1)
 
 
 # -- the .npz file -------------------------------------------------------------------------------
@@ -249,38 +309,47 @@ def load_feature_map(path):
     against that budget before it is read (a compressed member cannot expand past it); no pickles.
     ``ValueError`` naming ``map`` and the file (``map has no descriptors: ...`` when it lacks them).
     """
-    from field.safe_io import read_bounded
-
     path = os.fspath(path)
-    data = read_bounded(path, "map", FEATURE_MAP_MAX_BYTES)
-    try:
-        with zipfile.ZipFile(io.BytesIO(data)) as zf:
-            members = {i.filename: i for i in zf.infolist()}
-            expanded = sum(i.file_size for i in members.values())
-            if expanded > FEATURE_MAP_MAX_BYTES:
-                raise ValueError(f"map: {path} expands to {expanded} bytes, more than the limit {FEATURE_MAP_MAX_BYTES}")
-            if "descriptors.npy" not in members:
-                raise ValueError(f"{NO_DESCRIPTORS}: {path} holds no descriptors array")
-            arrays = {}
-            for key in _KEYS:
-                if f"{key}.npy" not in members:
-                    raise ValueError(f"map: {path} is not a feature map (no {key!r} array)")
-                arrays[key] = _read_member(zf, members[f"{key}.npy"], path, key)
-    except zipfile.BadZipFile:
-        raise ValueError(f"map: {path} is not a feature map (.npz) file") from None
-    except (OSError, EOFError) as exc:
-        raise ValueError(f"map: {path} is corrupt ({type(exc).__name__})") from None
-    except ValueError as exc:
-        if str(exc).startswith(("map:", NO_DESCRIPTORS)):
-            raise
-        raise ValueError(f"map: {path} is corrupt ({exc})") from None
+    arrays = _read_npz(path, "map", _KEYS, "is not a feature map")
     if arrays["format"].shape != () or arrays["format"].dtype.kind != "U" or str(arrays["format"]) != _FORMAT:
         raise ValueError(f"map: {path} is not a feature map of this version (format {_FORMAT!r} expected)")
     return FeatureMap(points=arrays["points"], point_ids=arrays["point_ids"], descriptors=arrays["descriptors"],
                       owners=arrays["owners"], source=path)  # fmt: skip
 
 
-def _read_member(zf, info, path, key):
+def _read_npz(path, what, keys, not_ours):
+    """``{key: array}`` of the ``keys`` of an ``.npz`` (bounded: module docstring of
+    :func:`load_feature_map`); ``ValueError`` naming ``what`` and ``path``, ``map has no
+    descriptors: ...`` when ``descriptors`` is asked for and missing."""
+    from field.safe_io import read_bounded
+
+    data = read_bounded(path, what, FEATURE_MAP_MAX_BYTES)
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            members = {i.filename: i for i in zf.infolist()}
+            expanded = sum(i.file_size for i in members.values())
+            if expanded > FEATURE_MAP_MAX_BYTES:
+                raise ValueError(f"{what}: {path} expands to {expanded} bytes, more than the limit "
+                                 f"{FEATURE_MAP_MAX_BYTES}")  # fmt: skip
+            if "descriptors" in keys and "descriptors.npy" not in members:
+                raise ValueError(f"{NO_DESCRIPTORS}: {path} holds no descriptors array")
+            arrays = {}
+            for key in keys:
+                if f"{key}.npy" not in members:
+                    raise ValueError(f"{what}: {path} {not_ours} (no {key!r} array)")
+                arrays[key] = _read_member(zf, members[f"{key}.npy"], f"{what}: {path}", key)
+    except zipfile.BadZipFile:
+        raise ValueError(f"{what}: {path} {not_ours} (not an .npz file)") from None
+    except (OSError, EOFError, zipfile.LargeZipFile) as exc:
+        raise ValueError(f"{what}: {path} is corrupt ({type(exc).__name__})") from None
+    except ValueError as exc:
+        if str(exc).startswith((f"{what}:", NO_DESCRIPTORS)):
+            raise
+        raise ValueError(f"{what}: {path} is corrupt ({exc})") from None
+    return arrays
+
+
+def _read_member(zf, info, where, key):
     """One ``.npy`` member of the zip: its header first (no object dtype; the shape's bytes must
     fit in the member), then the data, so a lying header cannot make the read allocate."""
     fmt = np.lib.format
@@ -291,15 +360,15 @@ def _read_member(zf, info, path, key):
         elif version in ((2, 0), (3, 0)):
             shape, fortran, dtype = fmt.read_array_header_2_0(fh)
         else:
-            raise ValueError(f"map: {path}: array {key!r} has an unknown .npy version {version}")
+            raise ValueError(f"{where}: array {key!r} has an unknown .npy version {version}")
         if dtype.hasobject:
-            raise ValueError(f"map: {path}: array {key!r} holds Python objects (refused: no pickles)")
-        nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            raise ValueError(f"{where}: array {key!r} holds Python objects (refused: no pickles)")
+        nbytes = math.prod(int(n) for n in shape) * dtype.itemsize
         if nbytes > info.file_size:
-            raise ValueError(f"map: {path}: array {key!r} claims {nbytes} bytes in a {info.file_size}-byte member")
+            raise ValueError(f"{where}: array {key!r} claims {nbytes} bytes in a {info.file_size}-byte member")
         raw = fh.read(nbytes)
     if len(raw) != nbytes:
-        raise ValueError(f"map: {path}: array {key!r} is truncated")
+        raise ValueError(f"{where}: array {key!r} is truncated")
     a = np.frombuffer(raw, dtype=dtype)
     a = a.reshape(shape, order="F" if fortran else "C")
     return np.array(a, dtype=dtype.newbyteorder("=")) if dtype.byteorder not in ("=", "|") else a.copy()

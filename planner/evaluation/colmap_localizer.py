@@ -445,13 +445,11 @@ def map_cache_dir():
     return os.path.join(base, "fisher-field-planner", "maps")
 
 
-def scene_map_key(world, camera, recipe=None):
+def scene_map_key(world, recipe=None):
     """SHA-256 (hex) of what a scene's reconstructed map depends on: the mesh's triangles, the faces'
-    "textured" tags, the solids, the camera's pinhole intrinsics and the reconstruction's
-    ``recipe`` (a JSON-able dict: survey and renderer settings, the code's version)."""
+    "textured" tags, the solids and the reconstruction's ``recipe`` (a JSON-able dict: the survey
+    and renderer settings, the pycolmap version)."""
     import hashlib
-
-    from scenes.render import Intrinsics
 
     geometry = world.geometry if hasattr(world, "geometry") else world
     h = hashlib.sha256(b"fisher-field-planner scene map 1\0")
@@ -460,8 +458,6 @@ def scene_map_key(world, camera, recipe=None):
     h.update(tri.tobytes())
     h.update(np.ascontiguousarray(np.asarray(geometry.textured, dtype=bool)).tobytes())
     h.update(repr([(b.center, b.half_extents, b.rotation) for b in geometry.solids]).encode())
-    K = Intrinsics.of(camera)
-    h.update(repr((K.fx, K.fy, K.cx, K.cy, K.width, K.height)).encode())
     h.update(json.dumps(recipe or {}, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -469,7 +465,7 @@ def scene_map_key(world, camera, recipe=None):
 MAP_FILE = "map.npz"
 
 
-def cached_scene_map(world, camera, build, recipe=None, cache_dir=None):
+def cached_scene_map(world, build, recipe=None, cache_dir=None):
     """The scene's :class:`scenes.feature_map.FeatureMap` from the cache (``cache_dir`` or
     :func:`map_cache_dir`, folder :func:`scene_map_key`), made by ``build(folder)`` on first use.
 
@@ -485,7 +481,7 @@ def cached_scene_map(world, camera, build, recipe=None, cache_dir=None):
     from scenes.feature_map import load_feature_map
 
     root = os.fspath(cache_dir) if cache_dir is not None else map_cache_dir()
-    key = scene_map_key(world, camera, recipe)
+    key = scene_map_key(world, recipe)
     entry = os.path.join(root, key)
     if os.path.lexists(entry):
         return _cached(entry, load_feature_map)
@@ -521,26 +517,47 @@ def _cached(entry, load):
             from None
 
 
-def localization_map(scenario, world, camera, cache_dir=None):
+def localization_map(scenario, world, cache_dir=None, scenario_path=None):
     """The :class:`scenes.feature_map.FeatureMap` the real localizer uses for a scenario (module
-    docstring): its own COLMAP model (``landmarks.source: colmap``, descriptors from its database),
-    else the scene's reconstructed map from the cache."""
+    docstring): its own COLMAP model (``landmarks.source: colmap``, descriptors from its database
+    or :mod:`scenes.reconstruction`'s ``descriptors.npz`` beside it), else the scene's map from the
+    cache, reconstructed on first use from the scenario file ``scenario_path``."""
     spec = scenario.landmarks
     if spec.source == "colmap":
         from scenes.feature_map import feature_map_from_colmap
 
         return feature_map_from_colmap(spec.path, None, spec.scale, spec.transform, spec.min_track_length,
                                        spec.max_reprojection_error)  # fmt: skip
-    build, recipe = _scene_reconstruction(world, camera)
-    return cached_scene_map(world, camera, build, recipe, cache_dir)
+    build, recipe = _scene_reconstruction(scenario_path)
+    return cached_scene_map(world, build, recipe, cache_dir)
 
 
-def _scene_reconstruction(world, camera):
-    """``(build(folder) -> FeatureMap, recipe)`` of the scene's map (:mod:`scenes.reconstruction`)."""
+def _scene_reconstruction(scenario_path):
+    """``(build(folder) -> FeatureMap, recipe)`` of the scene's map: :mod:`scenes.reconstruction`'s
+    survey (its default :class:`~scenes.reconstruction.SurveyOptions`) of the scenario file."""
+    from dataclasses import asdict
+
     try:
         from scenes import reconstruction
     except ImportError:
         raise ValueError("localizer: this scenario has no COLMAP model (landmarks.source is not colmap) and this "
                          "installation cannot reconstruct the scene's map (scenes.reconstruction is missing); "
                          "pass a map (--map FILE.npz)") from None
-    return reconstruction.scene_map_builder(world, camera)
+    import pycolmap
+
+    from scenes.feature_map import feature_map_from_reconstruction
+
+    if scenario_path is None:
+        raise ValueError("localizer: the scene's map is reconstructed from the scenario file; pass scenario_path "
+                         "(or a map, --map FILE.npz)")  # fmt: skip
+    options = reconstruction.SurveyOptions()
+    recipe = {"builder": "scenes.reconstruction.reconstruct_scenario", "survey": asdict(options),
+              "pycolmap": str(pycolmap.__version__)}  # fmt: skip
+
+    def build(folder):
+        log.warning("localizer: reconstructing the scene's map (first use; %d survey images, about a minute)",
+                    options.n_images)  # fmt: skip
+        reconstruction.reconstruct_scenario(os.fspath(scenario_path), folder, options)
+        return feature_map_from_reconstruction(folder)
+
+    return build, recipe

@@ -330,7 +330,7 @@ class ColmapEvaluation:
 
 
 def evaluate_path_colmap(scenario, world, positions, rotations, spacing=DEFAULT_SPACING, feature_map=None,
-                         options=None, cache_dir=None):  # fmt: skip
+                         options=None, cache_dir=None, scenario_path=None):  # fmt: skip
     """Localize along a path with the real localizer (:mod:`planner.evaluation.colmap_localizer`).
 
     Parameters
@@ -340,7 +340,7 @@ def evaluate_path_colmap(scenario, world, positions, rotations, spacing=DEFAULT_
     spacing : float, m, between the localized poses (:func:`resample_path`)
     feature_map : a :class:`scenes.feature_map.FeatureMap`, the path of its ``.npz``, or None:
         :func:`planner.evaluation.colmap_localizer.localization_map` (the scenario's COLMAP model,
-        else the scene's cached reconstruction)
+        else the scene's cached reconstruction of the scenario file ``scenario_path``)
     options : ColmapLocalizerOptions or None; cache_dir : the map cache folder (None: the default)
 
     Returns
@@ -369,7 +369,7 @@ def evaluate_path_colmap(scenario, world, positions, rotations, spacing=DEFAULT_
     t, R = resample_path(positions, rotations, spacing)
     camera = localization_camera(scenario)
     if feature_map is None:
-        fmap = localization_map(scenario, world, camera, cache_dir)
+        fmap = localization_map(scenario, world, cache_dir, scenario_path)
     elif isinstance(feature_map, FeatureMap):
         fmap = feature_map
     else:
@@ -419,7 +419,7 @@ def evaluate_result_dir(result_dir, seed=None, spacing=DEFAULT_SPACING, occlusio
         from .colmap_localizer import ColmapLocalizerOptions, tum_files
 
         options = ColmapLocalizerOptions(**{"seed": seed % 2**31, **overrides})
-        ev = evaluate_path_colmap(scenario, world, t, R, spacing, feature_map, options, cache_dir)
+        ev = evaluate_path_colmap(scenario, world, t, R, spacing, feature_map, options, cache_dir, d / "scenario.yaml")
         files = {name: text.encode() for name, text in tum_files(ev.localization, meta.get("run_id")).items()}
     else:
         ev = evaluate_path(scenario, world, t, R, seed, spacing=spacing, occlusion=occlusion, **overrides)

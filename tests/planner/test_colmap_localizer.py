@@ -149,7 +149,8 @@ def test_map_without_descriptors_is_refused(tmp_path):
     from scenes.feature_map import feature_map_from_colmap, load_feature_map
 
     model = ROOT / "scenes" / "examples" / "colmap_room" / "sparse"
-    with pytest.raises(ValueError, match=r"^map has no descriptors: no COLMAP database \(database.db\) beside the "
+    with pytest.raises(ValueError, match=r"^map has no descriptors: no COLMAP database \(database.db\) or "
+                                         r"descriptors.npz beside the "
                                          rf"model {model}"):  # fmt: skip
         feature_map_from_colmap(model)
     p = tmp_path / "nodesc.npz"
@@ -333,3 +334,51 @@ def test_cli_colmap_map_without_descriptors_is_one_line(plan_dir, tmp_path):
                           "--map", str(p)], capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
     assert out.returncode == 1
     assert out.stderr == f"error: map has no descriptors: {p} holds no descriptors array\n"
+
+
+def test_feature_map_from_a_reconstruction_folder_with_per_point_descriptors(recon, fmap, tmp_path):
+    """The layout of scenes.reconstruction: ``sparse/``, ``descriptors.npz`` (one mean descriptor
+    per point), ``reconstruction.json`` with the alignment: the same world points, one descriptor
+    each, the one given for its id."""
+    import shutil
+
+    from scenes.feature_map import feature_map_from_reconstruction
+
+    model, _, T = recon
+    shutil.copytree(model, tmp_path / "sparse")
+    ids = fmap.point_ids[::-1].copy()  # any order
+    desc = np.stack([fmap.descriptors[fmap.owners == k][0] for k in range(fmap.n_points)])[::-1].copy()
+    np.savez_compressed(tmp_path / "descriptors.npz", point3D_ids=ids, descriptors=desc)
+    (tmp_path / "reconstruction.json").write_text(json.dumps({"alignment": {"landmarks.scale": 1.0,
+                                                                            "landmarks.transform": T.tolist()}}))
+    m = feature_map_from_reconstruction(tmp_path)
+    np.testing.assert_array_equal(m.point_ids, fmap.point_ids)
+    np.testing.assert_allclose(m.points, fmap.points, atol=1e-9)
+    np.testing.assert_array_equal(m.owners, np.arange(fmap.n_points))
+    np.testing.assert_array_equal(m.descriptors, desc[::-1])
+
+
+def test_scene_map_cache_builds_once_and_never_touches_a_foreign_entry(world, fmap, tmp_path):
+    from planner.evaluation.colmap_localizer import cached_scene_map, scene_map_key
+
+    calls = []
+
+    def build(folder):
+        assert os.listdir(folder) == []  # a new, empty folder
+        calls.append(folder)
+        return fmap
+
+    a = cached_scene_map(world, build, {"v": 1}, cache_dir=tmp_path)
+    b = cached_scene_map(world, build, {"v": 1}, cache_dir=tmp_path)
+    assert len(calls) == 1 and not os.path.exists(calls[0])  # the temporary folder was renamed into place
+    key = scene_map_key(world, {"v": 1})
+    assert sorted(os.listdir(tmp_path)) == [key] and sorted(os.listdir(tmp_path / key)) == ["map.npz", "recipe.json"]
+    np.testing.assert_array_equal(a.descriptors, fmap.descriptors)
+    np.testing.assert_array_equal(b.points, fmap.points)
+    other = scene_map_key(world, {"v": 2})
+    assert other != key
+    (tmp_path / other).mkdir()
+    (tmp_path / other / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match=rf"^map cache: {tmp_path / other} exists but is not a map of ours"):
+        cached_scene_map(world, build, {"v": 2}, cache_dir=tmp_path)
+    assert (tmp_path / other / "notes.txt").read_text() == "mine" and len(calls) == 1
