@@ -302,6 +302,17 @@ def test_evaluate_colmap_writes_localization_json_and_tum_files_that_evo_reads(p
     assert abs(stats["mean"] - doc["ape_position_mean_m"]) < 1e-6
     np.testing.assert_allclose(ref.positions_xyz, np.array(per["positions"])[np.array(per["status"]) != "no_pose"],
                                atol=1e-6)  # fmt: skip
+    # an inlier minimum no pose reaches: every pose fails so, and the 3D view reads those statuses
+    from planner.presentation.view import _read_localization
+
+    evaluate_result_dir(plan_dir, spacing=0.2, localizer="colmap", feature_map=mp, min_inliers=10**6)
+    strict = json.loads((plan_dir / "localization.json").read_text())
+    assert strict["per_pose"]["status"] == ["too_few_inliers"] * S and strict["success_rate"] == 0.0
+    assert strict["failures"] == {"no_pose": 0, "too_few_inliers": S, "error_above_threshold": 0}
+    assert strict["per_pose"]["n_inliers"] == per["n_inliers"]
+    _, err, status, _ = _read_localization(plan_dir, json.loads((plan_dir / "result.json").read_text()))
+    assert status == ["too_few_inliers"] * S
+    np.testing.assert_allclose(err, [np.nan if e is None else e for e in per["position_error_m"]], equal_nan=True)
     state = check_out_folder(plan_dir, force=True)  # the new files are ours: replaceable
     assert {"localization.json", "localization_estimated.tum", "localization_true.tum"} <= state.ours
     # a simulated evaluation afterwards removes the colmap trajectories (they would not match it)
