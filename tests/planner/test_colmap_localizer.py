@@ -393,3 +393,23 @@ def test_scene_map_cache_builds_once_and_never_touches_a_foreign_entry(world, fm
     with pytest.raises(ValueError, match=rf"^map cache: {tmp_path / other} exists but is not a map of ours"):
         cached_scene_map(world, build, {"v": 2}, cache_dir=tmp_path)
     assert (tmp_path / other / "notes.txt").read_text() == "mine" and len(calls) == 1
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"spacing": 1e-5, "localizer": "colmap"},
+     r"^spacing: 1e-05 m along the [0-9.]+ m path gives \d+ poses, more than 20000 for the colmap localizer \(an image "
+     r"each\); choose a larger --spacing$"),
+    ({"localizer": "colmap", "init": "previous"},
+     r"^localizer: .*unexpected keyword argument 'init' \(with --localizer colmap\)$"),
+    ({"localizer": "colmap", "occlusion": False}, r"^occlusion: the colmap localizer renders images"),
+    ({"feature_map": "x.npz"}, r"^feature_map: only used with the colmap localizer"),
+    ({"localizer": "Colmap"}, r"^localizer: expected one of simulated, colmap, got 'Colmap'$"),
+])  # fmt: skip
+def test_evaluate_refuses_bad_localizer_arguments_before_the_work(plan_dir, tmp_path, kwargs, message):
+    from planner.evaluation.evaluate import evaluate_result_dir
+
+    before = sorted(os.listdir(plan_dir))
+    kwargs = {"feature_map": str(tmp_path / "missing.npz"), **kwargs} if kwargs.get("localizer") == "colmap" else kwargs
+    with pytest.raises(ValueError, match=message):
+        evaluate_result_dir(plan_dir, **kwargs)
+    assert sorted(os.listdir(plan_dir)) == before
