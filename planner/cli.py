@@ -257,7 +257,7 @@ def _cmd_evaluate(args):
         ev = evaluate_result_dir(args.result_dir, seed=args.seed, spacing=args.spacing,
                                  occlusion=not args.no_occlusion, localizer=args.localizer, feature_map=args.map,
                                  **overrides)  # fmt: skip
-    except _known_errors() as exc:
+    except (*_known_errors(), ImportError) as exc:  # ImportError: --localizer colmap without pycolmap
         sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
     s = ev.summary()

@@ -296,8 +296,11 @@ class ColmapLocalizer:
     """
 
     def __init__(self, scene, feature_map, camera, options=None):
-        import pycolmap
-
+        try:
+            import pycolmap
+        except ImportError:
+            raise ImportError("--localizer colmap needs pycolmap, an optional dependency: pip install -e "
+                              "'.[colmap]' (or pip install pycolmap)") from None
         from scenes.feature_map import FeatureMap
         from scenes.render import Intrinsics, Renderer
 
