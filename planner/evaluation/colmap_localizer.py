@@ -315,7 +315,12 @@ class ColmapLocalizer:
         ext = pycolmap.FeatureExtractionOptions()
         ext.num_threads = 1
         ext.sift.max_num_features = int(self.options.max_features)
-        self.extractor = pycolmap.FeatureExtractor.create(ext, device=pycolmap.Device.cpu)
+        level = pycolmap.logging.minloglevel
+        pycolmap.logging.minloglevel = max(level, 1)  # not glog's "Creating SIFT CPU feature extractor" line
+        try:
+            self.extractor = pycolmap.FeatureExtractor.create(ext, device=pycolmap.Device.cpu)
+        finally:
+            pycolmap.logging.minloglevel = level
         est = pycolmap.AbsolutePoseEstimationOptions()
         est.ransac.max_error = float(self.options.ransac_max_error)
         est.ransac.random_seed = int(self.options.seed)
