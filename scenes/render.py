@@ -354,14 +354,17 @@ class Renderer:
 
     def _first_faces(self, R, c, rays_cam):
         """Face index (P,) int64 (-1: none) of the first hit of the rays ``rays_cam @ R.T`` from ``c``."""
-        d = rays_cam @ R.T
+        d = np.empty(rays_cam.shape, dtype=np.float32)
+        _world_rays(R, rays_cam, d)  # not a BLAS matmul: its worker threads contend with numba's
         wrap = getattr(self.intersector, "_scene", None) if self.engine == "embree" else None
         if wrap is not None and hasattr(wrap, "scene") and hasattr(wrap, "origin"):
             # trimesh's Embree wrapper without its per-call unitize and copies (the rays are unit)
             o = np.empty(d.shape, dtype=np.float32)
             o[:] = ((np.asarray(c, dtype=np.float64) - wrap.origin) * wrap.scale).astype(np.float32)
-            return np.asarray(wrap.scene.run(o, d.astype(np.float32)), dtype=np.int64)
-        return np.asarray(self.intersector.intersects_first(np.broadcast_to(c, d.shape), d), dtype=np.int64)
+            return np.asarray(wrap.scene.run(o, d), dtype=np.int64)
+        d64 = np.empty(rays_cam.shape)
+        _world_rays(R, rays_cam, d64)
+        return np.asarray(self.intersector.intersects_first(np.broadcast_to(c, d.shape), d64), dtype=np.int64)
 
     def _trace(self, R, t, K, tex, antialias):
         """Per image: faces (N, P), distances (N, P) and, with ``tex``, intensities (N, P) uint8."""
@@ -427,6 +430,14 @@ class Renderer:
             return images
         z = pixel_rays(K)[..., 2]
         return images, (dist.reshape(shape) * z[None]).astype(np.float32)
+
+
+@njit(cache=True, parallel=True)
+def _world_rays(R, rays_cam, out):
+    """``out[p] = R @ rays_cam[p]`` for (P, 3) rays (``out`` float32 or float64)."""
+    for p in prange(rays_cam.shape[0]):
+        for a in range(3):
+            out[p, a] = R[a, 0] * rays_cam[p, 0] + R[a, 1] * rays_cam[p, 1] + R[a, 2] * rays_cam[p, 2]
 
 
 @njit(cache=True, parallel=True)

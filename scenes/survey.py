@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Survey", "simulate_survey", "write_survey", "survey_gauge", "truth", "DEFAULT_SCENARIO"]
+__all__ = ["Survey", "simulate_survey", "write_survey", "survey_gauge", "truth", "survey_poses", "DEFAULT_SCENARIO"]
 
 DEFAULT_SCENARIO = os.path.join(os.path.dirname(__file__), "examples", "room.yaml")
 
@@ -120,6 +120,23 @@ def _loop_poses(n, bounds, height, seed):
         R = R_wc.T
         poses.append(np.column_stack([R, -R @ p]))
     return pos, np.array(poses)
+
+
+def survey_poses(bounds, n_images, camera_height=1.3, seed=0):
+    """The survey loop's camera poses for rendering: ``(R_world_cam (N, 3, 3), t_world_cam (N, 3))``.
+
+    An ellipse 1.2 m inside the ``bounds`` ((2, 3) m; x and y), at ``camera_height`` m (+-0.25 m),
+    the camera looking outwards with a swinging yaw (+-50 degrees), pitch -15..5 degrees; the
+    same poses as :func:`simulate_survey` flies (camera x right, y down, z forward).
+    """
+    if isinstance(n_images, bool) or not isinstance(n_images, (int, np.integer)) or n_images < 1:
+        raise ValueError(f"n_images: expected an int >= 1, got {n_images!r}")
+    lo, hi = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+    if np.any((hi - lo)[:2] <= 2.4):
+        raise ValueError(f"bounds: the loop keeps 1.2 m from the sides; need more than 2.4 m in x and y, got "
+                         f"{(hi - lo)[:2].tolist()}")  # fmt: skip
+    centers, cams = _loop_poses(int(n_images), (lo, hi), float(camera_height), seed)
+    return cams[:, :, :3].transpose(0, 2, 1).copy(), centers
 
 
 def _triangulate(P_list, uv_list):
