@@ -15,7 +15,14 @@ from scipy.spatial import cKDTree
 from field.safe_io import check_regular_file, read_bounded
 
 from .geometry import points_in_boxes
-from .tolerances import BOUNDS_TOL, INSIDE_TOL, LANDMARK_FILE_MAX_BYTES, MAX_LANDMARKS, SAMPLE_OVERSAMPLE
+from .tolerances import (
+    BOUNDS_TOL,
+    INSIDE_TOL,
+    LANDMARK_FILE_MAX_BYTES,
+    LANDMARK_INSIDE_TOL,
+    MAX_LANDMARKS,
+    SAMPLE_OVERSAMPLE,
+)
 
 __all__ = ["sample_landmarks", "load_landmarks", "reject_inside", "select_min_spacing"]
 
@@ -68,24 +75,33 @@ def select_min_spacing(points, min_spacing, seed=0):
     return np.flatnonzero(selected)
 
 
-def reject_inside(points, solids, what="landmarks"):
-    """Drop points that lie strictly inside a solid box, with a warning count.
+def reject_inside(points, solids, what="landmarks", tolerance=LANDMARK_INSIDE_TOL):
+    """Drop points that lie deep inside a solid box, with a warning count.
+
+    A point is dropped when it lies more than ``tolerance`` inside every face of some solid; a
+    point within ``tolerance`` of a solid's surface is kept (a reconstructed point a little
+    behind the wall it was seen on).
 
     Parameters
     ----------
     points : (M, 3) float64, m
     solids : sequence of :class:`~scenes.geometry.Box`
+    tolerance : float, m, >= 0 (default ``LANDMARK_INSIDE_TOL``; ``INSIDE_TOL`` for the strict test)
 
     Returns
     -------
     kept : (K, 3) float64
     keep : (M,) bool
     """
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
+            np.isfinite(tolerance) and tolerance >= 0):  # fmt: skip
+        raise ValueError(f"tolerance: must be a finite number >= 0 (m), got {tolerance!r}")
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    keep = ~points_in_boxes(pts, solids, INSIDE_TOL)
+    keep = ~points_in_boxes(pts, solids, max(float(tolerance), INSIDE_TOL))
     n_bad = int((~keep).sum())
     if n_bad:
-        log.warning("%s: rejected %d of %d inside solid obstacles", what, n_bad, len(pts))
+        log.warning("%s: rejected %d of %d more than %.3g m inside solid obstacles", what, n_bad, len(pts),
+                    float(tolerance))  # fmt: skip
     return pts[keep], keep
 
 

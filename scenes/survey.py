@@ -97,8 +97,9 @@ def truth(scenario_path=DEFAULT_SCENARIO):
     return w.landmarks.copy(), w.landmark_normals.copy()
 
 
-def _loop_poses(n, bounds, height, seed):
-    """Camera poses on an ellipse inside ``bounds``, looking outwards with a swinging yaw."""
+def _loop_poses(n, bounds, height, seed, facing="outward"):
+    """Camera poses on an ellipse inside ``bounds``, looking outwards (or inwards, across the
+    interior) with a swinging yaw."""
     rng = np.random.default_rng(seed)
     lo, hi = np.asarray(bounds, dtype=np.float64)
     c = (lo + hi) / 2
@@ -107,6 +108,8 @@ def _loop_poses(n, bounds, height, seed):
     pos = np.column_stack([c[0] + ax[0] * np.cos(s), c[1] + ax[1] * np.sin(s),
                            height + 0.25 * np.sin(3 * s)])  # fmt: skip
     yaw = np.arctan2(np.sin(s) * ax[0], np.cos(s) * ax[1]) + np.radians(50.0) * np.sin(5 * s)
+    if facing == "inward":
+        yaw = np.arctan2(c[1] - pos[:, 1], c[0] - pos[:, 0]) + np.radians(40.0) * np.sin(3 * s)
     yaw = yaw + rng.normal(0.0, np.radians(3.0), n)
     pitch = np.radians(-5.0) + np.radians(10.0) * np.sin(2 * s)
     fwd = np.column_stack([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
@@ -122,20 +125,24 @@ def _loop_poses(n, bounds, height, seed):
     return pos, np.array(poses)
 
 
-def survey_poses(bounds, n_images, camera_height=1.3, seed=0):
+def survey_poses(bounds, n_images, camera_height=1.3, seed=0, facing="outward"):
     """The survey loop's camera poses for rendering: ``(R_world_cam (N, 3, 3), t_world_cam (N, 3))``.
 
     An ellipse 1.2 m inside the ``bounds`` ((2, 3) m; x and y), at ``camera_height`` m (+-0.25 m),
-    the camera looking outwards with a swinging yaw (+-50 degrees), pitch -15..5 degrees; the
-    same poses as :func:`simulate_survey` flies (camera x right, y down, z forward).
+    pitch -15..5 degrees. ``facing="outward"``: the camera looks outwards with a swinging yaw
+    (+-50 degrees), the poses :func:`simulate_survey` flies; ``"inward"``: it looks towards the
+    loop's centre, across the interior, swinging +-40 degrees (far walls stay in view from pose
+    to pose: more overlap for a reconstruction). Camera x right, y down, z forward.
     """
+    if facing not in ("outward", "inward"):
+        raise ValueError(f"facing: expected 'outward' or 'inward', got {facing!r}")
     if isinstance(n_images, bool) or not isinstance(n_images, (int, np.integer)) or n_images < 1:
         raise ValueError(f"n_images: expected an int >= 1, got {n_images!r}")
     lo, hi = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
     if np.any((hi - lo)[:2] <= 2.4):
         raise ValueError(f"bounds: the loop keeps 1.2 m from the sides; need more than 2.4 m in x and y, got "
                          f"{(hi - lo)[:2].tolist()}")  # fmt: skip
-    centers, cams = _loop_poses(int(n_images), (lo, hi), float(camera_height), seed)
+    centers, cams = _loop_poses(int(n_images), (lo, hi), float(camera_height), seed, facing)
     return cams[:, :, :3].transpose(0, 2, 1).copy(), centers
 
 

@@ -63,3 +63,11 @@ PLY_MAX_HEADER_BYTES = 1 * 2**20
 #: (N images of W x H px; one byte each, plus float64 temporaries of one image at a time).
 RENDER_MAX_SIDE = 16_384
 RENDER_MAX_PIXELS = 1 << 30
+
+#: Loaded landmarks (``landmarks.source: file`` or ``colmap``) are rejected as "inside a solid"
+#: only when they lie more than this far inside every face of a solid box (m). Points of a real
+#: reconstruction scatter a few centimetres to either side of the surface they were seen on
+#: (scenes.reconstruction of the room example: 99 % within 5 cm of the true surfaces); a point
+#: just behind a wall is that wall's texture, not an outlier. Sampled landmarks lie on the
+#: surfaces exactly and keep the strict test (``INSIDE_TOL``).
+LANDMARK_INSIDE_TOL = 0.05
