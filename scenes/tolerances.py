@@ -64,6 +64,14 @@ PLY_MAX_HEADER_BYTES = 1 * 2**20
 RENDER_MAX_SIDE = 16_384
 RENDER_MAX_PIXELS = 1 << 30
 
+#: Loaded landmarks (``landmarks.source: file`` or ``colmap``) are rejected as "inside a solid"
+#: only when they lie more than this far inside every face of a solid box (m). Points of a real
+#: reconstruction scatter a few centimetres to either side of the surface they were seen on
+#: (scenes.reconstruction of the room example: 99 % within 5 cm of the true surfaces); a point
+#: just behind a wall is that wall's texture, not an outlier. Sampled landmarks lie on the
+#: surfaces exactly and keep the strict test (``INSIDE_TOL``).
+LANDMARK_INSIDE_TOL = 0.05
+
 #: Largest feature map file (``.npz``, :func:`scenes.feature_map.load_feature_map`; also the most
 #: bytes its arrays may expand to) and COLMAP database (:func:`scenes.feature_map.feature_map_from_colmap`)
 #: read, in bytes, and the most descriptors one map (or one database) may hold (128 bytes each:
