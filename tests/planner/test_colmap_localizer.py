@@ -413,3 +413,21 @@ def test_evaluate_refuses_bad_localizer_arguments_before_the_work(plan_dir, tmp_
     with pytest.raises(ValueError, match=message):
         evaluate_result_dir(plan_dir, **kwargs)
     assert sorted(os.listdir(plan_dir)) == before
+
+
+def test_map_from_scenes_reconstruction_localizes(world, tmp_path):
+    """The chain of issue 27 end to end on tiny images: scenes.reconstruction renders the survey
+    (the test's poses at 160x120), reconstructs and aligns it; its folder is the feature map (one
+    mean descriptor per point); the localizer finds the poses between the survey images."""
+    from planner.evaluation.colmap_localizer import ColmapLocalizer
+    from scenes.feature_map import feature_map_from_reconstruction
+    from scenes.reconstruction import SurveyOptions, reconstruct_scenario
+
+    opts = SurveyOptions(n_images=12, width=SMALL.width, height=SMALL.height, focal=SMALL.fx, threads=1)
+    report = reconstruct_scenario(ROOM, str(tmp_path), opts, poses=_survey())
+    m = feature_map_from_reconstruction(tmp_path)
+    assert m.n_points == report["points"] and m.n_descriptors == m.n_points
+    R, t = _poses_between()
+    res = ColmapLocalizer(world, m, SMALL).localize(R, t)
+    assert res.per_pose()["status"] == ["ok"] * 4, res.per_pose()
+    assert np.all(res.position_error < 0.05), res.position_error
