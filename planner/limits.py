@@ -104,8 +104,8 @@ COLMAP_MAX_ROTATION_ERROR_DEG = 5.0
 #: Lowe's ratio of the descriptor matching: best map point's distance below this times the second best.
 LOWE_RATIO = 0.8
 #: Image-descriptor x map-descriptor distances per chunk of the matcher: the float32 distances (4
-#: bytes each), their per-point minimum (4) and its partial sort's indices (8) bound its working
-#: memory to ~128 MiB whatever the image and the map.
+#: bytes each) and the mask of the best point's descriptors (1) bound its working memory to
+#: ~40 MiB whatever the image and the map.
 MATCH_CHUNK_PAIRS = 2**23
 #: Largest number of poses the real localizer is asked to localize along one path (each is a rendered
 #: image, SIFT and matching: about a second or two on these CPUs); a smaller spacing is refused.

@@ -8,8 +8,8 @@ resampled every ``spacing`` m by :func:`planner.evaluation.localization.resample
    once; the texture seed of the map's survey, :attr:`ColmapLocalizerOptions.texture_seed`);
 2. extract SIFT keypoints and descriptors (``pycolmap.FeatureExtractor``, CPU);
 3. match every descriptor to the map's (:func:`match_descriptors`: brute-force L2 nearest
-   neighbour over the map's descriptors, reduced per map point, Lowe's ratio test between the
-   best and the second-best *point*, one image keypoint per map point), vectorized in chunks of
+   neighbour over the map's descriptors, Lowe's ratio test between the nearest point and the
+   second-nearest *other* point, one image keypoint per map point), vectorized in chunks of
    :data:`planner.limits.MATCH_CHUNK_PAIRS` query-descriptor pairs;
 4. estimate the pose by ``pycolmap.estimate_and_refine_absolute_pose`` (LO-RANSAC P3P, then
    non-linear refinement) with the known intrinsics, RANSAC seeded
@@ -125,13 +125,12 @@ def _is_int(v):
 
 
 class _MapIndex:
-    """The map's descriptors as float32 with their squared norms, and each point's first row."""
+    """The map's descriptors as float32 with their squared norms."""
 
     def __init__(self, fmap):
         self.map = fmap
         self.desc = np.ascontiguousarray(fmap.descriptors, dtype=np.float32)  # (D, 128)
         self.norms = np.einsum("ij,ij->i", self.desc, self.desc)  # (D,)
-        self.starts = fmap.starts()  # (M,)
 
 
 def match_descriptors(query, index, ratio):
@@ -151,29 +150,28 @@ def match_descriptors(query, index, ratio):
     if not isinstance(index, _MapIndex):
         index = _MapIndex(index)
     q = np.ascontiguousarray(query, dtype=np.float32).reshape(-1, index.desc.shape[1])
-    Q, D, M = len(q), len(index.desc), len(index.starts)
+    Q, D, M = len(q), len(index.desc), index.map.n_points
     if Q == 0 or M < 2:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     qn = np.einsum("ij,ij->i", q, q)
-    step = max(1, MATCH_CHUNK_PAIRS // max(D, M))
+    step = max(1, MATCH_CHUNK_PAIRS // D)
+    owners = index.map.owners
     best_p = np.empty(Q, dtype=np.int64)
     best_d = np.empty(Q, dtype=np.float32)
     second_d = np.empty(Q, dtype=np.float32)
     rows = np.arange(min(Q, step))
     for lo in range(0, Q, step):
         hi = min(Q, lo + step)
-        d2 = q[lo:hi] @ index.desc.T  # (c, D)
+        r = rows[: hi - lo]
+        d2 = q[lo:hi] @ index.desc.T  # (c, D) squared distances ||q||^2 + ||d||^2 - 2 q.d
         d2 *= -2.0
         d2 += qn[lo:hi, None]
         d2 += index.norms[None, :]
-        per_point = np.minimum.reduceat(d2, index.starts, axis=1)  # (c, M): nearest descriptor of each point
-        two = np.argpartition(per_point, 1, axis=1)[:, :2]
-        r = rows[: hi - lo]
-        a, b = per_point[r, two[:, 0]], per_point[r, two[:, 1]]
-        first = a <= b
-        best_p[lo:hi] = np.where(first, two[:, 0], two[:, 1])
-        best_d[lo:hi] = np.where(first, a, b)
-        second_d[lo:hi] = np.where(first, b, a)
+        j = np.argmin(d2, axis=1)  # the nearest descriptor: its point is the nearest point
+        best_p[lo:hi] = owners[j]
+        best_d[lo:hi] = d2[r, j]
+        d2[owners[None, :] == best_p[lo:hi, None]] = np.inf  # the second-best *point*: another point's nearest
+        second_d[lo:hi] = d2.min(axis=1)
     best = np.sqrt(np.maximum(best_d, 0.0))
     second = np.sqrt(np.maximum(second_d, 0.0))
     keep = np.flatnonzero(best < ratio * second)

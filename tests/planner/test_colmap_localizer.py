@@ -431,3 +431,35 @@ def test_map_from_scenes_reconstruction_localizes(world, tmp_path):
     res = ColmapLocalizer(world, m, SMALL).localize(R, t)
     assert res.per_pose()["status"] == ["ok"] * 4, res.per_pose()
     assert np.all(res.position_error < 0.05), res.position_error
+
+
+def test_match_descriptors_equals_a_brute_force_loop():
+    """Random map points owning 1-4 descriptors each (a track's descriptors alike, as real ones
+    are): the matches are those of a plain loop (the nearest point by its nearest descriptor, the
+    ratio against the nearest *other* point, so a point's own descriptors never fail it; the
+    nearest query per point), in chunks smaller than the query count."""
+    from unittest import mock
+
+    from planner.evaluation import colmap_localizer
+    from planner.evaluation.colmap_localizer import match_descriptors
+    from scenes.feature_map import FeatureMap
+
+    rng = np.random.default_rng(5)
+    owners = np.repeat(np.arange(30), rng.integers(1, 5, 30)).astype(np.int64)
+    base = rng.integers(20, 236, (30, 128))
+    desc = np.clip(base[owners] + rng.integers(-6, 7, (len(owners), 128)), 0, 255).astype(np.uint8)
+    fm = FeatureMap(points=rng.normal(size=(30, 3)), point_ids=np.arange(30, dtype=np.int64), descriptors=desc,
+                    owners=owners)  # fmt: skip
+    near = desc[rng.integers(0, len(desc), 25)].astype(int) + rng.integers(-40, 41, (25, 128))
+    q = np.clip(np.vstack([near, rng.integers(0, 256, (15, 128))]), 0, 255).astype(np.uint8)
+    want = {}
+    for i, x in enumerate(q.astype(float)):
+        per = np.array([np.linalg.norm(desc[owners == p] - x, axis=1).min() for p in range(30)])
+        b = int(np.argmin(per))
+        second = np.min(np.delete(per, b))
+        if per[b] < 0.8 * second and (b not in want or per[b] < want[b][1]):
+            want[b] = (i, per[b])
+    with mock.patch.object(colmap_localizer, "MATCH_CHUNK_PAIRS", 7 * len(desc)):  # chunks of 7 queries
+        qi, pi = match_descriptors(q, fm, 0.8)
+    assert sorted(zip(qi.tolist(), pi.tolist())) == sorted((i, p) for p, (i, _) in want.items())
+    assert len(qi) >= 10
