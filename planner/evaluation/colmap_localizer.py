@@ -52,7 +52,7 @@ from ..limits import (COLMAP_MAX_POSITION_ERROR_M, COLMAP_MAX_ROTATION_ERROR_DEG
 
 __all__ = ["ColmapLocalizerOptions", "ColmapLocalizer", "ColmapLocalizationResult", "match_descriptors",
            "COLMAP_FAILURE_NAMES", "localization_map", "scene_map_key", "map_cache_dir", "tum_text",
-           "TUM_MARKER", "TUM_FILES"]  # fmt: skip
+           "TUM_MARKER", "TUM_FILES", "survey_texture_seed"]  # fmt: skip
 
 log = logging.getLogger(__name__)
 
@@ -536,6 +536,31 @@ def localization_map(scenario, world, cache_dir=None, scenario_path=None):
                                        spec.max_reprojection_error)  # fmt: skip
     build, recipe = _scene_reconstruction(scenario_path)
     return cached_scene_map(world, build, recipe, cache_dir)
+
+
+def survey_texture_seed(model_path):
+    """The texture seed the survey of a reconstruction was rendered with: ``seed`` of the
+    ``reconstruction.json`` of :mod:`scenes.reconstruction` beside the model folder (in it or its
+    parent), or None when there is none (the localizer must render the same texture to match)."""
+    from field.safe_io import read_bounded
+    from scenes.feature_map import RECONSTRUCTION_REPORT
+    from scenes.tolerances import YAML_MAX_BYTES
+
+    d = os.path.abspath(os.fspath(model_path))
+    for folder in (d, os.path.dirname(d)):
+        p = os.path.join(folder, RECONSTRUCTION_REPORT)
+        if not os.path.isfile(p):
+            continue
+        try:
+            seed = json.loads(read_bounded(p, "reconstruction", YAML_MAX_BYTES).decode("utf-8")).get("seed")
+        except (ValueError, AttributeError, UnicodeDecodeError):
+            raise ValueError(f"reconstruction: {p} is not a reconstruction report (JSON object)") from None
+        if seed is None:
+            return None
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"reconstruction: {p}: seed must be an integer >= 0, got {seed!r}")
+        return seed
+    return None
 
 
 def _scene_reconstruction(scenario_path):

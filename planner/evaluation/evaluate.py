@@ -356,7 +356,7 @@ def evaluate_path_colmap(scenario, world, positions, rotations, spacing=DEFAULT_
     from scenes.feature_map import FeatureMap, load_feature_map
 
     from ..limits import MAX_COLMAP_EVAL_POSES
-    from .colmap_localizer import ColmapLocalizer, localization_map
+    from .colmap_localizer import ColmapLocalizer, ColmapLocalizerOptions, localization_map, survey_texture_seed
 
     if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not (math.isfinite(spacing) and spacing > 0):
         raise ValueError(f"spacing: must be a finite number > 0 (m), got {spacing!r}")
@@ -370,6 +370,11 @@ def evaluate_path_colmap(scenario, world, positions, rotations, spacing=DEFAULT_
     camera = localization_camera(scenario)
     if feature_map is None:
         fmap = localization_map(scenario, world, cache_dir, scenario_path)
+        seed = survey_texture_seed(scenario.landmarks.path) if scenario.landmarks.source == "colmap" else None
+        if seed is not None:  # render the texture the map's survey saw
+            import dataclasses
+
+            options = dataclasses.replace(options or ColmapLocalizerOptions(), texture_seed=seed)
     elif isinstance(feature_map, FeatureMap):
         fmap = feature_map
     else:

@@ -363,6 +363,12 @@ def test_feature_map_from_a_reconstruction_folder_with_per_point_descriptors(rec
     (tmp_path / "reconstruction.json").write_text(json.dumps({"alignment": {"landmarks.scale": 1.0,
                                                                             "landmarks.transform": T.tolist()}}))
     m = feature_map_from_reconstruction(tmp_path)
+    from planner.evaluation.colmap_localizer import survey_texture_seed
+
+    assert survey_texture_seed(tmp_path / "sparse") is None  # no seed recorded: the default texture
+    (tmp_path / "reconstruction.json").write_text(json.dumps({"seed": 3, "alignment": {
+        "landmarks.scale": 1.0, "landmarks.transform": T.tolist()}}))  # fmt: skip
+    assert survey_texture_seed(tmp_path / "sparse") == 3
     np.testing.assert_array_equal(m.point_ids, fmap.point_ids)
     np.testing.assert_allclose(m.points, fmap.points, atol=1e-9)
     np.testing.assert_array_equal(m.owners, np.arange(fmap.n_points))
