@@ -7,7 +7,9 @@ by the addition theorem::
 
 so a voxel stores ``sum_i w_i Y_lm(u_i)``: ``(L+1)^2`` numbers per scalar kernel and
 ``(L+1)^2 x 21`` for the full matrix. ``L = 2`` represents any quadratic exactly
-(:meth:`HarmonicVisibility.from_quadratic`); larger ``L`` approaches the true cone.
+(:meth:`HarmonicVisibility.from_quadratic`); larger ``L`` approaches the true cone. The fits
+can be constrained to ``v >= 0`` on the whole sphere (``nonnegative=True``: a sum-of-squares fit
+with a Lukacs certificate, :mod:`field.nonnegative`), which makes every stored matrix PSD.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre as npleg
 
+from .nonnegative import LukacsCertificate, check_certificate, fit_nonnegative
 from .visibility_models import BASIS_HARMONIC, QuadraticVisibility, check_half_fov
 
 __all__ = ["HarmonicVisibility", "MAX_HARMONIC_DEGREE"]
@@ -37,9 +40,13 @@ class HarmonicVisibility:
     ----------
     legendre : tuple of float
         ``(g_0, ..., g_L)``, dimensionless.
+    certificate : LukacsCertificate or None
+        Proof that ``v >= 0`` on ``[-1, 1]`` (:mod:`field.nonnegative`; checked against the
+        coefficients on construction), or None (a signed model).
     """
 
     legendre: tuple
+    certificate: LukacsCertificate | None = None
 
     basis_kind = BASIS_HARMONIC
 
@@ -55,17 +62,17 @@ class HarmonicVisibility:
         if not all(math.isfinite(x) for x in g):
             raise ValueError(f"legendre: coefficients must be finite, got {g}")
         object.__setattr__(self, "legendre", g)
+        if self.certificate is not None:
+            check_certificate(g, self.certificate)
 
     # -- constructors -----------------------------------------------------------------------
 
     @classmethod
     def from_quadratic(cls, quadratic):
-        """The exact ``L = 2`` expansion of a :class:`QuadraticVisibility`."""
+        """The exact ``L = 2`` expansion of a :class:`QuadraticVisibility` (with its certificate)."""
         if not isinstance(quadratic, QuadraticVisibility):
             raise ValueError(f"quadratic: expected a QuadraticVisibility, got {type(quadratic).__name__}")
-        g = npleg.poly2leg(quadratic.power_coefficients)
-        g = np.concatenate([g, np.zeros(3 - g.size)])
-        return cls(tuple(g))
+        return cls(tuple(quadratic.legendre), certificate=quadratic.certificate)
 
     @classmethod
     def fit(cls, target, degree, weight=None, nonnegative=False):
@@ -78,8 +85,10 @@ class HarmonicVisibility:
         weight : callable or None
             Weight ``w(c) >= 0`` of the squared error (None: uniform, i.e. uniform on the sphere).
         nonnegative : bool
-            Constrain ``v(c) >= 0`` on [-1, 1] (no landmark ever removes information), by
-            requiring non-negative Bernstein coefficients (sufficient, slightly conservative).
+            Constrain ``v(c) >= 0`` on [-1, 1] (no landmark ever removes information): the
+            least-squares fit over Lukacs' sum-of-squares form, exact (every non-negative
+            polynomial of the degree is reachable), with its certificate
+            (:func:`field.nonnegative.fit_nonnegative`).
         """
         L = _check_degree(degree)
         c = np.linspace(-1.0, 1.0, FIT_SAMPLES)
@@ -90,9 +99,10 @@ class HarmonicVisibility:
         if np.any(w < 0):
             raise ValueError("weight: must be >= 0")
         sw = np.sqrt(w)
-        if nonnegative:
-            return cls(tuple(_nonnegative_fit(c, y, sw, L)))
         A = npleg.legvander(c, L)
+        if nonnegative:
+            g, cert = fit_nonnegative(A * sw[:, None], y * sw, L)
+            return cls(tuple(g), certificate=cert)
         g, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
         return cls(tuple(g))
 
@@ -158,12 +168,27 @@ class HarmonicVisibility:
         """``v(c)``, vectorized over an array of cosines."""
         return npleg.legval(np.asarray(c, dtype=np.float64), np.array(self.legendre))
 
+    @property
+    def nonnegative(self):
+        """True if the model carries a certificate of ``v >= 0`` on ``[-1, 1]``."""
+        return self.certificate is not None
+
     def to_dict(self):
-        return {"type": "harmonic", "legendre": list(self.legendre)}
+        out = {"type": "harmonic", "legendre": list(self.legendre)}
+        if self.certificate is not None:
+            out["certificate"] = self.certificate.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data):
-        return cls(tuple(data["legendre"]))
+        """From :meth:`to_dict` without ``type``; a record without ``certificate`` (older files, or
+        a signed model) gives a model without one."""
+        unknown = set(data) - {"legendre", "certificate"}
+        if unknown or "legendre" not in data:
+            raise ValueError(f"visibility: a harmonic model has 'legendre' and optionally 'certificate', got keys "
+                             f"{sorted(map(str, data))[:6]}")  # fmt: skip
+        cert = data.get("certificate")
+        return cls(tuple(data["legendre"]), certificate=None if cert is None else LukacsCertificate.from_dict(cert))
 
 
 def _check_degree(degree):
@@ -172,29 +197,3 @@ def _check_degree(degree):
     if not 0 <= int(degree) <= MAX_HARMONIC_DEGREE:
         raise ValueError(f"degree: must be in [0, {MAX_HARMONIC_DEGREE}], got {degree!r}")
     return int(degree)
-
-
-def _nonnegative_fit(c, y, sw, L):
-    """Least squares over polynomials with non-negative Bernstein coefficients on [-1, 1].
-
-    Non-negative Bernstein coefficients are a sufficient condition for ``v >= 0`` on the whole
-    interval, and the problem becomes a non-negative least squares (``scipy.optimize.nnls``),
-    which always converges. The result is converted to Legendre coefficients exactly.
-    """
-    from math import comb
-
-    from scipy.optimize import nnls
-
-    x = 0.5 * (1.0 + c)
-    k = np.arange(L + 1)
-    binom = np.array([comb(L, int(i)) for i in k], dtype=np.float64)
-    B = binom * x[:, None] ** k * (1.0 - x[:, None]) ** (L - k)
-    beta, _ = nnls(B * sw[:, None], y * sw, maxiter=50 * (L + 1))
-    values = B @ beta
-    # Exact conversion: a degree-L polynomial is determined by its values; fit at Chebyshev nodes.
-    nodes = np.cos(np.pi * (np.arange(L + 1) + 0.5) / (L + 1))
-    xn = 0.5 * (1.0 + nodes)
-    Bn = binom * xn[:, None] ** k * (1.0 - xn[:, None]) ** (L - k)
-    g = np.linalg.solve(npleg.legvander(nodes, L), Bn @ beta)
-    assert values.shape == c.shape
-    return g

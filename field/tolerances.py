@@ -28,3 +28,20 @@ LANDMARK_MATCH_TOL = 1e-9
 
 #: Landmark normals must have a norm within this of 1.
 NORMAL_TOL = 1e-6
+
+#: A visibility model's Lukacs certificate (``field.nonnegative``) must reconstruct its Legendre
+#: coefficients to this, relative to ``max(1, |g|_inf)`` (rounding of the Gram products).
+SOS_CERTIFICATE_RTOL = 1e-12
+
+#: The non-negative least-squares fit (``field.nonnegative.fit_nonnegative``) is a log-barrier
+#: method on the relative excess residual: its barrier weight starts at ``SOS_BARRIER_MU_START``
+#: and shrinks tenfold down to ``SOS_BARRIER_MU_FINAL`` (the fit is then within about
+#: ``(d + 1) * SOS_BARRIER_MU_FINAL`` of the best non-negative fit, relative to ``|target|^2``).
+SOS_BARRIER_MU_START = 1e-2
+SOS_BARRIER_MU_FINAL = 1e-15
+
+#: A barrier stage ends when the Newton decrement falls to this.
+SOS_NEWTON_DECREMENT_TOL = 1e-14
+
+#: Cap on the Newton steps of one fit (all barrier stages together; a fit takes about 60-80).
+SOS_MAX_NEWTON_STEPS = 400

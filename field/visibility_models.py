@@ -3,7 +3,8 @@
 Smooth, separable models (used by the field and, for comparison, by the point cloud):
 
 - :class:`QuadraticVisibility`: the paper's ``v(c) = a2 c^2 + a1 c + a0`` in the cosine ``c``
-  between the optical axis and the bearing to a landmark (eq. 13).
+  between the optical axis and the bearing to a landmark (eq. 13); optionally fitted under
+  ``v >= 0`` on the whole sphere, with a Lukacs certificate (:mod:`field.nonnegative`).
 
 Exact models (point cloud only: they are not separable):
 
@@ -22,8 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.polynomial import legendre as npleg
 
 from .limits import MAX_HALF_FOV, MAX_HALF_FOV_DEG, MIN_HALF_FOV, MIN_HALF_FOV_DEG
+from .nonnegative import LukacsCertificate, check_certificate, fit_nonnegative
 from .validation import optional_range
 
 __all__ = [
@@ -67,11 +70,15 @@ class QuadraticVisibility:
     a2, a1, a0 : float
         Coefficients, dimensionless. ``c`` is the cosine of the angle between the optical
         axis and the world bearing to the landmark.
+    certificate : LukacsCertificate or None
+        Proof that ``v >= 0`` on ``[-1, 1]`` (:mod:`field.nonnegative`; checked against the
+        coefficients on construction), or None (a signed model, possibly negative behind the camera).
     """
 
     a2: float
     a1: float
     a0: float
+    certificate: LukacsCertificate | None = None
 
     basis_kind = BASIS_QUADRATIC  # class constant: which kernel basis represents this model
     degree = 2
@@ -82,10 +89,15 @@ class QuadraticVisibility:
             if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(float(value)):
                 raise ValueError(f"{name}: must be a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.certificate is not None:
+            check_certificate(self.legendre, self.certificate)
 
     @classmethod
-    def from_fov(cls, half_fov, boundary_value=0.9, boundary_to_center_ratio=0.9):
-        """The unique quadratic with ``v(-1) = 0``, ``v(cos half_fov) = b``, ``v(1) = b / r``.
+    def from_fov(cls, half_fov, boundary_value=0.9, boundary_to_center_ratio=0.9, nonnegative=False):
+        """The unique quadratic with ``v(-1) = 0``, ``v(cos half_fov) = b``, ``v(1) = b / r``, or
+        with ``nonnegative`` the quadratic non-negative on ``[-1, 1]`` closest to those three
+        values in least squares (the same quadratic when it is already non-negative, to the fit's
+        tolerance), with its certificate.
 
         Parameters
         ----------
@@ -95,6 +107,8 @@ class QuadraticVisibility:
             ``b``: value at the FoV boundary.
         boundary_to_center_ratio : float in (0, 1]
             ``r = v(boundary) / v(center)``; ``r = b`` makes the center value 1.
+        nonnegative : bool
+            Fit under ``v >= 0`` on the whole sphere (:func:`field.nonnegative.fit_nonnegative`).
         """
         alpha = check_half_fov(half_fov)
         b = _finite("boundary_value", boundary_value)
@@ -109,8 +123,23 @@ class QuadraticVisibility:
         c = math.cos(alpha)
         A = np.array([[1.0, -1.0, 1.0], [c * c, c, 1.0], [1.0, 1.0, 1.0]])
         rhs = np.array([0.0, b, b / r])
+        if nonnegative:
+            g, cert = fit_nonnegative(npleg.legvander(np.array([-1.0, c, 1.0]), 2), rhs, 2)
+            a0, a1, a2 = np.concatenate([npleg.leg2poly(g), np.zeros(3)])[:3]
+            return cls(a2=float(a2), a1=float(a1), a0=float(a0), certificate=cert)
         a2, a1, a0 = np.linalg.solve(A, rhs)
         return cls(a2=float(a2), a1=float(a1), a0=float(a0))
+
+    @property
+    def nonnegative(self):
+        """True if the model carries a certificate of ``v >= 0`` on ``[-1, 1]``."""
+        return self.certificate is not None
+
+    @property
+    def legendre(self):
+        """``(3,) float64``: ``v`` as a Legendre series (the basis of its certificate)."""
+        g = npleg.poly2leg(self.power_coefficients)
+        return np.concatenate([g, np.zeros(3 - g.size)])
 
     @property
     def coefficients(self):
@@ -137,7 +166,18 @@ class QuadraticVisibility:
         return (self.a2 * c + self.a1) * c + self.a0
 
     def to_dict(self):
-        return {"type": "quadratic", "a2": self.a2, "a1": self.a1, "a0": self.a0}
+        out = {"type": "quadratic", "a2": self.a2, "a1": self.a1, "a0": self.a0}
+        if self.certificate is not None:
+            out["certificate"] = self.certificate.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, data):
+        """From :meth:`to_dict` without ``type``; a record without ``certificate`` (older files, or
+        a signed model) gives a model without one."""
+        data = dict(data)
+        cert = data.pop("certificate", None)
+        return cls(**data, certificate=None if cert is None else LukacsCertificate.from_dict(cert))
 
 
 def _finite(name, value):

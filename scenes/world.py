@@ -351,7 +351,8 @@ def camera_visibility(scenario):
 
 def field_visibility(scenario):
     """The field's smooth visibility: ``field.QuadraticVisibility.from_fov`` or
-    ``field.HarmonicVisibility.fit_cone`` for the camera's half field of view."""
+    ``field.HarmonicVisibility.fit_cone`` for the camera's half field of view, fitted under
+    ``v >= 0`` (with its certificate) when ``field.visibility.nonnegative``."""
     v = scenario.field.visibility
     half_fov = scenario.camera.half_fov()
     try:
@@ -359,10 +360,11 @@ def field_visibility(scenario):
             from field import QuadraticVisibility
 
             return QuadraticVisibility.from_fov(half_fov=half_fov, boundary_value=v.boundary_value,
-                                                boundary_to_center_ratio=v.boundary_to_center_ratio)
+                                                boundary_to_center_ratio=v.boundary_to_center_ratio,
+                                                nonnegative=v.nonnegative)
         from field import HarmonicVisibility
 
-        return HarmonicVisibility.fit_cone(half_fov=half_fov, degree=v.degree)
+        return HarmonicVisibility.fit_cone(half_fov=half_fov, degree=v.degree, nonnegative=v.nonnegative)
     except ValueError as exc:
         raise _split_error("field.visibility", exc) from None
 

@@ -408,9 +408,13 @@ def test_camera_and_field_visibility_objects():
     cone = camera_visibility(s)
     assert isinstance(cone, ConeVisibility) and cone.half_fov == pytest.approx(math.pi / 4)
     quad = field_visibility(s)
-    assert isinstance(quad, QuadraticVisibility)
-    assert quad(math.cos(math.pi / 4)) == pytest.approx(0.6) and quad(1.0) == pytest.approx(1.0)
-    assert quad(-1.0) == pytest.approx(0.0, abs=1e-12)
+    assert isinstance(quad, QuadraticVisibility) and quad.nonnegative  # the default: fitted under v >= 0
+    signed = field_visibility(scenario_from_dict(_with(_with(MINIMAL, "camera.max_range", 4.0),
+                                                       "field.visibility.nonnegative", False)))  # fmt: skip
+    assert isinstance(signed, QuadraticVisibility) and not signed.nonnegative
+    assert signed(math.cos(math.pi / 4)) == pytest.approx(0.6) and signed(1.0) == pytest.approx(1.0)
+    assert signed(-1.0) == pytest.approx(0.0, abs=1e-12)
+    assert quad == QuadraticVisibility.from_fov(math.pi / 4, 0.6, 0.6, nonnegative=True)
     d = _with(MINIMAL, "camera", {"model": "pinhole", "fx": 200.0, "fy": 200.0, "cx": 160.0, "cy": 120.0,
                                   "width": 320, "height": 240, "pixel_noise": 2.0})
     d = _with(d, "field.visibility", {"model": "harmonic", "degree": 4})
