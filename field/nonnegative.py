@@ -247,7 +247,7 @@ def fit_nonnegative(A, b, degree):
             steps += 1
             grad = 2.0 * MG @ (M @ x - gstar)
             H = Hf.copy()
-            for k, ((n, P, _), Q) in enumerate(zip(blocks, mats(x))):
+            for k, ((_n, P, _), Q) in enumerate(zip(blocks, mats(x))):
                 Qi = np.linalg.inv(Q)
                 sl = slice(offs[k], offs[k + 1])
                 grad[sl] -= mu * (P.T @ Qi.ravel())

@@ -496,17 +496,11 @@ class VisibilitySpec:
     model: str = _f("quadratic", kind="str", choices=("quadratic", "harmonic"),
                     doc="`quadratic` (the paper's eq. 13, QuadraticVisibility.from_fov) or `harmonic` "
                         "(HarmonicVisibility.fit_cone of degree `degree`).")
-    boundary_value: float = _f(0.6, kind="float", gt=0.0, le=1.0,
-                               doc="Quadratic: visibility value at the FoV boundary.")
-    boundary_to_center_ratio: float = _f(0.6, kind="float", gt=0.0, le=1.0,
-                                         doc="Quadratic: v(boundary) / v(optical axis).")
+    boundary_value: float = _f(0.6, kind="float", gt=0.0, le=1.0, doc="Quadratic: visibility value at the FoV boundary.")
+    boundary_to_center_ratio: float = _f(0.6, kind="float", gt=0.0, le=1.0, doc="Quadratic: v(boundary) / v(optical axis).")
     degree: int = _f(6, kind="int", ge=1, le=20, doc="Harmonic: Legendre degree L.")
-    nonnegative: bool = _f(
-        True, kind="bool",
-        doc="Fit the model under v >= 0 on the whole sphere (a sum-of-squares fit carrying its certificate, "
-            "field.nonnegative): every field matrix is PSD, so logdet, min_eig and the position marginal are "
-            "meaningful from the field; false: the signed fit, which dips below zero behind the camera.")
-
+    nonnegative: bool = _f(True, kind="bool", doc="Fit under v >= 0 on the whole sphere (sum of squares with a "
+                           "certificate, field.nonnegative): every field matrix is PSD; false: the signed fit.")
 
 @dataclass(frozen=True)
 class FieldSpec:
