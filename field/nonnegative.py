@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre as npleg
 
+from .threads import blas_single_threaded
 from .tolerances import (
     SOS_BARRIER_MU_FINAL,
     SOS_BARRIER_MU_START,
@@ -202,6 +203,11 @@ def fit_nonnegative(A, b, degree):
     g : (d+1,) float64, the Legendre coefficients the certificate reconstructs exactly (to rounding);
     certificate : LukacsCertificate
     """
+    with blas_single_threaded():  # small dense solves: BLAS threads only contend (field.threads)
+        return _fit_nonnegative(A, b, degree)
+
+
+def _fit_nonnegative(A, b, degree):
     d = int(degree)
     A = np.asarray(A, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
