@@ -14,6 +14,7 @@ with a Lukacs certificate, :mod:`field.nonnegative`), which makes every stored m
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -119,6 +120,8 @@ class HarmonicVisibility:
         nonnegative : bool, see :meth:`fit`
         """
         alpha = check_half_fov(half_fov)
+        if weight is None and cls is HarmonicVisibility:  # a pure function of its numbers: fitted once
+            return _cone_fit(alpha, _check_degree(degree), float(inside_value), bool(nonnegative))
         ca = math.cos(alpha)
         return cls.fit(lambda c: np.where(c >= ca, float(inside_value), 0.0), degree, weight, nonnegative)
 
@@ -197,3 +200,10 @@ def _check_degree(degree):
     if not 0 <= int(degree) <= MAX_HARMONIC_DEGREE:
         raise ValueError(f"degree: must be in [0, {MAX_HARMONIC_DEGREE}], got {degree!r}")
     return int(degree)
+
+
+@functools.lru_cache(maxsize=64)
+def _cone_fit(alpha, degree, inside_value, nonnegative):
+    """:meth:`HarmonicVisibility.fit_cone` with uniform weight (models are immutable: shared)."""
+    ca = math.cos(alpha)
+    return HarmonicVisibility.fit(lambda c: np.where(c >= ca, inside_value, 0.0), degree, None, nonnegative)

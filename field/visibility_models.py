@@ -19,6 +19,7 @@ every model, because that is the only range a position-only field can encode.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -124,9 +125,7 @@ class QuadraticVisibility:
         A = np.array([[1.0, -1.0, 1.0], [c * c, c, 1.0], [1.0, 1.0, 1.0]])
         rhs = np.array([0.0, b, b / r])
         if nonnegative:
-            g, cert = fit_nonnegative(npleg.legvander(np.array([-1.0, c, 1.0]), 2), rhs, 2)
-            a0, a1, a2 = np.concatenate([npleg.leg2poly(g), np.zeros(3)])[:3]
-            return cls(a2=float(a2), a1=float(a1), a0=float(a0), certificate=cert)
+            return cls(*_nonnegative_quadratic(c, b, r))
         a2, a1, a0 = np.linalg.solve(A, rhs)
         return cls(a2=float(a2), a1=float(a1), a0=float(a0))
 
@@ -178,6 +177,15 @@ class QuadraticVisibility:
         data = dict(data)
         cert = data.pop("certificate", None)
         return cls(**data, certificate=None if cert is None else LukacsCertificate.from_dict(cert))
+
+
+@functools.lru_cache(maxsize=64)
+def _nonnegative_quadratic(c, b, r):
+    """``(a2, a1, a0, certificate)``: the non-negative least-squares fit of ``v(-1) = 0``,
+    ``v(c) = b``, ``v(1) = b / r`` (a pure function of its numbers: fitted once)."""
+    g, cert = fit_nonnegative(npleg.legvander(np.array([-1.0, c, 1.0]), 2), np.array([0.0, b, b / r]), 2)
+    a0, a1, a2 = np.concatenate([npleg.leg2poly(g), np.zeros(3)])[:3]
+    return float(a2), float(a1), float(a0), cert
 
 
 def _finite(name, value):
