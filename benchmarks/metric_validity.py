@@ -282,8 +282,11 @@ def localize(scenario, world, positions, rotations, visible_mask, trials, rng, s
     return simulate_localization(t, R, world.landmarks, camera, opts, rng=rng, seed=seed, visible_mask=mask), opts
 
 
-def run_scene(name, n_poses, trials, seed, attitudes=ATTITUDES):
+def run_scene(name, n_poses, trials, seed, attitudes=ATTITUDES, nonnegative=None):
     """Poses, metrics, localization outcomes and correlations of one example scenario.
+
+    ``nonnegative``: None keeps the scenario's ``field.visibility.nonnegative``; True / False
+    fits its field's visibility model under ``v >= 0`` or signed.
 
     Returns
     -------
@@ -296,6 +299,9 @@ def run_scene(name, n_poses, trials, seed, attitudes=ATTITUDES):
     times = {}
     t0 = time.perf_counter()
     scenario = _scenario(name, "info")
+    if nonnegative is not None:
+        vis = replace(scenario.field.visibility, nonnegative=bool(nonnegative))
+        scenario = replace(scenario, field=replace(scenario.field, visibility=vis))
     world = build_world(scenario)
     times["world_s"] = time.perf_counter() - t0
     fields, times["field_build_s"] = scene_fields(scenario, world)
@@ -305,7 +311,10 @@ def run_scene(name, n_poses, trials, seed, attitudes=ATTITUDES):
         "bounds": world.bounds.tolist(),
         "camera": {"model": scenario.camera.model, "half_fov_deg": math.degrees(scenario.camera.half_fov()),
                    "max_range": scenario.camera.max_range, "sigma_rad": world.camera_sigma},
-        "field": {"voxel_size": scenario.field.voxel_size, "visibility": scenario.field.visibility.model,
+        "field": {"voxel_size": scenario.field.voxel_size,
+                  "visibility": scenario.field.visibility.model + (", non-negative" if scenario.field.visibility.nonnegative
+                                                                   else ", signed"),
+                  "visibility_nonnegative": bool(scenario.field.visibility.nonnegative),
                   "cull_backfaces": bool(scenario.field.cull_backfaces),
                   "perturbation": scenario.field.perturbation,
                   "numbers_per_voxel": {k: int(f.numbers_per_voxel) for k, f in fields.items()}},
@@ -540,15 +549,16 @@ def report(results):
     return "\n".join(parts) + "\n"
 
 
-def run(scene_names=SCENES, n_poses=200, trials=20, seed=0, attitudes=ATTITUDES, bootstrap=200):
-    """The whole benchmark; returns the JSON-ready results dict (with private arrays under ``_``)."""
+def run(scene_names=SCENES, n_poses=200, trials=20, seed=0, attitudes=ATTITUDES, bootstrap=200, nonnegative=None):
+    """The whole benchmark; returns the JSON-ready results dict (with private arrays under ``_``).
+    ``nonnegative``: the field's visibility fit (None: each scenario's ``field.visibility.nonnegative``)."""
     from benchmarks.field_vs_pointcloud import machine_info
     from planner import versions
 
     t0 = time.perf_counter()
     scenes = {}
     for name in scene_names:
-        scenes[name] = run_scene(name, n_poses, trials, seed, attitudes)
+        scenes[name] = run_scene(name, n_poses, trials, seed, attitudes, nonnegative)
     t_scenes = time.perf_counter() - t0
     results = {
         "description": __doc__.split("\n\n")[0],
@@ -577,7 +587,8 @@ def run(scene_names=SCENES, n_poses=200, trials=20, seed=0, attitudes=ATTITUDES,
         "seed": int(seed),
         "settings": {"scenes": list(scene_names), "poses": int(n_poses), "trials": int(trials),
                      "attitudes": list(attitudes), "bootstrap": int(bootstrap), "localization_init": "truth_noise",
-                     "field_interpolation": "trilinear"},
+                     "field_interpolation": "trilinear",
+                     "visibility_nonnegative": "scenario" if nonnegative is None else bool(nonnegative)},
         "versions": versions(),
         "machine": machine_info(),
         "scenes": scenes,
@@ -637,6 +648,9 @@ def main(argv=None):
     parser.add_argument("--scenes", nargs="*", default=None, help=f"example names (default: {list(SCENES)})")
     parser.add_argument("--attitudes", nargs="*", default=None, choices=ATTITUDES)
     parser.add_argument("--bootstrap", type=int, default=None, help="bootstrap resamples of the recommendation")
+    parser.add_argument("--visibility", choices=("scenario", "nonnegative", "signed"), default="scenario",
+                        help="the field's visibility fit: the scenario's field.visibility.nonnegative (default: "
+                             "non-negative), or forced")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.quick:
@@ -650,8 +664,9 @@ def main(argv=None):
     unknown = [s for s in opts["scenes"] if s not in SCENES]
     if unknown:
         parser.error(f"--scenes: unknown {unknown}; known: {list(SCENES)}")
+    nonnegative = {"scenario": None, "nonnegative": True, "signed": False}[args.visibility]
     results = run(opts["scenes"], opts["poses"], opts["trials"], args.seed, tuple(opts["attitudes"]),
-                  opts["bootstrap"])  # fmt: skip
+                  opts["bootstrap"], nonnegative)  # fmt: skip
     results["settings"]["quick"] = bool(args.quick)
     write_results(results, args.out)
     print(report(results))

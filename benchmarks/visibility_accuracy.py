@@ -1,7 +1,8 @@
 """How well does a separable visibility model rank camera orientations? (issue 7, part 2)
 
 For each scene (two walls, four walls, room, warehouse) and each visibility model (the paper's
-quadratic at several settings, harmonic expansions of degree 2..10 fitted to the cone), at
+quadratic at several settings, harmonic expansions of degree 2..10 fitted to the cone, each
+also fitted under ``v >= 0`` on the whole sphere: ``*_nonneg_*``, :mod:`field.nonnegative`), at
 random free positions and a dense set of optical-axis directions, compare the field against
 the exact point cloud with the true cone FoV (and, separately, pinhole + occlusion):
 
@@ -37,8 +38,12 @@ log = logging.getLogger("visibility_accuracy")
 
 HALF_FOV = math.pi / 4
 #: Quadratic settings reported: (boundary_value, boundary_to_center_ratio).
-QUADRATIC_SETTINGS = {"quadratic_b0.9_r0.9": (0.9, 0.9), "quadratic_b0.5_r0.5": (0.5, 0.5),
-                      "quadratic_b0.1_r0.1": (0.1, 0.1)}  # fmt: skip
+QUADRATIC_SETTINGS = {"quadratic_b0.9_r0.9": (0.9, 0.9), "quadratic_b0.6_r0.6": (0.6, 0.6),
+                      "quadratic_b0.5_r0.5": (0.5, 0.5), "quadratic_b0.1_r0.1": (0.1, 0.1)}  # fmt: skip
+#: The scenario defaults (``field.visibility``: b = r = 0.6, degree 6, non-negative) and their
+#: signed fits: the issue-29 targets are checked on these.
+DEFAULT_MODELS = {"quadratic": ("quadratic_nonneg_b0.6_r0.6", "quadratic_b0.6_r0.6"),
+                  "harmonic": ("harmonic_nonneg_L6", "harmonic_L6")}  # fmt: skip
 LOGDET_FLOOR = -1e300  # stands in for -inf in rank statistics
 #: Metrics studied and the field kernel that answers each (``position_trace`` is the planner's
 #: default objective; ``trace`` and ``logdet`` are the issue-7 targets).
@@ -84,11 +89,14 @@ def free_positions(geometry, n, rng, margin=0.5):
 def visibility_models(degrees, quick):
     from field import HarmonicVisibility, QuadraticVisibility
 
-    models = {k: QuadraticVisibility.from_fov(HALF_FOV, b, r) for k, (b, r) in QUADRATIC_SETTINGS.items()}
+    models = {}
+    for k, (b, r) in QUADRATIC_SETTINGS.items():
+        models[k] = QuadraticVisibility.from_fov(HALF_FOV, b, r)
+        models[k.replace("quadratic_", "quadratic_nonneg_")] = QuadraticVisibility.from_fov(HALF_FOV, b, r,
+                                                                                            nonnegative=True)
     for L in degrees:
         models[f"harmonic_L{L}"] = HarmonicVisibility.fit_cone(HALF_FOV, degree=L)
-        if not quick:
-            models[f"harmonic_nonneg_L{L}"] = HarmonicVisibility.fit_cone(HALF_FOV, degree=L, nonnegative=True)
+        models[f"harmonic_nonneg_L{L}"] = HarmonicVisibility.fit_cone(HALF_FOV, degree=L, nonnegative=True)
     return models
 
 
@@ -252,6 +260,7 @@ def run(quick=False, seed=0, scene_names=None, out_plot=None, max_range=5.0, mar
         results["scenes"][sname] = scene_res
         log.info("%s done in %.1f s", sname, scene_res["seconds"])
     results["targets"] = check_targets(results)
+    results["targets_nonnegative"] = check_nonnegative_targets(results)
     if out_plot:
         plot(results, out_plot)
     return results
@@ -294,6 +303,32 @@ def check_targets(results):
                                                   f"cone/{metric}", {}).get("median", float("nan"))}
                 ok &= st["regret_p90"] <= 0.05 and st["spearman_median"] > 0.99
         out[mname] = {"pass": bool(ok), "per_scene": worst}
+    return out
+
+
+def check_nonnegative_targets(results, limit=0.05):
+    """Issue 29's targets on the default models (:data:`DEFAULT_MODELS`): p90 best-view regret
+    <= ``limit`` for ``trace``, ``position_trace`` and ``logdet`` against the exact cone on every
+    scene, and ``position_trace`` no worse than with the signed fit (p90 regret, median Spearman)."""
+    out = {}
+    for family, (nonneg, signed) in DEFAULT_MODELS.items():
+        first = next(iter(results["scenes"].values()))["models"]
+        if nonneg not in first or signed not in first:
+            continue
+        per_scene, ok_regret, ok_pt = {}, True, True
+        for sname, sres in results["scenes"].items():
+            row = {}
+            for metric in ("trace", "position_trace", "logdet"):
+                a, b = sres["models"][nonneg][f"cone/{metric}"], sres["models"][signed][f"cone/{metric}"]
+                row[metric] = {"regret_p90": a["regret_p90"], "regret_p90_signed": b["regret_p90"],
+                               "spearman_median": a["spearman_median"], "spearman_median_signed": b["spearman_median"]}
+                ok_regret &= bool(a["regret_p90"] <= limit)
+            pt = row["position_trace"]
+            ok_pt &= bool(pt["regret_p90"] <= pt["regret_p90_signed"] + 1e-12
+                          and pt["spearman_median"] >= pt["spearman_median_signed"] - 1e-12)
+            per_scene[sname] = row
+        out[family] = {"model": nonneg, "signed_model": signed, "regret_p90_limit": limit,
+                       "regret_pass": ok_regret, "position_trace_no_worse": ok_pt, "per_scene": per_scene}
     return out
 
 
@@ -366,6 +401,14 @@ def table(results):
     lines.append("\nTarget (some L <= 7: p90 regret <= 5 % for trace and logdet, Spearman > 0.99, every scene):")
     for m, t in results["targets"].items():
         lines.append(f"- {m}: {'PASS' if t['pass'] else 'MISS'}")
+    lines.append("\nIssue 29 (default models, non-negative vs signed: p90 regret <= 5 % for trace, position_trace, "
+                 "logdet on every scene; position_trace no worse):")
+    for t in results.get("targets_nonnegative", {}).values():
+        lines.append(f"- {t['model']}: regret {'PASS' if t['regret_pass'] else 'MISS'}, position_trace no worse: "
+                     f"{'yes' if t['position_trace_no_worse'] else 'no'}")
+        for sname, row in t["per_scene"].items():
+            lines.append("  - " + sname + ": " + ", ".join(
+                f"{m} {100 * v['regret_p90']:.1f} % (signed {100 * v['regret_p90_signed']:.1f} %)" for m, v in row.items()))
     return "\n".join(lines)
 
 
