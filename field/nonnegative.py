@@ -33,6 +33,7 @@ from numpy.polynomial import legendre as npleg
 
 from .threads import blas_single_threaded
 from .tolerances import (
+    SOS_BARRIER_MU_FACTOR,
     SOS_BARRIER_MU_FINAL,
     SOS_BARRIER_MU_START,
     SOS_CERTIFICATE_RTOL,
@@ -273,7 +274,7 @@ def _fit_nonnegative(A, b, degree):
             x = x + t * dx
             if steps >= SOS_MAX_NEWTON_STEPS:
                 break
-        mu *= 0.1
+        mu *= SOS_BARRIER_MU_FACTOR
     grams = iter(mats(x))
     factors = [_psd_factor(next(grams)) if n > 0 else np.zeros((0, 0)) for n in n_sizes]
     cert = LukacsCertificate(d, tuple(factors))

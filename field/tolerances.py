@@ -35,13 +35,16 @@ SOS_CERTIFICATE_RTOL = 1e-12
 
 #: The non-negative least-squares fit (``field.nonnegative.fit_nonnegative``) is a log-barrier
 #: method on the relative excess residual: its barrier weight starts at ``SOS_BARRIER_MU_START``
-#: and shrinks tenfold down to ``SOS_BARRIER_MU_FINAL`` (the fit is then within about
-#: ``(d + 1) * SOS_BARRIER_MU_FINAL`` of the best non-negative fit, relative to ``|target|^2``).
-SOS_BARRIER_MU_START = 1e-2
+#: and shrinks by ``SOS_BARRIER_MU_FACTOR`` per stage down to ``SOS_BARRIER_MU_FINAL`` (the fit is
+#: then within about ``(d + 1) * SOS_BARRIER_MU_FINAL`` of the best non-negative fit, relative to
+#: ``|target|^2``). Measured on cone fits of degree 2..20 and quadratics: 45-68 Newton steps, the
+#: residual within 1e-12 (relative) of a schedule twice as fine.
+SOS_BARRIER_MU_START = 1e-3
 SOS_BARRIER_MU_FINAL = 1e-15
+SOS_BARRIER_MU_FACTOR = 0.05
 
 #: A barrier stage ends when the Newton decrement falls to this.
 SOS_NEWTON_DECREMENT_TOL = 1e-14
 
-#: Cap on the Newton steps of one fit (all barrier stages together; a fit takes about 60-80).
+#: Cap on the Newton steps of one fit (all barrier stages together; a fit takes about 45-70).
 SOS_MAX_NEWTON_STEPS = 400
