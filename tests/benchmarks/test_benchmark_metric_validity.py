@@ -109,6 +109,11 @@ def test_quick_run_smoke(tmp_path):
         rho = g["spearman"]["exact"][m]["position_error"]["rho"]
         assert isinstance(rho, float) and math.isfinite(rho) and -1.0 <= rho <= 1.0, m
     assert g["poses"] == 16 and 0.0 < g["sampler_acceptance"] <= 1.0
+    # the default field visibility is non-negative: no pose gets negative information from the field
+    assert res["scenes"]["room"]["field"]["visibility"] == "quadratic, non-negative"
+    assert res["scenes"]["room"]["field"]["visibility_nonnegative"] is True
+    for m in ("trace", "position_trace", "min_eig", "position_marginal"):
+        assert g["degenerate"]["field"][m]["negative"] == 0.0, m
     assert res["recommendation"]["metric"] in METRICS
     poses = json.loads(mv.poses_path(out).read_text())
     pp = poses["scenes"]["room"]["yaw"]

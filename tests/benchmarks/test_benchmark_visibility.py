@@ -68,6 +68,13 @@ def test_quick_run_smoke():
             # values are all equal, e.g. a logdet of -inf everywhere, has no rank correlation)
             assert not st["spearman_median"] > sres["spearman_ceiling"][key]["median"] + 1e-12
     assert {"harmonic_L2", "harmonic_L4"} <= set(res["targets"])
+    # every model also fitted under v >= 0; issue 29's targets checked on the default quadratic
+    assert {"harmonic_nonneg_L2", "harmonic_nonneg_L4", "quadratic_nonneg_b0.6_r0.6"} <= set(sres["models"])
+    t = res["targets_nonnegative"]["quadratic"]
+    assert t["model"] == "quadratic_nonneg_b0.6_r0.6" and t["signed_model"] == "quadratic_b0.6_r0.6"
+    assert set(t["per_scene"]) == {"four_walls"} and isinstance(t["regret_pass"], bool)
+    assert set(t["per_scene"]["four_walls"]) == {"trace", "position_trace", "logdet"}
+    assert "harmonic" not in res["targets_nonnegative"]  # L = 6 not in this run
     text = va.table(res)
     assert "Spearman ceiling" in text and "harmonic_L4" in text
     json.dumps(res)  # JSON-serializable

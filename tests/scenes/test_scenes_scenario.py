@@ -436,10 +436,11 @@ def test_world_attributes_and_field_prefers_the_detour():
                           for y in (-90.0, 90.0, 0.0))  # fmt: skip
     # looking at the south wall (y = 0) from the middle line (4 m away) and from 1.5 m away;
     # looking down the corridor from the middle line; looking from 1 m off the south wall at
-    # the north wall, 7 m away: beyond the camera's 6 m range
-    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 4.0, 1.5], [6.0, 1.0, 1.5]])
-    info = f.metric(P, np.stack([south, south, east, north]), metric="position_trace")
-    assert info[1] > 1.5 * info[0] and info[0] > info[2] > 0.0 and info[3] <= 0.0
+    # the north wall, 7 m away: beyond the camera's 6 m range (the non-negative visibility keeps
+    # a little of the south wall 1 m behind: under a tenth of facing it from there)
+    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 4.0, 1.5], [6.0, 1.0, 1.5], [6.0, 1.0, 1.5]])
+    info = f.metric(P, np.stack([south, south, east, north, south]), metric="position_trace")
+    assert info[1] > 1.5 * info[0] and info[0] > info[2] > 0.0 and 0.0 <= info[3] < 0.1 * info[4]
 
 
 @pytest.mark.parametrize("bad_box", [{"": None, "0": None}, "box", 3, [[0, 0, 0]], {"lower": [0, 0, 0]}])
