@@ -278,6 +278,8 @@ def _mv_scenes(d, attitude):
 def mv_spearman(R, target="position_error", attitude="yaw", key="spearman", sources=("exact", "field")):
     d = R("metric_validity.json")
     scenes = _mv_scenes(d, attitude)
+    if not scenes:  # the run measured other attitudes only (--attitudes)
+        return f"*Not measured in this run (attitudes: {', '.join(d['settings']['attitudes'])}).*"
     pool = d["pooled"].get(attitude)
     metrics = list(d["scenes"][scenes[0]]["attitudes"][attitude][key][sources[0]])
     best = d["recommendation"]["metric"]
