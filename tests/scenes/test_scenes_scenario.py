@@ -408,9 +408,13 @@ def test_camera_and_field_visibility_objects():
     cone = camera_visibility(s)
     assert isinstance(cone, ConeVisibility) and cone.half_fov == pytest.approx(math.pi / 4)
     quad = field_visibility(s)
-    assert isinstance(quad, QuadraticVisibility)
-    assert quad(math.cos(math.pi / 4)) == pytest.approx(0.6) and quad(1.0) == pytest.approx(1.0)
-    assert quad(-1.0) == pytest.approx(0.0, abs=1e-12)
+    assert isinstance(quad, QuadraticVisibility) and quad.nonnegative  # the default: fitted under v >= 0
+    signed = field_visibility(scenario_from_dict(_with(_with(MINIMAL, "camera.max_range", 4.0),
+                                                       "field.visibility.nonnegative", False)))  # fmt: skip
+    assert isinstance(signed, QuadraticVisibility) and not signed.nonnegative
+    assert signed(math.cos(math.pi / 4)) == pytest.approx(0.6) and signed(1.0) == pytest.approx(1.0)
+    assert signed(-1.0) == pytest.approx(0.0, abs=1e-12)
+    assert quad == QuadraticVisibility.from_fov(math.pi / 4, 0.6, 0.6, nonnegative=True)
     d = _with(MINIMAL, "camera", {"model": "pinhole", "fx": 200.0, "fy": 200.0, "cx": 160.0, "cy": 120.0,
                                   "width": 320, "height": 240, "pixel_noise": 2.0})
     d = _with(d, "field.visibility", {"model": "harmonic", "degree": 4})
@@ -432,10 +436,11 @@ def test_world_attributes_and_field_prefers_the_detour():
                           for y in (-90.0, 90.0, 0.0))  # fmt: skip
     # looking at the south wall (y = 0) from the middle line (4 m away) and from 1.5 m away;
     # looking down the corridor from the middle line; looking from 1 m off the south wall at
-    # the north wall, 7 m away: beyond the camera's 6 m range
-    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 4.0, 1.5], [6.0, 1.0, 1.5]])
-    info = f.metric(P, np.stack([south, south, east, north]), metric="position_trace")
-    assert info[1] > 1.5 * info[0] and info[0] > info[2] > 0.0 and info[3] <= 0.0
+    # the north wall, 7 m away: beyond the camera's 6 m range (the non-negative visibility keeps
+    # a little of the south wall 1 m behind: under a tenth of facing it from there)
+    P = np.array([[6.0, 4.0, 1.5], [6.0, 1.5, 1.5], [6.0, 4.0, 1.5], [6.0, 1.0, 1.5], [6.0, 1.0, 1.5]])
+    info = f.metric(P, np.stack([south, south, east, north, south]), metric="position_trace")
+    assert info[1] > 1.5 * info[0] and info[0] > info[2] > 0.0 and 0.0 <= info[3] < 0.1 * info[4]
 
 
 @pytest.mark.parametrize("bad_box", [{"": None, "0": None}, "box", 3, [[0, 0, 0]], {"lower": [0, 0, 0]}])
