@@ -1,6 +1,8 @@
 """Planning on a real map (issue 14): how close is the field from a COLMAP model to the truth?
 
-On the ``colmap_room`` example (a COLMAP model of a simulated survey, :mod:`scenes.survey`),
+On the ``colmap_room`` example with the model of a simulated survey (:mod:`scenes.survey`, written
+to a temporary folder: its point ids name the true landmarks; the committed example is a real
+reconstruction, :mod:`scenes.reconstruction`),
 compare the field of the scenario's metric built from the COLMAP landmarks (triangulated
 positions, normals from tracks) with fields from the true landmarks, at every collision-free
 voxel centre and ``--yaws`` camera headings: Spearman rank correlation of the metric.
@@ -29,7 +31,32 @@ EXAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
                        "colmap_room.yaml")  # fmt: skip
 
 
+def simulated_example(folder, scenario_path=EXAMPLE):
+    """The ``colmap_room`` example with its model replaced by the simulated survey's
+    (:func:`scenes.survey.simulate_survey`, written to ``folder``): point ids name the true
+    landmarks. Returns the scenario file's path."""
+    import yaml
+
+    from scenes.survey import simulate_survey, write_survey
+
+    scale, T = write_survey(simulate_survey(), folder)
+    d = yaml.safe_load(open(scenario_path, encoding="utf-8"))
+    d["scene"]["mesh"] = os.path.join(os.path.dirname(os.path.abspath(scenario_path)), d["scene"]["mesh"])
+    d["landmarks"].update(path=os.path.join(folder, "sparse"), scale=float(scale), transform=T.tolist())
+    path = os.path.join(folder, "colmap_room_simulated.yaml")
+    with open(path, "w", encoding="utf-8") as fh:
+        yaml.safe_dump(d, fh)
+    return path
+
+
 def run(scenario_path=EXAMPLE, yaws=8):
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="real-map-") as tmp:
+        return _run(simulated_example(tmp, scenario_path), yaws)
+
+
+def _run(scenario_path, yaws):
     from benchmarks.metric_validity import spearman
     from field.rotations import yaw_to_matrix
     from scenes import build_field, build_world, load_scenario

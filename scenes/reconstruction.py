@@ -444,7 +444,7 @@ def reconstruct_scenario(scenario, out_dir, options=SurveyOptions(), keep_work=F
     dist = surface_distances(world_pts, world.mesh)
     _, keep = reject_inside(world_pts, world.solids, what="reconstructed points")
     report = {
-        "scenario": sc.name, "scenario_path": os.path.abspath(path), "seed": options.seed,
+        "scenario": sc.name, "scenario_path": os.fspath(scenario), "seed": options.seed,
         "pycolmap_version": pycolmap.__version__, "versions": _versions(), "options": asdict(options),
         "camera": {"model": "PINHOLE", **asdict(K)},
         "images": len(images), "registered_images": int(rec.num_reg_images()),

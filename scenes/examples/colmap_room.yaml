@@ -1,9 +1,15 @@
-# Planning on a map made elsewhere: the room example's scene as a PLY mesh and a COLMAP model
-# of a simulated survey (90 pinhole images on a loop, occlusion by the scene, 0.5 px noise,
-# triangulated tracks), both written by `python -m scenes.survey --out scenes/examples/colmap_room`.
-# The model is in its own gauge (rotated, scaled by 0.5, translated); landmarks.scale and
-# landmarks.transform map it back to the mesh's metric frame. Normals come from the tracks (the
-# side each point was seen from) and cull back faces; the camera's intrinsics come from the model.
+# Planning on a real map: the room example's scene as a PLY mesh and a COLMAP model reconstructed
+# from rendered images: `python -m scenes.reconstruction --scenario room --out scenes/examples/colmap_room
+# --images 48 --threads 2` renders 48 640x480 views on a loop looking across the room (scenes.render: seeded
+# solid texture on the textured walls), and pycolmap 4.2.1 extracts SIFT, matches exhaustively and maps
+# incrementally with the pinhole camera fixed: 47 of 48 images registered, 8187 points,
+# mean track length 7.78, mean reprojection error 0.233 px. The model is in COLMAP's own gauge;
+# landmarks.scale and landmarks.transform are the similarity fitted to the survey's known camera centres
+# (residual 13.1 mm rms over 42 images); after it the points lie 7.2 mm (median), 27.9 mm (p90)
+# from the true surfaces (colmap_room/reconstruction.json). Points a few cm behind a wall are kept
+# (scenes.tolerances.LANDMARK_INSIDE_TOL). Normals come from the tracks (the side each point was seen
+# from) and cull back faces; the camera's intrinsics come from the model. colmap_room/descriptors.npz
+# holds each point's mean SIFT descriptor.
 name: colmap_room
 seed: 0
 scene:
@@ -16,11 +22,11 @@ landmarks:
   path: colmap_room/sparse
   min_track_length: 3
   max_reprojection_error: 2.0
-  scale: 2.0
+  scale: 0.8107518641931978
   transform:
-    - [0.782755554325, 0.548798866964, -0.293451096084, -9.048791493712]
-    - [-0.481954422141, 0.832888887942, 0.272058882085, 21.322938387967]
-    - [0.393717763319, -0.071525547616, 0.916444443971, -16.865695094074]
+    - [0.324586752742, -0.165449596427, 0.931273252588, 5.022095516995]
+    - [-0.945855901916, -0.056537788996, 0.319624922723, 2.959481916816]
+    - [-0.00022968382, -0.98459631802, -0.174842894587, 1.304328849241]
     - [0.0, 0.0, 0.0, 1.0]
 camera:
   model: pinhole

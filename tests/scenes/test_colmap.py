@@ -205,8 +205,8 @@ def test_corrupt_model_files_name_the_key(tmp_path):
 def test_camera_from_model_and_distortion_warning(tmp_path, models, caplog):
     s = load_scenario(EXAMPLE)
     assert (s.camera.fx, s.camera.fy, s.camera.cx, s.camera.cy, s.camera.width, s.camera.height) == (
-        320.0, 320.0, 320.0, 240.0, 640, 480)  # fmt: skip
-    assert abs(s.camera.sigma() - 1.0 / 320.0) < 1e-15
+        400.0, 400.0, 320.0, 240.0, 640, 480)  # fmt: skip
+    assert abs(s.camera.sigma() - 1.0 / 400.0) < 1e-15
     # the synthesized model's SIMPLE_RADIAL camera: pinhole part taken, k ignored with a warning
     p = _yaml(tmp_path, {"source": "colmap", "path": str(models["bin"]), "min_track_length": 1},
               camera={"model": "pinhole", "colmap_camera_id": 2})  # fmt: skip
@@ -225,26 +225,37 @@ def test_example_world_field_and_round_trip(tmp_path):
     assert np.all(w.colmap.track_lengths >= 3) and np.all(w.colmap.errors <= 2.0)
     np.testing.assert_allclose(np.linalg.norm(w.landmark_normals, axis=1), 1.0)
     # the transform brings the model back to the mesh's metric frame: landmarks lie on the walls
-    from scenes.survey import truth
+    from scenes.reconstruction import surface_distances
 
-    tp, _ = truth()
-    assert np.median(np.linalg.norm(w.landmarks - tp[w.colmap.point_ids - 1], axis=1)) < 0.01
+    assert np.median(surface_distances(w.landmarks, w.mesh)) < 0.01
     f = build_field(s, w)
     assert f.normals is not None if hasattr(f, "normals") else True
     dump_scenario(s, tmp_path / "copy.yaml")
     assert load_scenario(tmp_path / "copy.yaml") == s
 
 
-def test_committed_model_is_made_by_the_survey(tmp_path):
+def test_committed_model_is_the_recorded_reconstruction():
+    """The example's model is the reconstruction its reconstruction.json describes (made by
+    scenes.reconstruction), and the YAML's scale and transform are that record's alignment."""
+    import json
+
+    rec = json.load(open(os.path.join(EXAMPLES_DIR, "colmap_room", "reconstruction.json"), encoding="utf-8"))
+    m = load_colmap(MODEL, min_track_length=1)
+    assert len(m.points) == rec["points"] and len(m.image_ids) == rec["registered_images"]
+    assert m.cameras[1].pinhole() == {k: rec["camera"][k] for k in ("fx", "fy", "cx", "cy", "width", "height")}
+    d = _example_dict()
+    assert d["landmarks"]["scale"] == rec["alignment"]["landmarks.scale"]
+    assert d["landmarks"]["transform"] == rec["alignment"]["landmarks.transform"]
+
+
+def test_simulated_survey_round_trips_through_a_model(tmp_path):
     from scenes.survey import simulate_survey, write_survey
 
-    sv = simulate_survey()
-    write_survey(sv, tmp_path)
-    a = load_colmap(tmp_path / "sparse", min_track_length=1)
-    b = load_colmap(MODEL, min_track_length=1)
-    np.testing.assert_array_equal(a.point_ids, b.point_ids)
-    np.testing.assert_allclose(a.points, b.points, atol=1e-9)
-    np.testing.assert_array_equal(a.track_lengths, b.track_lengths)
+    sv = simulate_survey(n_images=30)
+    scale, T = write_survey(sv, tmp_path)
+    a = load_colmap(tmp_path / "sparse", min_track_length=1, scale=scale, transform=T)
+    np.testing.assert_array_equal(a.point_ids, sv.landmark_ids + 1)
+    np.testing.assert_allclose(a.points, sv.points, atol=1e-9)
 
 
 def test_example_plans(tmp_path):

@@ -204,7 +204,7 @@ def test_corrupt_colmap_model_is_refused_naming_file_and_record(colmap_results, 
 
 def test_unchanged_colmap_copy_still_loads(colmap_results):
     _, out = colmap_results
-    assert out["unchanged"] == ["ok", "1368"]
+    assert out["unchanged"] == ["ok", "8187"]
 
 
 # ----------------------------------------------------------------------------- non-regular files
@@ -531,5 +531,5 @@ def test_pycolmap_reads_the_checked_bytes_not_a_file_swapped_after_the_check(tmp
     case("swapped", lambda: len(colmap.load_colmap({str(d)!r}, min_track_length=1).points))
     """
     out = _run_cases(body, tmp_path)
-    assert out["swapped"] == ["ok", "1368"]
+    assert out["swapped"] == ["ok", "8187"]
     assert os.path.exists(d / "points3D.bin") and not os.path.isfile(d / "points3D.bin")  # the swap happened
