@@ -81,6 +81,10 @@ class SurveyOptions:
     min_inliers : int or None, the mapper's inliers to start a model (``init_min_num_inliers``;
         an image registers with half of it, at least 10); None: 100 (pycolmap's default) scaled
         by the pixel count relative to 640x480, at least 20
+    waypoints : ((x, y), ...) or None, m: fly the closed polyline through them
+        (:func:`scenes.survey.path_poses`, one pose every ``spacing`` m, looking right and ahead)
+        instead of the loop; ``n_images`` is then ignored
+    spacing : float, m
     """
 
     n_images: int = 48
@@ -94,6 +98,8 @@ class SurveyOptions:
     max_features: int = 2048
     facing: str = "inward"
     min_inliers: int | None = None
+    waypoints: tuple | None = None
+    spacing: float = 0.75
 
     def __post_init__(self):
         def _int(name, lo, hi):
@@ -226,9 +232,11 @@ def resolve_scenario(name_or_path):
 def survey_for(world, options):
     """``(R_world_cam (N, 3, 3), t_world_cam (N, 3))`` of the survey of ``world``: the loop of
     :func:`scenes.survey.survey_poses` inside the world's bounds."""
-    from .survey import survey_poses
+    from .survey import path_poses, survey_poses
 
     try:
+        if options.waypoints is not None:
+            return path_poses(options.waypoints, options.spacing, options.camera_height, seed=options.seed)
         return survey_poses(world.bounds, options.n_images, options.camera_height, options.seed, options.facing)
     except ValueError as exc:
         raise ReconstructionError("scenario", f"cannot fly the survey loop: {exc}") from None
@@ -481,15 +489,25 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, default=-1)
     parser.add_argument("--max-features", type=int, default=SurveyOptions.max_features)
     parser.add_argument("--facing", default=SurveyOptions.facing, choices=("inward", "outward"))
+    parser.add_argument("--waypoints", default=None,
+                        help="fly the closed polyline 'x,y x,y ...' (m) instead of the loop (looking right and ahead)")
+    parser.add_argument("--spacing", type=float, default=SurveyOptions.spacing, help="m between poses on --waypoints")
     parser.add_argument("--keep-work", action="store_true", help="keep the images and database in OUT/work")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     from .errors import ScenarioError
 
     try:
+        waypoints = None
+        if args.waypoints:
+            try:
+                waypoints = tuple(tuple(float(v) for v in p.split(",")) for p in args.waypoints.split())
+            except ValueError:
+                raise ReconstructionError("waypoints", f"expected 'x,y x,y ...', got {args.waypoints!r}") from None
         opts = SurveyOptions(n_images=args.images, width=args.width, height=args.height, focal=args.focal,
                              seed=args.seed, matcher=args.matcher, threads=args.threads,
-                             max_features=args.max_features, facing=args.facing)  # fmt: skip
+                             max_features=args.max_features, facing=args.facing, waypoints=waypoints,
+                             spacing=args.spacing)  # fmt: skip
         report = reconstruct_scenario(args.scenario, args.out, opts, keep_work=args.keep_work)
     except (ScenarioError, ValueError, OSError, MemoryError, ImportError) as exc:
         import sys

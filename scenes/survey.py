@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Survey", "simulate_survey", "write_survey", "survey_gauge", "truth", "survey_poses", "DEFAULT_SCENARIO"]
+__all__ = ["Survey", "simulate_survey", "write_survey", "survey_gauge", "truth", "survey_poses", "path_poses",
+           "DEFAULT_SCENARIO"]
 
 DEFAULT_SCENARIO = os.path.join(os.path.dirname(__file__), "examples", "room.yaml")
 
@@ -144,6 +145,47 @@ def survey_poses(bounds, n_images, camera_height=1.3, seed=0, facing="outward"):
                          f"{(hi - lo)[:2].tolist()}")  # fmt: skip
     centers, cams = _loop_poses(int(n_images), (lo, hi), float(camera_height), seed, facing)
     return cams[:, :, :3].transpose(0, 2, 1).copy(), centers
+
+
+def _look_rotations(yaw, pitch):
+    """``R_world_cam (N, 3, 3)`` of cameras with heading ``yaw`` and ``pitch`` (rad; world +z up)."""
+    fwd = np.column_stack([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
+    x = np.cross(fwd, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    return np.stack([x, np.cross(fwd, x), fwd], axis=2)
+
+
+def path_poses(waypoints, spacing=0.75, camera_height=1.3, look_deg=-60.0, swing_deg=20.0, seed=0):
+    """Survey poses along the closed polyline through ``waypoints`` ((K, 2) m, world x y, K >= 2).
+
+    One pose every ``spacing`` m along the path (the last segment closes the loop); the camera
+    looks ``look_deg`` degrees from the direction of travel (negative: to the right; -60 looks
+    right and ahead, at the inside of a clockwise loop), swinging ``+-swing_deg``, pitch -5..5
+    degrees, height ``camera_height`` +-0.15 m. Returns ``(R_world_cam (N, 3, 3), t_world_cam (N, 3))``.
+    """
+    w = np.asarray(waypoints, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != 2 or len(w) < 2 or not np.all(np.isfinite(w)):
+        raise ValueError(f"waypoints: expected K >= 2 finite (x, y) pairs, got shape {w.shape}")
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing: must be > 0 (m), got {spacing!r}")
+    loop = np.vstack([w, w[:1]])
+    seg = np.diff(loop, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    n = int(max(3, round(cum[-1] / spacing)))
+    if n > 100_000:
+        raise ValueError(f"spacing: {n} poses along {cum[-1]:.4g} m, more than 100000")
+    s = np.linspace(0.0, cum[-1], n, endpoint=False)
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    frac = (s - cum[k]) / np.where(length[k] > 0, length[k], 1.0)
+    xy = loop[k] + frac[:, None] * seg[k]
+    heading = np.arctan2(seg[k, 1], seg[k, 0])
+    rng = np.random.default_rng(seed)
+    phase = 2 * math.pi * s / max(cum[-1], 1e-9)
+    yaw = heading + np.radians(look_deg) + np.radians(swing_deg) * np.sin(7 * phase) + rng.normal(0, np.radians(2), n)
+    pitch = np.radians(5.0) * np.sin(3 * phase)
+    t = np.column_stack([xy, camera_height + 0.15 * np.sin(5 * phase)])
+    return _look_rotations(yaw, pitch), t
 
 
 def _triangulate(P_list, uv_list):

@@ -181,3 +181,19 @@ def test_cli_reports_a_bad_scenario_in_one_line(capsys):
     assert main(["--scenario", "no_such_example", "--out", "/tmp/never"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: scenario: no scenario file 'no_such_example'")
+
+
+def test_path_poses_fly_the_closed_polyline_looking_right_and_ahead():
+    from scenes.survey import path_poses
+
+    R, t = path_poses([(0.0, 0.0), (8.0, 0.0), (8.0, 4.0)], spacing=0.5, camera_height=1.2, swing_deg=0.0, seed=1)
+    perimeter = 8.0 + 4.0 + np.hypot(8.0, 4.0)
+    assert len(t) == round(perimeter / 0.5) and np.all(np.abs(t[:, 2] - 1.2) <= 0.15 + 1e-12)
+    np.testing.assert_allclose(np.matmul(R.transpose(0, 2, 1), R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0)
+    first = t[:16]  # along the first segment, heading +x
+    assert np.allclose(first[:, 1], 0.0) and np.all(np.diff(first[:, 0]) > 0)
+    yaw = np.degrees(np.arctan2(R[:16, 1, 2], R[:16, 0, 2]))  # optical axis = third column
+    assert np.all(np.abs(yaw - (-60.0)) < 8.0)  # 2 degrees of seeded yaw noise
+    with pytest.raises(ValueError, match=r"^waypoints: expected K >= 2 finite \(x, y\) pairs, got shape \(1, 2\)$"):
+        path_poses([(0.0, 0.0)])
