@@ -42,7 +42,7 @@ def simulated_example(folder, scenario_path=EXAMPLE):
     scale, T = write_survey(simulate_survey(), folder)
     d = yaml.safe_load(open(scenario_path, encoding="utf-8"))
     d["scene"]["mesh"] = os.path.join(os.path.dirname(os.path.abspath(scenario_path)), d["scene"]["mesh"])
-    d["landmarks"].update(path=os.path.join(folder, "sparse"), scale=float(scale), transform=T.tolist())
+    d["landmarks"].update(path=os.path.join(folder, "sparse"), scale=float(scale), transform=T.tolist(), min_track_length=3)
     path = os.path.join(folder, "colmap_room_simulated.yaml")
     with open(path, "w", encoding="utf-8") as fh:
         yaml.safe_dump(d, fh)

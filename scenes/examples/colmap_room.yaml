@@ -20,7 +20,7 @@ scene:
 landmarks:
   source: colmap
   path: colmap_room/sparse
-  min_track_length: 3
+  min_track_length: 10             # the best-tracked 2,630 of the 8,187 points (examples stay under 3,000 landmarks)
   max_reprojection_error: 2.0
   scale: 0.8107518641931978
   transform:

@@ -134,6 +134,7 @@ DETOURS = {
     "corridor_y.yaml": [-0.5, 1.5, 1.5],
     "warehouse.yaml": [6.25 - 1.5, 25.0, 1.5],
     "colmap_room.yaml": [4.0, 4.5, 1.2],
+    "colmap_warehouse.yaml": [12.5, 20.0, 1.5],
 }
 
 
