@@ -29,6 +29,12 @@ The albedo is ``0.5 + 0.5 tanh(TEXTURE_GAIN * noise)``. Untextured faces have th
 ``ambient + (1 - ambient) |n . l|``), so a surface point has the same intensity from every view
 (up to the anti-aliasing fade). Background (no hit) is 0. Deterministic: the same scene, poses,
 intrinsics and seed give the same bytes.
+
+The texture is part of a map's identity: a COLMAP model reconstructed from these images (the
+``colmap_room`` / ``colmap_warehouse`` examples, :mod:`scenes.reconstruction`) holds descriptors
+of this texture, and a localizer that renders new views must render the same one (same seed,
+same constants and hash). Changing the texture's code or constants invalidates those maps:
+regenerate them with ``python -m scenes.reconstruction``.
 """
 
 from __future__ import annotations

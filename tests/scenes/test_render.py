@@ -295,3 +295,16 @@ def test_other_bad_input(renderer, scene):
         renderer.render(big_R, big_c, SMALL)
     empty = renderer.render(R[:0], c[:0], SMALL)
     assert empty.shape == (0, 48, 64) and empty.dtype == np.uint8
+
+
+def test_the_texture_is_pinned_because_the_committed_maps_hold_its_descriptors():
+    """The colmap_room / colmap_warehouse models were reconstructed from images of this texture
+    and a localizer renders it again: a change to the texture's code or constants must come with
+    new maps (python -m scenes.reconstruction). These values were computed when they were made."""
+    p = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [5.25, 6.0, 1.4], [-3.3, 0.7, 2.2]])
+    np.testing.assert_allclose(solid_texture(p, seed=0), [1.16520377, 0.05930248, -0.92437797, -1.42094894],
+                               atol=1e-8)  # fmt: skip
+    np.testing.assert_allclose(solid_texture(p, seed=5), [0.48188967, -0.0677858, -1.53718297, -0.14099217],
+                               atol=1e-8)  # fmt: skip
+    np.testing.assert_allclose(solid_texture(p, seed=0, footprint=np.full(4, 0.01)),
+                               [0.67223542, 0.27162828, -0.85587654, -1.45384369], atol=1e-8)  # fmt: skip
