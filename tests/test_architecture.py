@@ -138,3 +138,24 @@ def test_cross_package_private_import_rule_finds_one():
 def test_no_import_of_another_packages_private_module():
     bad = cross_package_private_imports(import_graph(project_modules()))
     assert not bad, bad
+
+
+#: The planner's subsystems (one subpackage each) and the modules at its top: the scenario
+#: layer (``api``, ``worlds``), the CLI and the named limits.
+PLANNER_SUBPACKAGES = ("sampling", "trajectory", "evaluation", "presentation", "results")
+PLANNER_TOP_MODULES = ("__init__", "__main__", "api", "worlds", "cli", "limits")
+
+
+def test_planner_is_split_by_subsystem():
+    planner = ROOT / "planner"
+    subpackages = sorted(p.name for p in planner.iterdir() if (p / "__init__.py").is_file())
+    top = sorted(p.stem for p in planner.glob("*.py"))
+    assert subpackages == sorted(PLANNER_SUBPACKAGES)
+    assert top == sorted(PLANNER_TOP_MODULES), "a new planner module belongs in one of the subpackages"
+
+
+def test_results_do_not_import_presentation():
+    graph = import_graph(project_modules())
+    bad = sorted(f"{m} -> {t}" for m, ts in graph.items() for t in ts
+                 if m.startswith("planner.results") and t.startswith("planner.presentation"))
+    assert not bad, bad
