@@ -25,6 +25,7 @@ The result is written as JSON (``--out``) for the docs.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import math
@@ -158,6 +159,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help=f"only {', '.join(QUICK_EXAMPLES)}, no benchmarks")
     ap.add_argument("--iterations", type=int, default=300, help="planner iterations per plan")
     ap.add_argument("--out", default=None, help="write the comparison as JSON here")
+    ap.add_argument("--cache", default=None,
+                    help="folder for the digests of committed revisions (reused when the same revision, jobs "
+                         "and iterations are asked again; the working tree is never cached)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
@@ -175,9 +179,24 @@ def main(argv=None):
             trees[side] = tree
         digests, status = {}, {}
         for side, tree in trees.items():
+            rev = args.base if side == "base" else args.head
+            cached = None
+            if args.cache and rev is not None:
+                sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", rev], check=True, capture_output=True,
+                                     text=True).stdout.strip()
+                key = hashlib.sha256(json.dumps([sha, examples, benchmarks, args.iterations]).encode()).hexdigest()
+                cached = Path(args.cache) / f"{key[:24]}.json"
+                if cached.is_file():
+                    record = json.loads(cached.read_text())
+                    digests[side], status[side] = record["digests"], record["jobs"]
+                    log.info("%s: digests of %s reused from %s", side, rev, cached)
+                    continue
             work = tmp / f"out_{side}"
             work.mkdir()
             digests[side], status[side] = collect(tree, work, examples, benchmarks, args.iterations)
+            if cached is not None:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                cached.write_text(json.dumps({"digests": digests[side], "jobs": status[side]}))
         diffs = []
         for name in sorted(set(digests["base"]) | set(digests["head"])):
             if name not in digests["base"] or name not in digests["head"]:
