@@ -142,9 +142,10 @@ def _differences(a, b, prefix=""):
             out += _differences(x, y, f"{prefix}[{i}].")
         return out
     if isinstance(a, float) and isinstance(b, float):
-        if a != b:
+        both_nan = math.isnan(a) and math.isnan(b)
+        if a != b and not both_nan:
             _BITWISE[0] += 1
-        same = a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= FLOAT_RTOL * max(abs(a), abs(b))
+        same = a == b or both_nan or abs(a - b) <= FLOAT_RTOL * max(abs(a), abs(b))
         return [] if same else [prefix.rstrip(".") + f" ({a!r} vs {b!r})"]
     return [] if a == b else [prefix.rstrip(".")]
 
@@ -203,7 +204,7 @@ def main(argv=None):
                 diffs.append(f"{name} (only in {'head' if name in digests['head'] else 'base'})")
             else:
                 diffs += [f"{name}:{d}" for d in _differences(digests["base"][name], digests["head"][name])]
-        failed = [s for side in status for s in status[side] if s["returncode"] != 0]
+        failed = [s for side in status for s in status[side] if s["returncode"] not in (0, 2)]  # 2: not solved
         report = {"base": args.base, "head": args.head or "working tree", "examples": list(examples),
                   "benchmarks": list(benchmarks), "iterations": args.iterations,
                   "outputs_compared": len(digests["head"]), "float_rtol": FLOAT_RTOL,
