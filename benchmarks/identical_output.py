@@ -25,6 +25,7 @@ The result is written as JSON (``--out``) for the docs.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import math
@@ -141,9 +142,10 @@ def _differences(a, b, prefix=""):
             out += _differences(x, y, f"{prefix}[{i}].")
         return out
     if isinstance(a, float) and isinstance(b, float):
-        if a != b:
+        both_nan = math.isnan(a) and math.isnan(b)
+        if a != b and not both_nan:
             _BITWISE[0] += 1
-        same = a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= FLOAT_RTOL * max(abs(a), abs(b))
+        same = a == b or both_nan or abs(a - b) <= FLOAT_RTOL * max(abs(a), abs(b))
         return [] if same else [prefix.rstrip(".") + f" ({a!r} vs {b!r})"]
     return [] if a == b else [prefix.rstrip(".")]
 
@@ -158,6 +160,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help=f"only {', '.join(QUICK_EXAMPLES)}, no benchmarks")
     ap.add_argument("--iterations", type=int, default=300, help="planner iterations per plan")
     ap.add_argument("--out", default=None, help="write the comparison as JSON here")
+    ap.add_argument("--cache", default=None,
+                    help="folder for the digests of committed revisions (reused when the same revision, jobs "
+                         "and iterations are asked again; the working tree is never cached)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
@@ -175,16 +180,31 @@ def main(argv=None):
             trees[side] = tree
         digests, status = {}, {}
         for side, tree in trees.items():
+            rev = args.base if side == "base" else args.head
+            cached = None
+            if args.cache and rev is not None:
+                sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", rev], check=True, capture_output=True,
+                                     text=True).stdout.strip()
+                key = hashlib.sha256(json.dumps([sha, examples, benchmarks, args.iterations]).encode()).hexdigest()
+                cached = Path(args.cache) / f"{key[:24]}.json"
+                if cached.is_file():
+                    record = json.loads(cached.read_text())
+                    digests[side], status[side] = record["digests"], record["jobs"]
+                    log.info("%s: digests of %s reused from %s", side, rev, cached)
+                    continue
             work = tmp / f"out_{side}"
             work.mkdir()
             digests[side], status[side] = collect(tree, work, examples, benchmarks, args.iterations)
+            if cached is not None:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                cached.write_text(json.dumps({"digests": digests[side], "jobs": status[side]}))
         diffs = []
         for name in sorted(set(digests["base"]) | set(digests["head"])):
             if name not in digests["base"] or name not in digests["head"]:
                 diffs.append(f"{name} (only in {'head' if name in digests['head'] else 'base'})")
             else:
                 diffs += [f"{name}:{d}" for d in _differences(digests["base"][name], digests["head"][name])]
-        failed = [s for side in status for s in status[side] if s["returncode"] != 0]
+        failed = [s for side in status for s in status[side] if s["returncode"] not in (0, 2)]  # 2: not solved
         report = {"base": args.base, "head": args.head or "working tree", "examples": list(examples),
                   "benchmarks": list(benchmarks), "iterations": args.iterations,
                   "outputs_compared": len(digests["head"]), "float_rtol": FLOAT_RTOL,
