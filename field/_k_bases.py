@@ -68,6 +68,20 @@ def _sph_norms(lmax):
 SPH_NORM = _sph_norms(SPH_MAX_DEGREE)
 
 
+def harmonic_scale(params, L):
+    """(K,) ``h_l * sqrt((2l+1)/(4 pi) (l-|m|)!/(l+|m|)!) * (sqrt 2 if m != 0)``: the per-(l, m)
+    normalization times the visibility's ``h_l = params[l]`` (the gradient kernels' ``scale``)."""
+    scale = np.empty((L + 1) ** 2)
+    for l in range(L + 1):
+        for m in range(-l, l + 1):
+            am = abs(m)
+            norm = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - am) / math.factorial(l + am))
+            if am:
+                norm *= math.sqrt(2.0)
+            scale[l * l + l + m] = params[l] * norm
+    return scale
+
+
 @njit(cache=True)
 def real_sph_harm(L, x, y, z, out):
     """Real orthonormal spherical harmonics ``Y_lm`` of the unit vector ``(x, y, z)``.

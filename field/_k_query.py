@@ -326,18 +326,63 @@ POINT_TRACE_QUADRATIC = 0
 POINT_TRACE = 1
 POINT_INFO = 2
 
-#: Layout of a point-query spec (float64): mode, basis kind, degree L, coefficients K,
-#: lower corner x y z (m), voxel size (m), nx ny nz, trilinear (0/1), metric code, then the
-#: visibility's query parameters.
-SPEC_MODE, SPEC_KIND, SPEC_L, SPEC_K, SPEC_LX, SPEC_VS, SPEC_NX, SPEC_TRI, SPEC_METRIC, SPEC_PARAMS = (
-    0, 1, 2, 3, 4, 7, 8, 11, 12, 13
-)
+# Layout of a field's kernel spec: one float64 array describing a field to a numba kernel, built
+# by :func:`field.field.kernel_spec` (the one place that fills it); slot by slot:
+#: ``spec[SPEC_MODE]``: the :func:`points_metric` mode (``POINT_TRACE_QUADRATIC``, ``POINT_TRACE``, ``POINT_INFO``).
+SPEC_MODE = 0
+#: ``spec[SPEC_KIND]``: the basis kind (``field.visibility.BASIS_QUADRATIC`` 0, ``BASIS_HARMONIC`` 1).
+SPEC_KIND = 1
+#: ``spec[SPEC_L]``: the visibility's degree ``L`` (the harmonic degree; 2 for the quadratic basis).
+SPEC_L = 2
+#: ``spec[SPEC_K]``: ``K``, the query coefficients (basis functions) per voxel.
+SPEC_K = 3
+#: ``spec[SPEC_J]``: ``J``, the numbers per coefficient: 1 (trace kernels), 21 (info: packed 6x6).
+SPEC_J = 4
+#: ``spec[SPEC_LX : SPEC_LX + 3]``: the grid's lower corner x, y, z (m).
+SPEC_LX = 5
+#: ``spec[SPEC_UX : SPEC_UX + 3]``: the grid's upper corner x, y, z (m), ``lower + shape * voxel_size``.
+SPEC_UX = 8
+#: ``spec[SPEC_VS]``: the voxel size (m).
+SPEC_VS = 11
+#: ``spec[SPEC_NX : SPEC_NX + 3]``: the grid's shape nx, ny, nz (voxels; row ``(ix * ny + iy) * nz + iz``).
+SPEC_NX = 12
+#: ``spec[SPEC_TRI]``: 1 for trilinear interpolation between voxel centers, 0 for the nearest voxel.
+SPEC_TRI = 15
+#: ``spec[SPEC_METRIC]``: the metric code (``field.metrics.METRICS[name].code``).
+SPEC_METRIC = 16
+#: ``spec[SPEC_NPARAMS]``: ``P``, the number of the visibility's query parameters.
+SPEC_NPARAMS = 17
+#: ``spec[SPEC_PARAMS : SPEC_PARAMS + P]``: the visibility's query parameters
+#: (``visibility.query_params()``); then ``spec[SPEC_PARAMS + P : SPEC_PARAMS + P + K]``: the
+#: per-coefficient scales of the gradient kernels (1 for the quadratic basis, ``h_l`` times the
+#: harmonic normalization for the harmonic one: :func:`field._k_bases.harmonic_scale`). The
+#: spec's length is ``SPEC_PARAMS + P + K``.
+SPEC_PARAMS = 18
+
+
+@njit(cache=True, inline="always")
+def spec_grid(spec, o):
+    """The grid of the kernel spec ``spec[o:]``: ``(lower (3,) view, upper (3,) view, voxel size,
+    (nx, ny, nz), trilinear)``."""
+    return (spec[o + SPEC_LX : o + SPEC_LX + 3], spec[o + SPEC_UX : o + SPEC_UX + 3], spec[o + SPEC_VS],
+            (int(spec[o + SPEC_NX]), int(spec[o + SPEC_NX + 1]), int(spec[o + SPEC_NX + 2])),
+            spec[o + SPEC_TRI] != 0.0)  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def spec_basis(spec, o):
+    """The basis and metric of the kernel spec ``spec[o:]``: ``(kind, L, metric code,
+    params (P,) view, scale (K,) view)``."""
+    p0 = o + SPEC_PARAMS
+    p1 = p0 + int(spec[o + SPEC_NPARAMS])
+    return (int(spec[o + SPEC_KIND]), int(spec[o + SPEC_L]), int(spec[o + SPEC_METRIC]), spec[p0:p1],
+            spec[p1 : p1 + int(spec[o + SPEC_K])])  # fmt: skip
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def points_metric(data, spec, o, P, Z, n, out):
     """Metric of the field at the poses ``P[i]`` (position, m) / ``Z[i]`` (optical axis),
-    ``i < n``, into ``out[:n]``; ``spec[o:]`` is a point-query spec.
+    ``i < n``, into ``out[:n]``; ``spec[o:]`` is a kernel spec (``SPEC_*``).
 
     ``data`` is the kernel as ``(V, C)`` (the info kernel flattened to ``(V, K * 21)``).
     Positions are clamped into the grid (the ``outside="clip"`` semantics). The arithmetic of

@@ -41,30 +41,39 @@ from .validation import (
 )
 from .visibility import BASIS_QUADRATIC
 
-__all__ = ["InformationField", "PointQuery", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
+__all__ = ["InformationField", "KernelSpec", "kernel_spec", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
 
 
 @dataclass(frozen=True, eq=False)
-class PointQuery:
-    """A field's metric query as arrays for :func:`field.kernels.points_metric`.
+class KernelSpec:
+    """A field described to a numba kernel of another module: the kernel storage and one float64
+    spec array (layout ``field.kernel_api.SPEC_*``). Built by :func:`kernel_spec` only.
 
     Attributes
     ----------
     data : (V, C) float64 or float32
         The kernel, C-contiguous (the info kernel flattened to ``(V, K * 21)``); a view of
         the field's storage, so it follows later ``add_landmarks`` / ``remove_landmarks``.
-    spec : (13 + P,) float64
-        Mode, basis, grid and metric header, then the visibility's ``P`` query parameters.
+    spec : (SPEC_PARAMS + P + K,) float64, read-only
+        Mode, basis, grid and metric header, the visibility's ``P`` query parameters, the
+        gradient kernels' ``K`` coefficient scales (see :mod:`field.kernel_api`).
     n_coefficients : int
         ``K``, the scratch size the caller allocates for the query coefficients.
     mode : int
-        ``field.kernels.POINT_TRACE_QUADRATIC`` / ``POINT_TRACE`` / ``POINT_INFO``.
+        ``kernel_api.POINT_TRACE_QUADRATIC`` / ``POINT_TRACE`` / ``POINT_INFO``.
     """
 
     data: np.ndarray
     spec: np.ndarray
     n_coefficients: int
     mode: int
+
+    @property
+    def kernel(self):
+        """``data`` as ``(V, K, J)`` (``J = 1`` for a trace kernel, 21 for an info kernel): the
+        view of the gradient kernels (``kernel_api.gradient_pose``)."""
+        return self.data.reshape(self.data.shape[0], self.n_coefficients, int(self.spec[kernels.SPEC_J]))
+
 
 log = logging.getLogger(__name__)
 
@@ -434,39 +443,19 @@ class InformationField:
         return m, INTERPOLATIONS[interpolation]
 
     def point_query(self, metric=None, interpolation="trilinear"):
-        """The field's metric query as plain arrays, for numba callers that fuse it into a loop.
+        """The field's metric query as plain arrays, for numba callers that fuse it into a loop:
+        :func:`kernel_spec` of this field.
 
-        :func:`field.kernels.points_metric` ``(query.data, query.spec, 0, P, Z, n, out)`` then
+        :func:`field.kernel_api.points_metric` ``(query.data, query.spec, 0, P, Z, n, out)`` then
         evaluates the metric at the poses ``P[:n]`` (optical axes ``Z[:n]``) from inside a numba kernel
         (the planner's edge costs), with no Python call per pose. Same values as
         :meth:`unchecked_metric_function` (tested).
 
         Returns
         -------
-        PointQuery
+        KernelSpec
         """
-        m, tri = self._check_query(metric, interpolation)
-        if self._scalar:
-            mode = kernels.POINT_TRACE_QUADRATIC if self._kind == BASIS_QUADRATIC else kernels.POINT_TRACE
-            K = self._data.shape[1]
-            data = self._data
-        else:
-            mode = kernels.POINT_INFO
-            K = self._data.shape[1]
-            data = self._data.reshape(self._data.shape[0], K * 21)
-        header = np.zeros(kernels.SPEC_PARAMS)
-        header[kernels.SPEC_MODE] = mode
-        header[kernels.SPEC_KIND] = self._kind
-        header[kernels.SPEC_L] = self._degree
-        header[kernels.SPEC_K] = K
-        header[kernels.SPEC_LX : kernels.SPEC_LX + 3] = self.lower
-        header[kernels.SPEC_VS] = self.voxel_size
-        header[kernels.SPEC_NX : kernels.SPEC_NX + 3] = self.shape
-        header[kernels.SPEC_TRI] = 1.0 if tri else 0.0
-        header[kernels.SPEC_METRIC] = m.code
-        spec = np.concatenate([header, self._params])
-        spec.setflags(write=False)
-        return PointQuery(np.ascontiguousarray(data), spec, K, mode)
+        return kernel_spec(self, metric, interpolation)
 
     def unchecked_metric_function(self, metric=None, interpolation="trilinear"):
         """A metric query without input validation, for trusted callers in hot loops.
@@ -585,6 +574,55 @@ class InformationField:
 BUCKETS_PER_RANGE = 2
 #: Upper bound on the number of landmark buckets (coarser cells beyond it).
 MAX_BUCKETS = 2_000_000
+
+
+def kernel_spec(field, metric=None, interpolation="trilinear"):
+    """The one builder of a :class:`KernelSpec`: ``field`` (an :class:`InformationField`, e.g. a
+    :class:`field.TiledField`'s ``subfield()``) and its ``metric`` at ``interpolation``, for numba
+    kernels of other modules (:mod:`field.kernel_api`).
+
+    Parameters
+    ----------
+    field : InformationField
+    metric : str or None
+        A name in :data:`field.metrics.METRICS` that the field answers (None: the field's own).
+    interpolation : {"nearest", "trilinear"}
+
+    Returns
+    -------
+    KernelSpec
+        Its ``spec`` filled slot by slot (``field.kernel_api.SPEC_*``).
+    """
+    if not isinstance(field, InformationField):
+        raise ValueError(f"field: expected an InformationField (a TiledField's subfield()), got {type(field).__name__}")
+    m, tri = field._check_query(metric, interpolation)
+    data = field._data
+    K = data.shape[1]
+    if field._scalar:
+        mode = kernels.POINT_TRACE_QUADRATIC if field._kind == BASIS_QUADRATIC else kernels.POINT_TRACE
+        J = 1
+    else:
+        mode = kernels.POINT_INFO
+        J = 21
+        data = data.reshape(data.shape[0], K * 21)
+    params = field._params
+    scale = np.ones(K) if field._kind == BASIS_QUADRATIC else kernels.harmonic_scale(params, field._degree)
+    header = np.zeros(kernels.SPEC_PARAMS)
+    header[kernels.SPEC_MODE] = mode
+    header[kernels.SPEC_KIND] = field._kind
+    header[kernels.SPEC_L] = field._degree
+    header[kernels.SPEC_K] = K
+    header[kernels.SPEC_J] = J
+    header[kernels.SPEC_LX : kernels.SPEC_LX + 3] = field.lower
+    header[kernels.SPEC_UX : kernels.SPEC_UX + 3] = field.upper
+    header[kernels.SPEC_VS] = field.voxel_size
+    header[kernels.SPEC_NX : kernels.SPEC_NX + 3] = field.shape
+    header[kernels.SPEC_TRI] = 1.0 if tri else 0.0
+    header[kernels.SPEC_METRIC] = m.code
+    header[kernels.SPEC_NPARAMS] = len(params)
+    spec = np.concatenate([header, params, scale])
+    spec.setflags(write=False)
+    return KernelSpec(np.ascontiguousarray(data), spec, K, mode)
 
 
 def landmark_buckets(points, max_range, normals=None):

@@ -50,12 +50,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _gradient_kernels as gk
-from .field import INTERPOLATIONS
+from ._k_bases import harmonic_scale
+from .field import INTERPOLATIONS, kernel_spec
 from .metrics import METRICS, metric_for_kernel
 from .validation import apply_outside_policy, as_poses, check_outside_policy
 from .visibility import BASIS_QUADRATIC
+from .yaw_table import yaw_table
 
-__all__ = ["Gradient", "field_gradient", "gradient_evaluator", "GRADIENT_METRICS"]
+__all__ = ["Gradient", "field_gradient", "gradient_evaluator", "field_metric_grad", "GRADIENT_METRICS"]
 
 #: Metrics with an analytic gradient (all of them), name -> kernel code, from the one registry
 #: (in code order).
@@ -88,19 +90,6 @@ class Gradient:
 # ----------------------------------------------------------------------------------------------
 
 
-def _harmonic_scale(params, L):
-    """(K,) ``h_l * sqrt((2l+1)/(4 pi) (l-|m|)!/(l+|m|)!) * (sqrt 2 if m != 0)``."""
-    scale = np.empty((L + 1) ** 2)
-    for l in range(L + 1):
-        for m in range(-l, l + 1):
-            am = abs(m)
-            norm = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - am) / math.factorial(l + am))
-            if am:
-                norm *= math.sqrt(2.0)
-            scale[l * l + l + m] = params[l] * norm
-    return scale
-
-
 def field_arrays(field):
     """The field's kernel as (V, K, J) plus the grid and basis arguments of the kernels."""
     data = field.kernel_data
@@ -109,7 +98,7 @@ def field_arrays(field):
     params = np.ascontiguousarray(vis.query_params(), dtype=np.float64)
     kind = int(vis.basis_kind)
     L = int(vis.degree)
-    scale = np.ones(kernel.shape[1]) if kind == BASIS_QUADRATIC else _harmonic_scale(params, L)
+    scale = np.ones(kernel.shape[1]) if kind == BASIS_QUADRATIC else harmonic_scale(params, L)
     lower = np.ascontiguousarray(field.lower, dtype=np.float64)
     shape = np.array(field.shape, dtype=np.int64)
     return kernel, lower, float(field.voxel_size), shape, kind, L, params, scale
@@ -204,6 +193,35 @@ def gradient_evaluator(field, metric=None, interpolation="trilinear", outside="r
         return Gradient(value, d_position, d_rotation)
 
     return evaluate
+
+
+class field_metric_grad:
+    """``(positions (S, 3), R_world_cam (S, 3, 3)) -> (m (S,), d_position (S, 3), d_yaw (S,))``:
+    the metric and its gradient for an optimizer over positions and the body yaw, from
+    :func:`gradient_evaluator` (a yaw about world z: ``d_yaw = d_rotation[:, 2]``; positions
+    outside the field clipped).
+
+    ``kernel_spec``: the field's :class:`field.kernel_api.KernelSpec` (the same metric,
+    trilinear) for the one-call cost of a numba caller (the trajectory optimizer's
+    ``fused_cost``), which queries the field with the same clipping.
+    """
+
+    def __init__(self, fld, metric):
+        self._evaluate = gradient_evaluator(fld, metric, outside="clip")
+        self.kernel_spec = kernel_spec(fld, metric, "trilinear")
+        self._yaw_tables = {}
+
+    def __call__(self, P, Rc):
+        g = self._evaluate(P, Rc)
+        return g.value, g.d_position, g.d_rotation[:, 2]
+
+    def yaw_table(self, axis_body):
+        """:func:`field.yaw_table.yaw_table` of the field for the optical axis ``axis_body``
+        (body frame), cached per axis: ``(table (V, 2 D + 1, 1), D)``, None for an info kernel."""
+        key = tuple(np.asarray(axis_body, dtype=np.float64).tolist())
+        if key not in self._yaw_tables:
+            self._yaw_tables[key] = yaw_table(self.kernel_spec, axis_body)
+        return self._yaw_tables[key]
 
 
 def axis_gradient(d_rotation, rotations):

@@ -1,7 +1,9 @@
-"""numba kernels of the field and the point cloud: one import path for every kernel.
+"""numba kernels of the field and the point cloud: the field's own import path for every kernel.
 
-The kernels live in package-private modules, one per concept, and are re-exported here so
-``from field.kernels import X`` names any of them:
+Kernels of other packages use :mod:`field.kernel_api` instead (the field's kernel interface:
+the kernel spec and the jitted helpers they may call). The kernels live in package-private
+modules, one per concept, and are re-exported here so ``from field.kernels import X`` names any
+of them inside ``field``:
 
 - :mod:`field._k_common`: conventions, packing, metric codes, per-landmark pieces, serial twins;
 - :mod:`field._k_bases`: the quadratic and spherical-harmonic bases, query coefficients;
@@ -23,6 +25,7 @@ from ._k_bases import (  # noqa: F401  (re-exported)
     SPH_MAX_DEGREE,
     SPH_NORM,
     basis_values,
+    harmonic_scale,
     quadratic_basis,
     quadratic_coeffs,
     query_coeffs,
@@ -100,27 +103,29 @@ from ._k_query import (  # noqa: F401  (re-exported)
     POINT_TRACE,
     POINT_TRACE_QUADRATIC,
     QUERY_CHUNK,
+    SPEC_J,
     SPEC_K,
     SPEC_KIND,
     SPEC_L,
     SPEC_LX,
     SPEC_METRIC,
     SPEC_MODE,
+    SPEC_NPARAMS,
     SPEC_NX,
     SPEC_PARAMS,
     SPEC_TRI,
+    SPEC_UX,
     SPEC_VS,
     points_metric,
     query_info,
     query_info_metric,
     query_trace,
     query_trace_quadratic,
+    spec_basis,
+    spec_grid,
     trilinear_axis,
     voxel_order,
 )
-
-#: Old private name of :func:`trilinear_axis` (kept for callers of ``field.kernels``).
-_trilinear_axis = trilinear_axis
 
 _TWINS = SerialTwins(
     (

@@ -1,7 +1,8 @@
 """numba kernels of the collision pre-pass (points against solid boxes) and the distance field's query.
 
-No validation here: callers validate. Boxes are given as arrays (``geometry.BoxArrays``):
-``centers (B, 3)`` m, ``rotations (B, 3, 3)`` (``R_world_box``), ``half (B, 3)`` m.
+No validation here: callers validate. Other packages import them from :mod:`scenes.kernels`.
+Boxes are given as arrays (``geometry.BoxArrays``): ``centers (B, 3)`` m, ``rotations (B, 3, 3)``
+(``R_world_box``), ``half (B, 3)`` m.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import math
 
 from numba import njit
 
-__all__ = ["points_vs_boxes", "trilinear_distance"]
+__all__ = ["points_vs_boxes", "distance_at", "trilinear_distance"]
 
 
 @njit(cache=True)

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from field.kernels import points_metric, trilinear_axis
+from field.kernel_api import points_metric, trilinear_axis
 
 __all__ = ["edge_poses_se3", "edge_poses_yaw", "table_yaw", "edge_poses_table_yaw", "table_axis",
            "look_at_rows", "edge_poses_table_axis", "threshold_cost", "edge_cost_yaw", "edge_cost_se3"]
@@ -277,13 +277,13 @@ def threshold_cost(m, threshold, scale, cap):
 SHAPING_THRESHOLD = 0
 SHAPING_INVERSE = 1
 
-#: Layout of the planner part of a fused edge-cost config (float64), followed by a field
-#: point-query spec (``field.kernels.SPEC_*``): weights, sampling steps (m, rad), shaping code
-#: and parameters, the divisor OMPL's costs are scaled by, the camera's optical axis in the
-#: body frame (``R_body_cam[:, 2]``), and ``K`` (query coefficients).
+#: Layout of the planner part of a fused edge-cost config (float64), followed at ``CFG_SIZE`` by
+#: the field's kernel spec (``field.kernel_api.KernelSpec.spec``, read by ``points_metric``):
+#: weights, sampling steps (m, rad), shaping code and parameters, the divisor OMPL's costs are
+#: scaled by, and the camera's optical axis in the body frame (``R_body_cam[:, 2]``).
 (CFG_LW, CFG_IW, CFG_STEP_M, CFG_STEP_RAD, CFG_SHAPING, CFG_THRESHOLD, CFG_SCALE, CFG_CAP, CFG_EPS,
- CFG_COST_SCALE, CFG_AXIS, CFG_K) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 13)
-CFG_SIZE = 14
+ CFG_COST_SCALE, CFG_AXIS) = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
+CFG_SIZE = 13
 
 
 @njit(cache=True, inline="always")
@@ -331,7 +331,7 @@ def edge_cost_yaw(a, b, cfg, data):
 
     The ``n + 1`` poses of :func:`edge_poses_yaw` (the yaw's cosine and sine by the rotation
     recurrence, equal to rounding), the field metric at each
-    (:func:`field.kernels.points_metric`), the shaping, and the trapezoid rule.
+    (:func:`field.kernel_api.points_metric`), the shaping, and the trapezoid rule.
     """
     dx, dy, dz, length = _translation(a, b)
     cost = cfg[CFG_LW] * length

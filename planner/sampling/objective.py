@@ -215,7 +215,6 @@ class EdgeEvaluator:
         head[: _kernels.CFG_COST_SCALE + 1] = (self.length_weight, self.information_weight, self.step_m,
                                                self.step_rad, code, threshold, scale, cap, eps, cost_scale)
         head[_kernels.CFG_AXIS : _kernels.CFG_AXIS + 3] = self.space.R_body_cam[:, 2]
-        head[_kernels.CFG_K] = query.n_coefficients
         cfg = np.concatenate([head, query.spec])
         return kernel, cfg, query.data
 

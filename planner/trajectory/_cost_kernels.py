@@ -15,9 +15,16 @@ import math
 import numpy as np
 from numba import njit
 
-from field._k_common import FASTMATH
-from field._k_gradient import axis_weights, corner_weight, gradient_pose, gradient_scratch
-from scenes._kernels import distance_at
+from field.kernel_api import (
+    FASTMATH,
+    axis_weights,
+    corner_weight,
+    gradient_pose,
+    gradient_scratch,
+    spec_basis,
+    spec_grid,
+)
+from scenes.kernels import distance_at
 
 from ._spline_kernels import spline_adjoint, spline_apply
 
@@ -151,36 +158,38 @@ def third_differences_adjoint(J, k, G, col0, ncol):
 # ----------------------------------------------------------------------------------------------
 # the whole cost in one call
 # ----------------------------------------------------------------------------------------------
-#: Layout of :func:`fused_cost`'s packed arguments (the indices the caller fills).
+#: Layout of :func:`fused_cost`'s packed arguments (the indices the caller fills). The field is
+#: described by its kernel spec (``field.kernel_api.SPEC_*``: grid, box, basis, metric), read
+#: with ``spec_grid`` / ``spec_basis``; only the trajectory's own quantities are packed here.
 VEC_START, VEC_GOAL = 0, 1  # rows of ``ends (2, 4)``: x, y, z, yaw
-BOX_FIELD_LO, BOX_FIELD_HI, BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3, 4, 5  # rows of ``box (6, 3)``
-(S_H, S_K_POS, S_K_YAW, S_VOXEL, S_SDF_PITCH, S_THRESHOLD, S_SCALE, S_CAP, S_W_INFO, S_W_MIN, S_W_GAIN, S_TAU,
- S_RADIUS, S_W_COLLISION, S_W_LIMIT, S_VMAX, S_AMAX) = range(17)  # fmt: skip
-N_SCALARS = 17
-I_KIND, I_DEGREE, I_TRILINEAR, I_METRIC, I_USE_SDF, I_INFO = range(6)  # entries of ``flags (6,)``
+BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3  # rows of ``box (4, 3)``
+(S_H, S_K_POS, S_K_YAW, S_SDF_PITCH, S_THRESHOLD, S_SCALE, S_CAP, S_W_INFO, S_W_MIN, S_W_GAIN, S_TAU,
+ S_RADIUS, S_W_COLLISION, S_W_LIMIT, S_VMAX, S_AMAX) = range(16)  # fmt: skip
+N_SCALARS = 16
+I_USE_SDF, I_INFO = range(2)  # entries of ``flags (2,)``
 #: ``flags[I_INFO]``: no information terms, the metric from the field (its general path, computed
 #: by :func:`field_given` into ``given``), given by the caller (``given (S, 5)``), or from the
-#: field's yaw table (``kernel`` is then
-#: :meth:`planner.trajectory.optimize.field_metric_grad.yaw_table`'s ``(V, 2 D + 1, 1)``).
+#: field's yaw table (``kernel`` is then :func:`field.yaw_table.yaw_table`'s ``(V, 2 D + 1, 1)``).
 INFO_NONE, INFO_FIELD, INFO_GIVEN, INFO_YAW = 0, 1, 2, 3
-N_FLAGS = 6
+N_FLAGS = 2
 #: The order of :func:`fused_cost`'s term values (:attr:`planner.trajectory.optimize.TrajectoryCost.TERMS`).
 FUSED_TERMS = ("smoothness", "yaw_smoothness", "information", "min_information", "information_gain", "collision",
                "limits")  # fmt: skip
 
 
 @njit(cache=True, inline="always")
-def _in_field_box(Y, s, box):
-    """Sample ``s``'s position clipped into the field's box (``outside="clip"``: 3 scalars)."""
-    return (min(max(Y[s, 0], box[BOX_FIELD_LO, 0]), box[BOX_FIELD_HI, 0]),
-            min(max(Y[s, 1], box[BOX_FIELD_LO, 1]), box[BOX_FIELD_HI, 1]),
-            min(max(Y[s, 2], box[BOX_FIELD_LO, 2]), box[BOX_FIELD_HI, 2]))  # fmt: skip
+def _in_field_box(Y, s, lo, hi):
+    """Sample ``s``'s position clipped into the field's box ``lo, hi (3,)`` (``outside="clip"``: 3 scalars)."""
+    return (min(max(Y[s, 0], lo[0]), hi[0]),
+            min(max(Y[s, 1], lo[1]), hi[1]),
+            min(max(Y[s, 2], lo[2]), hi[2]))  # fmt: skip
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _field_samples(Y, box, vs, flags, kernel, fshape, params, fscale, m, dp, dyaw):
+def _field_samples(Y, box, kernel, spec, m, dp, dyaw):
     """The metric ``m (S,)`` and its gradients ``dp (S, 3)``, ``dyaw (S,)`` at the samples
-    ``Y (S, 4)`` of :func:`fused_cost` (positions clipped into the field's box).
+    ``Y (S, 4)`` of :func:`fused_cost` (positions clipped into the field's box) from the field's
+    kernel ``(V, K, J)`` and its kernel spec (``field.kernel_api.gradient_pose``).
 
     Serial on purpose: a one-chunk ``prange`` version ran 2x faster in a tight loop, but inside
     L-BFGS-B (idle numba workers to wake between calls) the whole evaluation was slower
@@ -189,44 +198,43 @@ def _field_samples(Y, box, vs, flags, kernel, fshape, params, fscale, m, dp, dya
     S = Y.shape[0]
     c, dc, corner_w, corner_row, packed, dpacked, Gw, s_, A, Vm, lam = gradient_scratch(kernel.shape[1], kernel.shape[2])
     bx, by, bz = box[BOX_CAM_Z, 0], box[BOX_CAM_Z, 1], box[BOX_CAM_Z, 2]
-    trilinear = flags[I_TRILINEAR] != 0
+    lo, hi, vs, fshape, trilinear = spec_grid(spec, 0)
+    kind, L, metric, params, fscale = spec_basis(spec, 0)
     for s in range(S):
-        p0, p1, p2 = _in_field_box(Y, s, box)
+        p0, p1, p2 = _in_field_box(Y, s, lo, hi)
         cy = math.cos(Y[s, 3])
         sy = math.sin(Y[s, 3])
         m[s], dp[s, 0], dp[s, 1], dp[s, 2], _r0, _r1, dyaw[s] = gradient_pose(
-            kernel, box[BOX_FIELD_LO], vs, fshape, flags[I_KIND], flags[I_DEGREE], params, fscale, p0, p1, p2,
-            cy * bx - sy * by, sy * bx + cy * by, bz, trilinear, flags[I_METRIC], c, dc, corner_w, corner_row, packed,
-            dpacked, Gw, s_, A, Vm, lam)  # fmt: skip
+            kernel, lo, vs, fshape, kind, L, params, fscale, p0, p1, p2, cy * bx - sy * by, sy * bx + cy * by, bz,
+            trilinear, metric, c, dc, corner_w, corner_row, packed, dpacked, Gw, s_, A, Vm, lam)  # fmt: skip
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _yaw_samples(Y, box, vs, flags, table, fshape, m, dp, dyaw):
-    """:func:`_field_samples` from a yaw table ``table (V, 2 D + 1, 1)`` (D = ``flags[I_DEGREE]``):
-    per voxel the metric as a trigonometric polynomial in the body yaw,
+def _yaw_samples(Y, table, spec, m, dp, dyaw):
+    """:func:`_field_samples` from a yaw table ``table (V, 2 D + 1, 1)`` on the grid of the
+    field's kernel spec: per voxel the metric as a trigonometric polynomial in the body yaw,
     ``sum_j table[v, j] phi_j(yaw)`` with ``phi = (1, cos yaw, sin yaw, ..., cos D yaw, sin D yaw)``
-    (see :meth:`planner.trajectory.optimize.field_metric_grad.yaw_table`).
+    (see :func:`field.yaw_table.yaw_table`).
 
-    The trilinear sums of the field's scalar path (:func:`field._k_gradient.scalar_corner_sums`,
+    The trilinear sums of the field's scalar path (``field.kernel_api.scalar_corner_sums``,
     the same corner weights) with two contractions per corner, ``t = phi . T[row]`` and
     ``u = phi' . T[row]``: value and position gradient from ``t``, the yaw derivative
     ``sum_c w_c u_c`` from ``u``, all in scalars (the shared helper's accumulation of the
     interpolated row into an array took 25 % longer here: 16-20 vs 13 us, 102 samples, room).
     """
     S = Y.shape[0]
-    D = flags[I_DEGREE]
-    M = 2 * D + 1
+    M = table.shape[1]
+    D = (M - 1) // 2
     T = table.reshape(table.shape[0], M)
     phi = np.empty(M)
     dphi = np.empty(M)
-    trilinear = flags[I_TRILINEAR] != 0
-    lo = box[BOX_FIELD_LO]
+    lo, hi, vs, fshape, trilinear = spec_grid(spec, 0)
     ny = fshape[1]
     nz = fshape[2]
     phi[0] = 1.0
     dphi[0] = 0.0
     for s in range(S):
-        p0, p1, p2 = _in_field_box(Y, s, box)
+        p0, p1, p2 = _in_field_box(Y, s, lo, hi)
         c1 = math.cos(Y[s, 3])
         s1 = math.sin(Y[s, 3])
         cm = 1.0
@@ -326,10 +334,10 @@ def _control_points(x, ends):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def field_given(x, ends, W, first, box, scal, flags, kernel, fshape, params, fscale):
+def field_given(x, ends, W, first, box, scal, flags, kernel, spec):
     """``given (S, 5)`` for :func:`fused_cost` with ``INFO_FIELD``: the metric and its gradients
     ``(m, d_x, d_y, d_z, d_yaw)`` at the samples from the field's general path
-    (:func:`_field_samples`, :func:`field._k_gradient.gradient_pose`); the arguments as
+    (:func:`_field_samples`, ``field.kernel_api.gradient_pose``); the arguments as
     :func:`fused_cost`'s. NaN where ``x`` is not finite.
 
     A kernel of its own, called before :func:`fused_cost`: linked into that kernel, the general
@@ -347,7 +355,7 @@ def field_given(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsc
     m = np.empty(S)
     dp = np.empty((S, 3))
     dyaw = np.empty(S)
-    _field_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, params, fscale, m, dp, dyaw)
+    _field_samples(Y, box, kernel, spec, m, dp, dyaw)
     given[:, 0] = m
     given[:, 1:4] = dp
     given[:, 4] = dyaw
@@ -355,23 +363,24 @@ def field_given(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsc
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fscale, sdf_values, given):
+def fused_cost(x, ends, W, first, box, scal, flags, kernel, spec, sdf_values, given):
     """Every term of :class:`planner.trajectory.optimize.TrajectoryCost` in one call.
 
     x : (4 (n - 6),) the interior control points; ``ends (2, 4)``: the start and goal pose (the
     first and last three control points); ``W (3, S, 4)``, ``first (S,)``: the spline's basis
-    rows of derivative order 0, 1, 2 at the cost samples; ``box (6, 3)``: the field's box, the
-    planning bounds, the camera's optical axis in the body frame and the distance field's lower
-    corner (rows ``BOX_*``); ``scal (N_SCALARS,)`` and ``flags (N_FLAGS,)``: the scalars and
-    switches (``S_*``, ``I_*``); ``kernel, fshape, params, fscale``: the field's arrays as
-    :func:`field.gradients.field_arrays`; ``sdf_values (nx, ny, nz)``: the distance field;
+    rows of derivative order 0, 1, 2 at the cost samples; ``box (4, 3)``: the planning bounds,
+    the camera's optical axis in the body frame and the distance field's lower corner (rows
+    ``BOX_*``); ``scal (N_SCALARS,)`` and ``flags (N_FLAGS,)``: the scalars and switches
+    (``S_*``, ``I_*``); ``kernel, spec``: the field's :class:`field.kernel_api.KernelSpec`
+    (``kernel (V, K, J)``, or its yaw table with ``INFO_YAW``; ``spec`` its float64 spec array);
+    ``sdf_values (nx, ny, nz)``: the distance field;
     ``given (S, 5)``: with ``flags[I_INFO]`` ``INFO_GIVEN`` or ``INFO_FIELD`` the metric and its
     gradients ``(m, d_x, d_y, d_z, d_yaw)`` at the samples, computed by the caller (the
     point-cloud backend; for the field's general path :func:`field_given`), else unused.
 
     With ``INFO_YAW`` the metric and its gradient at each sample come from the yaw table
     (:func:`_yaw_samples`, positions clipped into the field's box, as ``outside="clip"``); the distance from
-    :func:`scenes._kernels.distance_at`; the per-sample terms from the kernels above. Returns
+    :func:`scenes.kernels.distance_at`; the per-sample terms from the kernels above. Returns
     ``(terms (7,) in FUSED_TERMS order, gradient (4 (n - 6),))``; both NaN where ``x`` is not
     finite (the grid lookups need finite positions).
     """
@@ -409,7 +418,7 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, fshape, params, fsca
             m = np.empty(S)
             dp = np.empty((S, 3))
             dyaw = np.empty(S)
-            _yaw_samples(Y, box, scal[S_VOXEL], flags, kernel, fshape, m, dp, dyaw)
+            _yaw_samples(Y, kernel, spec, m, dp, dyaw)
         else:  # INFO_GIVEN, INFO_FIELD (given by field_given)
             m = np.ascontiguousarray(given[:, 0])
             dp = np.ascontiguousarray(given[:, 1:4])

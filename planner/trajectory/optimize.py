@@ -55,6 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from field.kernel_api import SPEC_PARAMS
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from field.threads import blas_single_threaded
 from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
@@ -108,6 +109,9 @@ log = logging.getLogger("planner")
 INITS = TRAJECTORY_INITS
 _IDENTITY = np.eye(3)
 _EMPTY1, _EMPTY3 = np.empty(0), np.empty((0, 3))  # the distance arguments of collision_terms without a distance field
+#: The field arguments of the one-call cost without a field (the point cloud; not read): a
+#: kernel and a kernel spec of the same types as a field's.
+_NO_FIELD = (np.zeros((1, 1, 1)), np.zeros(SPEC_PARAMS))
 _NO_GIVEN = np.empty((0, 5))  # fused_cost's ``given`` when the field (or nothing) supplies the metric
 #: Information backends of the optimizer's cost: the objective's names.
 BACKENDS = BACKEND_NAMES
@@ -273,32 +277,29 @@ class TrajectoryCost:
 
     def _fused_arguments(self):
         """The packed arguments of :func:`planner.trajectory._cost_kernels.fused_cost` (see its layout), less
-        ``x`` and ``given``; the field's arrays from ``metric_grad.fused_arrays`` (None for the
-        point cloud, whose metric is handed in)."""
-        arrays = getattr(self.metric_grad, "fused_arrays", None)
+        ``x`` and ``given``; the field's kernel and spec from ``metric_grad.kernel_spec``
+        (:class:`field.kernel_api.KernelSpec`; None for the point cloud, whose metric is handed in)."""
+        ks = getattr(self.metric_grad, "kernel_spec", None)
         sp_, h, T = self.spec, self.h, self.duration
         spl = self.spline
         W = np.ascontiguousarray(np.stack([spl.weights(k) for k in range(3)]))
         weights = [sp_.information_weight, sp_.min_information_weight, sp_.information_gain_weight]
         info = ck.INFO_NONE
         if self.metric_grad is not None and any(w != 0 for w in weights):
-            info = ck.INFO_FIELD if arrays is not None else ck.INFO_GIVEN
+            info = ck.INFO_FIELD if ks is not None else ck.INFO_GIVEN
         use_sdf = self.sdf is not None
-        box = np.zeros((6, 3))
+        box = np.zeros((4, 3))
         scal = np.zeros(ck.N_SCALARS)
         flags = np.zeros(ck.N_FLAGS, dtype=np.int64)
-        if arrays is not None:
-            box[ck.BOX_FIELD_LO], box[ck.BOX_FIELD_HI] = arrays["lower"], arrays["upper"]
-            scal[ck.S_VOXEL] = arrays["voxel_size"]
-            flags[ck.I_KIND], flags[ck.I_DEGREE] = arrays["kind"], arrays["degree"]
-            flags[ck.I_TRILINEAR], flags[ck.I_METRIC] = arrays["trilinear"], arrays["metric"]
-            field_args = (arrays["kernel"], arrays["shape"], arrays["params"], arrays["scale"])
+        if ks is not None:
+            # a writable copy of the (read-only) spec: numba dispatches writable arrays on its fast path
+            field_args = (ks.kernel, np.array(ks.spec))
             table = self.metric_grad.yaw_table(self.R_body_cam[:, 2]) if self._use_yaw_table else None
             if info == ck.INFO_FIELD and table is not None:
-                info, flags[ck.I_DEGREE] = ck.INFO_YAW, table[1]
-                field_args = (table[0],) + field_args[1:]
+                info = ck.INFO_YAW
+                field_args = (table[0], field_args[1])
         else:
-            field_args = (np.zeros((1, 1, 1)), np.ones(3, dtype=np.int64), np.zeros(1), np.ones(1))
+            field_args = _NO_FIELD
         box[ck.BOX_LO], box[ck.BOX_HI] = self.lower, self.upper
         box[ck.BOX_CAM_Z] = self.R_body_cam[:, 2]
         if use_sdf:
@@ -428,7 +429,7 @@ class TrajectoryCost:
         given = _NO_GIVEN
         info = self._fused[5][ck.I_INFO]
         if info == ck.INFO_FIELD:
-            given = ck.field_given(x, *self._fused[:10])
+            given = ck.field_given(x, *self._fused[:8])
         elif info == ck.INFO_GIVEN:
             P, _, Rc = self.poses(self.control_points(x))
             t0 = time.perf_counter()

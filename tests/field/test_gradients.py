@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from field import HarmonicVisibility, InformationField, QuadraticVisibility, kernels
 from field import _gradient_kernels as gk
-from field.gradients import Gradient, _harmonic_scale, axis_gradient, field_gradient, gradient_evaluator
+from field.gradients import Gradient, axis_gradient, field_gradient, gradient_evaluator
+from field.kernels import harmonic_scale
 from field.rotations import so3_exp
 
 # Tolerances of this test module (named, in one place).
@@ -90,7 +91,7 @@ CASES = [("quadratic", "trace", "trace"), ("harmonic", "trace", "trace")] + [
 def test_harmonic_coefficients_and_jacobian(L):
     rng = np.random.default_rng(L)
     params = rng.normal(size=L + 1)
-    scale = _harmonic_scale(params, L)
+    scale = harmonic_scale(params, L)
     K = (L + 1) ** 2
     ref = np.empty(K)
     c = np.empty(K)

@@ -1,11 +1,11 @@
 """The fused hot paths against the general ones they replace.
 
-- ``field.kernels.points_metric`` (one pose at a time, for numba callers) against the field's
+- ``field.kernel_api.points_metric`` (one pose at a time, for numba callers) against the field's
   batched query;
 - the planner's one-call edge costs (``planner.sampling._kernels.edge_cost_yaw`` / ``edge_cost_se3``)
   against :meth:`planner.sampling.objective.EdgeEvaluator.edge_cost`'s general path (numba poses, one
   metric call, numpy shaping and trapezoid);
-- the collision pre-pass kernel ``scenes._kernels.points_vs_boxes`` against the numpy
+- the collision pre-pass kernel ``scenes.kernels.points_vs_boxes`` against the numpy
   formulas (``box_local_abs``).
 """
 
@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from field import HarmonicVisibility, InformationField, QuadraticVisibility
-from field.kernels import points_metric
+from field.kernel_api import points_metric
 from planner.sampling.objective import EdgeEvaluator, InformationObjective, InverseShaping, ThresholdShaping
 from planner.sampling.spaces import make_space
 from scenes.geometry import Box, box_arrays, box_local_abs, points_in_boxes, points_vs_boxes

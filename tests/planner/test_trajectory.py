@@ -452,7 +452,7 @@ def test_yaw_table_equals_the_field_query(room, example):
     """The yaw table (quadratic basis in the room, harmonic degree 6 in two_walls) gives the
     field's metric and its analytic position and yaw gradients at random poses, to rounding;
     and the one-call cost through it equals the one through the field's kernel."""
-    from planner.trajectory.optimize import _cost_kernels as ck
+    from planner.trajectory import _cost_kernels as ck
 
     if example == "room":
         sc, world, fld, sdf = room
@@ -468,13 +468,8 @@ def test_yaw_table_equals_the_field_query(room, example):
     lo, hi = np.asarray(fld.lower), np.asarray(fld.upper)
     Y = np.c_[lo - 0.3 + rng.random((S, 3)) * (hi - lo + 0.6), rng.uniform(-7.0, 7.0, S)]  # some outside the box
     m_ref, dp_ref, dyaw_ref = mg(np.ascontiguousarray(Y[:, :3]), yaw_to_matrix(Y[:, 3], mount))
-    a = mg.fused_arrays
-    box = np.zeros((6, 3))
-    box[ck.BOX_FIELD_LO], box[ck.BOX_FIELD_HI] = a["lower"], a["upper"]
-    flags = np.zeros(ck.N_FLAGS, dtype=np.int64)
-    flags[ck.I_DEGREE], flags[ck.I_TRILINEAR] = D, 1
     m, dp, dyaw = np.empty(S), np.empty((S, 3)), np.empty(S)
-    ck._yaw_samples(Y, box, a["voxel_size"], flags, table, a["shape"], m, dp, dyaw)
+    ck._yaw_samples(Y, table, np.array(mg.kernel_spec.spec), m, dp, dyaw)
     scale = np.abs(m_ref).max()
     np.testing.assert_allclose(m, m_ref, rtol=1e-9, atol=1e-11 * scale)
     np.testing.assert_allclose(dp, dp_ref, rtol=1e-8, atol=1e-10 * np.abs(dp_ref).max())
@@ -491,6 +486,21 @@ def test_yaw_table_equals_the_field_query(room, example):
         f2, g2 = plain(x)
         assert f1 == pytest.approx(f2, rel=1e-10)
         np.testing.assert_allclose(g1, g2, rtol=1e-8, atol=1e-9 * np.abs(g2).max())
+
+
+def test_the_one_call_cost_reads_the_fields_kernel_spec(room):
+    """The fused cost gets the field as the field's own kernel spec (field.kernel_api): the spec
+    array of ``kernel_spec`` and the yaw table on its grid, no field slots of the planner's."""
+    from field.kernel_api import kernel_spec
+    from planner.trajectory import _cost_kernels as ck
+
+    sc, world, fld, sdf = room
+    cost, x = _cost(room)
+    ref = kernel_spec(fld, sc.objective.metric, "trilinear")
+    table, _D = cost.metric_grad.yaw_table(cost.R_body_cam[:, 2])
+    kernel, spec = cost._fused[6], cost._fused[7]
+    assert cost._fused[5].shape == (ck.N_FLAGS,) == (2,) and cost._fused[5][ck.I_INFO] == ck.INFO_YAW
+    assert kernel is table and spec.tolist() == ref.spec.tolist()
 
 
 def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
