@@ -96,7 +96,7 @@ def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resol
                 row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
             rows.append(row)
     speed = speed_comparison(sc, guesses[seeds[0]], seeds[0], speed_iterations)  # the first seed's guess
-    from planner.trajectory.optimize.maximin import maximin_path, maximin_upper_bound
+    from planner.trajectory.maximin import maximin_path, maximin_upper_bound
 
     mm = maximin_path(sc)
     ub = maximin_upper_bound(sc, *bound_resolution)

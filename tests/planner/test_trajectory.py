@@ -209,7 +209,7 @@ def test_straight_init_is_reproducible():
 
 
 def test_maximin_init_starts_from_the_lattice_path():
-    from planner.trajectory.optimize.maximin import maximin_path
+    from planner.trajectory.maximin import maximin_path
 
     sc = load("room")
     mm = maximin_path(sc)
