@@ -79,3 +79,16 @@ def test_kernel_spec_names_the_bad_argument():
         ka.kernel_spec(f, "logdet")
     with pytest.raises(ValueError, match=r"^interpolation: must be one of \('nearest', 'trilinear'\), got 'cubic'$"):
         ka.kernel_spec(f, "trace", "cubic")
+
+
+def test_scenes_and_planner_reach_field_kernels_through_the_kernel_api():
+    """``field.kernels`` and ``field._gradient_kernels`` are field's own import paths; a module of
+    scenes or planner that needs a field kernel imports ``field.kernel_api``."""
+    from tests.test_architecture import import_graph, project_modules
+
+    graph = import_graph(project_modules())
+    bad = sorted(f"{m} -> {t}" for m, ts in graph.items() for t in ts
+                 if m.split(".")[0] in ("scenes", "planner") and t in ("field.kernels", "field._gradient_kernels"))
+    assert not bad, bad
+    users = {m for m, ts in graph.items() if "field.kernel_api" in ts}
+    assert {"planner.sampling._kernels", "planner.trajectory._cost_kernels"} <= users

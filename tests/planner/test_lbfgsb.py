@@ -7,8 +7,10 @@ import scipy.optimize
 
 from planner.api import load
 from planner.api import world_and_field as _world_and_field
-from planner.trajectory.optimize import TrajectoryCost, field_metric_grad, lbfgsb
-from planner.trajectory.optimize.lbfgsb import minimize_lbfgsb
+from field.gradients import field_metric_grad
+from planner.trajectory import lbfgsb
+from planner.trajectory.lbfgsb import minimize_lbfgsb
+from planner.trajectory.optimize import TrajectoryCost
 from scenes.distance import distance_field
 
 
