@@ -162,7 +162,7 @@ def third_differences_adjoint(J, k, G, col0, ncol):
 #: described by its kernel spec (``field.kernel_api.SPEC_*``: grid, box, basis, metric), read
 #: with ``spec_grid`` / ``spec_basis``; only the trajectory's own quantities are packed here.
 VEC_START, VEC_GOAL = 0, 1  # rows of ``ends (2, 4)``: x, y, z, yaw
-BOX_LO, BOX_HI, BOX_CAM_Z, BOX_SDF_LO = 0, 1, 2, 3  # rows of ``box (4, 3)``
+BOX_LO, BOX_HI = 0, 1  # rows of ``box (2, 3)``: the planning bounds
 (S_H, S_K_POS, S_K_YAW, S_SDF_PITCH, S_THRESHOLD, S_SCALE, S_CAP, S_W_INFO, S_W_MIN, S_W_GAIN, S_TAU,
  S_RADIUS, S_W_COLLISION, S_W_LIMIT, S_VMAX, S_AMAX) = range(16)  # fmt: skip
 N_SCALARS = 16
@@ -186,10 +186,11 @@ def _in_field_box(Y, s, lo, hi):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _field_samples(Y, box, kernel, spec, m, dp, dyaw):
+def _field_samples(Y, cam_z, kernel, spec, m, dp, dyaw):
     """The metric ``m (S,)`` and its gradients ``dp (S, 3)``, ``dyaw (S,)`` at the samples
     ``Y (S, 4)`` of :func:`fused_cost` (positions clipped into the field's box) from the field's
-    kernel ``(V, K, J)`` and its kernel spec (``field.kernel_api.gradient_pose``).
+    kernel ``(V, K, J)`` and its kernel spec (``field.kernel_api.gradient_pose``); ``cam_z (3,)``:
+    the camera's optical axis in the body frame.
 
     Serial on purpose: a one-chunk ``prange`` version ran 2x faster in a tight loop, but inside
     L-BFGS-B (idle numba workers to wake between calls) the whole evaluation was slower
@@ -197,7 +198,7 @@ def _field_samples(Y, box, kernel, spec, m, dp, dyaw):
     """
     S = Y.shape[0]
     c, dc, corner_w, corner_row, packed, dpacked, Gw, s_, A, Vm, lam = gradient_scratch(kernel.shape[1], kernel.shape[2])
-    bx, by, bz = box[BOX_CAM_Z, 0], box[BOX_CAM_Z, 1], box[BOX_CAM_Z, 2]
+    bx, by, bz = cam_z[0], cam_z[1], cam_z[2]
     lo, hi, vs, fshape, trilinear = spec_grid(spec, 0)
     kind, L, metric, params, fscale = spec_basis(spec, 0)
     for s in range(S):
@@ -334,7 +335,7 @@ def _control_points(x, ends):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def field_given(x, ends, W, first, box, scal, flags, kernel, spec):
+def field_given(x, ends, W, first, box, scal, flags, kernel, spec, cam_z):
     """``given (S, 5)`` for :func:`fused_cost` with ``INFO_FIELD``: the metric and its gradients
     ``(m, d_x, d_y, d_z, d_yaw)`` at the samples from the field's general path
     (:func:`_field_samples`, ``field.kernel_api.gradient_pose``); the arguments as
@@ -355,7 +356,7 @@ def field_given(x, ends, W, first, box, scal, flags, kernel, spec):
     m = np.empty(S)
     dp = np.empty((S, 3))
     dyaw = np.empty(S)
-    _field_samples(Y, box, kernel, spec, m, dp, dyaw)
+    _field_samples(Y, cam_z, kernel, spec, m, dp, dyaw)
     given[:, 0] = m
     given[:, 1:4] = dp
     given[:, 4] = dyaw
@@ -363,17 +364,17 @@ def field_given(x, ends, W, first, box, scal, flags, kernel, spec):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def fused_cost(x, ends, W, first, box, scal, flags, kernel, spec, sdf_values, given):
+def fused_cost(x, ends, W, first, box, scal, flags, kernel, spec, cam_z, sdf_lower, sdf_values, given):
     """Every term of :class:`planner.trajectory.optimize.TrajectoryCost` in one call.
 
     x : (4 (n - 6),) the interior control points; ``ends (2, 4)``: the start and goal pose (the
     first and last three control points); ``W (3, S, 4)``, ``first (S,)``: the spline's basis
-    rows of derivative order 0, 1, 2 at the cost samples; ``box (4, 3)``: the planning bounds,
-    the camera's optical axis in the body frame and the distance field's lower corner (rows
-    ``BOX_*``); ``scal (N_SCALARS,)`` and ``flags (N_FLAGS,)``: the scalars and switches
+    rows of derivative order 0, 1, 2 at the cost samples; ``box (2, 3)``: the planning bounds
+    (rows ``BOX_*``); ``scal (N_SCALARS,)`` and ``flags (N_FLAGS,)``: the scalars and switches
     (``S_*``, ``I_*``); ``kernel, spec``: the field's :class:`field.kernel_api.KernelSpec`
     (``kernel (V, K, J)``, or its yaw table with ``INFO_YAW``; ``spec`` its float64 spec array);
-    ``sdf_values (nx, ny, nz)``: the distance field;
+    ``cam_z (3,)``: the camera's optical axis in the body frame; ``sdf_lower (3,)``,
+    ``sdf_values (nx, ny, nz)``: the distance field's lower corner and node values;
     ``given (S, 5)``: with ``flags[I_INFO]`` ``INFO_GIVEN`` or ``INFO_FIELD`` the metric and its
     gradients ``(m, d_x, d_y, d_z, d_yaw)`` at the samples, computed by the caller (the
     point-cloud backend; for the field's general path :func:`field_given`), else unused.
@@ -383,6 +384,11 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, spec, sdf_values, gi
     :func:`scenes.kernels.distance_at`; the per-sample terms from the kernels above. Returns
     ``(terms (7,) in FUSED_TERMS order, gradient (4 (n - 6),))``; both NaN where ``x`` is not
     finite (the grid lookups need finite positions).
+
+    Fast math: how LLVM reassociates the sums here follows the argument list too (a list of 11
+    arrays instead of these 13 changed the smoothness sums in the last bit, which L-BFGS-B
+    amplified to 1e-5 in the control points); after changing it, run
+    ``python -m benchmarks.identical_output``.
     """
     nv = x.shape[0]
     n = nv // 4 + 6
@@ -431,7 +437,7 @@ def fused_cost(x, ends, W, first, box, scal, flags, kernel, spec, sdf_values, gi
         d = np.empty(S if use_sdf else 0)
         gd = np.empty((S if use_sdf else 0, 3))
         if use_sdf:
-            slo = box[BOX_SDF_LO]
+            slo = sdf_lower
             for s in range(S):
                 d[s], gd[s, 0], gd[s, 1], gd[s, 2] = distance_at(sdf_values, slo, scal[S_SDF_PITCH], Y[s, 0], Y[s, 1],
                                                                  Y[s, 2])  # fmt: skip

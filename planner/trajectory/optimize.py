@@ -288,7 +288,7 @@ class TrajectoryCost:
         if self.metric_grad is not None and any(w != 0 for w in weights):
             info = ck.INFO_FIELD if ks is not None else ck.INFO_GIVEN
         use_sdf = self.sdf is not None
-        box = np.zeros((4, 3))
+        box = np.zeros((2, 3))
         scal = np.zeros(ck.N_SCALARS)
         flags = np.zeros(ck.N_FLAGS, dtype=np.int64)
         if ks is not None:
@@ -301,9 +301,10 @@ class TrajectoryCost:
         else:
             field_args = _NO_FIELD
         box[ck.BOX_LO], box[ck.BOX_HI] = self.lower, self.upper
-        box[ck.BOX_CAM_Z] = self.R_body_cam[:, 2]
+        cam_z = np.ascontiguousarray(self.R_body_cam[:, 2])
+        sdf_lower = np.zeros(3)
         if use_sdf:
-            box[ck.BOX_SDF_LO] = self.sdf.lower
+            sdf_lower[:] = self.sdf.lower
             scal[ck.S_SDF_PITCH] = self.sdf.pitch
         flags[ck.I_USE_SDF], flags[ck.I_INFO] = use_sdf, info
         scal[ck.S_H] = h
@@ -316,7 +317,7 @@ class TrajectoryCost:
         scal[ck.S_W_LIMIT], scal[ck.S_VMAX], scal[ck.S_AMAX] = sp_.limit_weight, sp_.max_speed, sp_.max_acceleration
         sdf_values = self.sdf._values_c if use_sdf else np.zeros((2, 2, 2))
         ends = np.stack([self.start, self.goal])
-        return (ends, W, spl._first, box, scal, flags) + field_args + (sdf_values,)
+        return (ends, W, spl._first, box, scal, flags) + field_args + (cam_z, sdf_lower, sdf_values)
 
     # -- control points <-> variables -----------------------------------------------------
     def control_points(self, x):
@@ -429,7 +430,7 @@ class TrajectoryCost:
         given = _NO_GIVEN
         info = self._fused[5][ck.I_INFO]
         if info == ck.INFO_FIELD:
-            given = ck.field_given(x, *self._fused[:8])
+            given = ck.field_given(x, *self._fused[:9])
         elif info == ck.INFO_GIVEN:
             P, _, Rc = self.poses(self.control_points(x))
             t0 = time.perf_counter()
