@@ -44,7 +44,6 @@ Metrics (``dI`` the symmetric derivative of the information)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

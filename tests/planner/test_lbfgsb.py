@@ -5,9 +5,9 @@ import pytest
 import scipy
 import scipy.optimize
 
+from field.gradients import field_metric_grad
 from planner.api import load
 from planner.api import world_and_field as _world_and_field
-from field.gradients import field_metric_grad
 from planner.trajectory import lbfgsb
 from planner.trajectory.lbfgsb import minimize_lbfgsb
 from planner.trajectory.optimize import TrajectoryCost
