@@ -87,7 +87,7 @@ QUICK_SCENARIOS = ("room", "two_walls")
 
 
 def _scenario(name, kernel):
-    from scenes import load_scenario
+    from planner.worlds import load_scenario
 
     sc = load_scenario(EXAMPLES / f"{name}.yaml")
     if kernel is not None and sc.field.kernel != kernel:

@@ -32,7 +32,8 @@ EXAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 def run(scenario_path=EXAMPLE, yaws=8):
     from benchmarks.metric_validity import spearman
     from field.rotations import yaw_to_matrix
-    from scenes import build_field, build_world, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import build_field, build_world
     from scenes.landmarks import reject_inside
     from scenes.survey import truth
 

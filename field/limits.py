@@ -26,7 +26,8 @@ def _env_bytes(name, default):
 #: Largest kernel storage of one field (bytes, float64 accumulation included): 4 GiB by default.
 MAX_FIELD_BYTES = _env_bytes("FISHER_FIELD_MAX_BYTES", 4 * 2**30)
 
-#: Largest number of voxels of one field (any kernel).
+#: Largest number of voxels of one field object (any kernel; a built field, a field file's header).
+#: A scenario's planning box has its own, narrower limit (``scenes.tolerances.MAX_SCENARIO_VOXELS``).
 MAX_FIELD_VOXELS = 200_000_000
 #: Voxels of a tiled field's grid (:mod:`field.tiled`; only reached blocks are stored, and a query
 #: or a plan reads a bounded part of it): a 4 km x 4 km x 100 m site at 0.1 m voxels.

@@ -19,8 +19,9 @@ import logging
 import numpy as np
 
 from .results.result import PlotContext
-from .sampling.backends import CollisionValidity, FieldBackend, PointCloudBackend
-from .sampling.core import OVERRIDE_KEYS, DegenerateObjectiveError, PlanOptions, Problem, plan_problem
+from .sampling.backends import BACKENDS, CollisionValidity
+from .sampling.core import DegenerateObjectiveError, Problem, plan_problem
+from .sampling.options import options_from_sections
 from .worlds import _WORLD_CACHE, _world_key, example_scenarios, load, world_and_field  # noqa: F401 (API)
 
 __all__ = ["plan", "load", "options_from_scenario", "problem_from_scenario", "example_scenarios",
@@ -28,21 +29,11 @@ __all__ = ["plan", "load", "options_from_scenario", "problem_from_scenario", "ex
 
 log = logging.getLogger("planner")
 
+
 def options_from_scenario(scenario, **overrides):
-    """:class:`PlanOptions` of a scenario's ``planner`` and ``objective`` sections + overrides."""
-    p, o = scenario.planner, scenario.objective
-    opts = dict(
-        planner=p.name, space=p.space, time_limit=float(p.time_limit), max_iterations=p.max_iterations,
-        seed=int(scenario.planner_seed), validity_resolution=float(p.validity_resolution), range=p.range,
-        simplify=bool(p.simplify), reorient=bool(p.reorient), min_information=p.min_information,
-        information_weight=float(o.information_weight), length_weight=float(o.length_weight), metric=o.metric,
-        shaping=o.shaping, threshold=o.threshold, eps=float(o.eps), backend=o.backend, occlusion=bool(o.occlusion),
-    )  # fmt: skip
-    bad = sorted(set(overrides) - set(OVERRIDE_KEYS))
-    if bad:
-        raise ValueError(f"plan: unknown override(s) {bad}; known: {sorted(OVERRIDE_KEYS)}")
-    opts.update(overrides)
-    return PlanOptions(**opts)
+    """:class:`planner.sampling.options.PlanOptions` of a scenario's ``planner`` and ``objective``
+    sections (field by field, :func:`planner.sampling.options.options_from_sections`) + overrides."""
+    return options_from_sections(scenario.planner, scenario.objective, scenario.planner_seed, **overrides)
 
 
 def problem_from_scenario(scenario, world=None, field=None):
@@ -75,7 +66,7 @@ def problem_from_scenario(scenario, world=None, field=None):
         start_quaternion_wxyz=matrix_to_quat_wxyz(start.rotation()),
         goal_quaternion_wxyz=matrix_to_quat_wxyz(goal.rotation()),
         valid_fn=CollisionValidity(world.collision),
-        metric_backends={"field": FieldBackend(field_fn), "pointcloud": PointCloudBackend(scenario, world)},
+        metric_backends={name: backend.for_scenario(scenario, world, field_fn) for name, backend in BACKENDS.items()},
         R_body_cam=np.asarray(scenario.camera.mount(), dtype=np.float64),
         name=scenario.name,
         plot=PlotContext(np.asarray(world.landmarks), tris, bounds[0].copy(), bounds[1].copy(),

@@ -25,8 +25,6 @@ import math
 import os
 import sys
 
-from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
-
 __all__ = ["main", "build_parser"]
 
 EXIT_SOLVED, EXIT_ERROR, EXIT_UNSOLVED = 0, 1, 2
@@ -48,6 +46,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
+    from planner.trajectory.inits import INITS
+    from planner.trajectory.optimize import GRADIENT_BACKENDS
+
     p = _Parser(prog="python -m planner", description="Perception-aware motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="plan a scenario and write result.json, path.csv, plan.png")
@@ -75,9 +76,9 @@ def build_parser():
     o.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
     o.add_argument("--out", required=True, help="output folder: a new one, or a result folder of ours (with --force)")
     o.add_argument("--force", action="store_true", help=_FORCE_HELP)
-    o.add_argument("--init", choices=TRAJECTORY_INITS, default=None,
+    o.add_argument("--init", choices=INITS, default=None,
                    help="initial guess (default: the scenario's trajectory.init, rrtstar)")
-    o.add_argument("--backend", choices=BACKEND_NAMES, default="field",
+    o.add_argument("--backend", choices=GRADIENT_BACKENDS, default="field",
                    help="information cost of the optimizer (default field)")
     o.add_argument("--seed", type=int, default=None, help="RRT* seed of the initial guess (default: the scenario's)")
     o.add_argument("--max-iterations", type=int, default=None, help="L-BFGS-B iterations per round")

@@ -1,18 +1,93 @@
-"""Scenarios by name or path, and their worlds and fields, built once per scenario geometry.
+"""The planner's scenarios: their schema, loading by name or path, and their worlds and fields,
+built once per scenario geometry.
+
+:class:`PlanScenario` is the scenario file the planner reads: the world's sections of
+:class:`scenes.Scenario` plus the sections declared beside the options they fill
+(``planner`` and ``objective``: :mod:`planner.sampling.options`; ``localization``:
+:mod:`planner.evaluation.options`; ``trajectory``: :mod:`planner.trajectory.options`).
+:func:`load_scenario`, :func:`parse_scenario` and :func:`scenario_from_dict` are the
+:mod:`scenes.scenario` loaders with that schema.
 
 The one cache of :class:`scenes.World` and :class:`field.InformationField` objects (keyed on the
 scenario's landmarks, camera, field, resolved field kernel, robot and master seed), shared by
-:mod:`planner.api`, :mod:`planner.presentation.view` and :mod:`planner.trajectory.optimize`. It imports only ``scenes``,
-so every planner module can use it without an import cycle.
+:mod:`planner.api`, :mod:`planner.presentation.view` and :mod:`planner.trajectory.optimize`. It
+imports only ``scenes`` and the option modules, so every planner module can use it without an
+import cycle.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["example_scenarios", "load", "world_and_field"]
+from field.metrics import metric_for_kernel
+from scenes import Scenario, ScenarioError
+from scenes import load_scenario as _load_scenario
+from scenes import parse_scenario as _parse_scenario
+from scenes import scenario_from_dict as _scenario_from_dict
+from scenes.schema import spec_field as _f
+
+from .evaluation.options import LocalizationSpec
+from .sampling.options import ObjectiveSpec, PlannerSpec
+from .trajectory.options import TrajectoryOptions
+
+__all__ = ["PlanScenario", "example_scenarios", "load", "load_scenario", "parse_scenario", "scenario_from_dict",
+           "world_and_field"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanScenario(Scenario):
+    """A whole run: the world (:class:`scenes.Scenario`) plus planner, objective, localization
+    evaluation and trajectory optimizer."""
+
+    planner: PlannerSpec = _f(kind="spec", spec=PlannerSpec, doc="Planner.")
+    objective: ObjectiveSpec = _f(kind="spec", spec=ObjectiveSpec, doc="Objective.")
+    localization: LocalizationSpec = _f(kind="spec", spec=LocalizationSpec, doc="Localization evaluation.")
+    trajectory: TrajectoryOptions = _f(kind="spec", spec=TrajectoryOptions, doc="Trajectory optimizer.")
+
+    def _check(self, path, raw):
+        super()._check(path, raw)
+        if self.field.kernel != "auto":
+            try:
+                metric_for_kernel(self.objective.metric, self.field.kernel)
+            except ValueError as exc:
+                raise ScenarioError("objective.metric", str(exc).split(": ", 1)[1] + " (or field.kernel: auto)") from None
+
+    @property
+    def field_metric(self):
+        """The metric the field must answer: ``objective.metric``."""
+        return self.objective.metric
+
+    @property
+    def planner_seed(self):
+        """The planner's seed: ``planner.seed`` or the top-level ``seed``."""
+        return self.seed if self.planner.seed is None else self.planner.seed
+
+    @classmethod
+    def of_world(cls, scenario):
+        """A :class:`PlanScenario` of a world-only :class:`scenes.Scenario` (the planner's sections
+        at their defaults), checked as a loaded one is."""
+        out = cls(**{f.name: getattr(scenario, f.name) for f in dataclasses.fields(Scenario)})
+        out._check("", {})
+        return out
+
+
+def load_scenario(path, check_world=True):
+    """:func:`scenes.load_scenario` with the planner's schema (:class:`PlanScenario`)."""
+    return _load_scenario(path, check_world, schema=PlanScenario)
+
+
+def parse_scenario(text, base_dir=".", check_world=True):
+    """:func:`scenes.parse_scenario` with the planner's schema (:class:`PlanScenario`)."""
+    return _parse_scenario(text, base_dir, check_world, schema=PlanScenario)
+
+
+def scenario_from_dict(data, base_dir=".", check_world=True):
+    """:func:`scenes.scenario_from_dict` with the planner's schema (:class:`PlanScenario`)."""
+    return _scenario_from_dict(data, base_dir, check_world, schema=PlanScenario)
 
 _WORLD_CACHE = OrderedDict()
 _WORLD_CACHE_SIZE = 4
@@ -29,11 +104,12 @@ def example_scenarios():
 
 
 def load(scenario):
-    """A ``scenes.Scenario`` from a Scenario, a YAML path or an example name."""
-    from scenes import load_scenario
-
-    if hasattr(scenario, "planner") and hasattr(scenario, "objective") and hasattr(scenario, "scene"):
+    """A :class:`PlanScenario` from a PlanScenario, a world-only ``scenes.Scenario`` (the planner's
+    sections at their defaults), a YAML path or an example name."""
+    if isinstance(scenario, PlanScenario):
         return scenario
+    if isinstance(scenario, Scenario):
+        return PlanScenario.of_world(scenario)
     if isinstance(scenario, (str, os.PathLike)):
         path = Path(scenario)
         if not path.exists():

@@ -26,9 +26,6 @@ from .scenario import (
     FieldSpec,
     FrozenDict,
     LandmarkSpec,
-    LocalizationSpec,
-    ObjectiveSpec,
-    PlannerSpec,
     PoseSpec,
     RobotSpec,
     Scenario,
@@ -57,7 +54,7 @@ EXAMPLES_DIR = _os.path.join(_os.path.dirname(__file__), "examples")
 __all__ = [
     "load_scenario", "parse_scenario", "scenario_from_dict", "scenario_to_dict", "dump_scenario", "ScenarioError",
     "Scenario", "SceneSpec", "LandmarkSpec", "CameraSpec", "FieldSpec", "VisibilitySpec", "RobotSpec", "PoseSpec",
-    "PlannerSpec", "ObjectiveSpec", "LocalizationSpec", "FrozenDict",
+    "FrozenDict",
     "World", "build_world", "build_scene", "build_field", "camera_visibility", "field_visibility", "field_max_range",
     "field_normals",
     "CollisionChecker", "ROBOT_SHAPES", "Occlusion", "HAS_EMBREE",

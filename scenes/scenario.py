@@ -2,12 +2,18 @@
 
 :func:`load_scenario` reads a YAML file into frozen dataclasses, validating every key; any
 problem raises :class:`ScenarioError` whose message starts with the YAML path of the offending
-key (``planner.time_limit: must be > 0, got -3``). :func:`dump_scenario` /
+key (``camera.pixel_noise: must be > 0, got -3``). :func:`dump_scenario` /
 :func:`scenario_to_dict` write it back (load -> dump -> load gives equal dataclasses).
 
-The schema is the dataclasses below: every field has a default or is required, and carries its
-documentation and unit in ``dataclasses.field(metadata=...)`` (``scenes/README.md`` lists them).
-Relative paths resolve against the scenario file's folder and are stored absolute.
+This module declares the world's sections (scene, landmarks, camera, field, robot, start, goal)
+and :class:`Scenario`, the top level made of them. A package that configures more of a run
+declares its own sections beside the options they fill and a :class:`Scenario` subclass holding
+them (``planner.worlds.PlanScenario``: planner, objective, localization, trajectory); the
+loaders take it as ``schema=``. Unknown keys are refused, naming the key.
+
+The schema is the dataclasses: every field has a default or is required, and carries its
+documentation and unit in its metadata (:func:`scenes.schema.spec_field`; ``scenes/README.md``
+lists them). Relative paths resolve against the scenario file's folder and are stored absolute.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import dataclasses
 import inspect
 import math
 import os
-from dataclasses import MISSING, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import yaml
@@ -30,40 +36,28 @@ from field.limits import (
     MAX_RANGE,
     MAX_SCALE,
     MAX_SIGMA,
-    MAX_THRESHOLD,
     MAX_YAW_DEG,
-    MIN_ACCELERATION,
     MIN_FOCAL_PX,
     MIN_HALF_FOV_DEG,
     MIN_PIXEL_NOISE,
     MIN_RANGE,
     MIN_SCALE,
     MIN_SIGMA,
-    MIN_SPACING,
-    MIN_SPEED,
-    MIN_TRAJECTORY_SPACING,
     MIN_VOXEL_SIZE,
 )
-from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric, metric_for_kernel
-from field.metrics import KERNELS as FIELD_KERNELS
+from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric
 
+from .builtin import BUILTIN_SCENES
+from .collision import ROBOT_SHAPES
 from .errors import ScenarioError
 from .frozen import FrozenDict
-from .frozen import freeze as _freeze
-from .frozen import thaw as _thaw
-from .tolerances import MAX_BOXES, MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
-from .vocabulary import (
-    BACKEND_NAMES,
-    METRIC_NAMES,
-    MOUNTING_NAMES,
-    PLANNER_NAMES,
-    ROBOT_SHAPES,
-    SCENE_NAMES,
-    SHAPING_NAMES,
-    SPACE_NAMES,
-    TRAJECTORY_INITS,
-)
-from .world import check_scenario_world
+from .schema import number as _number
+from .schema import parse_spec, spec_to_dict
+from .schema import spec_field as _f
+from .schema import type_name as _type_name
+from .tolerances import MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
+from .vocabulary import MOUNTINGS
+from .world import CAMERA_MODELS, FIELD_KERNEL_CHOICES, FIELD_VISIBILITY_MODELS, LANDMARK_SOURCES, check_scenario_world
 
 __all__ = [
     "ScenarioError",
@@ -75,76 +69,15 @@ __all__ = [
     "VisibilitySpec",
     "RobotSpec",
     "PoseSpec",
-    "PlannerSpec",
-    "ObjectiveSpec",
-    "LocalizationSpec",
-    "TrajectorySpec",
     "FrozenDict",
     "load_scenario",
     "parse_scenario",
     "scenario_from_dict",
     "scenario_to_dict",
     "dump_scenario",
-    "iter_schema",
     "load_yaml",
-    "PLANNER_NAMES",
-    "METRIC_NAMES",
+    "world_sections",
 ]
-
-
-_MAX_INT = 2**63 - 1
-
-
-# --------------------------------------------------------------------------- field declarations
-def _f(default=MISSING, *, doc, kind, unit=None, nullable=False, choices=None, gt=None, ge=None, lt=None,
-       le=None, spec=None, required=False):
-    """A dataclass field with its schema: ``kind`` is one of str, int, float, bool, path, vec3,
-    vec4, mat4, mapping, boxes, spec (nested dataclass ``spec``)."""
-    meta = dict(doc=doc, kind=kind, unit=unit, nullable=nullable, choices=choices, gt=gt, ge=ge, lt=lt, le=le,
-                spec=spec)
-    if kind == "spec":
-        if required:
-            return dataclasses.field(metadata=meta)
-        return dataclasses.field(default_factory=spec, metadata=meta)
-    return dataclasses.field(default=default, metadata=meta)
-
-
-def _type_name(value):
-    return "null" if value is None else type(value).__name__
-
-
-def _number(path, value):
-    if isinstance(value, bool) or value is None:
-        raise ScenarioError(path, f"expected a number, got {_type_name(value)} {value!r}")
-    if isinstance(value, str):  # PyYAML reads 1e-6 (no dot) as a string
-        try:
-            value = float(value)
-        except ValueError:
-            raise ScenarioError(path, f"expected a number, got str {value!r}") from None
-    if not isinstance(value, (int, float)):
-        raise ScenarioError(path, f"expected a number, got {_type_name(value)} {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ScenarioError(path, f"number too large: {value!r}") from None
-    if not math.isfinite(v):
-        raise ScenarioError(path, f"must be finite, got {value!r}")
-    return v
-
-
-def _check_range(path, v, m):
-    if m["gt"] is not None and not v > m["gt"]:
-        raise ScenarioError(path, f"must be > {m['gt']}, got {v!r}")
-    if m["ge"] is not None and not v >= m["ge"]:
-        raise ScenarioError(path, f"must be >= {m['ge']}, got {v!r}")
-    if m["lt"] is not None and not v < m["lt"]:
-        raise ScenarioError(path, f"must be < {m['lt']}, got {v!r}")
-    if m["le"] is not None and not v <= m["le"]:
-        raise ScenarioError(path, f"must be <= {m['le']}, got {v!r}")
-
-
-#: Range metadata of one coordinate (m): within +-MAX_COORDINATE.
-_COORD = dict(gt=None, ge=-MAX_COORDINATE, lt=None, le=MAX_COORDINATE)
 
 
 def _check_translation(path, matrix):
@@ -165,129 +98,6 @@ def _check_fov(path, half_fov_deg, what=""):
                                   f"visibility fit is ill-conditioned outside){got}")  # fmt: skip
 
 
-def _vector(path, value, n):
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise ScenarioError(path, f"expected a list of {n} numbers, got {_type_name(value)} {value!r}")
-    return tuple(_number(f"{path}[{i}]", v) for i, v in enumerate(value))
-
-
-def _parse_value(path, value, m, base_dir):
-    kind = m["kind"]
-    if value is None:
-        if m["nullable"]:
-            return None
-        raise ScenarioError(path, "must not be null")
-    if kind == "str":
-        if not isinstance(value, str) or not value:
-            raise ScenarioError(path, f"expected a non-empty string, got {_type_name(value)} {value!r}")
-        if m["choices"] is not None and value not in m["choices"]:
-            raise ScenarioError(path, f"expected one of {list(m['choices'])}, got {value!r}")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise ScenarioError(path, f"expected true or false, got {_type_name(value)} {value!r}")
-        return value
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(path, f"expected an integer, got {_type_name(value)} {value!r}")
-        if abs(value) > _MAX_INT:
-            raise ScenarioError(path, f"integer too large: {value!r}")
-        _check_range(path, value, m)
-        return value
-    if kind == "float":
-        v = _number(path, value)
-        _check_range(path, v, m)
-        return v
-    if kind in ("vec3", "vec4"):
-        vec = _vector(path, value, 3 if kind == "vec3" else 4)
-        for i, v in enumerate(vec):
-            _check_range(f"{path}[{i}]", v, m)
-        return vec
-    if kind == "mat4":
-        if not isinstance(value, (list, tuple)) or len(value) != 4:
-            raise ScenarioError(path, f"expected a 4x4 list of lists, got {_type_name(value)} {value!r}")
-        return tuple(_vector(f"{path}[{i}]", row, 4) for i, row in enumerate(value))
-    if kind == "path":
-        if not isinstance(value, str) or not value:
-            raise ScenarioError(path, f"expected a file path string, got {_type_name(value)} {value!r}")
-        p = os.path.expanduser(value)
-        if not os.path.isabs(p):
-            p = os.path.join(base_dir, p)
-        p = os.path.normpath(os.path.abspath(p))
-        if not os.path.isfile(p):
-            raise ScenarioError(path, f"file not found: {value!r} (resolved to {p})")
-        return p
-    if kind == "dir":
-        if not isinstance(value, str) or not value:
-            raise ScenarioError(path, f"expected a folder path string, got {_type_name(value)} {value!r}")
-        p = os.path.expanduser(value)
-        if not os.path.isabs(p):
-            p = os.path.join(base_dir, p)
-        p = os.path.normpath(os.path.abspath(p))
-        if not os.path.isdir(p):
-            raise ScenarioError(path, f"folder not found: {value!r} (resolved to {p})")
-        return p
-    if kind == "mapping":
-        if not isinstance(value, dict):
-            raise ScenarioError(path, f"expected a mapping, got {_type_name(value)} {value!r}")
-        for k in value:
-            if not isinstance(k, str):
-                raise ScenarioError(f"{path}.{k}", f"keys must be strings, got {_type_name(k)}")
-        try:
-            return _freeze(value)
-        except (RecursionError, TypeError):
-            raise ScenarioError(path, "nested too deeply or not hashable (recursive YAML alias?)") from None
-    if kind == "boxes":
-        if not isinstance(value, (list, tuple)):
-            raise ScenarioError(path, f"expected a list of [lower, upper] pairs, got {_type_name(value)}")
-        if len(value) > MAX_BOXES:
-            raise ScenarioError(path, f"at most {MAX_BOXES} boxes, got {len(value)}")
-        out = []
-        for i, pair in enumerate(value):
-            if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-                raise ScenarioError(f"{path}[{i}]", f"expected [lower, upper] (two lists of 3 numbers), got {pair!r}")
-            lo = _vector(f"{path}[{i}][0]", pair[0], 3)
-            hi = _vector(f"{path}[{i}][1]", pair[1], 3)
-            for j, corner in enumerate((lo, hi)):
-                for a, v in enumerate(corner):
-                    _check_range(f"{path}[{i}][{j}][{a}]", v, _COORD)
-            if not all(h > lo_ for lo_, h in zip(lo, hi)):
-                raise ScenarioError(f"{path}[{i}]", f"upper must exceed lower on every axis, got {lo} {hi}")
-            out.append((lo, hi))
-        return tuple(out)
-    raise AssertionError(kind)  # pragma: no cover - schema bug
-
-
-def _parse_spec(cls, data, path, base_dir):
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ScenarioError(path, f"expected a mapping, got {_type_name(data)} {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and f.metadata}
-    for key in data:
-        if key not in fields:
-            raise ScenarioError(f"{path}.{key}" if path else str(key),
-                                f"unknown key; expected one of {sorted(fields)}")
-    kwargs = {}
-    for name, f in fields.items():
-        sub = f"{path}.{name}" if path else name
-        m = f.metadata
-        if name not in data:
-            if f.default is MISSING and f.default_factory is MISSING:  # required
-                raise ScenarioError(sub, "required key is missing")
-            if m["kind"] == "spec":
-                kwargs[name] = _parse_spec(m["spec"], None, sub, base_dir)
-            continue
-        if m["kind"] == "spec":
-            kwargs[name] = _parse_spec(m["spec"], data[name], sub, base_dir)
-        else:
-            kwargs[name] = _parse_value(sub, data[name], m, base_dir)
-    obj = cls(**kwargs)
-    check = getattr(obj, "_check", None)
-    if check is not None:
-        check(path, data)
-    return obj
-
 
 # --------------------------------------------------------------------------- the schema
 @dataclass(frozen=True)
@@ -295,7 +105,7 @@ class SceneSpec:
     """Which geometry to load (``scene:``). Exactly one of ``builtin`` and ``mesh``."""
 
     builtin: str | None = _f(
-        None, kind="str", nullable=True, choices=SCENE_NAMES,
+        None, kind="str", nullable=True, choices=BUILTIN_SCENES,
         doc="Built-in scene function: room, two_walls, four_walls, corridor, warehouse; null with `mesh`.")
     params: FrozenDict = _f(
         FrozenDict(), kind="mapping",
@@ -323,8 +133,6 @@ class SceneSpec:
                 raise ScenarioError(f"{path}.scale", "only used with scene.mesh")
             if self.transform is not None:
                 raise ScenarioError(f"{path}.transform", "only used with scene.mesh")
-            from .builtin import BUILTIN_SCENES
-
             names = list(inspect.signature(BUILTIN_SCENES[self.builtin]).parameters)
             for k in self.params:
                 if k not in names:
@@ -345,7 +153,7 @@ class SceneSpec:
 class LandmarkSpec:
     """Where the landmarks come from (``landmarks:``)."""
 
-    source: str = _f("surface", kind="str", choices=("surface", "file", "colmap"),
+    source: str = _f("surface", kind="str", choices=LANDMARK_SOURCES,
                      doc="`surface`: sample on scene surfaces; `file`: read `file`; `colmap`: the COLMAP model "
                          "folder `path` (needs pycolmap, the `colmap` extra).")
     count: int = _f(2000, kind="int", gt=0, le=MAX_LANDMARKS, doc="Number of landmarks sampled on surfaces.")
@@ -403,7 +211,7 @@ class LandmarkSpec:
 class CameraSpec:
     """The camera (``camera:``): exact visibility model, noise and mounting."""
 
-    model: str = _f("cone", kind="str", choices=("cone", "pinhole"),
+    model: str = _f("cone", kind="str", choices=CAMERA_MODELS,
                     doc="Exact visibility: `cone` (half-angle `half_fov_deg`) or `pinhole` (image rectangle).")
     half_fov_deg: float = _f(45.0, kind="float", gt=0.0, lt=180.0, unit="deg",
                              doc="Cone half-angle (cone model), in [2, 178] deg (field.limits: where the quadratic "
@@ -433,7 +241,7 @@ class CameraSpec:
         None, kind="int", nullable=True, ge=0,
         doc="Take fx, fy, cx, cy, width, height from this camera of the COLMAP model at landmarks.path (needs "
             "camera.model: pinhole and landmarks.source: colmap; distortion is ignored with a warning).")
-    mounting: str = _f("forward", kind="str", choices=MOUNTING_NAMES,
+    mounting: str = _f("forward", kind="str", choices=MOUNTINGS,
                        doc="`R_body_cam`: `forward` (optical axis = body +x, field.rotations.CAMERA_FORWARD_MOUNT), "
                            "`down` (optical axis = body -z, image up = body +x) or `identity`.")
 
@@ -459,14 +267,8 @@ class CameraSpec:
                                                            "1 / sigma^2 finite and normal)")  # fmt: skip
 
     def mount(self):
-        """(3, 3) float64 ``R_body_cam`` of the mounting."""
-        from field.rotations import CAMERA_FORWARD_MOUNT
-
-        if self.mounting == "forward":
-            return CAMERA_FORWARD_MOUNT.copy()
-        if self.mounting == "down":
-            return np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-        return np.eye(3)
+        """(3, 3) float64 ``R_body_cam`` of the mounting (:data:`scenes.vocabulary.MOUNTINGS`)."""
+        return np.array(MOUNTINGS[self.mounting], dtype=np.float64)
 
     def half_fov(self):
         """Half field of view in radians: the cone's, or for a pinhole the half-angle of the
@@ -489,7 +291,7 @@ class CameraSpec:
 class VisibilitySpec:
     """The field's smooth visibility model (``field.visibility:``)."""
 
-    model: str = _f("quadratic", kind="str", choices=("quadratic", "harmonic"),
+    model: str = _f("quadratic", kind="str", choices=FIELD_VISIBILITY_MODELS,
                     doc="`quadratic` (the paper's eq. 13, QuadraticVisibility.from_fov) or `harmonic` "
                         "(HarmonicVisibility.fit_cone of degree `degree`).")
     boundary_value: float = _f(0.6, kind="float", gt=0.0, le=1.0,
@@ -509,7 +311,7 @@ class FieldSpec:
                                        doc="Lower corner of the field and planning box; null = scene bounds.")
     upper: tuple | None = _f(None, kind="vec3", nullable=True, unit="m", ge=-MAX_COORDINATE, le=MAX_COORDINATE,
                                        doc="Upper corner of the field and planning box; null = scene bounds.")
-    kernel: str = _f("auto", kind="str", choices=("auto", *FIELD_KERNELS),
+    kernel: str = _f("auto", kind="str", choices=FIELD_KERNEL_CHOICES,
                      doc="`auto`: the cheapest kernel that answers objective.metric; `trace`: trace kernel (metric "
                          "`trace`); `position_trace`: trace of the translation block (metric `position_trace`); "
                          "`info`: full 6x6 information kernels (every metric).")
@@ -594,114 +396,14 @@ class PoseSpec:
         return self.rotation() @ camera.mount()
 
 
-@dataclass(frozen=True)
-class PlannerSpec:
-    """The sampling-based planner (``planner:``)."""
-
-    name: str = _f("rrtstar", kind="str", choices=PLANNER_NAMES, doc="OMPL planner.")
-    space: str = _f("xyz_yaw", kind="str", choices=SPACE_NAMES,
-                    doc="State space: `se3` (position + quaternion), `xyz_yaw` (position + yaw), "
-                        "`xyz_best_yaw` (position; yaw = the field's best yaw there, start/goal yaw ignored) or "
-                        "`xyz_best_view` (position; free-rotating camera along the field's best view).")
-    time_limit: float = _f(5.0, kind="float", gt=0.0, le=86400.0, unit="s", doc="Planning time budget.")
-    max_iterations: int | None = _f(None, kind="int", nullable=True, gt=0,
-                                              doc="Stop after this many iterations; null = time limit only.")
-    seed: int | None = _f(None, kind="int", nullable=True, ge=0, doc="Planner seed; null = top-level seed.")
-    validity_resolution: float = _f(0.01, kind="float", gt=0.0, le=1.0,
-                                    doc="Fraction of the space extent between motion checks (OMPL's longest "
-                                        "valid segment fraction).")
-    range: float | None = _f(None, kind="float", nullable=True, gt=0.0, unit="m",
-                                       doc="Planner step (OMPL range); null = OMPL default.")
-    simplify: bool = _f(False, kind="bool", doc="Information-aware shortcutting of the solution.")
-    reorient: bool = _f(True, kind="bool",
-                        doc="Max-min reorientation of the solution's headings (positions kept; only with "
-                            "information_weight > 0 and the `xyz_yaw` / `se3` spaces).")
-    min_information: float | None = _f(
-        None, kind="float", nullable=True, ge=-MAX_THRESHOLD, le=MAX_THRESHOLD,
-        doc="States whose information metric is below this are invalid; null = no such test.")
-
-
-@dataclass(frozen=True)
-class ObjectiveSpec:
-    """The optimization objective (``objective:``)."""
-
-    information_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the information cost (0 = length only).")
-    length_weight: float = _f(1.0, kind="float", ge=0.0, doc="Weight of the path length (per m).")
-    metric: str = _f(DEFAULT_METRIC, kind="str", choices=METRIC_NAMES,
-                     doc="Information metric (see the README's metrics table); must be answered by field.kernel.")
-    shaping: str = _f("threshold", kind="str", choices=SHAPING_NAMES,
-                      doc="`threshold`: cost 0 above `threshold`, quadratic below; `inverse`: 1 / (metric + eps).")
-    threshold: float | None = _f(None, kind="float", nullable=True, ge=-MAX_THRESHOLD, le=MAX_THRESHOLD,
-                                           doc="Metric value of the threshold shaping; null = planner default. "
-                                               "|threshold| <= 1e250, and the planner refuses one that no sampled "
-                                               "pose's metric crosses (the plan would be length only).")
-    eps: float = _f(1e-6, kind="float", gt=0.0, doc="Regularizer of the inverse shaping.")
-    backend: str = _f("field", kind="str", choices=BACKEND_NAMES,
-                      doc="Information from the `field` or from the exact landmark `pointcloud`.")
-    occlusion: bool = _f(True, kind="bool", doc="Drop occluded landmarks (pointcloud backend only).")
-
-    def _check(self, path, raw):
-        if self.information_weight == 0.0 and self.length_weight == 0.0:
-            raise ScenarioError(f"{path}.length_weight", "information_weight and length_weight cannot both be 0")
-
-
-@dataclass(frozen=True)
-class LocalizationSpec:
-    """The localization evaluation along the planned path (``localization:``)."""
-
-    min_landmarks: int = _f(6, kind="int", ge=3, le=MAX_LANDMARKS,
-                            doc="Fewer visible landmarks than this = localization failure.")
-    init: str = _f("previous", kind="str", choices=("previous", "truth_noise"),
-                   doc="Pose initial guess: the `previous` estimate or the truth plus noise.")
-    init_noise_position: float = _f(0.05, kind="float", ge=0.0, unit="m", doc="Position noise of truth_noise (std).")
-    init_noise_rotation_deg: float = _f(2.0, kind="float", ge=0.0, le=180.0, unit="deg",
-                                        doc="Rotation noise of truth_noise (std).")
-
-
-@dataclass(frozen=True)
-class TrajectorySpec:
-    """The trajectory optimizer (``trajectory:``, :func:`planner.optimize_trajectory`)."""
-
-    init: str = _f("rrtstar", kind="str", choices=TRAJECTORY_INITS,
-                   doc="Initial guess: the RRT* solution of the scenario, the straight line start -> goal, or the "
-                       "lattice max-min path (planner.trajectory.maximin: the widest path of the field metric).")
-    max_speed: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SPEED, le=100.0, unit="m/s", doc="Speed limit of the body origin.")
-    max_acceleration: float = _f(1.0, kind="float", gt=0.0, ge=MIN_ACCELERATION, le=1000.0, unit="m/s^2",
-                                 doc="Acceleration limit of the body origin.")
-    control_spacing: float = _f(0.5, kind="float", gt=0.0, ge=MIN_TRAJECTORY_SPACING, unit="m",
-                                doc="Spacing of the B-spline control points along the initial guess.")
-    sample_spacing: float = _f(0.1, kind="float", gt=0.0, ge=MIN_TRAJECTORY_SPACING, unit="m",
-                               doc="Spacing of the cost samples along the initial guess.")
-    check_spacing: float = _f(0.05, kind="float", gt=0.0, ge=MIN_TRAJECTORY_SPACING, unit="m",
-                              doc="Spacing of the dense collision check of the result.")
-    clearance: float = _f(0.1, kind="float", ge=0.0, unit="m",
-                          doc="Extra clearance beyond the robot's radius + margin below which the collision cost acts.")
-    distance_pitch: float = _f(0.1, kind="float", gt=0.0, ge=MIN_SPACING, unit="m",
-                               doc="Node spacing of the scene's distance field.")
-    smoothness_weight: float = _f(1.0, kind="float", ge=0.0,
-                                  doc="Weight of the integrated squared jerk (1 = the minimum-jerk straight line).")
-    yaw_smoothness_weight: float = _f(0.01, kind="float", ge=0.0, doc="Weight of the integrated squared yaw jerk.")
-    information_weight: float = _f(30.0, kind="float", ge=0.0,
-                                   doc="Weight of the mean threshold potential of the information (objective.threshold or the planner "
-                                       "default) along the samples.")
-    min_information_weight: float = _f(20.0, kind="float", ge=0.0,
-                                       doc="Weight of the soft maximum of the shaped deficits (the soft minimum information).")
-    information_gain_weight: float = _f(50.0, kind="float", ge=0.0,
-                                        doc="Weight of the mean log gain above zero, ``-mean log(1 + max(m, 0) / |threshold|)``: "
-                                            "keeps raising the information where the threshold potential is already 0.")
-    collision_weight: float = _f(1000.0, kind="float", ge=0.0,
-                                 doc="Weight of the squared clearance deficit (per m^2, summed over samples).")
-    limit_weight: float = _f(10.0, kind="float", ge=0.0, doc="Weight of the speed and acceleration limit penalties.")
-    max_iterations: int = _f(200, kind="int", gt=0, le=100_000, doc="L-BFGS-B iterations per round.")
-    max_rounds: int = _f(3, kind="int", gt=0, le=20,
-                         doc="L-BFGS-B rounds: while the trajectory's minimum information is below the "
-                             "initial guess's, min_information_weight is multiplied by 4 and the optimization goes on "
-                             "(1 = a single round).")
-
 
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
-    """A whole run: scene, landmarks, camera, field, robot, start/goal, planner, objective."""
+    """The world of a run: scene, landmarks, camera, field, robot, start/goal.
+
+    A subclass adds the sections of what runs in that world (``planner.worlds.PlanScenario``);
+    it names the metric the field must answer by overriding :attr:`field_metric`.
+    """
 
     name: str = _f(kind="str", doc="Scenario name (required).")
     seed: int = _f(0, kind="int", ge=0, doc="Master seed: landmark sampling, and the planner unless planner.seed.")
@@ -712,36 +414,31 @@ class Scenario:
     robot: RobotSpec = _f(kind="spec", spec=RobotSpec, doc="Robot body.")
     start: PoseSpec = _f(kind="spec", spec=PoseSpec, required=True, doc="Start pose (required).")
     goal: PoseSpec = _f(kind="spec", spec=PoseSpec, required=True, doc="Goal pose (required).")
-    planner: PlannerSpec = _f(kind="spec", spec=PlannerSpec, doc="Planner.")
-    objective: ObjectiveSpec = _f(kind="spec", spec=ObjectiveSpec, doc="Objective.")
-    localization: LocalizationSpec = _f(kind="spec", spec=LocalizationSpec, doc="Localization evaluation.")
-    trajectory: TrajectorySpec = _f(kind="spec", spec=TrajectorySpec, doc="Trajectory optimizer.")
     base_dir: str = dataclasses.field(default=".", compare=False,
                                       metadata={})  # folder of the YAML file (not a YAML key)
 
     def _check(self, path, raw):
         if self.field.max_range is not None and self.field.max_range <= self.camera.min_range:
             raise ScenarioError("field.max_range", f"must be > camera.min_range ({self.camera.min_range})")
-        if self.field.kernel != "auto":
-            try:
-                metric_for_kernel(self.objective.metric, self.field.kernel)
-            except ValueError as exc:
-                raise ScenarioError("objective.metric", str(exc).split(": ", 1)[1] + " (or field.kernel: auto)") from None
+
+    @property
+    def field_metric(self):
+        """The metric the field must answer (a name of :data:`field.metrics.METRICS`), or None when
+        the scenario plans nothing (a subclass with an objective names it)."""
+        return None
 
     @property
     def field_kernel(self):
         """The field kernel to build: ``field.kernel``, or for ``auto`` the cheapest kernel that
-        answers ``objective.metric`` (:func:`field.metrics.kernel_for_metric`)."""
-        return kernel_for_metric(self.objective.metric) if self.field.kernel == "auto" else self.field.kernel
-
-    @property
-    def planner_seed(self):
-        """The planner's seed: ``planner.seed`` or the top-level ``seed``."""
-        return self.seed if self.planner.seed is None else self.planner.seed
+        answers :attr:`field_metric` (:func:`field.metrics.kernel_for_metric`; the default
+        metric when None)."""
+        if self.field.kernel != "auto":
+            return self.field.kernel
+        return kernel_for_metric(DEFAULT_METRIC if self.field_metric is None else self.field_metric)
 
 
 # --------------------------------------------------------------------------- public functions
-def scenario_from_dict(data, base_dir=".", check_world=True):
+def scenario_from_dict(data, base_dir=".", check_world=True, schema=None):
     """Validate a plain dict (parsed YAML) into a :class:`Scenario`.
 
     Parameters
@@ -752,6 +449,9 @@ def scenario_from_dict(data, base_dir=".", check_world=True):
     check_world : bool
         Also build the scene geometry and check that start and goal lie in the bounds and are
         collision-free (and that builtin parameters and the mesh file are valid).
+    schema : type or None
+        The top level to parse into: :class:`Scenario` (None) or a subclass with more sections
+        (``planner.worlds.PlanScenario``); keys it does not declare are refused.
 
     Raises
     ------
@@ -763,7 +463,10 @@ def scenario_from_dict(data, base_dir=".", check_world=True):
     for key in ("scene", "start", "goal"):
         if key in data and data[key] is None:
             raise ScenarioError(key, "must not be null")
-    scenario = _parse_spec(Scenario, data, "", base_dir)
+    schema = Scenario if schema is None else schema
+    if not (isinstance(schema, type) and issubclass(schema, Scenario)):
+        raise TypeError(f"schema: expected Scenario or a subclass of it, got {schema!r}")
+    scenario = parse_spec(schema, data, "", base_dir)
     scenario = dataclasses.replace(scenario, base_dir=base_dir)
     if scenario.camera.colmap_camera_id is not None:
         from .landmark_sources import resolve_colmap_camera
@@ -891,12 +594,22 @@ def _yaml_problem(exc):
     return type(exc).__name__
 
 
-def parse_scenario(text, base_dir=".", check_world=True):
+def world_sections(data):
+    """The world's sections of a parsed scenario mapping (``data`` without the sections other
+    packages declare, such as the planner's), for readers that need only the world; a
+    non-mapping is returned as is (the loader refuses it)."""
+    if not isinstance(data, dict):
+        return data
+    keys = {f.name for f in dataclasses.fields(Scenario) if f.metadata}
+    return {k: v for k, v in data.items() if k in keys}
+
+
+def parse_scenario(text, base_dir=".", check_world=True, schema=None):
     """:class:`Scenario` from YAML text (see :func:`scenario_from_dict` and :func:`load_yaml`)."""
-    return scenario_from_dict(load_yaml(text), base_dir, check_world)
+    return scenario_from_dict(load_yaml(text), base_dir, check_world, schema)
 
 
-def load_scenario(path, check_world=True):
+def load_scenario(path, check_world=True, schema=None):
     """Load and validate a scenario YAML file.
 
     Parameters
@@ -904,6 +617,9 @@ def load_scenario(path, check_world=True):
     path : str or os.PathLike
     check_world : bool
         Build the scene and check start/goal (bounds, collisions); default True.
+    schema : type or None
+        :class:`Scenario` (None: the world's sections only) or a subclass declaring more
+        sections (``planner.worlds.PlanScenario``); see :func:`scenario_from_dict`.
 
     Returns
     -------
@@ -935,31 +651,7 @@ def load_scenario(path, check_world=True):
         if exc.path:
             raise
         raise ScenarioError("", f"scenario file {path}: {exc.reason}") from None
-    return scenario_from_dict(data, os.path.dirname(os.path.abspath(path)), check_world)
-
-
-def _dump_value(value, m, relative_to):
-    if value is None:
-        return None
-    kind = m["kind"]
-    if kind in ("path", "dir"):
-        if relative_to is not None:
-            rel = os.path.relpath(value, relative_to)
-            return rel if not rel.startswith("..") else value
-        return value
-    if kind in ("vec3", "vec4", "mat4", "boxes", "mapping"):
-        return _thaw(value)
-    return value
-
-
-def _spec_to_dict(obj, relative_to):
-    out = {}
-    for f in dataclasses.fields(obj):
-        if not f.metadata:
-            continue
-        v = getattr(obj, f.name)
-        out[f.name] = _spec_to_dict(v, relative_to) if f.metadata["kind"] == "spec" else _dump_value(v, f.metadata, relative_to)
-    return out
+    return scenario_from_dict(data, os.path.dirname(os.path.abspath(path)), check_world, schema)
 
 
 def scenario_to_dict(scenario, relative_to=None):
@@ -970,7 +662,7 @@ def scenario_to_dict(scenario, relative_to=None):
     relative_to : str or None
         Write file paths relative to this folder when they lie inside it (else absolute).
     """
-    return _spec_to_dict(scenario, None if relative_to is None else os.path.abspath(relative_to))
+    return spec_to_dict(scenario, None if relative_to is None else os.path.abspath(relative_to))
 
 
 def dump_scenario(scenario, path):
@@ -981,16 +673,3 @@ def dump_scenario(scenario, path):
     d = scenario_to_dict(scenario, relative_to=folder)
     atomic_write(path, yaml.safe_dump(d, sort_keys=False, default_flow_style=None))
 
-
-def iter_schema(cls=Scenario, prefix=""):
-    """Yield ``(dotted_key, metadata, default)`` for every YAML key of the schema (docs, tests)."""
-    for f in dataclasses.fields(cls):
-        if not f.metadata:
-            continue
-        key = f"{prefix}{f.name}"
-        m = f.metadata
-        if m["kind"] == "spec":
-            yield key, m, None
-            yield from iter_schema(m["spec"], key + ".")
-        else:
-            yield key, m, f.default

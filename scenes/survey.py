@@ -84,10 +84,13 @@ def gauge_to_world():
 
 
 def _world(scenario_path):
-    from .scenario import load_scenario
+    """The scenario's world (the file's other sections, the planner's, are not read)."""
+    from .scenario import load_yaml, scenario_from_dict, world_sections
     from .world import build_world
 
-    sc = load_scenario(scenario_path)
+    with open(scenario_path, "rb") as fh:
+        data = load_yaml(fh.read())
+    sc = scenario_from_dict(world_sections(data), os.path.dirname(os.path.abspath(scenario_path)))
     return sc, build_world(sc)
 
 

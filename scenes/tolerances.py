@@ -1,8 +1,17 @@
 """Named tolerances and limits of the ``scenes`` package, in one place.
 
 Every comparison against a tolerance in ``scenes/`` and in its tests uses one of these names.
-All lengths are in metres.
+All lengths are in metres. A tolerance that means the same as one of ``field`` (a rotation's
+orthonormality, a point on the bounds) is ``field.tolerances``' name, imported here, not a
+second definition.
 """
+
+from field.tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
+
+__all__ = ["INSIDE_TOL", "OCCLUSION_ABS_TOL", "OCCLUSION_REL_TOL", "GRID_SAFETY", "GRID_MAX_CELLS", "BOUNDS_TOL",
+           "RAY_CHUNK", "ORTHONORMAL_TOL", "SAMPLE_OVERSAMPLE", "MAX_LANDMARKS", "MAX_BOXES", "MAX_SCENARIO_VOXELS",
+           "YAML_MAX_NODES", "YAML_MAX_ALIASES", "YAML_MAX_BYTES", "LANDMARK_FILE_MAX_BYTES", "MESH_FILE_MAX_BYTES",
+           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES"]
 
 #: A point counts as *inside* a solid box only if it is at least this far inside every face.
 #: Points on a box face (landmarks sampled on a wall, a robot touching a shelf) are not inside.
@@ -22,14 +31,8 @@ GRID_SAFETY = 1e-3
 #: Largest number of cells of the collision distance grid; the pitch grows to stay below it.
 GRID_MAX_CELLS = 4_000_000
 
-#: Points (landmarks, start, goal) may lie this far outside the bounds and still count as inside.
-BOUNDS_TOL = 1e-9
-
 #: Rays per chunk in :class:`scenes.occlusion.Occlusion` (bounds the memory of one cast).
 RAY_CHUNK = 500_000
-
-#: Largest ``|R^T R - I|`` entry accepted for a rotation matrix given to the collision checker.
-ORTHONORMAL_TOL = 1e-6
 
 #: Candidate oversampling factor of surface landmark sampling (before rejection and spacing).
 SAMPLE_OVERSAMPLE = 4
@@ -37,6 +40,12 @@ SAMPLE_OVERSAMPLE = 4
 #: Upper limits that keep scenario values (and the fuzz test) from asking for absurd work.
 MAX_LANDMARKS = 1_000_000
 MAX_BOXES = 2_000
+#: Largest number of voxels of a scenario's planning box at ``field.voxel_size`` (refused when the
+#: scenario is loaded, before any field is built, also for a tiled ``field.path``, whose dense
+#: sub-field over the box is read for planning): keeps a typo from eating the RAM. The field
+#: object's own limit, ``field.limits.MAX_FIELD_VOXELS``, is wider (any field, e.g. one built
+#: through the Python API); the bytes budget ``field.limits.MAX_FIELD_BYTES`` applies to both.
+MAX_SCENARIO_VOXELS = 50_000_000
 
 #: YAML budgets of the scenario loader (:func:`scenes.scenario.load_yaml`): the number of
 #: nodes of the document with every alias expanded, and the number of aliases. A scenario is a

@@ -1,51 +1,45 @@
-"""The vocabularies of a scenario file: each allowed name list defined once, here or in the
-registry named beside it. The YAML schema (:mod:`scenes.scenario`) takes its ``choices`` from
-this module, the CLI lists the registries, and ``tests/test_vocabulary.py`` ties them together.
+"""Where each vocabulary of a scenario file is defined: the registry that implements it.
 
-``scenes`` sits below ``planner`` (``field <- scenes <- planner``), so the names of the
-planner's registries are defined here, and ``tests/test_vocabulary.py`` checks that each
-registry implements exactly these names, in this order (``import planner`` does not import
-``scenes``, so the planner's registries do not check it at import):
+Every ``choices`` of the YAML schema is the registry itself (a dict keyed by name, or the tuple
+of names of the module that implements them), never a copy: adding an entry to a registry adds
+the name to the schema, its error messages and the docs. ``tests/test_vocabulary.py`` checks
+that every ``choices`` of every schema field is one of the registries listed here.
 
-=================  ===================================  ==========================================
-vocabulary          names                                 registry (implementation)
-=================  ===================================  ==========================================
-metrics             :data:`METRIC_NAMES`                  ``field.metrics.METRICS`` (defines them)
-scenes              :data:`SCENE_NAMES`                   ``scenes.builtin.BUILTIN_SCENES`` (defines)
-robot shapes        :data:`ROBOT_SHAPES`                  ``scenes.collision.ROBOT_SHAPES`` (defines)
-planners            :data:`PLANNER_NAMES`                 ``planner.sampling.planners.PLANNERS``
-spaces              :data:`SPACE_NAMES`                   ``planner.sampling.spaces.SPACES``
-shapings            :data:`SHAPING_NAMES`                 ``planner.sampling.objective.SHAPINGS``
-metric backends     :data:`BACKEND_NAMES`                 ``planner.sampling.backends.BACKENDS``
-camera mountings    :data:`MOUNTING_NAMES`                ``planner.sampling.spaces.MOUNTINGS``
-trajectory inits    :data:`TRAJECTORY_INITS`              ``planner.trajectory.optimize.INITS``
-=================  ===================================  ==========================================
+=================  ================================================  ==============================
+vocabulary          registry (implementation)                          YAML key
+=================  ================================================  ==============================
+scenes              ``scenes.builtin.BUILTIN_SCENES``                  ``scene.builtin``
+robot shapes        ``scenes.collision.ROBOT_SHAPES``                  ``robot.shape``
+camera mountings    :data:`MOUNTINGS` (here)                           ``camera.mounting``
+field kernels       ``field.metrics.KERNELS`` (plus ``auto``)          ``field.kernel``
+perturbations       ``field.metrics.PERTURBATIONS``                    ``field.perturbation``
+metrics             ``field.metrics.METRICS``                          ``objective.metric``
+planners            ``planner.sampling.planners.PLANNERS``             ``planner.name``
+spaces              ``planner.sampling.spaces.SPACES``                 ``planner.space``
+shapings            ``planner.sampling.objective.SHAPINGS``            ``objective.shaping``
+metric backends     ``planner.sampling.backends.BACKENDS``             ``objective.backend``
+trajectory inits    ``planner.trajectory.inits.INITS``                 ``trajectory.init``
+localization inits  ``planner.evaluation.localization.INIT_MODES``     ``localization.init``
+=================  ================================================  ==============================
+
+The planner's sections (``planner``, ``objective``, ``trajectory``, ``localization``) are declared
+in ``planner`` beside the options they fill (``planner.sampling.options``,
+``planner.trajectory.options``, ``planner.evaluation.options``), so their registries are read
+there; ``scenes`` sits below ``planner`` and names none of them.
 """
 
 from __future__ import annotations
 
-from field.metrics import METRICS
+import numpy as np
 
-from .builtin import BUILTIN_SCENES
-from .collision import ROBOT_SHAPES
+from field.rotations import CAMERA_FORWARD_MOUNT
 
-__all__ = ["METRIC_NAMES", "SCENE_NAMES", "ROBOT_SHAPES", "PLANNER_NAMES", "SPACE_NAMES", "SHAPING_NAMES",
-           "BACKEND_NAMES", "MOUNTING_NAMES", "TRAJECTORY_INITS"]
+__all__ = ["MOUNTINGS"]
 
-#: ``objective.metric``: the field's metric registry.
-METRIC_NAMES = tuple(METRICS)
-#: ``scene.builtin``: the built-in scene functions.
-SCENE_NAMES = tuple(BUILTIN_SCENES)
-#: ``planner.name``.
-PLANNER_NAMES = ("rrtstar", "informed_rrtstar", "bitstar", "rrtconnect", "prmstar")
-#: ``planner.space``.
-SPACE_NAMES = ("se3", "xyz_yaw", "xyz_best_yaw", "xyz_best_view")
-#: ``objective.shaping``.
-SHAPING_NAMES = ("threshold", "inverse")
-#: ``objective.backend``: where the information comes from.
-BACKEND_NAMES = ("field", "pointcloud")
-#: ``camera.mounting``.
-MOUNTING_NAMES = ("forward", "down", "identity")
-#: ``trajectory.init``: the optimizer's initial guesses.
-TRAJECTORY_INITS = ("rrtstar", "straight", "maximin")
-
+#: Camera mountings ``R_body_cam`` (3, 3) by the scenario's ``camera.mounting`` name.
+MOUNTINGS = {
+    "forward": CAMERA_FORWARD_MOUNT,
+    # optical axis = body -z (looking down), image x = body -y, image y = body -x
+    "down": np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
+    "identity": np.eye(3),
+}

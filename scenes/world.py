@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from field.metrics import KERNELS as FIELD_KERNELS
+
 from .builtin import BUILTIN_SCENES
 from .collision import CollisionChecker
 from .errors import ScenarioError
@@ -23,6 +25,7 @@ from .geometry import Box, assemble
 from .landmarks import reject_inside, sample_landmarks
 from .mesh_io import mesh_scene
 from .occlusion import Occlusion
+from .tolerances import MAX_SCENARIO_VOXELS
 
 __all__ = [
     "World",
@@ -38,13 +41,14 @@ __all__ = [
     "scenario_bounds",
     "make_collision_checker",
     "check_scenario_world",
-    "MAX_FIELD_VOXELS",
+    "LANDMARK_SOURCES",
+    "CAMERA_MODELS",
+    "FIELD_VISIBILITY_MODELS",
+    "FieldVisibilityModel",
+    "FIELD_KERNEL_CHOICES",
 ]
 
 log = logging.getLogger(__name__)
-
-#: Largest number of field voxels a scenario may ask for (keeps a typo from eating the RAM).
-MAX_FIELD_VOXELS = 50_000_000
 
 _SCENE_CACHE = OrderedDict()
 _SCENE_CACHE_SIZE = 8
@@ -225,8 +229,8 @@ def _check_world(scenario, take_kept):
     bounds = scenario_bounds(scenario, geometry)
     extent = bounds[1] - bounds[0]
     n_vox = float(np.prod(np.maximum(np.ceil(extent / scenario.field.voxel_size - 1e-9), 1)))
-    if n_vox > MAX_FIELD_VOXELS:
-        raise ScenarioError("field.voxel_size", f"gives {n_vox:.3g} voxels over the bounds, more than {MAX_FIELD_VOXELS}")
+    if n_vox > MAX_SCENARIO_VOXELS:
+        raise ScenarioError("field.voxel_size", f"gives {n_vox:.3g} voxels over the bounds, more than {MAX_SCENARIO_VOXELS}")
     if scenario.field.path is None:  # a tiled field checks its dense sub-field when it is read
         check_field_budget(scenario, int(n_vox))
     lm = scenario.landmarks
@@ -266,7 +270,7 @@ def field_basis_size(scenario):
     """Numbers per voxel and basis function count of the scenario's field visibility:
     10 for the quadratic, ``(L + 1)^2`` for a harmonic of degree ``L``."""
     v = scenario.field.visibility
-    return 10 if v.model == "quadratic" else (int(v.degree) + 1) ** 2
+    return FIELD_VISIBILITY_MODELS[v.model].basis_size(v)
 
 
 def check_field_budget(scenario, n_voxels):
@@ -284,6 +288,34 @@ def check_field_budget(scenario, n_voxels):
         raise ScenarioError("field.voxel_size", detail + (f" (with {keys})" if keys else "")) from None
 
 
+def _surface_landmarks(scenario, geometry):
+    """Landmarks sampled on the scene's surfaces: ``(points, faces, None, None, 0)``."""
+    lm = scenario.landmarks
+    points, faces = sample_landmarks(
+        geometry, lm.count, seed=np.random.default_rng(scenario.seed), min_spacing=lm.min_spacing,
+        textured_only=lm.textured_only, density=None if lm.density is None else dict(lm.density),
+    )
+    return points, faces, None, None, 0
+
+
+def _loaded_landmarks(scenario, geometry):
+    """Landmarks of a file or a COLMAP model (:mod:`scenes.landmark_sources`), those inside
+    solids dropped: ``(points, None, normals or None, model or None, n_rejected)``."""
+    from .landmark_sources import load_spec_landmarks
+
+    lm = scenario.landmarks
+    raw, normals, model = load_spec_landmarks(lm)
+    where = lm.file if lm.source == "file" else f"the COLMAP model {lm.path}"
+    points, keep = reject_inside(raw, geometry.solids, what=f"landmarks from {where}")
+    normals = None if normals is None else normals[keep]
+    return points, None, normals, model, int((~keep).sum())
+
+
+#: Landmark sources by the scenario's ``landmarks.source``: ``builder(scenario, geometry) ->
+#: (points (M, 3), faces (M,) or None, normals (M, 3) or None, COLMAP model or None, n_rejected)``.
+LANDMARK_SOURCES = {"surface": _surface_landmarks, "file": _loaded_landmarks, "colmap": _loaded_landmarks}
+
+
 def build_world(scenario):
     """:class:`World` of a :class:`~scenes.scenario.Scenario`.
 
@@ -295,24 +327,8 @@ def build_world(scenario):
     ScenarioError
     """
     geometry, bounds, checker = _check_world(scenario, take_kept=True)
-    lm = scenario.landmarks
-    n_rejected = 0
-    faces = None
-    normals = model = None
     try:
-        if lm.source == "surface":
-            points, faces = sample_landmarks(
-                geometry, lm.count, seed=np.random.default_rng(scenario.seed), min_spacing=lm.min_spacing,
-                textured_only=lm.textured_only, density=None if lm.density is None else dict(lm.density),
-            )
-        else:
-            from .landmark_sources import load_spec_landmarks
-
-            raw, normals, model = load_spec_landmarks(lm)
-            where = lm.file if lm.source == "file" else f"the COLMAP model {lm.path}"
-            points, keep = reject_inside(raw, geometry.solids, what=f"landmarks from {where}")
-            normals = None if normals is None else normals[keep]
-            n_rejected = int((~keep).sum())
+        points, faces, normals, model, n_rejected = LANDMARK_SOURCES[scenario.landmarks.source](scenario, geometry)
     except (OSError, ValueError) as exc:
         raise ScenarioError("landmarks", str(exc)) from None
     if len(points) == 0:
@@ -338,31 +354,70 @@ def build_world(scenario):
     )
 
 
-def camera_visibility(scenario):
-    """The exact visibility model of the scenario's camera: ``field.ConeVisibility`` or
-    ``field.PinholeCamera`` (with ``camera.min_range`` / ``camera.max_range``)."""
-    from field import ConeVisibility, PinholeCamera
+def _cone_camera(c):
+    from field import ConeVisibility
 
-    c = scenario.camera
-    if c.model == "cone":
-        return ConeVisibility(half_fov=math.radians(c.half_fov_deg), min_range=c.min_range, max_range=c.max_range)
+    return ConeVisibility(half_fov=math.radians(c.half_fov_deg), min_range=c.min_range, max_range=c.max_range)
+
+
+def _pinhole_camera(c):
+    from field import PinholeCamera
+
     return PinholeCamera(c.fx, c.fy, c.cx, c.cy, c.width, c.height, min_range=c.min_range, max_range=c.max_range)
 
 
+#: Exact visibility models by the scenario's ``camera.model``: ``builder(CameraSpec) -> visibility``.
+CAMERA_MODELS = {"cone": _cone_camera, "pinhole": _pinhole_camera}
+
+
+def camera_visibility(scenario):
+    """The exact visibility model of the scenario's camera (:data:`CAMERA_MODELS`):
+    ``field.ConeVisibility`` or ``field.PinholeCamera`` (with ``camera.min_range`` /
+    ``camera.max_range``)."""
+    return CAMERA_MODELS[scenario.camera.model](scenario.camera)
+
+
+@dataclass(frozen=True)
+class FieldVisibilityModel:
+    """A smooth visibility model of the field: ``build(spec, half_fov rad) -> visibility`` and
+    ``basis_size(spec)``, the number of basis functions (numbers per voxel of a scalar kernel)."""
+
+    build: object
+    basis_size: object
+
+
+def _quadratic_visibility(v, half_fov):
+    from field import QuadraticVisibility
+
+    return QuadraticVisibility.from_fov(half_fov=half_fov, boundary_value=v.boundary_value,
+                                        boundary_to_center_ratio=v.boundary_to_center_ratio)
+
+
+def _harmonic_visibility(v, half_fov):
+    from field import HarmonicVisibility
+
+    return HarmonicVisibility.fit_cone(half_fov=half_fov, degree=v.degree)
+
+
+#: The field's smooth visibility models by ``field.visibility.model``.
+FIELD_VISIBILITY_MODELS = {
+    "quadratic": FieldVisibilityModel(_quadratic_visibility, lambda v: 10),
+    "harmonic": FieldVisibilityModel(_harmonic_visibility, lambda v: (int(v.degree) + 1) ** 2),
+}
+
+#: ``field.kernel``: ``auto`` (the cheapest kernel answering the scenario's metric,
+#: :attr:`scenes.Scenario.field_kernel`) or a kernel of :data:`field.metrics.KERNELS`.
+FIELD_KERNEL_CHOICES = ("auto", *FIELD_KERNELS)
+
+
 def field_visibility(scenario):
-    """The field's smooth visibility: ``field.QuadraticVisibility.from_fov`` or
-    ``field.HarmonicVisibility.fit_cone`` for the camera's half field of view."""
+    """The field's smooth visibility (:data:`FIELD_VISIBILITY_MODELS`):
+    ``field.QuadraticVisibility.from_fov`` or ``field.HarmonicVisibility.fit_cone`` for the
+    camera's half field of view."""
     v = scenario.field.visibility
     half_fov = scenario.camera.half_fov()
     try:
-        if v.model == "quadratic":
-            from field import QuadraticVisibility
-
-            return QuadraticVisibility.from_fov(half_fov=half_fov, boundary_value=v.boundary_value,
-                                                boundary_to_center_ratio=v.boundary_to_center_ratio)
-        from field import HarmonicVisibility
-
-        return HarmonicVisibility.fit_cone(half_fov=half_fov, degree=v.degree)
+        return FIELD_VISIBILITY_MODELS[v.model].build(v, half_fov)
     except ValueError as exc:
         raise _split_error("field.visibility", exc) from None
 
@@ -433,7 +488,8 @@ def tiled_field_of(scenario, world):
 
     The planner's fused edge kernels need one contiguous field, so the blocks covering the
     planning box are materialized (refused, naming ``field.lower/upper``, beyond
-    ``field.limits.MAX_FIELD_BYTES``). The store's kernel must answer ``objective.metric``.
+    ``field.limits.MAX_FIELD_BYTES``). The store's kernel must answer ``Scenario.field_metric``
+    (``objective.metric`` of a planner's scenario).
 
     The store must have been built for this scenario's world-side inputs (recorded in the store,
     :func:`field.tiled.field_inputs`): the same landmarks (count, then positions and normals),
@@ -455,7 +511,7 @@ def tiled_field_of(scenario, world):
     except ValueError as exc:
         raise ScenarioError("field.path", str(exc)) from None
     try:
-        metric_for_kernel(scenario.objective.metric, tiled.kernel)
+        metric_for_kernel(scenario.field_metric, tiled.kernel)
     except ValueError as exc:
         raise ScenarioError("field.path", f"{path}: {str(exc).split(': ', 1)[-1]}") from None
     lo, hi = world.bounds

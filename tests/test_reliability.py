@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenes import ScenarioError, load_scenario, parse_scenario
+from planner.worlds import load_scenario, parse_scenario
+from scenes import ScenarioError
 from tests.helpers import small_two_walls_yaml
 
 SECRET = "FISHER_TEST_SECRET_7f3a"
@@ -428,7 +429,8 @@ def test_cli_one_line_errors(two_results, small_yaml, tmp_path, capsys, monkeypa
 def test_field_budget_counts_bytes_not_voxels():
     import yaml
 
-    from scenes import EXAMPLES_DIR, scenario_from_dict
+    from planner.worlds import scenario_from_dict
+    from scenes import EXAMPLES_DIR
 
     d = yaml.safe_load(open(os.path.join(EXAMPLES_DIR, "warehouse.yaml"), encoding="utf-8"))
     d["field"].update(kernel="info", voxel_size=0.1, visibility={"model": "harmonic", "degree": 6})
@@ -514,7 +516,7 @@ _YAML_SNIPPETS = ["&a ", "*a", "<<: *a\n", ": ", "\n  ", "- ", "[", "]", "{", "}
 @given(example=st.integers(0, 5), pos=st.floats(0, 1), cut=st.integers(0, 40),
        insert=st.lists(st.sampled_from(_YAML_SNIPPETS), max_size=4), dup=st.booleans())
 def test_fuzz_example_yamls_give_a_scenario_or_one_line_scenario_error(example, pos, cut, insert, dup):
-    from scenes import scenario_from_dict
+    from planner.worlds import scenario_from_dict
     from scenes.scenario import load_yaml
 
     text = _examples()[example].read_text()

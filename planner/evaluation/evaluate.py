@@ -233,8 +233,10 @@ def read_result_dir(result_dir):
     ------
     FileNotFoundError (a file is missing), ValueError (anything else wrong), ScenarioError
     """
-    from scenes import ScenarioError, scenario_from_dict
+    from scenes import ScenarioError
     from scenes.scenario import load_yaml
+
+    from ..worlds import scenario_from_dict
 
     d = Path(result_dir)
     if d.exists() and not d.is_dir():

@@ -167,12 +167,12 @@ def _positions(a, path):
 def _mount(raw, d):
     """``R_body_cam`` (3, 3) of the folder's checked ``scenario.yaml`` bytes ``raw`` (None: it has none)."""
     from scenes import ScenarioError, scenario_from_dict
-    from scenes.scenario import load_yaml
+    from scenes.scenario import load_yaml, world_sections
 
     if raw is None:
         raise ValueError(f"frame: 'body' needs the camera mounting, but {d} has no scenario.yaml; use frame 'camera'")
     try:
-        scenario = scenario_from_dict(load_yaml(raw), base_dir=str(d), check_world=False)
+        scenario = scenario_from_dict(world_sections(load_yaml(raw)), base_dir=str(d), check_world=False)
     except ScenarioError as exc:
         raise ScenarioError(exc.path, f"{exc.reason} (in {d / 'scenario.yaml'})") from None
     return scenario.camera.mount()

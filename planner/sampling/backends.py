@@ -5,8 +5,9 @@ with explicit attributes (what :class:`planner.sampling.core.Problem` is made of
   (N, 3, 3)) -> (N,)``. ``point_query`` is the field's fused query (the planner's one-call edge
   costs, :meth:`planner.sampling.objective.EdgeEvaluator.fused_kernel`), None for the point cloud.
 - :class:`FieldBackend` / :class:`PointCloudBackend`: ``backend(metric, options) -> metric_fn``,
-  the values of ``Problem.metric_backends``; :data:`BACKENDS` registers them by the scenario's
-  ``objective.backend`` name (names: :data:`scenes.vocabulary.BACKEND_NAMES`).
+  the values of ``Problem.metric_backends``; :data:`BACKENDS` registers the classes by the
+  scenario's ``objective.backend`` name (the schema's choices), each built for a scenario by
+  ``for_scenario(scenario, world, field_fn)``.
 - :class:`CollisionValidity`: the collision checker's batched test; ``needs_rotations`` is False
   for a sphere robot (the planner then passes no rotations).
 """
@@ -66,6 +67,11 @@ class FieldBackend:
     def __init__(self, field_fn):
         self.field_fn = field_fn
 
+    @classmethod
+    def for_scenario(cls, scenario, world, field_fn):
+        """The backend of a scenario: its field, built lazily by ``field_fn``."""
+        return cls(field_fn)
+
     def __call__(self, metric, options):
         f = self.field_fn()
         try:
@@ -86,6 +92,11 @@ class PointCloudBackend:
         self.scenario = scenario
         self.world = world
 
+    @classmethod
+    def for_scenario(cls, scenario, world, field_fn):
+        """The backend of a scenario: its landmarks and camera (``field_fn`` unused)."""
+        return cls(scenario, world)
+
     def __call__(self, metric, options):
         from field import PointCloudInformation
         from scenes import camera_visibility, field_normals
@@ -97,8 +108,8 @@ class PointCloudBackend:
         return PointCloudMetric(pc, camera_visibility(sc), world.landmarks, metric, occ)
 
 
-#: Metric backends by the scenario's ``objective.backend`` name.
-#: Its names are :data:`scenes.vocabulary.BACKEND_NAMES` (the schema's; ``tests/test_vocabulary.py``).
+#: Metric backend classes by the scenario's ``objective.backend`` name (the schema's choices:
+#: adding a backend is a class here and its entry).
 BACKENDS = {"field": FieldBackend, "pointcloud": PointCloudBackend}
 
 

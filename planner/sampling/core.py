@@ -25,14 +25,13 @@ import numpy as np
 import ompl.base as ob
 import ompl.util as ou
 
-from field.limits import MAX_THRESHOLD
-from field.metrics import DEFAULT_METRIC, DEFAULT_PERTURBATION
+from field.metrics import DEFAULT_PERTURBATION
 from field.rotations import CAMERA_FORWARD_MOUNT
 
-from ..limits import MAX_EDGE_SAMPLES, POSTPROCESS_SLACK_S, SAME_POSITION_TOL
+from ..limits import POSTPROCESS_SLACK_S, SAME_POSITION_TOL
 from ..results.result import PlanResult, PlotContext
-from .backends import BACKENDS
-from .objective import SHAPINGS, EdgeEvaluator, InformationObjective, get_metric, make_shaping
+from .objective import EdgeEvaluator, InformationObjective, make_shaping
+from .options import OVERRIDE_KEYS, PlanOptions
 from .planners import get_planner, run_tree_planner
 from .reorient import reorient_path
 from .roadmap import run_prmstar
@@ -45,125 +44,6 @@ __all__ = ["PlanOptions", "Problem", "plan_problem", "versions", "seed_ompl", "O
 
 log = logging.getLogger("planner")
 
-
-
-@dataclass(frozen=True)
-class PlanOptions:
-    """Planning options (the scenario's ``planner`` and ``objective`` sections).
-
-    Units: seconds, metres; ``validity_resolution`` is a fraction of the bounds' diagonal
-    (translation) and of a full turn (rotation).
-    """
-
-    planner: str = "rrtstar"
-    space: str = "xyz_yaw"
-    time_limit: float = 5.0
-    max_iterations: int | None = None
-    seed: int = 0
-    validity_resolution: float = 0.01
-    range: float | None = None
-    simplify: bool = False
-    #: Max-min reorientation of the solution's headings (:mod:`planner.sampling.reorient`); it runs when
-    #: information_weight > 0 and the space has a free heading (``xyz_yaw``, ``se3``).
-    reorient: bool = True
-    min_information: float | None = None
-    information_weight: float = 1.0
-    length_weight: float = 1.0
-    #: Default objective metric: the position information (see benchmarks/metric_validity.py:
-    #: of all metrics it predicts simulated localization best from the field).
-    metric: str = DEFAULT_METRIC
-    shaping: str = "threshold"
-    threshold: float | None = None
-    threshold_percentile: float = 75.0
-    eps: float = 1e-6
-    backend: str = "field"
-    occlusion: bool = True
-    interpolation: str = "trilinear"
-    #: Edge costs memoized by the objective (LRU entries). None: 200,000 on the general edge
-    #: path, none on the fused field path, where a lookup costs about what it saves (RRT*
-    #: re-evaluates under 1 % of its edges). 0: no cache.
-    cache_size: int | None = None
-    progress_interval: float = 0.5
-    #: numba threads while planning. OMPL queries the metric with small batches (one edge),
-    #: where parallel kernels only add latency (badly so on a busy machine): default 1.
-    #: 0 leaves numba's setting alone.
-    numba_threads: int = 1
-
-    def __post_init__(self):
-        get_planner(self.planner)
-        get_metric(self.metric)
-        if self.space not in SPACES:
-            raise ValueError(f"planner.space: unknown space {self.space!r}; choose from {sorted(SPACES)}")
-        if self.shaping not in SHAPINGS:
-            raise ValueError(f"objective.shaping: unknown shaping {self.shaping!r}; choose from {sorted(SHAPINGS)}")
-        if not isinstance(self.backend, str) or not self.backend:
-            raise ValueError(f"objective.backend: must be a backend name such as {list(BACKENDS)}, got {self.backend!r}")
-        for name in ("simplify", "reorient"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"planner.{name}: must be true or false, got {getattr(self, name)!r}")
-        if isinstance(self.numba_threads, bool) or not isinstance(self.numba_threads, int) or self.numba_threads < 0:
-            raise ValueError(f"numba_threads: must be an integer >= 0 (0 = numba's default), got {self.numba_threads!r}")
-        if self.cache_size is not None and (
-            isinstance(self.cache_size, bool) or not isinstance(self.cache_size, (int, np.integer)) or self.cache_size < 0
-        ):
-            raise ValueError(f"cache_size: must be an integer >= 0 or None, got {self.cache_size!r}")
-        _number("planner.time_limit", self.time_limit, lo=0.0)
-        if self.max_iterations is not None and (
-            isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
-            or self.max_iterations <= 0
-        ):
-            raise ValueError(f"planner.max_iterations: must be an integer > 0 or None, got {self.max_iterations!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
-        _number("planner.validity_resolution", self.validity_resolution, lo=0.0, lo_open=True, hi=1.0)
-        if 1.0 / float(self.validity_resolution) > MAX_EDGE_SAMPLES:
-            raise ValueError(
-                f"planner.validity_resolution: {self.validity_resolution!r} cuts a motion across the bounds into up to "
-                f"{1.0 / float(self.validity_resolution):.3g} samples, more than {MAX_EDGE_SAMPLES}; "
-                f"use at least {1.0 / MAX_EDGE_SAMPLES:g}"
-            )
-        if self.range is not None:
-            _number("planner.range", self.range, lo=0.0, lo_open=True)
-        if self.min_information is not None:
-            _number("planner.min_information", self.min_information, lo=-MAX_THRESHOLD, hi=MAX_THRESHOLD)
-        _number("objective.information_weight", self.information_weight, lo=0.0)
-        _number("objective.length_weight", self.length_weight, lo=0.0)
-        if self.information_weight == 0 and self.length_weight == 0:
-            raise ValueError("objective: length_weight and information_weight cannot both be 0")
-        if self.threshold is not None:
-            _number("objective.threshold", self.threshold, lo=-MAX_THRESHOLD, hi=MAX_THRESHOLD)
-        _number("objective.eps", self.eps, lo=0.0, lo_open=True)
-        _number("objective.threshold_percentile", self.threshold_percentile, lo=0.0, hi=100.0)
-        if self.interpolation not in ("nearest", "trilinear"):
-            raise ValueError(f"interpolation: must be 'nearest' or 'trilinear', got {self.interpolation!r}")
-        spec = get_planner(self.planner)
-        if spec.needs_length_weight and self.length_weight == 0:
-            raise ValueError(f"objective.length_weight: must be > 0 for the informed planner {self.planner!r}")
-
-    def replace(self, **changes):
-        """A copy with ``changes`` (unknown names raise ``ValueError``)."""
-        names = {f.name for f in dataclasses.fields(self)}
-        bad = sorted(set(changes) - names)
-        if bad:
-            raise ValueError(f"unknown option(s) {bad}; known: {sorted(names)}")
-        return dataclasses.replace(self, **changes)
-
-
-#: Option names :func:`planner.plan` accepts as keyword overrides.
-OVERRIDE_KEYS = tuple(f.name for f in dataclasses.fields(PlanOptions))
-
-
-def _number(name, value, lo=None, hi=None, lo_open=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ValueError(f"{name}: must be {'>' if lo_open else '>='} {lo}, got {value!r}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{name}: must be <= {hi}, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)

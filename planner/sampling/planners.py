@@ -23,11 +23,11 @@ import numpy as np
 import ompl.base as ob
 import ompl.geometric as og
 
-__all__ = ["PlannerSpec", "PLANNERS", "get_planner", "TreeRun", "run_tree_planner", "Progress"]
+__all__ = ["PlannerEntry", "PLANNERS", "get_planner", "TreeRun", "run_tree_planner", "Progress"]
 
 
 @dataclass(frozen=True)
-class PlannerSpec:
+class PlannerEntry:
     """A planner of the registry.
 
     Attributes
@@ -54,13 +54,13 @@ class PlannerSpec:
 
 #: Planners by the scenario's ``planner.name``.
 PLANNERS = {
-    "rrtstar": PlannerSpec("rrtstar", og.RRTstar, True, "tree", False, "RRT* (asymptotically optimal tree)"),
-    "informed_rrtstar": PlannerSpec(
+    "rrtstar": PlannerEntry("rrtstar", og.RRTstar, True, "tree", False, "RRT* (asymptotically optimal tree)"),
+    "informed_rrtstar": PlannerEntry(
         "informed_rrtstar", og.InformedRRTstar, True, "tree", True, "Informed RRT* (informed sampling + pruning)"
     ),
-    "bitstar": PlannerSpec("bitstar", og.BITstar, True, "tree", True, "BIT* (batch informed trees)"),
-    "rrtconnect": PlannerSpec("rrtconnect", og.RRTConnect, False, "tree", False, "RRTConnect (feasibility only)"),
-    "prmstar": PlannerSpec(
+    "bitstar": PlannerEntry("bitstar", og.BITstar, True, "tree", True, "BIT* (batch informed trees)"),
+    "rrtconnect": PlannerEntry("rrtconnect", og.RRTConnect, False, "tree", False, "RRTConnect (feasibility only)"),
+    "prmstar": PlannerEntry(
         "prmstar", None, True, "roadmap", False, "PRM* roadmap (grown by OMPL) + information-cost Dijkstra"
     ),
 }

@@ -70,18 +70,8 @@ __all__ = [
     "XYZBestYawSpace",
     "XYZBestViewSpace",
     "SPACES",
-    "MOUNTINGS",
     "make_space",
 ]
-
-#: Camera mountings ``R_body_cam`` by the scenario's ``camera.mounting`` name.
-MOUNTINGS = {
-    "forward": CAMERA_FORWARD_MOUNT,
-    # optical axis = body -z (looking down), image x = body -y, image y = body -x
-    "down": np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
-    "identity": np.eye(3),
-}
-
 
 def _bounds(lower, upper):
     lower = np.asarray(lower, dtype=np.float64).reshape(3)

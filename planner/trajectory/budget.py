@@ -68,7 +68,7 @@ def trajectory_budget(length, spec):
     ----------
     length : float, m: the initial guess's arclength (the optimized trajectory's for the reported
         samples and the dense check)
-    spec : scenes.scenario.TrajectorySpec
+    spec : planner.trajectory.options.TrajectoryOptions
 
     Returns
     -------

@@ -57,7 +57,6 @@ import scipy.sparse as sp
 
 from field.rotations import matrix_to_quat_wxyz, yaw_to_matrix
 from field.threads import blas_single_threaded
-from scenes.vocabulary import BACKEND_NAMES, TRAJECTORY_INITS
 
 from ..limits import (
     MAX_TRAJECTORY_SAMPLES,
@@ -91,6 +90,10 @@ from .budget import (  # noqa: F401 - trajectory_budget re-exported
     check_trajectory_budget,
     trajectory_budget,
 )
+from .inits import INITS, GuessContext
+from .inits import arclength as _arclength
+from .inits import resample as _resample
+from .inits import yaw_of as _yaw_of
 from .lbfgsb import minimize_lbfgsb
 from .metrics import (  # noqa: F401 - re-exported
     PC_STEP_POSITION,
@@ -99,25 +102,19 @@ from .metrics import (  # noqa: F401 - re-exported
     pointcloud_metric_grad,
 )
 
-__all__ = ["TrajectoryResult", "optimize_trajectory", "BSpline", "TrajectoryCost", "TRAJECTORY_FILES",
-           "INITS", "BACKENDS", "dense_collision_check", "trajectory_budget", "check_trajectory_budget"]
+__all__ = ["TrajectoryResult", "optimize_trajectory", "optimize_problem", "BSpline", "TrajectoryCost",
+           "TRAJECTORY_FILES", "GRADIENT_BACKENDS", "dense_collision_check", "trajectory_budget",
+           "check_trajectory_budget"]
 
 log = logging.getLogger("planner")
 
-#: Initial guesses (``trajectory.init``), from the one vocabulary.
-INITS = TRAJECTORY_INITS
 _IDENTITY = np.eye(3)
 _EMPTY1, _EMPTY3 = np.empty(0), np.empty((0, 3))  # the distance arguments of collision_terms without a distance field
 _NO_GIVEN = np.empty((0, 5))  # fused_cost's ``given`` when the field (or nothing) supplies the metric
-#: Information backends of the optimizer's cost: the objective's names.
-BACKENDS = BACKEND_NAMES
 #: Temperature of the soft maximum of the shaped deficits (dimensionless).
 SOFTMIN_TAU = 0.05
 #: Slack of the limit check after time scaling (relative).
 LIMIT_TOL = 1e-6
-#: ``init="maximin"``: metres of parameter per radian of an in-place lattice turn when the
-#: lattice path is resampled (so that its turns get control points).
-MAXIMIN_YAW_LENGTH = 0.3
 #: Factor on min_information_weight per extra L-BFGS-B round (``trajectory.max_rounds``).
 ROUND_WEIGHT_FACTOR = 4.0
 
@@ -183,11 +180,6 @@ class BSpline:
     def adjoint(self, order, G_samples, G):
         """``G += basis(order).T @ G_samples`` in place: G_samples (S, D), G (n, D) float64."""
         spline_adjoint(self.weights(order), self._first, np.ascontiguousarray(G_samples, dtype=np.float64), G)
-
-
-def _yaw_of(R):
-    R = np.asarray(R, dtype=np.float64)
-    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -580,23 +572,6 @@ class TrajectoryResult:
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
-def _arclength(P):
-    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(seg)])
-
-
-def _resample(P, yaw, n, yaw_length=0.0):
-    """``n`` samples of a polyline (positions, yaw) uniform in arclength plus ``yaw_length`` m
-    per rad of yaw change."""
-    s = _arclength(P)
-    if yaw_length > 0:
-        s = s + yaw_length * np.concatenate([[0.0], np.cumsum(np.abs(np.diff(yaw)))])
-    s = s + 1e-9 * np.arange(len(s))  # strictly increasing (turns in place)
-    q = np.linspace(0.0, s[-1], n)
-    Pq = np.stack([np.interp(q, s, P[:, a]) for a in range(3)], axis=1)
-    return Pq, np.interp(q, s, yaw)
-
-
 def _nominal_duration(length, vmax, amax):
     """Trapezoidal rest-to-rest profile at 80 % of the limits (s)."""
     v, a = 0.8 * vmax, 0.8 * amax
@@ -639,122 +614,100 @@ def dense_collision_check(collision, positions, body_rotations):
                    f"densely checked poses, first at {p}")
 
 
-def _check_overrides(sc, overrides):
-    from scenes.scenario import TrajectorySpec, _parse_spec, _spec_to_dict
+# ----------------------------------------------------------------------------------------------
+# the information backends of the cost: the metric with its gradient, and its values
+# ----------------------------------------------------------------------------------------------
+def _field_gradient(problem, plan_options, metric):
+    """The field's metric and gradient (:func:`field_metric_grad`) and its clipped values."""
+    fld = problem.field_fn()
 
-    known = {f.name for f in dataclasses.fields(TrajectorySpec)}
-    extra = {"seed", "backend"}
-    bad = sorted(set(overrides) - known - extra)
-    if bad:
-        raise ValueError(f"optimize_trajectory: unknown override(s) {bad}; known: {sorted(known | extra)}")
-    data = _spec_to_dict(sc.trajectory, None)
-    data.update({k: v for k, v in overrides.items() if k in known})
-    return _parse_spec(TrajectorySpec, data, "trajectory", sc.base_dir)
+    def metric_values(P, R):  # the field's query, as the planner's (values only)
+        return fld.metric(P, R, metric=metric, interpolation="trilinear", outside="clip")
+
+    return field_metric_grad(fld, metric), metric_values
+
+
+def _pointcloud_gradient(problem, plan_options, metric):
+    """The exact point-cloud metric (no occlusion) and its central finite differences."""
+    metric_values = problem.metric_backends["pointcloud"](metric, plan_options.replace(occlusion=False))
+    return pointcloud_metric_grad(metric_values, np.asarray(problem.R_body_cam, dtype=np.float64)), metric_values
+
+
+#: Information backends of the optimizer's cost by name (``backend``; the objective's backends,
+#: :data:`planner.sampling.backends.BACKENDS`): ``builder(problem, plan_options, metric) ->
+#: (metric_grad, metric_values)``.
+GRADIENT_BACKENDS = {"field": _field_gradient, "pointcloud": _pointcloud_gradient}
 
 
 # ----------------------------------------------------------------------------------------------
 # public
 # ----------------------------------------------------------------------------------------------
-def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
-    """Optimize a smooth 4-DoF trajectory (B-spline in x, y, z, yaw) for a scenario.
+def optimize_problem(problem, options, plan_options, *, collision, init=None, backend="field", start_yaw=None,
+                     goal_yaw=None, distance_fn=None, plan_fn=None, lattice_fn=None, scenario=None):
+    """Optimize a smooth 4-DoF trajectory (B-spline in x, y, z, yaw) for a planning problem.
 
     Parameters
     ----------
-    scenario : scenes.Scenario, YAML path or example name
-    init : "rrtstar" | "straight" | "maximin" | None
-        Initial guess (None: the scenario's ``trajectory.init``, default ``rrtstar``): the RRT*
-        solution of :func:`planner.plan` (the scenario's planner settings and objective, the
-        given ``seed``), the straight line start -> goal with the yaw interpolated, or the
-        lattice max-min path of :func:`planner.trajectory.maximin.maximin_path` (its defaults; in-place
-        turns resampled at :data:`MAXIMIN_YAW_LENGTH` m per rad).
-    initial_plan : planner.PlanResult or None
-        With ``init="rrtstar"``: this solved plan of the same scenario as the initial guess
-        instead of planning one (the benchmark pairs the polyline and its optimization so).
-    **overrides
-        ``seed`` (the RRT* planner's; default the scenario's), ``backend`` (``field`` |
-        ``pointcloud``: the optimizer's information cost; the RRT* guess always uses the
-        scenario's objective), and any key of the ``trajectory:`` section.
+    problem : planner.sampling.core.Problem
+        Bounds, start and goal, the metric backends, the field (``field_fn``), the mounting.
+    options : planner.trajectory.options.TrajectoryOptions
+    plan_options : planner.sampling.options.PlanOptions
+        The RRT* objective: its metric is the optimizer's, its threshold (or default) the
+        threshold potential's, its seed the RRT* guess's.
+    collision : scenes.CollisionChecker
+        ``is_valid_many`` (the straight guess's ends and the dense check) and ``bounding_radius``.
+    init : name of :data:`planner.trajectory.inits.INITS` or None (``options.init``)
+    backend : name of :data:`GRADIENT_BACKENDS` (the cost's information)
+    start_yaw, goal_yaw : float, rad, or None (from the problem's quaternions)
+    distance_fn : callable ``pitch -> scenes.distance.DistanceField`` or None (no collision
+        distance field: only leaving the bounds is penalized)
+    plan_fn : callable ``() -> PlanResult`` or None (``plan_problem(problem, plan_options)``)
+        The RRT* initial guess.
+    lattice_fn : callable ``() -> MaximinResult`` or None: the ``maximin`` guess's lattice path.
+    scenario : dict or None, recorded in the result (``scenario.yaml``).
 
     Returns
     -------
-    TrajectoryResult (``solved=False`` with the reason when the dense check fails, or there is
-    no initial guess).
+    TrajectoryResult
 
     Raises
     ------
-    scenes.ScenarioError, ValueError : bad scenario or overrides (naming the key).
+    ValueError : an unknown ``init`` or ``backend``, a spacing budget exceeded (naming the key).
     """
-    from scenes import scenario_to_dict
+    from ..sampling.core import plan_problem, versions
+    from .options import TrajectoryOptions
 
-    from ..api import problem_from_scenario
-    from ..sampling.core import versions
-    from ..worlds import load
-    from ..worlds import world_and_field as _world_and_field
-
-    sc = load(scenario)
-    spec = _check_overrides(sc, overrides)
+    if not isinstance(options, TrajectoryOptions):
+        raise ValueError(f"options: expected TrajectoryOptions, got {type(options).__name__}")
+    spec = options
     init = spec.init if init is None else init
     if init not in INITS:
         raise ValueError(f"trajectory.init: expected one of {list(INITS)}, got {init!r}")
-    backend = overrides.get("backend", "field")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: expected one of {list(BACKENDS)}, got {backend!r}")
-    seed = overrides.get("seed", sc.planner_seed)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
-    seed = int(seed)
-    metric = sc.objective.metric
+    if backend not in GRADIENT_BACKENDS:
+        raise ValueError(f"backend: expected one of {list(GRADIENT_BACKENDS)}, got {backend!r}")
+    seed, metric = int(plan_options.seed), plan_options.metric
+    start_p = np.asarray(problem.start_position, dtype=np.float64)
+    goal_p = np.asarray(problem.goal_position, dtype=np.float64)
     # every path from start to goal is at least their distance long: absurd spacings are refused
-    # before the world, the field or the initial guess is built (and again on the guess's length)
-    line = float(np.linalg.norm(np.asarray(sc.goal.position, dtype=np.float64) - np.asarray(sc.start.position)))
-    check_trajectory_budget(line, spec, "start-goal line")
+    # before the field or the initial guess is built (and again on the guess's length)
+    check_trajectory_budget(float(np.linalg.norm(goal_p - start_p)), spec, "start-goal line")
     t_setup0 = time.perf_counter()
-    world, fld = _world_and_field(sc, need_field=True)
-    problem = problem_from_scenario(sc)
-    R_body_cam = np.asarray(sc.camera.mount(), dtype=np.float64)
-    vers = versions()
-    common = dict(init=init, backend=backend, metric=metric, name=sc.name, versions=vers, plot_context=problem.plot,
-                  scenario=scenario_to_dict(sc), seed=seed)
+    from field.rotations import quat_wxyz_to_matrix
 
-    start_p = np.asarray(sc.start.position, dtype=np.float64)
-    goal_p = np.asarray(sc.goal.position, dtype=np.float64)
-    yaw_s = float(_yaw_of(sc.start.rotation()))
-    yaw_g = float(_yaw_of(sc.goal.rotation()))
-    stats = {}
-    if init == "rrtstar":
-        from ..api import plan
-
-        res = plan(sc, seed=seed) if initial_plan is None else initial_plan
-        if not res.solved:
-            return _unsolved("no_initial_guess", f"RRT* found no initial guess: {res.status}: {res.message}", common)
-        P0 = np.asarray(res.positions)
-        yaw0 = np.unwrap(_yaw_of(res.body_rotations))
-        threshold = float(res.threshold) if res.threshold is not None else float(sc.objective.threshold or 0.0)
-        init_min = float(res.information_min)
-        stats["rrtstar_planning_time"] = float(res.planning_time)
-        stats["rrtstar_path_length"] = float(res.path_length)
-    elif init == "maximin":
-        from .maximin import maximin_path
-
-        mm = maximin_path(sc)
-        stats["maximin_value"] = float(mm.value)
-        stats["maximin_time"] = float(mm.compute_time)
-        if not len(mm.positions):
-            return _unsolved("no_initial_guess", f"no max-min lattice path: {mm.message}", common)
-        # a lattice path turns in place: parametrize by arclength plus MAXIMIN_YAW_LENGTH per rad
-        P0, yaw0 = _resample(np.asarray(mm.positions), np.unwrap(np.asarray(mm.yaws)),
-                             max(8, int(math.ceil(mm.path_length / 0.05))), yaw_length=MAXIMIN_YAW_LENGTH)
-        threshold, init_min = _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam)
-    else:
-        for label, p in (("start", start_p), ("goal", goal_p)):
-            if not bool(world.collision.is_valid_many(p[None], None)[0]):
-                return _unsolved(f"invalid_{label}", f"{label} position {p.tolist()} is in collision", common)
-        k = max(2, int(math.ceil(np.linalg.norm(goal_p - start_p) / 0.05)) + 1)
-        f = np.linspace(0.0, 1.0, k)
-        P0 = start_p + f[:, None] * (goal_p - start_p)
-        dyaw = (yaw_g - yaw_s + math.pi) % (2 * math.pi) - math.pi
-        yaw0 = yaw_s + f * dyaw
-        threshold, init_min = _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam)
+    yaw_s = float(_yaw_of(quat_wxyz_to_matrix(np.asarray(problem.start_quaternion_wxyz)))) if start_yaw is None \
+        else float(start_yaw)
+    yaw_g = float(_yaw_of(quat_wxyz_to_matrix(np.asarray(problem.goal_quaternion_wxyz)))) if goal_yaw is None \
+        else float(goal_yaw)
+    R_body_cam = np.asarray(problem.R_body_cam, dtype=np.float64)
+    common = dict(init=init, backend=backend, metric=metric, name=problem.name, versions=versions(),
+                  plot_context=problem.plot, scenario=scenario, seed=seed)
+    ctx = GuessContext(problem, plan_options, collision, yaw_s, yaw_g,
+                       plan_fn if plan_fn is not None else (lambda: plan_problem(problem, plan_options)), lattice_fn)
+    guess = INITS[init](ctx)
+    if guess.status:
+        return _unsolved(guess.status, guess.message, common)
+    P0, yaw0, threshold, init_min = guess.positions, guess.yaws, guess.threshold, guess.initial_min
+    stats = dict(guess.stats)
     # the spline's end yaws follow the initial guess's unwrapping (the same rotations)
     yaw_s_u = yaw0[0] + ((yaw_s - yaw0[0] + math.pi) % (2 * math.pi) - math.pi)
     yaw_g_u = yaw0[-1] + ((yaw_g - yaw0[-1] + math.pi) % (2 * math.pi) - math.pi)
@@ -766,34 +719,9 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     start = np.r_[start_p, yaw_s_u]
     goal = np.r_[goal_p, yaw_g_u]
 
-    if backend == "field":
-        metric_grad = field_metric_grad(fld, metric)
-
-        def metric_values(P, R):  # the field's query, as the planner's (values only)
-            return fld.metric(P, R, metric=metric, interpolation="trilinear", outside="clip")
-    else:
-        from field import PointCloudInformation
-        from scenes import camera_visibility, field_normals
-
-        pc = PointCloudInformation(world.landmarks, world.camera_sigma, normals=field_normals(sc, world),
-                                   perturbation=sc.field.perturbation)
-        vis = camera_visibility(sc)
-
-        def metric_values(P, R):
-            return pc.metric(P, R, vis, metric=metric)
-
-        metric_grad = pointcloud_metric_grad(metric_values, R_body_cam)
-    from scenes.distance import distance_field
-
-    key = ("sdf", float(spec.distance_pitch))
-    from ..worlds import _WORLD_CACHE, _world_key
-
-    cache = _WORLD_CACHE.get(_world_key(sc), {})
-    sdf = cache.get(key)
-    if sdf is None:
-        sdf = distance_field(world, pitch=spec.distance_pitch)
-        cache[key] = sdf
-    radius = float(world.collision.bounding_radius) + float(spec.clearance)
+    metric_grad, metric_values = GRADIENT_BACKENDS[backend](problem, plan_options, metric)
+    sdf = distance_fn(float(spec.distance_pitch)) if distance_fn is not None else None
+    radius = float(collision.bounding_radius) + float(spec.clearance)
     cost = TrajectoryCost(start, goal, n, duration0, n_samples, metric_grad, sdf, radius, problem.lower,
                           problem.upper, spec, threshold, R_body_cam, float(np.linalg.norm(goal_p - start_p)))
 
@@ -863,7 +791,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     info = np.asarray(metric_values(P, Rc), dtype=np.float64)
     u_chk = _u_at_spacing(n, C, spec.check_spacing, "trajectory.check_spacing")
     Pc, Rbc, _ = cost.poses(C, BSpline(n, u_chk))
-    ok, why = dense_collision_check(world.collision, Pc, Rbc)
+    ok, why = dense_collision_check(collision, Pc, Rbc)
     ends_err = max(float(np.abs(P[0] - start_p).max()), float(np.abs(P[-1] - goal_p).max()))
     stats["end_position_error"] = ends_err
     stats["checked_poses"] = int(len(Pc))
@@ -885,32 +813,81 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     return out
 
 
-def _guess_threshold_and_min(sc, problem, seed, P0, yaw0, R_body_cam):
-    """For an initial guess not from RRT*: the threshold (``objective.threshold`` or the RRT*
-    objective's default) and the guess's minimum of the scenario's objective metric (its
-    backend) at ``P0 (K, 3)``, body yaws ``yaw0 (K,)``."""
-    from ..api import options_from_scenario
 
-    opts = options_from_scenario(sc, seed=seed)
-    threshold = float(sc.objective.threshold) if sc.objective.threshold is not None else _planner_threshold(problem, opts)
-    mfn = problem.metric_backends[sc.objective.backend](sc.objective.metric, opts)
-    return threshold, float(np.nanmin(np.asarray(mfn(P0, yaw_to_matrix(yaw0, R_body_cam)))))
+#: Keys :func:`optimize_trajectory` accepts besides the ``trajectory:`` keys.
+_EXTRA_OVERRIDES = ("seed", "backend")
 
 
-def _planner_threshold(problem, options):
-    """The RRT* objective's default threshold (same draw as :func:`planner.sampling.core.plan_problem`)."""
-    from ..sampling.core import _default_threshold, _metric_sample
-    from ..sampling.spaces import make_space
-    from ..sampling.validity import Validity
+def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
+    """Optimize a smooth 4-DoF trajectory for a scenario: :func:`optimize_problem` on the
+    scenario's problem, ``trajectory:`` options and RRT* objective.
 
-    rng = np.random.default_rng(options.seed)
-    space = make_space(options.space, problem.lower, problem.upper, problem.R_body_cam)
-    diag = float(np.linalg.norm(space.upper - space.lower))
-    step_m = options.validity_resolution * diag
-    step_rad = max(options.validity_resolution * 2.0 * math.pi, 1e-4)
-    metric_fn = problem.metric_backends[options.backend](options.metric, options)
-    sample = _metric_sample(space, Validity(space, problem.valid_fn, step_m, step_rad), metric_fn, rng, 4096)
-    return _default_threshold(space, None, metric_fn, options.threshold_percentile, rng, sample=sample)
+    Parameters
+    ----------
+    scenario : planner.worlds.PlanScenario, YAML path or example name
+    init : "rrtstar" | "straight" | "maximin" | None
+        Initial guess (None: the scenario's ``trajectory.init``, default ``rrtstar``; the registry
+        :data:`planner.trajectory.inits.INITS`): the RRT* solution of :func:`planner.plan` (the
+        scenario's planner settings and objective, the given ``seed``), the straight line
+        start -> goal with the yaw interpolated, or the lattice max-min path of
+        :func:`planner.trajectory.maximin.maximin_path` (its defaults).
+    initial_plan : planner.PlanResult or None
+        With ``init="rrtstar"``: this solved plan of the same scenario as the initial guess
+        instead of planning one (the benchmark pairs the polyline and its optimization so).
+    **overrides
+        ``seed`` (the RRT* planner's; default the scenario's), ``backend`` (``field`` |
+        ``pointcloud``: the optimizer's information cost; the RRT* guess always uses the
+        scenario's objective), and any key of the ``trajectory:`` section.
+
+    Returns
+    -------
+    TrajectoryResult (``solved=False`` with the reason when the dense check fails, or there is
+    no initial guess).
+
+    Raises
+    ------
+    scenes.ScenarioError, ValueError : bad scenario or overrides (naming the key).
+    """
+    from scenes import scenario_to_dict
+    from scenes.distance import distance_field
+
+    from ..api import options_from_scenario, plan, problem_from_scenario
+    from ..worlds import _WORLD_CACHE, _world_key, load
+    from ..worlds import world_and_field as _world_and_field
+
+    sc = load(scenario)
+    known = {f.name for f in dataclasses.fields(sc.trajectory)}
+    bad = sorted(set(overrides) - known - set(_EXTRA_OVERRIDES))
+    if bad:
+        raise ValueError(f"optimize_trajectory: unknown override(s) {bad}; known: {sorted(known | set(_EXTRA_OVERRIDES))}")
+    options = sc.trajectory.replace(**{k: v for k, v in overrides.items() if k in known})
+    plan_options = options_from_scenario(sc, **({"seed": overrides["seed"]} if "seed" in overrides else {}))
+    world, _ = _world_and_field(sc, need_field=False)
+    problem = problem_from_scenario(sc)
+    cache = _WORLD_CACHE.get(_world_key(sc), {})
+
+    def distance_fn(pitch):  # the scene's distance field, cached with the world
+        key = ("sdf", pitch)
+        if cache.get(key) is None:
+            cache[key] = distance_field(world, pitch=pitch)
+        return cache[key]
+
+    if initial_plan is None:
+        def plan_fn():
+            return plan(sc, seed=plan_options.seed)
+    else:
+        def plan_fn():
+            return initial_plan
+
+    def lattice_fn():
+        from .maximin import maximin_path
+
+        return maximin_path(sc)
+
+    return optimize_problem(problem, options, plan_options, collision=world.collision, init=init,
+                            backend=overrides.get("backend", "field"), start_yaw=float(_yaw_of(sc.start.rotation())),
+                            goal_yaw=float(_yaw_of(sc.goal.rotation())), distance_fn=distance_fn, plan_fn=plan_fn,
+                            lattice_fn=lattice_fn, scenario=scenario_to_dict(sc))
 
 
 def _unsolved(status, message, common):

@@ -102,7 +102,8 @@ def test_scenes_wiring(tmp_path):
     import dataclasses
 
     import scenes
-    from scenes import ScenarioError, build_field, build_world, field_normals, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import ScenarioError, build_field, build_world, field_normals
 
     s = load_scenario("scenes/examples/two_walls.yaml")
     w = build_world(s)

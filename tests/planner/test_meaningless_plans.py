@@ -12,7 +12,8 @@ import pytest
 
 import planner
 from planner.sampling.core import DegenerateObjectiveError, PlanOptions
-from scenes import ScenarioError, parse_scenario
+from planner.worlds import parse_scenario
+from scenes import ScenarioError
 from tests.helpers import ROOT, small_two_walls_yaml
 
 BASE = small_two_walls_yaml(60, 200)

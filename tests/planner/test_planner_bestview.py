@@ -20,7 +20,8 @@ from planner.sampling._kernels import look_at_rows  # noqa: E402
 from planner.sampling.bestview import OrientationTable, orientation_table  # noqa: E402
 from planner.sampling.objective import EdgeEvaluator, ThresholdShaping  # noqa: E402
 from planner.sampling.spaces import SPACES, make_space  # noqa: E402
-from scenes import ScenarioError, scenario_from_dict, scenario_to_dict  # noqa: E402
+from planner.worlds import scenario_from_dict  # noqa: E402
+from scenes import ScenarioError, scenario_to_dict  # noqa: E402
 from tests.planner.problems import toy_problem  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -40,7 +40,8 @@ def test_plan_yaml_path_and_overrides(small_yaml):
     again = plan(small_yaml, seed=4, max_iterations=80)
     np.testing.assert_array_equal(r.positions, again.positions)
     # information metric matches the scenario's field at the returned poses
-    from scenes import build_field, build_world, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import build_field, build_world
 
     sc = load_scenario(small_yaml)
     world = build_world(sc)
@@ -80,7 +81,8 @@ def test_bad_overrides_raise(small_yaml, tmp_path):
 def test_auto_kernel_follows_the_metric(small_yaml, tmp_path):
     """``field.kernel: auto`` (the default) builds the cheapest kernel the planned metric needs,
     also when the metric is an override; an explicit kernel that cannot answer is a ScenarioError."""
-    from scenes import ScenarioError, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import ScenarioError
 
     sc = load_scenario(small_yaml)
     assert sc.field.kernel == "auto" and sc.field_kernel == "trace"  # objective.metric: trace

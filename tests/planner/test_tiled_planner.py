@@ -10,7 +10,8 @@ pytest.importorskip("zarr")
 from field import open_tiled  # noqa: E402
 from planner import plan  # noqa: E402
 from planner.cli import main  # noqa: E402
-from scenes import ScenarioError, build_field, build_world, load_scenario  # noqa: E402
+from planner.worlds import load_scenario  # noqa: E402
+from scenes import ScenarioError, build_field, build_world  # noqa: E402
 
 SMALL = """
 name: small_two_walls

@@ -278,7 +278,7 @@ def test_bad_input_names_the_key():
         optimize_trajectory("room", backend="mesh")
     raw = yaml.safe_load(open(example_scenarios()["room"]).read())
     raw["trajectory"] = {"max_acceleration": "fast"}
-    from scenes import scenario_from_dict
+    from planner.worlds import scenario_from_dict
 
     with pytest.raises(ScenarioError, match=r"^trajectory\.max_acceleration: expected a number"):
         scenario_from_dict(raw)

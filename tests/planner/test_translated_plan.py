@@ -15,7 +15,8 @@ import yaml
 
 from planner import plan
 from planner.api import example_scenarios
-from scenes import build_world, load_scenario
+from planner.worlds import load_scenario
+from scenes import build_world
 
 SHIFT = np.array([100.0, 50.0, 0.0])
 PATH_ATOL = 1e-6  # m: the same RRT* decisions, positions equal up to rounding of the shifted coordinates

@@ -86,7 +86,7 @@ def test_html_self_contained_with_layers(result_dir):
 
 def test_seen_landmarks_equal_visible_landmarks(result_dir):
     from planner.api import world_and_field as _world_and_field
-    from scenes import load_scenario
+    from planner.worlds import load_scenario
 
     data = view_data(result_dir, field=False)
     world, _ = _world_and_field(load_scenario(result_dir / "scenario.yaml"), need_field=False)

@@ -13,7 +13,8 @@ import pytest
 import trimesh
 import yaml
 
-from scenes import EXAMPLES_DIR, ScenarioError, build_field, build_world, load_landmarks, load_scenario
+from planner.worlds import load_scenario
+from scenes import EXAMPLES_DIR, ScenarioError, build_field, build_world, load_landmarks
 from scenes.colmap import ColmapError, check_similarity, load_colmap
 
 pycolmap = pytest.importorskip("pycolmap")

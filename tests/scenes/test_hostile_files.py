@@ -344,7 +344,7 @@ def ply_results(tmp_path_factory):
     yaml_text = textwrap.dedent(_scenario_with_landmark_file(cases["binary_vertex_minus_5"][0]))
     body = f"""
     from scenes.cloud_io import load_point_cloud
-    from scenes import parse_scenario
+    from planner.worlds import parse_scenario
     from scenes import load_mesh
     for name, p in {json.dumps({k: v[0] for k, v in cases.items()})}.items():
         load = load_mesh if name.startswith("mesh_") else (lambda p: load_point_cloud(p)[0].shape)

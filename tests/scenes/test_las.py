@@ -7,7 +7,8 @@ import struct
 import numpy as np
 import pytest
 
-from scenes import ScenarioError, build_world, load_scenario
+from planner.worlds import load_scenario
+from scenes import ScenarioError, build_world
 from scenes.cloud_io import load_point_cloud
 from tests.helpers import run_bounded, small_two_walls_yaml
 

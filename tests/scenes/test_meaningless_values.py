@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 from field import PointCloudInformation, QuadraticVisibility
 from field.limits import MAX_COORDINATE, MAX_HALF_FOV, MAX_SIGMA, MIN_HALF_FOV, MIN_SIGMA
 from field.visibility import ConeVisibility
-from scenes import Scenario, ScenarioError, scenario_from_dict
-from scenes.scenario import iter_schema
+from planner.worlds import PlanScenario as Scenario
+from planner.worlds import scenario_from_dict
+from scenes import ScenarioError
 from tests.helpers import run_bounded
-from tests.scenes.test_scenes_scenario import MINIMAL, _with  # the schema tests' minimal scenario
+from tests.scenes.test_scenes_scenario import MINIMAL, _with, iter_schema  # the schema tests' minimal scenario
 
 
 def _error(d, check_world=False):

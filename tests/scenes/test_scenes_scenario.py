@@ -1,5 +1,7 @@
-"""Tests of scenes/ scenario files: loading, validation errors, round trip, fuzzing, examples,
-and the World / field objects built from a scenario."""
+"""Tests of scenario files: loading, validation errors, round trip, fuzzing, examples, and the
+World / field objects built from a scenario. A scenario file holds the world's sections
+(scenes) and the planner's (planner.worlds.PlanScenario): the loaders here are the planner's,
+which parse both; a world-only scenes.Scenario refuses the planner's keys."""
 
 import copy
 import dataclasses
@@ -15,21 +17,25 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import scenes
+from planner.worlds import PlanScenario as Scenario
+from planner.worlds import load_scenario, parse_scenario, scenario_from_dict
 from scenes import (
     EXAMPLES_DIR,
-    Scenario,
     ScenarioError,
     build_field,
     build_world,
     camera_visibility,
     dump_scenario,
     field_visibility,
-    load_scenario,
-    parse_scenario,
-    scenario_from_dict,
     scenario_to_dict,
 )
-from scenes.scenario import iter_schema
+from scenes.schema import iter_schema as _iter_schema
+
+
+def iter_schema():
+    """Every YAML key of a scenario file (the world's and the planner's sections)."""
+    return _iter_schema(Scenario)
+
 
 README = os.path.join(os.path.dirname(scenes.__file__), "README.md")
 EXAMPLES = sorted(glob.glob(os.path.join(EXAMPLES_DIR, "*.yaml")))
@@ -444,13 +450,13 @@ def test_regression_non_sequence_furniture_box_is_a_scenario_error(bad_box):
     data = yaml.safe_load(open(os.path.join(EXAMPLES_DIR, "room.yaml")).read())
     data["scene"]["params"]["furniture_boxes"] = [data["scene"]["params"]["furniture_boxes"][0], bad_box]
     with pytest.raises(ScenarioError, match=r"scene\.params"):
-        scenes.scenario_from_dict(data, base_dir=EXAMPLES_DIR)
+        scenario_from_dict(data, base_dir=EXAMPLES_DIR)
 
 
 def test_a_scenario_load_and_its_world_build_the_collision_model_once(monkeypatch):
     """load_scenario checks start/goal with a collision checker; build_world reuses it (one fcl build)."""
     import scenes.collision as collision
-    from scenes import EXAMPLES_DIR, build_world, load_scenario
+    from scenes import EXAMPLES_DIR, build_world
 
     calls = []
     real = collision._bvh
@@ -460,3 +466,38 @@ def test_a_scenario_load_and_its_world_build_the_collision_model_once(monkeypatc
     assert len(calls) == 1
     w2 = build_world(s)  # a second world gets its own checker (none is shared)
     assert len(calls) == 2 and w2.collision is not w1.collision
+
+
+def test_the_world_schema_refuses_the_planners_keys_and_the_planner_reads_a_world():
+    """scenes declares only the world's sections: a planner key is unknown there (named); the
+    planner's schema adds its sections, and a world-only scenario plans with their defaults."""
+    from planner.worlds import load
+
+    with pytest.raises(ScenarioError, match=r"^planner: unknown key; expected one of \['camera', 'field', 'goal', "
+                                            r"'landmarks', 'name', 'robot', 'scene', 'seed', 'start'\]$"):
+        scenes.scenario_from_dict({**MINIMAL, "planner": {"name": "rrtstar"}}, check_world=False)
+    world = scenes.scenario_from_dict(MINIMAL, check_world=False)
+    assert type(world) is scenes.Scenario and world.field_metric is None and not hasattr(world, "planner")
+    s = load(world)
+    assert isinstance(s, Scenario) and s == scenario_from_dict(MINIMAL, check_world=False)
+    assert s.field_metric == s.objective.metric and s.planner_seed == 0
+    with pytest.raises(ScenarioError, match=r"^objective\.metric: .*\(or field\.kernel: auto\)$"):
+        load(scenes.scenario_from_dict(_with(MINIMAL, "field.kernel", "trace"), check_world=False))
+
+
+def test_the_readme_keys_table_is_generated_from_the_schema():
+    """scenes/README.md's "Keys" table is docs/gen_schema_table.py's output for the planner's
+    scenario (every section, the planner's included; choices from the registries)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(README), "..", "docs", "gen_schema_table.py")
+    spec = importlib.util.spec_from_file_location("gen_schema_table", path)
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    text = open(README, encoding="utf-8").read()
+    assert gen.render(text) == text, "scenes/README.md: run python docs/gen_schema_table.py"
+    block = text.split(gen.BEGIN)[1].split(gen.END)[0]
+    for key, meta, _ in iter_schema():
+        row = f"| **{key}** |" if meta["kind"] == "spec" else f"| `{key}` |"
+        assert sum(line.startswith(row) for line in block.splitlines()) == 1, key
+    assert "| `trajectory.init` | `rrtstar` \\| `straight` \\| `maximin` |" in block
