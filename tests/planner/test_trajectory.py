@@ -208,6 +208,31 @@ def test_straight_init_is_reproducible():
     assert a.cost == b.cost
 
 
+def test_optimize_problem_is_the_scenario_free_seam():
+    """optimize_trajectory is a thin layer: optimize_problem on the scenario's problem, options
+    and RRT* objective gives the same trajectory; the options validate as the YAML does."""
+    from planner.api import options_from_scenario, problem_from_scenario
+    from planner.trajectory.optimize import optimize_problem
+    from planner.trajectory.options import TrajectoryOptions
+
+    sc = load("room")
+    a = optimize_trajectory(sc, init="straight", max_iterations=10)
+    world, _ = _world_and_field(sc, need_field=False)
+    options = TrajectoryOptions.from_dict({"init": "straight", "max_iterations": 10})
+    assert options == sc.trajectory.replace(init="straight", max_iterations=10)
+    b = optimize_problem(problem_from_scenario(sc), options, options_from_scenario(sc), collision=world.collision,
+                         distance_fn=lambda pitch: distance_field(world, pitch=pitch))
+    assert b.solved == a.solved and b.init == "straight" and b.name == sc.name and b.scenario is None
+    assert np.allclose(b.positions, a.positions, rtol=0, atol=1e-6)  # yaws from quaternions: rounding only
+    with pytest.raises(ScenarioError, match=r"^trajectory\.max_speed: must be > 0"):
+        options.replace(max_speed=0.0)
+    with pytest.raises(ScenarioError, match=r"^trajectory\.init: expected one of \['rrtstar', 'straight', 'maximin'\]"):
+        TrajectoryOptions.from_dict({"init": "rrt"})
+    with pytest.raises(ValueError, match=r"^trajectory\.init: 'maximin' needs the lattice max-min path"):
+        optimize_problem(problem_from_scenario(sc), options, options_from_scenario(sc), collision=world.collision,
+                         init="maximin")
+
+
 def test_maximin_init_starts_from_the_lattice_path():
     from planner.trajectory.optimize.maximin import maximin_path
 
