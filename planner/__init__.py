@@ -50,7 +50,7 @@ __all__ = [
 
 
 def plan(scenario, **overrides):
-    """Plan a scenario (object from ``scenes.load_scenario`` or a YAML path).
+    """Plan a scenario (a ``planner.worlds.PlanScenario``, a YAML path or an example name).
 
     See :func:`planner.api.plan`.
     """

@@ -1,6 +1,11 @@
 """Trajectory optimization on the field's gradients (the journal version's second planner).
 
-``optimize_trajectory(scenario_or_yaml_path, init="rrtstar", **overrides) -> TrajectoryResult``
+``optimize_trajectory(scenario_or_yaml_path, init="rrtstar", **overrides) -> TrajectoryResult``, a thin
+layer over the scenario-free ``optimize_problem(problem, options, plan_options, collision=...)``
+(a :class:`planner.sampling.core.Problem`, :class:`planner.trajectory.options.TrajectoryOptions`,
+the RRT* objective's :class:`planner.sampling.options.PlanOptions`), as ``planner.plan`` is over
+``plan_problem``. Initial guesses: the registry :data:`planner.trajectory.inits.INITS`; the cost's
+information backends: :data:`GRADIENT_BACKENDS`.
 
 Representation
     A uniform cubic B-spline over ``n`` control points in ``(x, y, z, yaw)`` (m, rad), the body
