@@ -59,7 +59,8 @@ def run(scenario_path=EXAMPLE, yaws=8):
 def _run(scenario_path, yaws):
     from benchmarks.metric_validity import spearman
     from field.rotations import yaw_to_matrix
-    from scenes import build_field, build_world, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import build_field, build_world
     from scenes.landmarks import reject_inside
     from scenes.survey import truth
 

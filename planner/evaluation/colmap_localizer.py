@@ -47,8 +47,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..limits import (COLMAP_MAX_POSITION_ERROR_M, COLMAP_MAX_ROTATION_ERROR_DEG, COLMAP_MIN_INLIERS, LOWE_RATIO,
-                      MATCH_CHUNK_PAIRS)  # fmt: skip
+from ..limits import (
+    COLMAP_MAX_POSITION_ERROR_M,
+    COLMAP_MAX_ROTATION_ERROR_DEG,
+    COLMAP_MIN_INLIERS,
+    LOWE_RATIO,
+    MATCH_CHUNK_PAIRS,  # fmt: skip
+)
 
 __all__ = ["ColmapLocalizerOptions", "ColmapLocalizer", "ColmapLocalizationResult", "match_descriptors",
            "COLMAP_FAILURE_NAMES", "localization_map", "scene_map_key", "map_cache_dir", "tum_text",

@@ -208,6 +208,31 @@ def test_straight_init_is_reproducible():
     assert a.cost == b.cost
 
 
+def test_optimize_problem_is_the_scenario_free_seam():
+    """optimize_trajectory is a thin layer: optimize_problem on the scenario's problem, options
+    and RRT* objective gives the same trajectory; the options validate as the YAML does."""
+    from planner.api import options_from_scenario, problem_from_scenario
+    from planner.trajectory.optimize import optimize_problem
+    from planner.trajectory.options import TrajectoryOptions
+
+    sc = load("room")
+    a = optimize_trajectory(sc, init="straight", max_iterations=10)
+    world, _ = _world_and_field(sc, need_field=False)
+    options = TrajectoryOptions.from_dict({"init": "straight", "max_iterations": 10})
+    assert options == sc.trajectory.replace(init="straight", max_iterations=10)
+    b = optimize_problem(problem_from_scenario(sc), options, options_from_scenario(sc), collision=world.collision,
+                         distance_fn=lambda pitch: distance_field(world, pitch=pitch))
+    assert b.solved == a.solved and b.init == "straight" and b.name == sc.name and b.scenario is None
+    assert np.allclose(b.positions, a.positions, rtol=0, atol=1e-6)  # yaws from quaternions: rounding only
+    with pytest.raises(ScenarioError, match=r"^trajectory\.max_speed: must be > 0"):
+        options.replace(max_speed=0.0)
+    with pytest.raises(ScenarioError, match=r"^trajectory\.init: expected one of \['rrtstar', 'straight', 'maximin'\]"):
+        TrajectoryOptions.from_dict({"init": "rrt"})
+    with pytest.raises(ValueError, match=r"^trajectory\.init: 'maximin' needs the lattice max-min path"):
+        optimize_problem(problem_from_scenario(sc), options, options_from_scenario(sc), collision=world.collision,
+                         init="maximin")
+
+
 def test_maximin_init_starts_from_the_lattice_path():
     from planner.trajectory.maximin import maximin_path
 
@@ -278,7 +303,7 @@ def test_bad_input_names_the_key():
         optimize_trajectory("room", backend="mesh")
     raw = yaml.safe_load(open(example_scenarios()["room"]).read())
     raw["trajectory"] = {"max_acceleration": "fast"}
-    from scenes import scenario_from_dict
+    from planner.worlds import scenario_from_dict
 
     with pytest.raises(ScenarioError, match=r"^trajectory\.max_acceleration: expected a number"):
         scenario_from_dict(raw)
@@ -468,13 +493,8 @@ def test_yaw_table_equals_the_field_query(room, example):
     lo, hi = np.asarray(fld.lower), np.asarray(fld.upper)
     Y = np.c_[lo - 0.3 + rng.random((S, 3)) * (hi - lo + 0.6), rng.uniform(-7.0, 7.0, S)]  # some outside the box
     m_ref, dp_ref, dyaw_ref = mg(np.ascontiguousarray(Y[:, :3]), yaw_to_matrix(Y[:, 3], mount))
-    a = mg.fused_arrays
-    box = np.zeros((6, 3))
-    box[ck.BOX_FIELD_LO], box[ck.BOX_FIELD_HI] = a["lower"], a["upper"]
-    flags = np.zeros(ck.N_FLAGS, dtype=np.int64)
-    flags[ck.I_DEGREE], flags[ck.I_TRILINEAR] = D, 1
     m, dp, dyaw = np.empty(S), np.empty((S, 3)), np.empty(S)
-    ck._yaw_samples(Y, box, a["voxel_size"], flags, table, a["shape"], m, dp, dyaw)
+    ck._yaw_samples(Y, table, np.array(mg.kernel_spec.spec), m, dp, dyaw)
     scale = np.abs(m_ref).max()
     np.testing.assert_allclose(m, m_ref, rtol=1e-9, atol=1e-11 * scale)
     np.testing.assert_allclose(dp, dp_ref, rtol=1e-8, atol=1e-10 * np.abs(dp_ref).max())
@@ -491,6 +511,21 @@ def test_yaw_table_equals_the_field_query(room, example):
         f2, g2 = plain(x)
         assert f1 == pytest.approx(f2, rel=1e-10)
         np.testing.assert_allclose(g1, g2, rtol=1e-8, atol=1e-9 * np.abs(g2).max())
+
+
+def test_the_one_call_cost_reads_the_fields_kernel_spec(room):
+    """The fused cost gets the field as the field's own kernel spec (field.kernel_api): the spec
+    array of ``kernel_spec`` and the yaw table on its grid, no field slots of the planner's."""
+    from field.kernel_api import kernel_spec
+    from planner.trajectory import _cost_kernels as ck
+
+    sc, world, fld, sdf = room
+    cost, x = _cost(room)
+    ref = kernel_spec(fld, sc.objective.metric, "trilinear")
+    table, _D = cost.metric_grad.yaw_table(cost.R_body_cam[:, 2])
+    kernel, spec = cost._fused[6], cost._fused[7]
+    assert cost._fused[5].shape == (ck.N_FLAGS,) == (2,) and cost._fused[5][ck.I_INFO] == ck.INFO_YAW
+    assert kernel is table and spec.tolist() == ref.spec.tolist()
 
 
 def test_optimizer_runs_with_one_blas_thread(room, monkeypatch):
