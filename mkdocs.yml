@@ -62,6 +62,7 @@ nav:
       - Trajectory optimization: guide/trajectory.md
       - Localization: guide/localization.md
       - Your own map: guide/own-map.md
+      - "Low-level API: your own checker and metric": guide/low_level_api.md
       - Tiled fields: guide/tiled-fields.md
       - 3D view: guide/view.md
       - Export (TUM, EuRoC, ROS 2 bags; LAS in): guide/export.md
