@@ -2,8 +2,10 @@
 
 The scene mesh becomes one ``fcl.BVHModel`` (built once). fcl only tests surfaces: a robot
 wholly inside a closed mesh does not touch a triangle and is reported free, so every pose is
-also tested against the scene's solid boxes (its centre strictly inside a solid = collision;
-a convex body wholly inside a box has its centre inside that box).
+also tested against the scene's solids: its solid boxes (centre strictly inside a box =
+collision; a convex body wholly inside a box has its centre inside that box) and the closed
+components of a loaded mesh (:class:`scenes.mesh_solids.MeshSolids`: centre inside one =
+collision).
 
 Frames and units: positions are the body origin in the world frame (m); rotations are
 ``R_world_body`` (3x3, body to world). The camera is not involved here
@@ -117,10 +119,12 @@ class CollisionChecker:
     solids_cover_mesh : bool
         True when the mesh is exactly the union of the solids' surfaces (the built-in scenes):
         the pre-pass then uses the exact distance to the boxes instead of the grid.
+    mesh_solids : :class:`scenes.mesh_solids.MeshSolids` or None
+        Inside test of the mesh's closed components (a position inside one is in collision).
     """
 
     def __init__(self, mesh, solids=(), shape="sphere", radius=0.2, size=None, length=None, margin=0.0,
-                 bounds=None, grid_pitch=0.1, solids_cover_mesh=False):
+                 bounds=None, grid_pitch=0.1, solids_cover_mesh=False, mesh_solids=None):
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise ValueError("mesh: expected a trimesh.Trimesh with at least one face")
         if shape not in ROBOT_SHAPES:
@@ -130,6 +134,7 @@ class CollisionChecker:
         self.mesh = mesh
         self.solids = tuple(solids)
         self._solid_arrays = box_arrays(self.solids)
+        self.mesh_solids = mesh_solids
         self.shape = shape
         self.margin = float(margin)
         if shape in ("sphere", "capsule"):
@@ -204,9 +209,18 @@ class CollisionChecker:
         return np.all((p >= self.bounds[0] - BOUNDS_TOL) & (p <= self.bounds[1] + BOUNDS_TOL), axis=1)
 
     def inside_solid(self, positions):
-        """(N,) bool: positions ((N, 3) m) strictly inside a solid box."""
+        """(N,) bool: positions ((N, 3) m) strictly inside a solid box or inside a closed
+        component of the mesh."""
         p, _ = self._positions(positions)
-        return points_in_boxes(p, self._solid_arrays, INSIDE_TOL)
+        return points_in_boxes(p, self._solid_arrays, INSIDE_TOL) | self.inside_mesh_solid(p)
+
+    def inside_mesh_solid(self, positions):
+        """(N,) bool: positions ((N, 3) m) inside a closed component of the mesh (all False
+        without ``mesh_solids``)."""
+        p, _ = self._positions(positions) if len(positions) else (np.zeros((0, 3)), False)
+        if self.mesh_solids is None:
+            return np.zeros(len(p), dtype=bool)
+        return self.mesh_solids.contains(p)
 
     def _fcl_collides(self, position, R):
         obj = self._robot_obj
@@ -259,6 +273,10 @@ class CollisionChecker:
         idx = np.flatnonzero(valid)
         pin = np.ascontiguousarray(p[idx])
         inside, box_dist = points_vs_boxes(pin, self._solid_arrays, INSIDE_TOL)
+        in_mesh = np.zeros(len(pin), dtype=bool)
+        if self.mesh_solids is not None:
+            in_mesh[~inside] = self.mesh_solids.contains(pin[~inside])
+        inside |= in_mesh
         valid[idx[inside]] = False
         idx = idx[~inside]
         if self.shape == "box" and self.solids_cover_mesh:
@@ -281,6 +299,7 @@ class CollisionChecker:
             "poses": len(p),
             "out_of_bounds": int((~inb).sum()),
             "inside_solid": int(inside.sum()),
+            "inside_mesh_solid": int(in_mesh.sum()),
             "grid_free": int(free.sum()),
             "grid_hit": int(hit.sum()),
             "fcl": int(len(todo)),
@@ -292,7 +311,7 @@ class CollisionChecker:
         """Signed distance (m) from points to the nearest scene surface.
 
         Positive in free space, negative (minus the distance to the surface) strictly inside a
-        solid box, 0 on a surface. This is the clearance of the body origin, not of the robot:
+        solid box or inside a closed mesh component (:meth:`inside_solid`), 0 on a surface. This is the clearance of the body origin, not of the robot:
         a sphere robot is valid iff ``clearance > radius + margin`` (and it is in bounds).
 
         Parameters
@@ -310,7 +329,7 @@ class CollisionChecker:
             self._point_obj.setTranslation(p[k])
             dist = fcl.distance(self._point_obj, self._scene_obj, req, fcl.DistanceResult())
             d[k] = max(dist, 0.0) + _POINT_RADIUS if dist > 1e-300 else 0.0
-        inside = points_in_boxes(p, self._solid_arrays, INSIDE_TOL)
+        inside = self.inside_solid(p)
         d[inside] *= -1.0
         return float(d[0]) if single else d
 

@@ -10,9 +10,10 @@ values:
   (``min`` over boxes of each box's signed distance: exact outside, inside it is the depth
   into the deepest box, a lower bound of the true depth);
 - any other mesh: the Euclidean distance transform (``scipy.ndimage``) of an occupancy grid
-  whose occupied nodes are those within half a pitch of a surface lattice point or strictly
-  inside a solid box; nodes inside a solid get minus their distance to the free space. The
-  error is about one pitch.
+  whose occupied nodes are those within half a pitch of a surface lattice point or inside a
+  solid (strictly inside a solid box, or inside a closed component of the mesh,
+  :class:`scenes.mesh_solids.MeshSolids`); nodes inside a solid get minus their distance to
+  the free space. The error is about one pitch.
 
 Between nodes the value is trilinear, its gradient the gradient of that trilinear cell
 (one-sided on cell faces, as :func:`field.field_gradient`). Outside the grid the query clamps
@@ -143,6 +144,8 @@ def distance_field(world, pitch=0.1, pad=0.5):
     solid = np.zeros(shape, dtype=bool)
     if len(arrays.centers):
         solid = points_in_boxes(nodes, arrays, INSIDE_TOL).reshape(shape)
+    if coll.mesh_solids is not None:
+        solid |= coll.mesh_solids.contains(nodes).reshape(shape)
     occupied |= solid
     if not occupied.any():
         return DistanceField(lo, float(pitch), np.full(shape, 1e3), False)

@@ -211,6 +211,8 @@ class SceneGeometry:
         Free interior of the scene (the default planning and field bounds).
     solids_cover_mesh : bool
         True when the mesh is exactly the solids' surfaces (exact box distances apply).
+    mesh_solids : :class:`scenes.mesh_solids.MeshSolids` or None
+        Inside test of the closed components of a loaded mesh file (None: none, or a built-in).
     """
 
     name: str
@@ -220,6 +222,7 @@ class SceneGeometry:
     textured: np.ndarray
     bounds: np.ndarray
     solids_cover_mesh: bool = False
+    mesh_solids: object = None
 
     @property
     def labels(self):

@@ -129,10 +129,16 @@ def mesh_scene(path, scale=1.0, transform=None, solids=(), name=None):
     """:class:`~scenes.geometry.SceneGeometry` of a mesh file plus optional solid boxes.
 
     All mesh faces get the label ``"mesh"`` and the "textured" tag; the extra ``solids`` (boxes
-    of :class:`~scenes.geometry.Box`) add their triangles and are the only solids of the inside
-    test (a loaded mesh is not assumed closed). The bounds are the bounding box of everything.
+    of :class:`~scenes.geometry.Box`) add their triangles and solids. The mesh's own closed
+    (watertight, outward-wound) components are solids too
+    (:class:`~scenes.mesh_solids.MeshSolids`, ``SceneGeometry.mesh_solids``); when some
+    components are not closed one warning says so (their obstacles need ``solids``). The
+    bounds are the bounding box of everything.
     """
+    from .mesh_solids import MeshSolids
+
     mesh = load_mesh(path, scale, transform)
+    mesh_solids, _ = MeshSolids.from_mesh(mesh, f"mesh file {os.fspath(path)}")
     boxes = list(solids)
     lo = mesh.bounds[0].copy()
     hi = mesh.bounds[1].copy()
@@ -142,7 +148,7 @@ def mesh_scene(path, scale=1.0, transform=None, solids=(), name=None):
     flat = hi - lo <= 0
     hi[flat] = lo[flat] + 1e-3  # a flat mesh (a single plane) still gets a volume
     n = len(mesh.faces)
-    return assemble(
+    geometry = assemble(
         name or os.path.splitext(os.path.basename(os.fspath(path)))[0],
         boxes,
         [lo, hi],
@@ -150,4 +156,6 @@ def mesh_scene(path, scale=1.0, transform=None, solids=(), name=None):
         extra_labels=np.full(n, "mesh", dtype=object),
         extra_textured=np.ones(n, dtype=bool),
     )
+    geometry.mesh_solids = mesh_solids
+    return geometry
 

@@ -22,6 +22,15 @@ GRID_SAFETY = 1e-3
 #: Largest number of cells of the collision distance grid; the pitch grows to stay below it.
 GRID_MAX_CELLS = 4_000_000
 
+#: Largest number of cells of the precomputed inside grid of a mesh's closed components
+#: (:class:`scenes.mesh_solids.MeshSolids`, one int8 per cell); the pitch grows to stay below it.
+#: Cells a surface touches fall back to the exact ray-parity test, so the pitch only sets speed.
+MESH_INSIDE_GRID_MAX_CELLS = 1_000_000
+
+#: A closed mesh component is a solid only if it encloses more than this volume (m^3): a
+#: double-sided sheet is watertight with zero volume and has no inside.
+MESH_SOLID_MIN_VOLUME = 1e-9
+
 #: Points (landmarks, start, goal) may lie this far outside the bounds and still count as inside.
 BOUNDS_TOL = 1e-9
 

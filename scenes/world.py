@@ -185,12 +185,15 @@ def make_collision_checker(scenario, geometry, bounds):
         margin=r.margin,
         bounds=bounds,
         solids_cover_mesh=geometry.solids_cover_mesh,
+        mesh_solids=geometry.mesh_solids,
     )
 
 
 def check_scenario_world(scenario):
     """Checks that need the geometry: builtin parameters, mesh file, landmark density labels,
-    field size, and start/goal inside the bounds and collision-free.
+    field size, and start/goal inside the bounds, outside every solid (a solid box, a closed
+    component of the scene mesh: ``start.position: [..] lies inside a solid of the scene
+    mesh (...)``) and collision-free.
 
     The collision checker built for the check is kept for the next :func:`build_world` of the
     same scene, robot and bounds (taken once), so a scenario load and its world build the fcl
@@ -248,6 +251,15 @@ def _check_world(scenario, take_kept):
         if not checker.in_bounds(p)[0]:
             raise ScenarioError(f"{key}.position",
                                 f"outside the bounds {bounds[0].tolist()} .. {bounds[1].tolist()}, got {list(pose.position)}")
+        if checker.inside_mesh_solid(p)[0]:
+            ms = checker.mesh_solids
+            k = ms.component_of(p)
+            lo, hi = ms.component_bounds[k]
+            shell = np.all(lo <= bounds[0] + 1e-9) and np.all(hi >= bounds[1] - 1e-9)
+            hint = ("; it encloses the whole planning box: a room's closed shell must have its normals facing "
+                    "inwards (or be left open)") if shell else ""  # fmt: skip
+            raise ScenarioError(f"{key}.position", f"{list(pose.position)} lies inside a solid of the scene mesh "
+                                f"({ms.describe(k)}){hint}")
         if checker.inside_solid(p)[0]:
             raise ScenarioError(f"{key}.position", f"inside a solid obstacle, got {list(pose.position)}")
         if not checker.is_valid(p, pose.rotation()):
