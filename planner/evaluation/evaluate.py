@@ -1,8 +1,9 @@
 """Localization evaluation of planned paths (``python -m planner evaluate RESULT_DIR``).
 
-A saved plan (``result.json``, ``path.csv``, ``scenario.yaml``) is resampled at a fixed
-spacing and a simulated camera localizes at every pose against the scenario's landmarks,
-with occlusion by the scene (see :mod:`planner.evaluation.localization`).
+A saved plan (``result.json``, ``path.csv``, ``scenario.yaml``) or trajectory (``optimize``:
+``trajectory.csv`` instead of ``path.csv``) is resampled at a fixed spacing and a simulated
+camera localizes at every pose against the scenario's landmarks, with occlusion by the scene
+(see :mod:`planner.evaluation.localization`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from field import PinholeCamera
 from field.atomic import atomic_write as atomic_write_bytes
 from field.rotations import quat_wxyz_to_matrix
 
-from ..results.csvio import parse_planner_csv, parse_result_json
+from ..results.csvio import parse_poses_csv, parse_result_json
 from .localization import LocalizationOptions, resample_path, simulate_localization
 
 __all__ = ["localization_camera", "localization_options", "evaluate_path", "localize_poses", "evaluate_result_dir", "Evaluation",
@@ -153,9 +154,6 @@ def localize_poses(scenario, world, positions, rotations, seed, occlusion=True, 
                                  occlusion=world.occlusion if occlusion else None)
 
 
-_PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"]
-
-
 def _read_limited(path, what):
     """The bytes of ``path`` (a regular file of at most ``MAX_RESULT_FILE_BYTES``: a FIFO or a
     device is refused by ``stat`` before it is opened); ``ValueError`` naming ``what``."""
@@ -170,32 +168,54 @@ def _read_limited(path, what):
 
 
 def read_path_csv(path, expected_poses=None):
-    """Positions (K, 3) and camera rotations (K, 3, 3) from a ``path.csv`` written by PlanResult.
+    """Positions (K, 3) and camera rotations (K, 3, 3) from a ``path.csv`` written by PlanResult
+    or a ``trajectory.csv`` written by TrajectoryResult (any header layout of
+    :data:`planner.results.csvio.POSE_CSV_LAYOUTS`).
 
-    Every row is checked (12 finite numbers, unit quaternions within 1e-3); ``expected_poses``
+    Every row is checked (finite numbers, unit camera quaternions within 1e-3); ``expected_poses``
     (from ``result.json``) must match the row count. Messages name the file and the line, never
     its content.
     """
-    a = parse_planner_csv(_read_limited(path, "path"), path, _PATH_COLUMNS, "path",
-                          empty=" (was the plan solved?)")  # fmt: skip
-    if not np.isfinite(a[:, :11]).all():
-        k = int(np.argmax(~np.isfinite(a[:, :11]).all(axis=1)))
+    path = Path(path)
+    cols = parse_poses_csv(_read_limited(path, "path"), path, "path", empty=" (was the plan solved?)")
+    q = cols.quaternions("cam")
+    qb = cols.quaternions("body")
+    a = np.column_stack([cols.positions, q] + ([qb] if qb is not None else []) + ([cols["t"]] if "t" in cols else []))
+    if not np.isfinite(a).all():
+        k = int(np.argmax(~np.isfinite(a).all(axis=1)))
         raise ValueError(f"path: {path}, pose {k}: non-finite position or quaternion")
-    q = a[:, 3:7]
     bad = np.abs(np.linalg.norm(q, axis=1) - 1.0) > 1e-3
     if bad.any():
         raise ValueError(f"path: {path}, pose {int(np.argmax(bad))}: camera quaternion is not a unit quaternion")
     if expected_poses is not None and len(a) != expected_poses:
         raise ValueError(f"path: {path} holds {len(a)} poses but result.json says {expected_poses} "
                          "(truncated, or from another run)")  # fmt: skip
-    return a[:, :3].copy(), quat_wxyz_to_matrix(q)
+    return cols.positions, quat_wxyz_to_matrix(q)
 
 
-def _read_result_json(path):
+def result_pose_file(d):
+    """``(name, count key)`` of the pose file of result folder ``d``: ``("path.csv", "n_poses")``
+    of a plan (``run``), ``("trajectory.csv", "n_samples")`` of a trajectory (``optimize``).
+
+    Raises
+    ------
+    FileNotFoundError
+        Neither file is there.
+    """
+    d = Path(d)
+    if (d / "path.csv").is_file() or not (d / "trajectory.csv").is_file():
+        if not (d / "path.csv").is_file():
+            raise FileNotFoundError(f"result_dir: {d / 'path.csv'} is missing, and there is no trajectory.csv "
+                                    "either (run `python -m planner run` or `optimize` first)")  # fmt: skip
+        return "path.csv", "n_poses"
+    return "trajectory.csv", "n_samples"
+
+
+def _read_result_json(path, count_key="n_poses"):
     meta = parse_result_json(_read_limited(path, "result_dir"), path)
-    n = meta.get("n_poses")
+    n = meta.get(count_key)
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-        raise ValueError(f"result_dir: {path}: n_poses must be an integer >= 0")
+        raise ValueError(f"result_dir: {path}: {count_key} must be an integer >= 0")
     seed = meta.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"result_dir: {path}: seed must be an integer >= 0")
@@ -224,10 +244,14 @@ def _check_digest(meta, d, name):
 
 
 def read_result_dir(result_dir):
-    """Validated parts of a result folder: ``(meta, scenario, positions, rotations)``.
+    """Validated parts of a plan or trajectory result folder: ``(meta, scenario, positions, rotations)``.
 
-    Checks that ``path.csv`` and ``scenario.yaml`` belong to the run of ``result.json`` (its
-    run id's SHA-256 digests, and the pose count) and refuses a mismatch.
+    Checks that the pose file (``path.csv``, or ``trajectory.csv`` of ``optimize``:
+    :func:`result_pose_file`) and ``scenario.yaml`` belong to the run of ``result.json`` (its
+    run id's SHA-256 digests, and the pose count) and refuses a mismatch. ``meta["n_poses"]``
+    is the pose count of either kind. The scenario's file paths are absolute (as every result
+    folder records them), so the folder reads the same from any working folder and after it
+    is moved.
 
     Raises
     ------
@@ -239,18 +263,21 @@ def read_result_dir(result_dir):
     d = Path(result_dir)
     if d.exists() and not d.is_dir():
         raise ValueError(f"result_dir: {d} is not a folder")
-    for name in ("result.json", "path.csv", "scenario.yaml"):
-        if not (d / name).is_file():
-            raise FileNotFoundError(f"result_dir: {d / name} is missing (run `python -m planner run` first)")
-    meta = _read_result_json(d / "result.json")
-    for name in ("path.csv", "scenario.yaml"):
+    if not (d / "result.json").is_file():
+        raise FileNotFoundError(f"result_dir: {d / 'result.json'} is missing (run `python -m planner run` first)")
+    pose_file, count_key = result_pose_file(d)
+    if not (d / "scenario.yaml").is_file():
+        raise FileNotFoundError(f"result_dir: {d / 'scenario.yaml'} is missing (run `python -m planner run` first)")
+    meta = _read_result_json(d / "result.json", count_key)
+    meta.setdefault("n_poses", meta[count_key])
+    for name in (pose_file, "scenario.yaml"):
         _check_digest(meta, d, name)
     try:
         data = load_yaml(_read_limited(d / "scenario.yaml", "result_dir"))
         scenario = scenario_from_dict(data, base_dir=str(d), check_world=False)
     except ScenarioError as exc:
         raise ScenarioError(exc.path, f"{exc.reason} (in {d / 'scenario.yaml'})") from None
-    t, R = read_path_csv(d / "path.csv", expected_poses=meta["n_poses"])
+    t, R = read_path_csv(d / pose_file, expected_poses=meta[count_key])
     return meta, scenario, t, R
 
 

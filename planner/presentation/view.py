@@ -211,41 +211,35 @@ def _esc(s):
 
 
 def _path_information(d, meta, n_poses):
-    """(K,) float64: the ``information`` column of ``d/path.csv`` (NaN where empty), read once
-    more within :data:`planner.limits.MAX_RESULT_FILE_BYTES` and checked against the same
-    SHA-256 as :func:`planner.evaluation.evaluate.read_result_dir` checked (so it is the same file)."""
+    """(K,) float64: the ``information`` column of the folder's pose file (``path.csv``, or
+    ``trajectory.csv`` of ``optimize``; NaN where empty, all NaN for a file without the column),
+    read once more within :data:`planner.limits.MAX_RESULT_FILE_BYTES` and checked against the
+    same SHA-256 as :func:`planner.evaluation.evaluate.read_result_dir` checked (so it is the same file)."""
     import hashlib
 
     from field.safe_io import read_bounded
 
+    from ..evaluation.evaluate import result_pose_file
     from ..limits import MAX_RESULT_FILE_BYTES
+    from ..results.csvio import parse_poses_csv
 
-    path = d / "path.csv"
+    name, _ = result_pose_file(d)
+    path = d / name
     raw = read_bounded(path, "result_dir", MAX_RESULT_FILE_BYTES)
     files = meta.get("files")
-    if files is not None and hashlib.sha256(raw).hexdigest() != files.get("path.csv"):
+    if files is not None and hashlib.sha256(raw).hexdigest() != files.get(name):
         raise ValueError(f"result_dir: {path} does not match result.json (run {meta.get('run_id')}): "
                          "changed while it was read")  # fmt: skip
-    info = []
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"path: {path} is not UTF-8 text (byte {exc.start})") from None
-    for k, line in enumerate(text.splitlines()[1:], start=2):
-        if not line.strip():
-            continue
-        try:
-            info.append(float(line.split(",")[11] or "nan"))
-        except (IndexError, ValueError):
-            raise ValueError(f"path: {path}, line {k}: no information value") from None
+    cols = parse_poses_csv(raw, path, "path")
+    info = cols.get("information", np.full(len(cols["x"]), np.nan))
     if len(info) != n_poses:
         raise ValueError(f"path: {path} holds {len(info)} poses but result.json says {n_poses} (changed while read)")
     return np.asarray(info, dtype=np.float64)
 
 
 #: ``result.json`` keys the page shows, and the types each may hold (None: absent or null).
-_SUMMARY_TYPES = {"planner": (str,), "metric": (str,), "path_length": (int, float), "information_min": (int, float),
-                  "information_mean": (int, float), "seed": (int,)}  # fmt: skip
+_SUMMARY_TYPES = {"planner": (str,), "init": (str,), "metric": (str,), "path_length": (int, float),
+                  "information_min": (int, float), "information_mean": (int, float), "seed": (int,)}  # fmt: skip
 
 
 def _summary(meta, path):
@@ -819,10 +813,13 @@ def _cell_step(p):
 
 
 def _title(data, j):
-    head = f"<b>{_esc(data.name)}</b>: " + ("plan" if data.kind == "result" else "scenario (before planning)")
     s = data.summary
+    trajectory = s.get("planner") is None and s.get("init") is not None  # a folder of `optimize`
+    what = ("trajectory" if trajectory else "plan") if data.kind == "result" else "scenario (before planning)"
+    head = f"<b>{_esc(data.name)}</b>: " + what
     if data.kind == "result" and s.get("path_length") is not None:
-        head += f" ({_esc(s.get('planner'))}, length {float(s['path_length']):.2f} m, min {_esc(data.metric)} " \
+        by = f"optimized, {s.get('init')} init" if trajectory else s.get("planner")
+        head += f" ({_esc(by)}, length {float(s['path_length']):.2f} m, min {_esc(data.metric)} " \
                 f"{_fmt(s.get('information_min'))})"  # fmt: skip
     return head + "<br><sup>" + _pose_text(data, j) + "</sup>"
 

@@ -6,7 +6,18 @@ import json
 
 import numpy as np
 
-__all__ = ["parse_planner_csv", "parse_result_json"]
+__all__ = ["parse_planner_csv", "parse_result_json", "parse_poses_csv", "PoseColumns", "POSE_CSV_LAYOUTS"]
+
+#: The header layouts of the pose files the planner writes and reads, newest first:
+#: ``(file name, columns, canonical name of each column)``. The canonical names are those of
+#: the newest layout; an older header is read under them (``qw`` -> ``cam_qw``, ``bw`` -> ``body_qw``).
+POSE_CSV_LAYOUTS = (
+    ("path.csv", ("x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"),
+     ("x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz", "body_qw", "body_qx", "body_qy", "body_qz",
+      "information")),
+    ("trajectory.csv", ("t", "x", "y", "z", "qw", "qx", "qy", "qz"),
+     ("t", "x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz")),
+)
 
 
 def parse_planner_csv(raw, path, columns, key, expected_rows=None, empty=""):
@@ -55,3 +66,37 @@ def parse_result_json(raw, path):
     if not isinstance(meta, dict):
         raise ValueError(f"result_dir: {path} is not a result.json written by the planner (not an object)")
     return meta
+
+
+class PoseColumns(dict):
+    """Columns of a ``path.csv`` / ``trajectory.csv`` by canonical name (``t``, ``x``, ``cam_qw``,
+    ``body_qw``, ``information``, ...: see :data:`POSE_CSV_LAYOUTS`), each ``(N,) float64``;
+    columns the file's layout has not are absent."""
+
+    @property
+    def positions(self):
+        """(N, 3) float64, m."""
+        return np.column_stack([self["x"], self["y"], self["z"]])
+
+    def quaternions(self, frame):
+        """(N, 4) float64 ``w x y z`` of ``frame`` (``"cam"``: R_world_cam, ``"body"``:
+        R_world_body), or None when the file has no such columns."""
+        names = [f"{frame}_q{c}" for c in "wxyz"]
+        return np.column_stack([self[n] for n in names]) if names[0] in self else None
+
+
+def parse_poses_csv(raw, path, key, expected_rows=None, empty=""):
+    """:class:`PoseColumns` of a pose file the planner wrote, in any layout of
+    :data:`POSE_CSV_LAYOUTS` (the header line picks it); the checks and messages of
+    :func:`parse_planner_csv` (a header of no layout: "not a path.csv written by the planner")."""
+    try:
+        head = raw[: raw.find(b"\n") if b"\n" in raw else len(raw)].decode("utf-8").strip().split(",")
+    except UnicodeDecodeError:
+        head = None
+    for _, columns, canonical in POSE_CSV_LAYOUTS:
+        if head == list(columns):
+            a = parse_planner_csv(raw, path, columns, key, expected_rows, empty)
+            return PoseColumns(zip(canonical, a.T.copy()))
+    own = [c for name, c, _ in POSE_CSV_LAYOUTS if name == path.name] or [POSE_CSV_LAYOUTS[0][1]]
+    parse_planner_csv(raw, path, own[0], key, expected_rows, empty)  # raises its header message
+    raise AssertionError("unreachable")  # pragma: no cover
