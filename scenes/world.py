@@ -223,6 +223,12 @@ def _keep_checker(key, geometry, checker):
         _KEPT_CHECKERS.popitem(last=False)
 
 
+def _rounded(v):
+    """A vector for messages: rounded to the micrometre (a float32 mesh's ``-0.1`` is printed
+    ``-0.1``, not ``-0.10000000149011612``)."""
+    return [round(float(x), 6) + 0.0 for x in np.asarray(v, dtype=np.float64).reshape(-1)]
+
+
 def _check_world(scenario, take_kept):
     geometry = build_scene(scenario.scene)
     bounds = scenario_bounds(scenario, geometry)
@@ -250,7 +256,7 @@ def _check_world(scenario, take_kept):
         p = np.asarray(pose.position, dtype=np.float64)
         if not checker.in_bounds(p)[0]:
             raise ScenarioError(f"{key}.position",
-                                f"outside the bounds {bounds[0].tolist()} .. {bounds[1].tolist()}, got {list(pose.position)}")
+                                f"outside the bounds {_rounded(bounds[0])} .. {_rounded(bounds[1])}, got {list(pose.position)}")
         if checker.inside_mesh_solid(p)[0]:
             ms = checker.mesh_solids
             k = ms.component_of(p)
@@ -486,8 +492,8 @@ def tiled_field_of(scenario, world):
                             f"{describe_input(key, given)}; rebuild it for this scenario: python -m planner "
                             "build-field SCENARIO --overwrite")  # fmt: skip
     if np.any(lo < tiled.lower - 1e-9) or np.any(hi > tiled.upper + 1e-9):
-        raise ScenarioError("field.lower", f"the planning box {lo.tolist()} .. {hi.tolist()} is not inside the tiled "
-                            f"field {path} ({tiled.lower.tolist()} .. {tiled.upper.tolist()})")  # fmt: skip
+        raise ScenarioError("field.lower", f"the planning box {_rounded(lo)} .. {_rounded(hi)} is not inside the tiled "
+                            f"field {path} ({_rounded(tiled.lower)} .. {_rounded(tiled.upper)})")  # fmt: skip
     try:
         return tiled.subfield(lo, hi, name="field.lower/upper")
     except ValueError as exc:

@@ -6,12 +6,26 @@ import json
 
 import numpy as np
 
-__all__ = ["parse_planner_csv", "parse_result_json", "parse_poses_csv", "PoseColumns", "POSE_CSV_LAYOUTS"]
+__all__ = ["parse_planner_csv", "parse_result_json", "parse_poses_csv", "PoseColumns", "POSE_CSV_LAYOUTS",
+           "PATH_COLUMNS", "TRAJECTORY_COLUMNS"]
+
+#: ``path.csv`` columns: the position ``x y z`` (m, world frame), the camera attitude
+#: ``R_world_cam`` and the body attitude ``R_world_body`` as unit quaternions, scalar first
+#: (``cam_qw cam_qx cam_qy cam_qz``, ``body_qw ...``: the order of ``field.rotations``, COLMAP
+#: and EuRoC; TUM, ROS and scipy write ``qx qy qz qw``, which ``planner export`` converts to),
+#: and the objective metric at the pose (``information``).
+PATH_COLUMNS = ("x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz", "body_qw", "body_qx", "body_qy", "body_qz",
+                "information")
+#: ``trajectory.csv`` columns: the time ``t`` (s) then those of :data:`PATH_COLUMNS`.
+TRAJECTORY_COLUMNS = ("t",) + PATH_COLUMNS
 
 #: The header layouts of the pose files the planner writes and reads, newest first:
 #: ``(file name, columns, canonical name of each column)``. The canonical names are those of
 #: the newest layout; an older header is read under them (``qw`` -> ``cam_qw``, ``bw`` -> ``body_qw``).
 POSE_CSV_LAYOUTS = (
+    ("path.csv", PATH_COLUMNS, PATH_COLUMNS),
+    ("trajectory.csv", TRAJECTORY_COLUMNS, TRAJECTORY_COLUMNS),
+    # before the frame-named columns:
     ("path.csv", ("x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"),
      ("x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz", "body_qw", "body_qx", "body_qy", "body_qz",
       "information")),

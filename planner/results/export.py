@@ -13,9 +13,11 @@ A result folder of ``python -m planner run`` (``path.csv``) or ``python -m plann
   on ``/plan/poses``, stamped at its time, all with the header ``frame_id`` (default ``map``).
 
 Poses are in the scenario's world frame (the map). ``frame="body"`` (the default) exports the
-robot body's pose ``R_world_body`` (``path.csv``'s ``bw bx by bz``; for a trajectory
-``R_world_cam R_body_cam^T`` with the scenario's camera mounting), ``frame="camera"`` the camera's
-``R_world_cam`` (``qw qx qy qz`` of both CSV files). Timestamps of a trajectory are its own ``t``;
+robot body's pose ``R_world_body`` (the ``body_qw body_qx body_qy body_qz`` columns of both CSV
+files; for a ``trajectory.csv`` written before it had them, ``R_world_cam R_body_cam^T`` with the
+scenario's camera mounting), ``frame="camera"`` the camera's ``R_world_cam`` (``cam_qw cam_qx
+cam_qy cam_qz``). The CSV files are scalar first (``w x y z``); TUM and ROS are scalar last
+(``x y z w``): the export converts. Timestamps of a trajectory are its own ``t``;
 a planned path has none, so it is timed at a constant speed: each segment takes
 ``max(length / speed, rotation angle / angular_speed)`` (defaults :data:`DEFAULT_SPEED`,
 :data:`DEFAULT_ANGULAR_SPEED`); a pose that repeats the previous one (no time between them) is
@@ -48,7 +50,7 @@ from field.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, wxyz_to_xy
 from field.safe_io import read_bounded
 
 from .. import limits
-from .csvio import parse_planner_csv, parse_result_json
+from .csvio import parse_poses_csv, parse_result_json
 
 __all__ = ["FORMATS", "FRAMES", "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_FRAME", "DEFAULT_FRAME_ID",
            "DEFAULT_OUT", "EXPORT_MARKER", "EUROC_HEADER", "ExportPoses", "read_poses", "export_result",
@@ -79,8 +81,6 @@ PATH_TOPIC, POSES_TOPIC = "/plan", "/plan/poses"
 
 _BAG_MARKER_KEY = "fisher_field_planner_export"
 _FRAME_ID_RE = re.compile(r"^[A-Za-z0-9_./-]{1,256}$")
-_PATH_COLUMNS = ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"]
-_TRAJECTORY_COLUMNS = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
 _UNIT_TOL = 1e-3  # the quaternion norm tolerance of planner.evaluation.evaluate.read_path_csv
 _MAX_NS = 2**63 - 1
 
@@ -240,9 +240,9 @@ def read_poses(result_dir, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED, angular_spe
     meta = _read_meta(d)
     files = meta["files"]
     if "trajectory.csv" in files:
-        kind, name, columns, count_key = "trajectory", "trajectory.csv", _TRAJECTORY_COLUMNS, "n_samples"
+        kind, name, count_key = "trajectory", "trajectory.csv", "n_samples"
     elif "path.csv" in files:
-        kind, name, columns, count_key = "plan", "path.csv", _PATH_COLUMNS, "n_poses"
+        kind, name, count_key = "plan", "path.csv", "n_poses"
     else:
         raise ValueError(f"result_dir: {d / 'result.json'} lists neither path.csv nor trajectory.csv "
                          "(not a result folder of `python -m planner run` or `optimize`)")  # fmt: skip
@@ -254,23 +254,25 @@ def read_poses(result_dir, frame=DEFAULT_FRAME, speed=DEFAULT_SPEED, angular_spe
         raise ValueError(f"result_dir: {d / 'result.json'}: {expected} poses, more than the export limit "
                          f"{limits.MAX_EXPORT_POSES}")  # fmt: skip
     path = d / name
-    a = parse_planner_csv(_checked_bytes(meta, d, name), path, columns, "result_dir", expected)
+    cols = parse_poses_csv(_checked_bytes(meta, d, name), path, "result_dir", expected)
     # the scenario is checked too (an edited folder is refused as a whole); a trajectory's body frame needs it
     scenario_raw = _checked_bytes(meta, d, "scenario.yaml") if "scenario.yaml" in files else None
+    positions = _positions(cols.positions, path)
+    q_cam = _unit_quaternions(cols.quaternions("cam"), path, "camera")
+    q_body = cols.quaternions("body")
+    q_body = None if q_body is None else _unit_quaternions(q_body, path, "body")
     if kind == "plan":
-        positions = _positions(a[:, 0:3], path)
-        q_cam = _unit_quaternions(a[:, 3:7], path, "camera")
-        q_body = _unit_quaternions(a[:, 7:11], path, "body")
         t, keep = _path_times(positions, q_cam, speed, angular_speed)
         positions, q = positions[keep], (q_body if frame == "body" else q_cam)[keep]
         timing = f"planned path timed at {speed:g} m/s and {angular_speed:g} rad/s"
     else:
-        t = a[:, 0]
+        t = cols["t"]
         if not np.isfinite(t).all() or (len(t) > 1 and not np.all(np.diff(t) > 0)):
             raise ValueError(f"result_dir: {path}: the times t must be finite and strictly increasing")
-        positions = _positions(a[:, 1:4], path)
-        q = _unit_quaternions(a[:, 4:8], path, "camera")
-        if frame == "body":
+        q = q_cam
+        if frame == "body" and q_body is not None:
+            q = q_body
+        elif frame == "body":  # a trajectory.csv of before the body columns
             R = quat_wxyz_to_matrix(q) @ _mount(scenario_raw, d).T  # R_world_body = R_world_cam R_body_cam^T
             q = matrix_to_quat_wxyz(R).reshape(-1, 4)
         timing = "trajectory times"

@@ -13,10 +13,27 @@ import numpy as np
 from field.atomic import atomic_write
 from field.rotations import matrix_to_quat_wxyz
 
+from .csvio import PATH_COLUMNS
 from .outfolder import OutFolderState, check_out_folder, folder_lock, out_folder, write_run_folder
 
 __all__ = ["PlanResult", "PlotContext", "atomic_write_bytes", "check_out_folder", "folder_lock", "out_folder",
-           "write_run_folder", "OutFolderState"]
+           "write_run_folder", "OutFolderState", "information_text"]
+
+
+def information_text(metric, value):
+    """``value`` of the information ``metric`` for people: 4 significant digits; ``n/a`` when
+    not finite; a negative value of a metric that cannot be negative (``field.metrics.Metric.nonnegative``:
+    it comes from the negative lobe of the field's smooth visibility model, not from the
+    landmarks) as ``0 (negative: the visibility model's lobe)``."""
+    from field.metrics import METRICS
+
+    v = float(value)
+    if not math.isfinite(v):
+        return "n/a"
+    m = METRICS.get(metric)
+    if v < 0 and m is not None and m.nonnegative:
+        return "0 (negative: the visibility model's lobe)"
+    return f"{v:.4g}"
 
 
 @dataclass(frozen=True)
@@ -135,7 +152,8 @@ class PlanResult:
             return (
                 f"{self.name or 'plan'}: solved by {self.planner} in {self.planning_time:.2f} s, "
                 f"{self.iterations} iterations, length {self.path_length:.2f} m, cost {self.cost:.3f}, "
-                f"{self.metric} min {self.information_min:.4g} mean {self.information_mean:.4g} (seed {self.seed})"
+                f"{self.metric} min {information_text(self.metric, self.information_min)} mean "
+                f"{information_text(self.metric, self.information_mean)} (seed {self.seed})"
             )
         return f"{self.name or 'plan'}: not solved ({self.status}): {self.message} (seed {self.seed})"
 
@@ -160,11 +178,12 @@ class PlanResult:
         return out
 
     def path_csv(self):
-        """CSV text: ``x y z`` (m), camera quaternion ``qw qx qy qz`` (R_world_cam, scalar
-        first), body quaternion ``bw bx by bz``, ``information``."""
+        """CSV text, the columns :data:`planner.results.csvio.PATH_COLUMNS`: ``x y z`` (m), the
+        camera quaternion ``cam_qw cam_qx cam_qy cam_qz`` (R_world_cam, scalar first), the body
+        quaternion ``body_qw body_qx body_qy body_qz`` (R_world_body), ``information``."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz", "information"])
+        w.writerow(PATH_COLUMNS)
         if len(self.positions):
             qc = matrix_to_quat_wxyz(self.rotations).reshape(-1, 4)
             qb = matrix_to_quat_wxyz(self.body_rotations).reshape(-1, 4)

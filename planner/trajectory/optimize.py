@@ -67,6 +67,7 @@ from ..results.result import (
     check_out_folder,
     draw_path_top_view,
     draw_scene_top_view,
+    information_text,
     out_folder,
     render_picture,
     top_view_png,
@@ -504,8 +505,9 @@ class TrajectoryResult:
             return (head + f"optimized ({self.init} init, {self.backend}) in {total:.2f} s (setup {setup:.2f} s, "
                     f"L-BFGS-B {self.optimization_time:.2f} s, checks {self.stats.get('postprocess_time', 0.0):.2f} s), "
                     f"{self.iterations} iterations, length {self.path_length:.2f} m, duration {self.duration:.2f} s, "
-                    f"max speed {self.max_speed:.2f} m/s, {self.metric} min {self.information_min:.4g} "
-                    f"(initial {self.initial_information_min:.4g}) (seed {self.seed})")
+                    f"max speed {self.max_speed:.2f} m/s, {self.metric} min "
+                    f"{information_text(self.metric, self.information_min)} (initial "
+                    f"{information_text(self.metric, self.initial_information_min)}) (seed {self.seed})")
         return head + f"not solved ({self.status}): {self.message} (seed {self.seed})"
 
     def to_dict(self):
@@ -523,14 +525,19 @@ class TrajectoryResult:
         return out
 
     def trajectory_csv(self):
-        """CSV text: ``t`` s, ``x y z`` m, ``qw qx qy qz`` (R_world_cam, scalar first)."""
+        """CSV text, the columns :data:`planner.results.csvio.TRAJECTORY_COLUMNS`: ``t`` s, then
+        those of ``path.csv`` (``x y z`` m, ``cam_q*`` R_world_cam and ``body_q*`` R_world_body,
+        scalar first, ``information``)."""
+        from ..results.csvio import TRAJECTORY_COLUMNS
+
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["t", "x", "y", "z", "qw", "qx", "qy", "qz"])
+        w.writerow(TRAJECTORY_COLUMNS)
         if len(self.positions):
             q = matrix_to_quat_wxyz(self.rotations).reshape(-1, 4)
-            for t, p, a in zip(self.times, self.positions, q):
-                w.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in p), *(f"{v:.9g}" for v in a)])
+            qb = matrix_to_quat_wxyz(self.body_rotations).reshape(-1, 4)
+            for t, p, a, b, m in zip(self.times, self.positions, q, qb, self.information):
+                w.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in (*p, *a, *b, m))])
         return buf.getvalue()
 
     def render_png(self, dpi=110):

@@ -132,7 +132,8 @@ def test_path_timing_turns_and_repeated_poses(tmp_path):
 @pytest.mark.parametrize("frame", ["body", "camera"])
 def test_plan_as_tum_and_euroc_read_back_by_evo(plan_folder, tmp_path, frame):
     header, a = _csv(plan_folder / "path.csv")
-    assert header[:11] == ["x", "y", "z", "qw", "qx", "qy", "qz", "bw", "bx", "by", "bz"]
+    assert header[:11] == ["x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz", "body_qw", "body_qx", "body_qy",
+                           "body_qz"]  # fmt: skip
     want_q = a[:, 7:11] if frame == "body" else a[:, 3:7]
     want_t = _path_times(a)
     assert len(a) >= 2 and np.all(np.diff(want_t) > 0)
@@ -155,7 +156,8 @@ def test_trajectory_body_and_camera_frames_read_back_by_evo(trajectory, tmp_path
     out, poses = export_result(d, "tum", out=tmp_path / "t.tum", frame="camera")
     assert poses.kind == "trajectory"
     header, a = _csv(d / "trajectory.csv")
-    assert header == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] and len(a) == len(tr.times)
+    assert header == ["t", "x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz", "body_qw", "body_qx", "body_qy",
+                      "body_qz", "information"] and len(a) == len(tr.times)  # fmt: skip
     cam = file_interface.read_tum_trajectory_file(str(out))
     np.testing.assert_allclose(cam.timestamps, a[:, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(cam.positions_xyz, a[:, 1:4], rtol=0, atol=1e-9)

@@ -379,7 +379,8 @@ def test_save_writes_files_atomically(toy, tmp_path):
     assert data["path_length"] == pytest.approx(r.path_length) and data["versions"]["ompl"]
     assert data["cost_trace"]["columns"] == ["elapsed_s", "iterations", "best_cost"]
     rows = (out / "path.csv").read_text().strip().splitlines()
-    assert rows[0].startswith("x,y,z,qw,qx,qy,qz") and len(rows) == len(r.positions) + 1
+    assert rows[0] == "x,y,z,cam_qw,cam_qx,cam_qy,cam_qz,body_qw,body_qx,body_qy,body_qz,information"
+    assert len(rows) == len(r.positions) + 1
     vals = np.array([list(map(float, row.split(","))) for row in rows[1:]])
     np.testing.assert_allclose(vals[:, :3], r.positions, atol=1e-7)
     np.testing.assert_allclose(quat_wxyz_to_matrix(vals[:, 3:7]), r.rotations, atol=1e-7)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from field.rotations import yaw_to_matrix
+from field.rotations import quat_wxyz_to_matrix, yaw_to_matrix
 from planner.api import example_scenarios, load
 from planner.api import world_and_field as _world_and_field
 from planner.cli import main
@@ -249,9 +249,12 @@ def test_room_end_to_end_and_save(tmp_path):
         assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest
     assert meta["solved"] and meta["run_id"] and set(meta["cost"]) >= {"smoothness", "information", "collision"}
     rows = list(csv.reader(io.StringIO((out / "trajectory.csv").read_text())))
-    assert rows[0] == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] and len(rows) == len(r.times) + 1
-    q = np.array(rows[1:], dtype=float)[:, 4:]
-    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-7)
+    assert rows[0] == ["t", "x", "y", "z", "cam_qw", "cam_qx", "cam_qy", "cam_qz", "body_qw", "body_qx", "body_qy",
+                       "body_qz", "information"] and len(rows) == len(r.times) + 1  # fmt: skip
+    a = np.array(rows[1:], dtype=float)
+    assert np.allclose(np.linalg.norm(a[:, 4:8], axis=1), 1.0, atol=1e-7)
+    np.testing.assert_allclose(quat_wxyz_to_matrix(a[:, 8:12]), r.body_rotations, atol=1e-7)  # the body attitude
+    np.testing.assert_allclose(a[:, 12], r.information, rtol=1e-8)
 
 
 def test_cli_exit_codes(tmp_path, capsys):
