@@ -7,17 +7,22 @@ error) or a scenario (YAML path, example name or ``scenes.Scenario``) and writes
 unless ``out_path`` is given). The page inlines plotly.js (no CDN, no server) and shows, each
 layer switchable from the legend:
 
-- the scene mesh (semi-transparent, without its ceiling; textured faces tinted), the landmarks coloured by surface
-  label, and the landmarks the camera sees at the pose selected with the slider;
+- the scene mesh (semi-transparent; textured faces tinted; its ceiling a layer of its own, off
+  until clicked: :func:`_split_ceiling`), the landmarks coloured by surface label, and the
+  landmarks the camera sees at the pose selected with the slider;
 - the path coloured by the plan's information metric, with camera frustums (the scenario
-  camera's image rectangle, or for a cone camera the square image inscribed in the cone, out
-  to ``camera.max_range``) every so often;
+  camera's image rectangle, or for a cone camera the square image inscribed in the cone) every
+  so often, drawn :data:`FRUSTUM_SCENE_FRACTION` of the bounds' diagonal long (clamped to
+  :data:`FRUSTUM_MIN_M` .. :data:`FRUSTUM_MAX_M` and to ``camera.max_range``); the frustum of
+  the selected pose reaches ``camera.max_range``;
 - a slider over the path (for a bare scenario: over start and goal) that moves a frustum and
   tells the pose's metric, the number of landmarks seen and, after ``evaluate``, the
   localization error there;
 - the field: one horizontal voxel layer (the best-view metric per cell, ``field.best_view``;
   cells inside solids left out) with the best view directions as arrows (the paper's Fig. 3
-  in 3D);
+  in 3D), off until its legend entry is clicked (it would hide the path). When the field
+  shows the path's metric, both layers share one colour scale (the same colours, ``cmin`` and
+  ``cmax``: :func:`_shared_colour_range`);
 - start, goal, a legend, colour bars, axes in metres.
 
 Which landmarks a pose sees is the localization simulation's camera
@@ -65,6 +70,15 @@ log = logging.getLogger(__name__)
 VIEW_FILE = "view.html"
 #: Frustum length (m) drawn for a camera without ``max_range``.
 UNLIMITED_RANGE_FRUSTUM_M = 1.0
+#: Length of the frustums along the path, as a fraction of the bounds' diagonal (a 12 m room: 0.6 m).
+FRUSTUM_SCENE_FRACTION = 0.05
+#: Shortest and longest frustum (m) along the path (never longer than ``camera.max_range``).
+FRUSTUM_MIN_M, FRUSTUM_MAX_M = 0.2, 2.0
+#: A face is horizontal (a ceiling candidate) when its normal is within about 25 deg of vertical.
+CEILING_NORMAL_Z = 0.9
+#: Ceiling faces: horizontal faces in this top fraction of the bounds' height, or (a loaded mesh,
+#: whose planning bounds may end below or above its ceiling) of the mesh's own height.
+CEILING_TOP_FRACTION = 0.05
 #: Coordinates written to the page are rounded to this many decimals (m): 1 mm.
 COORD_DECIMALS = 3
 #: Characters a scenario name may keep in the default file name (others become ``_``).
@@ -150,6 +164,9 @@ class ViewData:
     field_z : float or None, m; field_metric : str or None; field_stride : int
     evaluated_positions, evaluated_error : (S, 3), (S,) or None: ``localization.json``'s poses
     summary : dict (``result.json`` headline values, empty for a scenario)
+    ceiling_triangles : (C, 3, 3) float64: the ceiling's triangles (a layer off by default)
+    pose_frustum_corners : (4, 3) float64 or None: the selected pose's frustum corners (at the
+        camera's range; None: ``frustum_corners``)
     """
 
     name: str
@@ -186,6 +203,8 @@ class ViewData:
     evaluated_positions: np.ndarray | None
     evaluated_error: np.ndarray | None
     summary: dict
+    ceiling_triangles: np.ndarray = None
+    pose_frustum_corners: np.ndarray | None = None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -406,11 +425,14 @@ def _load_source(source):
 # ------------------------------------------------------------------------------------------------
 
 
-def frustum_corners(camera):
+def frustum_corners(camera, length=None):
     """(4, 3) float64: the four image-corner rays of a ``field.PinholeCamera`` in the camera
-    frame (+z = optical axis), each scaled to the drawn range (``camera.max_range``, or
-    :data:`UNLIMITED_RANGE_FRUSTUM_M`); range is Euclidean, so the corners lie on that sphere."""
+    frame (+z = optical axis), each scaled to the drawn range (``length`` m, else
+    ``camera.max_range``, else :data:`UNLIMITED_RANGE_FRUSTUM_M`); range is Euclidean, so the
+    corners lie on that sphere."""
     rng = camera.max_range if camera.max_range is not None else UNLIMITED_RANGE_FRUSTUM_M
+    if length is not None:
+        rng = float(length)
     uv = np.array([[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]])
     d = np.column_stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(4)])
     return float(rng) * d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -522,7 +544,8 @@ def view_data(source, *, budget=None, z=None, field=True):
         metric = field_metric
 
     camera = localization_camera(scenario)
-    corners = frustum_corners(camera)
+    pose_corners = frustum_corners(camera)
+    corners = frustum_corners(camera, path_frustum_length(world.bounds, camera.max_range))
     K = len(t)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(t, axis=0), axis=1))]) if K else np.zeros(0)
 
@@ -553,11 +576,8 @@ def view_data(source, *, budget=None, z=None, field=True):
 
     tris = np.asarray(world.mesh.triangles, dtype=np.float64)
     textured = np.asarray(world.textured, dtype=bool)
-    # the ceiling (horizontal faces in the top 5 % of the bounds) would hide the inside from above
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    horiz = np.abs(n[:, 2]) > 0.9 * np.linalg.norm(n, axis=1)
-    lo_b, hi_b = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
-    ceiling = horiz & (tris[:, :, 2].mean(axis=1) >= hi_b[2] - 0.05 * (hi_b[2] - lo_b[2]))
+    ceiling = _split_ceiling(tris, world.bounds, loaded_mesh=not world.geometry.solids_cover_mesh)
+    ceiling_tris = tris[ceiling][_even_subset(int(ceiling.sum()), budget.max_triangles)]
     tris, textured = tris[~ceiling], textured[~ceiling]
     keep = _even_subset(len(tris), budget.max_triangles)
     if len(keep) < len(tris):
@@ -590,8 +610,34 @@ def view_data(source, *, budget=None, z=None, field=True):
         seen=seen, pose_error=pose_error, pose_status=pose_status, frustum_index=frustum_index,
         frustum_corners=corners, field_positions=fp, field_axes=fa, field_value=fv, field_z=fz,
         field_metric=field_metric, field_stride=fstride, evaluated_positions=ev_pos, evaluated_error=ev_err,
-        summary=summary,
+        summary=summary, ceiling_triangles=ceiling_tris, pose_frustum_corners=pose_corners,
     )  # fmt: skip
+
+
+def path_frustum_length(bounds, max_range=None):
+    """Length (m) of the frustums drawn along the path: :data:`FRUSTUM_SCENE_FRACTION` of the
+    diagonal of ``bounds`` ((2, 3) m), clamped to :data:`FRUSTUM_MIN_M` .. :data:`FRUSTUM_MAX_M`
+    and to ``max_range`` (m, None: no cap)."""
+    lo, hi = np.asarray(bounds, dtype=np.float64)
+    length = float(np.clip(FRUSTUM_SCENE_FRACTION * np.linalg.norm(hi - lo), FRUSTUM_MIN_M, FRUSTUM_MAX_M))
+    return min(length, float(max_range)) if max_range is not None else length
+
+
+def _split_ceiling(tris, bounds, loaded_mesh):
+    """(T,) bool: the ceiling's triangles of ``tris`` (T, 3, 3) m: horizontal faces
+    (:data:`CEILING_NORMAL_Z`) whose centre lies in the top :data:`CEILING_TOP_FRACTION` of the
+    bounds' height or above it, or (``loaded_mesh``) in that top fraction of the mesh's own height."""
+    if not len(tris):
+        return np.zeros(0, dtype=bool)
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    horiz = np.abs(n[:, 2]) > CEILING_NORMAL_Z * np.linalg.norm(n, axis=1)
+    lo_b, hi_b = np.asarray(bounds[0], dtype=np.float64), np.asarray(bounds[1], dtype=np.float64)
+    zc = tris[:, :, 2].mean(axis=1)
+    top = zc >= hi_b[2] - CEILING_TOP_FRACTION * (hi_b[2] - lo_b[2])
+    if loaded_mesh:
+        z_lo, z_hi = float(tris[:, :, 2].min()), float(tris[:, :, 2].max())
+        top |= zc >= z_hi - CEILING_TOP_FRACTION * (z_hi - z_lo)
+    return horiz & top
 
 
 # ------------------------------------------------------------------------------------------------
@@ -651,7 +697,17 @@ def build_figure(data, budget=None):
     budget = ViewBudget() if budget is None else budget
     traces = []
 
-    # scene mesh
+    # scene mesh, then its ceiling (a layer off until clicked: it hides the inside from above)
+    ceiling = data.ceiling_triangles if data.ceiling_triangles is not None else np.zeros((0, 3, 3))
+    if len(ceiling):
+        flat = ceiling.reshape(-1, 3)
+        n = len(ceiling)
+        traces.append(go.Mesh3d(
+            x=_r(flat[:, 0]), y=_r(flat[:, 1]), z=_r(flat[:, 2]), i=list(range(0, 3 * n, 3)),
+            j=list(range(1, 3 * n, 3)), k=list(range(2, 3 * n, 3)), color="rgb(170,170,180)", opacity=0.3,
+            flatshading=True, name="ceiling", showlegend=True, hoverinfo="skip", showscale=False,
+            visible="legendonly",
+        ))  # fmt: skip
     tri = data.triangles
     if len(tri):
         flat = tri.reshape(-1, 3)
@@ -679,14 +735,17 @@ def build_figure(data, budget=None):
     # path coloured by information (every user string through _esc: plotly reads its pseudo-HTML)
     metric, field_metric = _esc(data.metric), _esc(data.field_metric)
     K = len(data.positions)
-    if data.kind == "result" and K >= 2:
-        pi = _even_subset(K, budget.max_path_points)
+    has_path = data.kind == "result" and K >= 2
+    pi = _even_subset(K, budget.max_path_points)
+    shared = _shared_colour_range(data, pi) if has_path else None
+    if has_path:
         p = data.positions[pi]
-        cv, pre = _colour_values(data.information[pi])
+        cv, pre = _colour_values(data.information[pi]) if shared is None else shared["path"]
+        rng = {} if shared is None else dict(cmin=shared["cmin"], cmax=shared["cmax"])
         traces.append(go.Scatter3d(
             x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="lines+markers", name=f"path ({metric})",
-            line=dict(width=7, color=_r(cv), colorscale="Viridis"),
-            marker=dict(size=2.5, color=_r(cv), colorscale="Viridis", showscale=True,
+            line=dict(width=7, color=_r(cv), colorscale="Viridis", **rng),
+            marker=dict(size=2.5, color=_r(cv), colorscale="Viridis", showscale=True, **rng,
                         colorbar=dict(title=dict(text=f"path: {pre}{metric}"), x=1.0, len=0.45, y=0.77)),
             text=[f"{data.arc_length[i]:.2f} m, {metric} {_fmt(data.information[i])}" for i in pi],
             hoverinfo="text",
@@ -721,25 +780,29 @@ def build_figure(data, budget=None):
     # field layer: best-view metric per cell and the best view directions
     if len(data.field_positions):
         fp, fa, fv = data.field_positions, data.field_axes, data.field_value
-        cv, pre = _colour_values(fv)
+        cv, pre = _colour_values(fv) if shared is None else shared["field"]
+        scale = dict(colorscale="Plasma") if shared is None else dict(colorscale="Viridis", cmin=shared["cmin"],
+                                                                         cmax=shared["cmax"])  # fmt: skip
         step = _cell_step(fp)
         vs = 0.8 * step if step > 0 else 0.5
         head = fp + vs * fa
         seg = np.stack([fp, head, np.full_like(fp, np.nan)], axis=1).reshape(-1, 3)
+        # the field layer starts hidden (it would hide the path): one click on its legend entry shows it
         traces.append(go.Scatter3d(
             x=_r(fp[:, 0]), y=_r(fp[:, 1]), z=_r(fp[:, 2]), mode="markers",
             name=f"field at z = {data.field_z:.2f} m ({field_metric}, best view)", legendgroup="field",
-            marker=dict(size=4, symbol="square", color=_r(cv), colorscale="Plasma", opacity=0.8, showscale=True,
+            marker=dict(size=4, symbol="square", color=_r(cv), opacity=0.8, showscale=True, **scale,
                         colorbar=dict(title=dict(text=f"field: {pre}{field_metric}"), x=1.0, len=0.45, y=0.25)),
-            text=[f"{field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text",
+            text=[f"{field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text", visible="legendonly",
         ))  # fmt: skip
         traces.append(go.Scatter3d(
             x=_r(seg[:, 0]), y=_r(seg[:, 1]), z=_r(seg[:, 2]), mode="lines", name="best view directions",
-            legendgroup="field", line=dict(width=3, color="rgb(60,20,90)"), hoverinfo="skip",
+            legendgroup="field", line=dict(width=3, color="rgb(60,20,90)"), hoverinfo="skip", visible="legendonly",
         ))  # fmt: skip
         traces.append(go.Scatter3d(
             x=_r(head[:, 0]), y=_r(head[:, 1]), z=_r(head[:, 2]), mode="markers", name="best view (arrow heads)",
             legendgroup="field", showlegend=False, marker=dict(size=2, color="rgb(60,20,90)"), hoverinfo="skip",
+            visible="legendonly",
         ))  # fmt: skip
 
     # start, goal
@@ -751,7 +814,8 @@ def build_figure(data, budget=None):
     # the selected pose: frustum and landmarks seen (updated by the slider)
     steps_frustum, steps_seen = [], []
     for j, k in enumerate(data.pose_index):
-        fl = frustum_lines(data.positions[k], data.rotations[k], data.frustum_corners)
+        fl = frustum_lines(data.positions[k], data.rotations[k], data.frustum_corners
+                           if data.pose_frustum_corners is None else data.pose_frustum_corners)
         steps_frustum.append((_r(fl[:, 0]), _r(fl[:, 1]), _r(fl[:, 2])))
         s = data.seen[j]
         s = s[_even_subset(len(s), budget.max_seen_landmarks)]
@@ -794,6 +858,25 @@ def build_figure(data, budget=None):
         margin=dict(l=0, r=0, t=70, b=40), paper_bgcolor="white", uirevision="keep",
     )  # fmt: skip
     return fig
+
+
+def _shared_colour_range(data, path_index):
+    """One colour scale for the path and the field layer when they show the same metric (and
+    the field is drawn): ``{"path": (values, prefix), "field": (values, prefix), "cmin", "cmax"}``
+    with both value sets on the same scale (log10 for both when the positive values of both
+    together span > 100x) and ``cmin``/``cmax`` over both; None otherwise."""
+    if not len(data.field_positions) or data.field_metric != data.metric:
+        return None
+    path_v = np.asarray(data.information, dtype=np.float64)[path_index]
+    field_v = np.asarray(data.field_value, dtype=np.float64)
+    both, pre = _colour_values(np.concatenate([path_v, field_v]))
+    ok = np.isfinite(np.concatenate([path_v, field_v]))
+    if not ok.any():
+        return None
+    cmin, cmax = float(np.min(both)), float(np.max(both))
+    cmax = cmax if cmax > cmin else cmin + 1.0  # a constant layer still gets a colour scale
+    n = len(path_v)
+    return {"path": (both[:n], pre), "field": (both[n:], pre), "cmin": round(cmin, 6), "cmax": round(cmax, 6)}
 
 
 def render_html(data, budget=None):
