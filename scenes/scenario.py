@@ -968,17 +968,12 @@ def scenario_to_dict(scenario, relative_to=None):
     Parameters
     ----------
     relative_to : str or None
-        Write file paths relative to this folder when they lie inside it (else absolute).
-        None: every path absolute (what a result folder records, so that it reads the same
-        from any working folder and after it is moved). ``field.path`` (relative to the
-        scenario's folder) is resolved and written by the same rule.
+        Write file paths (``field.path`` too) relative to this folder when inside it, else absolute.
     """
-    rel = None if relative_to is None else os.path.abspath(relative_to)
-    out = _spec_to_dict(scenario, rel)
-    if getattr(scenario, "field", None) is not None and scenario.field.path is not None:
-        p = os.path.expanduser(scenario.field.path)
-        p = os.path.normpath(p if os.path.isabs(p) else os.path.join(scenario.base_dir, p))
-        out["field"]["path"] = _dump_value(p, {"kind": "path"}, rel)
+    out = _spec_to_dict(scenario, None if relative_to is None else os.path.abspath(relative_to))
+    if scenario.field.path is not None:  # relative to the scenario's folder: resolved, then as any path
+        p = os.path.normpath(os.path.join(scenario.base_dir, os.path.expanduser(scenario.field.path)))
+        out["field"]["path"] = _dump_value(p, {"kind": "path"}, None if relative_to is None else os.path.abspath(relative_to))
     return out
 
 

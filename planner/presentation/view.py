@@ -8,12 +8,12 @@ unless ``out_path`` is given). The page inlines plotly.js (no CDN, no server) an
 layer switchable from the legend:
 
 - the scene mesh (semi-transparent; textured faces tinted; its ceiling a layer of its own, off
-  until clicked: :func:`_split_ceiling`), the landmarks coloured by surface label, and the
+  until clicked: :func:`planner.presentation.view_layers.split_ceiling`), the landmarks coloured by surface label, and the
   landmarks the camera sees at the pose selected with the slider;
 - the path coloured by the plan's information metric, with camera frustums (the scenario
   camera's image rectangle, or for a cone camera the square image inscribed in the cone) every
-  so often, drawn :data:`FRUSTUM_SCENE_FRACTION` of the bounds' diagonal long (clamped to
-  :data:`FRUSTUM_MIN_M` .. :data:`FRUSTUM_MAX_M` and to ``camera.max_range``); the frustum of
+  so often, drawn 5 % of the bounds' diagonal long (clamped to 0.2 .. 2 m and to
+  ``camera.max_range``: :mod:`planner.presentation.view_layers`); the frustum of
   the selected pose reaches ``camera.max_range``;
 - a slider over the path (for a bare scenario: over start and goal) that moves a frustum and
   tells the pose's metric, the number of landmarks seen and, after ``evaluate``, the
@@ -61,6 +61,8 @@ import numpy as np
 
 from field.atomic import atomic_write
 
+from .view_layers import FRUSTUM_MAX_M, FRUSTUM_MIN_M, path_frustum_length, split_ceiling  # noqa: F401
+
 __all__ = ["ViewBudget", "ViewData", "view_data", "build_figure", "render_html", "write_view", "add_view", "default_out_path",
            "find_browser", "run_browser", "screenshot", "frustum_corners", "frustum_lines", "VIEW_FILE"]
 
@@ -70,15 +72,6 @@ log = logging.getLogger(__name__)
 VIEW_FILE = "view.html"
 #: Frustum length (m) drawn for a camera without ``max_range``.
 UNLIMITED_RANGE_FRUSTUM_M = 1.0
-#: Length of the frustums along the path, as a fraction of the bounds' diagonal (a 12 m room: 0.6 m).
-FRUSTUM_SCENE_FRACTION = 0.05
-#: Shortest and longest frustum (m) along the path (never longer than ``camera.max_range``).
-FRUSTUM_MIN_M, FRUSTUM_MAX_M = 0.2, 2.0
-#: A face is horizontal (a ceiling candidate) when its normal is within about 25 deg of vertical.
-CEILING_NORMAL_Z = 0.9
-#: Ceiling faces: horizontal faces in this top fraction of the bounds' height, or (a loaded mesh,
-#: whose planning bounds may end below or above its ceiling) of the mesh's own height.
-CEILING_TOP_FRACTION = 0.05
 #: Coordinates written to the page are rounded to this many decimals (m): 1 mm.
 COORD_DECIMALS = 3
 #: Characters a scenario name may keep in the default file name (others become ``_``).
@@ -576,7 +569,7 @@ def view_data(source, *, budget=None, z=None, field=True):
 
     tris = np.asarray(world.mesh.triangles, dtype=np.float64)
     textured = np.asarray(world.textured, dtype=bool)
-    ceiling = _split_ceiling(tris, world.bounds, loaded_mesh=not world.geometry.solids_cover_mesh)
+    ceiling = split_ceiling(tris, world.bounds, loaded_mesh=not world.geometry.solids_cover_mesh)
     ceiling_tris = tris[ceiling][_even_subset(int(ceiling.sum()), budget.max_triangles)]
     tris, textured = tris[~ceiling], textured[~ceiling]
     keep = _even_subset(len(tris), budget.max_triangles)
@@ -612,32 +605,6 @@ def view_data(source, *, budget=None, z=None, field=True):
         field_metric=field_metric, field_stride=fstride, evaluated_positions=ev_pos, evaluated_error=ev_err,
         summary=summary, ceiling_triangles=ceiling_tris, pose_frustum_corners=pose_corners,
     )  # fmt: skip
-
-
-def path_frustum_length(bounds, max_range=None):
-    """Length (m) of the frustums drawn along the path: :data:`FRUSTUM_SCENE_FRACTION` of the
-    diagonal of ``bounds`` ((2, 3) m), clamped to :data:`FRUSTUM_MIN_M` .. :data:`FRUSTUM_MAX_M`
-    and to ``max_range`` (m, None: no cap)."""
-    lo, hi = np.asarray(bounds, dtype=np.float64)
-    length = float(np.clip(FRUSTUM_SCENE_FRACTION * np.linalg.norm(hi - lo), FRUSTUM_MIN_M, FRUSTUM_MAX_M))
-    return min(length, float(max_range)) if max_range is not None else length
-
-
-def _split_ceiling(tris, bounds, loaded_mesh):
-    """(T,) bool: the ceiling's triangles of ``tris`` (T, 3, 3) m: horizontal faces
-    (:data:`CEILING_NORMAL_Z`) whose centre lies in the top :data:`CEILING_TOP_FRACTION` of the
-    bounds' height or above it, or (``loaded_mesh``) in that top fraction of the mesh's own height."""
-    if not len(tris):
-        return np.zeros(0, dtype=bool)
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    horiz = np.abs(n[:, 2]) > CEILING_NORMAL_Z * np.linalg.norm(n, axis=1)
-    lo_b, hi_b = np.asarray(bounds[0], dtype=np.float64), np.asarray(bounds[1], dtype=np.float64)
-    zc = tris[:, :, 2].mean(axis=1)
-    top = zc >= hi_b[2] - CEILING_TOP_FRACTION * (hi_b[2] - lo_b[2])
-    if loaded_mesh:
-        z_lo, z_hi = float(tris[:, :, 2].min()), float(tris[:, :, 2].max())
-        top |= zc >= z_hi - CEILING_TOP_FRACTION * (z_hi - z_lo)
-    return horiz & top
 
 
 # ------------------------------------------------------------------------------------------------
