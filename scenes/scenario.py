@@ -51,8 +51,8 @@ from .builtin import BUILTIN_SCENES
 from .collision import ROBOT_SHAPES
 from .errors import ScenarioError
 from .frozen import FrozenDict
+from .schema import dump_value, parse_spec, spec_to_dict
 from .schema import number as _number
-from .schema import parse_spec, spec_to_dict
 from .schema import spec_field as _f
 from .schema import type_name as _type_name
 from .tolerances import MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
@@ -659,9 +659,13 @@ def scenario_to_dict(scenario, relative_to=None):
     Parameters
     ----------
     relative_to : str or None
-        Write file paths relative to this folder when they lie inside it (else absolute).
+        Write file paths (``field.path`` too) relative to this folder when inside it, else absolute.
     """
-    return spec_to_dict(scenario, None if relative_to is None else os.path.abspath(relative_to))
+    out = spec_to_dict(scenario, None if relative_to is None else os.path.abspath(relative_to))
+    if scenario.field.path is not None:  # relative to the scenario's folder: resolved, then as any path
+        p = os.path.normpath(os.path.join(scenario.base_dir, os.path.expanduser(scenario.field.path)))
+        out["field"]["path"] = dump_value(p, {"kind": "path"}, None if relative_to is None else os.path.abspath(relative_to))
+    return out
 
 
 def dump_scenario(scenario, path):

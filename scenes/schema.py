@@ -221,7 +221,7 @@ def parse_spec(cls, data, path, base_dir):
     return obj
 
 
-def _dump_value(value, m, relative_to):
+def dump_value(value, m, relative_to):
     if value is None:
         return None
     kind = m["kind"]
@@ -243,7 +243,7 @@ def spec_to_dict(obj, relative_to=None):
         if not f.metadata:
             continue
         v = getattr(obj, f.name)
-        out[f.name] = spec_to_dict(v, relative_to) if f.metadata["kind"] == "spec" else _dump_value(v, f.metadata, relative_to)
+        out[f.name] = spec_to_dict(v, relative_to) if f.metadata["kind"] == "spec" else dump_value(v, f.metadata, relative_to)
     return out
 
 

@@ -7,17 +7,22 @@ error) or a scenario (YAML path, example name or ``scenes.Scenario``) and writes
 unless ``out_path`` is given). The page inlines plotly.js (no CDN, no server) and shows, each
 layer switchable from the legend:
 
-- the scene mesh (semi-transparent, without its ceiling; textured faces tinted), the landmarks coloured by surface
-  label, and the landmarks the camera sees at the pose selected with the slider;
+- the scene mesh (semi-transparent; textured faces tinted; its ceiling a layer of its own, off
+  until clicked: :func:`planner.presentation.view_layers.split_ceiling`), the landmarks coloured by surface label, and the
+  landmarks the camera sees at the pose selected with the slider;
 - the path coloured by the plan's information metric, with camera frustums (the scenario
-  camera's image rectangle, or for a cone camera the square image inscribed in the cone, out
-  to ``camera.max_range``) every so often;
+  camera's image rectangle, or for a cone camera the square image inscribed in the cone) every
+  so often, drawn 5 % of the bounds' diagonal long (clamped to 0.2 .. 2 m and to
+  ``camera.max_range``: :mod:`planner.presentation.view_layers`); the frustum of
+  the selected pose reaches ``camera.max_range``;
 - a slider over the path (for a bare scenario: over start and goal) that moves a frustum and
   tells the pose's metric, the number of landmarks seen and, after ``evaluate``, the
   localization error there;
 - the field: one horizontal voxel layer (the best-view metric per cell, ``field.best_view``;
   cells inside solids left out) with the best view directions as arrows (the paper's Fig. 3
-  in 3D);
+  in 3D), off until its legend entry is clicked (it would hide the path). When the field
+  shows the path's metric, both layers share one colour scale (the same colours, ``cmin`` and
+  ``cmax``: :func:`_shared_colour_range`);
 - start, goal, a legend, colour bars, axes in metres.
 
 Which landmarks a pose sees is the localization simulation's camera
@@ -55,6 +60,8 @@ from pathlib import Path
 import numpy as np
 
 from field.atomic import atomic_write
+
+from .view_layers import FRUSTUM_MAX_M, FRUSTUM_MIN_M, path_frustum_length, split_ceiling  # noqa: F401
 
 __all__ = ["ViewBudget", "ViewData", "view_data", "build_figure", "render_html", "write_view", "add_view", "default_out_path",
            "find_browser", "run_browser", "screenshot", "frustum_corners", "frustum_lines", "VIEW_FILE"]
@@ -150,6 +157,9 @@ class ViewData:
     field_z : float or None, m; field_metric : str or None; field_stride : int
     evaluated_positions, evaluated_error : (S, 3), (S,) or None: ``localization.json``'s poses
     summary : dict (``result.json`` headline values, empty for a scenario)
+    ceiling_triangles : (C, 3, 3) float64: the ceiling's triangles (a layer off by default)
+    pose_frustum_corners : (4, 3) float64 or None: the selected pose's frustum corners (at the
+        camera's range; None: ``frustum_corners``)
     """
 
     name: str
@@ -186,6 +196,8 @@ class ViewData:
     evaluated_positions: np.ndarray | None
     evaluated_error: np.ndarray | None
     summary: dict
+    ceiling_triangles: np.ndarray = None
+    pose_frustum_corners: np.ndarray | None = None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -211,41 +223,35 @@ def _esc(s):
 
 
 def _path_information(d, meta, n_poses):
-    """(K,) float64: the ``information`` column of ``d/path.csv`` (NaN where empty), read once
-    more within :data:`planner.limits.MAX_RESULT_FILE_BYTES` and checked against the same
-    SHA-256 as :func:`planner.evaluation.evaluate.read_result_dir` checked (so it is the same file)."""
+    """(K,) float64: the ``information`` column of the folder's pose file (``path.csv``, or
+    ``trajectory.csv`` of ``optimize``; NaN where empty, all NaN for a file without the column),
+    read once more within :data:`planner.limits.MAX_RESULT_FILE_BYTES` and checked against the
+    same SHA-256 as :func:`planner.evaluation.evaluate.read_result_dir` checked (so it is the same file)."""
     import hashlib
 
     from field.safe_io import read_bounded
 
+    from ..evaluation.evaluate import result_pose_file
     from ..limits import MAX_RESULT_FILE_BYTES
+    from ..results.csvio import parse_poses_csv
 
-    path = d / "path.csv"
+    name, _ = result_pose_file(d)
+    path = d / name
     raw = read_bounded(path, "result_dir", MAX_RESULT_FILE_BYTES)
     files = meta.get("files")
-    if files is not None and hashlib.sha256(raw).hexdigest() != files.get("path.csv"):
+    if files is not None and hashlib.sha256(raw).hexdigest() != files.get(name):
         raise ValueError(f"result_dir: {path} does not match result.json (run {meta.get('run_id')}): "
                          "changed while it was read")  # fmt: skip
-    info = []
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"path: {path} is not UTF-8 text (byte {exc.start})") from None
-    for k, line in enumerate(text.splitlines()[1:], start=2):
-        if not line.strip():
-            continue
-        try:
-            info.append(float(line.split(",")[11] or "nan"))
-        except (IndexError, ValueError):
-            raise ValueError(f"path: {path}, line {k}: no information value") from None
+    cols = parse_poses_csv(raw, path, "path")
+    info = cols.get("information", np.full(len(cols["x"]), np.nan))
     if len(info) != n_poses:
         raise ValueError(f"path: {path} holds {len(info)} poses but result.json says {n_poses} (changed while read)")
     return np.asarray(info, dtype=np.float64)
 
 
 #: ``result.json`` keys the page shows, and the types each may hold (None: absent or null).
-_SUMMARY_TYPES = {"planner": (str,), "metric": (str,), "path_length": (int, float), "information_min": (int, float),
-                  "information_mean": (int, float), "seed": (int,)}  # fmt: skip
+_SUMMARY_TYPES = {"planner": (str,), "init": (str,), "metric": (str,), "path_length": (int, float),
+                  "information_min": (int, float), "information_mean": (int, float), "seed": (int,)}  # fmt: skip
 
 
 def _summary(meta, path):
@@ -413,11 +419,14 @@ def _load_source(source):
 # ------------------------------------------------------------------------------------------------
 
 
-def frustum_corners(camera):
+def frustum_corners(camera, length=None):
     """(4, 3) float64: the four image-corner rays of a ``field.PinholeCamera`` in the camera
-    frame (+z = optical axis), each scaled to the drawn range (``camera.max_range``, or
-    :data:`UNLIMITED_RANGE_FRUSTUM_M`); range is Euclidean, so the corners lie on that sphere."""
+    frame (+z = optical axis), each scaled to the drawn range (``length`` m, else
+    ``camera.max_range``, else :data:`UNLIMITED_RANGE_FRUSTUM_M`); range is Euclidean, so the
+    corners lie on that sphere."""
     rng = camera.max_range if camera.max_range is not None else UNLIMITED_RANGE_FRUSTUM_M
+    if length is not None:
+        rng = float(length)
     uv = np.array([[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]])
     d = np.column_stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(4)])
     return float(rng) * d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -529,7 +538,8 @@ def view_data(source, *, budget=None, z=None, field=True):
         metric = field_metric
 
     camera = localization_camera(scenario)
-    corners = frustum_corners(camera)
+    pose_corners = frustum_corners(camera)
+    corners = frustum_corners(camera, path_frustum_length(world.bounds, camera.max_range))
     K = len(t)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(t, axis=0), axis=1))]) if K else np.zeros(0)
 
@@ -560,11 +570,8 @@ def view_data(source, *, budget=None, z=None, field=True):
 
     tris = np.asarray(world.mesh.triangles, dtype=np.float64)
     textured = np.asarray(world.textured, dtype=bool)
-    # the ceiling (horizontal faces in the top 5 % of the bounds) would hide the inside from above
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    horiz = np.abs(n[:, 2]) > 0.9 * np.linalg.norm(n, axis=1)
-    lo_b, hi_b = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
-    ceiling = horiz & (tris[:, :, 2].mean(axis=1) >= hi_b[2] - 0.05 * (hi_b[2] - lo_b[2]))
+    ceiling = split_ceiling(tris, world.bounds, loaded_mesh=not world.geometry.solids_cover_mesh)
+    ceiling_tris = tris[ceiling][_even_subset(int(ceiling.sum()), budget.max_triangles)]
     tris, textured = tris[~ceiling], textured[~ceiling]
     keep = _even_subset(len(tris), budget.max_triangles)
     if len(keep) < len(tris):
@@ -597,7 +604,7 @@ def view_data(source, *, budget=None, z=None, field=True):
         seen=seen, pose_error=pose_error, pose_status=pose_status, frustum_index=frustum_index,
         frustum_corners=corners, field_positions=fp, field_axes=fa, field_value=fv, field_z=fz,
         field_metric=field_metric, field_stride=fstride, evaluated_positions=ev_pos, evaluated_error=ev_err,
-        summary=summary,
+        summary=summary, ceiling_triangles=ceiling_tris, pose_frustum_corners=pose_corners,
     )  # fmt: skip
 
 
@@ -658,7 +665,17 @@ def build_figure(data, budget=None):
     budget = ViewBudget() if budget is None else budget
     traces = []
 
-    # scene mesh
+    # scene mesh, then its ceiling (a layer off until clicked: it hides the inside from above)
+    ceiling = data.ceiling_triangles if data.ceiling_triangles is not None else np.zeros((0, 3, 3))
+    if len(ceiling):
+        flat = ceiling.reshape(-1, 3)
+        n = len(ceiling)
+        traces.append(go.Mesh3d(
+            x=_r(flat[:, 0]), y=_r(flat[:, 1]), z=_r(flat[:, 2]), i=list(range(0, 3 * n, 3)),
+            j=list(range(1, 3 * n, 3)), k=list(range(2, 3 * n, 3)), color="rgb(170,170,180)", opacity=0.3,
+            flatshading=True, name="ceiling", showlegend=True, hoverinfo="skip", showscale=False,
+            visible="legendonly",
+        ))  # fmt: skip
     tri = data.triangles
     if len(tri):
         flat = tri.reshape(-1, 3)
@@ -686,14 +703,17 @@ def build_figure(data, budget=None):
     # path coloured by information (every user string through _esc: plotly reads its pseudo-HTML)
     metric, field_metric = _esc(data.metric), _esc(data.field_metric)
     K = len(data.positions)
-    if data.kind == "result" and K >= 2:
-        pi = _even_subset(K, budget.max_path_points)
+    has_path = data.kind == "result" and K >= 2
+    pi = _even_subset(K, budget.max_path_points)
+    shared = _shared_colour_range(data, pi) if has_path else None
+    if has_path:
         p = data.positions[pi]
-        cv, pre = _colour_values(data.information[pi])
+        cv, pre = _colour_values(data.information[pi]) if shared is None else shared["path"]
+        rng = {} if shared is None else dict(cmin=shared["cmin"], cmax=shared["cmax"])
         traces.append(go.Scatter3d(
             x=_r(p[:, 0]), y=_r(p[:, 1]), z=_r(p[:, 2]), mode="lines+markers", name=f"path ({metric})",
-            line=dict(width=7, color=_r(cv), colorscale="Viridis"),
-            marker=dict(size=2.5, color=_r(cv), colorscale="Viridis", showscale=True,
+            line=dict(width=7, color=_r(cv), colorscale="Viridis", **rng),
+            marker=dict(size=2.5, color=_r(cv), colorscale="Viridis", showscale=True, **rng,
                         colorbar=dict(title=dict(text=f"path: {pre}{metric}"), x=1.0, len=0.45, y=0.77)),
             text=[f"{data.arc_length[i]:.2f} m, {metric} {_fmt(data.information[i])}" for i in pi],
             hoverinfo="text",
@@ -728,25 +748,29 @@ def build_figure(data, budget=None):
     # field layer: best-view metric per cell and the best view directions
     if len(data.field_positions):
         fp, fa, fv = data.field_positions, data.field_axes, data.field_value
-        cv, pre = _colour_values(fv)
+        cv, pre = _colour_values(fv) if shared is None else shared["field"]
+        scale = dict(colorscale="Plasma") if shared is None else dict(colorscale="Viridis", cmin=shared["cmin"],
+                                                                         cmax=shared["cmax"])  # fmt: skip
         step = _cell_step(fp)
         vs = 0.8 * step if step > 0 else 0.5
         head = fp + vs * fa
         seg = np.stack([fp, head, np.full_like(fp, np.nan)], axis=1).reshape(-1, 3)
+        # the field layer starts hidden (it would hide the path): one click on its legend entry shows it
         traces.append(go.Scatter3d(
             x=_r(fp[:, 0]), y=_r(fp[:, 1]), z=_r(fp[:, 2]), mode="markers",
             name=f"field at z = {data.field_z:.2f} m ({field_metric}, best view)", legendgroup="field",
-            marker=dict(size=4, symbol="square", color=_r(cv), colorscale="Plasma", opacity=0.8, showscale=True,
+            marker=dict(size=4, symbol="square", color=_r(cv), opacity=0.8, showscale=True, **scale,
                         colorbar=dict(title=dict(text=f"field: {pre}{field_metric}"), x=1.0, len=0.45, y=0.25)),
-            text=[f"{field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text",
+            text=[f"{field_metric} at best view {_fmt(v)}" for v in fv], hoverinfo="text", visible="legendonly",
         ))  # fmt: skip
         traces.append(go.Scatter3d(
             x=_r(seg[:, 0]), y=_r(seg[:, 1]), z=_r(seg[:, 2]), mode="lines", name="best view directions",
-            legendgroup="field", line=dict(width=3, color="rgb(60,20,90)"), hoverinfo="skip",
+            legendgroup="field", line=dict(width=3, color="rgb(60,20,90)"), hoverinfo="skip", visible="legendonly",
         ))  # fmt: skip
         traces.append(go.Scatter3d(
             x=_r(head[:, 0]), y=_r(head[:, 1]), z=_r(head[:, 2]), mode="markers", name="best view (arrow heads)",
             legendgroup="field", showlegend=False, marker=dict(size=2, color="rgb(60,20,90)"), hoverinfo="skip",
+            visible="legendonly",
         ))  # fmt: skip
 
     # start, goal
@@ -758,7 +782,8 @@ def build_figure(data, budget=None):
     # the selected pose: frustum and landmarks seen (updated by the slider)
     steps_frustum, steps_seen = [], []
     for j, k in enumerate(data.pose_index):
-        fl = frustum_lines(data.positions[k], data.rotations[k], data.frustum_corners)
+        fl = frustum_lines(data.positions[k], data.rotations[k], data.frustum_corners
+                           if data.pose_frustum_corners is None else data.pose_frustum_corners)
         steps_frustum.append((_r(fl[:, 0]), _r(fl[:, 1]), _r(fl[:, 2])))
         s = data.seen[j]
         s = s[_even_subset(len(s), budget.max_seen_landmarks)]
@@ -803,6 +828,25 @@ def build_figure(data, budget=None):
     return fig
 
 
+def _shared_colour_range(data, path_index):
+    """One colour scale for the path and the field layer when they show the same metric (and
+    the field is drawn): ``{"path": (values, prefix), "field": (values, prefix), "cmin", "cmax"}``
+    with both value sets on the same scale (log10 for both when the positive values of both
+    together span > 100x) and ``cmin``/``cmax`` over both; None otherwise."""
+    if not len(data.field_positions) or data.field_metric != data.metric:
+        return None
+    path_v = np.asarray(data.information, dtype=np.float64)[path_index]
+    field_v = np.asarray(data.field_value, dtype=np.float64)
+    both, pre = _colour_values(np.concatenate([path_v, field_v]))
+    ok = np.isfinite(np.concatenate([path_v, field_v]))
+    if not ok.any():
+        return None
+    cmin, cmax = float(np.min(both)), float(np.max(both))
+    cmax = cmax if cmax > cmin else cmin + 1.0  # a constant layer still gets a colour scale
+    n = len(path_v)
+    return {"path": (both[:n], pre), "field": (both[n:], pre), "cmin": round(cmin, 6), "cmax": round(cmax, 6)}
+
+
 def render_html(data, budget=None):
     """The page of a :class:`ViewData` as one self-contained HTML string (plotly.js inlined)."""
     fig = build_figure(data, budget)
@@ -820,10 +864,13 @@ def _cell_step(p):
 
 
 def _title(data, j):
-    head = f"<b>{_esc(data.name)}</b>: " + ("plan" if data.kind == "result" else "scenario (before planning)")
     s = data.summary
+    trajectory = s.get("planner") is None and s.get("init") is not None  # a folder of `optimize`
+    what = ("trajectory" if trajectory else "plan") if data.kind == "result" else "scenario (before planning)"
+    head = f"<b>{_esc(data.name)}</b>: " + what
     if data.kind == "result" and s.get("path_length") is not None:
-        head += f" ({_esc(s.get('planner'))}, length {float(s['path_length']):.2f} m, min {_esc(data.metric)} " \
+        by = f"optimized, {s.get('init')} init" if trajectory else s.get("planner")
+        head += f" ({_esc(by)}, length {float(s['path_length']):.2f} m, min {_esc(data.metric)} " \
                 f"{_fmt(s.get('information_min'))})"  # fmt: skip
     return head + "<br><sup>" + _pose_text(data, j) + "</sup>"
 
