@@ -23,6 +23,7 @@ import hashlib
 import json
 import math
 import os
+import tokenize
 import zipfile
 
 import numpy as np
@@ -214,7 +215,8 @@ def _member_header(zf, name):
                 return np.lib.format.read_array_header_1_0(fh)
             if major in (2, 3):
                 return np.lib.format.read_array_header_2_0(fh)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, tokenize.TokenError, SyntaxError) as exc:
+        # numpy tokenizes the header's dict: a mangled header raises tokenize's own TokenError
         raise _Bad(f"{name}: not a valid .npy array ({type(exc).__name__})") from None
     raise _Bad(f"{name}: unsupported .npy version {major}")
 
@@ -222,7 +224,7 @@ def _member_header(zf, name):
 def _read_member(npz, name):
     try:
         return npz[name]
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, tokenize.TokenError, SyntaxError) as exc:
         raise _Bad(f"{name}: truncated or corrupt ({type(exc).__name__})") from None
 
 

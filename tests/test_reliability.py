@@ -564,6 +564,30 @@ def test_fuzz_mutated_field_files_load_or_raise_value_error(saved_field, tmp_pat
     assert np.all(np.isfinite(v))
 
 
+@pytest.mark.parametrize("mangled", [b'"""', b"{[("])
+def test_a_field_file_whose_array_header_does_not_tokenize_is_a_value_error(saved_field, tmp_path, mangled):
+    """numpy tokenizes an .npy header's dict; a mangled one raises tokenize.TokenError (not a
+    ValueError), found by the fuzz test above: it must become the loader's one-line ValueError."""
+    import io
+    import zipfile
+
+    from field import InformationField
+
+    src, out = zipfile.ZipFile(io.BytesIO(saved_field)), io.BytesIO()
+    with zipfile.ZipFile(out, "w") as dst:  # a well-formed archive (CRCs right) whose first member's header is mangled
+        for k, name in enumerate(src.namelist()):
+            member = bytearray(src.read(name))
+            if k == 0:
+                i = member.index(b"{'descr'")
+                member[i : i + len(mangled)] = mangled
+            dst.writestr(name, bytes(member))
+    p = tmp_path / "tok.npz"
+    p.write_bytes(out.getvalue())
+    with pytest.raises(ValueError, match=r"not a valid \.npy array \(TokenError\)") as info:
+        InformationField.load(p)
+    assert str(p) in str(info.value) and "\n" not in str(info.value)
+
+
 @_FUZZ
 @given(name=st.sampled_from(["result.json", "path.csv", "scenario.yaml"]), pos=st.floats(0, 1),
        cut=st.integers(0, 200), insert=st.binary(max_size=8))
