@@ -65,7 +65,7 @@ def run(scenario_path=EXAMPLE, n_images=24, width=640, height=480, repeats=3, se
     from scenes.render import Intrinsics, Renderer
     from scenes.survey import survey_poses
 
-    sc = load_scenario(scenario_path)
+    sc = load_scenario(scenario_path, world_only=True)
     world = build_world(sc)
     f = 400.0 * width / 640.0
     K = Intrinsics(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0, width=width, height=height)

@@ -421,7 +421,7 @@ def reconstruct_scenario(scenario, out_dir, options=SurveyOptions(), keep_work=F
 
     pycolmap = _require_pycolmap()
     path = resolve_scenario(scenario)
-    sc = load_scenario(path)
+    sc = load_scenario(path, world_only=True)
     world = build_world(sc)
     t0 = time.perf_counter()
     R, t = poses if poses is not None else (None, None)

@@ -437,7 +437,7 @@ class Scenario:
 
 
 # --------------------------------------------------------------------------- public functions
-def scenario_from_dict(data, base_dir=".", check_world=True, schema=None):
+def scenario_from_dict(data, base_dir=".", check_world=True, schema=None, world_only=False):
     """Validate a plain dict (parsed YAML) into a :class:`Scenario`.
 
     Parameters
@@ -451,12 +451,18 @@ def scenario_from_dict(data, base_dir=".", check_world=True, schema=None):
     schema : type or None
         The top level to parse into: :class:`Scenario` (None) or a subclass with more sections
         (``planner.worlds.PlanScenario``); keys it does not declare are refused.
+    world_only : bool
+        Read only the world's sections of a whole scenario (the other packages' sections, such
+        as the planner's, are dropped unread: :func:`world_sections`); for readers that need only
+        the world (the renderer, the reconstruction).
 
     Raises
     ------
     ScenarioError
     """
     base_dir = os.path.abspath(os.fspath(base_dir))
+    if world_only:
+        data = world_sections(data)
     if not isinstance(data, dict):
         raise ScenarioError("", f"top level: expected a mapping, got {_type_name(data)}")
     for key in ("scene", "start", "goal"):
@@ -603,12 +609,12 @@ def world_sections(data):
     return {k: v for k, v in data.items() if k in keys}
 
 
-def parse_scenario(text, base_dir=".", check_world=True, schema=None):
+def parse_scenario(text, base_dir=".", check_world=True, schema=None, world_only=False):
     """:class:`Scenario` from YAML text (see :func:`scenario_from_dict` and :func:`load_yaml`)."""
-    return scenario_from_dict(load_yaml(text), base_dir, check_world, schema)
+    return scenario_from_dict(load_yaml(text), base_dir, check_world, schema, world_only)
 
 
-def load_scenario(path, check_world=True, schema=None):
+def load_scenario(path, check_world=True, schema=None, world_only=False):
     """Load and validate a scenario YAML file.
 
     Parameters
@@ -619,6 +625,8 @@ def load_scenario(path, check_world=True, schema=None):
     schema : type or None
         :class:`Scenario` (None: the world's sections only) or a subclass declaring more
         sections (``planner.worlds.PlanScenario``); see :func:`scenario_from_dict`.
+    world_only : bool
+        Read only the world's sections of a whole scenario file (see :func:`scenario_from_dict`).
 
     Returns
     -------
@@ -650,7 +658,7 @@ def load_scenario(path, check_world=True, schema=None):
         if exc.path:
             raise
         raise ScenarioError("", f"scenario file {path}: {exc.reason}") from None
-    return scenario_from_dict(data, os.path.dirname(os.path.abspath(path)), check_world, schema)
+    return scenario_from_dict(data, os.path.dirname(os.path.abspath(path)), check_world, schema, world_only)
 
 
 def scenario_to_dict(scenario, relative_to=None):

@@ -97,7 +97,7 @@ def test_the_scenario_default_models_are_certified():
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: os.path.basename(p))
 def test_every_example_model_is_certified(path):
-    assert_certified(field_visibility(load_scenario(path)))
+    assert_certified(field_visibility(load_scenario(path, world_only=True)))
 
 
 @given(half_fov=st.floats(MIN_HALF_FOV, MAX_HALF_FOV), b=st.floats(0.01, 1.0), r=st.floats(0.01, 1.0))
@@ -201,7 +201,7 @@ _WORLDS = {}
 def example_field(path):
     """The example's world and its field with the ``info`` kernel, at its own voxel size and its default model."""
     if path not in _WORLDS:
-        s = load_scenario(path)
+        s = load_scenario(path, world_only=True)
         w = build_world(s)
         s = dataclasses.replace(s, field=dataclasses.replace(s.field, kernel="info"))
         _WORLDS[path] = (s, w, build_field(s, w))

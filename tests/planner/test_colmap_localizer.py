@@ -15,7 +15,8 @@ import pytest
 
 pycolmap = pytest.importorskip("pycolmap")
 
-from scenes import build_world, load_scenario  # noqa: E402
+from planner.worlds import load_scenario  # noqa: E402
+from scenes import build_world  # noqa: E402
 from scenes.render import Intrinsics, Renderer  # noqa: E402
 from tests.helpers import ROOT  # noqa: E402
 

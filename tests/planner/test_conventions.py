@@ -13,7 +13,8 @@ import pytest
 from planner.results.csvio import PATH_COLUMNS, TRAJECTORY_COLUMNS, parse_poses_csv
 from planner.results.result import PlanResult, information_text
 from planner.trajectory.optimize import TrajectoryResult
-from scenes import EXAMPLES_DIR, ScenarioError, scenario_from_dict
+from planner.worlds import scenario_from_dict
+from scenes import EXAMPLES_DIR, ScenarioError
 
 ROW_PATH = "1,2,3,1,0,0,0,0.7071067812,0,0,0.7071067812,5.5"
 ROW_TRAJ_OLD = "0.5,1,2,3,1,0,0,0"

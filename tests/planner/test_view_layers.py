@@ -21,7 +21,7 @@ from planner.presentation.view import (  # noqa: E402
     path_frustum_length,
     view_data,
 )
-from scenes import load_scenario  # noqa: E402
+from planner.worlds import load_scenario  # noqa: E402
 
 SCENARIO = {
     "name": "pillar_room",

@@ -83,10 +83,10 @@ def test_start_inside_the_pillar_is_an_error_naming_the_start(tmp_path):
     path = _scenario(tmp_path, trimesh.util.concatenate([_floor(), _pillar()]), start=INSIDE_PILLAR)
     with pytest.raises(ScenarioError, match=r"^start\.position: \[5\.0, 3\.0, 1\.5\] lies inside a solid of the "
                        r"scene mesh \(closed component 0 of 1, bounds \[4\.0, 2\.0, 0\.0\] \.\. \[6\.0, 4\.0, 3\.0\] m\)"):
-        load_scenario(path)
+        load_scenario(path, world_only=True)
     path = _scenario(tmp_path, trimesh.util.concatenate([_floor(), _pillar()]), goal=INSIDE_PILLAR, name="g")
     with pytest.raises(ScenarioError, match=r"^goal\.position: \[5\.0, 3\.0, 1\.5\] lies inside a solid"):
-        load_scenario(path)
+        load_scenario(path, world_only=True)
 
 
 def test_start_inside_the_pillar_exits_1_from_the_cli(tmp_path, capsys):
@@ -100,7 +100,7 @@ def test_start_inside_the_pillar_exits_1_from_the_cli(tmp_path, capsys):
 
 
 def test_poses_inside_the_pillar_are_invalid_and_have_negative_distance(tmp_path):
-    world = build_world(load_scenario(_scenario(tmp_path, trimesh.util.concatenate([_floor(), _pillar()]))))
+    world = build_world(load_scenario(_scenario(tmp_path, trimesh.util.concatenate([_floor(), _pillar()])), world_only=True))
     coll = world.collision
     deep = np.array([INSIDE_PILLAR, [4.5, 2.5, 2.0], [5.6, 3.7, 0.5]])  # > robot radius from every face
     free = np.array([[2.0, 3.0, 1.5], [8.0, 1.0, 1.0]])
@@ -123,7 +123,7 @@ def test_an_open_mesh_warns_once_and_keeps_the_solids_boxes(tmp_path, caplog):
     doc["scene"]["solids"] = [[PILLAR_LO.tolist(), PILLAR_HI.tolist()]]
     path.write_text(yaml.safe_dump(doc))
     with caplog.at_level(logging.WARNING, logger="scenes"):
-        s = load_scenario(path)
+        s = load_scenario(path, world_only=True)
         world = build_world(s)
         build_scene(s.scene)
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
@@ -138,7 +138,7 @@ def test_an_open_mesh_warns_once_and_keeps_the_solids_boxes(tmp_path, caplog):
 def test_builtin_scenes_have_no_mesh_solids():
     from scenes import EXAMPLES_DIR
 
-    s = load_scenario(f"{EXAMPLES_DIR}/room.yaml")
+    s = load_scenario(f"{EXAMPLES_DIR}/room.yaml", world_only=True)
     assert build_scene(s.scene).mesh_solids is None
 
 
@@ -148,6 +148,6 @@ def test_an_outward_room_shell_is_refused_with_a_hint(tmp_path):
     with pytest.raises(ScenarioError, match=r"^start\.position: .* lies inside a solid of the scene mesh .*"
                        r"it encloses the whole planning box: a room's closed shell must have its normals facing "
                        r"inwards"):
-        load_scenario(_scenario(tmp_path, room, name="shell"))
+        load_scenario(_scenario(tmp_path, room, name="shell"), world_only=True)
     room.invert()
-    assert build_world(load_scenario(_scenario(tmp_path, room, name="shell_in"))).geometry.mesh_solids is None
+    assert build_world(load_scenario(_scenario(tmp_path, room, name="shell_in"), world_only=True)).geometry.mesh_solids is None

@@ -104,7 +104,7 @@ def test_points_a_little_behind_a_wall_are_kept_deep_ones_rejected(tmp_path, cap
     d["landmarks"] = {"source": "file", "file": str(tmp_path / "lm.txt")}
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(d))
     with caplog.at_level(logging.WARNING, logger="scenes.landmarks"):
-        w = build_world(load_scenario(tmp_path / "s.yaml"))
+        w = build_world(load_scenario(tmp_path / "s.yaml", world_only=True))
     assert w.n_rejected_landmarks == 2
     np.testing.assert_array_equal(w.landmarks, pts[[0, 1, 2, 5]])
     assert "rejected 2 of 6 more than 0.05 m inside solid obstacles" in caplog.text
@@ -154,7 +154,7 @@ def test_smoke_pipeline_reconstructs_aligns_and_builds_a_field(smoke_map, tmp_pa
     d["camera"] = {"model": "pinhole", "colmap_camera_id": 1, "max_range": 3.5}
     d["field"] = {"voxel_size": 0.5}
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(d))
-    s = load_scenario(tmp_path / "s.yaml")
+    s = load_scenario(tmp_path / "s.yaml", world_only=True)
     assert (s.camera.fx, s.camera.width) == (100.0, 160)
     w = build_world(s)
     assert len(w.landmarks) >= 0.9 * report["points"]  # a few cm behind the wall: kept

@@ -507,3 +507,11 @@ def test_the_readme_keys_table_is_generated_from_the_schema():
         row = f"| **{key}** |" if meta["kind"] == "spec" else f"| `{key}` |"
         assert sum(line.startswith(row) for line in block.splitlines()) == 1, key
     assert "| `trajectory.init` | `rrtstar` \\| `straight` \\| `maximin` |" in block
+
+
+def test_world_only_reads_the_worlds_sections_of_a_whole_scenario():
+    whole = {**MINIMAL, "planner": {"name": "rrtstar"}, "objective": {"metric": "trace"}}
+    with pytest.raises(ScenarioError, match=r"^planner: unknown key"):
+        scenes.scenario_from_dict(whole, check_world=False)
+    world = scenes.scenario_from_dict(whole, check_world=False, world_only=True)
+    assert world == scenes.scenario_from_dict(MINIMAL, check_world=False)
