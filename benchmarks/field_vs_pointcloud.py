@@ -1,3 +1,4 @@
+# reason: one benchmark: the Table I sweep, the timing harness, the accuracy checks, the table and the plot of one comparison
 """Field vs point cloud: build, query, memory and update costs (issue 3).
 
 Reproduces the paper's Table I setting (Zhang & Scaramuzza, ICRA 2019) and measures, in one

@@ -68,7 +68,7 @@ def optimize_trajectory(scenario, init=None, **overrides):
 
 def __getattr__(name):
     if name == "TrajectoryResult":
-        from .trajectory.optimize import TrajectoryResult
+        from .trajectory.result import TrajectoryResult
 
         return TrajectoryResult
     raise AttributeError(f"module 'planner' has no attribute {name!r}")

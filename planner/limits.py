@@ -25,7 +25,7 @@ POSTPROCESS_SLACK_S = 0.5
 
 #: The names of the files a result folder holds (``PlanResult.save``, ``planner evaluate``).
 RESULT_FILES = ("result.json", "path.csv", "scenario.yaml", "plan.png", "localization.json", "view.html")
-#: Files of a trajectory result folder (:meth:`planner.trajectory.optimize.TrajectoryResult.save`).
+#: Files of a trajectory result folder (:meth:`planner.trajectory.result.TrajectoryResult.save`).
 TRAJECTORY_FILES = ("result.json", "trajectory.csv", "scenario.yaml", "trajectory.png")
 #: Every file of a run of either kind: what a new run into an old folder removes when it does not write it.
 RUN_FILES = tuple(dict.fromkeys((*RESULT_FILES, *TRAJECTORY_FILES)))

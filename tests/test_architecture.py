@@ -1,7 +1,7 @@
 """Architecture rules of the tree, checked on the sources with ``ast`` (nothing is imported).
 
 - No import cycle among the project's modules, imports inside functions included.
-- No module over 1,000 lines unless its first line is a comment giving the reason
+- No module over 800 lines unless its first line is a comment giving the reason
   (``# reason: ...``).
 - The package layering ``field <- scenes <- planner`` (benchmarks on top) holds.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("field", "scenes", "planner", "benchmarks")
-MAX_LINES = 1000
+MAX_LINES = 800
 LAYER = {"field": 0, "scenes": 1, "planner": 2, "benchmarks": 3}
 
 
@@ -102,7 +102,7 @@ def test_packages_import_only_downwards():
     assert not bad, bad
 
 
-def test_no_module_over_1000_lines_without_a_reason():
+def test_no_module_over_800_lines_without_a_reason():
     long = []
     for name, path in project_modules().items():
         lines = path.read_text(encoding="utf-8").splitlines()

@@ -1,3 +1,4 @@
+# reason: one view: reading a result folder, the figure's layers and the self-contained page share the ViewData record and its budget; the layer rules live in view_layers.py
 """Interactive 3D view of a scenario or a plan: one self-contained HTML file (plotly, offline).
 
 ``write_view(source, out_path=None, budget=ViewBudget())`` takes a result folder (written by

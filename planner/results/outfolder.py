@@ -1,6 +1,6 @@
 """Result folders (``--out``): which folders a run may be written into, the writers' lock, and
 the one-run-at-a-time write (:func:`write_run_folder`, used by :meth:`planner.PlanResult.save` and
-:meth:`planner.trajectory.optimize.TrajectoryResult.save`).
+:meth:`planner.trajectory.result.TrajectoryResult.save`).
 
 A run goes into a new (or empty) folder, or into a result folder of ours -- recognized by its run
 record, a ``result.json`` with our ``run_id`` and ``files`` -- whose every file one of our
@@ -303,7 +303,7 @@ def write_run_folder(directory, files, meta, run_id=None, force=False, extra=Non
     ours that this run does not write are removed (never a file no run wrote), the new files moved
     in, ``result.json`` last, and the journal removed: at every moment the folder holds no
     ``result.json`` or one run's complete set. Used by :meth:`PlanResult.save` and
-    :meth:`planner.trajectory.optimize.TrajectoryResult.save`.
+    :meth:`planner.trajectory.result.TrajectoryResult.save`.
 
     Returns the directory as a :class:`pathlib.Path`.
     """
