@@ -139,7 +139,8 @@ def test_no_sampled_path_beats_the_bound(two_walls, seed, waypoints, turns):
 
 def test_the_lattice_path_resampled_does_not_beat_the_bound(two_walls):
     """The lattice's best path (the best path we know), densified: its minimum is below the bound.
-    (Its in-place turns between yaw bins dip slightly below the lattice value: 5.724e5 vs 5.761e5.)"""
+    (Its in-place turns between yaw bins dip slightly below the lattice value: 1.087e6 vs 1.100e6,
+    1.2 %, with the non-negative default visibility; 0.6 % with the signed one.)"""
     sc, _, fld, bound = two_walls
     res = maximin_path(sc, yaw_bins=64)
     f = np.linspace(0.0, 1.0, 9)[:-1]
@@ -147,7 +148,7 @@ def test_the_lattice_path_resampled_does_not_beat_the_bound(two_walls):
     Y = (res.yaws[:-1, None] + f[None, :] * np.diff(res.yaws)[:, None]).ravel()
     m = fld.metric(P, yaw_to_matrix(Y, np.asarray(sc.camera.mount())), metric=sc.objective.metric,
                    interpolation="trilinear", outside="clip")  # fmt: skip
-    assert 0.99 * res.value <= m.min() <= bound.value
+    assert 0.98 * res.value <= m.min() <= bound.value
 
 
 def test_non_scalar_metric_has_no_bound():
