@@ -80,6 +80,7 @@ nav:
       - Planning and localization: benchmarks/planning.md
       - Planner backends: benchmarks/planner_backends.md
       - Real map: benchmarks/real_map.md
+      - Real localizer: benchmarks/localizer.md
       - Scale: benchmarks/scale.md
       - Trajectory optimization: benchmarks/trajectory.md
       - Visibility accuracy: benchmarks/visibility_accuracy.md

@@ -372,6 +372,10 @@ def _git_revision():
         return None
 
 
+def _log_setup():
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m benchmarks.localizer", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="smoke run: room, 1 seed, 160x120 images, 4 poses")
@@ -386,13 +390,16 @@ def main(argv=None):
     p.add_argument("--cache-dir", default=None, help="where the two_walls map is reconstructed (default: the cache)")
     p.add_argument("--out", default="benchmarks/results/localizer.json")
     a = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    _log_setup()
     if a.quick:
         a.scenes, a.seeds, a.poses, a.width, a.height, a.spacing, a.max_iterations = "room", 1, 4, 160, 120, 1.0, 300
     for key, v, lo in (("--seeds", a.seeds, 1), ("--poses", a.poses, 3), ("--max-iterations", a.max_iterations, 1),
                        ("--jobs", a.jobs, 1)):  # fmt: skip
         if v < lo:
             raise SystemExit(f"{key}: must be >= {lo}, got {v}")
+    for key, v in (("--width", a.width), ("--height", a.height)):
+        if v is not None and v < 16:
+            raise SystemExit(f"--width/--height: at least 16 px, got {key} {v}")
     if not (math.isfinite(a.spacing) and a.spacing > 0):
         raise SystemExit(f"--spacing: must be > 0 m, got {a.spacing}")
     scenes = [s.strip() for s in a.scenes.split(",") if s.strip()]
@@ -431,7 +438,8 @@ def main(argv=None):
         import multiprocessing as mp
         from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=a.jobs, mp_context=mp.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=a.jobs, mp_context=mp.get_context("spawn"),
+                                 initializer=_log_setup) as pool:  # fmt: skip
             for f in as_completed([pool.submit(run_scene, t) for t in tasks]):
                 finished(f.result())
     results.sort(key=lambda r: scenes.index(r["scene"]))

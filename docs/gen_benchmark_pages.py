@@ -739,6 +739,159 @@ VALUES.update({
 })
 
 
+# ---------------------------------------------------------------- real localizer (benchmarks/localizer.py)
+
+LOCALIZER_JSON = "localizer.json"
+
+
+def _heldmark(v):
+    return "n/a (no failures to cut)" if v is None else passmiss(v)
+
+
+def _loc_median(values):
+    v = sorted(x for x in values if _finite(x))
+    if not v:
+        return float("nan")
+    m = len(v) // 2
+    return v[m] if len(v) % 2 else (v[m - 1] + v[m]) / 2
+
+
+def localizer_facts(R):
+    d = R(LOCALIZER_JSON)
+    o, m = d["options"], d["machine"]
+    scenes = d["scenes"]
+    cams = sorted({f"{s['camera']['localizer'][0]}x{s['camera']['localizer'][1]}" for s in scenes})
+    maps = "; ".join(f"{s['scene']}: {s['reconstruction']['registered_images']} of {s['reconstruction']['images']} "
+                     f"survey images registered, {s['reconstruction']['points']} points ({s['map_points']} in the "
+                     f"map after the scenario's track filter), alignment "
+                     f"{1e3 * s['reconstruction']['alignment_residual_rms_m']:.1f} mm rms, points "
+                     f"{1e3 * s['reconstruction']['surface_distance']['median_m']:.1f} mm (median) from the surfaces"
+                     for s in scenes)  # fmt: skip
+    load = m.get("load_average_at_start") or m.get("load_average")
+    done = "" if d.get("complete", True) else (f" The run was cut short: {len(scenes)} of "
+                                                f"{len(d.get('scenes_asked', []))} scenes finished.")  # fmt: skip
+    return (f"Recorded run ({'quick' if d['quick'] else 'full'}): seeds {', '.join(map(str, o['seeds']))}; "
+            f"`max_iterations` {o['max_iterations']}; the real localizer's images {', '.join(cams)} px (the "
+            f"scenario camera's intrinsics scaled); poses every {o['spacing']:g} m along each path; "
+            f"{o['poses']} random collision-free poses per scene; {m['cpu_count']} cores, load average "
+            f"{', '.join(f'{x:.1f}' for x in load)} at the start; pycolmap {d['versions'].get('pycolmap')}, "
+            f"numpy {d['versions'].get('numpy')}; {d['wall_time_s']:.0f} s in all.{done} Maps: {maps}.")
+
+
+def localizer_table(R):
+    d = R(LOCALIZER_JSON)
+    rows = []
+    for s in d["scenes"]:
+        for k, v in s["summary"]["settings"].items():
+            fails = ", ".join(f"{n} {c}" for c, n in v["real_failures"].items()) or "none"
+            rows.append([s["scene"], k.replace("_", " "), v["runs"], v["poses"], f2(v["path_length_m"]),
+                         pct(v["real_failure_rate"], 1), g3(1e3 * v["real_median_error_m"]),
+                         g3(v["real_median_inliers"]), fails, pct(v["simulated_failure_rate"], 1),
+                         g3(1e3 * v["simulated_median_error_m"])])  # fmt: skip
+    return table(["scene", "plan", "paths", "poses", "length (m, mean)", "real: failure rate", "real: median error (mm)",
+                  "real: median inliers", "real: failures", "simulated: failure rate",
+                  "simulated: median error (mm)"], rows)  # fmt: skip
+
+
+def localizer_targets(R):
+    d = R(LOCALIZER_JSON)
+    T = d["targets"]
+    rows = []
+    for s in d["scenes"]:
+        t = s["summary"]["targets"]
+        sp = s.get("poses", {}).get("spearman", {})
+        re_, rs = sp.get("field_vs_real_error", [float("nan"), 0]), sp.get("field_vs_real_success", [float("nan"), 0])
+        for loc in ("real", "simulated"):
+            x = t[loc]
+            rows.append([s["scene"], loc, f"{pct(x['failure_rate_cut'])} ({_heldmark(x['failure_rate_cut_held'])})",
+                         f"{pct(x['median_error_cut'])} ({passmiss(x['median_error_cut_held'])})",
+                         f"{ratio_x(t['length_ratio'], 2)} ({passmiss(t['length_ratio_held'])})",
+                         f"{signed2(re_[0])} ({passmiss(t['rho_error_held'])})" if loc == "real" else "",
+                         f"{signed2(rs[0])} ({passmiss(t['rho_success_held'])})" if loc == "real" else ""])  # fmt: skip
+    return table([f"scene", "localizer", f"failure rate cut (>= {pct(T['failure_rate_cut'])})",
+                  f"median error cut (>= {pct(T['median_error_cut'])})",
+                  f"length ratio (<= {T['length_ratio_max']:g}x)", f"rho field vs real error (abs >= {T['abs_rho_min']:g})",
+                  f"rho field vs real success (abs >= {T['abs_rho_min']:g})"], rows)  # fmt: skip
+
+
+def localizer_correlation(R):
+    d = R(LOCALIZER_JSON)
+    rows = []
+    for s in d["scenes"]:
+        p = s.get("poses")
+        if not p:
+            continue
+        sp = p["spearman"]
+        real = p["real"]["summary"]
+        rows.append([s["scene"], p["n"], pct(real["success_rate"], 1), f"{signed2(sp['field_vs_real_error'][0])} "
+                     f"(n {sp['field_vs_real_error'][1]})", signed2(sp["field_vs_real_success"][0]),
+                     signed2(sp["field_vs_real_inliers"][0]), signed2(sp["field_vs_simulated_error"][0]),
+                     signed2(sp["field_vs_simulated_success"][0]), pct(1 - p["simulated_failure_rate"], 1),
+                     signed2(sp["real_inliers_vs_real_error"]), signed2(sp["nearest_map_point_vs_real_success"]),
+                     signed2(sp["map_points_in_range_vs_real_success"])])  # fmt: skip
+    return table(["scene", "poses", "real: localized", "field vs real error", "field vs real success",
+                  "field vs real inliers", "field vs simulated error", "field vs simulated success",
+                  "simulated: localized", "real inliers vs real error", "nearest map point vs real success",
+                  "map points in range vs real success"], rows)  # fmt: skip
+
+
+def localizer_why(R):
+    """Per scene and setting: what the failing poses of the real localizer look like."""
+    d = R(LOCALIZER_JSON)
+    rows = []
+    for s in d["scenes"]:
+        groups = {k: [r for r in s["runs"] if r["setting"] == k and "real" in r] for k in ("length_only", "aware")}
+        if s.get("poses"):
+            groups["random poses"] = [{"real": s["poses"]["real"]}]
+        for k, runs in groups.items():
+            pp = [r["real"]["per_pose"] for r in runs]
+            st = [x for p in pp for x in p["status"]]
+            pick = lambda key, ok: [v for p in pp for v, x in zip(p[key], p["status"]) if (x == "ok") == ok]  # noqa: E731
+            n_fail = sum(x != "ok" for x in st)
+            rows.append([s["scene"], k.replace("_", " "), len(st), n_fail,
+                         g3(_loc_median(pick("n_keypoints", True))), g3(_loc_median(pick("n_keypoints", False))),
+                         g3(_loc_median(pick("n_matches", True))), g3(_loc_median(pick("n_matches", False))),
+                         g3(_loc_median(pick("n_inliers", True))), g3(_loc_median(pick("n_inliers", False))),
+                         f2(_loc_median(pick("nearest_map_point_m", True))),
+                         f2(_loc_median(pick("nearest_map_point_m", False))),
+                         g3(_loc_median(pick("map_points_in_range", True))),
+                         g3(_loc_median(pick("map_points_in_range", False)))])  # fmt: skip
+    return table(["scene", "poses of", "poses", "failed", "keypoints ok", "keypoints failed", "matches ok",
+                  "matches failed", "inliers ok", "inliers failed", "nearest map point ok (m)",
+                  "nearest map point failed (m)", "map points in range ok", "map points in range failed"], rows)
+
+
+BLOCKS.update({
+    "localizer.facts": localizer_facts,
+    "localizer.table": localizer_table,
+    "localizer.targets": localizer_targets,
+    "localizer.correlation": localizer_correlation,
+    "localizer.why": localizer_why,
+})
+
+
+def localizer_verdict(R):
+    """One line per scene: which of the issue's targets held with the real localizer."""
+    d = R(LOCALIZER_JSON)
+    names = {"failure": "failure rate cut", "median": "median error cut", "length": "length ratio",
+             "rho_error": "|rho| vs error", "rho_success": "|rho| vs success"}  # fmt: skip
+    lines = []
+    for s in d["scenes"]:
+        t = s["summary"]["targets"]
+        held = {"failure": t["real"]["failure_rate_cut_held"], "median": t["real"]["median_error_cut_held"],
+                "length": t["length_ratio_held"], "rho_error": t["rho_error_held"],
+                "rho_success": t["rho_success_held"]}  # fmt: skip
+        ok = [names[k] for k, v in held.items() if v]
+        miss = [names[k] for k, v in held.items() if v is False]
+        na = [names[k] + " (the length-only plans never failed)" for k, v in held.items() if v is None]
+        lines.append(f"- **{s['scene']}**: held: {', '.join(ok) or 'none'}; missed: {', '.join(miss) or 'none'}"
+                     + (f"; not applicable: {', '.join(na)}" if na else "") + ".")
+    return "\n".join(lines)
+
+
+BLOCKS["localizer.verdict"] = localizer_verdict
+
+
 # ---------------------------------------------------------------- rendering
 
 
