@@ -414,12 +414,13 @@ def main(argv=None):
     t0 = time.perf_counter()
     tasks = [(s, o) for s in scenes]
     results = []
+    errors = {}
 
     def write():  # after every finished scene: a killed run keeps what it did
         done = sorted(results, key=lambda r: scenes.index(r["scene"]))
         doc = {"benchmark": "localizer", "quick": bool(a.quick), "started": started,
                "wall_time_s": time.perf_counter() - t0, "revision": _git_revision(),
-               "scenes_asked": scenes, "complete": len(done) == len(scenes),
+               "scenes_asked": scenes, "complete": len(done) == len(scenes), "errors": errors,
                "options": {k: v for k, v in o.items() if k != "cache_dir"}, "targets": TARGETS,
                "machine": machine() | {"load_average_at_start": load_before}, "versions": versions(),
                "scenes": done}  # fmt: skip
@@ -440,8 +441,14 @@ def main(argv=None):
 
         with ProcessPoolExecutor(max_workers=a.jobs, mp_context=mp.get_context("spawn"),
                                  initializer=_log_setup) as pool:  # fmt: skip
-            for f in as_completed([pool.submit(run_scene, t) for t in tasks]):
-                finished(f.result())
+            futures = {pool.submit(run_scene, t): t[0] for t in tasks}
+            for f in as_completed(futures):
+                try:
+                    finished(f.result())
+                except Exception as exc:  # the other scenes still finish and are written; exit status 1
+                    log.error("scene %s failed: %s: %s", futures[f], type(exc).__name__, exc)
+                    errors[futures[f]] = f"{type(exc).__name__}: {exc}"
+                    write()
     results.sort(key=lambda r: scenes.index(r["scene"]))
     for r in results:
         s = r["summary"]
@@ -450,7 +457,7 @@ def main(argv=None):
                      v["real_failure_rate"], v["real_median_error_m"], v["simulated_failure_rate"],
                      v["simulated_median_error_m"], v["path_length_m"])  # fmt: skip
         log.info("%s targets: %s", r["scene"], json.dumps(s["targets"]))
-    return 0
+    return 1 if errors else 0
 
 
 if __name__ == "__main__":

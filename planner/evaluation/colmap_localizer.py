@@ -331,6 +331,8 @@ class ColmapLocalizer:
         """``(uv (N, 2) float64 px, descriptors (N, 128) uint8)`` of one grayscale image (H, W) uint8."""
         kps, desc = self.extractor.extract_from_uint8_array(np.ascontiguousarray(image, dtype=np.uint8))
         uv = np.array([(k.x, k.y) for k in kps], dtype=np.float64).reshape(-1, 2)
+        if len(uv) == 0:  # a view of untextured surfaces: no keypoint, an empty descriptor matrix
+            return uv, np.zeros((0, 128), dtype=np.uint8)
         return uv, np.asarray(desc.data, dtype=np.uint8).reshape(len(uv), -1)
 
     def estimate(self, uv, points):

@@ -36,6 +36,24 @@ def test_localizer_quick(tmp_path):
     assert t["length_ratio_held"] == (aw / lo <= 1.5)
     assert set(t["real"]) == {"failure_rate_cut", "failure_rate_cut_held", "median_error_cut", "median_error_cut_held"}
     assert not list(tmp_path.glob(".*"))
+    # the docs page is generated from this JSON
+    gen = _generator()
+    page = gen.render((gen.PAGES / "localizer.md").read_text(encoding="utf-8"), tmp_path)
+    assert "<!-- generated:" not in page and "{{" not in page
+    n = len(s["runs"][0]["real"]["per_pose"]["status"])
+    assert f"| room | length only | 1 | {n} | {lo:.2f} |" in page
+    assert "Recorded run (quick): seeds 0; `max_iterations` 300; the real localizer's images 160x120 px" in page
+
+
+def _generator():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "gen_benchmark_pages.py"
+    spec = importlib.util.spec_from_file_location("gen_benchmark_pages_localizer", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def _run(seed, setting, length, status, errors):
@@ -103,3 +121,22 @@ def test_bad_options(tmp_path, argv, message):
         main([*argv, "--out", str(out)])
     assert message in str(e.value)
     assert not out.exists()
+
+
+def test_blank_image_has_no_features_and_no_pose():
+    """A view of an untextured surface gives no SIFT keypoint: no features, a ``no_pose`` (not a crash)."""
+    import numpy as np
+
+    from planner.evaluation.colmap_localizer import ColmapLocalizer
+    from scenes import build_world, load_scenario
+    from scenes.feature_map import FeatureMap
+
+    sc = load_scenario("scenes/examples/room.yaml")
+    world = build_world(sc)
+    fmap = FeatureMap(np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0]]), np.arange(1, 3), np.zeros((2, 128), np.uint8),
+                      np.arange(2), "test")  # fmt: skip
+    from field import PinholeCamera
+
+    loc = ColmapLocalizer(world, fmap, PinholeCamera(80.0, 80.0, 80.0, 60.0, 160, 120, 0.1, 6.0))
+    uv, desc = loc.features(np.full((120, 160), 128, dtype=np.uint8))
+    assert uv.shape == (0, 2) and desc.shape == (0, 128) and desc.dtype == np.uint8
