@@ -145,10 +145,14 @@ def test_feature_map_npz_round_trip(fmap, tmp_path):
 
 
 def test_map_without_descriptors_is_refused(tmp_path):
-    """The simulated colmap_room model has no database; an .npz without the descriptors array."""
+    """A copy of the colmap_room model without its database or descriptors.npz; an .npz without the
+    descriptors array."""
+    import shutil
+
     from scenes.feature_map import feature_map_from_colmap, load_feature_map
 
-    model = ROOT / "scenes" / "examples" / "colmap_room" / "sparse"
+    model = tmp_path / "bare" / "sparse"
+    shutil.copytree(ROOT / "scenes" / "examples" / "colmap_room" / "sparse", model)
     with pytest.raises(ValueError, match=r"^map has no descriptors: no COLMAP database \(database.db\) or "
                                          r"descriptors.npz beside the "
                                          rf"model {model}"):  # fmt: skip
