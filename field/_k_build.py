@@ -70,9 +70,123 @@ def voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax
     return count
 
 
+#: The unmasked accumulation's mask arguments ``(run_start, runs, masked)``.
+NO_MASK = (np.zeros(1, dtype=np.int64), np.zeros((1, 2), dtype=np.int64), False)
+
+
+@njit(cache=True, inline="always")
+def _is_candidate(lm, nrm, i, tx, ty, tz, rmin2, rmax2, cull):
+    dx = lm[0, i] - tx
+    dy = lm[1, i] - ty
+    dz = lm[2, i] - tz
+    n2 = dx * dx + dy * dy + dz * dz
+    if n2 < rmin2 or n2 > rmax2 or n2 < MIN_D2:
+        return False
+    if cull and nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz >= 0.0:
+        return False
+    return True
+
+
+@njit(cache=True, parallel=True)
+def candidate_counts(centers, lm, rmin2, rmax2, bstart, bdims, borigin, bcell, reach, nrm, cull):
+    """(V,) int64: per voxel, the landmarks that would add to it (in range, facing it with ``cull``)."""
+    V = centers.shape[0]
+    out = np.zeros(V, dtype=np.int64)
+    for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        tx = centers[v, 0]
+        ty = centers[v, 1]
+        tz = centers[v, 2]
+        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        c = 0
+        for rr in range(n_ranges):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
+                if _is_candidate(lm, nrm, i, tx, ty, tz, rmin2, rmax2, cull):
+                    c += 1
+        out[v] = c
+    return out
+
+
+@njit(cache=True, parallel=True)
+def candidate_pairs(centers, lm, rmin2, rmax2, bstart, bdims, borigin, bcell, reach, nrm, cull, pair_start, pair_idx):
+    """Fill ``pair_idx`` ((P,) int64): per voxel ``v``, from ``pair_start[v]``, the (bucket-sorted)
+    indices of the landmarks :func:`candidate_counts` counts, in increasing order."""
+    V = centers.shape[0]
+    for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        tx = centers[v, 0]
+        ty = centers[v, 1]
+        tz = centers[v, 2]
+        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        c = pair_start[v]
+        for rr in range(n_ranges):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
+                if _is_candidate(lm, nrm, i, tx, ty, tz, rmin2, rmax2, cull):
+                    pair_idx[c] = i
+                    c += 1
+
+
+@njit(cache=True, inline="always")
+def _voxel_runs(ranges, n_ranges, pair_idx, visible, j0, j1, runs, base, write):
+    """Runs of voxel: its bucket ranges minus the hidden pairs ``pair_idx[j]`` (``~visible[j]``,
+    ``j0 <= j < j1``, increasing). Writes them from ``runs[base]`` if ``write``; returns how many."""
+    count = 0
+    j = j0
+    for rr in range(n_ranges):
+        cur = ranges[rr, 0]
+        hi = ranges[rr, 1]
+        while j < j1 and pair_idx[j] < hi:
+            if not visible[j]:
+                h = pair_idx[j]
+                if h > cur:
+                    if write:
+                        runs[base + count, 0] = cur
+                        runs[base + count, 1] = h
+                    count += 1
+                cur = h + 1
+            j += 1
+        if hi > cur:
+            if write:
+                runs[base + count, 0] = cur
+                runs[base + count, 1] = hi
+            count += 1
+    return count
+
+
+@njit(cache=True, parallel=True)
+def mask_runs(centers, pair_start, pair_idx, visible, rmax2, bstart, bdims, borigin, bcell, reach):
+    """The occlusion mask as index runs for the accumulate kernels.
+
+    centers : (V, 3); pair_start : (V + 1,) int64 and pair_idx : (P,) int64 from
+    :func:`candidate_pairs`; visible : (P,) bool, the line of sight of each pair. Returns
+    ``run_start`` ((V + 1,) int64) and ``runs`` ((R, 2) int64): voxel ``v``'s bucket ranges with
+    its hidden landmarks cut out. A voxel that sees all its landmarks gets exactly its bucket
+    ranges, so its kernel is bit-identical to the unmasked build's.
+    """
+    V = centers.shape[0]
+    counts = np.zeros(V, dtype=np.int64)
+    dummy = np.zeros((1, 2), dtype=np.int64)
+    for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        n_ranges = voxel_landmark_ranges(centers[v, 0], centers[v, 1], centers[v, 2], bstart, bdims, borigin, bcell,
+                                         reach, rmax2, ranges)  # fmt: skip
+        counts[v] = _voxel_runs(ranges, n_ranges, pair_idx, visible, pair_start[v], pair_start[v + 1], dummy, 0, False)
+    run_start = np.zeros(V + 1, dtype=np.int64)
+    for v in range(V):
+        run_start[v + 1] = run_start[v] + counts[v]
+    runs = np.empty((max(run_start[V], 1), 2), dtype=np.int64)
+    for v in prange(V):
+        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        n_ranges = voxel_landmark_ranges(centers[v, 0], centers[v, 1], centers[v, 2], bstart, bdims, borigin, bcell,
+                                         reach, rmax2, ranges)  # fmt: skip
+        _voxel_runs(ranges, n_ranges, pair_idx, visible, pair_start[v], pair_start[v + 1], runs, run_start[v], True)
+    return run_start, runs
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind, rmin2, rmax2, bstart, bdims,
-                               borigin, bcell, reach, nrm, cull):
+                               borigin, bcell, reach, nrm, cull, run_start,
+                               runs, masked):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for the quadratic basis.
 
     kernel : (V, 10) float64; centers : (V, 3); lm : (3, M) SoA landmarks; lm_pp : (M,) |p|^2.
@@ -80,6 +194,10 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wki
     nrm : (3, M) SoA landmark normals; cull : bool. With ``cull`` a landmark counts at a voxel
     only if it faces the voxel center, ``n . (c - p) > 0`` (back-face culling; every
     accumulate kernel takes these two arguments).
+    run_start : (V + 1,) int64, runs : (R, 2) int64, masked : bool. With ``masked`` voxel ``v``
+    visits the landmark index ranges ``runs[run_start[v]:run_start[v + 1]]`` instead of its
+    bucket ranges: the occlusion mask (:func:`mask_runs`; every accumulate kernel takes these
+    three arguments, :data:`NO_MASK` when unmasked).
     Written as a branch-free reduction over landmarks so that LLVM vectorizes it.
     """
     V = centers.shape[0]
@@ -101,9 +219,16 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wki
         s7 = 0.0
         s8 = 0.0
         s9 = 0.0
-        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
+            src = runs
+            base = run_start[v]
+            n_ranges = run_start[v + 1] - base
+        else:
+            src = ranges
+            base = 0
+            n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(ranges[rr, 0], ranges[rr, 1]):
+            for i in range(src[base + rr, 0], src[base + rr, 1]):
                 px = px_a[i]
                 py = py_a[i]
                 pz = pz_a[i]
@@ -147,7 +272,7 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wki
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind, rmin2, rmax2, kind, L, bstart,
-                             bdims, borigin, bcell, reach, nrm, cull):
+                             bdims, borigin, bcell, reach, nrm, cull, run_start, runs, masked):
     """``kernel[v, :] += sign * sum_i w_i B(u_i)`` for any basis. kernel : (V, K)."""
     V = centers.shape[0]
     K = kernel.shape[1]
@@ -158,9 +283,16 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind
         tz = centers[v, 2]
         acc = np.zeros(K)
         b = np.empty(K)
-        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
+            src = runs
+            base = run_start[v]
+            n_ranges = run_start[v + 1] - base
+        else:
+            src = ranges
+            base = 0
+            n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(ranges[rr, 0], ranges[rr, 1]):
+            for i in range(src[base + rr, 0], src[base + rr, 1]):
                 px = lm[0, i]
                 py = lm[1, i]
                 pz = lm[2, i]
@@ -291,7 +423,7 @@ def _moment_row(dx, dy, dz, inv_n2, inv_n, r, n):
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_info(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2, kind, L, bstart, bdims, borigin,
-                    bcell, reach, nrm, cull):
+                    bcell, reach, nrm, cull, run_start, runs, masked):
     """``kernel[v, k, :] += sign * sum_i B_k(u_i) I_i`` (packed 21). kernel : (V, K, 21).
 
     centred : bool, the camera-centred information (else the paper's global form).
@@ -318,9 +450,16 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2
             B = np.zeros((1, 1))
             r = np.zeros((1, 16))
         n = 0
-        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
+            src = runs
+            base = run_start[v]
+            n_ranges = run_start[v + 1] - base
+        else:
+            src = ranges
+            base = 0
+            n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(ranges[rr, 0], ranges[rr, 1]):
+            for i in range(src[base + rr, 0], src[base + rr, 1]):
                 dx = lm[0, i] - tx
                 dy = lm[1, i] - ty
                 dz = lm[2, i] - tz

@@ -16,7 +16,7 @@ from ._k_common import FASTMATH, MIN_D2
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2, bstart, bdims, borigin,
-                              bcell, reach, nrm, cull):
+                              bcell, reach, nrm, cull, run_start, runs, masked):
     """:func:`accumulate_info` for the quadratic basis with one accumulator per distinct monomial.
 
     The 10 x 16 products ``B_k(u) r_j(u, n)`` of the quadratic basis and the moments are
@@ -116,9 +116,16 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rm
         s_w1_003 = 0.0
         s_w0_004 = 0.0
         s_w2_004 = 0.0
-        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
+            src = runs
+            base = run_start[v]
+            n_ranges = run_start[v + 1] - base
+        else:
+            src = ranges
+            base = 0
+            n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(ranges[rr, 0], ranges[rr, 1]):
+            for i in range(src[base + rr, 0], src[base + rr, 1]):
                 dx = lm[0, i] - tx
                 dy = lm[1, i] - ty
                 dz = lm[2, i] - tz

@@ -23,8 +23,9 @@ import numpy as np
 
 from . import kernels
 from .atomic import atomic_path
+from ._k_build import NO_MASK, candidate_counts, candidate_pairs, mask_runs
 from .fileio import arrays_checksum, read_field_file
-from .limits import check_field_size
+from .limits import OCCLUSION_BLOCK_PAIRS, check_field_size
 from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation, metric_for_kernel
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
@@ -108,11 +109,15 @@ class InformationField:
         Landmarks outside this distance range from a voxel center add nothing there.
     landmarks : (M, 3) float64
         The landmarks summed into the kernels (world frame, m).
+    occlusion : bool
+        True when each voxel's kernel counts only the landmarks visible from its centre (built
+        with an ``occluder``, see :meth:`build`). Recorded in saved fields.
     """
 
     def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks,
-                 normals=None, perturbation=DEFAULT_PERTURBATION):
+                 normals=None, perturbation=DEFAULT_PERTURBATION, occlusion=False):
         self.perturbation = check_perturbation(perturbation)
+        self.occlusion = bool(occlusion)
         self.lower = np.asarray(lower, dtype=np.float64)
         self.voxel_size = float(voxel_size)
         self.shape = tuple(int(s) for s in shape)
@@ -152,6 +157,7 @@ class InformationField:
         dtype=np.float64,
         normals=None,
         perturbation=DEFAULT_PERTURBATION,
+        occluder=None,
     ):
         """Build a field over the box ``[lower, upper]``.
 
@@ -187,7 +193,20 @@ class InformationField:
             metric depends on where the world origin is. ``global``: the paper's rotation about
             the world origin, ``M = [-I3, [p]x]`` (for reproducing it; ``trace`` and ``min_eig``
             then depend on the origin). Recorded in saved fields.
+        occluder : callable or None
+            Line of sight for occlusion in the build: ``occluder(centers, landmarks, pair_start,
+            pair_idx) -> visible`` with ``centers`` (B, 3) voxel centres, ``landmarks`` (M', 3),
+            and per centre ``b`` the landmarks ``landmarks[pair_idx[pair_start[b]:pair_start[b + 1]]]``
+            that would add to it (in range, facing it with ``normals``); returns (P,) bool, whether
+            each of those P pairs sees the other. A hidden landmark adds nothing to that voxel
+            (decided at the voxel centre, like the range). Called on blocks of voxels holding at
+            most ``field.limits.OCCLUSION_BLOCK_PAIRS`` pairs (more for a single voxel that alone
+            has more). ``scenes.occlusion.Occlusion.occluder`` is the ray-cast one. The field
+            then has ``occlusion=True`` and refuses ``add_landmarks`` / ``remove_landmarks``.
+            None: every landmark counts (no occlusion).
         """
+        if occluder is not None and not callable(occluder):
+            raise ValueError(f"occluder: expected a callable or None, got {type(occluder).__name__}")
         pts, nrm, lo, hi, vs, sig, rmin, rmax, dt, shape = check_build_args(
             landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, dtype,
             perturbation,
@@ -198,8 +217,8 @@ class InformationField:
         data_shape = (n_voxels, n_basis) if kernel in SCALAR_KERNELS else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
         field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)),
-                    None if nrm is None else np.empty((0, 3)), perturbation)  # fmt: skip
-        field._accumulate(pts, +1.0, field.voxel_centers, nrm)
+                    None if nrm is None else np.empty((0, 3)), perturbation, occluder is not None)  # fmt: skip
+        field._accumulate(pts, +1.0, field.voxel_centers, nrm, occluder)
         field._landmarks = pts.copy()
         field._normals = None if nrm is None else nrm.copy()
         if dt == np.float32:
@@ -207,17 +226,57 @@ class InformationField:
         log.debug("built %s field %s with %d landmarks", kernel, field.shape, pts.shape[0])
         return field
 
-    def _accumulate(self, points, sign, centers, normals=None):
-        inv_s2 = 1.0 / (self.sigma * self.sigma)
-        rmin2 = self.min_range**2
-        rmax2 = math.inf if self.max_range is None else self.max_range**2
+    def _accumulate(self, points, sign, centers, normals=None, occluder=None):
         lm, pp, buckets, nrm = landmark_buckets(points, self.max_range, normals)
         cull = normals is not None
-        buckets = (*buckets, nrm, cull)
         data = self._data
         to32 = data.dtype == np.float32
         if to32:
             data = data.astype(np.float64)
+        if occluder is None:
+            self._accumulate_block(data, centers, lm, pp, (*buckets, nrm, cull, *NO_MASK), sign)
+        else:
+            self._accumulate_occluded(data, centers, lm, pp, buckets, nrm, cull, sign, occluder)
+        if to32:
+            self._data[...] = data  # in place: queries made earlier see the update
+
+    def _accumulate_occluded(self, data, centers, lm, pp, buckets, nrm, cull, sign, occluder):
+        """:meth:`_accumulate` with the landmarks ``occluder`` hides from a voxel's centre left out.
+
+        Per block of voxels (at most ``OCCLUSION_BLOCK_PAIRS`` candidate pairs): the candidate
+        pairs (landmarks in range, facing the voxel), their line of sight from ``occluder``, the
+        bucket ranges with the hidden landmarks cut out (:func:`field._k_build.mask_runs`), then
+        the same accumulate kernel over those ranges.
+        """
+        rmin2 = self.min_range**2
+        rmax2 = math.inf if self.max_range is None else self.max_range**2
+        counts = candidate_counts(centers, lm, rmin2, rmax2, *buckets, nrm, cull)
+        points = np.ascontiguousarray(lm.T)
+        V = centers.shape[0]
+        b0 = 0
+        cum = np.concatenate([[0], np.cumsum(counts)])
+        while b0 < V:
+            # the largest block from b0 with at most OCCLUSION_BLOCK_PAIRS pairs (one voxel at least)
+            b1 = int(np.searchsorted(cum, cum[b0] + OCCLUSION_BLOCK_PAIRS, side="right")) - 1
+            b1 = min(max(b1, b0 + 1), V)
+            c = np.ascontiguousarray(centers[b0:b1])
+            pair_start = (cum[b0 : b1 + 1] - cum[b0]).astype(np.int64)
+            pair_idx = np.empty(int(pair_start[-1]), dtype=np.int64)
+            candidate_pairs(c, lm, rmin2, rmax2, *buckets, nrm, cull, pair_start, pair_idx)
+            visible = np.asarray(occluder(c, points, pair_start, pair_idx))
+            if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
+                raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
+                                 f"{visible.shape} {visible.dtype}")  # fmt: skip
+            run_start, runs = mask_runs(c, pair_start, pair_idx, visible, rmax2, *buckets)
+            self._accumulate_block(data[b0:b1], c, lm, pp, (*buckets, nrm, cull, run_start, runs, True), sign)
+            b0 = b1
+
+    def _accumulate_block(self, data, centers, lm, pp, buckets, sign):
+        """The accumulate kernel of this field's kernel and basis on ``data`` ((V, ...) float64)
+        at ``centers`` ((V, 3)); ``buckets`` the kernels' trailing bucket, culling and mask arguments."""
+        inv_s2 = 1.0 / (self.sigma * self.sigma)
+        rmin2 = self.min_range**2
+        rmax2 = math.inf if self.max_range is None else self.max_range**2
         centred = self.perturbation == "centred"
         if self._scalar:
             if self.kernel == "position_trace":
@@ -236,8 +295,11 @@ class InformationField:
             kernels.accumulate_info(
                 data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, self._kind, self._degree, *buckets
             )
-        if to32:
-            self._data[...] = data  # in place: queries made earlier see the update
+
+    def _refuse_if_occluded(self, what):
+        if self.occlusion:
+            raise ValueError(f"{what}: this field was built with occlusion (each voxel counts only the landmarks "
+                             "visible from its centre); rebuild it with InformationField.build(..., occluder=...)")
 
     def add_landmarks(self, points, normals=None):
         """Add landmarks: their terms are added to every voxel (within ``max_range``).
@@ -248,6 +310,7 @@ class InformationField:
         normals : (K, 3) float64 or None
             Required exactly when the field was built with normals (back-face culling).
         """
+        self._refuse_if_occluded("add_landmarks")
         pts = as_points(points, "points")
         nrm = as_normals(normals, pts.shape[0])
         if (nrm is None) != (self._normals is None):
@@ -267,6 +330,7 @@ class InformationField:
         """
         from scipy.spatial import cKDTree
 
+        self._refuse_if_occluded("remove_landmarks")
         pts = as_points(points, "points")
         tree = cKDTree(self._landmarks)
         dist, idx = tree.query(pts, k=1, distance_upper_bound=LANDMARK_MATCH_TOL)
@@ -537,6 +601,7 @@ class InformationField:
             "sigma": self.sigma,
             "min_range": self.min_range,
             "max_range": self.max_range,
+            "occlusion": self.occlusion,
         }
         arrays = {"data": self._data, "landmarks": self._landmarks}
         if self._normals is not None:
@@ -570,12 +635,13 @@ class InformationField:
         return cls(
             meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], meta["visibility"], meta["sigma"],
             meta["min_range"], math.inf if max_range is None else max_range, parts["data"], parts["landmarks"],
-            parts["normals"], perturbation,
+            parts["normals"], perturbation, meta["occlusion"],
         )  # fmt: skip
 
     def __repr__(self):
         return (
-            f"InformationField(kernel={self.kernel!r}, perturbation={self.perturbation!r}, shape={self.shape}, "
+            f"InformationField(kernel={self.kernel!r}, perturbation={self.perturbation!r}, occlusion={self.occlusion}, "
+            f"shape={self.shape}, "
             f"voxel_size={self.voxel_size}, "
             f"landmarks={self._landmarks.shape[0]}, visibility={self.visibility!r})"
         )

@@ -119,6 +119,12 @@ def _perturbation(key, value):
     return value
 
 
+def _bool(key, value):
+    if not isinstance(value, bool):
+        raise _Bad(f"meta.{key}: expected true or false, got {type(value).__name__}")
+    return value
+
+
 def _max_range(key, value):
     if value is None:
         return None
@@ -155,6 +161,9 @@ OPTIONAL_META_KEYS = {
     "checksum": (_checksum, None),
     # required from format v2 on (a v1 file predates it and holds the global form)
     "perturbation": (_perturbation, None),
+    # whether the kernels count only the landmarks visible from each voxel centre (ray casting);
+    # files written before it existed were built without occlusion
+    "occlusion": (_bool, False),
 }
 
 #: The first format version that records ``perturbation``.

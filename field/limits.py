@@ -157,6 +157,12 @@ MIN_TRAJECTORY_SPACING = 1e-6
 MAX_THRESHOLD = 1e250
 
 
+#: Voxel-landmark pairs per block of an occluded build (``InformationField.build(occluder=...)``):
+#: the candidate pairs, their line of sight and the ray-casting temporaries (about 100 bytes a
+#: pair) stay within a few hundred MB whatever the field's size. A voxel alone with more pairs
+#: (more landmarks in range) is its own block.
+OCCLUSION_BLOCK_PAIRS = 2_000_000
+
 __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "field_bytes", "check_field_size",
            "format_bytes", "MAX_COORDINATE", "MIN_HALF_FOV_DEG", "MAX_HALF_FOV_DEG", "MIN_HALF_FOV", "MAX_HALF_FOV",
            "MIN_SIGMA", "MAX_SIGMA", "MIN_RANGE", "MAX_RANGE", "MIN_VOXEL_SIZE", "MIN_SCALE", "MAX_SCALE",

@@ -225,7 +225,7 @@ def _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign):
     inv_s2 = 1.0 / (sigma * sigma)
     rmin2 = float(spec["min_range"]) ** 2
     rmax2 = math.inf if spec["max_range"] is None else float(spec["max_range"]) ** 2
-    args = (*buckets, nrm, cull)
+    args = (*buckets, nrm, cull, *NO_MASK)
     kind, degree, kernel = spec["kind"], spec["degree"], spec["kernel"]
     centred = spec["perturbation"] == "centred"
     if kernel in SCALAR_KERNELS:

@@ -65,6 +65,74 @@ class Occlusion:
         self.engine = "embree" if isinstance(self.intersector, _EmbreeIntersector or ()) else "triangle"
         self.abs_tol = float(abs_tol)
         self.rel_tol = float(rel_tol)
+        self._embree_scene = None
+        #: Rays cast by :meth:`segments_clear` so far, and the seconds they took.
+        self.rays_cast = 0
+        self.ray_seconds = 0.0
+
+    def _occlusion_scene(self):
+        """A raw Embree scene of the mesh, shifted to its lower corner (float32 precision), for
+        occlusion queries (any hit before ``tfar``, cheaper than the first hit's distance)."""
+        if self._embree_scene is None:
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+
+            self._shift = np.asarray(self.mesh.vertices, dtype=np.float64).min(axis=0)
+            scene = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene=scene, vertices=(np.asarray(self.mesh.vertices) - self._shift).astype(np.float32),
+                         indices=np.asarray(self.mesh.faces).astype(np.int32))  # fmt: skip
+            self._embree_scene = scene
+        return self._embree_scene
+
+    def segments_clear(self, origins, targets):
+        """Whether nothing in the scene lies between each origin and its target (a landmark).
+
+        Parameters
+        ----------
+        origins, targets : (R, 3) float64, m, world frame (finite; not checked here)
+
+        Returns
+        -------
+        clear : (R,) bool
+            True where the first hit is no closer than the target's distance minus the
+            tolerance (as in :meth:`visible`); a target (numerically) at its origin is clear.
+        """
+        import time
+
+        o = np.asarray(origins, dtype=np.float64)
+        t = np.asarray(targets, dtype=np.float64)
+        out = np.ones(len(o), dtype=bool)
+        start = time.perf_counter()
+        for k in range(0, len(o), RAY_CHUNK):
+            oc, tc = o[k : k + RAY_CHUNK], t[k : k + RAY_CHUNK]
+            vec = tc - oc
+            dist = np.sqrt(np.einsum("ij,ij->i", vec, vec))
+            far = dist >= self.abs_tol
+            if not far.any():
+                continue
+            vec, dist, oc = vec[far], dist[far], oc[far]
+            dirs = vec / dist[:, None]
+            reach = dist - (self.abs_tol + self.rel_tol * dist)
+            if self.engine == "embree":
+                scene = self._occlusion_scene()
+                hit = scene.run((oc - self._shift).astype(np.float32), dirs.astype(np.float32),
+                                dists=np.maximum(reach, 0.0).astype(np.float32), query="OCCLUDED")  # fmt: skip
+                clear = np.asarray(hit) < 0
+            else:
+                clear = self.first_hit_distance(oc, dirs) >= reach
+            out[k + np.flatnonzero(far)] = clear
+        self.rays_cast += len(o)
+        self.ray_seconds += time.perf_counter() - start
+        return out
+
+    def occluder(self, centers, landmarks, pair_start, pair_idx):
+        """The line of sight of a field build's voxel-landmark pairs (``InformationField.build``'s
+        ``occluder``): centres (B, 3), landmarks (M, 3), the pairs of centre ``b`` being
+        ``pair_idx[pair_start[b]:pair_start[b + 1]]``. Returns (P,) bool, :meth:`segments_clear`
+        from each centre to its landmarks."""
+        counts = np.diff(np.asarray(pair_start, dtype=np.int64))
+        origins = np.repeat(np.asarray(centers, dtype=np.float64), counts, axis=0)
+        return self.segments_clear(origins, np.asarray(landmarks, dtype=np.float64)[pair_idx])
 
     def first_hit_distance(self, origins, directions):
         """Distance (m) along unit ``directions`` ((R, 3)) from ``origins`` ((R, 3)) to the
