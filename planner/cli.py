@@ -149,6 +149,9 @@ def _cmd_build_field(args):
         from scenes.world import field_store_path
 
         sc = load(args.scenario)
+        if sc.field.occlusion:
+            raise ValueError("field.occlusion: the tiled build (build-field) does not support occlusion; "
+                             "set field.occlusion: false (or build the dense field)")
         out = args.out or field_store_path(sc)
         if not out:
             raise ValueError("--out: give the store to write (or set field.path in the scenario)")

@@ -398,8 +398,8 @@ def build_field(scenario, world):
     """``field.InformationField`` of the world's landmarks over ``world.bounds``.
 
     Uses ``field.voxel_size``, ``Scenario.field_kernel`` (``field.kernel``, ``auto`` resolved), ``field.perturbation``, :func:`field_visibility`, ``sigma =
-    world.camera_sigma``, ``camera.min_range``, :func:`field_max_range` and
-    :func:`field_normals`.
+    world.camera_sigma``, ``camera.min_range``, :func:`field_max_range`,
+    :func:`field_normals` and ``field.occlusion`` (:func:`field_occluder`).
     """
     from field import InformationField
 
@@ -417,7 +417,17 @@ def build_field(scenario, world):
         min_range=scenario.camera.min_range,
         max_range=field_max_range(scenario),
         perturbation=scenario.field.perturbation,
+        occluder=field_occluder(scenario, world),
     )
+
+
+def field_occluder(scenario, world):
+    """The line of sight for ``field.occlusion`` (``Occlusion(world.mesh).occluder``), or None."""
+    if not scenario.field.occlusion:
+        return None
+    from .occlusion import Occlusion
+
+    return Occlusion(world.mesh).occluder
 
 
 def field_store_path(scenario):
