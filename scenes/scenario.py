@@ -1,3 +1,4 @@
+# reason: the whole scenario schema (every key's field, bounds and doc) and its YAML reader in one module
 """Scenario files (YAML): one file describes a whole run.
 
 :func:`load_scenario` reads a YAML file into frozen dataclasses, validating every key; any
@@ -533,11 +534,9 @@ class FieldSpec:
         doc="A landmark adds to a voxel only if its surface faces the voxel center (the part of occlusion "
             "its own surface causes, e.g. the far side of a shelf); needs landmark normals: sampled from the scene, a "
             "COLMAP model (from tracks) or a PLY file with nx ny nz.")
-    occlusion: bool = _f(
-        False, kind="bool",
-        doc="Each voxel's kernel counts only the landmarks visible from the voxel centre (rays through the scene "
-            "mesh, Embree); decided at the centre, so it is approximate within a voxel of a wall. Dense builds only: "
-            "not with field.path (the tiled store).")
+    occlusion: bool = _f(False, kind="bool", doc="Each voxel's kernel counts only the landmarks visible from the voxel "
+                         "centre (rays through the scene mesh, Embree; decided at the centre, so approximate within a "
+                         "voxel of a wall). Dense builds only: not with field.path (a tiled store).")
 
     def _check(self, path, raw):
         if (self.lower is None) != (self.upper is None):
@@ -546,8 +545,7 @@ class FieldSpec:
         if self.lower is not None and not all(u > lo for lo, u in zip(self.lower, self.upper)):
             raise ScenarioError(f"{path}.upper", f"must exceed field.lower on every axis, got {self.upper}")
         if self.occlusion and self.path is not None:
-            raise ScenarioError(f"{path}.occlusion", "the tiled field store (field.path) is built without occlusion; "
-                                "set field.occlusion: false or field.path: null")  # fmt: skip
+            raise ScenarioError(f"{path}.occlusion", "the tiled field store (field.path) is built without occlusion")
 
 
 @dataclass(frozen=True)
