@@ -12,6 +12,7 @@ import logging
 
 import numpy as np
 import trimesh
+from numba import njit, prange
 
 from .tolerances import OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, RAY_CHUNK
 
@@ -129,10 +130,33 @@ class Occlusion:
         """The line of sight of a field build's voxel-landmark pairs (``InformationField.build``'s
         ``occluder``): centres (B, 3), landmarks (M, 3), the pairs of centre ``b`` being
         ``pair_idx[pair_start[b]:pair_start[b + 1]]``. Returns (P,) bool, :meth:`segments_clear`
-        from each centre to its landmarks."""
-        counts = np.diff(np.asarray(pair_start, dtype=np.int64))
-        origins = np.repeat(np.asarray(centers, dtype=np.float64), counts, axis=0)
-        return self.segments_clear(origins, np.asarray(landmarks, dtype=np.float64)[pair_idx])
+        from each centre to its landmarks (with Embree, the rays are formed in one compiled pass
+        straight from the pairs, float32 as Embree takes them)."""
+        import time
+
+        c = np.ascontiguousarray(centers, dtype=np.float64)
+        lm = np.ascontiguousarray(landmarks, dtype=np.float64)
+        pair_start = np.ascontiguousarray(pair_start, dtype=np.int64)
+        pair_idx = np.ascontiguousarray(pair_idx, dtype=np.int64)
+        if self.engine != "embree":
+            return self.segments_clear(np.repeat(c, np.diff(pair_start), axis=0), lm[pair_idx])
+        scene = self._occlusion_scene()
+        start = time.perf_counter()
+        n = len(pair_idx)
+        origins = np.empty((n, 3), dtype=np.float32)
+        dirs = np.empty((n, 3), dtype=np.float32)
+        tfar = np.empty(n, dtype=np.float32)
+        near = np.empty(n, dtype=np.bool_)
+        _pair_rays(c, lm, pair_start, pair_idx, self._shift, self.abs_tol, self.rel_tol, origins, dirs, tfar, near)
+        clear = np.empty(n, dtype=bool)
+        for k in range(0, n, RAY_CHUNK):
+            sl = slice(k, k + RAY_CHUNK)
+            clear[sl] = np.asarray(scene.run(origins[sl], dirs[sl], dists=tfar[sl], query="OCCLUDED")) < 0
+        clear |= near
+        self.rays_cast += n
+        self.ray_seconds += time.perf_counter() - start
+        return clear
+
 
     def first_hit_distance(self, origins, directions):
         """Distance (m) along unit ``directions`` ((R, 3)) from ``origins`` ((R, 3)) to the
@@ -198,3 +222,29 @@ class Occlusion:
         d = dist[~tiny]
         vis[~tiny] = hit >= d - (self.abs_tol + self.rel_tol * d)
         return vis.reshape(n, m)
+
+
+@njit(cache=True, parallel=True)
+def _pair_rays(centers, landmarks, pair_start, pair_idx, shift, abs_tol, rel_tol, origins, dirs, tfar, near):
+    """Per pair ``j`` of centre ``b``: the ray from the centre (shifted by ``-shift``) towards
+    ``landmarks[pair_idx[j]]``, unit direction, ``tfar`` the landmark distance minus the
+    tolerance; ``near[j]`` where the landmark is within ``abs_tol`` (visible, ray unused)."""
+    for b in prange(centers.shape[0]):
+        cx = centers[b, 0]
+        cy = centers[b, 1]
+        cz = centers[b, 2]
+        for j in range(pair_start[b], pair_start[b + 1]):
+            i = pair_idx[j]
+            dx = landmarks[i, 0] - cx
+            dy = landmarks[i, 1] - cy
+            dz = landmarks[i, 2] - cz
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            origins[j, 0] = cx - shift[0]
+            origins[j, 1] = cy - shift[1]
+            origins[j, 2] = cz - shift[2]
+            near[j] = d < abs_tol
+            inv = 1.0 / d if d >= abs_tol else 0.0
+            dirs[j, 0] = dx * inv
+            dirs[j, 1] = dy * inv
+            dirs[j, 2] = dz * inv if d >= abs_tol else 1.0
+            tfar[j] = max(d - (abs_tol + rel_tol * d), 0.0)

@@ -422,12 +422,11 @@ def build_field(scenario, world):
 
 
 def field_occluder(scenario, world):
-    """The line of sight for ``field.occlusion`` (``Occlusion(world.mesh).occluder``), or None."""
+    """The line of sight for ``field.occlusion`` (``world.occlusion.occluder``: rays through the
+    world's mesh, the occlusion tolerance of :mod:`scenes.occlusion`), or None."""
     if not scenario.field.occlusion:
         return None
-    from .occlusion import Occlusion
-
-    return Occlusion(world.mesh).occluder
+    return world.occlusion.occluder
 
 
 def field_store_path(scenario):
