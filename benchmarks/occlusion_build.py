@@ -14,6 +14,8 @@ visible from its centre: Embree rays from the centre to every landmark in range)
   point cloud's, the scenario's camera model and range, with ray-cast occlusion
   (``world.occlusion.visible``) and the field's back-face normals. Also the mean relative
   error ``|field - exact| / mean(exact)``. The same poses for every voxel size and both builds.
+  For scale, ``spearman_exact_without_vs_with_occlusion``: the exact point cloud without
+  occlusion against the one with it (how much occlusion reorders the poses at all).
 
 The verdict per scene and voxel size: ``helps`` when the occluded field's Spearman exceeds the
 plain one's by more than :data:`MARGIN`, ``hurts`` when it falls short by more, else ``neutral``.
@@ -52,12 +54,12 @@ def _scenario(name, voxel_size, occlusion):
     return replace(sc, field=replace(sc.field, voxel_size=float(voxel_size), occlusion=bool(occlusion)))
 
 
-def exact_values(scenario, world, positions, rotations):
-    """The exact point cloud's ``position_trace`` with ray-cast occlusion, camera model and range."""
+def exact_values(scenario, world, positions, rotations, occlusion=True):
+    """The exact point cloud's ``position_trace`` with ray-cast occlusion (or without), camera model and range."""
     from field import PointCloudInformation
     from scenes import camera_visibility, field_normals
 
-    mask = world.occlusion.visible(positions, world.landmarks)
+    mask = world.occlusion.visible(positions, world.landmarks) if occlusion else None
     cloud = PointCloudInformation(world.landmarks, sigma=world.camera_sigma, normals=field_normals(scenario, world),
                                   perturbation=scenario.field.perturbation)  # fmt: skip
     return cloud.metric(positions, rotations, camera_visibility(scenario), metric=METRIC,
@@ -86,9 +88,12 @@ def run_scene(name, voxel_sizes, n_poses, seed):
     positions, rotations, _ = sample_poses(base, world, n_poses, rng, "yaw")
     exact = exact_values(base, world, positions, rotations)
     scale = float(np.mean(np.abs(exact)))
+    # how much occlusion changes the exact ranking itself (the most a field could gain from it)
+    rho_exact, _ = spearman(exact_values(base, world, positions, rotations, occlusion=False), exact)
     out = {"landmarks": int(len(world.landmarks)), "bounds": world.bounds.tolist(), "poses": int(n_poses),
            "cull_backfaces": bool(base.field.cull_backfaces), "max_range": base.field.max_range,
-           "camera_max_range": base.camera.max_range, "voxel_sizes": {}}  # fmt: skip
+           "camera_max_range": base.camera.max_range,
+           "spearman_exact_without_vs_with_occlusion": rho_exact, "voxel_sizes": {}}  # fmt: skip
     # compile the kernels once outside the timings
     build_timed(_scenario(name, 4.0, True), world)
     build_timed(_scenario(name, 4.0, False), world)
@@ -139,7 +144,11 @@ def run(scenes=SCENES, voxel_sizes=VOXEL_SIZES, n_poses=300, seed=0):
 
 
 def report(results):
-    lines = [f"rays/s of the visibility pass: {results['rays_per_s'] / 1e6:.1f} M (target 10 M)", "",
+    lines = [f"rays/s of the visibility pass: {results['rays_per_s'] / 1e6:.1f} M (target 10 M)", ""]
+    for name, r in results["scenes"].items():
+        lines.append(f"{name}: exact point cloud without vs with occlusion, Spearman "
+                     f"{r['spearman_exact_without_vs_with_occlusion']:.3f}")
+    lines += ["",
              "| scene | voxel m | voxels | build s plain | build s occl. | rays M | M rays/s | rho plain | "
              "rho occl. | verdict |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, r in results["scenes"].items():
