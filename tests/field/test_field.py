@@ -656,6 +656,7 @@ def test_property_max_range_buckets_match_pointcloud(seed, max_range, kernel):
 def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
     """The unrolled 85-monomial quadratic info kernel equals the generic 16-moment kernel."""
     from field import kernels
+    from field._k_build import NO_MASK
     from field.field import landmark_buckets
 
     rng = np.random.default_rng(31)
@@ -666,8 +667,8 @@ def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
     for centred in (True, False):
         a = np.zeros((300, 10, 21))
         b = np.zeros((300, 10, 21))
-        kernels.accumulate_info(a, centers, lm, 1.0, 3.0, centred, 0.04, r2, 0, 2, *buckets, nrm, False)
-        kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, centred, 0.04, r2, *buckets, nrm, False)
+        kernels.accumulate_info(a, centers, lm, 1.0, 3.0, centred, 0.04, r2, 0, 2, *buckets, nrm, False, *NO_MASK)
+        kernels.accumulate_info_quadratic(b, centers, lm, 1.0, 3.0, centred, 0.04, r2, *buckets, nrm, False, *NO_MASK)
         assert np.abs(a - b).max() <= ROUNDING_RTOL * 100 * np.abs(a).max()
 
 
