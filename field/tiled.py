@@ -69,6 +69,7 @@ import time
 import numpy as np
 
 from . import kernels
+from ._k_build import NO_MASK
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
 from .limits import (
