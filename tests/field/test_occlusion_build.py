@@ -204,3 +204,20 @@ def test_build_field_with_occlusion_option():
     a, b = _rows(plain), _rows(occ)
     assert np.any(a != b)
     assert np.all(b[:, 0] <= a[:, 0] + 1e-9 * np.abs(a[:, 0]).max())  # fewer landmarks, never more weight
+
+
+def test_build_field_cli_refuses_occlusion(tmp_path, capsys):
+    """The tiled build (``python -m planner build-field``) refuses field.occlusion in one line."""
+    import yaml
+
+    from planner.cli import main
+    from tests.scenes.test_scenes_scenario import MINIMAL
+
+    p = tmp_path / "occ.yaml"
+    p.write_text(yaml.safe_dump({**MINIMAL, "field": {"voxel_size": 1.0, "occlusion": True}}))
+    out = tmp_path / "map.zarr"
+    assert main(["build-field", str(p), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err == ("error: field.occlusion: the tiled build (build-field) does not support occlusion; "
+                   "set field.occlusion: false (or build the dense field)\n")
+    assert not out.exists()
