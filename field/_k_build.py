@@ -183,6 +183,24 @@ def mask_runs(centers, pair_start, pair_idx, visible, rmax2, bstart, bdims, bori
     return run_start, runs
 
 
+@njit(cache=True, inline="always")
+def ranges_capacity(reach, run_start, v, masked):
+    """Rows of a voxel's ``ranges`` scratch: its bucket ranges, or its mask runs if more."""
+    nb = (2 * reach + 1) ** 3
+    if masked:
+        return max(nb, run_start[v + 1] - run_start[v])
+    return nb
+
+
+@njit(cache=True, inline="always")
+def copy_mask_runs(runs, r0, r1, ranges):
+    """Copy the runs ``runs[r0:r1]`` into ``ranges``; returns how many."""
+    for r in range(r0, r1):
+        ranges[r - r0, 0] = runs[r, 0]
+        ranges[r - r0, 1] = runs[r, 1]
+    return r1 - r0
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind, rmin2, rmax2, bstart, bdims,
                                borigin, bcell, reach, nrm, cull, run_start,
@@ -205,7 +223,7 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wki
     py_a = lm[1]
     pz_a = lm[2]
     for v in prange(V):
-        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
@@ -220,15 +238,11 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wki
         s8 = 0.0
         s9 = 0.0
         if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
-            src = runs
-            base = run_start[v]
-            n_ranges = run_start[v + 1] - base
+            n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
         else:
-            src = ranges
-            base = 0
             n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(src[base + rr, 0], src[base + rr, 1]):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
                 px = px_a[i]
                 py = py_a[i]
                 pz = pz_a[i]
@@ -277,22 +291,18 @@ def accumulate_trace_generic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind
     V = centers.shape[0]
     K = kernel.shape[1]
     for v in prange(V):
-        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
         acc = np.zeros(K)
         b = np.empty(K)
         if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
-            src = runs
-            base = run_start[v]
-            n_ranges = run_start[v + 1] - base
+            n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
         else:
-            src = ranges
-            base = 0
             n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(src[base + rr, 0], src[base + rr, 1]):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
                 px = lm[0, i]
                 py = lm[1, i]
                 pz = lm[2, i]
@@ -436,7 +446,7 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2
     K = kernel.shape[1]
     blocked = K > INFO_GEMM_MIN_BASIS
     for v in prange(V):
-        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
@@ -451,15 +461,11 @@ def accumulate_info(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2
             r = np.zeros((1, 16))
         n = 0
         if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
-            src = runs
-            base = run_start[v]
-            n_ranges = run_start[v + 1] - base
+            n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
         else:
-            src = ranges
-            base = 0
             n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(src[base + rr, 0], src[base + rr, 1]):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
                 dx = lm[0, i] - tx
                 dy = lm[1, i] - ty
                 dz = lm[2, i] - tz

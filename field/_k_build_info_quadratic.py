@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._k_build import moments_to_packed, voxel_landmark_ranges
+from ._k_build import copy_mask_runs, moments_to_packed, ranges_capacity, voxel_landmark_ranges
 from ._k_common import FASTMATH, MIN_D2
 
 
@@ -27,7 +27,7 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rm
     """
     V = centers.shape[0]
     for v in prange(V):
-        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
@@ -117,15 +117,11 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rm
         s_w0_004 = 0.0
         s_w2_004 = 0.0
         if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
-            src = runs
-            base = run_start[v]
-            n_ranges = run_start[v + 1] - base
+            n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
         else:
-            src = ranges
-            base = 0
             n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
-            for i in range(src[base + rr, 0], src[base + rr, 1]):
+            for i in range(ranges[rr, 0], ranges[rr, 1]):
                 dx = lm[0, i] - tx
                 dy = lm[1, i] - ty
                 dz = lm[2, i] - tz
