@@ -10,13 +10,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._k_build import moments_to_packed, voxel_landmark_ranges
+from ._k_build import copy_mask_runs, moments_to_packed, ranges_capacity, voxel_landmark_ranges
 from ._k_common import FASTMATH, MIN_D2
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rmin2, rmax2, bstart, bdims, borigin,
-                              bcell, reach, nrm, cull):
+                              bcell, reach, nrm, cull, run_start, runs, masked):
     """:func:`accumulate_info` for the quadratic basis with one accumulator per distinct monomial.
 
     The 10 x 16 products ``B_k(u) r_j(u, n)`` of the quadratic basis and the moments are
@@ -27,7 +27,7 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rm
     """
     V = centers.shape[0]
     for v in prange(V):
-        ranges = np.empty(((2 * reach + 1) ** 3, 2), dtype=np.int64)
+        ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
         tx = centers[v, 0]
         ty = centers[v, 1]
         tz = centers[v, 2]
@@ -116,7 +116,10 @@ def accumulate_info_quadratic(kernel, centers, lm, sign, inv_sigma2, centred, rm
         s_w1_003 = 0.0
         s_w0_004 = 0.0
         s_w2_004 = 0.0
-        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+        if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
+            n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
+        else:
+            n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
         for rr in range(n_ranges):
             for i in range(ranges[rr, 0], ranges[rr, 1]):
                 dx = lm[0, i] - tx

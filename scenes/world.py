@@ -471,8 +471,8 @@ def build_field(scenario, world):
     """``field.InformationField`` of the world's landmarks over ``world.bounds``.
 
     Uses ``field.voxel_size``, ``Scenario.field_kernel`` (``field.kernel``, ``auto`` resolved), ``field.perturbation``, :func:`field_visibility`, ``sigma =
-    world.camera_sigma``, ``camera.min_range``, :func:`field_max_range` and
-    :func:`field_normals`.
+    world.camera_sigma``, ``camera.min_range``, :func:`field_max_range`,
+    :func:`field_normals` and ``field.occlusion`` (:func:`field_occluder`).
     """
     from field import InformationField
 
@@ -490,7 +490,16 @@ def build_field(scenario, world):
         min_range=scenario.camera.min_range,
         max_range=field_max_range(scenario),
         perturbation=scenario.field.perturbation,
+        occluder=field_occluder(scenario, world),
     )
+
+
+def field_occluder(scenario, world):
+    """The line of sight for ``field.occlusion`` (``world.occlusion.occluder``: rays through the
+    world's mesh, the occlusion tolerance of :mod:`scenes.occlusion`), or None."""
+    if not scenario.field.occlusion:
+        return None
+    return world.occlusion.occluder
 
 
 def field_store_path(scenario):
