@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: (``cost_trace`` is sampled on the clock).
 _VOLATILE_KEY = re.compile(
     r"(time|seconds|elapsed|duration|rate|per_s|speed|versions?|run_id|created|date|host|python|"
-    r"path|out|dir|file|_s$|wall|cpu|memory|rss|bytes_peak|peak|cost_trace|sha256|checksum)", re.IGNORECASE)
+    r"path|out|dir|file|_s$|wall|cpu|memory|rss|bytes_peak|peak|cost_trace|sha256|checksum|load)", re.IGNORECASE)
 
 #: Two floats are "identical" when they agree to this relative tolerance. Bitwise equality does
 #: not hold across numba compilations of the same source (fastmath lets LLVM contract and

@@ -202,10 +202,15 @@ def run_scene(task):
     """Everything for one scene (runs in a worker process): plans, localizations, correlation."""
     from benchmarks.metric_validity import spearman
     from planner import plan
-    from planner.evaluation.colmap_localizer import ColmapLocalizer, ColmapLocalizerOptions, localization_map, \
-        survey_texture_seed  # fmt: skip
+    from planner.evaluation.colmap_localizer import (
+        ColmapLocalizer,
+        ColmapLocalizerOptions,
+        localization_map,
+        survey_texture_seed,  # fmt: skip
+    )
     from planner.evaluation.evaluate import evaluate_path, localization_camera, localize_poses
-    from scenes import build_field, build_world, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import build_field, build_world
 
     name, o = task
     path, rep = scenario_path(name, o["cache_dir"])

@@ -810,7 +810,7 @@ def localizer_targets(R):
                          f"{ratio_x(t['length_ratio'], 2)} ({passmiss(t['length_ratio_held'])})",
                          f"{signed2(re_[0])} ({passmiss(t['rho_error_held'])})" if loc == "real" else "",
                          f"{signed2(rs[0])} ({passmiss(t['rho_success_held'])})" if loc == "real" else ""])  # fmt: skip
-    return table([f"scene", "localizer", f"failure rate cut (>= {pct(T['failure_rate_cut'])})",
+    return table(["scene", "localizer", f"failure rate cut (>= {pct(T['failure_rate_cut'])})",
                   f"median error cut (>= {pct(T['median_error_cut'])})",
                   f"length ratio (<= {T['length_ratio_max']:g}x)", f"rho field vs real error (abs >= {T['abs_rho_min']:g})",
                   f"rho field vs real success (abs >= {T['abs_rho_min']:g})"], rows)  # fmt: skip
@@ -848,7 +848,7 @@ def localizer_why(R):
         for k, runs in groups.items():
             pp = [r["real"]["per_pose"] for r in runs]
             st = [x for p in pp for x in p["status"]]
-            pick = lambda key, ok: [v for p in pp for v, x in zip(p[key], p["status"]) if (x == "ok") == ok]  # noqa: E731
+            pick = lambda key, ok, pp=pp: [v for p in pp for v, x in zip(p[key], p["status"]) if (x == "ok") == ok]  # noqa: E731
             n_fail = sum(x != "ok" for x in st)
             rows.append([s["scene"], k.replace("_", " "), len(st), n_fail,
                          g3(_loc_median(pick("n_keypoints", True))), g3(_loc_median(pick("n_keypoints", False))),

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .atomic import atomic_path
 from ._k_build import NO_MASK, candidate_counts, candidate_pairs, mask_runs
+from .atomic import atomic_path
 from .fileio import arrays_checksum, read_field_file
 from .limits import OCCLUSION_BLOCK_PAIRS, check_field_size
 from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation, metric_for_kernel

@@ -1,4 +1,3 @@
-# reason: the whole scenario schema (every key's field, bounds and doc) and its YAML reader in one module
 """Scenario files (YAML): one file describes a whole run.
 
 :func:`load_scenario` reads a YAML file into frozen dataclasses, validating every key; any

@@ -128,7 +128,8 @@ def test_blank_image_has_no_features_and_no_pose():
     import numpy as np
 
     from planner.evaluation.colmap_localizer import ColmapLocalizer
-    from scenes import build_world, load_scenario
+    from planner.worlds import load_scenario
+    from scenes import build_world
     from scenes.feature_map import FeatureMap
 
     sc = load_scenario("scenes/examples/room.yaml")

@@ -174,7 +174,6 @@ def test_older_file_without_occlusion_loads_as_false_and_bad_value_refused(tmp_p
 # ----------------------------------------------------------------------------- scenario option
 def test_scenario_option_validated_and_tiled_refused():
     from scenes.scenario import ScenarioError, scenario_from_dict
-
     from tests.scenes.test_scenes_scenario import MINIMAL as base
 
     assert scenario_from_dict(base).field.occlusion is False
