@@ -77,11 +77,14 @@ nav:
   - Benchmarks:
       - Overview: benchmarks/index.md
       - Field vs point cloud: benchmarks/field_vs_pointcloud.md
+      - Identical output: benchmarks/identical_output.md
       - Metric validity: benchmarks/metric_validity.md
+      - Occlusion in the build: benchmarks/occlusion_build.md
       - Planning and localization: benchmarks/planning.md
       - Planner backends: benchmarks/planner_backends.md
       - Real map: benchmarks/real_map.md
       - Real localizer: benchmarks/localizer.md
+      - Renderer: benchmarks/render.md
       - Scale: benchmarks/scale.md
       - Trajectory optimization: benchmarks/trajectory.md
       - Visibility accuracy: benchmarks/visibility_accuracy.md

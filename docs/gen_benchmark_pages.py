@@ -894,6 +894,63 @@ def localizer_verdict(R):
 BLOCKS["localizer.verdict"] = localizer_verdict
 
 
+def render_table(R):
+    """The renderer's speed (``benchmarks/results/render.json``)."""
+    d = R("render.json")
+    m = d.get("machine", {})
+    rows = [[d["scenario"].split("/")[-1], f"{d['width']}x{d['height']}", d["images"], d["engine"],
+             g3(d["images_per_s_median"]), g3(d["images_per_s_best"]), g3(d["target_images_per_s"]),
+             passmiss(d["target_met"]), d.get("sift_keypoints", "n/a"), g3((m.get("loadavg_1_5_15") or [None])[0])]]
+    return table(["scene", "image", "images", "engine", "images/s (median)", "images/s (best)", "target",
+                  "target met", "SIFT keypoints (first image)", "load average (1 min)"], rows)
+
+
+def occlusion_build_table(R):
+    """Build cost and effect of ``field.occlusion`` (``benchmarks/results/occlusion_build.json``)."""
+    d = R("occlusion_build.json")
+    rows = []
+    for name, sc in d["scenes"].items():
+        for vs, r in sc["voxel_sizes"].items():
+            rows.append([name, vs, r["voxels"], g3(r["plain"]["build_s"]), g3(r["occlusion"]["build_s"]),
+                         g3(r["occlusion"]["rays"] / 1e6), g3(r["occlusion"]["rays_per_s"] / 1e6),
+                         f2(r["plain"]["spearman"]), f2(r["occlusion"]["spearman"]), signed2(r["spearman_gain"])])
+    return table(["scene", "voxel (m)", "voxels", "build s (plain)", "build s (occlusion)", "M rays", "M rays/s",
+                  "Spearman (plain)", "Spearman (occlusion)", "gain"], rows)
+
+
+def occlusion_build_facts(R):
+    d = R("occlusion_build.json")
+    exact = ", ".join(f"{k} {f2(v['spearman_exact_without_vs_with_occlusion'])}" for k, v in d["scenes"].items())
+    return (f"- Visibility pass: {g3(d['rays_per_s'] / 1e6)} M rays/s overall (target "
+            f"{g3(d['target_rays_per_s'] / 1e6)} M: {passmiss(d['rays_per_s'] >= d['target_rays_per_s'])}), "
+            f"{d['settings']['poses']} poses per scene, reference: {d['reference']}.\n"
+            f"- The exact reference itself barely changes with occlusion (Spearman of the point cloud without vs "
+            f"with): {exact}.")
+
+
+def identical_output_facts(R):
+    d = R("identical_output.json")
+    failed = sorted({j["job"] for side in d["jobs"].values() for j in side if j["returncode"] not in (0, 2)})
+    lines = [f"- Compared: `{d['base']}` (base) and `{d['head']}` (head), {d['outputs_compared']} outputs of "
+             f"{len(d['examples'])} examples and the quick modes of {', '.join(d['benchmarks'])}; "
+             f"{d['iterations']} planner iterations per plan.",
+             f"- Floats not bitwise equal: {d['floats_not_bitwise_equal']}; differences beyond rtol "
+             f"{d['float_rtol']:g}: {len(d['differences'])}"
+             + (" (" + "; ".join(f"`{x}`" for x in d["differences"]) + ")" if d["differences"] else "") + "."]
+    if failed:
+        lines.append(f"- Jobs that failed on a side (the same on both when the example is missing there): "
+                     f"{', '.join(failed)}.")
+    return "\n".join(lines)
+
+
+BLOCKS.update({
+    "render.table": render_table,
+    "occlusion_build.table": occlusion_build_table,
+    "occlusion_build.facts": occlusion_build_facts,
+    "identical_output.facts": identical_output_facts,
+})
+
+
 # ---------------------------------------------------------------- rendering
 
 
