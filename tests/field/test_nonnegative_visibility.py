@@ -42,6 +42,11 @@ from tests.scenes.test_scenes_scenario import MINIMAL
 # Tolerances of this module (named, in one place).
 GRID_MIN = -1e-12  # the dense-grid minimum of a certified model
 PSD_RTOL = 1e-9  # smallest eigenvalue >= -PSD_RTOL * largest, per matrix
+#: Rounding of an eigenvalue that is zero in exact arithmetic (a voxel that sees one or two
+#: landmarks has a rank-deficient matrix): its computed value carries the absolute rounding of
+#: the field's stored sums, so it is compared with the field's largest eigenvalue too (colmap_room:
+#: a voxel with one landmark in range has eigenvalues 3.0e-4, 3.0e-4 and four of |x| <= 1.4e-11).
+PSD_FIELD_ATOL = 1e-12
 FD_STEP = 1e-6  # central differences: m for positions, rad for rotations
 FD_RTOL = 1e-5  # analytic gradient vs central differences, relative to the case's largest entry
 VALUE_RTOL = 1e-8  # field metric vs the point cloud's at the same (blended) matrices
@@ -229,11 +234,12 @@ def test_no_example_voxel_matrix_is_indefinite(path):
     centers = f.voxel_centers
     axes = np.concatenate([np.eye(3), -np.eye(3)])
     Rs = look_at(axes)
-    worst = np.inf
-    for R in Rs:
-        I = f.information(centers, np.broadcast_to(R, (len(centers), 3, 3)))
-        worst = min(worst, float(min_eig_ratio(I).min()))
-    assert worst >= -PSD_RTOL
+    eig = np.stack([np.linalg.eigvalsh(f.information(centers, np.broadcast_to(R, (len(centers), 3, 3))))
+                    for R in Rs])  # (6, V, 6)
+    top = np.abs(eig).max(axis=-1)
+    slack = PSD_RTOL * top + PSD_FIELD_ATOL * top.max()
+    bad = eig[..., 0] < -slack
+    assert not bad.any(), (int(bad.sum()), float((eig[..., 0] / np.maximum(top, 1e-300)).min()))
     rng = np.random.default_rng(1)
     sub = centers[rng.choice(len(centers), size=min(300, len(centers)), replace=False)]
     R = so3_exp(rng.normal(size=(len(sub), 3)) * 2.0)
