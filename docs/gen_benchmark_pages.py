@@ -943,7 +943,17 @@ def identical_output_facts(R):
     return "\n".join(lines)
 
 
+def identical_output_table(R):
+    """Per example and benchmark: the jobs' exit status on each side."""
+    d = R("identical_output.json")
+    base = {j["job"]: j["returncode"] for j in d["jobs"]["base"]}
+    head = {j["job"]: j["returncode"] for j in d["jobs"]["head"]}
+    rows = [[job, base.get(job, "n/a"), head.get(job, "n/a")] for job in dict.fromkeys([*base, *head])]
+    return table(["job", "exit status (base)", "exit status (head)"], rows)
+
+
 BLOCKS.update({
+    "identical_output.table": identical_output_table,
     "render.table": render_table,
     "occlusion_build.table": occlusion_build_table,
     "occlusion_build.facts": occlusion_build_facts,
