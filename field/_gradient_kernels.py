@@ -22,13 +22,6 @@ from ._k_bestview import (  # noqa: F401  (re-exported)
 )
 from ._k_common import (  # noqa: F401  (re-exported)
     GRADIENT_PARALLEL_MIN_BATCH,
-    METRIC_DET,
-    METRIC_LOGDET,
-    METRIC_MIN_EIG,
-    METRIC_POSITION_CRB,
-    METRIC_POSITION_MARGINAL,
-    METRIC_POSITION_TRACE,
-    METRIC_TRACE,
     PACK_COL,
     PACK_DIAG,
     PACK_ROW,
@@ -36,27 +29,28 @@ from ._k_common import (  # noqa: F401  (re-exported)
 )
 from ._k_gradient import (  # noqa: F401  (re-exported)
     CHUNK,
-    PACK_MULT,
     YAW_LEADING_COEFF_RTOL,
     YAW_NEWTON_MAX_STEP,
     axis_weights,
     coeffs_grad,
     corner_weight,
     gradient_query,
+)
+from ._k_metrics import (  # noqa: F401  (re-exported)
+    METRIC_DET,
+    METRIC_LOGDET,
+    METRIC_MIN_EIG,
+    METRIC_POSITION_CRB,
+    METRIC_POSITION_MARGINAL,
+    METRIC_POSITION_TRACE,
+    METRIC_TRACE,
+    PACK_MULT,
     jacobi_eigh,
+    logdet_cholesky,
     metric_value,
     metric_value_weights,
+    unpack,
 )
-from ._k_metrics import logdet_cholesky, unpack  # noqa: F401  (re-exported)
-
-#: Metric codes under their old names here (one table: ``field.metrics.METRICS[name].code``).
-M_TRACE = METRIC_TRACE
-M_DET = METRIC_DET
-M_LOGDET = METRIC_LOGDET
-M_MIN_EIG = METRIC_MIN_EIG
-M_POSITION_TRACE = METRIC_POSITION_TRACE
-M_POSITION_MARGINAL = METRIC_POSITION_MARGINAL
-M_POSITION_CRB = METRIC_POSITION_CRB
 
 #: Batches smaller than this run the serial twins (see :data:`field._k_common.GRADIENT_PARALLEL_MIN_BATCH`).
 PARALLEL_MIN_BATCH = GRADIENT_PARALLEL_MIN_BATCH

@@ -7,6 +7,12 @@ import math
 import numpy as np
 from numba import njit
 
+#: Basis of the quadratic kernel: monomials ``1, u_x, u_y, u_z, u_x^2, u_x u_y, u_x u_z,
+#: u_y^2, u_y u_z, u_z^2`` of the world bearing ``u`` (10 numbers).
+BASIS_QUADRATIC = 0
+#: Basis of the harmonic kernel: real spherical harmonics ``Y_lm(u)``, ``l <= L``.
+BASIS_HARMONIC = 1
+
 # ----------------------------------------------------------------------------------------------
 # Bases and query coefficients
 # ----------------------------------------------------------------------------------------------
@@ -128,7 +134,7 @@ def real_sph_harm(L, x, y, z, out):
 
 @njit(cache=True, inline="always")
 def basis_values(kind, L, ux, uy, uz, out):
-    if kind == 0:
+    if kind == BASIS_QUADRATIC:
         quadratic_basis(ux, uy, uz, out)
     else:
         real_sph_harm(L, ux, uy, uz, out)
@@ -136,7 +142,7 @@ def basis_values(kind, L, ux, uy, uz, out):
 
 @njit(cache=True, inline="always")
 def query_coeffs(kind, L, params, zx, zy, zz, out):
-    if kind == 0:
+    if kind == BASIS_QUADRATIC:
         quadratic_coeffs(params, zx, zy, zz, out)
     else:
         real_sph_harm(L, zx, zy, zz, out)

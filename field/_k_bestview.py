@@ -16,10 +16,8 @@ from ._k_gradient import (
     axis_weights,
     coeffs_grad,
     corner_weight,
-    jacobi_eigh,
-    metric_value,
-    metric_value_weights,
 )
+from ._k_metrics import jacobi_eigh, metric_value, metric_value_weights
 
 # ----------------------------------------------------------------------------------------------
 # Best view: objective at a fixed position

@@ -52,14 +52,6 @@ for _k in range(21):
     UNPACK[PACK_COL[_k], PACK_ROW[_k]] = _k
 PACK_DIAG = np.array([UNPACK[i, i] for i in range(6)], dtype=np.int64)
 
-METRIC_TRACE = 0
-METRIC_DET = 1
-METRIC_LOGDET = 2
-METRIC_MIN_EIG = 3
-METRIC_POSITION_TRACE = 4
-METRIC_POSITION_MARGINAL = 5
-METRIC_POSITION_CRB = 6
-
 #: Per-landmark weight of a scalar (trace-type) kernel: the trace of the centred information,
 #: the trace of the global (paper) information, or the trace of the translation block.
 TRACE_CENTRED = 0

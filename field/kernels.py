@@ -46,13 +46,6 @@ from ._k_build_info_quadratic import (  # noqa: F401  (re-exported)
 from ._k_common import (  # noqa: F401  (re-exported)
     FASTMATH,
     GRADIENT_PARALLEL_MIN_BATCH,
-    METRIC_DET,
-    METRIC_LOGDET,
-    METRIC_MIN_EIG,
-    METRIC_POSITION_CRB,
-    METRIC_POSITION_MARGINAL,
-    METRIC_POSITION_TRACE,
-    METRIC_TRACE,
     MIN_D2,
     PACK_COL,
     PACK_DIAG,
@@ -69,6 +62,13 @@ from ._k_common import (  # noqa: F401  (re-exported)
     trace_weight,
 )
 from ._k_metrics import (  # noqa: F401  (re-exported)
+    METRIC_DET,
+    METRIC_LOGDET,
+    METRIC_MIN_EIG,
+    METRIC_POSITION_CRB,
+    METRIC_POSITION_MARGINAL,
+    METRIC_POSITION_TRACE,
+    METRIC_TRACE,
     det_lu,
     inverse_trace_spd3,
     logdet_cholesky,

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre as npleg
 
+from ._k_bases import BASIS_HARMONIC, BASIS_QUADRATIC  # the kernels' basis codes, one definition
 from .limits import MAX_HALF_FOV, MAX_HALF_FOV_DEG, MIN_HALF_FOV, MIN_HALF_FOV_DEG
 from .nonnegative import LukacsCertificate, check_certificate, fit_nonnegative
 from .validation import optional_range
@@ -39,11 +40,6 @@ __all__ = [
     "check_half_fov",
 ]
 
-#: Basis of the quadratic kernel: monomials ``1, u_x, u_y, u_z, u_x^2, u_x u_y, u_x u_z,
-#: u_y^2, u_y u_z, u_z^2`` of the world bearing ``u`` (10 numbers).
-BASIS_QUADRATIC = 0
-#: Basis of the harmonic kernel: real spherical harmonics ``Y_lm(u)``, ``l <= L``.
-BASIS_HARMONIC = 1
 
 
 def check_half_fov(half_fov, name="half_fov"):

@@ -8,7 +8,9 @@ the key. :func:`spec_to_dict` writes it back (YAML-ready), :func:`replace_spec` 
 parsed section through the same validation, and :func:`iter_schema` lists every key (docs, tests).
 
 A section may define ``_check(self, path, raw)`` for rules across its keys; it runs after the
-keys are parsed. ``scenes`` declares the world's sections (:mod:`scenes.scenario`); ``planner``
+keys are parsed. A key's rule is declared once, in its :func:`spec_field`; Python callers that
+build options without YAML are held to the same rule by :func:`check_value` (one value) and
+:func:`check_fields` (every key of a section instance, e.g. in its ``__post_init__``). ``scenes`` declares the world's sections (:mod:`scenes.scenario`); ``planner``
 declares its own beside the options they fill.
 """
 
@@ -28,7 +30,7 @@ from .frozen import thaw as _thaw
 from .tolerances import MAX_BOXES
 
 __all__ = ["spec_field", "parse_spec", "spec_to_dict", "replace_spec", "iter_schema", "schema_table", "number",
-           "type_name", "KINDS"]
+           "type_name", "check_value", "check_fields", "KINDS"]
 
 #: Value kinds of :func:`spec_field`: ``spec`` is a nested section (``spec=`` its dataclass).
 KINDS = ("str", "int", "float", "bool", "path", "dir", "vec3", "vec4", "mat4", "mapping", "boxes", "spec")
@@ -183,6 +185,33 @@ def _parse_value(path, value, m, base_dir):
             out.append((lo, hi))
         return tuple(out)
     raise AssertionError(kind)  # pragma: no cover - schema bug
+
+
+#: Kinds :func:`check_value` accepts from Python callers (no file paths: those are resolved by
+#: the YAML loader against the scenario's folder).
+_PYTHON_KINDS = ("str", "int", "float", "bool", "vec3", "vec4", "mat4", "mapping", "boxes")
+
+
+def check_value(path, value, m):
+    """Check a Python ``value`` against the rule ``m`` (a :func:`spec_field`'s metadata) of the
+    key ``path``, as the YAML's value would be checked; :class:`ScenarioError` (a ``ValueError``)
+    naming ``path`` otherwise. numpy scalars count as the Python numbers they hold; a number
+    given as a string is refused (only YAML reads ``1e-6`` as one)."""
+    if m["kind"] not in _PYTHON_KINDS:
+        raise AssertionError(f"check_value: kind {m['kind']!r} is the YAML loader's")  # pragma: no cover
+    if hasattr(value, "dtype") and getattr(value, "shape", None) == ():  # numpy scalar
+        value = value.item()
+    if m["kind"] in ("int", "float") and isinstance(value, str):
+        raise ScenarioError(path, f"expected a number, got str {value!r}")
+    _parse_value(path, value, m, ".")
+
+
+def check_fields(obj, path):
+    """:func:`check_value` of every key of the section instance ``obj`` (nested sections are
+    checked by their own construction); ``path`` is the section's dotted YAML path."""
+    for f in dataclasses.fields(obj):
+        if f.metadata and f.metadata["kind"] != "spec":
+            check_value(f"{path}.{f.name}" if path else f.name, getattr(obj, f.name), f.metadata)
 
 
 def parse_spec(cls, data, path, base_dir):

@@ -115,3 +115,90 @@ def test_contributing_lists_existing_files_and_few_of_them():
     for name, limit in limits.items():
         items = re.findall(r"^\d+\. ", sections[name], re.M)
         assert 1 <= max(len(items), 1) <= limit, name
+
+
+def _outside(m):
+    """A value just outside the declared range of a number key (None if it has no bound)."""
+    step = 1 if m["kind"] == "int" else 0.5
+    for key, sign in (("gt", 0), ("ge", -1), ("lt", 0), ("le", 1)):
+        if m[key] is not None:
+            bad = m[key] + sign * max(step, abs(m[key]))
+            return int(bad) if m["kind"] == "int" else float(bad)
+    return None
+
+
+def _section_keys(cls, section):
+    from planner.sampling.options import OPTION_OF_KEY
+
+    for f in dataclasses.fields(cls):
+        yield f"{section}.{f.name}", OPTION_OF_KEY.get((section, f.name), f.name), f.metadata
+
+
+def test_plan_options_hold_python_callers_to_the_sections_declarations():
+    """Each planner/objective key's rule is declared once (its spec_field) and PlanOptions
+    applies that declaration: a value outside a declared range or choice is refused naming the
+    YAML key, as the YAML loader refuses it."""
+    import numpy as np
+
+    from planner.sampling.options import ObjectiveSpec, PlannerSpec, PlanOptions
+    from scenes.errors import ScenarioError
+
+    checked = 0
+    for cls, section in ((PlannerSpec, "planner"), (ObjectiveSpec, "objective")):
+        for path, option, m in _section_keys(cls, section):
+            if option in ("seed", "backend"):  # the resolved seed and a Problem's own backends: PlanOptions' rules
+                continue
+            bad = [_outside(m)] if m["kind"] in ("int", "float") else []
+            if m["kind"] == "str" and m["choices"] is not None:
+                bad.append("no-such-" + option)
+            if m["kind"] == "bool":
+                bad.append("yes")
+            if m["kind"] in ("int", "float"):
+                bad.append("1")  # a number as a string: only YAML reads those
+            for value in bad:
+                if value is None:
+                    continue
+                with pytest.raises(ScenarioError) as err:
+                    PlanOptions(**{option: value})
+                assert err.value.path == path, (option, value, str(err.value))
+                checked += 1
+    assert checked >= 25
+    ok = PlanOptions(max_iterations=np.int64(5), time_limit=np.float32(1.0), simplify=np.bool_(True))
+    assert ok.max_iterations == 5 and ok.simplify
+
+
+def test_trajectory_options_are_checked_when_built_in_python():
+    """TrajectoryOptions(...) built directly is held to the trajectory section's declarations
+    (it was accepted unchecked: a negative speed limit reached the optimizer)."""
+    from planner.trajectory.options import SECTION, TrajectoryOptions
+    from scenes.errors import ScenarioError
+
+    checked = 0
+    for f in dataclasses.fields(TrajectoryOptions):
+        m = f.metadata
+        bad = _outside(m) if m["kind"] in ("int", "float") else ("no-such-init" if m["choices"] else None)
+        if bad is None:
+            continue
+        with pytest.raises(ScenarioError) as err:
+            TrajectoryOptions(**{f.name: bad})
+        assert err.value.path == f"{SECTION}.{f.name}", (f.name, bad, str(err.value))
+        checked += 1
+    assert checked == len(dataclasses.fields(TrajectoryOptions))
+
+
+def test_kernel_codes_are_defined_once_and_never_spelled_as_literals():
+    """Metric codes live in field/_k_metrics.py, basis codes in field/_k_bases.py; no kernel
+    compares a basis or metric code with a literal number."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    homes = {"METRIC": "_k_metrics.py", "BASIS": "_k_bases.py"}
+    for path in sorted((root / "field").glob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        for prefix, home in homes.items():
+            defs = re.findall(rf"^({prefix}_[A-Z_]+) = \d+\s*$", text, re.M)
+            assert not defs or path.name == home, (path.name, defs)
+        assert not re.search(r"\b(kind|metric)\s*[!=]=\s*\d", text), path.name
+    assert re.findall(r"^METRIC_[A-Z_]+ = (\d+)", (root / "field/_k_metrics.py").read_text(), re.M) == \
+        [str(i) for i in range(len(METRICS))]

@@ -18,14 +18,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from field.field import INTERPOLATIONS
 from field.limits import MAX_THRESHOLD
 from field.metrics import DEFAULT_METRIC
 from scenes.errors import ScenarioError
+from scenes.schema import check_value
 from scenes.schema import spec_field as _f
 
 from ..limits import MAX_EDGE_SAMPLES
 from .backends import BACKENDS
-from .objective import METRICS, SHAPINGS, get_metric
+from .objective import METRICS, SHAPINGS
 from .planners import PLANNERS, get_planner
 from .spaces import SPACES
 
@@ -51,7 +53,8 @@ class PlannerSpec:
                     doc="State space: `se3` (position + quaternion), `xyz_yaw` (position + yaw), "
                         "`xyz_best_yaw` (position; yaw = the field's best yaw there, start/goal yaw ignored) or "
                         "`xyz_best_view` (position; free-rotating camera along the field's best view).")
-    time_limit: float = _f(5.0, kind="float", gt=0.0, le=86400.0, unit="s", doc="Planning time budget.")
+    time_limit: float = _f(5.0, kind="float", ge=0.0, le=86400.0, unit="s",
+                           doc="Planning time budget; 0: the planner does not run (an unsolved result that says so).")
     max_iterations: int | None = _f(None, kind="int", nullable=True, gt=0,
                                               doc="Stop after this many iterations; null = time limit only.")
     seed: int | None = _f(None, kind="int", nullable=True, ge=0, doc="Planner seed; null = top-level seed.")
@@ -139,53 +142,34 @@ class PlanOptions:
     numba_threads: int = 1
 
     def __post_init__(self):
-        get_planner(self.planner)
-        get_metric(self.metric)
-        if self.space not in SPACES:
-            raise ValueError(f"planner.space: unknown space {self.space!r}; choose from {sorted(SPACES)}")
-        if self.shaping not in SHAPINGS:
-            raise ValueError(f"objective.shaping: unknown shaping {self.shaping!r}; choose from {sorted(SHAPINGS)}")
+        # The options a scenario section declares follow that declaration (kind, range, choices):
+        # one rule per key, for the YAML and for Python callers alike.
+        for option, (path, rule) in _SECTION_RULES.items():
+            check_value(path, getattr(self, option), rule)
+        # The rest: options no section declares, and rules across options.
         if not isinstance(self.backend, str) or not self.backend:
             raise ValueError(f"objective.backend: must be a backend name such as {list(BACKENDS)}, got {self.backend!r}")
-        for name in ("simplify", "reorient"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"planner.{name}: must be true or false, got {getattr(self, name)!r}")
         if isinstance(self.numba_threads, bool) or not isinstance(self.numba_threads, int) or self.numba_threads < 0:
             raise ValueError(f"numba_threads: must be an integer >= 0 (0 = numba's default), got {self.numba_threads!r}")
         if self.cache_size is not None and (
             isinstance(self.cache_size, bool) or not isinstance(self.cache_size, (int, np.integer)) or self.cache_size < 0
         ):
             raise ValueError(f"cache_size: must be an integer >= 0 or None, got {self.cache_size!r}")
-        _number("planner.time_limit", self.time_limit, lo=0.0)
-        if self.max_iterations is not None and (
-            isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer))
-            or self.max_iterations <= 0
-        ):
-            raise ValueError(f"planner.max_iterations: must be an integer > 0 or None, got {self.max_iterations!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
-        _number("planner.validity_resolution", self.validity_resolution, lo=0.0, lo_open=True, hi=1.0)
         if 1.0 / float(self.validity_resolution) > MAX_EDGE_SAMPLES:
             raise ValueError(
                 f"planner.validity_resolution: {self.validity_resolution!r} cuts a motion across the bounds into up to "
                 f"{1.0 / float(self.validity_resolution):.3g} samples, more than {MAX_EDGE_SAMPLES}; "
                 f"use at least {1.0 / MAX_EDGE_SAMPLES:g}"
             )
-        if self.range is not None:
-            _number("planner.range", self.range, lo=0.0, lo_open=True)
-        if self.min_information is not None:
-            _number("planner.min_information", self.min_information, lo=-MAX_THRESHOLD, hi=MAX_THRESHOLD)
-        _number("objective.information_weight", self.information_weight, lo=0.0)
-        _number("objective.length_weight", self.length_weight, lo=0.0)
         reason = weights_problem(self.information_weight, self.length_weight)
         if reason:
             raise ValueError(f"objective: {reason}")
-        if self.threshold is not None:
-            _number("objective.threshold", self.threshold, lo=-MAX_THRESHOLD, hi=MAX_THRESHOLD)
-        _number("objective.eps", self.eps, lo=0.0, lo_open=True)
         _number("objective.threshold_percentile", self.threshold_percentile, lo=0.0, hi=100.0)
-        if self.interpolation not in ("nearest", "trilinear"):
-            raise ValueError(f"interpolation: must be 'nearest' or 'trilinear', got {self.interpolation!r}")
+        _number("progress_interval", self.progress_interval, lo=0.0)
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation: must be one of {list(INTERPOLATIONS)}, got {self.interpolation!r}")
         spec = get_planner(self.planner)
         if spec.needs_length_weight and self.length_weight == 0:
             raise ValueError(f"objective.length_weight: must be > 0 for the informed planner {self.planner!r}")
@@ -220,6 +204,25 @@ def _number(name, value, lo=None, hi=None, lo_open=False):
 #: fills the option of its own name; ``planner.seed`` is resolved first, see
 #: :func:`options_from_sections`).
 OPTION_OF_KEY = {("planner", "name"): "planner"}
+
+#: Options whose scenario key's declaration does not apply to a Python caller: the resolved seed
+#: (never null) and the backend (a :class:`planner.sampling.core.Problem` may bring its own
+#: ``metric_backends``).
+_OWN_RULES = ("seed", "backend")
+
+
+def _section_rules():
+    rules = {}
+    for section_name, section in (("planner", PlannerSpec), ("objective", ObjectiveSpec)):
+        for f in dataclasses.fields(section):
+            option = OPTION_OF_KEY.get((section_name, f.name), f.name)
+            if option not in _OWN_RULES:
+                rules[option] = (f"{section_name}.{f.name}", f.metadata)
+    return rules
+
+
+#: The :class:`PlanOptions` fields a section key fills, with that key's path and declaration.
+_SECTION_RULES = _section_rules()
 
 
 def options_from_sections(planner, objective, seed, /, **overrides):

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from field.limits import MIN_ACCELERATION, MIN_SPACING, MIN_SPEED, MIN_TRAJECTORY_SPACING
-from scenes.schema import parse_spec, replace_spec
+from scenes.schema import check_fields, parse_spec, replace_spec
 from scenes.schema import spec_field as _f
 
 from .inits import INITS
@@ -27,8 +27,9 @@ class TrajectoryOptions:
     """The trajectory optimizer's options: the scenario's ``trajectory:`` section itself
     (:func:`planner.trajectory.optimize.optimize_problem`, :func:`planner.optimize_trajectory`).
 
-    Build them from data with :meth:`from_dict` or change them with :meth:`replace`: both
-    validate as the YAML is validated, naming the ``trajectory.*`` key.
+    Built in Python, from data (:meth:`from_dict`) or changed (:meth:`replace`), they are
+    validated as the YAML is, by the same declarations (``ScenarioError`` naming the
+    ``trajectory.*`` key).
     """
 
     init: str = _f("rrtstar", kind="str", choices=INITS,
@@ -66,6 +67,9 @@ class TrajectoryOptions:
                          doc="L-BFGS-B rounds: while the trajectory's minimum information is below the "
                              "initial guess's, min_information_weight is multiplied by 4 and the optimization goes on "
                              "(1 = a single round).")
+
+    def __post_init__(self):
+        check_fields(self, SECTION)
 
     @classmethod
     def from_dict(cls, data):

@@ -49,7 +49,7 @@ def _cost(room, y=3.6, z=1.2, spec_changes=None, n=12):
 
 def _check_gradient(cost, x, term, eps=1e-6, rtol=2e-4):
     vals, g = cost.terms(x, [term])
-    assert vals[term] > 0, term  # the term is active at the test point
+    assert vals[term] != 0, term  # the term is active at the test point
     rng = np.random.default_rng(7)
     for _ in range(3):
         v = rng.normal(size=x.shape)
@@ -66,7 +66,6 @@ def test_gradients_match_central_differences(room, term):
     if term == "information_gain":
         vals, _ = cost.terms(x, [term])
         assert vals[term] < 0  # a reward: -mean log(1 + m / |threshold|) with m > 0 somewhere
-        cost.spec = dataclasses.replace(cost.spec, information_gain_weight=-50.0)  # positive for the check
     _check_gradient(cost, x, term)
 
 
