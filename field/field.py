@@ -23,6 +23,7 @@ import numpy as np
 
 from . import kernels
 from ._k_build import NO_MASK, candidate_counts, candidate_pairs, mask_runs
+from ._k_build_windows import window_pairs
 from .atomic import atomic_path
 from .fileio import arrays_checksum, read_field_file
 from .limits import OCCLUSION_BLOCK_PAIRS, check_field_size
@@ -41,6 +42,7 @@ from .validation import (
     optional_range,
 )
 from .visibility import BASIS_QUADRATIC
+from .windows import LandmarkWindows
 
 __all__ = ["InformationField", "KernelSpec", "kernel_spec", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
 
@@ -121,12 +123,17 @@ class InformationField:
     occlusion : bool
         True when each voxel's kernel counts only the landmarks visible from its centre (built
         with an ``occluder``, see :meth:`build`). Recorded in saved fields.
+    matchable : bool
+        True when each landmark counts only at the voxels inside its matchable window (built
+        with ``windows``, see :meth:`build` and :mod:`field.windows`). Recorded in saved fields
+        (older files load as False).
     """
 
     def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks,
-                 normals=None, perturbation=DEFAULT_PERTURBATION, occlusion=False):
+                 normals=None, perturbation=DEFAULT_PERTURBATION, occlusion=False, matchable=False):
         self.perturbation = check_perturbation(perturbation)
         self.occlusion = bool(occlusion)
+        self.matchable = bool(matchable)
         self.lower = np.asarray(lower, dtype=np.float64)
         self.voxel_size = float(voxel_size)
         self.shape = tuple(int(s) for s in shape)
@@ -167,6 +174,7 @@ class InformationField:
         normals=None,
         perturbation=DEFAULT_PERTURBATION,
         occluder=None,
+        windows=None,
     ):
         """Build a field over the box ``[lower, upper]``.
 
@@ -213,21 +221,32 @@ class InformationField:
             has more). ``scenes.occlusion.Occlusion.occluder`` is the ray-cast one. The field
             then has ``occlusion=True`` and refuses ``add_landmarks`` / ``remove_landmarks``.
             None: every landmark counts (no occlusion).
+        windows : field.windows.LandmarkWindows or None
+            Matchable windows, one per landmark: a landmark adds to a voxel only when the voxel's
+            centre lies in its window (distance range and viewing cone, decided at the centre like
+            the range; combined with ``occluder``). The field then has ``matchable=True`` and
+            refuses ``add_landmarks`` / ``remove_landmarks``. ``max_range`` still bounds every
+            landmark (give ``windows.reach`` for the windows alone). None: no windows.
         """
         if occluder is not None and not callable(occluder):
             raise ValueError(f"occluder: expected a callable or None, got {type(occluder).__name__}")
+        if windows is not None and not isinstance(windows, LandmarkWindows):
+            raise ValueError(f"windows: expected a field.windows.LandmarkWindows or None, got {type(windows).__name__}")
         pts, nrm, lo, hi, vs, sig, rmin, rmax, dt, shape = check_build_args(
             landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, dtype,
             perturbation,
         )  # fmt: skip
         n_voxels = int(np.prod(shape))
         n_basis = visibility.n_basis
+        if windows is not None and windows.n != pts.shape[0]:
+            raise ValueError(f"windows: expected {pts.shape[0]} windows (one per landmark), got {windows.n}")
         check_field_size(n_voxels, n_basis, kernel, dt.itemsize)  # bytes, before allocating
         data_shape = (n_voxels, n_basis) if kernel in SCALAR_KERNELS else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
         field = cls(lo, vs, tuple(shape), kernel, visibility, sig, rmin, rmax, data, np.empty((0, 3)),
-                    None if nrm is None else np.empty((0, 3)), perturbation, occluder is not None)  # fmt: skip
-        field._accumulate(pts, +1.0, field.voxel_centers, nrm, occluder)
+                    None if nrm is None else np.empty((0, 3)), perturbation, occluder is not None,
+                    windows is not None)  # fmt: skip
+        field._accumulate(pts, +1.0, field.voxel_centers, nrm, occluder, windows)
         field._landmarks = pts.copy()
         field._normals = None if nrm is None else nrm.copy()
         if dt == np.float32:
@@ -235,27 +254,30 @@ class InformationField:
         log.debug("built %s field %s with %d landmarks", kernel, field.shape, pts.shape[0])
         return field
 
-    def _accumulate(self, points, sign, centers, normals=None, occluder=None):
-        lm, pp, buckets, nrm = landmark_buckets(points, self.max_range, normals)
+    def _accumulate(self, points, sign, centers, normals=None, occluder=None, windows=None):
+        lm, pp, buckets, nrm, order = _sorted_buckets(points, self.max_range, normals)
         cull = normals is not None
         data = self._data
         to32 = data.dtype == np.float32
         if to32:
             data = data.astype(np.float64)
-        if occluder is None:
+        if occluder is None and windows is None:
             self._accumulate_block(data, centers, lm, pp, (*buckets, nrm, cull, *NO_MASK), sign)
         else:
-            self._accumulate_occluded(data, centers, lm, pp, buckets, nrm, cull, sign, occluder)
+            win = None if windows is None else windows.kernel_args(order)
+            self._accumulate_occluded(data, centers, lm, pp, buckets, nrm, cull, sign, occluder, win)
         if to32:
             self._data[...] = data  # in place: queries made earlier see the update
 
-    def _accumulate_occluded(self, data, centers, lm, pp, buckets, nrm, cull, sign, occluder):
-        """:meth:`_accumulate` with the landmarks ``occluder`` hides from a voxel's centre left out.
+    def _accumulate_occluded(self, data, centers, lm, pp, buckets, nrm, cull, sign, occluder, win=None):
+        """:meth:`_accumulate` with the landmarks ``occluder`` hides from a voxel's centre, and
+        those outside their matchable window ``win`` (``LandmarkWindows.kernel_args`` in the
+        bucket order, or None), left out.
 
         Per block of voxels (at most ``OCCLUSION_BLOCK_PAIRS`` candidate pairs): the candidate
-        pairs (landmarks in range, facing the voxel), their line of sight from ``occluder``, the
-        bucket ranges with the hidden landmarks cut out (:func:`field._k_build.mask_runs`), then
-        the same accumulate kernel over those ranges.
+        pairs (landmarks in range, facing the voxel), their line of sight from ``occluder`` and
+        their windows, the bucket ranges with the hidden landmarks cut out
+        (:func:`field._k_build.mask_runs`), then the same accumulate kernel over those ranges.
         """
         rmin2 = self.min_range**2
         rmax2 = math.inf if self.max_range is None else self.max_range**2
@@ -272,10 +294,16 @@ class InformationField:
             pair_start = (cum[b0 : b1 + 1] - cum[b0]).astype(np.int64)
             pair_idx = np.empty(int(pair_start[-1]), dtype=np.int64)
             candidate_pairs(c, lm, rmin2, rmax2, *buckets, nrm, cull, pair_start, pair_idx)
-            visible = np.asarray(occluder(c, points, pair_start, pair_idx))
-            if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
-                raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
-                                 f"{visible.shape} {visible.dtype}")  # fmt: skip
+            if occluder is None:
+                visible = np.ones(pair_idx.shape[0], dtype=np.bool_)
+            else:
+                visible = np.asarray(occluder(c, points, pair_start, pair_idx))
+                if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
+                    raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
+                                     f"{visible.shape} {visible.dtype}")  # fmt: skip
+                visible = np.ascontiguousarray(visible)
+            if win is not None:
+                window_pairs(c, lm, pair_start, pair_idx, *win, visible)
             run_start, runs = mask_runs(c, pair_start, pair_idx, visible, rmax2, *buckets)
             self._accumulate_block(data[b0:b1], c, lm, pp, (*buckets, nrm, cull, run_start, runs, True), sign)
             b0 = b1
@@ -309,6 +337,9 @@ class InformationField:
         if self.occlusion:
             raise ValueError(f"{what}: this field was built with occlusion (each voxel counts only the landmarks "
                              "visible from its centre); rebuild it with InformationField.build(..., occluder=...)")
+        if self.matchable:
+            raise ValueError(f"{what}: this field was built with matchable windows (each landmark counts only "
+                             "inside its window); rebuild it with InformationField.build(..., windows=...)")
 
     def add_landmarks(self, points, normals=None):
         """Add landmarks: their terms are added to every voxel (within ``max_range``).
@@ -591,6 +622,7 @@ class InformationField:
             "min_range": self.min_range,
             "max_range": self.max_range,
             "occlusion": self.occlusion,
+            "matchable": self.matchable,
         }
         arrays = {"data": self._data, "landmarks": self._landmarks}
         if self._normals is not None:
@@ -624,12 +656,13 @@ class InformationField:
         return cls(
             meta["lower"], meta["voxel_size"], meta["shape"], meta["kernel"], meta["visibility"], meta["sigma"],
             meta["min_range"], math.inf if max_range is None else max_range, parts["data"], parts["landmarks"],
-            parts["normals"], perturbation, meta["occlusion"],
+            parts["normals"], perturbation, meta["occlusion"], meta["matchable"],
         )  # fmt: skip
 
     def __repr__(self):
         return (
             f"InformationField(kernel={self.kernel!r}, perturbation={self.perturbation!r}, occlusion={self.occlusion}, "
+            f"matchable={self.matchable}, "
             f"shape={self.shape}, "
             f"voxel_size={self.voxel_size}, "
             f"landmarks={self._landmarks.shape[0]}, visibility={self.visibility!r})"
@@ -708,12 +741,18 @@ def landmark_buckets(points, max_range, normals=None):
         for :func:`field.kernels.voxel_landmark_ranges`;
     nrm : (3, M) float64, the normals in the same order (zeros when ``normals`` is None).
     """
+    return _sorted_buckets(points, max_range, normals)[:4]
+
+
+def _sorted_buckets(points, max_range, normals=None):
+    """:func:`landmark_buckets` and the sort ``order`` ((M,) int64: ``lm[:, j] = points[order[j]]``)."""
     pts = np.ascontiguousarray(points, dtype=np.float64)
     nrm_in = np.zeros_like(pts) if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
     if max_range is None or not math.isfinite(max_range):
         lm = np.ascontiguousarray(pts.T)
         buckets = (np.array([0, pts.shape[0]], dtype=np.int64), np.ones(3, dtype=np.int64), np.zeros(3), math.inf, 0)
-        return lm, np.einsum("ij,ij->j", lm, lm), buckets, np.ascontiguousarray(nrm_in.T)
+        order = np.arange(pts.shape[0], dtype=np.int64)
+        return lm, np.einsum("ij,ij->j", lm, lm), buckets, np.ascontiguousarray(nrm_in.T), order
     reach = BUCKETS_PER_RANGE
     cell = float(max_range) / reach
     origin = pts.min(axis=0)
@@ -730,7 +769,7 @@ def landmark_buckets(points, max_range, normals=None):
     bstart = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     lm = np.ascontiguousarray(pts[order].T)
     nrm = np.ascontiguousarray(nrm_in[order].T)
-    return lm, np.einsum("ij,ij->j", lm, lm), (bstart, dims, origin, cell, int(reach)), nrm
+    return lm, np.einsum("ij,ij->j", lm, lm), (bstart, dims, origin, cell, int(reach)), nrm, order.astype(np.int64)
 
 
 def check_build_args(landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range,

@@ -165,6 +165,9 @@ OPTIONAL_META_KEYS = {
     # whether the kernels count only the landmarks visible from each voxel centre (ray casting);
     # files written before it existed were built without occlusion
     "occlusion": (_bool, False),
+    # whether each landmark counts only within its matchable window (field.windows); files
+    # written before it existed were built without windows
+    "matchable": (_bool, False),
 }
 
 #: The first format version that records ``perturbation``.

@@ -164,13 +164,23 @@ MAX_THRESHOLD = 1e250
 #: (more landmarks in range) is its own block.
 OCCLUSION_BLOCK_PAIRS = 2_000_000
 
+#: Matchable windows (:mod:`field.windows`): the scale ratio ``k`` a landmark stays matchable over
+#: beyond the image scales the map observed it at (``[d_min / k, d_max k]``). 1 is the observed
+#: range itself; beyond 100 (more than six octaves) no descriptor matches and the window is no
+#: longer a model of matching.
+MIN_MATCH_SCALE_RATIO = 1.0
+MAX_MATCH_SCALE_RATIO = 100.0
+#: The viewing-angle margin beyond the observed directions, degrees: 0 (only the observed
+#: cone) to 180 (every direction).
+MAX_MATCH_ANGLE_DEG = 180.0
+
 __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "field_bytes", "check_field_size",
            "format_bytes", "MAX_COORDINATE", "MIN_HALF_FOV_DEG", "MAX_HALF_FOV_DEG", "MIN_HALF_FOV", "MAX_HALF_FOV",
            "MIN_SIGMA", "MAX_SIGMA", "MIN_RANGE", "MAX_RANGE", "MIN_VOXEL_SIZE", "MIN_SCALE", "MAX_SCALE",
            "MAX_FOCAL_PX",
            "MIN_FOCAL_PX", "MIN_PIXEL_NOISE", "MAX_PIXEL_NOISE", "MAX_YAW_DEG",
            "MIN_SPEED", "MIN_ACCELERATION", "MIN_SPACING", "MIN_TRAJECTORY_SPACING",
-           "MAX_THRESHOLD"]
+           "MAX_THRESHOLD", "MIN_MATCH_SCALE_RATIO", "MAX_MATCH_SCALE_RATIO", "MAX_MATCH_ANGLE_DEG"]
 
 __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "MAX_TILED_META_BYTES",
            "TILED_CHUNK_SLACK_BYTES", "field_bytes", "check_field_size",

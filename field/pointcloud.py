@@ -16,6 +16,7 @@ from . import kernels
 from .metrics import DEFAULT_PERTURBATION, check_perturbation, get_metric
 from .validation import as_normals, as_points, as_poses, check_sigma, optional_range
 from .visibility import ConeVisibility, PinholeCamera
+from .windows import LandmarkWindows
 
 __all__ = ["PointCloudInformation"]
 
@@ -36,13 +37,21 @@ class PointCloudInformation:
     perturbation : {"centred", "global"}
         ``centred`` (default): the camera turns about its own centre, ``M = [-I3, [p - t]x]``;
         ``global``: about the world origin, ``M = [-I3, [p]x]`` (the paper's form).
+    windows : field.windows.LandmarkWindows or None
+        Matchable windows, one per landmark: given, a landmark counts at a pose only when the
+        camera centre lies in its window, as in a field built with the same windows.
     """
 
-    def __init__(self, landmarks, sigma=1.0, normals=None, perturbation=DEFAULT_PERTURBATION):
+    def __init__(self, landmarks, sigma=1.0, normals=None, perturbation=DEFAULT_PERTURBATION, windows=None):
         self.perturbation = check_perturbation(perturbation)
         self.landmarks = as_points(landmarks, "landmarks")
         self.sigma = check_sigma(sigma)
         self.normals = as_normals(normals, self.landmarks.shape[0])
+        if windows is not None and not isinstance(windows, LandmarkWindows):
+            raise ValueError(f"windows: expected a field.windows.LandmarkWindows or None, got {type(windows).__name__}")
+        if windows is not None and windows.n != self.landmarks.shape[0]:
+            raise ValueError(f"windows: expected {self.landmarks.shape[0]} windows (one per landmark), got {windows.n}")
+        self.windows = windows
         # n . p per landmark: the back-face test n . (t - p) > 0 is then one matrix product
         self._pn = None if self.normals is None else np.einsum("ij,ij->i", self.landmarks, self.normals)
         self._lm = np.ascontiguousarray(self.landmarks.T)
@@ -70,9 +79,9 @@ class PointCloudInformation:
 
     def _mask(self, visible_mask, t):
         """(N, M) uint8 mask of the landmarks that count at the poses ``t`` (occlusion given by
-        the caller, and back-face culling with :attr:`normals`), and whether there is one."""
+        the caller, back-face culling with :attr:`normals`, the :attr:`windows`), and whether there is one."""
         n = t.shape[0]
-        if visible_mask is None and self.normals is None:
+        if visible_mask is None and self.normals is None and self.windows is None:
             return np.zeros((1, 1), dtype=np.uint8), False
         mask = np.ones((n, self.landmarks.shape[0]), dtype=bool)
         if visible_mask is not None:
@@ -84,6 +93,8 @@ class PointCloudInformation:
             mask &= vm.astype(bool)
         if self.normals is not None:  # faces the camera: n . (t - p) > 0
             mask &= (t @ self.normals.T) - self._pn[None, :] > 0.0
+        if self.windows is not None:
+            mask &= self.windows.mask(t, self.landmarks)
         return np.ascontiguousarray(mask, dtype=np.uint8), True
 
     def information(self, positions, rotations, visibility, min_range=0.0, max_range=None, visible_mask=None):

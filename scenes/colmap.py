@@ -12,7 +12,12 @@ frames when it reads it).
 * ``normals (M, 3)``: the unit mean of the unit directions from the point to the projection
   centres of the images that observe it (the side it is seen from), for ``field.cull_backfaces``;
 * ``camera_centers (N, 3)`` and ``image_ids (N,)`` of the registered images, and ``cameras``
-  (id -> :class:`ColmapCamera` with the pinhole intrinsics ``fx, fy, cx, cy, width, height``).
+  (id -> :class:`ColmapCamera` with the pinhole intrinsics ``fx, fy, cx, cy, width, height``);
+* ``observation_min_distance`` / ``observation_max_distance (M,)`` (world m) and
+  ``observation_spread (M,)`` (rad): the nearest and farthest projection centre of the images
+  observing each point, and the largest angle between a direction to one of them and the
+  normal, and ``observation_focal_px (M,)`` the mean focal length (px) of those images: from
+  where, and at which image scale, the map saw the point (:mod:`scenes.landmarks_matchable`).
 
 Filters (``min_track_length``, ``max_reprojection_error``) drop points before anything else;
 then ``x_world = A (scale x_model) + t`` for a similarity ``transform = [[A, t], [0, 1]]``
@@ -52,6 +57,7 @@ __all__ = [
     "check_similarity",
     "apply_similarity",
     "track_normals",
+    "observation_ranges",
     "COLMAP_EXTRA",
     "COLMAP_MAX_BYTES",
 ]
@@ -115,6 +121,10 @@ class ColmapModel:
     n_points_read: int = 0
     n_dropped_track: int = 0
     n_dropped_error: int = 0
+    observation_min_distance: object = None  # (M,) float64, world m (None: not read from tracks)
+    observation_max_distance: object = None  # (M,) float64, world m
+    observation_spread: object = None  # (M,) float64, rad
+    observation_focal_px: object = None  # (M,) float64, mean focal length of the observing images, px
 
     def camera(self, camera_id):
         """The :class:`ColmapCamera` of ``camera_id``; :class:`ColmapError` (key ``camera_id``)
@@ -205,6 +215,38 @@ def track_normals(points, observer_centers, point_index):
             j = first[i]
             out[i] = d[j] if j >= 0 and np.linalg.norm(d[j]) > 0 else (0.0, 0.0, 1.0)
     return out
+
+
+def observation_ranges(points, observer_centers, point_index, normals):
+    """Per point: the distance to its nearest and farthest observer and the largest angle between
+    a direction to an observer and the point's normal.
+
+    Parameters
+    ----------
+    points : (M, 3) float64; observer_centers : (K, 3) float64, one row per observation;
+    point_index : (K,) int, the point of each observation; normals : (M, 3) unit float64
+
+    Returns
+    -------
+    min_distance, max_distance : (M,) float64 (same unit as the points; NaN without observation);
+    spread : (M,) float64, rad in [0, pi] (0 without observation)
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    idx = np.asarray(point_index, dtype=np.int64)
+    d = np.asarray(observer_centers, dtype=np.float64).reshape(-1, 3) - pts[idx]
+    dist = np.linalg.norm(d, axis=1)
+    lo = np.full(len(pts), np.inf)
+    hi = np.full(len(pts), -np.inf)
+    np.minimum.at(lo, idx, dist)
+    np.maximum.at(hi, idx, dist)
+    cos = np.einsum("ij,ij->i", d, np.asarray(normals, dtype=np.float64)[idx]) / np.where(dist > 0, dist, 1.0)
+    ang = np.arccos(np.clip(cos, -1.0, 1.0))
+    spread = np.zeros(len(pts))
+    np.maximum.at(spread, idx, ang)
+    seen = np.isfinite(lo)
+    lo[~seen] = np.nan
+    hi[~seen] = np.nan
+    return lo, hi, spread
 
 
 def _model_files(path):
@@ -310,7 +352,7 @@ def _extract(rec, path, min_track_length, max_error, scale, transform):
     xyz = np.zeros((len(ids), 3))
     err = np.zeros(len(ids))
     tl = np.zeros(len(ids), dtype=np.int64)
-    obs_point, obs_center = [], []
+    obs_point, obs_center, obs_focal = [], [], []
     for k, pid in enumerate(ids):
         p = rec.points3D[int(pid)]
         xyz[k] = p.xyz
@@ -322,6 +364,8 @@ def _extract(rec, path, min_track_length, max_error, scale, transform):
             if c is not None:
                 obs_point.append(k)
                 obs_center.append(c)
+                cam = cameras[image_camera[int(e.image_id)]]
+                obs_focal.append(float(np.sqrt(cam.fx * cam.fy)))
     keep_track = tl >= min_track_length
     keep = keep_track.copy()
     if max_error is not None:
@@ -339,6 +383,13 @@ def _extract(rec, path, min_track_length, max_error, scale, transform):
     obs_point = np.asarray(obs_point, dtype=np.int64)
     obs_center = np.asarray(obs_center, dtype=np.float64).reshape(-1, 3)
     normals = track_normals(xyz, obs_center, obs_point)
+    d_min, d_max, spread = observation_ranges(xyz, obs_center, obs_point, normals)
+    _, s_T = (None, 1.0) if transform is None else check_similarity(transform)
+    d_min, d_max = d_min * (scale * s_T), d_max * (scale * s_T)
+    focal = np.zeros(len(xyz))  # mean focal length (px) of the images observing each point
+    n_obs = np.bincount(obs_point, minlength=len(xyz))
+    np.add.at(focal, obs_point, np.asarray(obs_focal, dtype=np.float64))
+    focal = np.divide(focal, n_obs, out=np.full(len(xyz), np.nan), where=n_obs > 0)
     img_ids = np.array(sorted(centers), dtype=np.int64)
     cam_centers = np.array([centers[i] for i in img_ids], dtype=np.float64).reshape(-1, 3)
     pts, nrm = apply_similarity(xyz[keep], normals[keep], scale, transform)
@@ -350,4 +401,6 @@ def _extract(rec, path, min_track_length, max_error, scale, transform):
         camera_centers=cam_centers, image_ids=img_ids,
         image_camera_ids=np.array([image_camera[i] for i in img_ids], dtype=np.int64), cameras=cameras,
         n_points_read=n_read, n_dropped_track=n_dropped_track, n_dropped_error=n_dropped_error,
+        observation_min_distance=d_min[keep], observation_max_distance=d_max[keep], observation_spread=spread[keep],
+        observation_focal_px=focal[keep],
     )
