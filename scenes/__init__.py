@@ -47,6 +47,7 @@ from .world import (
     field_max_range,
     field_normals,
     field_visibility,
+    field_windows,
 )
 
 EXAMPLES_DIR = _os.path.join(_os.path.dirname(__file__), "examples")
@@ -56,7 +57,7 @@ __all__ = [
     "Scenario", "SceneSpec", "LandmarkSpec", "CameraSpec", "FieldSpec", "VisibilitySpec", "RobotSpec", "PoseSpec",
     "FrozenDict",
     "World", "build_world", "build_scene", "build_field", "camera_visibility", "field_visibility", "field_max_range",
-    "field_normals",
+    "field_normals", "field_windows",
     "CollisionChecker", "ROBOT_SHAPES", "Occlusion", "HAS_EMBREE",
     "Box", "SceneGeometry", "points_in_boxes",
     "sample_landmarks", "load_landmarks", "reject_inside", "select_min_spacing", "load_mesh", "mesh_scene",

@@ -44,6 +44,9 @@ from field.limits import (
     MIN_SCALE,
     MIN_SIGMA,
     MIN_VOXEL_SIZE,
+    MAX_MATCH_ANGLE_DEG,
+    MAX_MATCH_SCALE_RATIO,
+    MIN_MATCH_SCALE_RATIO,
 )
 from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric
 
@@ -150,6 +153,26 @@ class SceneSpec:
 
 
 @dataclass(frozen=True)
+class MatchableSpec:
+    """Matchable windows of a COLMAP map's points (``landmarks.matchable:``, field.windows)."""
+
+    enabled: bool = _f(False, kind="bool",
+                       doc="A point counts in the field only where a feature matcher can match it: at a distance "
+                           "whose image scale is within `scale_ratio` of the scales its track's images saw it at, "
+                           "and within `max_angle_deg` of the directions they saw it from (source colmap only; the "
+                           "field's range is then field.max_range, else the windows' own).")
+    scale_ratio: float = _f(2.0, kind="float", ge=MIN_MATCH_SCALE_RATIO, le=MAX_MATCH_SCALE_RATIO,
+                            doc="Image-scale ratio beyond the observed ones a point still matches at (2: one "
+                                "octave either side, SIFT's reliable range).")
+    max_angle_deg: float = _f(45.0, kind="float", ge=0.0, le=MAX_MATCH_ANGLE_DEG, unit="deg",
+                              doc="Viewing-angle margin beyond the directions the track saw the point from "
+                                  "(SIFT matches to about 45 deg of viewpoint change).")
+    focal_px: float | None = _f(None, kind="float", nullable=True, ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, unit="px",
+                                doc="Focal length of the camera that localizes against the map (its image scale); "
+                                    "null = the scenario camera's, sqrt(fx fy).")
+
+
+@dataclass(frozen=True)
 class LandmarkSpec:
     """Where the landmarks come from (``landmarks:``)."""
 
@@ -182,12 +205,17 @@ class LandmarkSpec:
         None, kind="mat4", nullable=True,
         doc="4x4 row-major similarity (rotation times scale, plus translation; last row 0 0 0 1) applied after "
             "the scale, map to world (file or colmap); normals turn with its rotation.")
+    matchable: MatchableSpec = _f(kind="spec", spec=MatchableSpec,
+                                  doc="Matchable windows from the COLMAP tracks (source colmap only).")
 
     def _check(self, path, raw):
         if self.source == "file" and self.file is None:
             raise ScenarioError(f"{path}.file", "required when landmarks.source is file")
         if self.source != "file" and self.file is not None:
             raise ScenarioError(f"{path}.file", "only used with landmarks.source: file")
+        if self.matchable.enabled and self.source != "colmap":
+            raise ScenarioError(f"{path}.matchable.enabled", "needs landmarks.source: colmap (the tracks say from "
+                                f"where each point was seen), got source {self.source}")  # fmt: skip
         if self.transform is not None:
             _check_translation(f"{path}.transform", self.transform)
         from .landmark_sources import check_landmark_spec
@@ -345,6 +373,7 @@ class FieldSpec:
             raise ScenarioError(f"{path}.occlusion", "the tiled field store (field.path) is built without occlusion")
 
 
+
 @dataclass(frozen=True)
 class RobotSpec:
     """The robot body for collision checking (``robot:``), centred at the body origin."""
@@ -424,6 +453,9 @@ class Scenario:
     def _check(self, path, raw):
         if self.field.max_range is not None and self.field.max_range <= self.camera.min_range:
             raise ScenarioError("field.max_range", f"must be > camera.min_range ({self.camera.min_range})")
+        if self.landmarks.matchable.enabled and self.field.path is not None:
+            raise ScenarioError("landmarks.matchable.enabled", "the tiled field store (field.path) is built without "
+                                "matchable windows")  # fmt: skip
 
     @property
     def field_metric(self):

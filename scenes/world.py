@@ -37,6 +37,7 @@ __all__ = [
     "camera_visibility",
     "field_visibility",
     "field_max_range",
+    "field_windows",
     "field_normals",
     "scenario_bounds",
     "make_collision_checker",
@@ -442,9 +443,14 @@ def field_visibility(scenario):
         raise _split_error("field.visibility", exc) from None
 
 
-def field_max_range(scenario):
-    """Range cut-off (m) of the field: ``field.max_range``, else ``camera.max_range`` (None = none)."""
-    return scenario.field.max_range if scenario.field.max_range is not None else scenario.camera.max_range
+def field_max_range(scenario, windows=None):
+    """Range cut-off (m) of the field: ``field.max_range``, else with matchable ``windows`` their
+    reach (the windows replace ``camera.max_range``), else ``camera.max_range`` (None = none)."""
+    if scenario.field.max_range is not None:
+        return scenario.field.max_range
+    if windows is not None:
+        return windows.reach
+    return scenario.camera.max_range
 
 
 def field_normals(scenario, world):
@@ -478,6 +484,7 @@ def build_field(scenario, world):
 
     if scenario.field.path is not None:
         return tiled_field_of(scenario, world)
+    windows = field_windows(scenario, world)
     return InformationField.build(
         world.landmarks,
         normals=field_normals(scenario, world),
@@ -488,10 +495,18 @@ def build_field(scenario, world):
         kernel=scenario.field_kernel,
         sigma=world.camera_sigma,
         min_range=scenario.camera.min_range,
-        max_range=field_max_range(scenario),
+        max_range=field_max_range(scenario, windows),
         perturbation=scenario.field.perturbation,
         occluder=field_occluder(scenario, world),
+        windows=windows,
     )
+
+
+def field_windows(scenario, world):
+    """The matchable windows of ``landmarks.matchable`` (:func:`scenes.landmarks_matchable.landmark_windows`), or None."""
+    from .landmarks_matchable import landmark_windows
+
+    return landmark_windows(scenario, world)
 
 
 def field_occluder(scenario, world):
