@@ -12,7 +12,10 @@ against the position error among localized poses, and against the RANSAC inlier 
 Candidates (each with the scenario's back-face culling):
 
 - ``today``: the scenario as it is (range ``camera.max_range``: 3.5 m room, 6 m two_walls, 5 m
-  warehouse);
+  warehouse; the non-negative visibility fit, today's default);
+- ``today_signed_visibility``: the same with the signed visibility fit
+  (``field.visibility.nonnegative: false``), the default when ``localizer.json`` was recorded:
+  its field reproduces that JSON's ``field_position_trace``;
 - ``unlimited_range``: no range cut-off (a real camera matches texture much farther);
 - ``min_range_1.0`` / ``min_range_1.5``: a near cut-off (closer landmarks add nothing), with
   today's far range and without one (``_unlimited``); values picked on the room, the other scenes
@@ -63,6 +66,7 @@ MAX_ANGLE_DEG = 45.0
 #: ``matchable`` None or (scale_ratio, max_angle_deg, focal "localizer" | "survey")).
 MODELS = {
     "today": {"min_range": None, "max_range": "today", "matchable": None},
+    "today_signed_visibility": {"min_range": None, "max_range": "today", "matchable": None, "signed": True},
     "unlimited_range": {"min_range": None, "max_range": None, "matchable": None},
     "min_range_1.0": {"min_range": 1.0, "max_range": "today", "matchable": None},
     "min_range_1.5": {"min_range": 1.5, "max_range": "today", "matchable": None},
@@ -76,7 +80,7 @@ MODELS = {
     "matchable_scale4": {"min_range": None, "max_range": None, "matchable": (4.0, MAX_ANGLE_DEG, "localizer")},
 }  # fmt: skip
 #: Models whose field is built too (the others: point cloud only; a field build costs a minute).
-FIELD_MODELS = ("today", "unlimited_range", "min_range_1.5_unlimited", "matchable")
+FIELD_MODELS = ("today", "today_signed_visibility", "unlimited_range", "min_range_1.5_unlimited", "matchable")
 QUICK_MODELS = ("today", "matchable")
 #: Where the near cut-off was picked (the other scenes are held out for it).
 PICKED_ON = "room"
@@ -95,6 +99,8 @@ def variant(sc, model, localizer_focal):
         fpx = float(localizer_focal) if focal == "localizer" else None  # None: the scenario (survey) camera's
         lm = replace(lm, matchable=replace(lm.matchable, enabled=True, scale_ratio=float(k), max_angle_deg=float(ang),
                                            focal_px=fpx))  # fmt: skip
+    if model.get("signed"):
+        fld = replace(fld, visibility=replace(fld.visibility, nonnegative=False))
     return replace(sc, camera=cam, field=replace(fld, kernel="info"), landmarks=lm)
 
 

@@ -894,6 +894,82 @@ def localizer_verdict(R):
 BLOCKS["localizer.verdict"] = localizer_verdict
 
 
+# ---------------------------------------------------------------- field models vs the real localizer (benchmarks/localizer_models.py)
+
+LOCALIZER_MODELS_JSON = "localizer_models.json"
+
+
+def _lm_cell(v):
+    """``success / error / inliers`` rho of one metric, or n/a."""
+    if not v:
+        return "n/a"
+    return f"{signed2(v['success'])} / {signed2(v['error'])} / {signed2(v['inliers'])}"
+
+
+def localizer_models_facts(R):
+    d = R(LOCALIZER_MODELS_JSON)
+    w, src = d["window_parameters"], d["source"]
+    poses = ", ".join(f"{s['scene']} {s['poses']} poses ({s['localized']} localized)" for s in d["scenes"])
+    return (f"Recorded run ({'quick' if d['quick'] else 'full'}): the stored poses and real outcomes of "
+            f"`{src['results']}` (revision {str(src.get('revision'))[:10]}): {poses}. Matchable windows: scale ratio "
+            f"{w['scale_ratio']:g}, viewing-angle margin {w['max_angle_deg']:g} deg, fixed from {w['fixed_from']}; the "
+            f"near cut-offs were picked on the {d['min_range_picked_on']} (the other scenes are held out for them). "
+            f"Fields built for: {', '.join(d['field_models'])}. {d['wall_time_s']:.0f} s in all.")
+
+
+def localizer_models_position_trace(R):
+    """Per scene and model: ``position_trace`` against the real localizer, point cloud and field."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        for name, e in s["models"].items():
+            pc, f = e["point_cloud"]["position_trace"], (e.get("field") or {}).get("position_trace")
+            held = f is not None and abs(f["success"]) >= 0.6 and abs(f["error"]) >= 0.6
+            rows.append([s["scene"], name, _lm_cell(pc), _lm_cell(f), passmiss(held) if f else "n/a",
+                         g3(e["in_view"]["median_localized"]), g3(e["in_view"]["median_failed"])])  # fmt: skip
+    return table(["scene", "model", "point cloud: rho success / error / inliers",
+                  "field: rho success / error / inliers", "field: |rho| >= 0.6 both",
+                  "matchable in view, localized (median)", "matchable in view, failed (median)"], rows)
+
+
+def localizer_models_metrics(R):
+    """Every metric, for today's model and the matchable windows, field and point cloud."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        for name in ("today", "matchable"):
+            e = s["models"].get(name)
+            if e is None:
+                continue
+            for metric, pc in e["point_cloud"].items():
+                f = (e.get("field") or {}).get(metric)
+                rows.append([s["scene"], name, f"`{metric}`", _lm_cell(f), _lm_cell(pc)])
+    return table(["scene", "model", "metric", "field: rho success / error / inliers",
+                  "point cloud: rho success / error / inliers"], rows)
+
+
+def localizer_models_judge(R):
+    """Per scene and built field: the best metric by the mean of rho(success) and -rho(error)."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for scene, row in d["judge"].items():
+        for key, v in row.items():
+            if not key.endswith("/field"):
+                continue
+            rows.append([scene, key.split("/")[0], f"`{v['best_metric']}`", signed2(v["best_score"]),
+                         signed2(v["position_trace_score"]), passmiss(v["target_held"])])
+    return table(["scene", "model (field)", "best metric", "its score", "`position_trace` score",
+                  "`position_trace` |rho| >= 0.6 both"], rows)
+
+
+BLOCKS.update({
+    "localizer_models.facts": localizer_models_facts,
+    "localizer_models.position_trace": localizer_models_position_trace,
+    "localizer_models.metrics": localizer_models_metrics,
+    "localizer_models.judge": localizer_models_judge,
+})
+
+
 def render_table(R):
     """The renderer's speed (``benchmarks/results/render.json``)."""
     d = R("render.json")
