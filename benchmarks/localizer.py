@@ -24,6 +24,14 @@ intrinsics are scaled (the same field of view), the map's descriptors stay those
 
     python -m benchmarks.localizer --out benchmarks/results/localizer.json
     python -m benchmarks.localizer --quick --out /tmp/localizer_quick.json
+
+``--matchable`` builds every field (the aware plans' and the random poses') with the matchable
+windows of :mod:`scenes.landmarks_matchable` (``landmarks.matchable``: scale ratio 2, angle
+margin 45 deg, the localizer camera's focal length), the model
+``benchmarks/localizer_models.py`` found to rank the real localizer best:
+
+    python -m benchmarks.localizer --matchable --scenes room,two_walls --seeds 2 \
+        --out benchmarks/results/localizer_matchable.json
 """
 
 from __future__ import annotations
@@ -103,6 +111,14 @@ def two_walls_map(cache_dir, threads=2):
     atomic_write(path, "# two_walls with the real map of benchmarks/localizer.py (generated)\n"
                  + yaml.safe_dump(doc, sort_keys=False))  # fmt: skip
     return path, report
+
+
+def matchable_scenario(sc, camera):
+    """``sc`` with ``landmarks.matchable`` on (its defaults: scale ratio 2, angle margin 45 deg) at
+    the focal length of the localizer's ``camera`` (its images' scale)."""
+    lm = sc.landmarks
+    m = replace(lm.matchable, enabled=True, focal_px=float(math.sqrt(camera.fx * camera.fy)))
+    return replace(sc, landmarks=replace(lm, matchable=m))
 
 
 def scenario_path(name, cache_dir):
@@ -219,6 +235,8 @@ def run_scene(task):
     fmap = localization_map(sc0, world)
     tex = survey_texture_seed(sc0.landmarks.path)
     camera = scaled_camera(localization_camera(sc0), o["width"], o["height"])
+    if o.get("matchable"):
+        sc0 = matchable_scenario(sc0, camera)
     loc = ColmapLocalizer(world, fmap, camera, ColmapLocalizerOptions(seed=0, texture_seed=tex or 0))
     max_range = float(sc0.camera.max_range)
     out = {"scene": name, "scenario": sc0.name, "scenario_path": os.path.relpath(path) if SCENES[name] else path,
@@ -393,6 +411,8 @@ def main(argv=None):
     p.add_argument("--max-iterations", type=int, default=1500, help="planner iterations (fixed: reproducible)")
     p.add_argument("--jobs", type=int, default=1, help="scenes in parallel processes")
     p.add_argument("--cache-dir", default=None, help="where the two_walls map is reconstructed (default: the cache)")
+    p.add_argument("--matchable", action="store_true",
+                   help="fields with landmarks.matchable (windows from the tracks, at the localizer's focal length)")
     p.add_argument("--out", default="benchmarks/results/localizer.json")
     a = p.parse_args(argv)
     _log_setup()
@@ -413,7 +433,7 @@ def main(argv=None):
             raise SystemExit(f"--scenes: unknown scene {s!r}; expected some of {', '.join(SCENES)}")
     o = {"seeds": list(range(a.seeds)), "poses": a.poses, "pose_seed": 1000, "width": a.width, "height": a.height,
          "spacing": a.spacing, "max_iterations": a.max_iterations, "time_limit": 600.0,
-         "cache_dir": a.cache_dir or _default_cache()}  # fmt: skip
+         "cache_dir": a.cache_dir or _default_cache(), "matchable": bool(a.matchable)}  # fmt: skip
     started = datetime.now(UTC).isoformat(timespec="seconds")
     load_before = machine()["load_average"]
     t0 = time.perf_counter()
