@@ -84,6 +84,7 @@ nav:
       - Planner backends: benchmarks/planner_backends.md
       - Real map: benchmarks/real_map.md
       - Real localizer: benchmarks/localizer.md
+      - Field models vs the real localizer: benchmarks/localizer_models.md
       - Renderer: benchmarks/render.md
       - Scale: benchmarks/scale.md
       - Trajectory optimization: benchmarks/trajectory.md

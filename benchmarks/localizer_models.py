@@ -26,6 +26,9 @@ Candidates (each with the scenario's back-face culling):
   45 deg of the directions the track saw it from; the image scale is that of the localizer's
   camera (the benchmark localizes 320x240 images, focal 200 px, against a map of 640x480 survey
   images, focal 400 px: a point seen from 6 m in the survey has the same pixel size at 3 m);
+- ``matchable_harmonic``: the matchable windows with the field's harmonic visibility of degree 6
+  (the room's scenario uses the quadratic; two_walls already the harmonic): how much of the gap
+  between field and point cloud is the smooth visibility;
 - ``matchable_scale_only`` / ``matchable_angle_only``: one of the two windows alone;
 - ``matchable_survey_focal``: the windows at the survey's focal length (as if the localizer used
   the survey's 640x480 images): shows what the image-scale correction does;
@@ -73,6 +76,8 @@ MODELS = {
     "min_range_1.0_unlimited": {"min_range": 1.0, "max_range": None, "matchable": None},
     "min_range_1.5_unlimited": {"min_range": 1.5, "max_range": None, "matchable": None},
     "matchable": {"min_range": None, "max_range": None, "matchable": (SCALE_RATIO, MAX_ANGLE_DEG, "localizer")},
+    "matchable_harmonic": {"min_range": None, "max_range": None, "matchable": (SCALE_RATIO, MAX_ANGLE_DEG, "localizer"),
+                           "harmonic": 6},
     "matchable_scale_only": {"min_range": None, "max_range": None, "matchable": (SCALE_RATIO, 180.0, "localizer")},
     "matchable_angle_only": {"min_range": None, "max_range": None, "matchable": (100.0, MAX_ANGLE_DEG, "localizer")},
     "matchable_survey_focal": {"min_range": None, "max_range": None, "matchable": (SCALE_RATIO, MAX_ANGLE_DEG, "survey")},
@@ -80,7 +85,8 @@ MODELS = {
     "matchable_scale4": {"min_range": None, "max_range": None, "matchable": (4.0, MAX_ANGLE_DEG, "localizer")},
 }  # fmt: skip
 #: Models whose field is built too (the others: point cloud only; a field build costs a minute).
-FIELD_MODELS = ("today", "today_signed_visibility", "unlimited_range", "min_range_1.5_unlimited", "matchable")
+FIELD_MODELS = ("today", "today_signed_visibility", "unlimited_range", "min_range_1.5_unlimited", "matchable",
+                "matchable_harmonic")
 QUICK_MODELS = ("today", "matchable")
 #: Where the near cut-off was picked (the other scenes are held out for it).
 PICKED_ON = "room"
@@ -99,6 +105,8 @@ def variant(sc, model, localizer_focal):
         fpx = float(localizer_focal) if focal == "localizer" else None  # None: the scenario (survey) camera's
         lm = replace(lm, matchable=replace(lm.matchable, enabled=True, scale_ratio=float(k), max_angle_deg=float(ang),
                                            focal_px=fpx))  # fmt: skip
+    if model.get("harmonic"):
+        fld = replace(fld, visibility=replace(fld.visibility, model="harmonic", degree=int(model["harmonic"])))
     if model.get("signed"):
         fld = replace(fld, visibility=replace(fld.visibility, nonnegative=False))
     return replace(sc, camera=cam, field=replace(fld, kernel="info"), landmarks=lm)
@@ -168,6 +176,16 @@ def score_scene(rec, models, with_field, quick):
     out = {"scene": name, "scenario": sc.name, "poses": int(n), "localized": int(ok.sum()),
            "localizer_focal_px": focal, "landmarks": int(len(world.landmarks)), "models": {}}  # fmt: skip
     normals = field_normals(sc, world)
+    m = world.colmap
+
+    def pcts(x, scale=1.0):
+        return [round(float(v) * scale, 3) for v in np.percentile(x, [5, 50, 95])]
+
+    out["map"] = {"observation_min_distance_m_p5_50_95": pcts(m.observation_min_distance),
+                  "observation_max_distance_m_p5_50_95": pcts(m.observation_max_distance),
+                  "observation_spread_deg_p5_50_95": pcts(m.observation_spread, 180.0 / math.pi),
+                  "survey_focal_px": float(np.median(m.observation_focal_px)),
+                  "camera_max_range_m": sc.camera.max_range}  # fmt: skip
     for mname in models:
         t0 = time.perf_counter()
         sc_v = variant(sc, MODELS[mname], focal)

@@ -962,7 +962,43 @@ def localizer_models_judge(R):
                   "`position_trace` |rho| >= 0.6 both"], rows)
 
 
+def localizer_models_why(R):
+    """Per scene and model: the failed poses whose image holds no landmark the model counts."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        failed = s["poses"] - s["localized"]
+        for name in ("today", "unlimited_range", "matchable"):
+            e = s["models"].get(name)
+            if e is None:
+                continue
+            iv = e["in_view"]
+            rows.append([s["scene"], name, s["poses"], failed, iv["zero_in_view_failed"], iv["zero_in_view_localized"],
+                         g3(iv["median_localized"]), g3(iv["median_failed"]),
+                         f"{signed2(iv['rho']['success'])} / {signed2(iv['rho']['error'])}"])  # fmt: skip
+    return table(["scene", "model", "poses", "failed", "failed, none in view", "localized, none in view",
+                  "in view, localized (median)", "in view, failed (median)",
+                  "count in view: rho success / error"], rows)
+
+
+def localizer_models_map(R):
+    """Per scene: from where the map's tracks saw its points, against the field's range."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        m = s["map"]
+        p3 = lambda v: " / ".join(f2(x) for x in v)  # noqa: E731
+        rows.append([s["scene"], s["landmarks"], p3(m["observation_min_distance_m_p5_50_95"]),
+                     p3(m["observation_max_distance_m_p5_50_95"]), p3(m["observation_spread_deg_p5_50_95"]),
+                     g3(m["survey_focal_px"]), g3(s["localizer_focal_px"]), g3(m["camera_max_range_m"])])  # fmt: skip
+    return table(["scene", "points", "nearest observer (m, p5 / median / p95)", "farthest observer (m)",
+                  "spread of the observations (deg)", "survey focal (px)", "localizer focal (px)",
+                  "field range today (m)"], rows)
+
+
 BLOCKS.update({
+    "localizer_models.map": localizer_models_map,
+    "localizer_models.why": localizer_models_why,
     "localizer_models.facts": localizer_models_facts,
     "localizer_models.position_trace": localizer_models_position_trace,
     "localizer_models.metrics": localizer_models_metrics,
