@@ -22,7 +22,7 @@ def test_localizer_models_quick(tmp_path):
     assert s["localized"] == sum(x == "ok" for x in src["status"][:12])
     for name in ("today", "matchable"):
         e = s["models"][name]
-        assert e["spec"] == MODELS[name]
+        assert e["spec"] == json.loads(json.dumps(MODELS[name]))
         assert set(e["point_cloud"]) == set(METRICS) and set(e["field"]) == set(METRICS)
         for v in (*e["point_cloud"].values(), *e["field"].values()):
             assert v["n_success"] == 12 and v["n_error"] == s["localized"]
