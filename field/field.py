@@ -42,7 +42,7 @@ from .validation import (
     optional_range,
 )
 from .visibility import BASIS_QUADRATIC
-from .windows import LandmarkWindows
+from .windows import check_windows
 
 __all__ = ["InformationField", "KernelSpec", "kernel_spec", "KERNELS", "INTERPOLATIONS", "OUTSIDE_POLICIES"]
 
@@ -124,9 +124,7 @@ class InformationField:
         True when each voxel's kernel counts only the landmarks visible from its centre (built
         with an ``occluder``, see :meth:`build`). Recorded in saved fields.
     matchable : bool
-        True when each landmark counts only at the voxels inside its matchable window (built
-        with ``windows``, see :meth:`build` and :mod:`field.windows`). Recorded in saved fields
-        (older files load as False).
+        True when built with matchable ``windows`` (:meth:`build`). Recorded in saved fields (older files: False).
     """
 
     def __init__(self, lower, voxel_size, shape, kernel, visibility, sigma, min_range, max_range, data, landmarks,
@@ -222,24 +220,20 @@ class InformationField:
             then has ``occlusion=True`` and refuses ``add_landmarks`` / ``remove_landmarks``.
             None: every landmark counts (no occlusion).
         windows : field.windows.LandmarkWindows or None
-            Matchable windows, one per landmark: a landmark adds to a voxel only when the voxel's
-            centre lies in its window (distance range and viewing cone, decided at the centre like
-            the range; combined with ``occluder``). The field then has ``matchable=True`` and
-            refuses ``add_landmarks`` / ``remove_landmarks``. ``max_range`` still bounds every
-            landmark (give ``windows.reach`` for the windows alone). None: no windows.
+            One per landmark: it adds to a voxel only when the voxel's centre lies in its window
+            (decided at the centre like the range; with ``occluder`` too). The field then has
+            ``matchable=True`` and refuses ``add_landmarks`` / ``remove_landmarks``; ``max_range``
+            still bounds every landmark (``windows.reach``: the windows alone). None: no windows.
         """
         if occluder is not None and not callable(occluder):
             raise ValueError(f"occluder: expected a callable or None, got {type(occluder).__name__}")
-        if windows is not None and not isinstance(windows, LandmarkWindows):
-            raise ValueError(f"windows: expected a field.windows.LandmarkWindows or None, got {type(windows).__name__}")
         pts, nrm, lo, hi, vs, sig, rmin, rmax, dt, shape = check_build_args(
             landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, dtype,
             perturbation,
         )  # fmt: skip
         n_voxels = int(np.prod(shape))
         n_basis = visibility.n_basis
-        if windows is not None and windows.n != pts.shape[0]:
-            raise ValueError(f"windows: expected {pts.shape[0]} windows (one per landmark), got {windows.n}")
+        check_windows(windows, pts.shape[0])
         check_field_size(n_voxels, n_basis, kernel, dt.itemsize)  # bytes, before allocating
         data_shape = (n_voxels, n_basis) if kernel in SCALAR_KERNELS else (n_voxels, n_basis, 21)
         data = np.zeros(data_shape, dtype=np.float64)
@@ -301,8 +295,8 @@ class InformationField:
                 if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
                     raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
                                      f"{visible.shape} {visible.dtype}")  # fmt: skip
-                visible = np.ascontiguousarray(visible)
-            if win is not None:
+            if win is not None:  # a copy: the occluder's array is left as it gave it
+                visible = np.array(visible, order="C")
                 window_pairs(c, lm, pair_start, pair_idx, *win, visible)
             run_start, runs = mask_runs(c, pair_start, pair_idx, visible, rmax2, *buckets)
             self._accumulate_block(data[b0:b1], c, lm, pp, (*buckets, nrm, cull, run_start, runs, True), sign)
@@ -662,8 +656,7 @@ class InformationField:
     def __repr__(self):
         return (
             f"InformationField(kernel={self.kernel!r}, perturbation={self.perturbation!r}, occlusion={self.occlusion}, "
-            f"matchable={self.matchable}, "
-            f"shape={self.shape}, "
+            f"matchable={self.matchable}, shape={self.shape}, "
             f"voxel_size={self.voxel_size}, "
             f"landmarks={self._landmarks.shape[0]}, visibility={self.visibility!r})"
         )

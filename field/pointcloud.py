@@ -16,7 +16,7 @@ from . import kernels
 from .metrics import DEFAULT_PERTURBATION, check_perturbation, get_metric
 from .validation import as_normals, as_points, as_poses, check_sigma, optional_range
 from .visibility import ConeVisibility, PinholeCamera
-from .windows import LandmarkWindows
+from .windows import check_windows
 
 __all__ = ["PointCloudInformation"]
 
@@ -47,11 +47,7 @@ class PointCloudInformation:
         self.landmarks = as_points(landmarks, "landmarks")
         self.sigma = check_sigma(sigma)
         self.normals = as_normals(normals, self.landmarks.shape[0])
-        if windows is not None and not isinstance(windows, LandmarkWindows):
-            raise ValueError(f"windows: expected a field.windows.LandmarkWindows or None, got {type(windows).__name__}")
-        if windows is not None and windows.n != self.landmarks.shape[0]:
-            raise ValueError(f"windows: expected {self.landmarks.shape[0]} windows (one per landmark), got {windows.n}")
-        self.windows = windows
+        self.windows = check_windows(windows, self.landmarks.shape[0])
         # n . p per landmark: the back-face test n . (t - p) > 0 is then one matrix product
         self._pn = None if self.normals is None else np.einsum("ij,ij->i", self.landmarks, self.normals)
         self._lm = np.ascontiguousarray(self.landmarks.T)

@@ -29,7 +29,7 @@ from ._k_build_windows import window_mask
 from .limits import MAX_MATCH_ANGLE_DEG, MAX_MATCH_SCALE_RATIO, MIN_MATCH_SCALE_RATIO
 from .validation import as_normals, as_points
 
-__all__ = ["LandmarkWindows", "check_scale_ratio", "check_angle_deg"]
+__all__ = ["LandmarkWindows", "check_windows", "check_scale_ratio", "check_angle_deg"]
 
 
 def _vector(values, n, name):
@@ -162,3 +162,14 @@ class LandmarkWindows:
         """The arrays a saved field stores (``window_*``)."""
         return {"window_min_distance": self.min_distance, "window_max_distance": self.max_distance,
                 "window_axis": self.axis, "window_half_angle": self.half_angle}  # fmt: skip
+
+
+def check_windows(windows, n):
+    """``windows`` (a :class:`LandmarkWindows` for ``n`` landmarks) or None, else ``ValueError`` naming ``windows``."""
+    if windows is None:
+        return None
+    if not isinstance(windows, LandmarkWindows):
+        raise ValueError(f"windows: expected a field.windows.LandmarkWindows or None, got {type(windows).__name__}")
+    if windows.n != n:
+        raise ValueError(f"windows: expected {n} windows (one per landmark), got {windows.n}")
+    return windows
