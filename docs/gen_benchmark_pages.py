@@ -996,7 +996,47 @@ def localizer_models_map(R):
                   "field range today (m)"], rows)
 
 
+#: The planning runs with and without the matchable windows (``benchmarks/localizer.py``, same seeds).
+LOCALIZER_PLANNING_RUNS = (("without windows", "localizer_baseline_2seeds.json"),
+                           ("matchable windows", "localizer_matchable.json"))
+
+
+def localizer_models_planning(R):
+    """Length-only vs aware plans with the real localizer, the field without and with the windows."""
+    rows = []
+    for label, name in LOCALIZER_PLANNING_RUNS:
+        d = R(name)
+        for s in d["scenes"]:
+            t = s["summary"]["targets"]
+            for k, v in s["summary"]["settings"].items():
+                aware = k == "aware"
+                rows.append([s["scene"], label, k.replace("_", " "), v["runs"], v["poses"], f2(v["path_length_m"]),
+                             pct(v["real_failure_rate"], 1), g3(1e3 * v["real_median_error_m"]),
+                             g3(v["real_median_inliers"]),
+                             pct(t["real"]["failure_rate_cut"]) if aware else "",
+                             pct(t["real"]["median_error_cut"]) if aware else "",
+                             ratio_x(t["length_ratio"], 2) if aware else ""])  # fmt: skip
+    return table(["scene", "field", "plan", "paths", "poses", "length (m, mean)", "real: failure rate",
+                  "real: median error (mm)", "real: median inliers", "failure rate cut", "median error cut",
+                  "length ratio"], rows)
+
+
+def localizer_models_planning_facts(R):
+    parts = []
+    for label, name in LOCALIZER_PLANNING_RUNS:
+        d = R(name)
+        o = d["options"]
+        parts.append(f"{label}: `{name}`, scenes {', '.join(d['scenes_asked'])}, seeds "
+                     f"{', '.join(map(str, o['seeds']))}, `max_iterations` {o['max_iterations']}, poses every "
+                     f"{o['spacing']:g} m, images {d['scenes'][0]['camera']['localizer'][0]}x"
+                     f"{d['scenes'][0]['camera']['localizer'][1]} px, revision {str(d.get('revision'))[:10]}, "
+                     f"{d['wall_time_s']:.0f} s")  # fmt: skip
+    return "Recorded runs: " + "; ".join(parts) + "."
+
+
 BLOCKS.update({
+    "localizer_models.planning": localizer_models_planning,
+    "localizer_models.planning_facts": localizer_models_planning_facts,
     "localizer_models.map": localizer_models_map,
     "localizer_models.why": localizer_models_why,
     "localizer_models.facts": localizer_models_facts,
