@@ -34,6 +34,8 @@ def test_localizer_models_quick(tmp_path):
     assert not list(tmp_path.glob(".*"))
     # the docs page is generated from this JSON
     gen = _generator()
+    for _, name in gen.LOCALIZER_PLANNING_RUNS:  # the planning runs' tables come from the recorded JSON
+        (tmp_path / name).write_text((gen.RESULTS / name).read_text(encoding="utf-8"), encoding="utf-8")
     page = gen.render((gen.PAGES / "localizer_models.md").read_text(encoding="utf-8"), tmp_path)
     assert "<!-- generated:" not in page and "{{" not in page
     assert "Recorded run (quick)" in page and "| room | matchable |" in page
