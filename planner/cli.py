@@ -159,6 +159,9 @@ def _cmd_build_field(args):
         if sc.field.occlusion:
             raise ValueError("field.occlusion: the tiled build (build-field) does not support occlusion; "
                              "set field.occlusion: false (or build the dense field)")
+        if sc.landmarks.matchable.enabled:
+            raise ValueError("landmarks.matchable.enabled: the tiled build (build-field) does not support matchable "
+                             "windows; set it to false (or build the dense field)")
         out = args.out or field_store_path(sc)
         if not out:
             raise ValueError("--out: give the store to write (or set field.path in the scenario)")

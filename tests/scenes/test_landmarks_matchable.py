@@ -114,3 +114,20 @@ def test_matchable_needs_a_colmap_source_and_a_dense_field(tmp_path):
     with pytest.raises(ScenarioError, match=r"^landmarks\.matchable\.enabled: the tiled field store \(field\.path\) "
                                              r"is built without matchable windows$"):  # fmt: skip
         load_scenario(p)
+
+
+def test_build_field_cli_refuses_matchable(tmp_path, capsys):
+    """The tiled build (``python -m planner build-field``) has no windows: it refuses them in one line."""
+    from planner.cli import main
+
+    d = yaml.safe_load(open(EXAMPLE, encoding="utf-8").read())
+    d["scene"]["mesh"] = os.path.join(EXAMPLES_DIR, "colmap_room", "room.ply")
+    d["landmarks"]["path"] = os.path.join(EXAMPLES_DIR, "colmap_room", "sparse")
+    d["landmarks"]["matchable"] = {"enabled": True}
+    p = tmp_path / "m.yaml"
+    p.write_text(yaml.safe_dump(d))
+    out = tmp_path / "map.zarr"
+    assert main(["build-field", str(p), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 1
+    assert capsys.readouterr().err == ("error: landmarks.matchable.enabled: the tiled build (build-field) does not "
+                                       "support matchable windows; set it to false (or build the dense field)\n")
+    assert not out.exists()
