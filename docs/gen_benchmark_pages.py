@@ -894,6 +894,158 @@ def localizer_verdict(R):
 BLOCKS["localizer.verdict"] = localizer_verdict
 
 
+# ---------------------------------------------------------------- field models vs the real localizer (benchmarks/localizer_models.py)
+
+LOCALIZER_MODELS_JSON = "localizer_models.json"
+
+
+def _lm_cell(v):
+    """``success / error / inliers`` rho of one metric, or n/a."""
+    if not v:
+        return "n/a"
+    return f"{signed2(v['success'])} / {signed2(v['error'])} / {signed2(v['inliers'])}"
+
+
+def localizer_models_facts(R):
+    d = R(LOCALIZER_MODELS_JSON)
+    w, src = d["window_parameters"], d["source"]
+    poses = ", ".join(f"{s['scene']} {s['poses']} poses ({s['localized']} localized)" for s in d["scenes"])
+    return (f"Recorded run ({'quick' if d['quick'] else 'full'}): the stored poses and real outcomes of "
+            f"`{src['results']}` (revision {str(src.get('revision'))[:10]}): {poses}. Matchable windows: scale ratio "
+            f"{w['scale_ratio']:g}, viewing-angle margin {w['max_angle_deg']:g} deg, fixed from {w['fixed_from']}; the "
+            f"near cut-offs were picked on the {d['min_range_picked_on']} (the other scenes are held out for them). "
+            f"Fields built for: {', '.join(d['field_models'])}. {d['wall_time_s']:.0f} s in all.")
+
+
+def localizer_models_position_trace(R):
+    """Per scene and model: ``position_trace`` against the real localizer, point cloud and field."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        for name, e in s["models"].items():
+            pc, f = e["point_cloud"]["position_trace"], (e.get("field") or {}).get("position_trace")
+            held = f is not None and abs(f["success"]) >= 0.6 and abs(f["error"]) >= 0.6
+            rows.append([s["scene"], name, _lm_cell(pc), _lm_cell(f), passmiss(held) if f else "n/a",
+                         g3(e["in_view"]["median_localized"]), g3(e["in_view"]["median_failed"])])  # fmt: skip
+    return table(["scene", "model", "point cloud: rho success / error / inliers",
+                  "field: rho success / error / inliers", "field: |rho| >= 0.6 both",
+                  "matchable in view, localized (median)", "matchable in view, failed (median)"], rows)
+
+
+def localizer_models_metrics(R):
+    """Every metric, for today's model and the matchable windows, field and point cloud."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        for name in ("today", "matchable"):
+            e = s["models"].get(name)
+            if e is None:
+                continue
+            for metric, pc in e["point_cloud"].items():
+                f = (e.get("field") or {}).get(metric)
+                rows.append([s["scene"], name, f"`{metric}`", _lm_cell(f), _lm_cell(pc)])
+    return table(["scene", "model", "metric", "field: rho success / error / inliers",
+                  "point cloud: rho success / error / inliers"], rows)
+
+
+def localizer_models_judge(R):
+    """Per scene and built field: the best metric by the mean of rho(success) and -rho(error)."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for scene, row in d["judge"].items():
+        for key, v in row.items():
+            if not key.endswith("/field"):
+                continue
+            rows.append([scene, key.split("/")[0], f"`{v['best_metric']}`", signed2(v["best_score"]),
+                         signed2(v["position_trace_score"]), passmiss(v["target_held"])])
+    return table(["scene", "model (field)", "best metric", "its score", "`position_trace` score",
+                  "`position_trace` |rho| >= 0.6 both"], rows)
+
+
+def localizer_models_why(R):
+    """Per scene and model: the failed poses whose image holds no landmark the model counts."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        failed = s["poses"] - s["localized"]
+        for name in ("today", "unlimited_range", "matchable"):
+            e = s["models"].get(name)
+            if e is None:
+                continue
+            iv = e["in_view"]
+            rows.append([s["scene"], name, s["poses"], failed, iv["zero_in_view_failed"], iv["zero_in_view_localized"],
+                         g3(iv["median_localized"]), g3(iv["median_failed"]),
+                         f"{signed2(iv['rho']['success'])} / {signed2(iv['rho']['error'])}"])  # fmt: skip
+    return table(["scene", "model", "poses", "failed", "failed, none in view", "localized, none in view",
+                  "in view, localized (median)", "in view, failed (median)",
+                  "count in view: rho success / error"], rows)
+
+
+def localizer_models_map(R):
+    """Per scene: from where the map's tracks saw its points, against the field's range."""
+    d = R(LOCALIZER_MODELS_JSON)
+    rows = []
+    for s in d["scenes"]:
+        m = s["map"]
+        p3 = lambda v: " / ".join(f2(x) for x in v)  # noqa: E731
+        rows.append([s["scene"], s["landmarks"], p3(m["observation_min_distance_m_p5_50_95"]),
+                     p3(m["observation_max_distance_m_p5_50_95"]), p3(m["observation_spread_deg_p5_50_95"]),
+                     g3(m["survey_focal_px"]), g3(s["localizer_focal_px"]), g3(m["camera_max_range_m"])])  # fmt: skip
+    return table(["scene", "points", "nearest observer (m, p5 / median / p95)", "farthest observer (m)",
+                  "spread of the observations (deg)", "survey focal (px)", "localizer focal (px)",
+                  "field range today (m)"], rows)
+
+
+#: The planning runs with and without the matchable windows (``benchmarks/localizer.py``, same seeds).
+LOCALIZER_PLANNING_RUNS = (("without windows", "localizer_baseline_2seeds.json"),
+                           ("matchable windows", "localizer_matchable.json"))
+
+
+def localizer_models_planning(R):
+    """Length-only vs aware plans with the real localizer, the field without and with the windows."""
+    rows = []
+    for label, name in LOCALIZER_PLANNING_RUNS:
+        d = R(name)
+        for s in d["scenes"]:
+            t = s["summary"]["targets"]
+            for k, v in s["summary"]["settings"].items():
+                aware = k == "aware"
+                rows.append([s["scene"], label, k.replace("_", " "), v["runs"], v["poses"], f2(v["path_length_m"]),
+                             pct(v["real_failure_rate"], 1), g3(1e3 * v["real_median_error_m"]),
+                             g3(v["real_median_inliers"]),
+                             pct(t["real"]["failure_rate_cut"]) if aware else "",
+                             pct(t["real"]["median_error_cut"]) if aware else "",
+                             ratio_x(t["length_ratio"], 2) if aware else ""])  # fmt: skip
+    return table(["scene", "field", "plan", "paths", "poses", "length (m, mean)", "real: failure rate",
+                  "real: median error (mm)", "real: median inliers", "failure rate cut", "median error cut",
+                  "length ratio"], rows)
+
+
+def localizer_models_planning_facts(R):
+    parts = []
+    for label, name in LOCALIZER_PLANNING_RUNS:
+        d = R(name)
+        o = d["options"]
+        parts.append(f"{label}: `{name}`, scenes {', '.join(d['scenes_asked'])}, seeds "
+                     f"{', '.join(map(str, o['seeds']))}, `max_iterations` {o['max_iterations']}, poses every "
+                     f"{o['spacing']:g} m, images {d['scenes'][0]['camera']['localizer'][0]}x"
+                     f"{d['scenes'][0]['camera']['localizer'][1]} px, revision {str(d.get('revision'))[:10]}, "
+                     f"{d['wall_time_s']:.0f} s")  # fmt: skip
+    return "Recorded runs: " + "; ".join(parts) + "."
+
+
+BLOCKS.update({
+    "localizer_models.planning": localizer_models_planning,
+    "localizer_models.planning_facts": localizer_models_planning_facts,
+    "localizer_models.map": localizer_models_map,
+    "localizer_models.why": localizer_models_why,
+    "localizer_models.facts": localizer_models_facts,
+    "localizer_models.position_trace": localizer_models_position_trace,
+    "localizer_models.metrics": localizer_models_metrics,
+    "localizer_models.judge": localizer_models_judge,
+})
+
+
 def render_table(R):
     """The renderer's speed (``benchmarks/results/render.json``)."""
     d = R("render.json")
