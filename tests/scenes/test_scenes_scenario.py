@@ -234,7 +234,7 @@ def test_schema_doc_lists_the_same_keys():
 
 # ----------------------------------------------------------------------------- errors
 ERROR_CASES = [
-    ("planner.time_limit", -3, r"^planner\.time_limit: must be > 0"),
+    ("planner.time_limit", -3, r"^planner\.time_limit: must be >= 0"),
     ("planner.time_limit", "fast", r"^planner\.time_limit: expected a number"),
     ("planner.name", "astar", r"^planner\.name: expected one of"),
     ("planner.bogus", 1, r"^planner\.bogus: unknown key"),
@@ -299,7 +299,7 @@ def test_errors_name_the_yaml_path(tmp_path, key, value, pattern):
 def test_error_message_format_from_the_issue(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump(_with(MINIMAL, "planner.time_limit", -3)))
-    with pytest.raises(ScenarioError, match=r"^planner\.time_limit: must be > 0\.0, got -3\.0$"):
+    with pytest.raises(ScenarioError, match=r"^planner\.time_limit: must be >= 0\.0, got -3\.0$"):
         load_scenario(path)
 
 
