@@ -69,12 +69,13 @@ import time
 import numpy as np
 
 from . import kernels
-from ._k_build import NO_MASK
+from ._k_build import NO_MASK, candidate_counts, candidate_pairs, mask_runs
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
 from .limits import (
     INFO_NUMBERS,
     MAX_TILED_META_BYTES,
+    OCCLUSION_BLOCK_PAIRS,
     MAX_TILED_VOXELS,
     TILED_CHUNK_SLACK_BYTES,
     check_field_size,
@@ -220,13 +221,14 @@ def _payload_buckets(payload):
     return payload["lm"], payload["pp"], buckets, payload["nrm"], bool(payload["cull"])
 
 
-def _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign):
-    """``InformationField._accumulate`` on already bucketed landmarks (same kernels, same arguments)."""
+def _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign, mask=NO_MASK):
+    """``InformationField._accumulate`` on already bucketed landmarks (same kernels, same arguments;
+    ``mask``: the kernels' ``(run_start, runs, masked)`` of an occluded build)."""
     sigma = float(spec["sigma"])
     inv_s2 = 1.0 / (sigma * sigma)
     rmin2 = float(spec["min_range"]) ** 2
     rmax2 = math.inf if spec["max_range"] is None else float(spec["max_range"]) ** 2
-    args = (*buckets, nrm, cull, *NO_MASK)
+    args = (*buckets, nrm, cull, *mask)
     kind, degree, kernel = spec["kind"], spec["degree"], spec["kernel"]
     centred = spec["perturbation"] == "centred"
     if kernel in SCALAR_KERNELS:
@@ -243,6 +245,34 @@ def _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign):
         kernels.accumulate_info_quadratic(data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, *args)
     else:
         kernels.accumulate_info(data, centers, lm, sign, inv_s2, centred, rmin2, rmax2, kind, degree, *args)
+
+
+def _accumulate_occluded(spec, data, centers, lm, pp, buckets, nrm, cull, sign, occluder):
+    """:func:`_accumulate` with the landmarks ``occluder`` hides from a voxel's centre left out, as
+    ``InformationField._accumulate_occluded`` does it (the same sub-blocks of at most
+    :data:`field.limits.OCCLUSION_BLOCK_PAIRS` candidate pairs, so a block's memory stays bounded;
+    the same pairs, rays and masked sums: the dense occluded build's numbers, bit for bit)."""
+    rmin2 = float(spec["min_range"]) ** 2
+    rmax2 = math.inf if spec["max_range"] is None else float(spec["max_range"]) ** 2
+    counts = candidate_counts(centers, lm, rmin2, rmax2, *buckets, nrm, cull)
+    points = np.ascontiguousarray(lm.T)
+    V = centers.shape[0]
+    cum = np.concatenate([[0], np.cumsum(counts)])
+    b0 = 0
+    while b0 < V:
+        b1 = int(np.searchsorted(cum, cum[b0] + OCCLUSION_BLOCK_PAIRS, side="right")) - 1
+        b1 = min(max(b1, b0 + 1), V)
+        c = np.ascontiguousarray(centers[b0:b1])
+        pair_start = (cum[b0 : b1 + 1] - cum[b0]).astype(np.int64)
+        pair_idx = np.empty(int(pair_start[-1]), dtype=np.int64)
+        candidate_pairs(c, lm, rmin2, rmax2, *buckets, nrm, cull, pair_start, pair_idx)
+        visible = np.asarray(occluder(c, points, pair_start, pair_idx))
+        if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
+            raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
+                             f"{visible.shape} {visible.dtype}")  # fmt: skip
+        run_start, runs = mask_runs(c, pair_start, pair_idx, visible, rmax2, *buckets)
+        _accumulate(spec, data[b0:b1], c, lm, pp, buckets, nrm, cull, sign, (run_start, runs, True))
+        b0 = b1
 
 
 def _spec(meta):
@@ -292,11 +322,12 @@ def block_checksum(block):
     return h.hexdigest()
 
 
-def _compute_block(spec, b, payload, base=None, sign=1.0):
+def _compute_block(spec, b, payload, base=None, sign=1.0, occluder=None):
     """The kernels of block ``b`` as ``(bx, by, bz, K[, 21])`` in the field's dtype.
 
     ``base`` (the stored block, or None for zeros) is accumulated into in float64 and cast, as
-    ``InformationField`` does for ``build`` / ``add_landmarks`` / ``remove_landmarks``.
+    ``InformationField`` does for ``build`` / ``add_landmarks`` / ``remove_landmarks``;
+    ``occluder``: the line of sight of an occluded build (:func:`_accumulate_occluded`).
     """
     lo, hi = _block_range(spec, b)
     centers = _block_centers(np.asarray(spec["lower"], dtype=np.float64), float(spec["voxel_size"]), lo, hi)
@@ -307,7 +338,9 @@ def _compute_block(spec, b, payload, base=None, sign=1.0):
     else:
         data = np.ascontiguousarray(base, dtype=np.float64).reshape(centers.shape[0], *tail).copy()
     lm, pp, buckets, nrm, cull = _payload_buckets(payload)
-    if lm.shape[1] > 0:
+    if lm.shape[1] > 0 and occluder is not None:
+        _accumulate_occluded(spec, data, centers, lm, pp, buckets, nrm, cull, sign, occluder)
+    elif lm.shape[1] > 0:
         _accumulate(spec, data, centers, lm, pp, buckets, nrm, cull, sign)
     return data.astype(np.dtype(spec["dtype"]), copy=False).reshape(*dims, *tail)
 
@@ -333,8 +366,9 @@ def _peak_rss_bytes():
         return 0
 
 
-def _build_task(path, spec, blocks, payload, numba_threads=None):
-    """One Dask task: compute ``blocks`` from ``payload`` and write them into the store at ``path``.
+def _build_task(path, spec, blocks, payload, numba_threads=None, occluder=None):
+    """One Dask task: compute ``blocks`` from ``payload`` (with ``occluder``'s line of sight, if
+    given) and write them into the store at ``path``.
 
     Returns ``{"blocks": {key: sha256 or None (empty)}, "seconds", "peak_rss"}`` (small: the
     kernels never travel back to the client).
@@ -347,7 +381,7 @@ def _build_task(path, spec, blocks, payload, numba_threads=None):
     arr = _open_kernels(path, "r+")
     out = {}
     for b in blocks:
-        block = _compute_block(spec, tuple(b), payload)
+        block = _compute_block(spec, tuple(b), payload, occluder=occluder)
         if block.any():
             _write_block(arr, spec, tuple(b), block)
             out[_block_key(b)] = block_checksum(block)
@@ -740,6 +774,8 @@ def _validate_meta(path, meta):
             raise ValueError("meta.n_landmarks: missing")
         if not isinstance(meta.get("inputs"), dict):
             raise ValueError("meta.inputs: missing")
+        if not isinstance(meta.get("occlusion", False), bool):  # stores written before it: without
+            raise ValueError(f"meta.occlusion: expected true or false, got {str(meta['occlusion'])[:20]!r}")
     except (ValueError, KeyError, TypeError) as exc:
         raise TiledFieldError(f"{shown}: not a valid tiled field store: {exc}") from None
     checked["block_voxels"] = list(bv)
@@ -823,37 +859,41 @@ def _reached_blocks_fast(points, spec):
     return _reached_blocks((keys + 0.5) * cell, grown)
 
 
-def _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation):
+def _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation, occlusion=False):
     """The world-side inputs of a build as canonical JSON values (see :func:`field_inputs`)."""
     return json.loads(_canonical({
         "n_landmarks": int(pts.shape[0]), "landmarks_sha256": _points_checksum(pts, nrm), "normals": nrm is not None,
         "lower": np.asarray(lo, dtype=np.float64).tolist(), "upper": np.asarray(hi, dtype=np.float64).tolist(),
         "voxel_size": float(vs), "kernel": kernel, "visibility": visibility.to_dict(), "sigma": float(sig),
         "min_range": float(rmin), "max_range": None if rmax is None or math.isinf(rmax) else float(rmax),
-        "perturbation": perturbation,
+        "perturbation": perturbation, "occlusion": bool(occlusion),
     }))  # fmt: skip
 
 
 def field_inputs(landmarks, lower, upper, voxel_size, visibility, *, kernel="trace", sigma=1.0, min_range=0.0,
-                 max_range=None, normals=None, perturbation=DEFAULT_PERTURBATION):  # fmt: skip
+                 max_range=None, normals=None, perturbation=DEFAULT_PERTURBATION, occlusion=False):  # fmt: skip
     """The world-side inputs that determine a tiled field, as :func:`build_tiled` records them in
     the store (``inputs``, hashed in ``inputs_sha256``): the landmark count and a SHA-256 of the
     landmarks (M, 3) and normals, the bounds (m), voxel size (m), kernel, visibility, sigma, ranges
-    (m) and perturbation. Same arguments and checks as :func:`build_tiled`; compare with
-    :meth:`TiledField.input_differences`."""
+    (m), perturbation and ``occlusion`` (bool: built with an ``occluder``). Same arguments and
+    checks as :func:`build_tiled`; compare with :meth:`TiledField.input_differences`."""
     from .field import check_build_args
 
+    if not isinstance(occlusion, bool | np.bool_):
+        raise ValueError(f"occlusion: expected true or false, got {occlusion!r}"[:120])
     pts, nrm, lo, hi, vs, sig, rmin, rmax, _, _ = check_build_args(
         landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, np.float64,
         perturbation,
     )  # fmt: skip
-    return _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation)
+    return _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation, bool(occlusion))
 
 
 #: The inputs :meth:`TiledField.input_differences` compares, in the order it reports them (the
 #: bounds are not: a store over a larger box serves any planning box inside it).
 _COMPARED_INPUTS = ("n_landmarks", "landmarks_sha256", "normals", "voxel_size", "kernel", "visibility", "sigma",
-                    "min_range", "max_range", "perturbation")  # fmt: skip
+                    "min_range", "max_range", "perturbation", "occlusion")  # fmt: skip
+#: The value of an input a store written before that input existed was built with.
+_INPUT_DEFAULTS = {"occlusion": False}
 
 
 def _same_value(a, b):
@@ -879,6 +919,8 @@ def describe_input(key, value):
         return "back-face culling (landmark normals)" if value else "no back-face culling"
     if key == "visibility":
         return f"visibility {_canonical(value)[:160]}"
+    if key == "occlusion":
+        return "occlusion in the build" if value else "no occlusion in the build"
     return f"{key} {value}"
 
 
@@ -886,7 +928,7 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
                 min_range=0.0, max_range=None, dtype=np.float64, normals=None, perturbation=DEFAULT_PERTURBATION,
                 block_voxels=DEFAULT_BLOCK_VOXELS, client=None, n_workers=None, blocks_per_task=None,
                 progress=False, overwrite=False, cache_bytes=DEFAULT_CACHE_BYTES, numba_threads=1,
-                stats=None, client_key="client"):  # fmt: skip
+                stats=None, client_key="client", occluder=None):  # fmt: skip
     """Build a tiled field into the zarr store ``store`` (a directory) and open it.
 
     Same parameters and the same numbers as :meth:`InformationField.build` (the grid is
@@ -906,6 +948,12 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         WARNING unless this module logs at INFO; no dashboard is started.
     client_key : str
         How errors about ``client`` name it (the CLI: ``"--scheduler"``).
+    occluder : callable or None
+        Occlusion in the build, as in :meth:`InformationField.build` (the same sub-blocks of
+        voxel-landmark pairs per block, the same numbers). Runs where the blocks run: on Dask it
+        must be picklable (``scenes.occlusion.RayOccluder``, which travels as the mesh's vertices
+        and faces and rebuilds its scene once per worker process). The store records it
+        (``occlusion``, also in ``inputs``) and then refuses ``add_landmarks`` / ``remove_landmarks``.
     blocks_per_task : int or None
         Blocks per Dask task (None: about 4 tasks per worker, at most 64 blocks).
     progress : bool
@@ -933,6 +981,7 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         landmarks, normals, lower, upper, voxel_size, visibility, kernel, sigma, min_range, max_range, dtype,
         perturbation,
     )  # fmt: skip
+    _check_occluder(occluder, client)
     shape = [int(s) for s in shape]
     bv = _block_dims(block_voxels)
     # one block's working memory is bounded like a dense field (float64 accumulator + copy)
@@ -947,8 +996,8 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         "perturbation": perturbation, "visibility": visibility.to_dict(), "sigma": float(sig),
         "min_range": float(rmin), "max_range": None if rmax is None or math.isinf(rmax) else float(rmax),
         "dtype": dt.name, "block_voxels": list(bv), "blocks": {}, "n_landmarks": int(pts.shape[0]),
-        "cull_backfaces": nrm is not None,
-        "inputs": _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation),
+        "cull_backfaces": nrm is not None, "occlusion": occluder is not None,
+        "inputs": _inputs(pts, nrm, lo, hi, vs, visibility, kernel, sig, rmin, rmax, perturbation, occluder is not None),
     }  # fmt: skip
     meta["inputs_sha256"] = _sha256_text(_canonical(meta["inputs"]))
     spec = _spec(meta)
@@ -972,7 +1021,7 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         bpt = blocks_per_task or max(1, min(64, math.ceil(len(reached) / max(1, 4 * n_exec))))
         tasks = _plan_tasks(buckets, spec, reached, bpt)
         del buckets
-        results = executor.run(_build_task, [(tmp, spec, g, p, numba_threads) for g, p in tasks], progress)
+        results = executor.run(_build_task, [(tmp, spec, g, p, numba_threads, occluder) for g, p in tasks], progress)
         blocks = {}
         peak = {}
         for r in results:
@@ -1012,6 +1061,23 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
             "peak_rss_per_worker": peak,
         })  # fmt: skip
     return open_tiled(path, mode="r+", cache_bytes=cache_bytes)
+
+
+def _check_occluder(occluder, client):
+    """``occluder`` None or a callable; picklable unless the blocks run in this process."""
+    if occluder is None:
+        return
+    if not callable(occluder):
+        raise ValueError(f"occluder: expected a callable or None, got {type(occluder).__name__}")
+    if isinstance(client, str) and client == "inline":
+        return
+    import pickle
+
+    try:
+        pickle.dumps(occluder)
+    except Exception as exc:  # noqa: BLE001 - any pickling failure means it cannot travel
+        raise ValueError(f"occluder: must be picklable to run on Dask workers (e.g. scenes.occlusion.RayOccluder), "
+                         f"got {type(occluder).__name__} ({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
 def open_tiled(store, mode="r", cache_bytes=DEFAULT_CACHE_BYTES):
@@ -1120,6 +1186,9 @@ class TiledField:
         self.min_range = float(meta["min_range"])
         self.max_range = meta["max_range"]
         self.block_voxels = tuple(meta["block_voxels"])
+        #: True when built with an occluder (``build_tiled(occluder=...)``); stores written before
+        #: the setting existed were built without.
+        self.occlusion = bool(raw.get("occlusion", False))
         self._spec = _spec(meta)
         self._landmarks = landmarks
         self._normals = normals
@@ -1193,8 +1262,9 @@ class TiledField:
         the ones the store was built from, in a fixed order (count before positions); the bounds are
         not compared (a planning box inside the store's is served on the store's grid)."""
         built = self._raw["inputs"]
-        return [(k, built.get(k), inputs.get(k)) for k in _COMPARED_INPUTS
-                if not _same_value(built.get(k), inputs.get(k))]  # fmt: skip
+        pairs = [(k, built.get(k, _INPUT_DEFAULTS.get(k)), inputs.get(k, _INPUT_DEFAULTS.get(k)))
+                 for k in _COMPARED_INPUTS]  # fmt: skip
+        return [(k, b, g) for k, b, g in pairs if not _same_value(b, g)]
 
     def __repr__(self):
         return (f"TiledField({self.path!r}, kernel={self.kernel!r}, shape={self.shape}, voxel_size={self.voxel_size}, "
@@ -1269,7 +1339,7 @@ class TiledField:
         nrm = (np.empty((0, 3)) if self._normals is not None else None) if normals is None else normals
         return InformationField(lower, self.voxel_size, shape, self.kernel, self.visibility, self.sigma,
                                 self.min_range, math.inf if self.max_range is None else self.max_range, data, lm,
-                                nrm, self.perturbation)  # fmt: skip
+                                nrm, self.perturbation, self.occlusion)  # fmt: skip
 
     def _haloed(self, b):
         """A dense field over block ``b`` plus one voxel on every side (cached)."""
@@ -1382,9 +1452,12 @@ class TiledField:
         return BestView(**self._by_block(t, eye, interpolation, outside, fn))
 
     # --------------------------------------------------------------------------------- updates
-    def _require_writable(self):
+    def _require_writable(self, what):
         if self._mode != "r+":
             raise ValueError("mode: this tiled field was opened read-only; open_tiled(store, mode='r+') to update it")
+        if self.occlusion:
+            raise ValueError(f"{what}: this field was built with occlusion (each voxel counts only the landmarks "
+                             "visible from its centre); rebuild it with build_tiled(..., occluder=...)")
 
     def _update(self, points, normals, sign, client=None, progress=False):
         """Accumulate ``sign`` x the terms of ``points`` into the blocks they reach, then record."""
@@ -1423,7 +1496,7 @@ class TiledField:
     def add_landmarks(self, points, normals=None):
         """As :meth:`InformationField.add_landmarks`: only the blocks the new landmarks reach are
         read and rewritten (store opened with ``mode="r+"``)."""
-        self._require_writable()
+        self._require_writable("add_landmarks")
         pts = as_points(points, "points")
         nrm = as_normals(normals, pts.shape[0])
         if (nrm is None) != (self._normals is None):
@@ -1440,7 +1513,7 @@ class TiledField:
         removed landmarks reach are rewritten."""
         from scipy.spatial import cKDTree
 
-        self._require_writable()
+        self._require_writable("remove_landmarks")
         pts = as_points(points, "points")
         tree = cKDTree(self._landmarks)
         dist, idx = tree.query(pts, k=1, distance_upper_bound=LANDMARK_MATCH_TOL)

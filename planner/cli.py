@@ -153,12 +153,9 @@ def _cmd_build_field(args):
         from planner.worlds import load
         from planner.worlds import world_and_field as _world_and_field
         from scenes import field_max_range, field_normals, field_visibility
-        from scenes.world import field_store_path
+        from scenes.world import field_occluder, field_store_path
 
         sc = load(args.scenario)
-        if sc.field.occlusion:
-            raise ValueError("field.occlusion: the tiled build (build-field) does not support occlusion; "
-                             "set field.occlusion: false (or build the dense field)")
         out = args.out or field_store_path(sc)
         if not out:
             raise ValueError("--out: give the store to write (or set field.path in the scenario)")
@@ -172,7 +169,7 @@ def _cmd_build_field(args):
             max_range=field_max_range(sc), dtype=args.dtype, normals=field_normals(sc, world),
             perturbation=sc.field.perturbation, block_voxels=args.block_voxels, client=args.scheduler,
             n_workers=args.workers, progress=not args.quiet, overwrite=args.overwrite, stats=stats,
-            client_key="--scheduler",
+            client_key="--scheduler", occluder=field_occluder(sc, world),
         )  # fmt: skip
     except (*_known_errors(), ImportError) as exc:
         sys.stderr.write(f"error: {_one_line(exc)}\n")

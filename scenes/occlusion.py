@@ -8,15 +8,17 @@ nothing. Occlusion only: field of view and range are the camera model's business
 
 from __future__ import annotations
 
+import hashlib
 import logging
+from collections import OrderedDict
 
 import numpy as np
 import trimesh
 from numba import njit, prange
 
-from .tolerances import OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, RAY_CHUNK
+from .tolerances import OCCLUDER_SCENE_CACHE, OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, RAY_CHUNK
 
-__all__ = ["Occlusion", "make_intersector", "HAS_EMBREE"]
+__all__ = ["Occlusion", "RayOccluder", "make_intersector", "HAS_EMBREE"]
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +159,14 @@ class Occlusion:
         self.ray_seconds += time.perf_counter() - start
         return clear
 
+    def line_of_sight(self):
+        """This occlusion's :meth:`occluder` as a picklable :class:`RayOccluder` (the mesh's
+        vertices and faces, the engine and tolerances), for builds whose blocks run in other
+        processes (``field.build_tiled`` on Dask). In this process it answers through this
+        object (its ray counters count the rays); elsewhere it rebuilds the scene once per process."""
+        los = RayOccluder(self.mesh.vertices, self.mesh.faces, self.engine, self.abs_tol, self.rel_tol)
+        _remember(los.key, self)
+        return los
 
     def first_hit_distance(self, origins, directions):
         """Distance (m) along unit ``directions`` ((R, 3)) from ``origins`` ((R, 3)) to the
@@ -222,6 +232,87 @@ class Occlusion:
         d = dist[~tiny]
         vis[~tiny] = hit >= d - (self.abs_tol + self.rel_tol * d)
         return vis.reshape(n, m)
+
+
+#: Per process: the :class:`Occlusion` of each recently used :class:`RayOccluder` key (mesh digest,
+#: engine, tolerances), at most :data:`scenes.tolerances.OCCLUDER_SCENE_CACHE`, least recent out.
+_OCCLUSIONS = OrderedDict()
+
+
+def _remember(key, occlusion):
+    _OCCLUSIONS[key] = occlusion
+    _OCCLUSIONS.move_to_end(key)
+    while len(_OCCLUSIONS) > OCCLUDER_SCENE_CACHE:
+        _OCCLUSIONS.popitem(last=False)
+
+
+class RayOccluder:
+    """A picklable line of sight for occlusion in the field build (``occluder`` of
+    ``field.InformationField.build`` and ``field.build_tiled``): :meth:`Occlusion.occluder`
+    of the mesh given by its vertices and faces.
+
+    It pickles as the mesh's arrays (no ray-tracing object), so Dask workers can receive it; each
+    process builds the mesh's :class:`Occlusion` (Embree scene) on the first call and keeps it
+    (per process, keyed by a SHA-256 of the vertices and faces, the engine and the tolerances;
+    :data:`scenes.tolerances.OCCLUDER_SCENE_CACHE` meshes at most). The same vertices and faces
+    give the same rays and the same answers in every process.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64, m, world frame
+    faces : (F, 3) int, indices into ``vertices`` (F >= 1)
+    engine : "auto" | "embree" | "triangle"
+    abs_tol, rel_tol : float, the visibility tolerance of :class:`Occlusion` (m)
+    """
+
+    def __init__(self, vertices, faces, engine="auto", abs_tol=OCCLUSION_ABS_TOL, rel_tol=OCCLUSION_REL_TOL):
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.asarray(faces)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"vertices: expected shape (N, 3), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError("vertices: must be finite")
+        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0 or not np.issubdtype(f.dtype, np.integer) or \
+                int(f.min()) < 0 or int(f.max()) >= len(v):  # fmt: skip
+            rng = f"{int(f.min())}..{int(f.max())}" if f.size and np.issubdtype(f.dtype, np.integer) else "none"
+            raise ValueError(f"faces: expected at least one face of 3 vertex indices in [0, {len(v)}), got shape "
+                             f"{f.shape} with indices {rng}")  # fmt: skip
+        if engine not in ("auto", "embree", "triangle"):
+            raise ValueError(f"engine: expected 'auto', 'embree' or 'triangle', got {engine!r}")
+        self.vertices = v
+        self.faces = np.ascontiguousarray(f, dtype=np.int64)
+        self.engine = "embree" if engine == "embree" or (engine == "auto" and HAS_EMBREE) else "triangle"
+        self.abs_tol = float(abs_tol)
+        self.rel_tol = float(rel_tol)
+        h = hashlib.sha256(f"{self.vertices.shape}|{self.faces.shape}|".encode())
+        h.update(memoryview(self.vertices).cast("B"))
+        h.update(memoryview(self.faces).cast("B"))
+        self.key = (h.hexdigest(), self.engine, self.abs_tol, self.rel_tol)
+
+    def __reduce__(self):
+        return RayOccluder, (self.vertices, self.faces, self.engine, self.abs_tol, self.rel_tol)
+
+    def occlusion(self):
+        """This process's :class:`Occlusion` of the mesh (built on first use, then cached)."""
+        occ = _OCCLUSIONS.get(self.key)
+        if occ is None:
+            mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+            occ = Occlusion(mesh, self.engine, self.abs_tol, self.rel_tol)
+            log.debug("built the occlusion scene of a %d-face mesh in this process", len(self.faces))
+        _remember(self.key, occ)
+        return occ
+
+    def scene(self):
+        """The ray-casting object this process uses (Embree scene, or trimesh's intersector)."""
+        occ = self.occlusion()
+        return occ._occlusion_scene() if occ.engine == "embree" else occ.intersector
+
+    def __call__(self, centers, landmarks, pair_start, pair_idx):
+        """:meth:`Occlusion.occluder`: (P,) bool, the line of sight of each voxel-landmark pair."""
+        return self.occlusion().occluder(centers, landmarks, pair_start, pair_idx)
+
+    def __repr__(self):
+        return f"RayOccluder({len(self.vertices)} vertices, {len(self.faces)} faces, engine={self.engine!r})"
 
 
 @njit(cache=True, parallel=True)

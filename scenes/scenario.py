@@ -333,7 +333,8 @@ class FieldSpec:
             "COLMAP model (from tracks) or a PLY file with nx ny nz.")
     occlusion: bool = _f(False, kind="bool", doc="Each voxel's kernel counts only the landmarks visible from the voxel "
                          "centre (rays through the scene mesh, Embree; decided at the centre, so approximate within a "
-                         "voxel of a wall). Dense builds only: not with field.path (a tiled store).")
+                         "voxel of a wall). A tiled store (field.path) records it: build it with the same setting "
+                         "(python -m planner build-field).")
 
     def _check(self, path, raw):
         if (self.lower is None) != (self.upper is None):
@@ -341,8 +342,6 @@ class FieldSpec:
             raise ScenarioError(f"{path}.{missing}", "set both field.lower and field.upper, or neither")
         if self.lower is not None and not all(u > lo for lo, u in zip(self.lower, self.upper)):
             raise ScenarioError(f"{path}.upper", f"must exceed field.lower on every axis, got {self.upper}")
-        if self.occlusion and self.path is not None:
-            raise ScenarioError(f"{path}.occlusion", "the tiled field store (field.path) is built without occlusion")
 
 
 @dataclass(frozen=True)

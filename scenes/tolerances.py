@@ -43,6 +43,10 @@ MESH_SOLID_MIN_VOLUME = 1e-9
 #: Rays per chunk in :class:`scenes.occlusion.Occlusion` (bounds the memory of one cast).
 RAY_CHUNK = 500_000
 
+#: Meshes whose ray-casting scene one process keeps for :class:`scenes.occlusion.RayOccluder`
+#: (a Dask worker building a tiled field's blocks reuses its scene across tasks).
+OCCLUDER_SCENE_CACHE = 4
+
 #: Candidate oversampling factor of surface landmark sampling (before rejection and spacing).
 SAMPLE_OVERSAMPLE = 4
 

@@ -495,11 +495,12 @@ def build_field(scenario, world):
 
 
 def field_occluder(scenario, world):
-    """The line of sight for ``field.occlusion`` (``world.occlusion.occluder``: rays through the
-    world's mesh, the occlusion tolerance of :mod:`scenes.occlusion`), or None."""
+    """The line of sight for ``field.occlusion`` (``world.occlusion.line_of_sight()``, a picklable
+    :class:`scenes.occlusion.RayOccluder`: rays through the world's mesh, the occlusion tolerance of
+    :mod:`scenes.occlusion`; in this process it casts through ``world.occlusion``), or None."""
     if not scenario.field.occlusion:
         return None
-    return world.occlusion.occluder
+    return world.occlusion.line_of_sight()
 
 
 def field_store_path(scenario):
@@ -523,7 +524,7 @@ def tiled_field_of(scenario, world):
     The store must have been built for this scenario's world-side inputs (recorded in the store,
     :func:`field.tiled.field_inputs`): the same landmarks (count, then positions and normals),
     ``field.voxel_size``, kernel, visibility, camera sigma, ``camera.min_range``, field range,
-    ``field.cull_backfaces`` and ``field.perturbation``; the planning box must lie inside its
+    ``field.cull_backfaces``, ``field.perturbation`` and ``field.occlusion``; the planning box must lie inside its
     bounds. Otherwise a ``ScenarioError`` names ``field.path`` and the first differing input
     (``field.path: map.zarr was built for 800 landmarks, the scenario has 400``). To rebuild
     the store for the scenario, run ``python -m planner build-field SCENARIO --overwrite``.
@@ -549,7 +550,8 @@ def tiled_field_of(scenario, world):
         inputs = field_inputs(world.landmarks, lo, hi, scenario.field.voxel_size, visibility,
                               kernel=scenario.field_kernel, sigma=world.camera_sigma,
                               min_range=scenario.camera.min_range, max_range=field_max_range(scenario),
-                              normals=normals, perturbation=scenario.field.perturbation)
+                              normals=normals, perturbation=scenario.field.perturbation,
+                              occlusion=scenario.field.occlusion)
     except ValueError as exc:
         raise ScenarioError("field.path", str(exc)) from None
     diffs = tiled.input_differences(inputs)

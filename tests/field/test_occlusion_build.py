@@ -172,7 +172,7 @@ def test_older_file_without_occlusion_loads_as_false_and_bad_value_refused(tmp_p
 
 
 # ----------------------------------------------------------------------------- scenario option
-def test_scenario_option_validated_and_tiled_refused():
+def test_scenario_option_validated():
     from scenes.scenario import ScenarioError, scenario_from_dict
     from tests.scenes.test_scenes_scenario import MINIMAL as base
 
@@ -180,9 +180,8 @@ def test_scenario_option_validated_and_tiled_refused():
     assert scenario_from_dict({**base, "field": {"occlusion": True}}).field.occlusion is True
     with pytest.raises(ScenarioError, match=r"field\.occlusion"):
         scenario_from_dict({**base, "field": {"occlusion": "yes"}})
-    with pytest.raises(ScenarioError, match=r"field\.occlusion: the tiled field store \(field\.path\) is built without "
-                                            r"occlusion"):
-        scenario_from_dict({**base, "field": {"occlusion": True, "path": "map.zarr"}})
+    # a tiled store records the setting (tests/field/test_tiled_occlusion.py): the scenario may ask for it
+    assert scenario_from_dict({**base, "field": {"occlusion": True, "path": "map.zarr"}}).field.occlusion is True
 
 
 def test_build_field_with_occlusion_option():
@@ -203,20 +202,3 @@ def test_build_field_with_occlusion_option():
     a, b = _rows(plain), _rows(occ)
     assert np.any(a != b)
     assert np.all(b[:, 0] <= a[:, 0] + 1e-9 * np.abs(a[:, 0]).max())  # fewer landmarks, never more weight
-
-
-def test_build_field_cli_refuses_occlusion(tmp_path, capsys):
-    """The tiled build (``python -m planner build-field``) refuses field.occlusion in one line."""
-    import yaml
-
-    from planner.cli import main
-    from tests.scenes.test_scenes_scenario import MINIMAL
-
-    p = tmp_path / "occ.yaml"
-    p.write_text(yaml.safe_dump({**MINIMAL, "field": {"voxel_size": 1.0, "occlusion": True}}))
-    out = tmp_path / "map.zarr"
-    assert main(["build-field", str(p), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 1
-    err = capsys.readouterr().err
-    assert err == ("error: field.occlusion: the tiled build (build-field) does not support occlusion; "
-                   "set field.occlusion: false (or build the dense field)\n")
-    assert not out.exists()
