@@ -20,7 +20,21 @@ visible from its centre: Embree rays from the centre to every landmark in range)
 The verdict per scene and voxel size: ``helps`` when the occluded field's Spearman exceeds the
 plain one's by more than :data:`MARGIN`, ``hurts`` when it falls short by more, else ``neutral``.
 
+**Planning** (``--plan``, written to ``occlusion_build_planning.json``): the warehouse is planned
+with the field built without and with occlusion, at :data:`PLAN_VOXEL_SIZES`, for
+:data:`PLAN_SEEDS` (the scenario's planner and objective, ``position_trace``, a fixed
+``max_iterations`` so both builds get the same search effort whatever the machine load; one world
+for all runs). Each path is scored by the same yardsticks, neither of them the field: the exact
+point cloud's ``position_trace`` with ray-cast occlusion along the path (sampled every
+``planner.evaluation.evaluate.DEFAULT_SPACING`` m; min and mean per path) and the simulated
+localizer along it (:func:`planner.evaluation.evaluate.evaluate_path`: failure rate, median and
+90th percentile position error, pooled over the seeds). The verdict per voxel size: first the
+localizer (pooled failure rate lower / higher by more than :data:`PLAN_FAILURE_MARGIN`), else
+the exact information (the seeds' mean of the per-path mean, relative change beyond
+:data:`PLAN_INFO_MARGIN`), else ``neutral``.
+
     python -m benchmarks.occlusion_build --out benchmarks/results/occlusion_build.json
+    python -m benchmarks.occlusion_build --plan --out benchmarks/results/occlusion_build_planning.json
     python -m benchmarks.occlusion_build --quick --out /tmp/occ.json
 """
 
@@ -45,6 +59,19 @@ QUICK = {"scenes": ("two_walls",), "voxel_sizes": (1.0,), "poses": 30}
 #: Spearman differences within this are "neutral".
 MARGIN = 0.01
 METRIC = "position_trace"
+
+#: The planning comparison (``--plan``): scene, voxel sizes (m), seeds and the search effort.
+PLAN_SCENE = "warehouse"
+PLAN_VOXEL_SIZES = (0.5, 1.0)
+PLAN_SEEDS = (0, 1, 2, 3, 4)
+PLAN_MAX_ITERATIONS = 1500
+#: Safety net only: ``max_iterations`` ends the search long before (seconds).
+PLAN_TIME_LIMIT = 120.0
+PLAN_QUICK = {"voxel_sizes": (1.0,), "seeds": (0,), "max_iterations": 200}
+#: Pooled localization failure rates within this are a tie (then the exact information decides).
+PLAN_FAILURE_MARGIN = 0.01
+#: Relative change of the exact information along the paths within this is ``neutral``.
+PLAN_INFO_MARGIN = 0.05
 
 
 def _scenario(name, voxel_size, occlusion):
@@ -121,6 +148,121 @@ def run_scene(name, voxel_sizes, n_poses, seed):
     return out
 
 
+def plan_one(scenario, world, fld, seed, max_iterations, time_limit=PLAN_TIME_LIMIT):
+    """Plan ``scenario`` on the prebuilt ``world`` and field ``fld`` and score the path: the exact
+    occluded point cloud's ``position_trace`` along it and the simulated localizer (a dict)."""
+    from planner.api import options_from_scenario, problem_from_scenario
+    from planner.evaluation.evaluate import DEFAULT_SPACING, evaluate_path
+    from planner.sampling.core import plan_problem
+
+    options = options_from_scenario(scenario, seed=int(seed), max_iterations=int(max_iterations),
+                                    time_limit=float(time_limit))  # fmt: skip
+    t0 = time.perf_counter()
+    res = plan_problem(problem_from_scenario(scenario, world=world, field=fld), options)
+    out = {"seed": int(seed), "solved": bool(res.solved), "exact": bool(res.exact), "iterations": int(res.iterations),
+           "planning_s": time.perf_counter() - t0}  # fmt: skip
+    if not res.solved or len(res.positions) < 2:
+        return out
+    ev = evaluate_path(scenario, world, res.positions, res.rotations, seed=int(seed), spacing=DEFAULT_SPACING)
+    loc = ev.localization
+    exact = exact_values(scenario, world, ev.positions, ev.rotations)
+    out.update({
+        "path_length": float(res.path_length), "field_information_min": float(res.information_min),
+        "samples": int(len(ev.positions)), "exact_min": float(exact.min()), "exact_mean": float(exact.mean()),
+        "loc_failures": int(np.sum(~loc.success)), "loc_median": float(loc.median_position_error),
+        "loc_p90": float(loc.p90_position_error),
+        "loc_errors": [float(e) if ok else None for e, ok in zip(loc.position_error, loc.success)],
+    })  # fmt: skip
+    return out
+
+
+def _plan_summary(runs):
+    """Pooled localizer numbers and the seeds' means of the exact information of the solved runs."""
+    solved = [r for r in runs if "exact_mean" in r]
+    errors = [e for r in solved for e in r["loc_errors"]]
+    ok = np.array([e for e in errors if e is not None], dtype=float)
+    n = len(errors)
+    return {
+        "solved": len(solved), "runs": len(runs),
+        "exact_mean": float(np.mean([r["exact_mean"] for r in solved])) if solved else None,
+        "exact_min": float(np.mean([r["exact_min"] for r in solved])) if solved else None,
+        "path_length": float(np.mean([r["path_length"] for r in solved])) if solved else None,
+        "loc_samples": n, "loc_failure_rate": (n - len(ok)) / n if n else None,
+        "loc_median": float(np.median(ok)) if len(ok) else None,
+        "loc_p90": float(np.percentile(ok, 90)) if len(ok) else None,
+    }  # fmt: skip
+
+
+def _plan_verdict(plain, occl):
+    """``helps`` / ``hurts`` / ``neutral`` of the occluded build against the plain one (see the module doc)."""
+    fp, fo = plain["loc_failure_rate"], occl["loc_failure_rate"]
+    if fp is not None and fo is not None and abs(fo - fp) > PLAN_FAILURE_MARGIN:
+        return "helps" if fo < fp else "hurts"
+    ip, io = plain["exact_mean"], occl["exact_mean"]
+    if ip is None or io is None or ip <= 0:
+        return "neutral"
+    gain = io / ip - 1.0
+    return "helps" if gain > PLAN_INFO_MARGIN else ("hurts" if gain < -PLAN_INFO_MARGIN else "neutral")
+
+
+def run_planning(name=PLAN_SCENE, voxel_sizes=PLAN_VOXEL_SIZES, seeds=PLAN_SEEDS,
+                 max_iterations=PLAN_MAX_ITERATIONS):  # fmt: skip
+    """The planning comparison (``--plan``): a results dict (see the module doc)."""
+    import os
+
+    from scenes import build_world
+
+    t0 = time.perf_counter()
+    base = _scenario(name, voxel_sizes[0], False)
+    world = build_world(base)
+    results = {
+        "benchmark": "occlusion_build_planning", "metric": METRIC, "scene": name,
+        "reference": "exact point cloud position_trace along the path (scenario camera model and range, ray-cast "
+                     "occlusion, the field's back-face normals) and the simulated localizer (evaluate_path)",
+        "settings": {"voxel_sizes": list(voxel_sizes), "seeds": list(seeds), "max_iterations": int(max_iterations),
+                     "planner": base.planner.name, "information_weight": base.objective.information_weight,
+                     "failure_margin": PLAN_FAILURE_MARGIN, "info_margin": PLAN_INFO_MARGIN, "cpus": os.cpu_count()},
+        "landmarks": int(len(world.landmarks)), "voxel_sizes": {},
+    }  # fmt: skip
+    for vs in voxel_sizes:
+        row = {}
+        for occlusion in (False, True):
+            sc = _scenario(name, vs, occlusion)
+            f, sec, rays, _ = build_timed(sc, world)
+            runs = [plan_one(sc, world, f, seed, max_iterations) for seed in seeds]
+            key = "occlusion" if occlusion else "plain"
+            row[key] = {"build_s": sec, "rays": int(rays), "runs": runs, "summary": _plan_summary(runs)}
+            s = row[key]["summary"]
+            log.info("%s %.2f m %s: %d/%d solved, exact mean %s, failures %s, median error %s", name, vs, key,
+                     s["solved"], s["runs"], s["exact_mean"], s["loc_failure_rate"], s["loc_median"])
+        row["verdict"] = _plan_verdict(row["plain"]["summary"], row["occlusion"]["summary"])
+        out_runs = zip(row["plain"]["runs"], row["occlusion"]["runs"])
+        row["paired_exact_mean_gain"] = [o["exact_mean"] / p["exact_mean"] - 1.0 for p, o in out_runs
+                                         if "exact_mean" in p and "exact_mean" in o and p["exact_mean"] > 0]
+        results["voxel_sizes"][f"{vs:g}"] = row
+    results["wall_s"] = time.perf_counter() - t0
+    return results
+
+
+def report_planning(results):
+    lines = [f"{results['scene']}: planning with fields built without / with occlusion "
+             f"({len(results['settings']['seeds'])} seeds, max_iterations {results['settings']['max_iterations']})", "",
+             "| voxel m | build | solved | exact mean | exact min | fail rate | median err m | p90 err m | verdict |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+
+    def num(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+
+    for vs, row in results["voxel_sizes"].items():
+        for key in ("plain", "occlusion"):
+            s = row[key]["summary"]
+            lines.append(f"| {vs} | {key} | {s['solved']}/{s['runs']} | {num(s['exact_mean'], '.4g')} | "
+                         f"{num(s['exact_min'], '.4g')} | {num(s['loc_failure_rate'], '.3f')} | "
+                         f"{num(s['loc_median'], '.3f')} | {num(s['loc_p90'], '.3f')} | "
+                         f"{row['verdict'] if key == 'occlusion' else ''} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def run(scenes=SCENES, voxel_sizes=VOXEL_SIZES, n_poses=300, seed=0):
     import os
 
@@ -177,9 +319,17 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--poses", type=int, default=None, help="poses per scene (default 300)")
     parser.add_argument("--scenes", nargs="*", default=None, choices=SCENES)
-    parser.add_argument("--voxel-sizes", nargs="*", type=float, default=None, help="m (default 0.25 0.5 1)")
+    parser.add_argument("--voxel-sizes", nargs="*", type=float, default=None,
+                        help="m (default 0.25 0.5 1; --plan: 0.5 1)")
+    parser.add_argument("--plan", action="store_true",
+                        help="the planning comparison on the warehouse (default --out "
+                             "benchmarks/results/occlusion_build_planning.json)")
+    parser.add_argument("--seeds", type=int, default=None, help="--plan: seeds 0..N-1 (default 5)")
+    parser.add_argument("--max-iterations", type=int, default=None, help="--plan: planner iterations (default 1500)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.plan:
+        return _main_planning(parser, args)
     d = QUICK if args.quick else {"scenes": SCENES, "voxel_sizes": VOXEL_SIZES, "poses": 300}
     scenes = tuple(args.scenes) if args.scenes else d["scenes"]
     sizes = tuple(args.voxel_sizes) if args.voxel_sizes else d["voxel_sizes"]
@@ -194,6 +344,28 @@ def main(argv=None):
     atomic_write(args.out, json.dumps(_json_safe(results), indent=1, allow_nan=False) + "\n")
     print(report(results))
     print(f"wrote {args.out} ({results['wall_s']:.1f} s)")
+    return results
+
+
+def _main_planning(parser, args):
+    d = PLAN_QUICK if args.quick else {"voxel_sizes": PLAN_VOXEL_SIZES, "seeds": PLAN_SEEDS,
+                                       "max_iterations": PLAN_MAX_ITERATIONS}  # fmt: skip
+    sizes = tuple(args.voxel_sizes) if args.voxel_sizes else d["voxel_sizes"]
+    bad = [v for v in sizes if not (v > 0 and math.isfinite(v))]
+    if bad:
+        parser.error(f"--voxel-sizes: must be > 0, got {bad}")
+    if args.seeds is not None and args.seeds < 1:
+        parser.error(f"--seeds: must be >= 1, got {args.seeds}")
+    if args.max_iterations is not None and args.max_iterations < 1:
+        parser.error(f"--max-iterations: must be >= 1, got {args.max_iterations}")
+    seeds = tuple(range(args.seeds)) if args.seeds is not None else d["seeds"]
+    iters = args.max_iterations if args.max_iterations is not None else d["max_iterations"]
+    out = args.out if args.out != parser.get_default("out") else "benchmarks/results/occlusion_build_planning.json"
+    results = run_planning(PLAN_SCENE, sizes, seeds, iters)
+    results["settings"]["quick"] = bool(args.quick)
+    atomic_write(out, json.dumps(_json_safe(results), indent=1, allow_nan=False) + "\n")
+    print(report_planning(results))
+    print(f"wrote {out} ({results['wall_s']:.1f} s)")
     return results
 
 
