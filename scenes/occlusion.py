@@ -8,15 +8,22 @@ nothing. Occlusion only: field of view and range are the camera model's business
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import glob
 import hashlib
 import logging
+import os
 from collections import OrderedDict
 
 import numpy as np
 import trimesh
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
-from .tolerances import OCCLUDER_SCENE_CACHE, OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, RAY_CHUNK
+from .tolerances import OCCLUDER_SCENE_CACHE, OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, RAY_CHUNK, RAY_PACKET
 
 __all__ = ["Occlusion", "RayOccluder", "make_intersector", "HAS_EMBREE"]
 
@@ -29,6 +36,79 @@ try:  # trimesh's Embree backend needs embreex
 except Exception:  # noqa: BLE001 - any import problem means "no Embree"
     _EmbreeIntersector = None
     HAS_EMBREE = False
+
+
+def _embree_library():
+    """Embree 4's C library (the one ``embreex`` ships, else a system one) through ctypes, with the
+    signatures the packet pass uses (handles and pointers as 64-bit integers), or None."""
+    if not HAS_EMBREE:
+        return None
+    try:
+        import embreex
+
+        names = sorted(glob.glob(os.path.join(os.path.dirname(embreex.__file__), os.pardir, "embreex.libs",
+                                              "libembree4*.so*")))  # fmt: skip
+        if not names:
+            found = ctypes.util.find_library("embree4")
+            names = [found] if found else []
+        if not names:
+            return None
+        lib = ctypes.CDLL(names[0])
+        u64, i32 = ctypes.c_uint64, ctypes.c_int
+        for name, args, res in (
+            ("rtcNewDevice", [ctypes.c_char_p], u64), ("rtcReleaseDevice", [u64], None),
+            ("rtcNewScene", [u64], u64), ("rtcReleaseScene", [u64], None), ("rtcCommitScene", [u64], None),
+            ("rtcNewGeometry", [u64, i32], u64), ("rtcCommitGeometry", [u64], None),
+            ("rtcSetNewGeometryBuffer", [u64, i32, ctypes.c_uint, i32, ctypes.c_size_t, ctypes.c_size_t], u64),
+            ("rtcAttachGeometry", [u64, u64], ctypes.c_uint), ("rtcReleaseGeometry", [u64], None),
+            ("rtcOccluded8", [u64, u64, u64, u64], None),
+        ):  # fmt: skip
+            f = getattr(lib, name)
+            f.argtypes, f.restype = args, res
+        return lib
+    except Exception as exc:  # noqa: BLE001 - no usable library: the per-ray path is used
+        log.debug("Embree's C library not usable for ray packets (%s: %s)", type(exc).__name__, exc)
+        return None
+
+
+_LIB = _embree_library()
+# Embree 4 enums (rtcore_common.h, rtcore_geometry.h, rtcore_buffer.h)
+_RTC_GEOMETRY_TYPE_TRIANGLE, _RTC_BUFFER_TYPE_INDEX, _RTC_BUFFER_TYPE_VERTEX = 0, 0, 1
+_RTC_FORMAT_UINT3, _RTC_FORMAT_FLOAT3 = 0x5003, 0x9003
+
+
+class _PacketScene:
+    """An Embree scene of a mesh (float32 vertices shifted by ``-shift``) for :func:`_pair_clear_packets`,
+    built and owned through the C library; released with the object."""
+
+    def __init__(self, vertices, faces):
+        v = np.ascontiguousarray(vertices, dtype=np.float32)
+        f = np.ascontiguousarray(faces, dtype=np.uint32)
+        lib = _LIB
+        self._lib = lib
+        self.device = lib.rtcNewDevice(None)
+        if not self.device:
+            raise OSError("Embree: rtcNewDevice failed")
+        self.scene = lib.rtcNewScene(self.device)
+        geom = lib.rtcNewGeometry(self.device, _RTC_GEOMETRY_TYPE_TRIANGLE)
+        vb = lib.rtcSetNewGeometryBuffer(geom, _RTC_BUFFER_TYPE_VERTEX, 0, _RTC_FORMAT_FLOAT3, 12, len(v))
+        ib = lib.rtcSetNewGeometryBuffer(geom, _RTC_BUFFER_TYPE_INDEX, 0, _RTC_FORMAT_UINT3, 12, len(f))
+        if not (self.scene and geom and vb and ib):
+            raise OSError("Embree: creating the scene failed")
+        ctypes.memmove(vb, v.ctypes.data, v.nbytes)
+        ctypes.memmove(ib, f.ctypes.data, f.nbytes)
+        lib.rtcCommitGeometry(geom)
+        lib.rtcAttachGeometry(self.scene, geom)
+        lib.rtcReleaseGeometry(geom)
+        lib.rtcCommitScene(self.scene)
+
+    def __del__(self):
+        lib = getattr(self, "_lib", None)
+        if lib is not None:
+            if getattr(self, "scene", 0):
+                lib.rtcReleaseScene(self.scene)
+            if getattr(self, "device", 0):
+                lib.rtcReleaseDevice(self.device)
 
 
 def make_intersector(mesh, engine="auto"):
@@ -143,8 +223,16 @@ class Occlusion:
         if self.engine != "embree":
             return self.segments_clear(np.repeat(c, np.diff(pair_start), axis=0), lm[pair_idx])
         scene = self._occlusion_scene()
+        packets = self._packet_scene()
         start = time.perf_counter()
         n = len(pair_idx)
+        if packets is not None:
+            clear = np.empty(n, dtype=np.bool_)
+            _pair_clear_packets(np.uint64(packets.scene), c, lm, pair_start, pair_idx, self._shift, self.abs_tol,
+                                self.rel_tol, clear)  # fmt: skip
+            self.rays_cast += n
+            self.ray_seconds += time.perf_counter() - start
+            return clear
         origins = np.empty((n, 3), dtype=np.float32)
         dirs = np.empty((n, 3), dtype=np.float32)
         tfar = np.empty(n, dtype=np.float32)
@@ -158,6 +246,26 @@ class Occlusion:
         self.rays_cast += n
         self.ray_seconds += time.perf_counter() - start
         return clear
+
+    def _packet_scene(self):
+        """The mesh as a :class:`_PacketScene` for the packet pass of :meth:`occluder` (built on
+        first use; checked once on rays that must hit and rays that must not), or None where Embree's
+        C library or its 8-wide packets are not usable (then the per-ray pass of ``embreex``)."""
+        if getattr(self, "_packets", False) is False:
+            self._packets = None
+            if _LIB is not None:
+                try:
+                    self._occlusion_scene()
+                    verts = np.asarray(self.mesh.vertices, dtype=np.float64) - self._shift
+                    packets = _PacketScene(verts, np.asarray(self.mesh.faces))
+                    if _packets_self_check(packets, self.mesh, self._shift):
+                        self._packets = packets
+                    else:
+                        log.warning("Embree's 8-wide ray packets gave wrong answers on this machine; casting rays "
+                                    "one by one (slower)")  # fmt: skip
+                except (OSError, AttributeError) as exc:
+                    log.warning("Embree ray packets unavailable (%s); casting rays one by one (slower)", exc)
+        return self._packets
 
     def line_of_sight(self):
         """This occlusion's :meth:`occluder` as a picklable :class:`RayOccluder` (the mesh's
@@ -313,6 +421,104 @@ class RayOccluder:
 
     def __repr__(self):
         return f"RayOccluder({len(self.vertices)} vertices, {len(self.faces)} faces, engine={self.engine!r})"
+
+
+def _packets_self_check(packets, mesh, shift):
+    """True when the packet pass answers 16 rays as it must: towards up to 8 triangles' centroids
+    from 5 cm off the face, ending 5 cm beyond it (occluded) or 2.5 cm before it (clear). Guards
+    against a CPU or library without working 8-wide packets (an untraced packet would read as all
+    clear); a mesh with another surface within those 5 cm only costs the faster pass."""
+    tri = np.asarray(mesh.triangles, dtype=np.float64)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(nrm, axis=1)
+    good = np.flatnonzero(length > 1e-9)
+    if len(good) == 0:
+        return False
+    pick = good[np.linspace(0, len(good) - 1, min(8, len(good))).astype(np.int64)]
+    cent = tri[pick].mean(axis=1)
+    n = nrm[pick] / length[pick, None]
+    origins = np.vstack([cent + 0.05 * n, cent + 0.05 * n])
+    targets = np.vstack([cent - 0.05 * n, cent + 0.025 * n])
+    k = len(pick)
+    start = np.arange(2 * k + 1, dtype=np.int64)
+    clear = np.empty(2 * k, dtype=np.bool_)
+    _pair_clear_packets(np.uint64(packets.scene), origins, targets, start, np.arange(2 * k, dtype=np.int64), shift,
+                        OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, clear)  # fmt: skip
+    return bool(not clear[:k].any() and clear[k:].all())
+
+
+if _LIB is not None:
+    # the compiled packet pass calls rtcOccluded8 by name (cacheable, unlike a ctypes pointer):
+    # tell LLVM's symbol table where it is before any cached kernel is linked
+    import llvmlite.binding as _llvm
+
+    _llvm.add_symbol("rtcOccluded8", ctypes.cast(_LIB.rtcOccluded8, ctypes.c_void_p).value)
+
+
+@intrinsic
+def _rtc_occluded8(typingctx, valid, scene, ray, args):
+    """``rtcOccluded8(valid, scene, ray, args)`` of Embree 4, the four as 64-bit integers (addresses)."""
+    if not all(isinstance(a, types.Integer) and a.bitwidth == 64 for a in (valid, scene, ray, args)):
+        return None
+
+    def codegen(context, builder, signature, llargs):
+        fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(64)] * 4)
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "rtcOccluded8")
+        builder.call(fn, llargs)
+        return context.get_dummy_value()
+
+    return types.void(valid, scene, ray, args), codegen
+
+
+@njit(cache=True, parallel=True)
+def _pair_clear_packets(scene, centers, landmarks, pair_start, pair_idx, shift, abs_tol, rel_tol, clear):
+    """:meth:`Occlusion.occluder`'s rays (as :func:`_pair_rays` forms them, float32, shifted by
+    ``-shift``) traced in Embree packets of :data:`scenes.tolerances.RAY_PACKET` rays from one
+    voxel centre (``rtcOccluded8``: coherent rays share the traversal): ``clear[j]`` False where
+    something lies before ``tfar`` (Embree sets it to ``-inf``); a landmark within ``abs_tol`` of
+    its centre is clear. Parallel over the centres; each thread owns its packet (an ``RTCRay8``,
+    structure of arrays, 32-byte aligned) and valid mask. ``scene``: the ``RTCScene`` handle (uint64)."""
+    W = RAY_PACKET
+    for b in prange(centers.shape[0]):
+        buf = np.zeros(12 * W + 8, dtype=np.float32)  # org xyz, tnear, dir xyz, time, tfar, mask, id, flags
+        ubuf = buf.view(np.uint32)
+        valid = np.zeros(2 * W, dtype=np.int32)
+        addr = np.uint64(buf.ctypes.data)
+        off = np.int64((np.uint64(32) - addr % np.uint64(32)) % np.uint64(32)) // 4
+        vaddr = np.uint64(valid.ctypes.data)
+        voff = np.int64((np.uint64(32) - vaddr % np.uint64(32)) % np.uint64(32)) // 4
+        ray = addr + np.uint64(4 * off)
+        vmask = vaddr + np.uint64(4 * voff)
+        cx = centers[b, 0]
+        cy = centers[b, 1]
+        cz = centers[b, 2]
+        for k in range(W):
+            buf[off + k] = np.float32(cx - shift[0])
+            buf[off + W + k] = np.float32(cy - shift[1])
+            buf[off + 2 * W + k] = np.float32(cz - shift[2])
+            ubuf[off + 9 * W + k] = np.uint32(0xFFFFFFFF)
+        j1 = pair_start[b + 1]
+        for s in range(pair_start[b], j1, W):
+            m = min(W, j1 - s)
+            for k in range(W):
+                valid[voff + k] = 0
+            for k in range(m):
+                i = pair_idx[s + k]
+                dx = landmarks[i, 0] - cx
+                dy = landmarks[i, 1] - cy
+                dz = landmarks[i, 2] - cz
+                d = np.sqrt(dx * dx + dy * dy + dz * dz)
+                if d < abs_tol:
+                    continue
+                inv = 1.0 / d
+                buf[off + 4 * W + k] = np.float32(dx * inv)
+                buf[off + 5 * W + k] = np.float32(dy * inv)
+                buf[off + 6 * W + k] = np.float32(dz * inv)
+                buf[off + 8 * W + k] = np.float32(max(d - (abs_tol + rel_tol * d), 0.0))
+                valid[voff + k] = -1
+            _rtc_occluded8(vmask, scene, ray, np.uint64(0))
+            for k in range(m):
+                clear[s + k] = not (valid[voff + k] == -1 and buf[off + 8 * W + k] == -np.inf)
 
 
 @njit(cache=True, parallel=True)

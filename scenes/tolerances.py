@@ -43,6 +43,10 @@ MESH_SOLID_MIN_VOLUME = 1e-9
 #: Rays per chunk in :class:`scenes.occlusion.Occlusion` (bounds the memory of one cast).
 RAY_CHUNK = 500_000
 
+#: Rays per Embree packet of the field build's visibility pass (``rtcOccluded8``: 8 rays from one
+#: voxel centre traced together; ``scenes.occlusion._pair_clear_packets`` is written for 8).
+RAY_PACKET = 8
+
 #: Meshes whose ray-casting scene one process keeps for :class:`scenes.occlusion.RayOccluder`
 #: (a Dask worker building a tiled field's blocks reuses its scene across tasks).
 OCCLUDER_SCENE_CACHE = 4
