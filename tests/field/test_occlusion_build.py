@@ -202,3 +202,52 @@ def test_build_field_with_occlusion_option():
     a, b = _rows(plain), _rows(occ)
     assert np.any(a != b)
     assert np.all(b[:, 0] <= a[:, 0] + 1e-9 * np.abs(a[:, 0]).max())  # fewer landmarks, never more weight
+
+
+# ----------------------------------------------------------------------------- the packet pass
+def _shelves():
+    boxes = []
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        b = trimesh.creation.box(rng.uniform(0.1, 2.0, 3))
+        b.apply_translation(rng.uniform(-3.0, 3.0, 3))
+        boxes.append(b)
+    return trimesh.util.concatenate(boxes)
+
+
+@pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="needs embreex")
+def test_packet_pass_answers_as_the_per_ray_pass():
+    """The 8-ray packets (rtcOccluded8 from each voxel centre) give exactly the per-ray embreex
+    answers, on a cluttered scene with pair counts that are not multiples of 8 and landmarks at
+    the centre itself."""
+    mesh = _shelves()
+    rng = np.random.default_rng(5)
+    centers = rng.uniform(-4.0, 4.0, (300, 3))
+    lm = np.vstack([rng.uniform(-4.0, 4.0, (200, 3)), centers[:3]])
+    counts = rng.integers(0, 30, len(centers))
+    counts[:3] = 5
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    idx = rng.integers(0, len(lm), int(start[-1])).astype(np.int64)
+    idx[start[:3]] = len(lm) - 3 + np.arange(3)  # a landmark at its own centre: clear
+    packets = Occlusion(mesh)
+    assert packets._packet_scene() is not None
+    per_ray = Occlusion(mesh)
+    per_ray._packets = None
+    a = packets.occluder(centers, lm, start, idx)
+    b = per_ray.occluder(centers, lm, start, idx)
+    assert 0.2 < a.mean() < 0.95 and a[start[:3]].all()
+    np.testing.assert_array_equal(a, b)
+    assert packets.rays_cast == per_ray.rays_cast == len(idx)
+
+
+def test_packet_pass_falls_back_when_its_self_check_fails(monkeypatch, caplog):
+    import scenes.occlusion as om
+
+    monkeypatch.setattr(om, "_packets_self_check", lambda *a: False)
+    occ = Occlusion(WALL)
+    with caplog.at_level("WARNING", logger="scenes.occlusion"):
+        field = _build(LANDMARKS, "trace", occ.occluder)
+    if om._LIB is not None:
+        assert "casting rays one by one" in caplog.text
+    assert occ._packet_scene() is None
+    np.testing.assert_array_equal(field.kernel_data, _build(LANDMARKS, "trace", _plane_occluder()).kernel_data)
