@@ -6,8 +6,11 @@ planning box, without and with ``field.occlusion`` (each voxel counts only the l
 visible from its centre: Embree rays from the centre to every landmark in range). Reported:
 
 - **cost**: build time of both, the rays cast by the visibility pass and its rays/s (the time
-  inside :meth:`scenes.occlusion.Occlusion.segments_clear`, i.e. the ray casting and its
-  array preparation);
+  inside :meth:`scenes.occlusion.Occlusion.occluder`, i.e. the ray casting and its array
+  preparation). The occluded build runs twice: with the 8-ray Embree packets the build uses
+  (``occlusion``) and with the earlier per-ray ``embreex`` pass (``per_ray``: the same rays, the
+  same answers, the same field), so the speed-up is measured under the same machine load
+  (``load_average`` records it: the 2-core machine these numbers come from is shared);
 - **effect**: at random collision-free poses (positions uniform in the planning box, the
   scenario's camera mounting with a uniform yaw, as :func:`benchmarks.metric_validity.sample_poses`),
   the Spearman rank correlation of the field's ``position_trace`` (trilinear) with the exact
@@ -94,14 +97,21 @@ def exact_values(scenario, world, positions, rotations, occlusion=True):
                         visible_mask=mask)  # fmt: skip
 
 
-def build_timed(scenario, world):
-    """``(field, seconds, rays, ray_seconds)`` of ``scenes.build_field``; rays counted on ``world.occlusion``."""
+def build_timed(scenario, world, per_ray=False):
+    """``(field, seconds, rays, ray_seconds)`` of ``scenes.build_field``; rays counted on ``world.occlusion``.
+    ``per_ray``: with the per-ray ``embreex`` pass instead of the 8-ray packets (for the speed comparison)."""
     from scenes import build_field
 
     occ = world.occlusion
+    saved = occ._packet_scene()
+    if per_ray:
+        occ._packets = None
     rays0, sec0 = occ.rays_cast, occ.ray_seconds
     t0 = time.perf_counter()
-    f = build_field(scenario, world)
+    try:
+        f = build_field(scenario, world)
+    finally:
+        occ._packets = saved
     return f, time.perf_counter() - t0, occ.rays_cast - rays0, occ.ray_seconds - sec0
 
 
@@ -123,6 +133,7 @@ def run_scene(name, voxel_sizes, n_poses, seed):
            "spearman_exact_without_vs_with_occlusion": rho_exact, "voxel_sizes": {}}  # fmt: skip
     # compile the kernels once outside the timings
     build_timed(_scenario(name, 4.0, True), world)
+    build_timed(_scenario(name, 4.0, True), world, per_ray=True)
     build_timed(_scenario(name, 4.0, False), world)
     for vs in voxel_sizes:
         row = {}
@@ -137,6 +148,10 @@ def run_scene(name, voxel_sizes, n_poses, seed):
             if occlusion:
                 row[key].update({"rays": int(rays), "ray_s": ray_sec,
                                  "rays_per_s": rays / ray_sec if ray_sec > 0 else None})  # fmt: skip
+                g, sec1, rays1, ray_sec1 = build_timed(sc, world, per_ray=True)
+                row["per_ray"] = {"build_s": sec1, "rays": int(rays1), "ray_s": ray_sec1,
+                                  "rays_per_s": rays1 / ray_sec1 if ray_sec1 > 0 else None,
+                                  "same_field": bool(np.array_equal(g.kernel_data, f.kernel_data))}  # fmt: skip
             row["voxels"] = int(f.n_voxels)
             log.info("%s %.2f m %s: build %.2f s, spearman %.3f%s", name, vs, key, sec, rho,
                      f", {rays / 1e6:.1f} M rays at {rays / max(ray_sec, 1e-9) / 1e6:.1f} M/s" if occlusion else "")
@@ -267,6 +282,7 @@ def run(scenes=SCENES, voxel_sizes=VOXEL_SIZES, n_poses=300, seed=0):
     import os
 
     t0 = time.perf_counter()
+    load0 = list(os.getloadavg())
     results = {
         "benchmark": "occlusion_build",
         "metric": METRIC,
@@ -280,13 +296,19 @@ def run(scenes=SCENES, voxel_sizes=VOXEL_SIZES, n_poses=300, seed=0):
     ray_s = sum(r["voxel_sizes"][k]["occlusion"]["ray_s"] for r in results["scenes"].values()
                 for k in r["voxel_sizes"])  # fmt: skip
     results["rays_per_s"] = rays / ray_s if ray_s > 0 else None
+    rays1 = sum(r["voxel_sizes"][k]["per_ray"]["rays"] for r in results["scenes"].values() for k in r["voxel_sizes"])
+    ray_s1 = sum(r["voxel_sizes"][k]["per_ray"]["ray_s"] for r in results["scenes"].values()
+                 for k in r["voxel_sizes"])  # fmt: skip
+    results["rays_per_s_per_ray_pass"] = rays1 / ray_s1 if ray_s1 > 0 else None
     results["target_rays_per_s"] = 10e6
+    results["load_average"] = {"start": load0, "end": list(os.getloadavg())}
     results["wall_s"] = time.perf_counter() - t0
     return results
 
 
 def report(results):
-    lines = [f"rays/s of the visibility pass: {results['rays_per_s'] / 1e6:.1f} M (target 10 M)", ""]
+    lines = [f"rays/s of the visibility pass: {results['rays_per_s'] / 1e6:.1f} M with ray packets, "
+             f"{results['rays_per_s_per_ray_pass'] / 1e6:.1f} M ray by ray (target 10 M)", ""]
     for name, r in results["scenes"].items():
         lines.append(f"{name}: exact point cloud without vs with occlusion, Spearman "
                      f"{r['spearman_exact_without_vs_with_occlusion']:.3f}")

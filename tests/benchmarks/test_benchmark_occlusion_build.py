@@ -25,6 +25,10 @@ def test_quick_run_smoke(tmp_path):
         assert -1.0 <= row[key]["spearman"] <= 1.0 and row[key]["pairs"] == 30
         assert row[key]["build_s"] > 0
     assert "rays" not in row["plain"]
+    # the per-ray pass casts the same rays and builds the same field (the packets are only faster)
+    assert row["per_ray"]["rays"] == row["occlusion"]["rays"] and row["per_ray"]["same_field"] is True
+    assert res["rays_per_s_per_ray_pass"] == pytest.approx(row["per_ray"]["rays"] / row["per_ray"]["ray_s"], rel=1e-12)
+    assert len(res["load_average"]["start"]) == 3
     # one ray per voxel-landmark pair in range (two_walls culls no back faces)
     from scenes import build_world
 
@@ -47,6 +51,43 @@ def test_quick_run_smoke(tmp_path):
 def test_bad_arguments_refused(args, msg, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         ob.main([*args, "--out", str(tmp_path / "x.json")])
+    assert exc.value.code == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
+
+
+def _run(errors, exact_mean, exact_min=1.0, length=10.0):
+    return {"seed": 0, "solved": True, "loc_errors": errors, "exact_mean": exact_mean, "exact_min": exact_min,
+            "path_length": length}
+
+
+def test_plan_summary_pools_the_localizer_and_skips_unsolved_runs():
+    runs = [_run([0.1, None, 0.3], 100.0, 2.0), _run([0.2, 0.4], 300.0, 4.0), {"seed": 2, "solved": False}]
+    s = ob._plan_summary(runs)
+    assert s["solved"] == 2 and s["runs"] == 3 and s["loc_samples"] == 5
+    assert s["loc_failure_rate"] == 0.2
+    assert s["loc_median"] == pytest.approx(0.25) and s["exact_mean"] == 200.0 and s["exact_min"] == 3.0
+    assert ob._plan_summary([{"seed": 0, "solved": False}])["loc_failure_rate"] is None
+
+
+@pytest.mark.parametrize("plain, occl, verdict", [
+    ({"loc_failure_rate": 0.10, "exact_mean": 100.0}, {"loc_failure_rate": 0.05, "exact_mean": 90.0}, "helps"),
+    ({"loc_failure_rate": 0.05, "exact_mean": 100.0}, {"loc_failure_rate": 0.10, "exact_mean": 200.0}, "hurts"),
+    ({"loc_failure_rate": 0.05, "exact_mean": 100.0}, {"loc_failure_rate": 0.055, "exact_mean": 106.0}, "helps"),
+    ({"loc_failure_rate": 0.05, "exact_mean": 100.0}, {"loc_failure_rate": 0.05, "exact_mean": 94.0}, "hurts"),
+    ({"loc_failure_rate": 0.05, "exact_mean": 100.0}, {"loc_failure_rate": 0.05, "exact_mean": 104.0}, "neutral"),
+    ({"loc_failure_rate": None, "exact_mean": None}, {"loc_failure_rate": None, "exact_mean": None}, "neutral"),
+])  # fmt: skip
+def test_plan_verdict_localizer_first_then_information(plain, occl, verdict):
+    assert ob._plan_verdict(plain, occl) == verdict
+
+
+@pytest.mark.parametrize("args, msg", [(["--seeds", "0"], "--seeds: must be >= 1, got 0"),
+                                       (["--max-iterations", "0"], "--max-iterations: must be >= 1, got 0"),
+                                       (["--voxel-sizes", "-1"], "--voxel-sizes: must be > 0, got [-1.0]")])
+def test_bad_planning_arguments_refused(args, msg, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        ob.main(["--plan", *args, "--out", str(tmp_path / "x.json")])
     assert exc.value.code == 2
     assert msg in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
