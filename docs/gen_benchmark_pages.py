@@ -911,21 +911,60 @@ def occlusion_build_table(R):
     rows = []
     for name, sc in d["scenes"].items():
         for vs, r in sc["voxel_sizes"].items():
+            per_ray = r.get("per_ray", {}).get("rays_per_s")
             rows.append([name, vs, r["voxels"], g3(r["plain"]["build_s"]), g3(r["occlusion"]["build_s"]),
                          g3(r["occlusion"]["rays"] / 1e6), g3(r["occlusion"]["rays_per_s"] / 1e6),
+                         g3(per_ray / 1e6 if _finite(per_ray) else None),
                          f2(r["plain"]["spearman"]), f2(r["occlusion"]["spearman"]), signed2(r["spearman_gain"])])
-    return table(["scene", "voxel (m)", "voxels", "build s (plain)", "build s (occlusion)", "M rays", "M rays/s",
-                  "Spearman (plain)", "Spearman (occlusion)", "gain"], rows)
+    return table(["scene", "voxel (m)", "voxels", "build s (plain)", "build s (occlusion)", "M rays",
+                  "M rays/s (packets)", "M rays/s (per ray)", "Spearman (plain)", "Spearman (occlusion)", "gain"],
+                 rows)
 
 
 def occlusion_build_facts(R):
     d = R("occlusion_build.json")
     exact = ", ".join(f"{k} {f2(v['spearman_exact_without_vs_with_occlusion'])}" for k, v in d["scenes"].items())
-    return (f"- Visibility pass: {g3(d['rays_per_s'] / 1e6)} M rays/s overall (target "
-            f"{g3(d['target_rays_per_s'] / 1e6)} M: {passmiss(d['rays_per_s'] >= d['target_rays_per_s'])}), "
-            f"{d['settings']['poses']} poses per scene, reference: {d['reference']}.\n"
+    per_ray = d.get("rays_per_s_per_ray_pass")
+    load = d.get("load_average", {}).get("start")
+    speed = (f"; the per-ray pass it replaces, on the same rays in the same run: {g3(per_ray / 1e6)} M rays/s "
+             f"({ratio_x(d['rays_per_s'] / per_ray)} faster)" if _finite(per_ray) and per_ray > 0 else "")
+    same = [r.get("per_ray", {}).get("same_field") for sc in d["scenes"].values() for r in sc["voxel_sizes"].values()]
+    same_txt = "; both passes built the same fields" if same and all(same) else ""
+    load_txt = f"; load average at the start {g3(load[0])} on {d['settings']['cpus']} cores" if load else ""
+    return (f"- Visibility pass: {g3(d['rays_per_s'] / 1e6)} M rays/s overall with 8-ray packets (target "
+            f"{g3(d['target_rays_per_s'] / 1e6)} M: {passmiss(d['rays_per_s'] >= d['target_rays_per_s'])}){speed}"
+            f"{same_txt}{load_txt}, {d['settings']['poses']} poses per scene, reference: {d['reference']}.\n"
             f"- The exact reference itself barely changes with occlusion (Spearman of the point cloud without vs "
             f"with): {exact}.")
+
+
+def occlusion_planning_table(R):
+    """Planning on the warehouse with fields built without / with occlusion
+    (``benchmarks/results/occlusion_build_planning.json``)."""
+    d = R("occlusion_build_planning.json")
+    rows = []
+    for vs, r in d["voxel_sizes"].items():
+        for key in ("plain", "occlusion"):
+            s = r[key]["summary"]
+            rows.append([vs, key, f"{s['solved']}/{s['runs']}", g3(s["exact_mean"]), g3(s["exact_min"]),
+                         pct(s["loc_failure_rate"], 1), g3(s["loc_median"]), g3(s["loc_p90"]),
+                         g3(s["path_length"]), r["verdict"] if key == "occlusion" else ""])
+    return table(["voxel (m)", "build", "solved", "exact position_trace (mean)", "exact position_trace (min)",
+                  "localizer failures", "median error (m)", "p90 error (m)", "path length (m)", "verdict"], rows)
+
+
+def occlusion_planning_facts(R):
+    d = R("occlusion_build_planning.json")
+    st = d["settings"]
+    parts = []
+    for vs, r in d["voxel_sizes"].items():
+        gains = r["paired_exact_mean_gain"]
+        spread = f"{pct(min(gains), 1)} .. {pct(max(gains), 1)}" if gains else "n/a"
+        parts.append(f"{vs} m: {r['verdict']} (per seed, the exact information along the path changes by {spread})")
+    return (f"- {d['scene']}, {st['planner']}, {len(st['seeds'])} seeds, {st['max_iterations']} iterations each, "
+            f"{d['landmarks']} landmarks; verdict first by the localizer (pooled failure rate beyond "
+            f"{pct(st['failure_margin'], 0)}), else by the exact information (beyond {pct(st['info_margin'], 0)}).\n"
+            f"- {'; '.join(parts)}.")
 
 
 def identical_output_facts(R):
@@ -957,6 +996,8 @@ BLOCKS.update({
     "render.table": render_table,
     "occlusion_build.table": occlusion_build_table,
     "occlusion_build.facts": occlusion_build_facts,
+    "occlusion_build.planning_table": occlusion_planning_table,
+    "occlusion_build.planning_facts": occlusion_planning_facts,
     "identical_output.facts": identical_output_facts,
 })
 
