@@ -20,7 +20,9 @@ Store layout (a zarr group, a directory)::
 The metadata records the grid, kernel, visibility, ranges, dtype, block size, a SHA-256 per
 stored block (``blocks``; a block not listed is empty), one over the landmarks, the world-side
 inputs it was built from (``inputs``: landmark count and hash, bounds, voxel size, kernel,
-visibility, sigma, ranges, perturbation; hashed in ``inputs_sha256``), a SHA-256 of each array's
+visibility, sigma, ranges, perturbation, occlusion; hashed in ``inputs_sha256``), ``occlusion``
+(built with an occluder: each voxel counts only the landmarks visible from its centre; a store
+written before the key existed reads as without), a SHA-256 of each array's
 metadata document (``arrays``: shape, chunks, codecs, fill value, chunk keys) and ``complete``,
 all under one checksum (``meta_sha256``, over the canonical JSON of every other key) that
 :func:`open_tiled` verifies first: any edit of a ``zarr.json`` is refused. Every metadata

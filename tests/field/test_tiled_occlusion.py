@@ -74,6 +74,27 @@ def test_dask_workers_rebuild_the_scene_and_give_the_same_field(tmp_path):
     np.testing.assert_array_equal(_bits(t.subfield().kernel_data), _bits(dense.kernel_data))
 
 
+def test_block_visibility_is_chunked_by_the_pair_limit(tmp_path, monkeypatch):
+    """A block's visibility is asked for in sub-blocks of at most OCCLUSION_BLOCK_PAIRS
+    voxel-landmark pairs (bounded memory whatever the block size); the field does not change."""
+    import field.tiled as tm
+
+    occ = Occlusion(WALL).line_of_sight()
+    whole = build_tiled(LANDMARKS, LO, HI, 1.0, VIS_Q, tmp_path / "a.zarr", occluder=occ, block_voxels=6,
+                        client="inline", **KW)  # fmt: skip
+    calls = []
+
+    def counting(c, lm, start, idx):
+        calls.append(len(idx))
+        return occ(c, lm, start, idx)
+
+    monkeypatch.setattr(tm, "OCCLUSION_BLOCK_PAIRS", 500)
+    chunked = build_tiled(LANDMARKS, LO, HI, 1.0, VIS_Q, tmp_path / "b.zarr", occluder=counting, block_voxels=6,
+                          client="inline", **KW)  # fmt: skip
+    assert len(calls) > 20 and max(calls) <= 500
+    np.testing.assert_array_equal(_bits(chunked.subfield().kernel_data), _bits(whole.subfield().kernel_data))
+
+
 def test_occluder_pickles_as_its_mesh_and_is_cached_per_process():
     """The line of sight travels as the mesh's vertices and faces (no Embree object): an unpickled
     copy answers the same, and copies of one mesh share one ray-casting scene per process."""
