@@ -58,6 +58,7 @@ def _embree_library():
         for name, args, res in (
             ("rtcNewDevice", [ctypes.c_char_p], u64), ("rtcReleaseDevice", [u64], None),
             ("rtcNewScene", [u64], u64), ("rtcReleaseScene", [u64], None), ("rtcCommitScene", [u64], None),
+            ("rtcSetSceneFlags", [u64, i32], None),
             ("rtcNewGeometry", [u64, i32], u64), ("rtcCommitGeometry", [u64], None),
             ("rtcSetNewGeometryBuffer", [u64, i32, ctypes.c_uint, i32, ctypes.c_size_t, ctypes.c_size_t], u64),
             ("rtcAttachGeometry", [u64, u64], ctypes.c_uint), ("rtcReleaseGeometry", [u64], None),
@@ -75,6 +76,7 @@ _LIB = _embree_library()
 # Embree 4 enums (rtcore_common.h, rtcore_geometry.h, rtcore_buffer.h)
 _RTC_GEOMETRY_TYPE_TRIANGLE, _RTC_BUFFER_TYPE_INDEX, _RTC_BUFFER_TYPE_VERTEX = 0, 0, 1
 _RTC_FORMAT_UINT3, _RTC_FORMAT_FLOAT3 = 0x5003, 0x9003
+_RTC_SCENE_FLAG_ROBUST = 1 << 2
 
 
 class _PacketScene:
@@ -90,6 +92,10 @@ class _PacketScene:
         if not self.device:
             raise OSError("Embree: rtcNewDevice failed")
         self.scene = lib.rtcNewScene(self.device)
+        if self.scene:
+            # watertight: a ray through an edge shared by two triangles hits one of them (without
+            # it, a ray along a box face's diagonal can slip through)
+            lib.rtcSetSceneFlags(self.scene, _RTC_SCENE_FLAG_ROBUST)
         geom = lib.rtcNewGeometry(self.device, _RTC_GEOMETRY_TYPE_TRIANGLE)
         vb = lib.rtcSetNewGeometryBuffer(geom, _RTC_BUFFER_TYPE_VERTEX, 0, _RTC_FORMAT_FLOAT3, 12, len(v))
         ib = lib.rtcSetNewGeometryBuffer(geom, _RTC_BUFFER_TYPE_INDEX, 0, _RTC_FORMAT_UINT3, 12, len(f))

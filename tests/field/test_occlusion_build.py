@@ -251,3 +251,31 @@ def test_packet_pass_falls_back_when_its_self_check_fails(monkeypatch, caplog):
         assert "casting rays one by one" in caplog.text
     assert occ._packet_scene() is None
     np.testing.assert_array_equal(field.kernel_data, _build(LANDMARKS, "trace", _plane_occluder()).kernel_data)
+
+
+@pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="needs embreex")
+def test_packet_pass_equals_per_ray_on_the_room_examples_grid():
+    """On the room example's 1 m grid (voxel centres and wall landmarks on round coordinates: rays
+    graze the edges the boxes' faces share) the packet pass gives the per-ray answers, pair for pair
+    (a packet scene built without Embree's robust mode lets 427 of these 59,721 rays slip through)."""
+    import os
+
+    from planner.worlds import load_scenario
+    from scenes import EXAMPLES_DIR, build_world, field_max_range, field_normals
+
+    sc = load_scenario(os.path.join(EXAMPLES_DIR, "room.yaml"))
+    world = build_world(sc)
+    pairs = []
+
+    def grab(c, lm, start, idx):
+        pairs.append((c.copy(), lm.copy(), start.copy(), idx.copy()))
+        return np.ones(len(idx), dtype=bool)
+
+    InformationField.build(world.landmarks, world.bounds[0], world.bounds[1], 1.0, VIS_Q, sigma=world.camera_sigma,
+                           min_range=sc.camera.min_range, max_range=field_max_range(sc),
+                           normals=field_normals(sc, world), occluder=grab)  # fmt: skip
+    per_ray = Occlusion(world.mesh)
+    per_ray._packets = None
+    for c, lm, start, idx in pairs:
+        np.testing.assert_array_equal(world.occlusion.occluder(c, lm, start, idx), per_ray.occluder(c, lm, start, idx))
+    assert world.occlusion._packet_scene() is not None
