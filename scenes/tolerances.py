@@ -9,9 +9,9 @@ second definition.
 from field.tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
 
 __all__ = ["INSIDE_TOL", "OCCLUSION_ABS_TOL", "OCCLUSION_REL_TOL", "GRID_SAFETY", "GRID_MAX_CELLS", "BOUNDS_TOL",
-           "RAY_CHUNK", "RAY_PACKET", "OCCLUDER_SCENE_CACHE", "ORTHONORMAL_TOL", "SAMPLE_OVERSAMPLE", "MAX_LANDMARKS", "MAX_BOXES", "MAX_SCENARIO_VOXELS",
+           "RAY_CHUNK", "ORTHONORMAL_TOL", "SAMPLE_OVERSAMPLE", "MAX_LANDMARKS", "MAX_BOXES", "MAX_SCENARIO_VOXELS",
            "YAML_MAX_NODES", "YAML_MAX_ALIASES", "YAML_MAX_BYTES", "LANDMARK_FILE_MAX_BYTES", "MESH_FILE_MAX_BYTES",
-           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES"]
+           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES", "RAY_PACKET", "OCCLUDER_SCENE_CACHE"]
 
 #: A point counts as *inside* a solid box only if it is at least this far inside every face.
 #: Points on a box face (landmarks sampled on a wall, a robot touching a shelf) are not inside.
