@@ -77,8 +77,8 @@ from .fileio import _check_meta
 from .limits import (
     INFO_NUMBERS,
     MAX_TILED_META_BYTES,
-    OCCLUSION_BLOCK_PAIRS,
     MAX_TILED_VOXELS,
+    OCCLUSION_BLOCK_PAIRS,
     TILED_CHUNK_SLACK_BYTES,
     check_field_size,
     format_bytes,
