@@ -11,7 +11,7 @@ from field.tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
 __all__ = ["INSIDE_TOL", "OCCLUSION_ABS_TOL", "OCCLUSION_REL_TOL", "GRID_SAFETY", "GRID_MAX_CELLS", "BOUNDS_TOL",
            "RAY_CHUNK", "ORTHONORMAL_TOL", "SAMPLE_OVERSAMPLE", "MAX_LANDMARKS", "MAX_BOXES", "MAX_SCENARIO_VOXELS",
            "YAML_MAX_NODES", "YAML_MAX_ALIASES", "YAML_MAX_BYTES", "LANDMARK_FILE_MAX_BYTES", "MESH_FILE_MAX_BYTES",
-           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES"]
+           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES", "RAY_PACKET", "OCCLUDER_SCENE_CACHE"]
 
 #: A point counts as *inside* a solid box only if it is at least this far inside every face.
 #: Points on a box face (landmarks sampled on a wall, a robot touching a shelf) are not inside.
@@ -42,6 +42,14 @@ MESH_SOLID_MIN_VOLUME = 1e-9
 
 #: Rays per chunk in :class:`scenes.occlusion.Occlusion` (bounds the memory of one cast).
 RAY_CHUNK = 500_000
+
+#: Rays per Embree packet of the field build's visibility pass (``rtcOccluded8``: 8 rays from one
+#: voxel centre traced together; ``scenes.occlusion._pair_clear_packets`` is written for 8).
+RAY_PACKET = 8
+
+#: Meshes whose ray-casting scene one process keeps for :class:`scenes.occlusion.RayOccluder`
+#: (a Dask worker building a tiled field's blocks reuses its scene across tasks).
+OCCLUDER_SCENE_CACHE = 4
 
 #: Candidate oversampling factor of surface landmark sampling (before rejection and spacing).
 SAMPLE_OVERSAMPLE = 4

@@ -172,7 +172,7 @@ def test_older_file_without_occlusion_loads_as_false_and_bad_value_refused(tmp_p
 
 
 # ----------------------------------------------------------------------------- scenario option
-def test_scenario_option_validated_and_tiled_refused():
+def test_scenario_option_validated():
     from scenes.scenario import ScenarioError, scenario_from_dict
     from tests.scenes.test_scenes_scenario import MINIMAL as base
 
@@ -180,9 +180,8 @@ def test_scenario_option_validated_and_tiled_refused():
     assert scenario_from_dict({**base, "field": {"occlusion": True}}).field.occlusion is True
     with pytest.raises(ScenarioError, match=r"field\.occlusion"):
         scenario_from_dict({**base, "field": {"occlusion": "yes"}})
-    with pytest.raises(ScenarioError, match=r"field\.occlusion: the tiled field store \(field\.path\) is built without "
-                                            r"occlusion"):
-        scenario_from_dict({**base, "field": {"occlusion": True, "path": "map.zarr"}})
+    # a tiled store records the setting (tests/field/test_tiled_occlusion.py): the scenario may ask for it
+    assert scenario_from_dict({**base, "field": {"occlusion": True, "path": "map.zarr"}}).field.occlusion is True
 
 
 def test_build_field_with_occlusion_option():
@@ -205,18 +204,78 @@ def test_build_field_with_occlusion_option():
     assert np.all(b[:, 0] <= a[:, 0] + 1e-9 * np.abs(a[:, 0]).max())  # fewer landmarks, never more weight
 
 
-def test_build_field_cli_refuses_occlusion(tmp_path, capsys):
-    """The tiled build (``python -m planner build-field``) refuses field.occlusion in one line."""
-    import yaml
+# ----------------------------------------------------------------------------- the packet pass
+def _shelves():
+    boxes = []
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        b = trimesh.creation.box(rng.uniform(0.1, 2.0, 3))
+        b.apply_translation(rng.uniform(-3.0, 3.0, 3))
+        boxes.append(b)
+    return trimesh.util.concatenate(boxes)
 
-    from planner.cli import main
-    from tests.scenes.test_scenes_scenario import MINIMAL
 
-    p = tmp_path / "occ.yaml"
-    p.write_text(yaml.safe_dump({**MINIMAL, "field": {"voxel_size": 1.0, "occlusion": True}}))
-    out = tmp_path / "map.zarr"
-    assert main(["build-field", str(p), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 1
-    err = capsys.readouterr().err
-    assert err == ("error: field.occlusion: the tiled build (build-field) does not support occlusion; "
-                   "set field.occlusion: false (or build the dense field)\n")
-    assert not out.exists()
+@pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="needs embreex")
+def test_packet_pass_answers_as_the_per_ray_pass():
+    """The 8-ray packets (rtcOccluded8 from each voxel centre) give exactly the per-ray embreex
+    answers, on a cluttered scene with pair counts that are not multiples of 8 and landmarks at
+    the centre itself."""
+    mesh = _shelves()
+    rng = np.random.default_rng(5)
+    centers = rng.uniform(-4.0, 4.0, (300, 3))
+    lm = np.vstack([rng.uniform(-4.0, 4.0, (200, 3)), centers[:3]])
+    counts = rng.integers(0, 30, len(centers))
+    counts[:3] = 5
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    idx = rng.integers(0, len(lm), int(start[-1])).astype(np.int64)
+    idx[start[:3]] = len(lm) - 3 + np.arange(3)  # a landmark at its own centre: clear
+    packets = Occlusion(mesh)
+    assert packets._packet_scene() is not None
+    per_ray = Occlusion(mesh)
+    per_ray._packets = None
+    a = packets.occluder(centers, lm, start, idx)
+    b = per_ray.occluder(centers, lm, start, idx)
+    assert 0.2 < a.mean() < 0.95 and a[start[:3]].all()
+    np.testing.assert_array_equal(a, b)
+    assert packets.rays_cast == per_ray.rays_cast == len(idx)
+
+
+def test_packet_pass_falls_back_when_its_self_check_fails(monkeypatch, caplog):
+    import scenes.occlusion as om
+
+    monkeypatch.setattr(om, "_packets_self_check", lambda *a: False)
+    occ = Occlusion(WALL)
+    with caplog.at_level("WARNING", logger="scenes.occlusion"):
+        field = _build(LANDMARKS, "trace", occ.occluder)
+    if om._LIB is not None:
+        assert "casting rays one by one" in caplog.text
+    assert occ._packet_scene() is None
+    np.testing.assert_array_equal(field.kernel_data, _build(LANDMARKS, "trace", _plane_occluder()).kernel_data)
+
+
+@pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="needs embreex")
+def test_packet_pass_equals_per_ray_on_the_room_examples_grid():
+    """On the room example's 1 m grid (voxel centres and wall landmarks on round coordinates: rays
+    graze the edges the boxes' faces share) the packet pass gives the per-ray answers, pair for pair
+    (a packet scene built without Embree's robust mode lets 427 of these 59,721 rays slip through)."""
+    import os
+
+    from planner.worlds import load_scenario
+    from scenes import EXAMPLES_DIR, build_world, field_max_range, field_normals
+
+    sc = load_scenario(os.path.join(EXAMPLES_DIR, "room.yaml"))
+    world = build_world(sc)
+    pairs = []
+
+    def grab(c, lm, start, idx):
+        pairs.append((c.copy(), lm.copy(), start.copy(), idx.copy()))
+        return np.ones(len(idx), dtype=bool)
+
+    InformationField.build(world.landmarks, world.bounds[0], world.bounds[1], 1.0, VIS_Q, sigma=world.camera_sigma,
+                           min_range=sc.camera.min_range, max_range=field_max_range(sc),
+                           normals=field_normals(sc, world), occluder=grab)  # fmt: skip
+    per_ray = Occlusion(world.mesh)
+    per_ray._packets = None
+    for c, lm, start, idx in pairs:
+        np.testing.assert_array_equal(world.occlusion.occluder(c, lm, start, idx), per_ray.occluder(c, lm, start, idx))
+    assert world.occlusion._packet_scene() is not None
