@@ -17,14 +17,40 @@ rotating camera. :func:`plot_field_top_view` draws the best view direction per v
 (paper Fig. 3); ``python -m planner field SCENARIO --out FILE.png`` writes it.
 """
 
-import field  # noqa: F401, I001  (first: field sets up a writable numba cache before any kernel)
-from .sampling.bestview import OrientationTable
-from .sampling.core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem, versions
-from .sampling.objective import METRICS, SHAPINGS, EdgeEvaluator, InformationObjective
-from .sampling.planners import PLANNERS
-from .presentation.plots import plot_field_top_view, save_field_top_view
-from .results.result import PlanResult, PlotContext
-from .sampling.spaces import SPACES
+from typing import TYPE_CHECKING
+
+# The public names load on first use (PEP 562 ``__getattr__`` below): ``python -m planner --help``
+# and ``import planner.cli`` then import no numba, OMPL, trimesh or scipy. Each public name's module
+# imports ``field`` first (field sets up a writable numba cache before any kernel).
+_LAZY = {
+    "OrientationTable": ".sampling.bestview",
+    "OVERRIDE_KEYS": ".sampling.core",
+    "PlanOptions": ".sampling.core",
+    "Problem": ".sampling.core",
+    "plan_problem": ".sampling.core",
+    "versions": ".sampling.core",
+    "METRICS": ".sampling.objective",
+    "SHAPINGS": ".sampling.objective",
+    "EdgeEvaluator": ".sampling.objective",
+    "InformationObjective": ".sampling.objective",
+    "PLANNERS": ".sampling.planners",
+    "plot_field_top_view": ".presentation.plots",
+    "save_field_top_view": ".presentation.plots",
+    "PlanResult": ".results.result",
+    "PlotContext": ".results.result",
+    "SPACES": ".sampling.spaces",
+    "TrajectoryResult": ".trajectory.result",
+}
+
+if TYPE_CHECKING:  # the same names, for static analysis (type checkers, the API reference)
+    from .presentation.plots import plot_field_top_view, save_field_top_view
+    from .results.result import PlanResult, PlotContext
+    from .sampling.bestview import OrientationTable
+    from .sampling.core import OVERRIDE_KEYS, PlanOptions, Problem, plan_problem, versions
+    from .sampling.objective import METRICS, SHAPINGS, EdgeEvaluator, InformationObjective
+    from .sampling.planners import PLANNERS
+    from .sampling.spaces import SPACES
+    from .trajectory.result import TrajectoryResult
 
 __all__ = [
     "plan",
@@ -67,8 +93,17 @@ def optimize_trajectory(scenario, init=None, **overrides):
 
 
 def __getattr__(name):
-    if name == "TrajectoryResult":
-        from .trajectory.result import TrajectoryResult
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'planner' has no attribute {name!r}")
+    import importlib
 
-        return TrajectoryResult
-    raise AttributeError(f"module 'planner' has no attribute {name!r}")
+    import field  # noqa: F401  (first: field sets up a writable numba cache before any kernel)
+
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

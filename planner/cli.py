@@ -45,10 +45,16 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see --help)")
 
 
-def build_parser():
-    from planner.trajectory.inits import INITS
-    from planner.trajectory.optimize import GRADIENT_BACKENDS
+#: The names of :data:`planner.trajectory.inits.INITS` and
+#: :data:`planner.trajectory.optimize.GRADIENT_BACKENDS`, for the parser's choices: the registries'
+#: modules import numba and scipy, which argument parsing (``--help``) must not wait for
+#: (tests/planner/test_cli_startup.py checks that the names match the registries).
+INIT_NAMES = ("rrtstar", "straight", "maximin")
+GRADIENT_BACKEND_NAMES = ("field", "pointcloud")
 
+
+def build_parser():
+    """The argument parser; imports nothing heavy (no numba, OMPL, trimesh, scipy, plotly)."""
     p = _Parser(prog="python -m planner", description="Perception-aware motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="plan a scenario and write result.json, path.csv, plan.png")
@@ -76,9 +82,9 @@ def build_parser():
     o.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
     o.add_argument("--out", required=True, help="output folder: a new one, or a result folder of ours (with --force)")
     o.add_argument("--force", action="store_true", help=_FORCE_HELP)
-    o.add_argument("--init", choices=INITS, default=None,
+    o.add_argument("--init", choices=INIT_NAMES, default=None,
                    help="initial guess (default: the scenario's trajectory.init, rrtstar)")
-    o.add_argument("--backend", choices=GRADIENT_BACKENDS, default="field",
+    o.add_argument("--backend", choices=GRADIENT_BACKEND_NAMES, default="field",
                    help="information cost of the optimizer (default field)")
     o.add_argument("--seed", type=int, default=None, help="RRT* seed of the initial guess (default: the scenario's)")
     o.add_argument("--max-iterations", type=int, default=None, help="L-BFGS-B iterations per round")

@@ -5,3 +5,5 @@ and the roadmap, validity checking, metric backends, orientation tables and path
 :class:`~planner.sampling.core.PlanOptions` -> :func:`~planner.sampling.core.plan_problem` ->
 :class:`~planner.results.result.PlanResult`.
 """
+
+import field  # noqa: F401  (first: field sets up a writable numba cache before any kernel of this package)
