@@ -2,7 +2,7 @@
 and ``plan``.
 
 ``plan(scenario_or_path, **overrides)``: ``scenario_or_path`` is a ``scenes.Scenario``, a
-YAML path, or the name of an example in ``scenes/examples`` (``"room"``). Overrides are
+mapping (the scenario as a dict), a YAML path, or the name of an example in ``scenes/examples`` (``"room"``). Overrides are
 :class:`PlanOptions` fields; ``seed`` overrides the **planner** seed only (the landmarks stay
 as sampled from the scenario's master seed), ``information_weight=0`` plans length only.
 
@@ -80,7 +80,9 @@ def plan(scenario, on_progress=None, **overrides):
 
     Parameters
     ----------
-    scenario : scenes.Scenario, YAML path, or example name
+    scenario : scenes.Scenario, a mapping (the scenario as a dict, as parsed from YAML:
+        :func:`planner.worlds.scenario_from_dict`, relative paths against the current working
+        folder), YAML path, or example name
     on_progress : callable ``planner.sampling.planners.Progress -> None`` or None
     **overrides : PlanOptions fields (``seed``, ``time_limit``, ``information_weight``,
         ``planner``, ``max_iterations``, ``metric``, ``backend``, ...)
@@ -103,9 +105,23 @@ def plan(scenario, on_progress=None, **overrides):
         raise DegenerateObjectiveError(f"{exc}{'; ' + cause if cause else ''}") from None
     from scenes import scenario_to_dict
 
-    result = dataclasses.replace(result, scenario=scenario_to_dict(sc))
+    stats = result.stats
+    alignment = _landmarks_alignment(sc)
+    if alignment is not None:
+        stats = {**stats, "landmarks_alignment": alignment}
+    result = dataclasses.replace(result, scenario=scenario_to_dict(sc), stats=stats)
     log.info(result.summary())
     return result
+
+
+def _landmarks_alignment(scenario):
+    """The ``landmarks.align`` estimate of a scenario (the similarity and its residuals, m;
+    :func:`scenes.colmap.align_model`), recorded in ``result.json``'s ``stats``; None without one."""
+    if scenario.landmarks.source != "colmap" or scenario.landmarks.align.camera_centres is None:
+        return None
+    from scenes.landmark_sources import colmap_model
+
+    return colmap_model(scenario.landmarks).alignment
 
 
 def degenerate_field_cause(scenario):

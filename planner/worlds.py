@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections import OrderedDict
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,11 +106,14 @@ def example_scenarios():
 
 def load(scenario):
     """A :class:`PlanScenario` from a PlanScenario, a world-only ``scenes.Scenario`` (the planner's
-    sections at their defaults), a YAML path or an example name."""
+    sections at their defaults), a mapping (the parsed YAML, :func:`scenario_from_dict`; relative
+    paths resolve against the current working folder), a YAML path or an example name."""
     if isinstance(scenario, PlanScenario):
         return scenario
     if isinstance(scenario, Scenario):
         return PlanScenario.of_world(scenario)
+    if isinstance(scenario, Mapping):
+        return scenario_from_dict(dict(scenario), base_dir=os.getcwd())
     if isinstance(scenario, (str, os.PathLike)):
         path = Path(scenario)
         if not path.exists():
@@ -117,7 +121,8 @@ def load(scenario):
             if str(scenario) in ex:
                 path = Path(ex[str(scenario)])
         return load_scenario(path)
-    raise ValueError(f"scenario: expected a Scenario, a YAML path or an example name, got {type(scenario).__name__}")
+    raise ValueError(f"scenario: expected a Scenario, a mapping (planner.worlds.scenario_from_dict), a YAML path or an "
+                     f"example name, got {type(scenario).__name__}")
 
 
 def _world_key(scenario):

@@ -36,6 +36,7 @@ from __future__ import annotations
 import logging
 import os
 import tempfile
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +51,8 @@ __all__ = [
     "load_colmap",
     "read_colmap",
     "check_similarity",
+    "read_camera_centres",
+    "align_model",
     "apply_similarity",
     "track_normals",
     "COLMAP_EXTRA",
@@ -115,6 +118,12 @@ class ColmapModel:
     n_points_read: int = 0
     n_dropped_track: int = 0
     n_dropped_error: int = 0
+    #: (K,) names of the registered images (as in the model), in the order of ``image_ids``.
+    image_names: tuple = ()
+    #: The ``landmarks.align`` estimate that put the model in the world frame
+    #: (:func:`align_model`: the similarity as ``landmarks.scale`` / ``landmarks.transform``, the
+    #: matched images, the residuals in m), or None.
+    alignment: dict | None = None
 
     def camera(self, camera_id):
         """The :class:`ColmapCamera` of ``camera_id``; :class:`ColmapError` (key ``camera_id``)
@@ -299,10 +308,12 @@ def _extract(rec, path, min_track_length, max_error, scale, transform):
     cameras = {int(cid): _camera(cam) for cid, cam in rec.cameras.items()}
     centers = {}
     image_camera = {}
+    image_name = {}
     for iid, im in rec.images.items():
         if im.has_pose:
             centers[int(iid)] = np.asarray(im.projection_center(), dtype=np.float64)
             image_camera[int(iid)] = int(im.camera_id)
+            image_name[int(iid)] = str(im.name)
     n_read = int(rec.num_points3D())
     if n_read > MAX_LANDMARKS:
         raise ColmapError("path", f"COLMAP model {path}: {n_read} points, more than {MAX_LANDMARKS}")
@@ -350,4 +361,119 @@ def _extract(rec, path, min_track_length, max_error, scale, transform):
         camera_centers=cam_centers, image_ids=img_ids,
         image_camera_ids=np.array([image_camera[i] for i in img_ids], dtype=np.int64), cameras=cameras,
         n_points_read=n_read, n_dropped_track=n_dropped_track, n_dropped_error=n_dropped_error,
+        image_names=tuple(image_name[i] for i in img_ids),
     )
+
+
+def read_camera_centres(path):
+    """Known camera centres: ``{image name: (3,) float64}`` from a text file of ``name x y z``
+    lines (m, world frame; blank lines and ``#`` comments skipped; a name may contain spaces: the
+    last three fields are the coordinates).
+
+    Raises
+    ------
+    ColmapError
+        (key ``align.camera_centres``) not a regular file, larger than
+        :data:`scenes.tolerances.CAMERA_CENTRES_MAX_BYTES`, not UTF-8, a malformed line, a
+        non-finite or out-of-range coordinate, an image named twice, no centre at all.
+    """
+    from field.limits import MAX_COORDINATE
+    from field.safe_io import check_regular_file, read_bounded
+
+    from .tolerances import CAMERA_CENTRES_MAX_BYTES
+
+    key = "align.camera_centres"
+    path = os.fspath(path)
+    try:
+        check_regular_file(path, "camera centres file", CAMERA_CENTRES_MAX_BYTES)
+        data = read_bounded(path, "camera centres file", CAMERA_CENTRES_MAX_BYTES)
+    except (OSError, ValueError) as exc:
+        raise ColmapError(key, str(exc)) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ColmapError(key, f"camera centres file {path}: not UTF-8 text (byte {exc.start})") from None
+    out = {}
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.rsplit(None, 3)
+        where = f"camera centres file {path}, line {lineno}"
+        if len(parts) != 4:
+            raise ColmapError(key, f"{where}: expected `image_name x y z`, got {len(parts)} field(s)")
+        name = parts[0]
+        try:
+            xyz = np.array([float(v) for v in parts[1:]], dtype=np.float64)
+        except ValueError:
+            raise ColmapError(key, f"{where}: x y z must be numbers, got {' '.join(parts[1:])[:80]!r}") from None
+        if not np.all(np.abs(xyz) <= MAX_COORDINATE):  # also NaN
+            raise ColmapError(key, f"{where}: coordinates must be finite and within +-{MAX_COORDINATE} m, "
+                                   f"got {xyz.tolist()}")  # fmt: skip
+        if name in out:
+            raise ColmapError(key, f"{where}: image {name[:80]!r} is named twice")
+        out[name] = xyz
+    if not out:
+        raise ColmapError(key, f"camera centres file {path}: no `image_name x y z` line")
+    return out
+
+
+def align_model(model, known, source=""):
+    """The model in the world frame by the similarity fitted to known camera centres.
+
+    ``known`` maps image names to (3,) world centres (:func:`read_camera_centres`); the model's
+    registered images are matched by name, exactly. The fit is
+    :func:`scenes.reconstruction.align_to_centers` (Umeyama's least squares, refitted without
+    misregistered images). Points and camera centres are mapped, normals turned; the returned
+    model's ``alignment`` records the similarity (as ``landmarks.scale`` and a 4x4
+    ``landmarks.transform``), the matched and fitted images and the residuals (m).
+
+    Raises
+    ------
+    ColmapError
+        (key ``align.camera_centres``) fewer than :data:`scenes.tolerances.ALIGN_MIN_IMAGES`
+        matched images, or degenerate centres (coincident or collinear).
+    """
+    from field.limits import MAX_SCALE, MIN_SCALE
+
+    from .reconstruction import ALIGN_OUTLIER_FACTOR, ReconstructionError, align_to_centers
+    from .tolerances import ALIGN_MIN_IMAGES, ALIGN_WARN_RESIDUAL
+
+    key = "align.camera_centres"
+    where = f" in {source}" if source else ""
+    idx = [i for i, n in enumerate(model.image_names) if n in known]
+    if len(idx) < ALIGN_MIN_IMAGES:
+        raise ColmapError(key, f"{len(idx)} of the model's {len(model.image_names)} registered images have a known "
+                               f"centre{where} (names matched exactly; the model's {list(model.image_names[:3])}, "
+                               f"the file's {list(known)[:3]}); an alignment needs at least {ALIGN_MIN_IMAGES}")  # fmt: skip
+    src = model.camera_centers[idx]
+    dst = np.array([known[model.image_names[i]] for i in idx], dtype=np.float64)
+    try:
+        al = align_to_centers(src, dst)
+    except ReconstructionError as exc:
+        raise ColmapError(key, f"{str(exc).split(': ', 1)[-1]} ({len(idx)} matched images{where}): the model's or the known centres "
+                               "must span a plane") from None  # fmt: skip
+    if not MIN_SCALE <= al.scale <= MAX_SCALE:
+        raise ColmapError(key, f"the fitted scale {al.scale:.6g} is outside [{MIN_SCALE}, {MAX_SCALE}] "
+                               f"({len(idx)} matched images{where})")  # fmt: skip
+    summary = al.summary()
+    names = [model.image_names[i] for i in idx]
+    summary["camera_centres"] = source
+    summary["n_matched"] = summary.pop("n_images")
+    summary["outlier_images"] = [names[k] for k in summary["outlier_images"]]
+    spread = float(np.sqrt(np.mean(np.sum((dst - dst.mean(axis=0)) ** 2, axis=1))))
+    log.info("landmarks.align: %d of %d model images matched%s, %d fitted; scale %.6g, residual rms %.4g m, "
+             "median %.4g m, max %.4g m", len(idx), len(model.image_names), where, summary["n_inliers"], al.scale,
+             summary["residual_rms_m"], summary["residual_median_m"], summary["residual_max_m"])  # fmt: skip
+    if summary["outlier_images"]:
+        log.warning("landmarks.align: %d image(s) left out of the fit (residual over %g times the median): %s",
+                    len(summary["outlier_images"]), ALIGN_OUTLIER_FACTOR, summary["outlier_images"][:10])
+    if summary["residual_rms_m"] > ALIGN_WARN_RESIDUAL * spread:
+        log.warning("landmarks.align: residual rms %.4g m is more than %g of the known centres' spread %.4g m; "
+                    "are the image names matched to the right positions?", summary["residual_rms_m"],
+                    ALIGN_WARN_RESIDUAL, spread)  # fmt: skip
+    R = al.rotation
+    cam = al.apply(model.camera_centers)
+    pts = al.apply(model.points)
+    nrm = np.asarray(model.normals, dtype=np.float64) @ R.T
+    return dataclasses.replace(model, points=pts, normals=nrm, camera_centers=cam, alignment=summary)

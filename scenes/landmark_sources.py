@@ -35,6 +35,16 @@ def _stamp(folder):
         return None
 
 
+def _file_stamp(path):
+    if path is None:
+        return None
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size)
+
+
 def colmap_model(spec, prefix="landmarks"):
     """The filtered, transformed :class:`~scenes.colmap.ColmapModel` of a ``LandmarkSpec`` with
     ``source: colmap`` (cached on the folder's files, their times and sizes, and the keys).
@@ -44,17 +54,21 @@ def colmap_model(spec, prefix="landmarks"):
     ScenarioError
         ``landmarks.path`` (missing folder, not a model, corrupt file, pycolmap missing),
         ``landmarks.min_track_length`` / ``max_reprojection_error`` (no point left),
-        ``landmarks.scale`` / ``landmarks.transform``.
+        ``landmarks.scale`` / ``landmarks.transform``, ``landmarks.align.camera_centres`` (a bad
+        file, too few matched images, degenerate centres).
     """
-    from .colmap import ColmapError, load_colmap
+    from .colmap import ColmapError, align_model, load_colmap, read_camera_centres
 
+    centres = spec.align.camera_centres
     key = (spec.path, _stamp(spec.path), spec.min_track_length, spec.max_reprojection_error, spec.scale,
-           spec.transform)  # fmt: skip
+           spec.transform, centres, _file_stamp(centres))  # fmt: skip
     if key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
     try:
         model = load_colmap(spec.path, spec.min_track_length, spec.max_reprojection_error, spec.scale, spec.transform)
+        if centres is not None:
+            model = align_model(model, read_camera_centres(centres), source=centres)
     except ColmapError as exc:
         raise ScenarioError(f"{prefix}.{exc.key}", exc.reason) from None
     except ImportError as exc:
@@ -80,6 +94,16 @@ def check_landmark_spec(spec, path, raw):
             raise ScenarioError(f"{path}.scale", "only used with landmarks.source: file or colmap")
         if spec.transform is not None:
             raise ScenarioError(f"{path}.transform", "only used with landmarks.source: file or colmap")
+    if spec.align.camera_centres is not None:
+        if spec.source != "colmap":
+            raise ScenarioError(f"{path}.align.camera_centres", "only used with landmarks.source: colmap (the "
+                                                                "model's camera centres are aligned)")  # fmt: skip
+        if spec.transform is not None:
+            raise ScenarioError(f"{path}.align", "landmarks.transform and landmarks.align together: give one "
+                                                 "(align estimates the similarity)")  # fmt: skip
+        if spec.scale != 1.0:
+            raise ScenarioError(f"{path}.scale", "only used without landmarks.align (the alignment estimates the "
+                                                 f"scale), got {spec.scale!r}")  # fmt: skip
     if spec.transform is not None:
         from .colmap import check_similarity
 

@@ -64,6 +64,7 @@ __all__ = [
     "Scenario",
     "SceneSpec",
     "LandmarkSpec",
+    "AlignSpec",
     "CameraSpec",
     "FieldSpec",
     "VisibilitySpec",
@@ -150,6 +151,18 @@ class SceneSpec:
 
 
 @dataclass(frozen=True)
+class AlignSpec:
+    """The similarity map -> world estimated from known camera positions (``landmarks.align:``)."""
+
+    camera_centres: str | None = _f(
+        None, kind="path", nullable=True,
+        doc="Text file of `image_name x y z` lines (the known camera centre of a model image, m, world frame; `#` "
+            "comments), relative to the YAML file: the similarity map -> world is fitted to the model's camera "
+            "centres of the images named there (Umeyama, >= 3 matched images; source colmap only, without "
+            "`transform` and `scale`).")
+
+
+@dataclass(frozen=True)
 class LandmarkSpec:
     """Where the landmarks come from (``landmarks:``)."""
 
@@ -179,9 +192,12 @@ class LandmarkSpec:
     scale: float = _f(1.0, kind="float", gt=0.0, ge=MIN_SCALE, le=MAX_SCALE,
                       doc="Uniform scale of the loaded landmarks (file or colmap), applied first.")
     transform: tuple | None = _f(
-        None, kind="mat4", nullable=True,
-        doc="4x4 row-major similarity (rotation times scale, plus translation; last row 0 0 0 1) applied after "
-            "the scale, map to world (file or colmap); normals turn with its rotation.")
+        None, kind="mat34", nullable=True,
+        doc="Similarity map -> world applied after the scale (file or colmap): 3x4 rows `[A | t]` (`A` a rotation "
+            "or a scale > 0 times a rotation, `t` the translation, m) or 4x4 with the last row 0 0 0 1; normals "
+            "turn with its rotation.")
+    align: AlignSpec = _f(kind="spec", spec=AlignSpec,
+                          doc="Estimate `transform` and `scale` from known camera positions instead (source colmap).")
 
     def _check(self, path, raw):
         if self.source == "file" and self.file is None:

@@ -31,7 +31,7 @@ __all__ = ["spec_field", "parse_spec", "spec_to_dict", "replace_spec", "iter_sch
            "type_name", "KINDS"]
 
 #: Value kinds of :func:`spec_field`: ``spec`` is a nested section (``spec=`` its dataclass).
-KINDS = ("str", "int", "float", "bool", "path", "dir", "vec3", "vec4", "mat4", "mapping", "boxes", "spec")
+KINDS = ("str", "int", "float", "bool", "path", "dir", "vec3", "vec4", "mat4", "mat34", "mapping", "boxes", "spec")
 
 _MAX_INT = 2**63 - 1
 
@@ -134,6 +134,11 @@ def _parse_value(path, value, m, base_dir):
         if not isinstance(value, (list, tuple)) or len(value) != 4:
             raise ScenarioError(path, f"expected a 4x4 list of lists, got {type_name(value)} {value!r}")
         return tuple(_vector(f"{path}[{i}]", row, 4) for i, row in enumerate(value))
+    if kind == "mat34":  # 3 rows [A | t] (the last row 0 0 0 1 implied) or 4 rows; kept as 4x4
+        if not isinstance(value, (list, tuple)) or len(value) not in (3, 4):
+            raise ScenarioError(path, f"expected a 3x4 or 4x4 list of lists, got {type_name(value)} {value!r}")
+        rows = tuple(_vector(f"{path}[{i}]", row, 4) for i, row in enumerate(value))
+        return rows if len(rows) == 4 else rows + ((0.0, 0.0, 0.0, 1.0),)
     if kind == "path":
         if not isinstance(value, str) or not value:
             raise ScenarioError(path, f"expected a file path string, got {type_name(value)} {value!r}")
@@ -230,7 +235,7 @@ def dump_value(value, m, relative_to):
             rel = os.path.relpath(value, relative_to)
             return rel if not rel.startswith("..") else value
         return value
-    if kind in ("vec3", "vec4", "mat4", "boxes", "mapping"):
+    if kind in ("vec3", "vec4", "mat4", "mat34", "boxes", "mapping"):
         return _thaw(value)
     return value
 
@@ -272,7 +277,7 @@ def iter_schema(cls, prefix=""):
 
 # --------------------------------------------------------------------------- documentation
 _KIND_TEXT = {"str": "string", "int": "integer", "float": "number", "bool": "bool", "path": "file path",
-              "dir": "folder path", "vec3": "[x, y, z]", "vec4": "[w, x, y, z]", "mat4": "4x4 list",
+              "dir": "folder path", "vec3": "[x, y, z]", "vec4": "[w, x, y, z]", "mat4": "4x4 list", "mat34": "3x4 or 4x4 list",
               "mapping": "mapping", "boxes": "list of boxes"}
 
 

@@ -11,7 +11,8 @@ from field.tolerances import BOUNDS_TOL, ORTHONORMAL_TOL
 __all__ = ["INSIDE_TOL", "OCCLUSION_ABS_TOL", "OCCLUSION_REL_TOL", "GRID_SAFETY", "GRID_MAX_CELLS", "BOUNDS_TOL",
            "RAY_CHUNK", "ORTHONORMAL_TOL", "SAMPLE_OVERSAMPLE", "MAX_LANDMARKS", "MAX_BOXES", "MAX_SCENARIO_VOXELS",
            "YAML_MAX_NODES", "YAML_MAX_ALIASES", "YAML_MAX_BYTES", "LANDMARK_FILE_MAX_BYTES", "MESH_FILE_MAX_BYTES",
-           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES"]
+           "COLMAP_QUAT_TOL", "PLY_MAX_HEADER_BYTES", "CAMERA_CENTRES_MAX_BYTES", "ALIGN_MIN_IMAGES",
+           "ALIGN_WARN_RESIDUAL"]
 
 #: A point counts as *inside* a solid box only if it is at least this far inside every face.
 #: Points on a box face (landmarks sampled on a wall, a robot touching a shelf) are not inside.
@@ -68,6 +69,16 @@ YAML_MAX_BYTES = 16 * 2**20
 #: Largest landmark file (bytes) and mesh file (bytes) the loaders read.
 LANDMARK_FILE_MAX_BYTES = 128 * 2**20
 MESH_FILE_MAX_BYTES = 512 * 2**20
+#: Largest camera-centres file (``landmarks.align.camera_centres``, one ``name x y z`` line per
+#: image: 16 MiB is some 300,000 images) the loader reads.
+CAMERA_CENTRES_MAX_BYTES = 16 * 2**20
+
+#: ``landmarks.align``: the fewest model images with a known centre a similarity is fitted to (a
+#: similarity has 7 degrees of freedom; 3 non-collinear centres fix it), and the alignment
+#: residual (rms over the fitted images) beyond which a warning is logged, as a fraction of the
+#: known centres' rms distance from their mean (a wrong name matching or a misregistered model).
+ALIGN_MIN_IMAGES = 3
+ALIGN_WARN_RESIDUAL = 0.05
 
 #: Largest ``| |q| - 1 |`` accepted for a rotation quaternion of a COLMAP model (images, frames,
 #: rig sensors): COLMAP writes unit quaternions; a zero, non-finite or far-from-unit one is a
