@@ -63,7 +63,6 @@ import logging
 import math
 import os
 import shutil
-import sys
 import time
 
 import numpy as np
@@ -111,6 +110,10 @@ DEFAULT_BLOCK_VOXELS = 32
 DEFAULT_CACHE_BYTES = int(float(os.environ.get("FISHER_TILED_CACHE_BYTES", 512 * 2**20)))
 #: Seconds to wait for a Dask scheduler given by address.
 SCHEDULER_TIMEOUT_S = 10.0
+#: The build's progress lines (logger :data:`PROGRESS_LOGGER`, INFO): at most one per this many
+#: seconds, and one when the last block is done.
+PROGRESS_INTERVAL_S = 2.0
+PROGRESS_LOGGER = __name__ + ".progress"
 SCALE_EXTRA_HINT = "install the scale extra: pip install 'fisher-field-planner[scale]' (dask[distributed], zarr)"
 
 
@@ -365,11 +368,12 @@ class _Inline:
     """Runs the tasks in this process, in order (``client="inline"``): no Dask needed."""
 
     def run(self, fn, tasks, progress):
+        """``fn(*args)`` of each task, in order; ``progress(i)`` (if given) after task ``i``."""
         results = []
         for i, args in enumerate(tasks):
             results.append(fn(*args))
             if progress:
-                _progress(i + 1, len(tasks))
+                progress(i)
         return results
 
     def close(self):
@@ -394,7 +398,7 @@ class _Dask:
                 results[index[fut.key]] = fut.result()
                 done += 1
                 if progress:
-                    _progress(done, len(futures))
+                    progress(index[fut.key])
         except BaseException:
             for f in futures:
                 f.cancel()
@@ -409,11 +413,42 @@ class _Dask:
                 cluster.close()
 
 
-def _progress(done, total, width=30):
-    filled = int(width * done / max(total, 1))
-    end = "\n" if done >= total else ""
-    sys.stderr.write(f"\rbuilding blocks [{'#' * filled}{'.' * (width - filled)}] {done}/{total}{end}")
-    sys.stderr.flush()
+class _BlockProgress:
+    """Progress lines of a build, counted in blocks (logger :data:`PROGRESS_LOGGER`, INFO):
+    ``blocks 120 of 325 (37 %), 12.3 s, about 21 s left``, at most every
+    :data:`PROGRESS_INTERVAL_S` and when the last block is done. Called with the index of a
+    finished task; ``sizes[i]`` is that task's block count. The estimate of the time left is the
+    mean time per block so far times the blocks left."""
+
+    def __init__(self, sizes, interval=PROGRESS_INTERVAL_S):
+        self.sizes = [int(n) for n in sizes]
+        self.total = sum(self.sizes)
+        self.done = 0
+        self.interval = float(interval)
+        self.t0 = time.perf_counter()
+        self.last = -math.inf
+        self.log = logging.getLogger(PROGRESS_LOGGER)
+
+    def __call__(self, task):
+        self.done += self.sizes[task]
+        now = time.perf_counter() - self.t0
+        if self.done < self.total and now - self.last < self.interval:
+            return
+        self.last = now
+        left = now * (self.total - self.done) / max(self.done, 1)
+        eta = "done" if self.done >= self.total else f"about {_seconds_text(left)} left"
+        self.log.info("blocks %d of %d (%.0f %%), %.1f s, %s", self.done, self.total,
+                      100.0 * self.done / max(self.total, 1), now, eta)  # fmt: skip
+
+
+def _seconds_text(s):
+    """Seconds for people: ``45 s``, ``3 min 20 s``, ``2 h 05 min``."""
+    s = max(0.0, float(s))
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60):02d} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"
 
 
 def _quiet_dask(spawn=False):
@@ -508,10 +543,13 @@ def _probe_scheduler(address, timeout, key):
                               f"({type(exc).__name__}: {(exc.strerror or str(exc))[:160]})") from None  # fmt: skip
 
 
-def _executor(client, n_workers=None, key="client"):
+def _executor(client, n_workers=None, key="client", dashboard=False):
     """``client``: None (a LocalCluster here), ``"inline"`` (this process), a scheduler address
-    (``"tcp://host:8786"``) or a ``distributed.Client``; ``key`` names it in errors."""
+    (``"tcp://host:8786"``) or a ``distributed.Client``; ``key`` names it in errors. ``dashboard``:
+    the local cluster starts Dask's dashboard (port 8787, or a free one); its address is logged."""
     if isinstance(client, str) and client == "inline":
+        if dashboard:
+            raise ValueError(f"dashboard: Dask's dashboard needs a Dask cluster, not {key} 'inline'")
         return _Inline()
     try:
         import distributed
@@ -525,11 +563,18 @@ def _executor(client, n_workers=None, key="client"):
         try:
             # no dashboard; the scheduler's HTTP server (health routes, started regardless) on an
             # ephemeral loopback port instead of 8787
-            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                               dashboard_address=None,
-                                               scheduler_kwargs={"dashboard": False,
-                                                                 "dashboard_address": "127.0.0.1:0"})  # fmt: skip
-            return _Dask(distributed.Client(cluster), own=True)
+            if dashboard:
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                   dashboard_address=":8787")  # fmt: skip
+            else:
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                   dashboard_address=None,
+                                                   scheduler_kwargs={"dashboard": False,
+                                                                     "dashboard_address": "127.0.0.1:0"})  # fmt: skip
+            out = _Dask(distributed.Client(cluster), own=True)
+            if dashboard:
+                logging.getLogger(PROGRESS_LOGGER).info("Dask dashboard: %s", out.client.dashboard_link)
+            return out
         finally:
             _restore_env(saved)
     if isinstance(client, str):
@@ -886,7 +931,7 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
                 min_range=0.0, max_range=None, dtype=np.float64, normals=None, perturbation=DEFAULT_PERTURBATION,
                 block_voxels=DEFAULT_BLOCK_VOXELS, client=None, n_workers=None, blocks_per_task=None,
                 progress=False, overwrite=False, cache_bytes=DEFAULT_CACHE_BYTES, numba_threads=1,
-                stats=None, client_key="client"):  # fmt: skip
+                stats=None, client_key="client", dashboard=False):  # fmt: skip
     """Build a tiled field into the zarr store ``store`` (a directory) and open it.
 
     Same parameters and the same numbers as :meth:`InformationField.build` (the grid is
@@ -903,13 +948,20 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         address (``"tcp://host:8786"``, its workers must see ``store`` on a shared file
         system; anything else there, e.g. an HTTP server or a dashboard port, is refused within
         :data:`SCHEDULER_TIMEOUT_S`); or a connected client. Dask's INFO logging is kept at
-        WARNING unless this module logs at INFO; no dashboard is started.
+        WARNING unless this module logs at INFO; no dashboard is started unless ``dashboard``.
+    dashboard : bool
+        The local cluster (``client=None``) starts Dask's dashboard (port 8787, or a free port
+        when it is taken; needs bokeh) and logs its address; refused with ``"inline"``; a
+        scheduler of one's own has its own.
     client_key : str
         How errors about ``client`` name it (the CLI: ``"--scheduler"``).
     blocks_per_task : int or None
         Blocks per Dask task (None: about 4 tasks per worker, at most 64 blocks).
     progress : bool
-        A progress bar on stderr.
+        Progress lines, counted in blocks, with the time left (logger :data:`PROGRESS_LOGGER`,
+        INFO: shown where logging shows them; ``python -m planner build-field`` does unless
+        ``--quiet``): one when the build starts, then at most every :data:`PROGRESS_INTERVAL_S`
+        as tasks finish, and one at the end.
     numba_threads : int or None
         Numba threads per task (1: one per worker process; None: numba's default).
     stats : dict or None
@@ -967,12 +1019,18 @@ def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kerne
         _set_attrs(tmp, meta)
         reached = _reached_blocks_fast(pts, spec)
         buckets = _Buckets(pts, spec["max_range"], nrm)
-        executor = _executor(client, n_workers, client_key)
+        executor = _executor(client, n_workers, client_key, dashboard)
         n_exec = len(executor.client.scheduler_info().get("workers", {})) if isinstance(executor, _Dask) else 1
         bpt = blocks_per_task or max(1, min(64, math.ceil(len(reached) / max(1, 4 * n_exec))))
         tasks = _plan_tasks(buckets, spec, reached, bpt)
         del buckets
-        results = executor.run(_build_task, [(tmp, spec, g, p, numba_threads) for g, p in tasks], progress)
+        reporter = None
+        if progress:
+            reporter = _BlockProgress([len(g) for g, _ in tasks])
+            reporter.log.info("building %d blocks of %d voxels each (%d tasks, %d %s)", reporter.total,
+                              int(np.prod(bv)), len(tasks), n_exec,
+                              "worker(s)" if isinstance(executor, _Dask) else "process, inline")  # fmt: skip
+        results = executor.run(_build_task, [(tmp, spec, g, p, numba_threads) for g, p in tasks], reporter)
         blocks = {}
         peak = {}
         for r in results:

@@ -233,7 +233,7 @@ def _rounded(v):
     return [round(float(x), 6) + 0.0 for x in np.asarray(v, dtype=np.float64).reshape(-1)]
 
 
-def _check_world(scenario, take_kept):
+def _check_world(scenario, take_kept, check_poses=True):
     geometry = build_scene(scenario.scene)
     bounds = scenario_bounds(scenario, geometry)
     extent = bounds[1] - bounds[0]
@@ -255,7 +255,7 @@ def _check_world(scenario, take_kept):
     checker = _take_kept_checker(checker_key, geometry) if take_kept else None
     if checker is None:
         checker = make_collision_checker(scenario, geometry, bounds)
-    for key in ("start", "goal"):
+    for key in ("start", "goal") if check_poses else ():
         pose = getattr(scenario, key)
         p = np.asarray(pose.position, dtype=np.float64)
         if not checker.in_bounds(p)[0]:
@@ -334,17 +334,19 @@ def _loaded_landmarks(scenario, geometry):
 LANDMARK_SOURCES = {"surface": _surface_landmarks, "file": _loaded_landmarks, "colmap": _loaded_landmarks}
 
 
-def build_world(scenario):
+def build_world(scenario, check_poses=True):
     """:class:`World` of a :class:`~scenes.scenario.Scenario`.
 
     Surface landmarks are sampled with ``numpy.random.default_rng(scenario.seed)`` inside the
     scene's free interior; file landmarks inside solids are dropped with a warning.
+    ``check_poses=False`` leaves start and goal unchecked (readers that use neither, such as
+    ``python -m planner build-field``).
 
     Raises
     ------
     ScenarioError
     """
-    geometry, bounds, checker = _check_world(scenario, take_kept=True)
+    geometry, bounds, checker = _check_world(scenario, take_kept=True, check_poses=check_poses)
     try:
         points, faces, normals, model, n_rejected = LANDMARK_SOURCES[scenario.landmarks.source](scenario, geometry)
     except (OSError, ValueError) as exc:
