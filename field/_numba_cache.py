@@ -41,6 +41,7 @@ import logging
 import os
 import shutil
 import tempfile
+import time
 
 log = logging.getLogger("field")
 
@@ -273,6 +274,112 @@ def install_compile_lock():
     return True
 
 
+#: Logger of the one-line notice before the first compile of a process that misses the cache
+#: (:func:`install_compile_notice`); INFO level, shown by the command line.
+COMPILE_NOTICE_LOGGER = "field.compile"
+#: Seconds the notice announces when no cold start was recorded in the cache folder yet.
+COLD_COMPILE_DEFAULT_S = 30.0
+#: A process whose compiles took at least this long (s) records their time in the cache folder
+#: (:data:`COLD_COMPILE_RECORD`), the estimate of the next notice.
+COLD_COMPILE_RECORD_MIN_S = 1.0
+COLD_COMPILE_RECORD = "fisher-cold-compile-seconds"
+
+_NOTICE = {"shown": False, "depth": 0, "seconds": 0.0, "folder": None}
+
+
+def _cache_misses(dispatcher, sig):
+    """Whether numba will compile ``sig`` instead of loading it from the cache: the signature's
+    key is not in the kernel's cache index (one small index read; numba reads the same file).
+    False when it cannot tell (no cache, another numba)."""
+    cache = getattr(dispatcher, "_cache", None)
+    try:
+        key = cache._index_key(sig, dispatcher.targetctx.codegen())
+        return key not in cache._cache_file._load_index()
+    except Exception:
+        return False
+
+
+def cold_compile_estimate(folder):
+    """Seconds of the last recorded cold start in the cache ``folder`` (see
+    :func:`install_compile_notice`), else :data:`COLD_COMPILE_DEFAULT_S`."""
+    try:
+        with open(os.path.join(folder, COLD_COMPILE_RECORD), encoding="ascii") as f:
+            v = float(f.read(32))
+        if 0.0 < v < 1e5:
+            return v
+    except (OSError, TypeError, ValueError):
+        pass
+    return COLD_COMPILE_DEFAULT_S
+
+
+def _record_cold_compile():
+    seconds, folder = _NOTICE["seconds"], _NOTICE["folder"]
+    if seconds < COLD_COMPILE_RECORD_MIN_S or not folder:
+        return
+    path = os.path.join(folder, COLD_COMPILE_RECORD)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        with open(tmp, "w", encoding="ascii") as f:
+            f.write(f"{seconds:.1f}\n")
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+
+
+def install_compile_notice():
+    """Log one line (logger :data:`COMPILE_NOTICE_LOGGER`, INFO) before the first compile of a
+    process that misses numba's cache: "compiling the field kernels once (about N s); later runs
+    start in about 1 s" (idempotent).
+
+    A cache miss is seen before numba compiles (:func:`_cache_misses`); a warm process (every
+    kernel loaded from the cache) logs nothing. ``N`` is the compile time of the last cold
+    process of this cache folder (recorded at exit in :data:`COLD_COMPILE_RECORD`), else
+    :data:`COLD_COMPILE_DEFAULT_S`. Nothing changes when caching is off.
+    """
+    try:
+        from numba.core import dispatcher, sigutils
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return False
+    cls = dispatcher.Dispatcher
+    if getattr(cls.compile, "_fisher_notice", False):
+        return True
+    inner = cls.compile
+
+    def compile(self, sig):
+        py_func = getattr(self, "py_func", None)
+        if _NOTICE["depth"] or py_func is None or not _ours(py_func.__code__.co_filename):
+            return inner(self, sig)
+        try:
+            args, _ = sigutils.normalize_signature(sig)
+            loaded = self.overloads.get(tuple(args)) is not None
+        except Exception:
+            loaded = True
+        if loaded or not _cache_misses(self, sig):
+            return inner(self, sig)
+        folder = getattr(self._cache, "_cache_path", None)
+        if not _NOTICE["shown"]:
+            _NOTICE["shown"], _NOTICE["folder"] = True, folder
+            atexit.register(_record_cold_compile)
+            logging.getLogger(COMPILE_NOTICE_LOGGER).info(
+                "compiling the field kernels once (about %.0f s); later runs start in about 1 s",
+                cold_compile_estimate(folder) if folder else COLD_COMPILE_DEFAULT_S)  # fmt: skip
+        t0 = time.perf_counter()
+        _NOTICE["depth"] += 1
+        try:
+            return inner(self, sig)
+        finally:
+            _NOTICE["depth"] -= 1
+            _NOTICE["seconds"] += time.perf_counter() - t0
+
+    compile._fisher_notice = True
+    cls.compile = compile
+    return True
+
+
 install_keyed_locators()
 ensure_cache()
 install_compile_lock()
+install_compile_notice()

@@ -89,6 +89,7 @@ def build_parser():
     o.add_argument("--seed", type=int, default=None, help="RRT* seed of the initial guess (default: the scenario's)")
     o.add_argument("--max-iterations", type=int, default=None, help="L-BFGS-B iterations per round")
     o.add_argument("--no-plot", action="store_true", help="do not write trajectory.png")
+    o.add_argument("--quiet", action="store_true", help="no progress lines")
     o.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub.add_parser("list", help="list built-in scenes, example scenarios, planners, metrics")
     w = sub.add_parser("view", help="interactive 3D view (self-contained HTML) of a result folder or a scenario")
@@ -133,7 +134,9 @@ def build_parser():
     b.add_argument("--block-voxels", type=int, default=32, help="voxels per block edge (default 32)")
     b.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="storage precision")
     b.add_argument("--overwrite", action="store_true", help="replace an existing store")
-    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--dashboard", action="store_true",
+                   help="start Dask's dashboard with the local cluster (port 8787 or a free one; needs bokeh)")
+    b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     x = sub.add_parser("export", help="export a plan or trajectory result folder as TUM, EuRoC or a ROS 2 bag")
     x.add_argument("result_dir", help="folder written by `run` or `optimize`")
@@ -156,12 +159,10 @@ def build_parser():
 def _cmd_build_field(args):
     try:
         from field import build_tiled
-        from planner.worlds import load
-        from planner.worlds import world_and_field as _world_and_field
-        from scenes import field_max_range, field_normals, field_visibility
+        from scenes import build_world, field_max_range, field_normals, field_visibility
         from scenes.world import field_store_path
 
-        sc = load(args.scenario)
+        sc = _field_scenario(args.scenario)
         if sc.field.occlusion:
             raise ValueError("field.occlusion: the tiled build (build-field) does not support occlusion; "
                              "set field.occlusion: false (or build the dense field)")
@@ -170,7 +171,8 @@ def _cmd_build_field(args):
             raise ValueError("--out: give the store to write (or set field.path in the scenario)")
         if args.workers is not None and args.workers < 1:
             raise ValueError(f"--workers: must be >= 1, got {args.workers}")
-        world, _ = _world_and_field(sc, need_field=False)
+        world = build_world(sc, check_poses=False)  # start and goal: not used by the field
+        _show_lines("field.tiled.progress", show=not args.quiet)
         stats = {}
         tiled = build_tiled(
             world.landmarks, world.bounds[0], world.bounds[1], sc.field.voxel_size, field_visibility(sc), out,
@@ -178,7 +180,7 @@ def _cmd_build_field(args):
             max_range=field_max_range(sc), dtype=args.dtype, normals=field_normals(sc, world),
             perturbation=sc.field.perturbation, block_voxels=args.block_voxels, client=args.scheduler,
             n_workers=args.workers, progress=not args.quiet, overwrite=args.overwrite, stats=stats,
-            client_key="--scheduler",
+            client_key="--scheduler", dashboard=args.dashboard,
         )  # fmt: skip
     except (*_known_errors(), ImportError) as exc:
         sys.stderr.write(f"error: {_one_line(exc)}\n")
@@ -186,6 +188,36 @@ def _cmd_build_field(args):
     sys.stdout.write(f"{sc.name}: {tiled.kernel} field {tiled.shape}, {stats['stored_blocks']} of {stats['blocks']} "
                      f"blocks stored, {stats['seconds']:.1f} s -> {tiled.path}\n")  # fmt: skip
     return EXIT_SOLVED
+
+
+def _field_scenario(source):
+    """The scenario as ``build-field`` reads it: only what the field uses. The world's sections
+    and ``objective.metric`` (the field's kernel with ``field.kernel: auto``) are validated;
+    start and goal are not checked against the scene, and the planner's other sections (planner,
+    objective weights, localization, trajectory) are not read."""
+    from field.safe_io import read_bounded
+    from planner.worlds import example_scenarios, scenario_from_dict
+    from scenes import ScenarioError
+    from scenes.scenario import load_yaml, world_sections
+    from scenes.tolerances import YAML_MAX_BYTES
+
+    path = str(source)
+    if not os.path.exists(path) and path in example_scenarios():
+        path = example_scenarios()[path]
+    try:
+        raw = read_bounded(path, f"cannot read scenario file {path}", YAML_MAX_BYTES)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"scenario file {path}: not UTF-8 text (byte {exc.start})") from None
+    except ValueError as exc:
+        raise ScenarioError("", str(exc)) from None
+    data = load_yaml(text)
+    if isinstance(data, dict):
+        objective = data.get("objective")
+        data = world_sections(data)
+        if isinstance(objective, dict) and "metric" in objective:
+            data["objective"] = {"metric": objective["metric"]}
+    return scenario_from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)), check_world=False)
 
 
 def _silence_nanobind_leak_report():
@@ -228,6 +260,29 @@ class _ProgressPrinter:
         if self.tty and self.any:
             self.stream.write("\n")
             self.stream.flush()
+        self.any = False
+
+
+class _OptimizePrinter(_ProgressPrinter):
+    """The optimizer's progress lines (:class:`planner.trajectory.optimize.OptimizeProgress`):
+    elapsed, round, iterations, cost, the information minimum along the iterate."""
+
+    def __init__(self, stream, metric, before=None):
+        super().__init__(stream)
+        self.metric, self.before = metric, before
+
+    def __call__(self, p):
+        from planner.results.result import information_text
+
+        if self.before is not None:  # the initial guess's line ends where the optimizer's begin
+            self.before.close()
+            self.before = None
+
+        line = (f"[optimize] {p.elapsed:7.2f} s  round {p.round}  iterations {p.iterations:6d}  cost {p.cost:.6g}  "
+                f"{self.metric} min {information_text(self.metric, p.information_min)}")
+        self.stream.write(("\r" + line + "\033[K") if self.tty else line + "\n")
+        self.stream.flush()
+        self.any = True
 
 
 def _cmd_list(out):
@@ -335,7 +390,7 @@ def _check_out(args):
     return None
 
 
-def _cmd_optimize(args):
+def _cmd_optimize(args, progress_printers):
     bad = _check_out(args)
     if bad:
         sys.stderr.write(bad)
@@ -345,12 +400,23 @@ def _cmd_optimize(args):
         overrides["seed"] = args.seed
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
+    guess = optimized = None
     try:
         from planner.trajectory.optimize import optimize_trajectory
+        from planner.worlds import load
 
-        result = optimize_trajectory(args.scenario, init=args.init, **overrides)
+        sc = load(args.scenario)
+        if not args.quiet:  # the RRT* guess's lines, then the optimizer's
+            guess, optimized = _ProgressPrinter(sys.stderr), _OptimizePrinter(sys.stderr, sc.objective.metric, guess)
+            progress_printers.extend((guess, optimized))
+        result = optimize_trajectory(sc, init=args.init, on_progress=optimized,
+                                     on_plan_progress=guess, **overrides)  # fmt: skip
+        for p in progress_printers:
+            p.close()
         result.save(args.out, plot=not args.no_plot, force=args.force)
     except _known_errors() as exc:
+        for p in progress_printers:
+            p.close()
         sys.stderr.write(f"error: {_one_line(exc)}\n")
         return EXIT_ERROR
     sys.stdout.write(result.summary() + f" -> {args.out}\n")
@@ -444,7 +510,41 @@ def _main(argv, progress_printers):
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    _show_compile_notice()
     return COMMANDS[args.command](args, progress_printers)
+
+
+#: The logger of the notice before a cold numba compile (:data:`field._numba_cache.COMPILE_NOTICE_LOGGER`;
+#: named here so that argument parsing does not import numba).
+COMPILE_NOTICE_LOGGER = "field.compile"
+
+
+class _StderrLines(logging.Handler):
+    """A record's message as one plain line on the current ``sys.stderr``."""
+
+    def emit(self, record):
+        try:
+            sys.stderr.write(self.format(record) + "\n")
+            sys.stderr.flush()
+        except Exception:  # pragma: no cover - a closed stream
+            self.handleError(record)
+
+
+def _show_lines(name, show=True):
+    """The INFO records of the logger ``name`` as plain lines on stderr, whatever the log level
+    (not passed on to the root logger: no duplicate with ``-v``); ``show=False`` undoes it."""
+    logger = logging.getLogger(name)
+    for h in [h for h in logger.handlers if isinstance(h, _StderrLines)]:
+        logger.removeHandler(h)
+    if show:
+        logger.addHandler(_StderrLines())
+    logger.setLevel(logging.INFO if show else logging.NOTSET)
+    logger.propagate = not show
+
+
+def _show_compile_notice():
+    """The compile notice ("compiling the field kernels once ...") as a plain line on stderr."""
+    _show_lines(COMPILE_NOTICE_LOGGER)
 
 
 def _cmd_run(args, progress_printers):
@@ -496,7 +596,7 @@ def _cmd_run(args, progress_printers):
 #: (the parser's sub-commands in :func:`build_parser` carry the same names).
 COMMANDS = {
     "run": _cmd_run,
-    "optimize": lambda args, _progress: _cmd_optimize(args),
+    "optimize": _cmd_optimize,
     "list": lambda args, _progress: _cmd_list(sys.stdout),
     "view": lambda args, _progress: _cmd_view(args),
     "evaluate": lambda args, _progress: _cmd_evaluate(args),

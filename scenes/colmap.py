@@ -33,10 +33,10 @@ Messages name the folder and file, never file contents.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import tempfile
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np

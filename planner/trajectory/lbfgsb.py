@@ -86,7 +86,7 @@ def _message(task):
 
 
 def minimize_lbfgsb(fun_and_grad, x0, *, maxiter=15000, maxcor=10, ftol=2.220446049250313e-09,
-                    gtol=1e-05, maxls=20, maxfun=15000):  # fmt: skip
+                    gtol=1e-05, maxls=20, maxfun=15000, callback=None):  # fmt: skip
     """Minimize ``fun_and_grad(x) -> (f, g)`` without bounds by L-BFGS-B.
 
     Parameters
@@ -96,6 +96,8 @@ def minimize_lbfgsb(fun_and_grad, x0, *, maxiter=15000, maxcor=10, ftol=2.220446
     x0 : (n,) float64, the start.
     maxiter, maxcor, ftol, gtol, maxls, maxfun : as ``scipy.optimize.minimize``'s L-BFGS-B
         options, with its defaults.
+    callback : callable ``(nit, f, x) -> None`` or None, called after each iteration with the
+        iteration count, the value and the iterate (which it must not keep: it is overwritten).
 
     Returns
     -------
@@ -107,7 +109,14 @@ def minimize_lbfgsb(fun_and_grad, x0, *, maxiter=15000, maxcor=10, ftol=2.220446
     if fn is None:
         import scipy.optimize
 
+        count = [0]
+
+        def step(intermediate_result):
+            count[0] += 1
+            callback(count[0], float(intermediate_result.fun), intermediate_result.x)
+
         sol = scipy.optimize.minimize(fun_and_grad, x, jac=True, method="L-BFGS-B",
+                                      callback=None if callback is None else step,
                                       options=dict(maxiter=maxiter, maxcor=maxcor, ftol=ftol, gtol=gtol,
                                                    maxls=maxls, maxfun=maxfun))  # fmt: skip
         return LbfgsbResult(np.asarray(sol.x), float(sol.fun), int(sol.nit), int(sol.nfev), int(sol.status),
@@ -137,6 +146,8 @@ def minimize_lbfgsb(fun_and_grad, x0, *, maxiter=15000, maxcor=10, ftol=2.220446
             nfev += 1
         elif task[0] == _TASK_NEW_X:
             nit += 1
+            if callback is not None:
+                callback(nit, f, x)
             if nit >= maxiter:
                 task[0], task[1] = _TASK_STOP, _STOP_MAXITER
             elif nfev > maxfun:

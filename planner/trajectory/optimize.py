@@ -99,7 +99,7 @@ from .result import TrajectoryResult
 
 __all__ = ["TrajectoryResult", "optimize_trajectory", "optimize_problem", "BSpline", "TrajectoryCost",
            "TRAJECTORY_FILES", "GRADIENT_BACKENDS", "dense_collision_check", "trajectory_budget",
-           "check_trajectory_budget"]
+           "check_trajectory_budget", "OptimizeProgress"]
 
 log = logging.getLogger("planner")
 
@@ -115,6 +115,25 @@ SOFTMIN_TAU = 0.05
 LIMIT_TOL = 1e-6
 #: Factor on min_information_weight per extra L-BFGS-B round (``trajectory.max_rounds``).
 ROUND_WEIGHT_FACTOR = 4.0
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizeProgress:
+    """One progress sample of the optimizer (``on_progress`` of :func:`optimize_problem`).
+
+    ``elapsed`` s since the optimization started (after the setup and the initial guess);
+    ``round`` the L-BFGS-B round (1 ..  ``trajectory.max_rounds``); ``iterations`` L-BFGS-B
+    iterations so far, all rounds; ``cost`` the current total cost; ``information_min`` the
+    minimum of the metric at the samples (every ``trajectory.sample_spacing``) of the current
+    iterate; ``final`` True for the sample at the end of a round.
+    """
+
+    elapsed: float
+    round: int
+    iterations: int
+    cost: float
+    information_min: float
+    final: bool = False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -501,7 +520,8 @@ GRADIENT_BACKENDS = {"field": _field_gradient, "pointcloud": _pointcloud_gradien
 # public
 # ----------------------------------------------------------------------------------------------
 def optimize_problem(problem, options, plan_options, *, collision, init=None, backend="field", start_yaw=None,
-                     goal_yaw=None, distance_fn=None, plan_fn=None, lattice_fn=None, scenario=None):
+                     goal_yaw=None, distance_fn=None, plan_fn=None, lattice_fn=None, scenario=None, on_progress=None,
+                     progress_interval=0.5):
     """Optimize a smooth 4-DoF trajectory (B-spline in x, y, z, yaw) for a planning problem.
 
     Parameters
@@ -523,6 +543,10 @@ def optimize_problem(problem, options, plan_options, *, collision, init=None, ba
         The RRT* initial guess.
     lattice_fn : callable ``() -> MaximinResult`` or None: the ``maximin`` guess's lattice path.
     scenario : dict or None, recorded in the result (``scenario.yaml``).
+    on_progress : callable ``OptimizeProgress -> None`` or None
+        Called at most every ``progress_interval`` s during the L-BFGS-B rounds and once at the
+        end of each round (each call evaluates the metric at the samples of the iterate: a few
+        ms, counted in ``optimization_time``).
 
     Returns
     -------
@@ -609,8 +633,21 @@ def optimize_problem(problem, options, plan_options, *, collision, init=None, ba
 
         t0 = time.perf_counter()
         x, iterations, rounds = x0, 0, 0
+        last = {"t": -math.inf}
+
+        def report(nit, f, xk, final=False):
+            now = time.perf_counter() - t0
+            if not final and now - last["t"] < progress_interval:
+                return
+            last["t"] = now
+            on_progress(OptimizeProgress(now, rounds + 1, iterations + int(nit), float(f), float(sampled_min(xk)),
+                                         final))  # fmt: skip
+
         while True:
-            sol = minimize_lbfgsb(cost, x, maxiter=int(spec.max_iterations), maxcor=20)
+            sol = minimize_lbfgsb(cost, x, maxiter=int(spec.max_iterations), maxcor=20,
+                                  callback=None if on_progress is None else report)  # fmt: skip
+            if on_progress is not None:
+                report(sol.nit, sol.fun, sol.x, final=True)
             x, iterations, rounds = sol.x, iterations + int(sol.nit), rounds + 1
             info_weights = cost.spec.information_weight + cost.spec.min_information_weight + cost.spec.information_gain_weight
             if rounds >= spec.max_rounds or not info_weights:
@@ -676,7 +713,7 @@ def optimize_problem(problem, options, plan_options, *, collision, init=None, ba
 _EXTRA_OVERRIDES = ("seed", "backend")
 
 
-def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
+def optimize_trajectory(scenario, init=None, initial_plan=None, on_progress=None, on_plan_progress=None, **overrides):
     """Optimize a smooth 4-DoF trajectory for a scenario: :func:`optimize_problem` on the
     scenario's problem, ``trajectory:`` options and RRT* objective.
 
@@ -692,6 +729,10 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     initial_plan : planner.PlanResult or None
         With ``init="rrtstar"``: this solved plan of the same scenario as the initial guess
         instead of planning one (the benchmark pairs the polyline and its optimization so).
+    on_progress : callable ``OptimizeProgress -> None`` or None: the optimizer's progress
+        (:func:`optimize_problem`).
+    on_plan_progress : callable ``planner.sampling.planners.Progress -> None`` or None: the
+        progress of the RRT* initial guess (as :func:`planner.plan`'s ``on_progress``).
     **overrides
         ``seed`` (the RRT* planner's; default the scenario's), ``backend`` (``field`` |
         ``pointcloud``: the optimizer's information cost; the RRT* guess always uses the
@@ -732,7 +773,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
 
     if initial_plan is None:
         def plan_fn():
-            return plan(sc, seed=plan_options.seed)
+            return plan(sc, on_progress=on_plan_progress, seed=plan_options.seed)
     else:
         def plan_fn():
             return initial_plan
@@ -745,7 +786,7 @@ def optimize_trajectory(scenario, init=None, initial_plan=None, **overrides):
     return optimize_problem(problem, options, plan_options, collision=world.collision, init=init,
                             backend=overrides.get("backend", "field"), start_yaw=float(_yaw_of(sc.start.rotation())),
                             goal_yaw=float(_yaw_of(sc.goal.rotation())), distance_fn=distance_fn, plan_fn=plan_fn,
-                            lattice_fn=lattice_fn, scenario=scenario_to_dict(sc))
+                            lattice_fn=lattice_fn, scenario=scenario_to_dict(sc), on_progress=on_progress)
 
 
 def _unsolved(status, message, common):

@@ -85,3 +85,54 @@ def test_kernel_modules_import_field_first():
                           timeout=120)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == ["True", "True"]
+
+
+# ----------------------------------------------------------------------------- the compile notice
+NOTICE = "compiling the field kernels once (about "
+_COMPILE_ONE_KERNEL = (
+    "import sys\n"
+    "from planner.cli import _show_compile_notice\n"
+    "_show_compile_notice()\n"
+    "import numpy as np\n"
+    "from scenes.geometry import Box, points_in_boxes\n"
+    "sys.stderr.write('imported\\n'); sys.stderr.flush()\n"
+    "inside = points_in_boxes(np.zeros((2, 3)), [Box(np.array([-1.0, -1, -1]), np.array([1.0, 1, 1]))])\n"
+    "sys.stderr.write(f'computed {inside.tolist()}\\n')\n"
+)
+
+
+def _one_kernel(cache_dir):
+    return subprocess.run([sys.executable, "-c", _COMPILE_ONE_KERNEL], capture_output=True, text=True, cwd=ROOT,
+                          env=_env(NUMBA_CACHE_DIR=str(cache_dir)), timeout=300)  # fmt: skip
+
+
+def test_compile_notice_before_a_cold_compile_only(tmp_path):
+    from field._numba_cache import COLD_COMPILE_RECORD, COMPILE_NOTICE_LOGGER
+    from planner.cli import COMPILE_NOTICE_LOGGER as CLI_LOGGER
+
+    assert CLI_LOGGER == COMPILE_NOTICE_LOGGER
+    cold = _one_kernel(tmp_path)  # an empty cache folder: the kernel compiles
+    assert cold.returncode == 0, cold.stderr[-2000:]
+    lines = cold.stderr.splitlines()
+    notice = [i for i, line in enumerate(lines) if line.startswith(NOTICE)]
+    assert len(notice) == 1, lines
+    assert lines[notice[0]].endswith(" s); later runs start in about 1 s")
+    done = [i for i, line in enumerate(lines) if line.startswith("computed ")]
+    assert lines.index("imported") < notice[0] < done[0]  # before the compile ends
+    assert "about 30 s" in lines[notice[0]]  # nothing recorded in this folder yet: the default estimate
+    warm = _one_kernel(tmp_path)  # the same folder: loaded from the cache, no notice
+    assert warm.returncode == 0, warm.stderr[-2000:]
+    assert warm.stderr.splitlines() == ["imported", lines[done[0]]]
+    assert not any(NOTICE in line for line in warm.stderr.splitlines())
+    recorded = list(tmp_path.rglob(COLD_COMPILE_RECORD))  # a cold start of >= 1 s is recorded for the next notice
+    assert len(recorded) <= 1
+
+
+def test_cold_compile_estimate_reads_the_record(tmp_path):
+    from field._numba_cache import COLD_COMPILE_DEFAULT_S, COLD_COMPILE_RECORD, cold_compile_estimate
+
+    assert cold_compile_estimate(str(tmp_path)) == COLD_COMPILE_DEFAULT_S
+    (tmp_path / COLD_COMPILE_RECORD).write_text("47.3\n")
+    assert cold_compile_estimate(str(tmp_path)) == 47.3
+    (tmp_path / COLD_COMPILE_RECORD).write_text("garbage")
+    assert cold_compile_estimate(str(tmp_path)) == COLD_COMPILE_DEFAULT_S
