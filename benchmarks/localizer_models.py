@@ -152,8 +152,7 @@ def _rho(values, ok, err, inl):
 
 def score_scene(rec, models, with_field, quick):
     """All candidate models of one scene of ``localizer.json`` (``rec``), every metric, both sources."""
-    from benchmarks.localizer import scenario_path
-    from benchmarks.localizer import _default_cache
+    from benchmarks.localizer import _default_cache, scenario_path
     from field import PointCloudInformation
     from field.metrics import METRICS
     from field.rotations import yaw_to_matrix
@@ -288,7 +287,7 @@ def main(argv=None):
     for r in recs:
         if r["scene"] in want:
             done.append(score_scene(r, models, not a.no_field, a.quick))
-    from benchmarks.localizer import machine, versions, _git_revision
+    from benchmarks.localizer import _git_revision, machine, versions
 
     doc = {"benchmark": "localizer_models", "quick": bool(a.quick), "started": started,
            "wall_time_s": time.perf_counter() - t0, "revision": _git_revision(),

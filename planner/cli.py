@@ -45,12 +45,30 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see --help)")
 
 
-#: The names of :data:`planner.trajectory.inits.INITS` and
-#: :data:`planner.trajectory.optimize.GRADIENT_BACKENDS`, for the parser's choices: the registries'
-#: modules import numba and scipy, which argument parsing (``--help``) must not wait for
-#: (tests/planner/test_cli_startup.py checks that the names match the registries).
-INIT_NAMES = ("rrtstar", "straight", "maximin")
-GRADIENT_BACKEND_NAMES = ("field", "pointcloud")
+class RegistryChoices:
+    """argparse ``choices`` that are a registry's names, read from the registry itself when
+    argparse first asks (to check a value, or to print the subcommand's ``--help``): the
+    registries' modules import numba and scipy, which parsing ``python -m planner --help`` or a
+    usage error must not wait for. ``module``, ``name``: where the registry lives."""
+
+    def __init__(self, module, name):
+        self.module = module
+        self.name = name
+
+    def registry(self):
+        """The registry (a dict keyed by name)."""
+        import importlib
+
+        return getattr(importlib.import_module(self.module), self.name)
+
+    def __contains__(self, value):
+        return value in self.registry()
+
+    def __iter__(self):
+        return iter(self.registry())
+
+    def __len__(self):
+        return len(self.registry())
 
 
 def build_parser():
@@ -82,10 +100,11 @@ def build_parser():
     o.add_argument("scenario", help="scenario YAML file, or the name of a built-in example")
     o.add_argument("--out", required=True, help="output folder: a new one, or a result folder of ours (with --force)")
     o.add_argument("--force", action="store_true", help=_FORCE_HELP)
-    o.add_argument("--init", choices=INIT_NAMES, default=None,
-                   help="initial guess (default: the scenario's trajectory.init, rrtstar)")
-    o.add_argument("--backend", choices=GRADIENT_BACKEND_NAMES, default="field",
-                   help="information cost of the optimizer (default field)")
+    # metavar: argparse formats the usage when an argument is added, which would read the registry
+    o.add_argument("--init", choices=RegistryChoices("planner.trajectory.inits", "INITS"), default=None,
+                   metavar="INIT", help="initial guess: %(choices)s (default: the scenario's trajectory.init, rrtstar)")
+    o.add_argument("--backend", choices=RegistryChoices("planner.trajectory.optimize", "GRADIENT_BACKENDS"),
+                   default="field", metavar="BACKEND", help="information cost of the optimizer: %(choices)s (default field)")
     o.add_argument("--seed", type=int, default=None, help="RRT* seed of the initial guess (default: the scenario's)")
     o.add_argument("--max-iterations", type=int, default=None, help="L-BFGS-B iterations per round")
     o.add_argument("--no-plot", action="store_true", help="do not write trajectory.png")

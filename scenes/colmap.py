@@ -476,7 +476,7 @@ def align_model(model, known, source=""):
 
     ``known`` maps image names to (3,) world centres (:func:`read_camera_centres`); the model's
     registered images are matched by name, exactly. The fit is
-    :func:`scenes.reconstruction.align_to_centers` (Umeyama's least squares, refitted without
+    :func:`scenes.alignment.align_to_centers` (Umeyama's least squares, refitted without
     misregistered images). Points and camera centres are mapped, normals turned; the returned
     model's ``alignment`` records the similarity (as ``landmarks.scale`` and a 4x4
     ``landmarks.transform``), the matched and fitted images and the residuals (m).
@@ -489,7 +489,7 @@ def align_model(model, known, source=""):
     """
     from field.limits import MAX_SCALE, MIN_SCALE
 
-    from .reconstruction import ALIGN_OUTLIER_FACTOR, ReconstructionError, align_to_centers
+    from .alignment import ALIGN_OUTLIER_FACTOR, ReconstructionError, align_to_centers
     from .tolerances import ALIGN_MIN_IMAGES, ALIGN_WARN_RESIDUAL
 
     key = "align.camera_centres"

@@ -32,6 +32,8 @@ from field.limits import (
     MAX_COORDINATE,
     MAX_FOCAL_PX,
     MAX_HALF_FOV_DEG,
+    MAX_MATCH_ANGLE_DEG,
+    MAX_MATCH_SCALE_RATIO,
     MAX_PIXEL_NOISE,
     MAX_RANGE,
     MAX_SCALE,
@@ -39,14 +41,12 @@ from field.limits import (
     MAX_YAW_DEG,
     MIN_FOCAL_PX,
     MIN_HALF_FOV_DEG,
+    MIN_MATCH_SCALE_RATIO,
     MIN_PIXEL_NOISE,
     MIN_RANGE,
     MIN_SCALE,
     MIN_SIGMA,
     MIN_VOXEL_SIZE,
-    MAX_MATCH_ANGLE_DEG,
-    MAX_MATCH_SCALE_RATIO,
-    MIN_MATCH_SCALE_RATIO,
 )
 from field.metrics import DEFAULT_METRIC, PERTURBATIONS, kernel_for_metric
 

@@ -71,7 +71,7 @@ def test_the_optimize_command_takes_its_choices_from_the_registries():
 
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices["optimize"]
     opts = {a.dest: a.choices for a in sub._actions}
-    assert opts["init"] is INITS and opts["backend"] is GRADIENT_BACKENDS
+    assert opts["init"].registry() is INITS and opts["backend"].registry() is GRADIENT_BACKENDS
 
 
 def test_every_plan_option_a_section_fills_exists():

@@ -32,8 +32,8 @@ def _imported_by(args):
     return names, proc
 
 
-@pytest.mark.parametrize("args", [["--help"], ["run", "--help"], ["optimize", "--help"], ["build-field", "--help"],
-                                  ["view", "--help"], ["evaluate", "--help"], ["export", "--help"]])  # fmt: skip
+@pytest.mark.parametrize("args", [["--help"], ["run", "--help"], ["build-field", "--help"], ["view", "--help"],
+                                  ["evaluate", "--help"], ["export", "--help"]])  # fmt: skip
 def test_help_imports_nothing_heavy(args):
     names, proc = _imported_by(args)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -50,15 +50,22 @@ def test_usage_error_imports_nothing_heavy():
 
 
 def test_parser_choices_are_the_registries():
-    from planner.cli import GRADIENT_BACKEND_NAMES, INIT_NAMES, build_parser
+    """optimize's --init and --backend choices are the registries themselves, read when asked
+    (``optimize --help`` lists them from there; parsing without them imports nothing heavy)."""
+    from planner.cli import build_parser
     from planner.trajectory.inits import INITS
     from planner.trajectory.optimize import GRADIENT_BACKENDS
 
-    assert INIT_NAMES == tuple(INITS)
-    assert GRADIENT_BACKEND_NAMES == tuple(GRADIENT_BACKENDS)
     opt = build_parser()._subparsers._group_actions[0].choices["optimize"]
     choices = {a.dest: a.choices for a in opt._actions}
-    assert tuple(choices["init"]) == tuple(INITS) and tuple(choices["backend"]) == tuple(GRADIENT_BACKENDS)
+    assert choices["init"].registry() is INITS and choices["backend"].registry() is GRADIENT_BACKENDS
+    assert list(choices["init"]) == list(INITS) and "maximin" in choices["init"] and "x" not in choices["init"]
+    proc = subprocess.run([sys.executable, "-m", "planner", "optimize", "--help"], capture_output=True, text=True,
+                          cwd=ROOT, env=_env(), timeout=60)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = " ".join(proc.stdout.split())  # argparse wraps the help lines
+    assert "initial guess: " + ", ".join(INITS) + " (default" in text
+    assert "information cost of the optimizer: " + ", ".join(GRADIENT_BACKENDS) + " (default" in text
 
 
 def test_public_names_load_on_first_use():
