@@ -62,7 +62,7 @@ nav:
       - Trajectory optimization: guide/trajectory.md
       - Localization: guide/localization.md
       - Your own map: guide/own-map.md
-      - "Walkthrough: your own map, mesh to view": guide/own_map.md
+      - "Walkthrough: your own map, mesh to view": guide/own-map-walkthrough.md
       - "Low-level API: your own checker and metric": guide/low_level_api.md
       - Tiled fields: guide/tiled-fields.md
       - 3D view: guide/view.md

@@ -1,4 +1,4 @@
-"""The "your own map" walkthrough (docs/guide/own_map.md) runs as written: its code blocks, in
+"""The "your own map" walkthrough (docs/guide/own-map-walkthrough.md) runs as written: its code blocks, in
 order, in an empty folder (issue 28, item 9). Python blocks run as scripts, a YAML block whose
 first line is ``# NAME`` is written to NAME, each line of a bash block is a command
 (``python`` is this interpreter)."""
@@ -19,7 +19,7 @@ from tests.helpers import ROOT
 pytest.importorskip("pycolmap")
 pytest.importorskip("plotly")
 
-PAGE = ROOT / "docs" / "guide" / "own_map.md"
+PAGE = ROOT / "docs" / "guide" / "own-map-walkthrough.md"
 BLOCK = re.compile(r"^```(\w+)\n(.*?)^```$", re.S | re.M)
 
 
