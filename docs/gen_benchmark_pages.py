@@ -628,6 +628,44 @@ def visibility_targets(R, which="visibility_accuracy"):
             f"({len(v['targets'])} models checked).")
 
 
+#: The scenario's default visibility model under its benchmark name (``field.visibility``: quadratic,
+#: boundary value 0.6, ratio 0.6, fitted non-negative).
+DEFAULT_VISIBILITY_MODEL = "quadratic_nonneg_b0.6_r0.6"
+#: The non-negative field's targets: the matrix metrics rank the position error at <= -0.85 from
+#: the field in every scene; p90 best-view regret <= 5 % for trace, position_trace and logdet at the
+#: default model in every scene.
+MATRIX_METRICS_RHO_TARGET = -0.85
+REGRET_TARGET = 0.05
+
+
+def mv_matrix_targets(R):
+    d = R("metric_validity.json")
+    scenes = _mv_scenes(d, "yaw")
+    lines = []
+    for m in ("logdet", "min_eig", "position_marginal", "position_crb", "position_trace"):
+        vals = {s: d["scenes"][s]["attitudes"]["yaw"]["spearman"]["field"][m]["position_error"]["rho"] for s in scenes}
+        held = [s for s, v in vals.items() if _finite(v) and v <= MATRIX_METRICS_RHO_TARGET]
+        cells = ", ".join(f"{s} {v:+.3f}" for s, v in vals.items())
+        verdict = "held in every scene" if len(held) == len(vals) else f"held in {len(held)} of {len(vals)} scenes"
+        lines.append(f"- `{m}` from the field vs the position error (target <= {MATRIX_METRICS_RHO_TARGET}): "
+                     f"{verdict} ({cells}).")
+    return "\n".join(lines)
+
+
+def visibility_regret_targets(R):
+    v = R("visibility_accuracy.json")
+    lines = []
+    for key in ("cone/trace", "cone/position_trace", "cone/logdet"):
+        vals = {s: r["models"][DEFAULT_VISIBILITY_MODEL][key]["regret_p90"] for s, r in v["scenes"].items()
+                if DEFAULT_VISIBILITY_MODEL in r["models"]}
+        held = [s for s, x in vals.items() if _finite(x) and x <= REGRET_TARGET]
+        verdict = "held in every scene" if vals and len(held) == len(vals) else f"held in {len(held)} of {len(vals)} scenes"
+        lines.append(f"- p90 best-view regret of `{key.split('/')[1]}` at the default model ({DEFAULT_VISIBILITY_MODEL}, "
+                     f"target <= {pct(REGRET_TARGET, 0)}): {verdict} ("
+                     + ", ".join(f"{s} {pct(x, 1)}" for s, x in vals.items()) + ").")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------- registry
 
 #: Block generators: ``<!-- generated: NAME -->`` lines.
@@ -659,6 +697,8 @@ BLOCKS = {
     "visibility.unlimited_table": lambda R: visibility_table(R, "visibility_accuracy_unlimited_range"),
     "visibility.ceiling": visibility_ceiling,
     "visibility.targets": lambda R: visibility_targets(R, "visibility_accuracy"),
+    "visibility.regret_targets": visibility_regret_targets,
+    "mv.matrix_targets": mv_matrix_targets,
     "visibility.unlimited_targets": lambda R: visibility_targets(R, "visibility_accuracy_unlimited_range"),
 }
 for _run in PLANNING_RUNS:
