@@ -87,6 +87,7 @@ nav:
       - Real localizer: benchmarks/localizer.md
       - Field models vs the real localizer: benchmarks/localizer_models.md
       - Renderer: benchmarks/render.md
+      - Cost of the non-negative visibility: benchmarks/nonnegative_cost.md
       - Scale: benchmarks/scale.md
       - Trajectory optimization: benchmarks/trajectory.md
       - Visibility accuracy: benchmarks/visibility_accuracy.md

@@ -1092,9 +1092,28 @@ def render_table(R):
     m = d.get("machine", {})
     rows = [[d["scenario"].split("/")[-1], f"{d['width']}x{d['height']}", d["images"], d["engine"],
              g3(d["images_per_s_median"]), g3(d["images_per_s_best"]), g3(d["target_images_per_s"]),
-             passmiss(d["target_met"]), d.get("sift_keypoints", "n/a"), g3((m.get("loadavg_1_5_15") or [None])[0])]]
+             passmiss(d["target_met"]), d.get("sift_keypoints", "n/a"),
+             g3((m.get("load_average_1min_before_after") or m.get("loadavg_1_5_15") or [None])[0])]]
     return table(["scene", "image", "images", "engine", "images/s (median)", "images/s (best)", "target",
                   "target met", "SIFT keypoints (first image)", "load average (1 min)"], rows)
+
+
+def nonnegative_cost_table(R):
+    """Fit, build and query cost of the non-negative visibility (``benchmarks/results/nonnegative_cost.json``)."""
+    d = R("nonnegative_cost.json")
+    t = d["targets"]
+    rows = []
+    for name, r in d["scenes"].items():
+        s, n = r["signed"], r["nonnegative"]
+        rows.append([name, n["visibility"], n["kernel"], f"{s['fit_s'] * 1e3:.1f}", f"{n['fit_s'] * 1e3:.1f}",
+                     g3(s["build_s"]), g3(n["build_s"]), f"{r['build_ratio']:.2f}x ({passmiss(r['build_held'])})",
+                     g3(s["query_mps"]), g3(n["query_mps"]), f"{r['query_ratio']:.2f}x ({passmiss(r['query_held'])})"])
+    head = (f"{d['poses']:,} random poses per scene, best of {d['repeats']} alternating builds and query batches; "
+            f"targets: build within {t['build_ratio_max']:g}x, query at least {t['query_ratio_min']:g}x of the signed "
+            f"fit's; load average {d['load_average_before'][0]:.1f} before, {d['load_average_after'][0]:.1f} after.")
+    return head + "\n\n" + table(["scene", "visibility", "kernel", "fit signed (ms)", "fit non-negative (ms)",
+                                   "build signed (s)", "build non-negative (s)", "build ratio", "query signed (M/s)",
+                                   "query non-negative (M/s)", "query ratio"], rows)  # fmt: skip
 
 
 def occlusion_build_table(R):
@@ -1186,6 +1205,7 @@ def identical_output_table(R):
 BLOCKS.update({
     "identical_output.table": identical_output_table,
     "render.table": render_table,
+    "nonnegative_cost.table": nonnegative_cost_table,
     "occlusion_build.table": occlusion_build_table,
     "occlusion_build.facts": occlusion_build_facts,
     "occlusion_build.planning_table": occlusion_planning_table,
