@@ -22,12 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from ._k_build import NO_MASK, candidate_counts, candidate_pairs, mask_runs
-from ._k_build_windows import window_pairs
+from ._k_build import NO_MASK
 from .atomic import atomic_path
 from .fileio import arrays_checksum, read_field_file
-from .limits import OCCLUSION_BLOCK_PAIRS, check_field_size
+from .limits import check_field_size
 from .metrics import DEFAULT_PERTURBATION, KERNELS, SCALAR_KERNELS, check_perturbation, metric_for_kernel
+from .pair_blocks import masked_blocks
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
     OUTSIDE_POLICIES,
@@ -275,32 +275,8 @@ class InformationField:
         """
         rmin2 = self.min_range**2
         rmax2 = math.inf if self.max_range is None else self.max_range**2
-        counts = candidate_counts(centers, lm, rmin2, rmax2, *buckets, nrm, cull)
-        points = np.ascontiguousarray(lm.T)
-        V = centers.shape[0]
-        b0 = 0
-        cum = np.concatenate([[0], np.cumsum(counts)])
-        while b0 < V:
-            # the largest block from b0 with at most OCCLUSION_BLOCK_PAIRS pairs (one voxel at least)
-            b1 = int(np.searchsorted(cum, cum[b0] + OCCLUSION_BLOCK_PAIRS, side="right")) - 1
-            b1 = min(max(b1, b0 + 1), V)
-            c = np.ascontiguousarray(centers[b0:b1])
-            pair_start = (cum[b0 : b1 + 1] - cum[b0]).astype(np.int64)
-            pair_idx = np.empty(int(pair_start[-1]), dtype=np.int64)
-            candidate_pairs(c, lm, rmin2, rmax2, *buckets, nrm, cull, pair_start, pair_idx)
-            if occluder is None:
-                visible = np.ones(pair_idx.shape[0], dtype=np.bool_)
-            else:
-                visible = np.asarray(occluder(c, points, pair_start, pair_idx))
-                if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
-                    raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
-                                     f"{visible.shape} {visible.dtype}")  # fmt: skip
-            if win is not None:  # a copy: the occluder's array is left as it gave it
-                visible = np.array(visible, order="C")
-                window_pairs(c, lm, pair_start, pair_idx, *win, visible)
-            run_start, runs = mask_runs(c, pair_start, pair_idx, visible, rmax2, *buckets)
-            self._accumulate_block(data[b0:b1], c, lm, pp, (*buckets, nrm, cull, run_start, runs, True), sign)
-            b0 = b1
+        for b0, b1, c, masks in masked_blocks(centers, lm, rmin2, rmax2, buckets, nrm, cull, occluder, win):
+            self._accumulate_block(data[b0:b1], c, lm, pp, (*buckets, nrm, cull, *masks, True), sign)
 
     def _accumulate_block(self, data, centers, lm, pp, buckets, sign):
         """The accumulate kernel of this field's kernel and basis on ``data`` ((V, ...) float64)

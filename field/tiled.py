@@ -70,19 +70,19 @@ import time
 import numpy as np
 
 from . import kernels
-from ._k_build import NO_MASK, candidate_counts, candidate_pairs, mask_runs
+from ._k_build import NO_MASK
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
 from .limits import (
     INFO_NUMBERS,
     MAX_TILED_META_BYTES,
     MAX_TILED_VOXELS,
-    OCCLUSION_BLOCK_PAIRS,
     TILED_CHUNK_SLACK_BYTES,
     check_field_size,
     format_bytes,
 )
 from .metrics import DEFAULT_PERTURBATION, SCALAR_KERNELS
+from .pair_blocks import masked_blocks
 from .safe_io import check_regular_file, read_bounded
 from .tolerances import LANDMARK_MATCH_TOL
 from .validation import (
@@ -259,25 +259,8 @@ def _accumulate_occluded(spec, data, centers, lm, pp, buckets, nrm, cull, sign, 
     the same pairs, rays and masked sums: the dense occluded build's numbers, bit for bit)."""
     rmin2 = float(spec["min_range"]) ** 2
     rmax2 = math.inf if spec["max_range"] is None else float(spec["max_range"]) ** 2
-    counts = candidate_counts(centers, lm, rmin2, rmax2, *buckets, nrm, cull)
-    points = np.ascontiguousarray(lm.T)
-    V = centers.shape[0]
-    cum = np.concatenate([[0], np.cumsum(counts)])
-    b0 = 0
-    while b0 < V:
-        b1 = int(np.searchsorted(cum, cum[b0] + OCCLUSION_BLOCK_PAIRS, side="right")) - 1
-        b1 = min(max(b1, b0 + 1), V)
-        c = np.ascontiguousarray(centers[b0:b1])
-        pair_start = (cum[b0 : b1 + 1] - cum[b0]).astype(np.int64)
-        pair_idx = np.empty(int(pair_start[-1]), dtype=np.int64)
-        candidate_pairs(c, lm, rmin2, rmax2, *buckets, nrm, cull, pair_start, pair_idx)
-        visible = np.asarray(occluder(c, points, pair_start, pair_idx))
-        if visible.shape != pair_idx.shape or visible.dtype != np.bool_:
-            raise ValueError(f"occluder: expected a ({pair_idx.shape[0]},) bool array, got "
-                             f"{visible.shape} {visible.dtype}")  # fmt: skip
-        run_start, runs = mask_runs(c, pair_start, pair_idx, visible, rmax2, *buckets)
-        _accumulate(spec, data[b0:b1], c, lm, pp, buckets, nrm, cull, sign, (run_start, runs, True))
-        b0 = b1
+    for b0, b1, c, masks in masked_blocks(centers, lm, rmin2, rmax2, buckets, nrm, cull, occluder):
+        _accumulate(spec, data[b0:b1], c, lm, pp, buckets, nrm, cull, sign, (*masks, True))
 
 
 def _spec(meta):

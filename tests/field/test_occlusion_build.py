@@ -114,11 +114,11 @@ def test_harmonic_and_culling_masked():
 def test_blocks_bounded_by_pair_limit(monkeypatch):
     """The occluder is called on blocks of at most OCCLUSION_BLOCK_PAIRS pairs; the result does not
     depend on the blocking."""
-    import field.field as ff
+    import field.pair_blocks as pb
 
     whole = _build(LANDMARKS, "trace", _plane_occluder())
     calls = []
-    monkeypatch.setattr(ff, "OCCLUSION_BLOCK_PAIRS", 100)
+    monkeypatch.setattr(pb, "OCCLUSION_BLOCK_PAIRS", 100)  # the dense and the tiled build's one loop
     blocked = _build(LANDMARKS, "trace", _plane_occluder(calls))
     assert len(calls) > 10 and max(calls) <= 100
     np.testing.assert_array_equal(whole.kernel_data, blocked.kernel_data)

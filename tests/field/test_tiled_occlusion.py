@@ -77,7 +77,7 @@ def test_dask_workers_rebuild_the_scene_and_give_the_same_field(tmp_path):
 def test_block_visibility_is_chunked_by_the_pair_limit(tmp_path, monkeypatch):
     """A block's visibility is asked for in sub-blocks of at most OCCLUSION_BLOCK_PAIRS
     voxel-landmark pairs (bounded memory whatever the block size); the field does not change."""
-    import field.tiled as tm
+    import field.pair_blocks as pb
 
     occ = Occlusion(WALL).line_of_sight()
     whole = build_tiled(LANDMARKS, LO, HI, 1.0, VIS_Q, tmp_path / "a.zarr", occluder=occ, block_voxels=6,
@@ -88,7 +88,7 @@ def test_block_visibility_is_chunked_by_the_pair_limit(tmp_path, monkeypatch):
         calls.append(len(idx))
         return occ(c, lm, start, idx)
 
-    monkeypatch.setattr(tm, "OCCLUSION_BLOCK_PAIRS", 500)
+    monkeypatch.setattr(pb, "OCCLUSION_BLOCK_PAIRS", 500)  # the dense and the tiled build's one loop
     chunked = build_tiled(LANDMARKS, LO, HI, 1.0, VIS_Q, tmp_path / "b.zarr", occluder=counting, block_voxels=6,
                           client="inline", **KW)  # fmt: skip
     assert len(calls) > 20 and max(calls) <= 500
