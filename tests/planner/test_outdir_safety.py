@@ -291,11 +291,17 @@ def test_evaluate_refuses_to_write_beside_a_newer_run(results, tmp_path, monkeyp
 def test_sigint_while_planning_is_one_line_exit_130(small_yaml, tmp_path):
     out = tmp_path / "r"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # Ctrl-C as in a shell: SIGINT at its default in the child (a test process that ignores it, as
+    # a Dask cluster started earlier in this worker may leave it, would hand SIG_IGN down, and Python
+    # then never raises KeyboardInterrupt)
     proc = subprocess.Popen([sys.executable, "-m", "planner", "run", str(small_yaml), "--out", str(out),
                              "--time-limit", "60", "--max-iterations", "100000000"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     try:
         first = proc.stderr.readline()  # the first progress line: planning is under way
+        if first.startswith("compiling the field kernels once"):  # a cold numba cache announces itself first
+            first = proc.stderr.readline()
         assert first.startswith("[planner]"), first
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)

@@ -183,7 +183,7 @@ def colmap_results(tmp_path_factory):
     from scenes.landmark_sources import colmap_model
     for name, d in {json.dumps({k: v[0] for k, v in cases.items()})}.items():
         spec = types.SimpleNamespace(path=d, min_track_length=1, max_reprojection_error=None, scale=1.0,
-                                     transform=None)
+                                     transform=None, align=types.SimpleNamespace(camera_centres=None))
         case(name, lambda spec=spec: len(colmap_model(spec).points))
     """
     return cases, _run_cases(body, root)
@@ -242,7 +242,7 @@ def special_results(tmp_path_factory):
         case(f"{{kind}}_scenario", lambda p=P[f"{{kind}}_scenario.yaml"]: load_scenario(p))
         case(f"{{kind}}_result_path_csv", lambda p=P[f"{{kind}}_path.csv"]: read_path_csv(p))
         spec = types.SimpleNamespace(path=P[f"{{kind}}_model"], min_track_length=1, max_reprojection_error=None,
-                                     scale=1.0, transform=None)
+                                     scale=1.0, transform=None, align=types.SimpleNamespace(camera_centres=None))
         case(f"{{kind}}_colmap", lambda spec=spec: colmap_model(spec))
     """
     return paths, _run_cases(body, root)
