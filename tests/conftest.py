@@ -3,9 +3,27 @@
 
 from __future__ import annotations
 
+import gc
+
 import pytest
 
 from tests.helpers import ROOT, copy_packages
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Collect the session's garbage now and freeze what is left (``gc.freeze``).
+
+    pytest's ``pytest_unconfigure`` runs a full ``gc.collect()``. Under xdist a worker runs it
+    after it has reported "finished"; the controller then tears the workers down and execnet
+    sends a worker still busy after 5 s a SIGINT, which on a loaded machine landed in the middle
+    of that collection (the suite's heap is large: numba, OMPL, Dask, plotly) and ended the run
+    with a ``KeyboardInterrupt`` traceback from hypothesis' gc callback ("Exception ignored in
+    ... gc_callback"). This hook runs inside xdist's own ``pytest_sessionfinish`` wrapper, before
+    the worker reports: the long collection happens while the controller still waits, and the
+    later one has only the objects made after the freeze to look at. Finalizers still run under
+    pytest's unraisable-exception hook, so nothing they raise goes unreported."""
+    gc.collect()
+    gc.freeze()
 
 
 @pytest.fixture(scope="session")
