@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import atexit
 import gc
 
 import pytest
@@ -21,9 +22,13 @@ def pytest_sessionfinish(session, exitstatus):
     ... gc_callback"). This hook runs inside xdist's own ``pytest_sessionfinish`` wrapper, before
     the worker reports: the long collection happens while the controller still waits, and the
     later one has only the objects made after the freeze to look at. Finalizers still run under
-    pytest's unraisable-exception hook, so nothing they raise goes unreported."""
+    pytest's unraisable-exception hook, so nothing they raise goes unreported. The frozen objects
+    are handed back to the collector at exit (``atexit``), after pytest is done: the interpreter's
+    own final collection then frees them as before (else nanobind reports OMPL's objects as
+    leaked)."""
     gc.collect()
     gc.freeze()
+    atexit.register(gc.unfreeze)
 
 
 @pytest.fixture(scope="session")
