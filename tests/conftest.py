@@ -31,6 +31,22 @@ def pytest_sessionfinish(session, exitstatus):
     atexit.register(gc.unfreeze)
 
 
+#: Slow tests (see the ``slow`` marker in pyproject.toml) in modules whose own files do not carry
+#: the marker: marked here at collection, by node id without the parameters.
+SLOW_ELSEWHERE = frozenset({
+    "tests/benchmarks/test_benchmark_localizer.py::test_localizer_quick",
+    "tests/field/test_occlusion_build.py::test_blocks_bounded_by_pair_limit",
+    "tests/field/test_occlusion_build.py::test_build_field_with_occlusion_option",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of :data:`SLOW_ELSEWHERE` ``slow``."""
+    for item in items:
+        if item.nodeid.split("[", 1)[0] in SLOW_ELSEWHERE:
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(scope="session")
 def repo_root():
     """The repository root (a ``pathlib.Path``)."""

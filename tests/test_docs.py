@@ -123,6 +123,7 @@ def test_every_picture_is_shown_on_a_page():
         assert f"{name})" in text, f"{rel} is not shown on any docs page"
 
 
+@pytest.mark.slow
 def test_mkdocs_build_strict(tmp_path):
     """``mkdocs build --strict`` passes: no broken link, reference, docstring or placeholder."""
     for module in ("mkdocs", "material", "mkdocstrings_handlers.python"):

@@ -275,6 +275,7 @@ def readonly_install(tmp_path_factory):
 
 
 @pytest.mark.parametrize("mode", ["tempdir", "disabled"])
+@pytest.mark.slow
 def test_import_and_field_work_without_a_writable_cache(readonly_install, tmp_path, mode):
     import subprocess
     import sys

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from benchmarks import planner_backends
 
 
+@pytest.mark.slow
 def test_planner_backends_smoke(tmp_path, capsys):
     out_path = tmp_path / "backends.json"
     assert planner_backends.main(["--landmarks", "300", "--iterations", "15", "--repeats", "2",

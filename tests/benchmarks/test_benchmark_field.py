@@ -44,6 +44,7 @@ def _positive(x):
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_quick_mode_runs_and_writes(quick):
     mod, rc, res, out, plot = quick
     assert rc == 0

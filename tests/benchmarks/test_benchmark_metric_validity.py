@@ -76,6 +76,7 @@ def test_pick_prefers_a_scalar_kernel_within_the_tolerance():
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_quick_run_smoke(tmp_path):
     out = tmp_path / "mv.json"
     mv.main(["--quick", "--out", str(out), "--poses", "16", "--trials", "3", "--bootstrap", "5"])

@@ -11,6 +11,7 @@ from benchmarks import occlusion_build as ob
 from field._k_common import MIN_D2
 
 
+@pytest.mark.slow
 def test_quick_run_smoke(tmp_path):
     out = tmp_path / "occ.json"
     ob.main(["--quick", "--out", str(out)])

@@ -13,6 +13,7 @@ from benchmarks import planning
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.slow
 def test_quick_run_and_ompl_log(tmp_path):
     out = tmp_path / "bench"
     meta = planning.main(["--quick", "--out", str(out), "--jobs", "2", "--scenarios", "two_walls",

@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip("pycolmap")
 
 
+@pytest.mark.slow
 def test_real_map_quick(tmp_path):
     from benchmarks.real_map import main
 

@@ -9,6 +9,7 @@ from benchmarks import trajectory
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_quick_run(tmp_path):
     out = tmp_path / "bench"
     res = trajectory.main(["--quick", "--out", str(out)])

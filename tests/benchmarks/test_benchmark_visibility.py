@@ -52,6 +52,7 @@ def test_a_perfect_model_scores_the_ceiling_and_no_regret():
     assert st["regret_median"] == pytest.approx(np.median(want), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_quick_run_smoke():
     res = va.run(quick=True, scene_names=["four_walls"], degrees=[2, 4])
     sres = res["scenes"]["four_walls"]

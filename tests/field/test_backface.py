@@ -98,6 +98,7 @@ def test_normals_are_validated():
         PointCloudInformation(lm, normals=[[math.nan, 0.0, 1.0], [0.0, 1.0, 0.0]])
 
 
+@pytest.mark.slow
 def test_scenes_wiring(tmp_path):
     import dataclasses
 

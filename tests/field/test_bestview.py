@@ -178,6 +178,7 @@ def test_best_view_exact_quadratic_trace(vis, kernel, interpolation):
     "vis,metric",
     [(VIS_H, "trace"), (VIS_Q, "det"), (VIS_Q, "logdet"), (VIS_Q, "min_eig"), (VIS_H, "logdet"), (VIS_H, "min_eig")],
 )
+@pytest.mark.slow
 def test_best_view_ascent(vis, metric):
     kernel = "trace" if metric == "trace" else "info"
     f = build(vis, kernel)
@@ -199,6 +200,7 @@ def test_best_view_single_and_outside():
     assert clip.value[0] == pytest.approx(best_view(f, [[0.9, 0.9, 1.0]]).value[0], rel=1e-14)
 
 
+@pytest.mark.slow
 def test_best_view_parallel_batch_matches_serial():
     f = build(VIS_Q, "info")
     rng = np.random.default_rng(23)

@@ -324,6 +324,7 @@ def test_metrics_match_numpy():
 
 @given(seed=st.integers(0, 2**31), roll=st.floats(-math.pi, math.pi), interp=st.sampled_from(["nearest", "trilinear"]))
 @HYP
+@pytest.mark.slow
 def test_property_trace_kernel_and_roll(seed, roll, interp):
     rng, lm = _scene(seed, 40)
     ft = InformationField.build(lm, (0, 0, 0), (1, 1, 1), 0.34, VIS, kernel="trace")
@@ -345,6 +346,7 @@ def test_property_trace_kernel_and_roll(seed, roll, interp):
 
 @given(seed=st.integers(0, 2**31), kernel=st.sampled_from(["trace", "info"]), k=st.integers(1, 20))
 @HYP
+@pytest.mark.slow
 def test_property_add_remove_and_incremental(seed, kernel, k):
     rng, lm = _scene(seed, 50)
     extra = rng.uniform(-1, 3, (k, 3))
@@ -604,6 +606,7 @@ def test_field_owns_its_visibility():
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_parallel_and_serial_kernels_agree():
     from field.kernels import PARALLEL_MIN_BATCH
 
@@ -634,6 +637,7 @@ def test_parallel_and_serial_kernels_agree():
 
 @given(seed=st.integers(0, 2**31), max_range=st.floats(0.2, 3.0), kernel=st.sampled_from(["trace", "info"]))
 @HYP
+@pytest.mark.slow
 def test_property_max_range_buckets_match_pointcloud(seed, max_range, kernel):
     """Range culling by landmark buckets never drops a landmark in range (nor keeps one outside)."""
     rng = np.random.default_rng(seed)
@@ -674,6 +678,7 @@ def test_quadratic_info_kernel_equals_generic_moments_kernel(max_range):
 
 @pytest.mark.parametrize("kernel, vis", [("trace", VIS), ("info", VIS), ("trace", HarmonicVisibility.fit_cone(0.8, 4)),
                                          ("info", HarmonicVisibility.fit_cone(0.8, 3))])  # fmt: skip
+@pytest.mark.slow
 def test_unchecked_metric_function_equals_metric_with_clip(kernel, vis):
     from field.kernels import PARALLEL_MIN_BATCH
 

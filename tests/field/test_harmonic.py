@@ -57,6 +57,7 @@ def test_spherical_harmonics_addition_theorem():
                                                                  abs=1e-12)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_spherical_harmonics_orthonormal():
     """Monte Carlo-free check: quadrature on a fine Fibonacci sphere gives the identity Gram matrix."""
     n = 40000
@@ -73,6 +74,7 @@ def test_spherical_harmonics_orthonormal():
     np.testing.assert_allclose(gram, np.eye((L + 1) ** 2), atol=2e-3)
 
 
+@pytest.mark.slow
 def test_cone_fit_improves_with_degree_and_nonnegative_is_nonnegative():
     step = (C >= math.cos(math.pi / 4)).astype(float)
     errs = []

@@ -36,6 +36,7 @@ def _unpack(spec, o):
 
 
 @pytest.mark.parametrize("name", sorted(FIELDS))
+@pytest.mark.slow
 def test_kernel_spec_slot_by_slot(name):
     f = _field(name)
     _, vis, metric = FIELDS[name]
@@ -81,6 +82,7 @@ def test_kernel_spec_names_the_bad_argument():
         ka.kernel_spec(f, "trace", "cubic")
 
 
+@pytest.mark.slow
 def test_scenes_and_planner_reach_field_kernels_through_the_kernel_api():
     """``field.kernels`` and ``field._gradient_kernels`` are field's own import paths; a module of
     scenes or planner that needs a field kernel imports ``field.kernel_api``."""

@@ -101,12 +101,14 @@ def test_the_scenario_default_models_are_certified():
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: os.path.basename(p))
+@pytest.mark.slow
 def test_every_example_model_is_certified(path):
     assert_certified(field_visibility(load_scenario(path, world_only=True)))
 
 
 @given(half_fov=st.floats(MIN_HALF_FOV, MAX_HALF_FOV), b=st.floats(0.01, 1.0), r=st.floats(0.01, 1.0))
 @HYP
+@pytest.mark.slow
 def test_property_quadratic_certificate(half_fov, b, r):
     q = QuadraticVisibility.from_fov(half_fov, b, r, nonnegative=True)
     assert_certified(q)
@@ -117,6 +119,7 @@ def test_property_quadratic_certificate(half_fov, b, r):
 
 @given(half_fov=st.floats(0.2, 2.6), degree=st.integers(1, 12))
 @HYP
+@pytest.mark.slow
 def test_property_harmonic_certificate(half_fov, degree):
     h = HarmonicVisibility.fit_cone(half_fov, degree=degree, nonnegative=True)
     assert h.degree == degree and h.certificate.degree == degree
@@ -214,6 +217,7 @@ def example_field(path):
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: os.path.basename(p))
+@pytest.mark.slow
 def test_example_field_matrices_are_psd_at_random_poses(path):
     s, w, f = example_field(path)
     rng = np.random.default_rng(7)
@@ -226,6 +230,7 @@ def test_example_field_matrices_are_psd_at_random_poses(path):
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: os.path.basename(p))
+@pytest.mark.slow
 def test_no_example_voxel_matrix_is_indefinite(path):
     """Every voxel of the example's field, at 6 optical axes each (the 6 axis directions; the
     field matrix depends on the axis only), and the exact point-cloud sum with the same model

@@ -13,6 +13,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 CALLEE = """from numba import njit
 
 
@@ -43,6 +45,7 @@ def _run(dst, env):
     return int(value), int(hits)
 
 
+@pytest.mark.slow
 def test_editing_a_callee_in_another_module_recompiles_the_cached_caller(package_copy, tmp_path):
     dst = package_copy
     (dst / "field" / "_cache_probe_callee.py").write_text(CALLEE.format(value=1))
@@ -91,6 +94,7 @@ def _race(dst, env, n=2):
     return [tuple(float(v) for v in o[0].split()) for o in outs]
 
 
+@pytest.mark.slow
 def test_two_processes_compile_a_kernel_once(package_copy, tmp_path):
     """The compile lock: two processes that need the same uncached kernel at the same moment
     compile it once; the second loads the first's compiled code (one cache miss in all). With

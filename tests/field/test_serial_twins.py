@@ -17,6 +17,7 @@ def _reciprocal(a, out):
         out[i] = 1.0 / a[i]
 
 
+@pytest.mark.slow
 def test_twin_divides_as_its_parallel_kernel():
     """A parallel kernel divides with numpy's semantics (1/0 = inf, no exception); its serial
     twin must too. With numba's default (python) error model the twin raised

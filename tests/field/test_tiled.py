@@ -54,6 +54,7 @@ KW = dict(sigma=SIGMA, min_range=0.05, max_range=RMAX)
 @pytest.mark.parametrize("kernel", ["trace", "position_trace", "info"])
 @pytest.mark.parametrize("vis", ["quadratic", "harmonic"])
 @pytest.mark.parametrize("cull", [False, True])
+@pytest.mark.slow
 def test_tiled_kernels_equal_dense_bitwise(tmp_path, kernel, vis, cull):
     pts, nrm = _landmarks()
     normals = nrm if cull else None
@@ -77,6 +78,7 @@ def test_tiled_unlimited_range_and_global_form(tmp_path, perturbation):
 
 
 @pytest.mark.parametrize("cull", [False, True])
+@pytest.mark.slow
 def test_tiled_add_remove_equal_dense(tmp_path, cull):
     pts, nrm = _landmarks(400, seed=1)
     vis = _vis("harmonic")
@@ -155,6 +157,7 @@ def _border_positions(t, n=400, seed=0, faces=True):
 
 
 @pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+@pytest.mark.slow
 def test_tiled_queries_match_dense(pair, interpolation):
     dense, t = pair
     t.clear_cache()
@@ -193,6 +196,7 @@ def test_tiled_queries_on_a_round_grid_to_the_last_bits(tmp_path):
                                    dense.metric(P, R, interpolation=interpolation), rtol=4e-15, atol=0)
 
 
+@pytest.mark.slow
 def test_tiled_gradient_best_view_outside(pair):
     from field import best_view, field_gradient
 
@@ -235,6 +239,7 @@ def dask_client(request):
     return client
 
 
+@pytest.mark.slow
 def test_dask_build_on_local_cluster(tmp_path, dask_client):
     pts, nrm = _landmarks(300, seed=7)
     vis = _vis("quadratic")
@@ -298,6 +303,7 @@ def _edit_meta(store, fn, reseal=False):
     json.dump(doc, open(path, "w"))
 
 
+@pytest.mark.slow
 def test_incomplete_and_bad_meta(store):
     _edit_meta(store, lambda m: m.update(complete=False), reseal=True)
     with pytest.raises(TiledFieldError, match="incomplete"):
@@ -433,6 +439,7 @@ def test_full_disk_leaves_nothing(tmp_path, monkeypatch):
         build_tiled(pts, LOWER, UPPER, VS, vis, tmp_path / "m.zarr", client="inline", **KW)
 
 
+@pytest.mark.slow
 def test_field_imports_without_the_scale_extra():
     code = ("import sys\nfor m in ('dask', 'distributed', 'zarr'): sys.modules[m] = None\n"
             "import field\nfrom field import build_tiled, open_tiled\nprint('ok')")
@@ -515,6 +522,7 @@ def _rel_chunks(store):
     return [os.path.relpath(c, store) for c in _chunk_files(store)]
 
 
+@pytest.mark.slow
 def test_hostile_chunk_files_are_refused_by_name(store, tmp_path):
     chunk = _rel_chunks(store)[3]
     cases = [
@@ -553,6 +561,7 @@ def test_chunk_swapped_after_open_is_refused(store):
         f.subfield()
 
 
+@pytest.mark.slow
 def test_fuzz_mutated_stores(store, tmp_path):
     """Edited metadata keys and values, dropped, renamed, swapped and replaced chunks, FIFOs and
     /dev/zero: each store opens with the original numbers or raises a one-line ValueError."""
@@ -603,6 +612,7 @@ def _serve(handler_factory):
 
 @pytest.mark.timeout(40)
 @pytest.mark.parametrize("server", ["http", "eager_text"])
+@pytest.mark.slow
 def test_scheduler_that_is_not_dask(tmp_path, monkeypatch, server):
     """An HTTP server waits for a request (no handshake within the timeout); a proxy that answers
     text at once (read by Dask as a frame length of 3 EiB): one line naming the key, in time."""
@@ -635,6 +645,7 @@ def test_scheduler_that_is_not_dask(tmp_path, monkeypatch, server):
     assert not os.path.exists(tmp_path / "m.zarr") and not os.path.exists(tmp_path / "m.zarr.tmp")
 
 
+@pytest.mark.slow
 def test_local_cluster_is_quiet():
     """Without -v no Dask INFO line reaches stderr (scheduler, nanny and worker processes)."""
     from tests.helpers import run_bounded
@@ -649,6 +660,7 @@ def test_local_cluster_is_quiet():
     assert "INFO" not in res.stderr and "distributed." not in res.stderr, res.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_scheduler_address_of_a_dask_scheduler_is_accepted(dask_client):
     """The handshake probe passes a real scheduler: the address connects and runs tasks."""
     addr = dask_client.scheduler.address

@@ -45,6 +45,7 @@ def _measure(fn):
     ("sample_spacing", 1e-6, "cost samples"),
     ("check_spacing", 1e-6, "checked poses"),
 ])  # fmt: skip
+@pytest.mark.slow
 def test_absurd_trajectory_spacing_is_refused_fast_naming_the_key(key, value, unit):
     code = f"""
 import time
@@ -69,6 +70,7 @@ except ValueError as exc:
     assert msg.endswith(f"choose a larger trajectory.{key}")
 
 
+@pytest.mark.slow
 def test_count_limits_keep_the_estimate_under_the_byte_limit(room):
     """At every count limit at once the estimate stays under MAX_TRAJECTORY_BYTES (the limits
     are consistent), and one count past its limit is refused naming its key."""
@@ -105,6 +107,7 @@ def test_count_limits_keep_the_estimate_under_the_byte_limit(room):
     ({"sample_spacing": 0.0002}, "sample_bytes"),  # 40001 cost and reported samples
     ({"check_spacing": 0.0001}, "check_bytes"),  # 80001 densely checked poses
 ])  # fmt: skip
+@pytest.mark.slow
 def test_trajectory_estimate_bounds_the_measured_peak(room, changes, dominant):
     import dataclasses
 
@@ -159,6 +162,7 @@ def _write_result_dir(d, landmarks, n_path=2):
     return d
 
 
+@pytest.mark.slow
 def test_absurd_evaluate_spacing_is_refused_fast_naming_the_key(tmp_path):
     """``evaluate --spacing 0.0001`` on a 6 m path with 5000 landmarks: 60001 poses pass the pose
     limit, 3e8 pose-landmark pairs do not (the old mask budget let them through to (3e8, 3)
@@ -200,6 +204,7 @@ def test_evaluate_path_api_refuses_naming_spacing(tmp_path):
 
 @pytest.mark.parametrize("init", ["previous", "truth_noise"])
 @pytest.mark.parametrize("noise_model", ["pixel", "bearing"])
+@pytest.mark.slow
 def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
     """300 poses x 256 landmarks, all in view (the solver's worst case): the estimate is at least
     the peak and at most ESTIMATE_FACTOR times it, and stays so at 4x the poses (chunked: the
@@ -229,6 +234,7 @@ def test_localization_estimate_bounds_the_measured_peak(init, noise_model):
 
 
 @pytest.mark.skipif(not __import__("scenes.occlusion").occlusion.HAS_EMBREE, reason="the estimate is Embree's")
+@pytest.mark.slow
 def test_evaluate_estimate_bounds_the_measured_peak(tmp_path, monkeypatch):
     """``evaluate_result_dir`` with occlusion and the localization.json write at two spacings
     (121 and 601 poses x the landmarks; the world built beforehand): the peak is within the

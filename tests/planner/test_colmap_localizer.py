@@ -118,6 +118,7 @@ def _poses_between():
 # -- the map -------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_feature_map_points_lie_on_the_wall_and_own_their_track_descriptors(fmap, recon):
     """World-frame points after the similarity: on the west wall (x = 0) within a few cm; every
     descriptor is the database row of a track element."""
@@ -165,6 +166,7 @@ def test_map_without_descriptors_is_refused(tmp_path):
         load_feature_map(p)
 
 
+@pytest.mark.slow
 def test_map_npz_with_a_lying_header_is_refused_without_allocating(tmp_path):
     """An .npy member whose header claims 2**40 bytes in a tiny member: refused from the header."""
     from tests.helpers import run_bounded
@@ -276,6 +278,7 @@ def plan_dir(tmp_path_factory):
     return d / "out"
 
 
+@pytest.mark.slow
 def test_evaluate_colmap_writes_localization_json_and_tum_files_that_evo_reads(plan_dir, fmap, tmp_path):
     """``evaluate_result_dir(localizer="colmap")``: localization.json names the localizer with
     per-pose inliers and errors; evo's APE (translation, no alignment) on the two TUM files equals
@@ -343,6 +346,7 @@ def test_cli_unknown_localizer_is_one_line(plan_dir):
     assert out.stderr == "error: --localizer: expected one of simulated, colmap, got 'foo'\n"
 
 
+@pytest.mark.slow
 def test_cli_colmap_map_without_descriptors_is_one_line(plan_dir, tmp_path):
     p = tmp_path / "nodesc.npz"
     np.savez(p, format=np.array("fisher-field-planner feature map 1"), points=np.zeros((3, 3)))
@@ -426,6 +430,7 @@ def test_evaluate_refuses_bad_localizer_arguments_before_the_work(plan_dir, tmp_
     assert sorted(os.listdir(plan_dir)) == before
 
 
+@pytest.mark.slow
 def test_map_from_scenes_reconstruction_localizes(world, tmp_path):
     """The chain of issue 27 end to end on tiny images: scenes.reconstruction renders the survey
     (the test's poses at 160x120), reconstructs and aligns it; its folder is the feature map (one

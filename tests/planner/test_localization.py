@@ -36,6 +36,7 @@ def _xi_errors(t_est, R_est, t_true, R_true):
 
 
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (100.0, 50.0, 0.0)])
+@pytest.mark.slow
 def test_estimator_covariance_matches_cramer_rao_bound(offset):
     """The camera-centred FIM bounds the estimator's error wherever the world origin is: the same
     scene 112 m from the origin has the same covariance and the same bound."""

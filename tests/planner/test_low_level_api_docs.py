@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import pytest
 
 from tests.helpers import ROOT
 
@@ -21,6 +22,7 @@ def test_the_low_level_api_page_is_in_the_site_nav():
     assert "guide/low_level_api.md" in nav
 
 
+@pytest.mark.slow
 def test_the_low_level_api_example_plans_with_its_own_checker_and_metric(tmp_path):
     blocks = _code_blocks()
     assert len(blocks) == 1, f"expected one python block in {PAGE.name}, found {len(blocks)}"

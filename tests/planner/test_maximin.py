@@ -160,6 +160,7 @@ def two_walls():
     return sc, world, fld
 
 
+@pytest.mark.slow
 def test_two_walls_path(two_walls):
     sc, world, fld = two_walls
     bins = 16

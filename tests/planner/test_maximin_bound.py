@@ -31,6 +31,7 @@ def _trig(coef, y):
 
 @settings(max_examples=60, deadline=None)
 @given(degree=st.integers(0, 6), bins=st.sampled_from([64, 100, 256]), seed=st.integers(0, 2**31 - 1))
+@pytest.mark.slow
 def test_yaw_interval_bounds_cover_the_interior(degree, bins, seed):
     """Random trigonometric polynomials: the bound is above the maximum over each interval
     (sampled 200 times inside it), and it exceeds the larger endpoint by exactly the slack."""
@@ -53,6 +54,7 @@ def test_yaw_interval_bounds_refuses_coarse_bins():
     yaw_interval_bounds(np.zeros((16, 1)), 2)  # q = 4 (pi/8)^2 / 8 = 0.077
 
 
+@pytest.mark.slow
 def test_field_metric_is_a_trig_polynomial_of_the_visibility_degree(two_walls):
     """The bound's premise at voxel centres of the harmonic (degree 6) two-walls field: a fine
     yaw sampling of the metric stays below the interval bounds of a 64-yaw sampling."""
@@ -94,6 +96,7 @@ def test_chain_wraps_the_yaw():
     assert maximin._cell_bound_bottleneck(U, np.argsort(-U, kind="stable"), dims, 0, 2) == 4.0
 
 
+@pytest.mark.slow
 def test_bound_brackets_the_lattice(two_walls):
     sc, _, fld, bound = two_walls
     assert bound.message == "" and bound.metric == sc.objective.metric
@@ -113,6 +116,7 @@ def test_bound_brackets_the_lattice(two_walls):
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), waypoints=st.integers(0, 3), turns=st.integers(-2, 2))
+@pytest.mark.slow
 def test_no_sampled_path_beats_the_bound(two_walls, seed, waypoints, turns):
     """Random paths start -> waypoints -> goal in the bounds, yaw through random values (and
     ``turns`` extra turns), sampled so finely that consecutive samples lie in touching
@@ -137,6 +141,7 @@ def test_no_sampled_path_beats_the_bound(two_walls, seed, waypoints, turns):
     assert m.min() <= bound.value
 
 
+@pytest.mark.slow
 def test_the_lattice_path_resampled_does_not_beat_the_bound(two_walls):
     """The lattice's best path (the best path we know), densified: its minimum is below the bound.
     (Its in-place turns between yaw bins dip slightly below the lattice value: 1.087e6 vs 1.100e6,
@@ -151,6 +156,7 @@ def test_the_lattice_path_resampled_does_not_beat_the_bound(two_walls):
     assert 0.98 * res.value <= m.min() <= bound.value
 
 
+@pytest.mark.slow
 def test_non_scalar_metric_has_no_bound():
     sc = load("two_walls")
     sc = dataclasses.replace(sc, objective=dataclasses.replace(sc.objective, metric="min_eig"))
@@ -177,6 +183,7 @@ def two_walls_cells(two_walls):
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
+@pytest.mark.slow
 def test_every_pose_is_below_its_box_bound(two_walls_cells, seed):
     """Random poses in the planning bounds (some beyond the outer voxel centres, where the field
     is clipped): the metric is at most its cell x interval box's bound; and at voxel centres, at
@@ -207,6 +214,7 @@ def test_box_bound_is_the_largest_corner(two_walls_cells):
     assert top.max() <= cells.bounds[0, 0, 0, 0] <= top.max() + cells.slack.max()
 
 
+@pytest.mark.slow
 def test_default_resolution_fits_the_node_budget(two_walls):
     """Both None: the first of BOUND_RESOLUTIONS within MAX_BOUND_NODES (two walls: the finest);
     one None: its fallback."""

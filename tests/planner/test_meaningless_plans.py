@@ -46,6 +46,7 @@ def test_tilted_start_attitude_is_refused_in_a_level_body_space(space):
         planner.plan(sc, space=space)
 
 
+@pytest.mark.slow
 def test_level_quaternion_within_the_tolerance_plans(scenario):
     # yaw -90 deg written with four decimals (tilt 0): accepted, and the same yaw as yaw_deg -90
     sc = _scenario((START, "start: {position: [1.0, 1.0, 1.2], quaternion_wxyz: [0.7071, 0.0, 0.0, -0.7071]}"))
@@ -78,6 +79,7 @@ def test_threshold_beyond_the_stated_bound_is_refused_as_an_override(scenario):
         PlanOptions(min_information=-1e300)
 
 
+@pytest.mark.slow
 def test_threshold_inside_the_metric_range_still_plans(scenario):
     r = planner.plan(scenario)
     sc = dataclasses.replace(scenario, objective=dataclasses.replace(scenario.objective, threshold=r.threshold))
@@ -103,6 +105,7 @@ def test_range_that_sees_no_landmark_is_degenerate_naming_max_range():
     (CAMERA, "camera: {model: cone, half_fov_deg: 1.0e-4, max_range: 3.0}",
      r"^error: camera\.half_fov_deg: must be in \[2\.0, 178\.0\] deg"),
 ])
+@pytest.mark.slow
 def test_cli_reports_meaningless_values_in_one_line(tmp_path, old, new, pattern):
     path = tmp_path / "s.yaml"
     path.write_text(BASE.replace(old, new))

@@ -237,6 +237,7 @@ write_run_folder(sys.argv[1], {"path.csv": b"new", "trajectory.csv": b"t", "scen
 """
 
 
+@pytest.mark.slow
 def test_stale_temporaries_of_a_killed_writer_are_cleaned_by_the_next(results, tmp_path):
     a, b = results
     d = tmp_path / "out"
@@ -258,6 +259,7 @@ def test_stale_temporaries_of_a_killed_writer_are_cleaned_by_the_next(results, t
                                                                                   ".out.userstuf.tmp"]
 
 
+@pytest.mark.slow
 def test_evaluate_refuses_to_write_beside_a_newer_run(results, tmp_path, monkeypatch):
     import planner.evaluation.evaluate as ev_mod
 
@@ -288,6 +290,7 @@ def test_evaluate_refuses_to_write_beside_a_newer_run(results, tmp_path, monkeyp
 
 
 # ----------------------------------------------------------------------------- the CLI's one line
+@pytest.mark.slow
 def test_sigint_while_planning_is_one_line_exit_130(small_yaml, tmp_path):
     out = tmp_path / "r"
     env = dict(os.environ, PYTHONPATH=str(ROOT))

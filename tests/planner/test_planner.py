@@ -150,6 +150,7 @@ def test_edge_cost_single_equals_batched(name, shaping):
     np.testing.assert_allclose(ev_c.edge_costs(ca, cb).cost, batched.length, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_objective_is_used_by_ompl():
     """OMPL's C++ side calls the Python motionCost: the solution's cost is ours, not length."""
     seed_ompl(3)
@@ -208,6 +209,7 @@ def _check_result(r, problem):
 
 
 @pytest.mark.parametrize("planner", sorted(PLANNERS))
+@pytest.mark.slow
 def test_every_planner_solves(toy, planner):
     r = plan_problem(toy, _opts(planner=planner, max_iterations=None if planner == "rrtconnect" else 200,
                                 time_limit=8.0 if planner == "bitstar" else 30.0))
@@ -215,6 +217,7 @@ def test_every_planner_solves(toy, planner):
     assert r.planner == planner
 
 
+@pytest.mark.slow
 def test_se3_space_and_metrics(toy):
     for metric, shaping in (("logdet", "threshold"), ("min_eig", "inverse")):
         r = plan_problem(toy, _opts(space="se3", metric=metric, shaping=shaping, max_iterations=100))
@@ -223,6 +226,7 @@ def test_se3_space_and_metrics(toy):
 
 
 @pytest.mark.parametrize("planner", ["rrtstar", "bitstar", "prmstar"])
+@pytest.mark.slow
 def test_reproducible_with_iteration_limit(toy, planner):
     runs = [plan_problem(toy, _opts(planner=planner, seed=s, max_iterations=150)) for s in (7, 7, 8)]
     np.testing.assert_array_equal(runs[0].positions, runs[1].positions)
@@ -232,6 +236,7 @@ def test_reproducible_with_iteration_limit(toy, planner):
                                                                                    runs[2].positions)
 
 
+@pytest.mark.slow
 def test_perception_aware_beats_length_only():
     """Same seed and budget: >= 2x minimum information at <= 1.5x length."""
     problem = tradeoff_problem(n_landmarks=1200, voxel_size=0.5)
@@ -253,6 +258,7 @@ def warm_toy(toy):
     return toy
 
 
+@pytest.mark.slow
 def test_cost_trace_and_progress(warm_toy):
     toy = warm_toy
     seen = []
@@ -267,6 +273,7 @@ def test_cost_trace_and_progress(warm_toy):
     assert 1.0 <= r.planning_time < 1.5
 
 
+@pytest.mark.slow
 def test_time_limit_is_respected(warm_toy):
     toy = warm_toy
     for planner in ("rrtstar", "bitstar", "prmstar"):
@@ -293,6 +300,7 @@ def test_start_or_goal_invalid(toy):
     assert r.status == "invalid_start" and "min_information" in r.message
 
 
+@pytest.mark.slow
 def test_unreachable_goal_and_zero_time(warm_toy):
     toy = warm_toy
     base = toy.valid_fn
@@ -325,6 +333,7 @@ def test_bad_options_raise_naming_the_field():
         PlanOptions().replace(colour="red")
 
 
+@pytest.mark.slow
 def test_prmstar_cannot_hang():
     """PRM* must never enter OMPL's threaded solve (it deadlocks with Python callbacks)."""
     code = textwrap.dedent(
@@ -369,6 +378,7 @@ def _waypoints_from(r, sp):
     return np.column_stack([r.positions[idx], yaw])
 
 
+@pytest.mark.slow
 def test_save_writes_files_atomically(toy, tmp_path):
     r = plan_problem(toy, _opts(max_iterations=100))
     out = r.save(tmp_path / "res")

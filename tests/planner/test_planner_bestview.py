@@ -50,6 +50,7 @@ def yaw_space(two_walls):
 # ----------------------------------------------------------------------------- spaces
 
 
+@pytest.mark.slow
 def test_best_yaw_space_at_voxel_centers_is_the_best_yaw(two_walls, yaw_space):
     sc, _, fld = two_walls
     M = sc.camera.mount()
@@ -68,6 +69,7 @@ def test_best_yaw_space_at_voxel_centers_is_the_best_yaw(two_walls, yaw_space):
         assert np.all(m >= mf - 1e-9 * np.abs(value).max())
 
 
+@pytest.mark.slow
 def test_best_view_space_at_voxel_centers(two_walls):
     sc, world, fld = two_walls
     table = OrientationTable.build(fld, "position_trace", "best_view")
@@ -138,6 +140,7 @@ def test_table_space_needs_a_table_and_the_problem_a_field(two_walls):
 # ----------------------------------------------------------------------------- planning
 
 
+@pytest.mark.slow
 def test_best_yaw_plans_reproducibly_and_sees_more(two_walls):
     sc, _, fld = two_walls
     M = sc.camera.mount()
@@ -166,6 +169,7 @@ def test_best_yaw_plans_reproducibly_and_sees_more(two_walls):
     assert r1.path_length == pytest.approx(np.linalg.norm(np.diff(p, axis=0), axis=1).sum(), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_best_yaw_with_prmstar_and_best_view_with_rrtstar(two_walls):
     sc = two_walls[0]
     r = plan(sc, space="xyz_best_yaw", planner="prmstar", time_limit=30.0, max_iterations=150, seed=1)
@@ -201,6 +205,7 @@ def test_scenario_key_accepts_the_new_spaces(two_walls):
 # ----------------------------------------------------------------------------- plots and CLI
 
 
+@pytest.mark.slow
 def test_top_view_plot(two_walls, tmp_path):
     sc, world, fld = two_walls
     out = save_field_top_view(fld, tmp_path / "sub" / "f.png", landmarks=world.landmarks,
@@ -217,6 +222,7 @@ def test_top_view_plot(two_walls, tmp_path):
         plot_field_top_view(fld, z=10.0)
 
 
+@pytest.mark.slow
 def test_cli_field_and_run_space(tmp_path, capsys):
     out = tmp_path / "f.png"
     assert main(["field", "two_walls", "--out", str(out), "--stride", "3"]) == 0

@@ -60,6 +60,7 @@ def test_perception_aware_on_scene(small_yaml):
     assert aware.path_length <= 1.5 * base.path_length
 
 
+@pytest.mark.slow
 def test_pointcloud_backend_with_occlusion(small_yaml):
     r = plan(small_yaml, backend="pointcloud", occlusion=True, max_iterations=20, information_weight=1.0)
     assert r.solved and r.backend == "pointcloud" and np.all(np.isfinite(r.information))
@@ -100,6 +101,7 @@ def test_examples_are_listed():
     assert {"room", "two_walls"} <= set(ex)
 
 
+@pytest.mark.slow
 def test_cli_run_writes_results(small_yaml, tmp_path, capsys):
     out = tmp_path / "out"
     code = main(["run", str(small_yaml), "--out", str(out), "--seed", "2", "--time-limit", "10",
@@ -135,6 +137,7 @@ def test_cli_errors_and_unsolved(small_yaml, tmp_path, capsys):
     assert "time limit" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_subprocess_list_and_clean_output(small_yaml, tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     out = subprocess.run([sys.executable, "-m", "planner", "list"], capture_output=True, text=True, timeout=120,
@@ -150,6 +153,7 @@ def test_cli_subprocess_list_and_clean_output(small_yaml, tmp_path):
     assert out.stdout.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_cli_evaluate_saved_plan(small_yaml, tmp_path, capsys):
     """run -> evaluate: localization.json from the saved scenario and path; reproducible; errors."""
     out = tmp_path / "plan"

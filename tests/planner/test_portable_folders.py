@@ -64,6 +64,7 @@ def _move_and_leave(src, dst, elsewhere, monkeypatch):
     monkeypatch.chdir(elsewhere)
 
 
+@pytest.mark.slow
 def test_a_moved_plan_folder_of_a_mesh_scenario_evaluates_and_views(tmp_path, monkeypatch, capsys):
     work = tmp_path / "project"
     monkeypatch.chdir(_mesh_scenario(work).parent)
@@ -79,6 +80,7 @@ def test_a_moved_plan_folder_of_a_mesh_scenario_evaluates_and_views(tmp_path, mo
     assert (moved / "view.html").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_a_moved_plan_folder_of_a_tiled_store_views_with_its_field(tmp_path, monkeypatch, capsys):
     pytest.importorskip("zarr")
     work = tmp_path / "project"
@@ -98,6 +100,7 @@ def test_a_moved_plan_folder_of_a_tiled_store_views_with_its_field(tmp_path, mon
     assert main(["evaluate", str(moved)]) == 0
 
 
+@pytest.mark.slow
 def test_an_optimize_folder_evaluates_views_and_exports(tmp_path, monkeypatch, capsys):
     # the straight line from start to goal passes beside the pillar
     sides = {"start": {"position": [1.0, 1.0, 1.2], "yaw_deg": 90.0}, "goal": {"position": [7.0, 1.0, 1.2], "yaw_deg": 90.0}}

@@ -96,6 +96,7 @@ def _opts(**kw):
 
 
 @pytest.mark.parametrize("space", ["xyz_yaw", "se3"])
+@pytest.mark.slow
 def test_reorientation_keeps_positions_and_raises_the_minimum(space):
     problem = tradeoff_problem(n_landmarks=1200, voxel_size=0.5)
     off = plan_problem(problem, _opts(space=space, reorient=False))
@@ -121,6 +122,7 @@ def test_reorientation_keeps_positions_and_raises_the_minimum(space):
     assert on.stats["reorient_min_after"] == pytest.approx(on.information_min)
 
 
+@pytest.mark.slow
 def test_reorientation_off_when_length_only_or_table_space():
     problem = tradeoff_problem(n_landmarks=600, voxel_size=0.5)
     r = plan_problem(problem, _opts(information_weight=0.0))

@@ -30,6 +30,7 @@ objective: {information_weight: 1.0, metric: trace}
 """
 
 
+@pytest.mark.slow
 def test_build_field_cli_then_plan_on_the_store(tmp_path, capsys):
     dense_yaml = tmp_path / "dense.yaml"
     dense_yaml.write_text(SMALL % "")
@@ -55,6 +56,7 @@ def test_build_field_cli_then_plan_on_the_store(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_field_path_errors(tmp_path, capsys, monkeypatch):
     y = tmp_path / "s.yaml"
     y.write_text(SMALL % ", path: missing.zarr")

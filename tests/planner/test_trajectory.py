@@ -61,6 +61,7 @@ def _check_gradient(cost, x, term, eps=1e-6, rtol=2e-4):
 
 @pytest.mark.parametrize("term", ["smoothness", "yaw_smoothness", "information", "min_information",
                                   "information_gain"])
+@pytest.mark.slow
 def test_gradients_match_central_differences(room, term):
     cost, x = _cost(room, spec_changes={"information_gain_weight": 50.0})
     if term == "information_gain":
@@ -193,6 +194,7 @@ def _corridor_no_collision_cost(tmp_path):
     return p
 
 
+@pytest.mark.slow
 def test_colliding_result_is_not_solved(tmp_path):
     p = _corridor_no_collision_cost(tmp_path)
     r = optimize_trajectory(p)
@@ -201,6 +203,7 @@ def test_colliding_result_is_not_solved(tmp_path):
     assert json.loads((tmp_path / "out" / "result.json").read_text())["solved"] is False
 
 
+@pytest.mark.slow
 def test_straight_init_is_reproducible():
     a = optimize_trajectory("room", init="straight", max_iterations=10)
     b = optimize_trajectory("room", init="straight", max_iterations=10)
@@ -208,6 +211,7 @@ def test_straight_init_is_reproducible():
     assert a.cost == b.cost
 
 
+@pytest.mark.slow
 def test_optimize_problem_is_the_scenario_free_seam():
     """optimize_trajectory is a thin layer: optimize_problem on the scenario's problem, options
     and RRT* objective gives the same trajectory; the options validate as the YAML does."""
@@ -233,6 +237,7 @@ def test_optimize_problem_is_the_scenario_free_seam():
                          init="maximin")
 
 
+@pytest.mark.slow
 def test_maximin_init_starts_from_the_lattice_path():
     from planner.trajectory.maximin import maximin_path
 
@@ -250,6 +255,7 @@ def test_maximin_init_starts_from_the_lattice_path():
     assert r.information_min >= r.initial_information_min or r.stats["rounds"] == sc.trajectory.max_rounds
 
 
+@pytest.mark.slow
 def test_room_end_to_end_and_save(tmp_path):
     sc = load("room")
     r = optimize_trajectory(sc, seed=1)

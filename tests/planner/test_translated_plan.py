@@ -52,6 +52,7 @@ def _translated_room(tmp_path, perturbation="centred"):
 
 
 @pytest.mark.parametrize("metric", ["position_trace", "trace"])  # the default, and the one the old form broke
+@pytest.mark.slow
 def test_translated_room_plans_the_same_path(tmp_path, metric):
     src, moved, world = _translated_room(tmp_path)
     wm = build_world(load_scenario(moved))
@@ -69,6 +70,7 @@ def test_translated_room_plans_the_same_path(tmp_path, metric):
     assert a.metric == b.metric == metric and os.path.basename(moved) == "room_translated.yaml"
 
 
+@pytest.mark.slow
 def test_global_perturbation_plans_differently_when_translated(tmp_path):
     """The old convention, pinned: the paper's global form sees the shift (its trace carries the
     lever arm from the origin), so the same seed plans another path or reads other values. (With the

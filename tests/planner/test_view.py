@@ -201,6 +201,7 @@ window.addEventListener('load', function () { setTimeout(function () {
 
 
 @pytest.mark.skipif(find_browser() is None, reason="no chromium on PATH (apt-get install chromium; .ci/run installs it)")
+@pytest.mark.slow
 def test_real_browser_renders_without_errors(result_dir, tmp_path):
     from PIL import Image
 
@@ -245,6 +246,7 @@ def test_run_view_without_plotly_is_one_line(monkeypatch, capsys, tmp_path):
     assert err.count("\n") == 1 and ".[view]" in err and not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_worst_case_page_within_budget(result_dir):
     """A scene at every default limit (50,000 triangles, 100,000 landmarks all seen at every
     slider pose, 2,500 field cells, a long path) still gives a page under 20 MB."""
@@ -373,6 +375,7 @@ window.addEventListener('load', function () { setTimeout(function () {
 
 
 @pytest.mark.skipif(find_browser() is None, reason="no chromium on PATH (apt-get install chromium; .ci/run installs it)")
+@pytest.mark.slow
 def test_markup_not_injected_in_browser(markup_dir, tmp_path):
     """The live page's DOM (headless Chromium, --dump-dom): no link, no injected style, no image
     from the user's strings; the title and the legend show them as literal text."""
@@ -450,6 +453,7 @@ def test_malformed_localization_is_one_line(result_dir, tmp_path, capsys, case):
     assert code == 1 and err == f"error: {err[7:].splitlines()[0]}\n" and f"localization: {loc}: {message}" in err
 
 
+@pytest.mark.slow
 def test_localization_file_limits(result_dir, tmp_path, capsys):
     """A localization.json over the size limit, or a FIFO / device in its place, is refused by
     its size or kind before it is read (a subprocess under the hostile-input limits)."""
@@ -531,6 +535,7 @@ def test_stale_localization_not_rendered(planned, result_dir, tmp_path, caplog):
     assert view_data(d, field=False).pose_error is not None
 
 
+@pytest.mark.slow
 def test_scenario_source_must_be_a_regular_file(tmp_path):
     """A FIFO or a device given as the scenario is refused by its kind, not opened (the old
     loader blocked on a FIFO); in a subprocess under the hostile-input limits."""
@@ -559,6 +564,7 @@ def test_default_out_path_of_a_hostile_name():
     assert str(default_out_path(SimpleNamespace(name="room_2.v1", scene="builtin"))) == "view_room_2.v1.html"
 
 
+@pytest.mark.slow
 def test_module_cli_malformed_localization_one_line(result_dir, tmp_path):
     """``python -m planner view DIR`` in its own process: exit 1, one line on stderr naming the file."""
     import subprocess

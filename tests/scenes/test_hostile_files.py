@@ -196,6 +196,7 @@ COLMAP_CASES = ["track_length_2_31", "num_points2D_2_28", "truncated_points3D", 
 
 
 @pytest.mark.parametrize("name", COLMAP_CASES)
+@pytest.mark.slow
 def test_corrupt_colmap_model_is_refused_naming_file_and_record(colmap_results, name):
     cases, out = colmap_results
     d, expected = cases[name]
@@ -276,6 +277,7 @@ SPECIAL_CASES = [f"{k}_{c}" for k in ("fifo", "zero") for c in (
 
 
 @pytest.mark.parametrize("name", SPECIAL_CASES)
+@pytest.mark.slow
 def test_fifo_and_device_are_refused_before_opening(special_results, name):
     paths, out = special_results
     assert out[name] == _special_expected(paths, name)
@@ -495,6 +497,7 @@ def _count_fields(model):
     return out
 
 
+@pytest.mark.slow
 def test_fuzz_mutated_colmap_and_ply_files_load_or_raise_one_line(tmp_path):
     pycolmap.set_random_seed(7)
     o = pycolmap.SyntheticDatasetOptions()

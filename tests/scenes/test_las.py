@@ -127,6 +127,7 @@ def test_corrupt_las_is_one_line_naming_landmarks_file(tmp_path, surface_world, 
     assert expected in msg
 
 
+@pytest.mark.slow
 def test_las_header_declaring_billions_of_points_is_refused_before_reading(tmp_path, surface_world):
     pts, _ = surface_world
     good = tmp_path / "good.las"

@@ -137,6 +137,7 @@ def smoke_map(tmp_path_factory):
     return out, report
 
 
+@pytest.mark.slow
 def test_smoke_pipeline_reconstructs_aligns_and_builds_a_field(smoke_map, tmp_path):
     out, report = smoke_map
     assert json.loads((out / "reconstruction.json").read_text()) == report

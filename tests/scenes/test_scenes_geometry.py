@@ -349,6 +349,7 @@ def _mesh_file_scene(tmp_path):
         ("mesh_file", dict(shape="sphere", radius=0.25, margin=0.05)),
     ],
 )
+@pytest.mark.slow
 def test_is_valid_many_equals_is_valid_on_10000_poses(tmp_path, scene, robot):
     if scene == "mesh_file":
         g, _ = _mesh_file_scene(tmp_path)
