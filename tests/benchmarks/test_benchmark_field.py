@@ -60,6 +60,7 @@ def test_quick_mode_runs_and_writes(quick):
     assert res["settings"]["seed"] == mod.SETTINGS_FULL["seed"]
 
 
+@pytest.mark.slow
 def test_quick_mode_numbers_are_sane(quick):
     _, _, res, _, _ = quick
     t1 = res["table1"]
@@ -104,6 +105,7 @@ def test_quick_mode_numbers_are_sane(quick):
         assert isinstance(t["pass"], bool) and t["op"] in ("<=", ">=")
 
 
+@pytest.mark.slow
 def test_benchmark_times_a_correct_computation(quick):
     """The guard: field and point cloud (same smooth model) agree at voxel centers."""
     _, _, res, _, _ = quick
