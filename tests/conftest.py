@@ -33,11 +33,13 @@ def pytest_sessionfinish(session, exitstatus):
 
 #: Slow tests (see the ``slow`` marker in pyproject.toml) in modules whose own files do not carry
 #: the marker: marked here at collection, by node id without the parameters.
-SLOW_ELSEWHERE = frozenset({
-    "tests/benchmarks/test_benchmark_localizer.py::test_localizer_quick",
-    "tests/field/test_occlusion_build.py::test_blocks_bounded_by_pair_limit",
-    "tests/field/test_occlusion_build.py::test_build_field_with_occlusion_option",
-})
+SLOW_ELSEWHERE = frozenset(
+    {
+        "tests/benchmarks/test_benchmark_localizer.py::test_localizer_quick",
+        "tests/field/test_occlusion_build.py::test_blocks_bounded_by_pair_limit",
+        "tests/field/test_occlusion_build.py::test_build_field_with_occlusion_option",
+    }
+)
 
 
 def pytest_collection_modifyitems(config, items):
