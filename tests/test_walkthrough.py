@@ -37,6 +37,7 @@ def test_page_has_the_steps():
     assert "camera_centres: camera_centres.txt" in blocks()[2][1]
 
 
+@pytest.mark.slow
 def test_walkthrough_runs_end_to_end(tmp_path):
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")

@@ -55,6 +55,7 @@ def test_tiled_occluded_equals_dense_occluded_bitwise(tmp_path, kernel, vis, blo
     assert changed[:, :3].any() and changed[:, 3:].any()  # and of the block face y = 0 across the wall
 
 
+@pytest.mark.slow
 def test_dask_workers_rebuild_the_scene_and_give_the_same_field(tmp_path):
     """On a local cluster of two worker processes the occluder travels as the mesh and each worker
     casts its own rays: the store is the dense occluded field, bit for bit."""

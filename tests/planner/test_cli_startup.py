@@ -113,6 +113,7 @@ def _one_kernel(cache_dir):
                           env=_env(NUMBA_CACHE_DIR=str(cache_dir)), timeout=300)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_compile_notice_before_a_cold_compile_only(tmp_path):
     from field._numba_cache import COLD_COMPILE_RECORD, COMPILE_NOTICE_LOGGER
     from planner.cli import COMPILE_NOTICE_LOGGER as CLI_LOGGER

@@ -191,6 +191,7 @@ def test_bad_align_keys(tmp_path, mutate, match):
         _load(tmp_path, d)
 
 
+@pytest.mark.slow
 def test_bad_centre_files_name_the_key_and_line(tmp_path):
     base = _unaligned()
     n = base.image_names
