@@ -38,6 +38,7 @@ Messages name the folder and file, never file contents.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -56,6 +57,7 @@ __all__ = [
     "load_colmap",
     "read_colmap",
     "check_similarity",
+    "quiet_colmap_logs",
     "read_camera_centres",
     "align_model",
     "apply_similarity",
@@ -153,6 +155,21 @@ def _require_pycolmap():
             f"pip install -e '.[{COLMAP_EXTRA}]' (or pip install pycolmap)"
         ) from None
     return pycolmap
+
+
+@contextlib.contextmanager
+def quiet_colmap_logs():
+    """COLMAP's (glog's) INFO lines off while the block runs, unless ``scenes`` logs at DEBUG:
+    feature extraction, matching and incremental mapping print hundreds of them to stderr.
+    Warnings and errors still print; the previous level comes back afterwards."""
+    pycolmap = _require_pycolmap()
+    level = pycolmap.logging.minloglevel
+    if not log.isEnabledFor(logging.DEBUG):
+        pycolmap.logging.minloglevel = max(level, 1)  # glog: 0 INFO, 1 WARNING
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = level
 
 
 def check_similarity(transform, name="transform"):

@@ -194,6 +194,8 @@ def reconstruct_images(images, K, work_dir, options):
     """
     from PIL import Image
 
+    from .colmap import quiet_colmap_logs
+
     pycolmap = _require_pycolmap()
     pycolmap.set_random_seed(int(options.seed))
     image_dir = os.path.join(work_dir, "images")
@@ -211,16 +213,17 @@ def reconstruct_images(images, K, work_dir, options):
     ext = pycolmap.FeatureExtractionOptions()
     ext.num_threads = int(options.threads)
     ext.sift.max_num_features = int(options.max_features)
-    t0 = time.perf_counter()
-    pycolmap.extract_features(db, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=ext, device=pycolmap.Device.cpu)  # fmt: skip
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = int(options.threads)
     match.use_gpu = False
-    if options.matcher == "exhaustive":
-        pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
-    else:
-        pycolmap.match_sequential(db, matching_options=match, device=pycolmap.Device.cpu)
+    t0 = time.perf_counter()
+    with quiet_colmap_logs():
+        pycolmap.extract_features(db, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+                                  reader_options=reader, extraction_options=ext, device=pycolmap.Device.cpu)  # fmt: skip
+        if options.matcher == "exhaustive":
+            pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
+        else:
+            pycolmap.match_sequential(db, matching_options=match, device=pycolmap.Device.cpu)
     t1 = time.perf_counter()
     mapper = pycolmap.IncrementalPipelineOptions()
     mapper.ba_refine_focal_length = False
@@ -232,7 +235,8 @@ def reconstruct_images(images, K, work_dir, options):
     mapper.mapper.abs_pose_min_num_inliers = max(10, options.init_min_inliers() // 2)
     sparse = os.path.join(work_dir, "mapper")
     os.makedirs(sparse, exist_ok=True)
-    maps = pycolmap.incremental_mapping(db, image_dir, sparse, mapper)
+    with quiet_colmap_logs():
+        maps = pycolmap.incremental_mapping(db, image_dir, sparse, mapper)
     t2 = time.perf_counter()
     log.info("pycolmap: features + matching %.1f s, mapping %.1f s, %d models", t1 - t0, t2 - t1, len(maps))
     best = max(maps.values(), key=lambda r: r.num_reg_images(), default=None)

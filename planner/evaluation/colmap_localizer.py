@@ -304,6 +304,7 @@ class ColmapLocalizer:
         except ImportError:
             raise ImportError("--localizer colmap needs pycolmap, an optional dependency: pip install -e "
                               "'.[colmap]' (or pip install pycolmap)") from None
+        from scenes.colmap import quiet_colmap_logs
         from scenes.feature_map import FeatureMap
         from scenes.render import Intrinsics, Renderer
 
@@ -318,12 +319,8 @@ class ColmapLocalizer:
         ext = pycolmap.FeatureExtractionOptions()
         ext.num_threads = 1
         ext.sift.max_num_features = int(self.options.max_features)
-        level = pycolmap.logging.minloglevel
-        pycolmap.logging.minloglevel = max(level, 1)  # not glog's "Creating SIFT CPU feature extractor" line
-        try:
+        with quiet_colmap_logs():  # not glog's "Creating SIFT CPU feature extractor" line
             self.extractor = pycolmap.FeatureExtractor.create(ext, device=pycolmap.Device.cpu)
-        finally:
-            pycolmap.logging.minloglevel = level
         est = pycolmap.AbsolutePoseEstimationOptions()
         est.ransac.max_error = float(self.options.ransac_max_error)
         est.ransac.random_seed = int(self.options.seed)

@@ -315,3 +315,29 @@ def test_las_needs_laspy_or_reads(tmp_path):
 def test_colmap_error_is_a_value_error():
     e = ColmapError("path", "x")
     assert isinstance(e, ValueError) and e.key == "path" and str(e) == "path: x"
+
+
+def test_quiet_colmap_logs_hides_glog_info_and_restores_the_level(capfd, caplog):
+    """COLMAP's INFO lines (written by glog to the process's stderr) are off inside the block,
+    its warnings stay, the previous level comes back; with scenes at DEBUG they stay on."""
+    import logging
+
+    pycolmap = pytest.importorskip("pycolmap")
+    from scenes.colmap import quiet_colmap_logs
+
+    saved = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = 0  # glog's default: INFO lines printed (the reason for the context)
+    try:
+        with quiet_colmap_logs():
+            assert pycolmap.logging.minloglevel == 1
+            pycolmap.logging.info("probe-info-inside")
+            pycolmap.logging.warning("probe-warning-inside")
+        assert pycolmap.logging.minloglevel == 0
+        pycolmap.logging.info("probe-info-after")
+        with caplog.at_level(logging.DEBUG, logger="scenes.colmap"), quiet_colmap_logs():
+            pycolmap.logging.info("probe-info-debug")
+    finally:
+        pycolmap.logging.minloglevel = saved
+    err = capfd.readouterr().err
+    assert "probe-info-inside" not in err and "probe-warning-inside" in err
+    assert "probe-info-after" in err and "probe-info-debug" in err
