@@ -100,6 +100,21 @@ def _vector(path, value, n):
     return tuple(number(f"{path}[{i}]", v) for i, v in enumerate(value))
 
 
+def _resolved_path(path, value, base_dir, folder):
+    """The absolute path of an existing file (``folder``: folder) named by ``value``, relative to
+    ``base_dir``; ``ScenarioError`` naming ``path`` otherwise."""
+    what = "folder" if folder else "file"
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(path, f"expected a {what} path string, got {type_name(value)} {value!r}")
+    p = os.path.expanduser(value)
+    if not os.path.isabs(p):
+        p = os.path.join(base_dir, p)
+    p = os.path.normpath(os.path.abspath(p))
+    if not (os.path.isdir(p) if folder else os.path.isfile(p)):
+        raise ScenarioError(path, f"{what} not found: {value!r} (resolved to {p})")
+    return p
+
+
 def _parse_value(path, value, m, base_dir):
     kind = m["kind"]
     if value is None:
@@ -141,26 +156,8 @@ def _parse_value(path, value, m, base_dir):
             raise ScenarioError(path, f"expected a 3x4 or 4x4 list of lists, got {type_name(value)} {value!r}")
         rows = tuple(_vector(f"{path}[{i}]", row, 4) for i, row in enumerate(value))
         return rows if len(rows) == 4 else rows + ((0.0, 0.0, 0.0, 1.0),)
-    if kind == "path":
-        if not isinstance(value, str) or not value:
-            raise ScenarioError(path, f"expected a file path string, got {type_name(value)} {value!r}")
-        p = os.path.expanduser(value)
-        if not os.path.isabs(p):
-            p = os.path.join(base_dir, p)
-        p = os.path.normpath(os.path.abspath(p))
-        if not os.path.isfile(p):
-            raise ScenarioError(path, f"file not found: {value!r} (resolved to {p})")
-        return p
-    if kind == "dir":
-        if not isinstance(value, str) or not value:
-            raise ScenarioError(path, f"expected a folder path string, got {type_name(value)} {value!r}")
-        p = os.path.expanduser(value)
-        if not os.path.isabs(p):
-            p = os.path.join(base_dir, p)
-        p = os.path.normpath(os.path.abspath(p))
-        if not os.path.isdir(p):
-            raise ScenarioError(path, f"folder not found: {value!r} (resolved to {p})")
-        return p
+    if kind in ("path", "dir"):
+        return _resolved_path(path, value, base_dir, kind == "dir")
     if kind == "mapping":
         if not isinstance(value, dict):
             raise ScenarioError(path, f"expected a mapping, got {type_name(value)} {value!r}")
@@ -194,7 +191,7 @@ def _parse_value(path, value, m, base_dir):
 
 #: Kinds :func:`check_value` accepts from Python callers (no file paths: those are resolved by
 #: the YAML loader against the scenario's folder).
-_PYTHON_KINDS = ("str", "int", "float", "bool", "vec3", "vec4", "mat4", "mapping", "boxes")
+_PYTHON_KINDS = ("str", "int", "float", "bool", "vec3", "vec4", "mat4", "mat34", "mapping", "boxes")
 
 
 def check_value(path, value, m):
