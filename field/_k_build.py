@@ -201,6 +201,73 @@ def copy_mask_runs(runs, r0, r1, ranges):
     return r1 - r0
 
 
+@njit(cache=True, fastmath=FASTMATH)
+def accumulate_trace_quadratic_voxel(kernel, v, centers, px_a, py_a, pz_a, lm_pp, sign, inv_sigma2, wkind, rmin2,
+                                     rmax2, bstart, bdims, borigin, bcell, reach, nrm, cull, run_start, runs, masked):
+    """Voxel ``v`` of :func:`accumulate_trace_quadratic` (``px_a, py_a, pz_a``: the landmarks'
+    coordinate rows): the loop body of the parallel kernel as a kernel of its own (numba's parfor
+    passes on it inline took most of that kernel's compile time)."""
+    ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
+    tx = centers[v, 0]
+    ty = centers[v, 1]
+    tz = centers[v, 2]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    s6 = 0.0
+    s7 = 0.0
+    s8 = 0.0
+    s9 = 0.0
+    if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
+        n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
+    else:
+        n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
+    for rr in range(n_ranges):
+        for i in range(ranges[rr, 0], ranges[rr, 1]):
+            px = px_a[i]
+            py = py_a[i]
+            pz = pz_a[i]
+            dx = px - tx
+            dy = py - ty
+            dz = pz - tz
+            n2 = dx * dx + dy * dy + dz * dz
+            ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= MIN_D2)
+            if cull:  # loop-invariant: LLVM unswitches the loop, no cost without normals
+                ok = ok & (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0)
+            n2s = n2 if ok else 1.0
+            inv_n2 = 1.0 / n2s
+            dp = dx * px + dy * py + dz * pz
+            w = trace_weight(wkind, inv_n2, lm_pp[i], dp) * inv_sigma2
+            w = w if ok else 0.0
+            inv_n = math.sqrt(inv_n2)
+            wx = w * dx * inv_n
+            wy = w * dy * inv_n
+            wz = w * dz * inv_n
+            s0 += w
+            s1 += wx
+            s2 += wy
+            s3 += wz
+            s4 += wx * dx * inv_n
+            s5 += wx * dy * inv_n
+            s6 += wx * dz * inv_n
+            s7 += wy * dy * inv_n
+            s8 += wy * dz * inv_n
+            s9 += wz * dz * inv_n
+    kernel[v, 0] += sign * s0
+    kernel[v, 1] += sign * s1
+    kernel[v, 2] += sign * s2
+    kernel[v, 3] += sign * s3
+    kernel[v, 4] += sign * s4
+    kernel[v, 5] += sign * s5
+    kernel[v, 6] += sign * s6
+    kernel[v, 7] += sign * s7
+    kernel[v, 8] += sign * s8
+    kernel[v, 9] += sign * s9
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wkind, rmin2, rmax2, bstart, bdims,
                                borigin, bcell, reach, nrm, cull, run_start,
@@ -223,65 +290,9 @@ def accumulate_trace_quadratic(kernel, centers, lm, lm_pp, sign, inv_sigma2, wki
     py_a = lm[1]
     pz_a = lm[2]
     for v in prange(V):
-        ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
-        tx = centers[v, 0]
-        ty = centers[v, 1]
-        tz = centers[v, 2]
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        s3 = 0.0
-        s4 = 0.0
-        s5 = 0.0
-        s6 = 0.0
-        s7 = 0.0
-        s8 = 0.0
-        s9 = 0.0
-        if masked:  # the occlusion mask's runs of this voxel (bucket ranges minus hidden landmarks)
-            n_ranges = copy_mask_runs(runs, run_start[v], run_start[v + 1], ranges)
-        else:
-            n_ranges = voxel_landmark_ranges(tx, ty, tz, bstart, bdims, borigin, bcell, reach, rmax2, ranges)
-        for rr in range(n_ranges):
-            for i in range(ranges[rr, 0], ranges[rr, 1]):
-                px = px_a[i]
-                py = py_a[i]
-                pz = pz_a[i]
-                dx = px - tx
-                dy = py - ty
-                dz = pz - tz
-                n2 = dx * dx + dy * dy + dz * dz
-                ok = (n2 >= rmin2) & (n2 <= rmax2) & (n2 >= MIN_D2)
-                if cull:  # loop-invariant: LLVM unswitches the loop, no cost without normals
-                    ok = ok & (nrm[0, i] * dx + nrm[1, i] * dy + nrm[2, i] * dz < 0.0)
-                n2s = n2 if ok else 1.0
-                inv_n2 = 1.0 / n2s
-                dp = dx * px + dy * py + dz * pz
-                w = trace_weight(wkind, inv_n2, lm_pp[i], dp) * inv_sigma2
-                w = w if ok else 0.0
-                inv_n = math.sqrt(inv_n2)
-                wx = w * dx * inv_n
-                wy = w * dy * inv_n
-                wz = w * dz * inv_n
-                s0 += w
-                s1 += wx
-                s2 += wy
-                s3 += wz
-                s4 += wx * dx * inv_n
-                s5 += wx * dy * inv_n
-                s6 += wx * dz * inv_n
-                s7 += wy * dy * inv_n
-                s8 += wy * dz * inv_n
-                s9 += wz * dz * inv_n
-        kernel[v, 0] += sign * s0
-        kernel[v, 1] += sign * s1
-        kernel[v, 2] += sign * s2
-        kernel[v, 3] += sign * s3
-        kernel[v, 4] += sign * s4
-        kernel[v, 5] += sign * s5
-        kernel[v, 6] += sign * s6
-        kernel[v, 7] += sign * s7
-        kernel[v, 8] += sign * s8
-        kernel[v, 9] += sign * s9
+        accumulate_trace_quadratic_voxel(kernel, v, centers, px_a, py_a, pz_a, lm_pp, sign, inv_sigma2, wkind, rmin2,
+                                         rmax2, bstart, bdims, borigin, bcell, reach, nrm, cull, run_start, runs,
+                                         masked)  # fmt: skip
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)

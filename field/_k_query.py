@@ -139,10 +139,12 @@ def _trace_quadratic_point(kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a
     return a0 * k0 + a1 * lin + a2 * quad
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out):
-    """Trace query specialised for the quadratic basis (no scratch arrays). kernel : (V, 10)."""
-    N = positions.shape[0]
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def query_trace_quadratic_range(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out, j0, j1):
+    """Poses ``j0 <= jq < j1`` of :func:`query_trace_quadratic` (pose ``order[jq]`` when an order
+    is given): one chunk, the loop body of the parallel kernel and of its serial twin, compiled
+    once for both (a parallel kernel with the body inline compiled it twice, and slowly: numba's
+    parfor passes scale with the loop body). ``numpy`` error model: no division check in the loop."""
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
@@ -153,16 +155,25 @@ def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations
     lx = lower[0]
     ly = lower[1]
     lz = lower[2]
-    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
     has_order = order.shape[0] > 0
+    for jq in range(j0, j1):
+        q = order[jq] if has_order else jq
+        out[q] = _trace_quadratic_point(
+            kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a2,
+            positions[q, 0], positions[q, 1], positions[q, 2],
+            rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], trilinear,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out):
+    """Trace query specialised for the quadratic basis (no scratch arrays). kernel : (V, 10).
+    Chunks of :data:`QUERY_CHUNK` poses in parallel (:func:`query_trace_quadratic_range` each)."""
+    N = positions.shape[0]
+    n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
     for ch in prange(n_chunks):
-        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
-            q = order[jq] if has_order else jq
-            out[q] = _trace_quadratic_point(
-                kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a2,
-                positions[q, 0], positions[q, 1], positions[q, 2],
-                rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], trilinear,
-            )  # fmt: skip
+        query_trace_quadratic_range(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out,
+                                    ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK))  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -379,6 +390,57 @@ def spec_basis(spec, o):
             spec[p1 : p1 + int(spec[o + SPEC_K])])  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def _points_grid(spec, o):
+    """``(K, lower (3,) view, vs, nx, ny, nz, trilinear, params view)`` of the kernel spec ``spec[o:]``."""
+    return (int(spec[o + SPEC_K]), spec[o + SPEC_LX : o + SPEC_LX + 3], spec[o + SPEC_VS], int(spec[o + SPEC_NX]),
+            int(spec[o + SPEC_NX + 1]), int(spec[o + SPEC_NX + 2]), spec[o + SPEC_TRI] != 0.0,
+            spec[o + SPEC_PARAMS :])  # fmt: skip
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def points_trace_quadratic(data, spec, o, P, Z, n, out):
+    """:func:`points_metric` of a ``POINT_TRACE_QUADRATIC`` spec (the same arguments): a kernel
+    of its own, so that a fused caller that knows the mode compiles only this path."""
+    _k, lower, vs, nx, ny, nz, tri, params = _points_grid(spec, o)
+    inv_vs = 1.0 / vs
+    for i in range(n):
+        out[i] = _trace_quadratic_point(
+            data, lower[0], lower[1], lower[2], vs, inv_vs, nx, ny, nz, params[0], params[1], params[2],
+            P[i, 0], P[i, 1], P[i, 2], Z[i, 0], Z[i, 1], Z[i, 2], tri,
+        )  # fmt: skip
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def points_trace(data, spec, o, P, Z, n, out):
+    """:func:`points_metric` of a ``POINT_TRACE`` spec (any basis; the same arguments)."""
+    K, lower, vs, nx, ny, nz, tri, params = _points_grid(spec, o)
+    kind = int(spec[o + SPEC_KIND])
+    L = int(spec[o + SPEC_L])
+    c = np.empty(K)
+    for i in range(n):
+        query_coeffs(kind, L, params, Z[i, 0], Z[i, 1], Z[i, 2], c)
+        out[i] = _trace_point(data, lower, vs, nx, ny, nz, K, c, P[i, 0], P[i, 1], P[i, 2], tri)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def points_info(data, spec, o, P, Z, n, out):
+    """:func:`points_metric` of a ``POINT_INFO`` spec (the spec's metric of the interpolated
+    information; the same arguments)."""
+    K, lower, vs, nx, ny, nz, tri, params = _points_grid(spec, o)
+    kind = int(spec[o + SPEC_KIND])
+    L = int(spec[o + SPEC_L])
+    metric = int(spec[o + SPEC_METRIC])
+    c = np.empty(K)
+    tmp = np.empty(K * 21)
+    packed = np.empty(21)
+    A = np.empty((6, 6))
+    for i in range(n):
+        query_coeffs(kind, L, params, Z[i, 0], Z[i, 1], Z[i, 2], c)
+        _contract_info_point(data, lower, vs, (nx, ny, nz), K, c, P[i, 0], P[i, 1], P[i, 2], tri, tmp, packed)
+        out[i] = packed_metric_into(packed, metric, A)
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def points_metric(data, spec, o, P, Z, n, out):
     """Metric of the field at the poses ``P[i]`` (position, m) / ``Z[i]`` (optical axis),
@@ -388,37 +450,17 @@ def points_metric(data, spec, o, P, Z, n, out):
     Positions are clamped into the grid (the ``outside="clip"`` semantics). The arithmetic of
     the batched query kernels (tested equal); serial, with the mode switch outside the pose
     loop, for fused callers such as the planner's one-call edge costs.
+
+    The switch runs :func:`points_trace_quadratic`, :func:`points_trace` or :func:`points_info`;
+    compiling it compiles all three (and every metric). A caller that knows the mode when it
+    picks its kernel calls the one it needs instead (the planner's edge costs,
+    ``planner.sampling._kernels.edge_cost_kernel``): compiling that one compiles only its path.
     """
     mode = int(spec[o + SPEC_MODE])
-    K = int(spec[o + SPEC_K])
-    lower = spec[o + SPEC_LX : o + SPEC_LX + 3]
-    vs = spec[o + SPEC_VS]
-    nx = int(spec[o + SPEC_NX])
-    ny = int(spec[o + SPEC_NX + 1])
-    nz = int(spec[o + SPEC_NX + 2])
-    tri = spec[o + SPEC_TRI] != 0.0
-    params = spec[o + SPEC_PARAMS :]
     if mode == POINT_TRACE_QUADRATIC:
-        inv_vs = 1.0 / vs
-        for i in range(n):
-            out[i] = _trace_quadratic_point(
-                data, lower[0], lower[1], lower[2], vs, inv_vs, nx, ny, nz, params[0], params[1], params[2],
-                P[i, 0], P[i, 1], P[i, 2], Z[i, 0], Z[i, 1], Z[i, 2], tri,
-            )  # fmt: skip
-        return
-    kind = int(spec[o + SPEC_KIND])
-    L = int(spec[o + SPEC_L])
-    c = np.empty(K)
-    if mode == POINT_TRACE:
-        for i in range(n):
-            query_coeffs(kind, L, params, Z[i, 0], Z[i, 1], Z[i, 2], c)
-            out[i] = _trace_point(data, lower, vs, nx, ny, nz, K, c, P[i, 0], P[i, 1], P[i, 2], tri)
-        return
-    metric = int(spec[o + SPEC_METRIC])
-    tmp = np.empty(K * 21)
-    packed = np.empty(21)
-    A = np.empty((6, 6))
-    for i in range(n):
-        query_coeffs(kind, L, params, Z[i, 0], Z[i, 1], Z[i, 2], c)
-        _contract_info_point(data, lower, vs, (nx, ny, nz), K, c, P[i, 0], P[i, 1], P[i, 2], tri, tmp, packed)
-        out[i] = packed_metric_into(packed, metric, A)
+        points_trace_quadratic(data, spec, o, P, Z, n, out)
+    elif mode == POINT_TRACE:
+        points_trace(data, spec, o, P, Z, n, out)
+    else:
+        points_info(data, spec, o, P, Z, n, out)
+

@@ -37,6 +37,8 @@ different packages are safe under :mod:`field._numba_cache`'s policy, which ``im
 sets up before any kernel is compiled):
 
 - :func:`points_metric`: the field's metric at ``n`` poses (the batched queries' arithmetic);
+  :func:`points_trace_quadratic`, :func:`points_trace`, :func:`points_info` the same for one
+  mode each (a caller that knows the mode compiles only its path);
 - :func:`gradient_pose` with :func:`gradient_scratch`: metric and analytic pose gradient at one
   pose (the arithmetic of :func:`field.field_gradient`); :func:`scalar_corner_sums` its scalar
   path's trilinear sums;
@@ -70,7 +72,10 @@ from ._k_query import (
     SPEC_TRI,
     SPEC_UX,
     SPEC_VS,
+    points_info,
     points_metric,
+    points_trace,
+    points_trace_quadratic,
     spec_basis,
     spec_grid,
     trilinear_axis,
@@ -82,6 +87,7 @@ __all__ = [
     "SPEC_MODE", "SPEC_KIND", "SPEC_L", "SPEC_K", "SPEC_J", "SPEC_LX", "SPEC_UX", "SPEC_VS", "SPEC_NX", "SPEC_TRI",
     "SPEC_METRIC", "SPEC_NPARAMS", "SPEC_PARAMS", "spec_grid", "spec_basis",
     "POINT_TRACE_QUADRATIC", "POINT_TRACE", "POINT_INFO", "points_metric",
+    "points_trace_quadratic", "points_trace", "points_info",
     "gradient_pose", "gradient_scratch", "scalar_corner_sums", "trilinear_axis", "axis_weights", "corner_weight",
     "FASTMATH",
 ]  # fmt: skip

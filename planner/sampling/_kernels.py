@@ -11,10 +11,21 @@ import math
 import numpy as np
 from numba import njit
 
-from field.kernel_api import points_metric, trilinear_axis
+from field.kernel_api import (
+    POINT_INFO,
+    POINT_TRACE,
+    POINT_TRACE_QUADRATIC,
+    SPEC_MODE,
+    points_info,
+    points_metric,
+    points_trace,
+    points_trace_quadratic,
+    trilinear_axis,
+)
 
 __all__ = ["edge_poses_se3", "edge_poses_yaw", "table_yaw", "edge_poses_table_yaw", "table_axis",
-           "look_at_rows", "edge_poses_table_axis", "threshold_cost", "edge_cost_yaw", "edge_cost_se3"]
+           "look_at_rows", "edge_poses_table_axis", "threshold_cost", "edge_cost_yaw", "edge_cost_se3",
+           "edge_cost_kernel"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -301,11 +312,9 @@ def _segments(length, angle, cfg):
 
 
 @njit(cache=True, inline="always")
-def _integrate(P, Z, n, length, cost, cfg, data):
-    """Field metric at the ``n + 1`` sampled poses, shaped, trapezoid over the edge; the
-    weighted, scaled edge cost."""
-    m = np.empty(n + 1)
-    points_metric(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+def _integrate(m, n, length, cost, cfg):
+    """The field metric ``m (n + 1,)`` at the sampled poses (overwritten), shaped, trapezoid
+    over the edge; the weighted, scaled edge cost."""
     total = 0.0
     for i in range(n + 1):
         m[i] = _shaped(m[i], cfg)
@@ -324,75 +333,128 @@ def _translation(a, b):
     return dx, dy, dz, math.hypot(math.hypot(dx, dy), dz)
 
 
-@njit(cache=True, fastmath=_FM)
-def edge_cost_yaw(a, b, cfg, data):
-    """Cost of the xyz+yaw motion ``a -> b`` (coords tuples ``(x, y, z, yaw)``), divided by
-    ``cfg[CFG_COST_SCALE]``: :meth:`planner.sampling.objective.EdgeEvaluator.edge_cost` in one call.
+#: ``mode`` of :func:`_edge_cost_kernels` for the kernels that read the metric's mode from the spec.
+MODE_ANY = -1
 
-    The ``n + 1`` poses of :func:`edge_poses_yaw` (the yaw's cosine and sine by the rotation
-    recurrence, equal to rounding), the field metric at each
-    (:func:`field.kernel_api.points_metric`), the shaping, and the trapezoid rule.
+
+def _edge_cost_kernels(mode):
+    """``(edge_cost_yaw, edge_cost_se3)`` whose field metric is the ``points_*`` kernel of
+    ``mode`` (``field.kernel_api.POINT_*``, a compile-time constant: numba prunes the other
+    branches of the metric's switch before typing, so a kernel compiles only its mode's path), or
+    :func:`field.kernel_api.points_metric` (the mode read from the spec) for :data:`MODE_ANY`.
+
+    The kernels are closures over the integer ``mode`` only (numba's cache keys a closure on its
+    cell contents: one cache entry per mode; a jitted function in a cell would be pickled with
+    a per-process id and never hit the cache, so the kernels they call are module globals).
     """
-    dx, dy, dz, length = _translation(a, b)
-    cost = cfg[CFG_LW] * length
-    if cfg[CFG_IW] == 0.0 or length == 0.0:
-        return cost / cfg[CFG_COST_SCALE]
-    d = _wrap(b[3] - a[3])
-    n = _segments(length, abs(d), cfg)
-    bx, by, bz = cfg[CFG_AXIS], cfg[CFG_AXIS + 1], cfg[CFG_AXIS + 2]
-    cy = math.cos(a[3])
-    sy = math.sin(a[3])
-    c_step = math.cos(d / n)
-    s_step = math.sin(d / n)
-    P = np.empty((n + 1, 3))
-    Z = np.empty((n + 1, 3))
-    for i in range(n + 1):
-        t = i / n
-        P[i, 0] = a[0] + t * dx
-        P[i, 1] = a[1] + t * dy
-        P[i, 2] = a[2] + t * dz
-        Z[i, 0] = cy * bx - sy * by
-        Z[i, 1] = sy * bx + cy * by
-        Z[i, 2] = bz
-        cy, sy = cy * c_step - sy * s_step, sy * c_step + cy * s_step
-    return _integrate(P, Z, n, length, cost, cfg, data)
+
+    @njit(cache=True, fastmath=_FM)
+    def edge_cost_yaw(a, b, cfg, data):
+        """Cost of the xyz+yaw motion ``a -> b`` (coords tuples ``(x, y, z, yaw)``), divided by
+        ``cfg[CFG_COST_SCALE]``: :meth:`planner.sampling.objective.EdgeEvaluator.edge_cost` in one call.
+
+        The ``n + 1`` poses of :func:`edge_poses_yaw` (the yaw's cosine and sine by the rotation
+        recurrence, equal to rounding), the field metric at each
+        (:func:`field.kernel_api.points_metric`), the shaping, and the trapezoid rule.
+        """
+        dx, dy, dz, length = _translation(a, b)
+        cost = cfg[CFG_LW] * length
+        if cfg[CFG_IW] == 0.0 or length == 0.0:
+            return cost / cfg[CFG_COST_SCALE]
+        d = _wrap(b[3] - a[3])
+        n = _segments(length, abs(d), cfg)
+        bx, by, bz = cfg[CFG_AXIS], cfg[CFG_AXIS + 1], cfg[CFG_AXIS + 2]
+        cy = math.cos(a[3])
+        sy = math.sin(a[3])
+        c_step = math.cos(d / n)
+        s_step = math.sin(d / n)
+        P = np.empty((n + 1, 3))
+        Z = np.empty((n + 1, 3))
+        for i in range(n + 1):
+            t = i / n
+            P[i, 0] = a[0] + t * dx
+            P[i, 1] = a[1] + t * dy
+            P[i, 2] = a[2] + t * dz
+            Z[i, 0] = cy * bx - sy * by
+            Z[i, 1] = sy * bx + cy * by
+            Z[i, 2] = bz
+            cy, sy = cy * c_step - sy * s_step, sy * c_step + cy * s_step
+        m = np.empty(n + 1)
+        if mode == POINT_TRACE_QUADRATIC:  # mode: a constant, numba prunes the other branches
+            points_trace_quadratic(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        elif mode == POINT_TRACE:
+            points_trace(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        elif mode == POINT_INFO:
+            points_info(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        else:
+            points_metric(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        return _integrate(m, n, length, cost, cfg)
+
+    @njit(cache=True, fastmath=_FM)
+    def edge_cost_se3(a, b, cfg, data):
+        """Cost of the SE(3) motion ``a -> b`` (coords tuples ``x y z qx qy qz qw``), divided by
+        ``cfg[CFG_COST_SCALE]``: the poses of :func:`edge_poses_se3` (shortest-arc slerp), the
+        field metric at each, the shaping, and the trapezoid rule, in one call."""
+        dx, dy, dz, length = _translation(a, b)
+        cost = cfg[CFG_LW] * length
+        if cfg[CFG_IW] == 0.0 or length == 0.0:
+            return cost / cfg[CFG_COST_SCALE]
+        qa0, qa1, qa2, qa3 = a[3], a[4], a[5], a[6]
+        qb0, qb1, qb2, qb3 = b[3], b[4], b[5], b[6]
+        d = qa0 * qb0 + qa1 * qb1 + qa2 * qb2 + qa3 * qb3
+        n = _segments(length, 2.0 * math.acos(min(abs(d), 1.0)), cfg)
+        if d < 0.0:
+            qb0, qb1, qb2, qb3 = -qb0, -qb1, -qb2, -qb3
+            d = -d
+        d = min(max(d, 0.0), 1.0)
+        theta = math.acos(d)
+        s = math.sin(theta)
+        bx, by, bz = cfg[CFG_AXIS], cfg[CFG_AXIS + 1], cfg[CFG_AXIS + 2]
+        P = np.empty((n + 1, 3))
+        Z = np.empty((n + 1, 3))
+        for i in range(n + 1):
+            t = i / n
+            wa, wb = _slerp_weights(t, theta, s)
+            x = wa * qa0 + wb * qb0
+            y = wa * qa1 + wb * qb1
+            z = wa * qa2 + wb * qb2
+            w = wa * qa3 + wb * qb3
+            nrm2 = x * x + y * y + z * z + w * w
+            P[i, 0] = a[0] + t * dx
+            P[i, 1] = a[1] + t * dy
+            P[i, 2] = a[2] + t * dz
+            # optical axis R_world_body @ R_body_cam[:, 2] (the unnormalized quaternion's rotation / |q|^2)
+            Z[i, 0] = ((nrm2 - 2 * (y * y + z * z)) * bx + 2 * (x * y - w * z) * by + 2 * (x * z + w * y) * bz) / nrm2
+            Z[i, 1] = (2 * (x * y + w * z) * bx + (nrm2 - 2 * (x * x + z * z)) * by + 2 * (y * z - w * x) * bz) / nrm2
+            Z[i, 2] = (2 * (x * z - w * y) * bx + 2 * (y * z + w * x) * by + (nrm2 - 2 * (x * x + y * y)) * bz) / nrm2
+        m = np.empty(n + 1)
+        if mode == POINT_TRACE_QUADRATIC:  # mode: a constant, numba prunes the other branches
+            points_trace_quadratic(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        elif mode == POINT_TRACE:
+            points_trace(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        elif mode == POINT_INFO:
+            points_info(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        else:
+            points_metric(data, cfg, CFG_SIZE, P, Z, n + 1, m)
+        return _integrate(m, n, length, cost, cfg)
+
+    return edge_cost_yaw, edge_cost_se3
 
 
-@njit(cache=True, fastmath=_FM)
-def edge_cost_se3(a, b, cfg, data):
-    """Cost of the SE(3) motion ``a -> b`` (coords tuples ``x y z qx qy qz qw``), divided by
-    ``cfg[CFG_COST_SCALE]``: the poses of :func:`edge_poses_se3` (shortest-arc slerp), the
-    field metric at each, the shaping, and the trapezoid rule, in one call."""
-    dx, dy, dz, length = _translation(a, b)
-    cost = cfg[CFG_LW] * length
-    if cfg[CFG_IW] == 0.0 or length == 0.0:
-        return cost / cfg[CFG_COST_SCALE]
-    qa0, qa1, qa2, qa3 = a[3], a[4], a[5], a[6]
-    qb0, qb1, qb2, qb3 = b[3], b[4], b[5], b[6]
-    d = qa0 * qb0 + qa1 * qb1 + qa2 * qb2 + qa3 * qb3
-    n = _segments(length, 2.0 * math.acos(min(abs(d), 1.0)), cfg)
-    if d < 0.0:
-        qb0, qb1, qb2, qb3 = -qb0, -qb1, -qb2, -qb3
-        d = -d
-    d = min(max(d, 0.0), 1.0)
-    theta = math.acos(d)
-    s = math.sin(theta)
-    bx, by, bz = cfg[CFG_AXIS], cfg[CFG_AXIS + 1], cfg[CFG_AXIS + 2]
-    P = np.empty((n + 1, 3))
-    Z = np.empty((n + 1, 3))
-    for i in range(n + 1):
-        t = i / n
-        wa, wb = _slerp_weights(t, theta, s)
-        x = wa * qa0 + wb * qb0
-        y = wa * qa1 + wb * qb1
-        z = wa * qa2 + wb * qb2
-        w = wa * qa3 + wb * qb3
-        nrm2 = x * x + y * y + z * z + w * w
-        P[i, 0] = a[0] + t * dx
-        P[i, 1] = a[1] + t * dy
-        P[i, 2] = a[2] + t * dz
-        # optical axis R_world_body @ R_body_cam[:, 2] (the unnormalized quaternion's rotation / |q|^2)
-        Z[i, 0] = ((nrm2 - 2 * (y * y + z * z)) * bx + 2 * (x * y - w * z) * by + 2 * (x * z + w * y) * bz) / nrm2
-        Z[i, 1] = (2 * (x * y + w * z) * bx + (nrm2 - 2 * (x * x + z * z)) * by + 2 * (y * z - w * x) * bz) / nrm2
-        Z[i, 2] = (2 * (x * z - w * y) * bx + 2 * (y * z + w * x) * by + (nrm2 - 2 * (x * x + y * y)) * bz) / nrm2
-    return _integrate(P, Z, n, length, cost, cfg, data)
+edge_cost_yaw, edge_cost_se3 = _edge_cost_kernels(MODE_ANY)
+_BY_MODE = {m: _edge_cost_kernels(m) for m in (POINT_TRACE_QUADRATIC, POINT_TRACE, POINT_INFO)}
+
+
+def edge_cost_kernel(kernel, spec):
+    """The fused edge-cost ``kernel`` (:func:`edge_cost_yaw` or :func:`edge_cost_se3`) for the
+    field of the kernel spec ``spec`` (``field.kernel_api.KernelSpec.spec``): the same values,
+    compiled for the spec's mode only (a first plan compiles one metric path, not all of them)."""
+    mode = spec[SPEC_MODE]
+    pair = _BY_MODE.get(int(mode)) if np.isfinite(mode) else None
+    if pair is None:
+        raise ValueError(f"spec[SPEC_MODE]: must be one of {sorted(_BY_MODE)}, got {mode!r}")
+    if kernel is edge_cost_yaw:
+        return pair[0]
+    if kernel is edge_cost_se3:
+        return pair[1]
+    raise ValueError(f"kernel: expected edge_cost_yaw or edge_cost_se3, got {kernel!r}")

@@ -216,7 +216,7 @@ class EdgeEvaluator:
                                                self.step_rad, code, threshold, scale, cap, eps, cost_scale)
         head[_kernels.CFG_AXIS : _kernels.CFG_AXIS + 3] = self.space.R_body_cam[:, 2]
         cfg = np.concatenate([head, query.spec])
-        return kernel, cfg, query.data
+        return _kernels.edge_cost_kernel(kernel, query.spec), cfg, query.data
 
     # -- segmentation -------------------------------------------------------------------
     def segment_counts(self, ca, cb):

@@ -120,7 +120,8 @@ def best_offsets(M, cost, turn_bins, turn_penalty):
         if k == K - 1:
             for j in range(1, B):
                 W[j] = neg
-        V[:] = W
+        for j in range(B):  # a loop, not ``V[:] = W``: no shape-error path to compile
+            V[j] = W[j]
     bottleneck = V[0]
     C = np.full(B, np.inf)
     C[0] = cost[0, 0]
@@ -138,7 +139,8 @@ def best_offsets(M, cost, turn_bins, turn_penalty):
                     D[j] = c
                     back[k, j] = i
             D[j] += cost[k, j]
-        C[:] = D
+        for j in range(B):
+            C[j] = D[j]
     out = np.zeros(K, dtype=np.int64)
     j = 0
     for k in range(K - 1, 0, -1):
