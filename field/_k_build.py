@@ -201,12 +201,13 @@ def copy_mask_runs(runs, r0, r1, ranges):
     return r1 - r0
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def accumulate_trace_quadratic_voxel(kernel, v, centers, px_a, py_a, pz_a, lm_pp, sign, inv_sigma2, wkind, rmin2,
                                      rmax2, bstart, bdims, borigin, bcell, reach, nrm, cull, run_start, runs, masked):
     """Voxel ``v`` of :func:`accumulate_trace_quadratic` (``px_a, py_a, pz_a``: the landmarks'
     coordinate rows): the loop body of the parallel kernel as a kernel of its own (numba's parfor
-    passes on it inline took most of that kernel's compile time)."""
+    passes on it inline took most of that kernel's compile time). The ``numpy`` error model, as
+    the body of a parallel loop has (no division check: the landmark loop vectorizes)."""
     ranges = np.empty((ranges_capacity(reach, run_start, v, masked), 2), dtype=np.int64)
     tx = centers[v, 0]
     ty = centers[v, 1]

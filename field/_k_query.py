@@ -144,7 +144,8 @@ def query_trace_quadratic_range(kernel, lower, vs, shape, params, positions, rot
     """Poses ``j0 <= jq < j1`` of :func:`query_trace_quadratic` (pose ``order[jq]`` when an order
     is given): one chunk, the loop body of the parallel kernel and of its serial twin, compiled
     once for both (a parallel kernel with the body inline compiled it twice, and slowly: numba's
-    parfor passes scale with the loop body). ``numpy`` error model: no division check in the loop."""
+    parfor passes scale with the loop body). The ``numpy`` error model, as the body of a parallel
+    loop and the serial twins have."""
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]

@@ -449,8 +449,8 @@ def edge_cost_kernel(kernel, spec):
     """The fused edge-cost ``kernel`` (:func:`edge_cost_yaw` or :func:`edge_cost_se3`) for the
     field of the kernel spec ``spec`` (``field.kernel_api.KernelSpec.spec``): the same values,
     compiled for the spec's mode only (a first plan compiles one metric path, not all of them)."""
-    mode = spec[SPEC_MODE]
-    pair = _BY_MODE.get(int(mode)) if np.isfinite(mode) else None
+    mode = float(spec[SPEC_MODE])
+    pair = _BY_MODE.get(int(mode)) if math.isfinite(mode) and mode == int(mode) else None
     if pair is None:
         raise ValueError(f"spec[SPEC_MODE]: must be one of {sorted(_BY_MODE)}, got {mode!r}")
     if kernel is edge_cost_yaw:

@@ -1,4 +1,5 @@
-"""What a first plan compiles: the fused edge cost of a field compiles only its field's metric path.
+"""What a first plan compiles: the fused edge cost of a field compiles only its field's metric path,
+the reorientation's kernel no error-message formatting.
 
 Run in a subprocess with an empty ``NUMBA_CACHE_DIR`` (nothing loads from a cache), recording
 the dispatchers numba compiles (``numba.core.event``, ``numba:compile``).
@@ -50,7 +51,11 @@ event.register("numba:compile", Listener())
 got = kernel(a, b, cfg, q.data)
 specialized = sorted(set(names))
 ref = _kernels.edge_cost_yaw(a, b, cfg, q.data)  # the mode read from the spec: every path
-print(json.dumps({"names": specialized, "got": got.hex(), "ref": ref.hex()}))
+from planner.sampling.reorient import best_offsets
+names.clear()
+M = rng.uniform(0.0, 1.0, (6, 8))
+best_offsets(M, np.zeros_like(M), 1, 0.0)
+print(json.dumps({"names": specialized, "got": got.hex(), "ref": ref.hex(), "reorient": sorted(set(names))}))
 """
 
 
@@ -69,6 +74,11 @@ def test_quadratic_trace_edge_cost_compiles_only_its_metric_path(tmp_path):
                   "field._k_bases.query_coeffs", "field._k_bases.real_sph_harm"):  # fmt: skip
         assert other not in names, f"{other} compiled for a quadratic trace field: {sorted(names)}"
     assert res["got"] == res["ref"]  # bit for bit the generic kernel's value
+    # the reorientation's dynamic programme compiles no error-message formatting (slice assignment
+    # between arrays did: numba's shape-mismatch message, str / repr / unicode overloads)
+    assert "planner.sampling.reorient.best_offsets" in res["reorient"]
+    for n in res["reorient"]:
+        assert "raise_with_shape_context" not in n and "unicode" not in n and "ol_str" not in n, res["reorient"]
 
 
 def test_edge_cost_kernel_refuses_an_unknown_mode_or_kernel():
@@ -85,6 +95,6 @@ def test_edge_cost_kernel_refuses_an_unknown_mode_or_kernel():
     with pytest.raises(ValueError, match=r"spec\[SPEC_MODE\]: must be one of \[0, 1, 2\], got nan"):
         _kernels.edge_cost_kernel(_kernels.edge_cost_yaw, spec)
     spec[SPEC_MODE] = 0.0
-    with pytest.raises(ValueError, match="kernel: expected edge_cost_yaw or edge_cost_se3, got <function len"):
+    with pytest.raises(ValueError, match="kernel: expected edge_cost_yaw or edge_cost_se3, got <built-in function len>"):
         _kernels.edge_cost_kernel(len, spec)
     assert _kernels.edge_cost_kernel(_kernels.edge_cost_se3, spec) is _kernels._BY_MODE[0][1]
