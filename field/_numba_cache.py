@@ -277,8 +277,11 @@ def install_compile_lock():
 #: Logger of the one-line notice before the first compile of a process that misses the cache
 #: (:func:`install_compile_notice`); INFO level, shown by the command line.
 COMPILE_NOTICE_LOGGER = "field.compile"
-#: Seconds the notice announces when no cold start was recorded in the cache folder yet.
-COLD_COMPILE_DEFAULT_S = 30.0
+#: Seconds the notice announces when no cold start was recorded in the cache folder yet: the
+#: compile share of a first ``python -m planner run room`` (``benchmarks/cold_start.py``,
+#: ``benchmarks/results/cold_start.json``: cold minus warm CPU time, 16.2 s; 30.0 before the
+#: fused edge costs compiled one metric path only). A first ``optimize`` compiles about twice as much.
+COLD_COMPILE_DEFAULT_S = 16.0
 #: A process whose compiles took at least this long (s) records their time in the cache folder
 #: (:data:`COLD_COMPILE_RECORD`), the estimate of the next notice.
 COLD_COMPILE_RECORD_MIN_S = 1.0

@@ -115,7 +115,7 @@ def _one_kernel(cache_dir):
 
 @pytest.mark.slow
 def test_compile_notice_before_a_cold_compile_only(tmp_path):
-    from field._numba_cache import COLD_COMPILE_RECORD, COMPILE_NOTICE_LOGGER
+    from field._numba_cache import COLD_COMPILE_DEFAULT_S, COLD_COMPILE_RECORD, COMPILE_NOTICE_LOGGER
     from planner.cli import COMPILE_NOTICE_LOGGER as CLI_LOGGER
 
     assert CLI_LOGGER == COMPILE_NOTICE_LOGGER
@@ -127,7 +127,7 @@ def test_compile_notice_before_a_cold_compile_only(tmp_path):
     assert lines[notice[0]].endswith(" s); later runs start in about 1 s")
     done = [i for i, line in enumerate(lines) if line.startswith("computed ")]
     assert lines.index("imported") < notice[0] < done[0]  # before the compile ends
-    assert "about 30 s" in lines[notice[0]]  # nothing recorded in this folder yet: the default estimate
+    assert f"about {COLD_COMPILE_DEFAULT_S:.0f} s" in lines[notice[0]]  # nothing recorded in this folder yet: the default estimate
     warm = _one_kernel(tmp_path)  # the same folder: loaded from the cache, no notice
     assert warm.returncode == 0, warm.stderr[-2000:]
     assert warm.stderr.splitlines() == ["imported", lines[done[0]]]
