@@ -139,13 +139,10 @@ def _trace_quadratic_point(kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a
     return a0 * k0 + a1 * lin + a2 * quad
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def query_trace_quadratic_range(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out, j0, j1):
-    """Poses ``j0 <= jq < j1`` of :func:`query_trace_quadratic` (pose ``order[jq]`` when an order
-    is given): one chunk, the loop body of the parallel kernel and of its serial twin, compiled
-    once for both (a parallel kernel with the body inline compiled it twice, and slowly: numba's
-    parfor passes scale with the loop body). The ``numpy`` error model, as the body of a parallel
-    loop and the serial twins have."""
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out):
+    """Trace query specialised for the quadratic basis (no scratch arrays). kernel : (V, 10)."""
+    N = positions.shape[0]
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
@@ -156,25 +153,16 @@ def query_trace_quadratic_range(kernel, lower, vs, shape, params, positions, rot
     lx = lower[0]
     ly = lower[1]
     lz = lower[2]
-    has_order = order.shape[0] > 0
-    for jq in range(j0, j1):
-        q = order[jq] if has_order else jq
-        out[q] = _trace_quadratic_point(
-            kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a2,
-            positions[q, 0], positions[q, 1], positions[q, 2],
-            rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], trilinear,
-        )  # fmt: skip
-
-
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def query_trace_quadratic(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out):
-    """Trace query specialised for the quadratic basis (no scratch arrays). kernel : (V, 10).
-    Chunks of :data:`QUERY_CHUNK` poses in parallel (:func:`query_trace_quadratic_range` each)."""
-    N = positions.shape[0]
     n_chunks = (N + QUERY_CHUNK - 1) // QUERY_CHUNK
+    has_order = order.shape[0] > 0
     for ch in prange(n_chunks):
-        query_trace_quadratic_range(kernel, lower, vs, shape, params, positions, rotations, trilinear, order, out,
-                                    ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK))  # fmt: skip
+        for jq in range(ch * QUERY_CHUNK, min(N, (ch + 1) * QUERY_CHUNK)):
+            q = order[jq] if has_order else jq
+            out[q] = _trace_quadratic_point(
+                kernel, lx, ly, lz, vs, inv_vs, nx, ny, nz, a0, a1, a2,
+                positions[q, 0], positions[q, 1], positions[q, 2],
+                rotations[q, 0, 2], rotations[q, 1, 2], rotations[q, 2, 2], trilinear,
+            )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
