@@ -279,7 +279,7 @@ def install_compile_lock():
 COMPILE_NOTICE_LOGGER = "field.compile"
 #: Seconds the notice announces when no cold start was recorded in the cache folder yet: the
 #: compile share of a first ``python -m planner run room`` (``benchmarks/cold_start.py``,
-#: ``benchmarks/results/cold_start.json``: cold minus warm CPU time, 16.2 s; 30.0 before the
+#: ``benchmarks/results/cold_start.json``: cold minus warm CPU time, 15.9 s; 30.0 before the
 #: fused edge costs compiled one metric path only). A first ``optimize`` compiles about twice as much.
 COLD_COMPILE_DEFAULT_S = 16.0
 #: A process whose compiles took at least this long (s) records their time in the cache folder
