@@ -11,6 +11,7 @@ from benchmarks import cold_start
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_quick_run(tmp_path):
     out = tmp_path / "cold_start.json"
     res = cold_start.main(["--quick", "--out", str(out)])

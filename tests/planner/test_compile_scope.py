@@ -60,6 +60,7 @@ print(json.dumps({"names": specialized, "got": got.hex(), "ref": ref.hex(), "reo
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_quadratic_trace_edge_cost_compiles_only_its_metric_path(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     proc = subprocess.run([sys.executable, "-c", _CHILD], cwd=ROOT, env=env, capture_output=True, text=True,
