@@ -110,3 +110,7 @@ MATCH_CHUNK_PAIRS = 2**23
 #: Largest number of poses the real localizer is asked to localize along one path (each is a rendered
 #: image, SIFT and matching: about a second or two on these CPUs); a smaller spacing is refused.
 MAX_COLMAP_EVAL_POSES = 20_000
+
+#: Largest ``planner.rewire_factor``: RRT*'s rewiring radius (or k) times 100 already connects
+#: every new state to the whole tree; beyond it only the arithmetic grows.
+MAX_REWIRE_FACTOR = 100.0

@@ -396,3 +396,36 @@ def edge_cost_se3(a, b, cfg, data):
         Z[i, 1] = (2 * (x * y + w * z) * bx + (nrm2 - 2 * (x * x + z * z)) * by + 2 * (y * z - w * x) * bz) / nrm2
         Z[i, 2] = (2 * (x * z - w * y) * bx + 2 * (y * z + w * x) * by + (nrm2 - 2 * (x * x + y * y)) * bz) / nrm2
     return _integrate(P, Z, n, length, cost, cfg, data)
+
+
+@njit(cache=True)
+def motion_samples_yaw(a, b, step_m, step_rad, lo, hi):
+    """The samples ``t = i / n, i = 1..n`` of the xyz+yaw motion ``a -> b`` (coords tuples
+    ``(x, y, z, yaw)``) that :meth:`planner.sampling.validity.Validity.motion_valid` checks, in
+    one call: ``n`` from ``XYZYawSpace.segment_counts`` and the samples from ``interp_rows``,
+    the same floating-point operations in the same order (no fast math), so the same values.
+
+    Returns positions ``(n, 3)`` m and yaws ``(n,)`` rad; both empty (length 0) when an end
+    is not finite or a sample lies outside ``[lo, hi]`` (the bounds with their tolerance
+    already applied): such a motion is invalid.
+    """
+    for k in range(4):
+        if not (math.isfinite(a[k]) and math.isfinite(b[k])):
+            return np.empty((0, 3)), np.empty(0)
+    dx = b[0] - a[0]
+    dy = b[1] - a[1]
+    dz = b[2] - a[2]
+    dp = math.sqrt(dx * dx + dy * dy + dz * dz)
+    d = _wrap(b[3] - a[3])
+    n = max(math.ceil(dp / step_m), math.ceil(abs(d) / step_rad), 1)
+    P = np.empty((n, 3))
+    Y = np.empty(n)
+    for i in range(1, n + 1):
+        t = i / n
+        for k in range(3):
+            x = a[k] + t * (b[k] - a[k])
+            if not (x >= lo[k] and x <= hi[k]):
+                return np.empty((0, 3)), np.empty(0)
+            P[i - 1, k] = x
+        Y[i - 1] = _wrap(a[3] + t * d)
+    return P, Y

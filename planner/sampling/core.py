@@ -32,7 +32,7 @@ from ..limits import POSTPROCESS_SLACK_S, SAME_POSITION_TOL
 from ..results.result import PlanResult, PlotContext
 from .objective import EdgeEvaluator, InformationObjective, make_shaping
 from .options import OVERRIDE_KEYS, PlanOptions
-from .planners import get_planner, run_tree_planner
+from .planners import configure_rewiring, get_planner, rewiring_of, run_tree_planner
 from .reorient import reorient_path
 from .roadmap import run_prmstar
 from .simplify import shortcut_path
@@ -349,7 +349,8 @@ def _setup(problem, options, table=None, table_time=0.0):
     step_m = options.validity_resolution * diag
     step_rad = max(options.validity_resolution * 2.0 * math.pi, 1e-4)
     metric_fn = problem.metric_backends[options.backend](options.metric, options)
-    validity = Validity(space, problem.valid_fn, step_m, step_rad, metric_fn, options.min_information)
+    validity = Validity(space, problem.valid_fn, step_m, step_rad, metric_fn, options.min_information,
+                        fast=options.fast_callbacks)
 
     threshold = options.threshold
     sample = None
@@ -392,7 +393,7 @@ def _setup(problem, options, table=None, table_time=0.0):
     _write(space, g_state, goal)
     pdef = ob.ProblemDefinition(si)
     pdef.setStartAndGoalStates(s_state, g_state)
-    objective = InformationObjective(si, evaluator, read, options.cache_size)
+    objective = InformationObjective(si, evaluator, read, options.cache_size, direct=options.fast_callbacks)
 
     # Warm-up outside the planning clock: numba compiles (or loads) the kernels of the edge,
     # metric and collision paths on their first call.
@@ -436,6 +437,10 @@ def _solve(setup, options, on_progress):
             planner = spec.factory(si)
             if options.range is not None and hasattr(planner, "setRange"):
                 planner.setRange(float(options.range))
+            rewiring, factor = rewiring_of(spec, options.rewiring, options.rewire_factor)
+            stats = {}
+            if rewiring is not None:
+                stats["rewiring"], stats["rewire_factor"] = configure_rewiring(planner, rewiring, factor)
             planner.setProblemDefinition(pdef)
             planner.setup()
             run = run_tree_planner(planner, pdef, float(options.time_limit), options.max_iterations,
@@ -446,7 +451,6 @@ def _solve(setup, options, on_progress):
             if pdef.hasSolution():
                 path = pdef.getSolutionPath()
                 waypoints = np.array([read(path.getState(i)) for i in range(path.getStateCount())])
-            stats = {}
     return _Run(exact, approx, waypoints, status_str, stopped_by, iterations, stats, run, t_setup, t_run0, deadline)
 
 

@@ -288,6 +288,24 @@ class EdgeEvaluator:
         return cost + self.information_weight * info
 
 
+_Cost = ob.Cost
+
+
+def compiled_entry(kernel, args):
+    """The compiled entry point of the numba dispatcher ``kernel`` for arguments like ``args``
+    (compiled, or loaded from numba's cache, by one call with them now): the machine code the
+    dispatcher runs for them, without its argument typing on every call (about 0.3 us of an
+    edge cost's 1 us). ``kernel`` itself where numba offers no such entry (not a dispatcher,
+    another numba). The entry accepts only arguments of the types of ``args``.
+    """
+    kernel(*args)
+    try:
+        sig = tuple(kernel.typeof_pyval(a) for a in args)
+        return kernel.overloads[sig].entry_point
+    except (AttributeError, KeyError, TypeError):
+        return kernel
+
+
 class InformationObjective(ob.OptimizationObjective):
     """OMPL objective whose ``motionCost`` is :meth:`EdgeEvaluator.edge_cost`.
 
@@ -306,9 +324,15 @@ class InformationObjective(ob.OptimizationObjective):
     read : callable ``state -> tuple`` (the space adapter's ``read``)
     cache_size : int or None
         LRU entries; None = :data:`DEFAULT_CACHE_SIZE` on the general path, 0 on the fused path.
+    direct : bool
+        On the fused path without a cache, call the kernel's compiled entry point
+        (:func:`compiled_entry`) from ``motionCost`` itself: the same machine code and the same
+        costs without numba's argument typing and the wrapper's extra Python call on every
+        edge. False: through the dispatcher (the path before; the throughput benchmark's
+        reference).
     """
 
-    def __init__(self, si, evaluator, read, cache_size=None):
+    def __init__(self, si, evaluator, read, cache_size=None, direct=True):
         super().__init__(si)
         self.evaluator = evaluator
         self.read = read
@@ -334,17 +358,26 @@ class InformationObjective(ob.OptimizationObjective):
         self._cached = cache_size > 0
         self._cost = functools.lru_cache(maxsize=cache_size)(_cost) if self._cached else _cost
         self.calls = 0
+        self._direct = bool(direct) and fused is not None and not self._cached
+        if self._direct:
+            zero = (0.0,) * evaluator.space.dim
+            self._entry = compiled_entry(kernel, (zero, zero, cfg, data))
+            self._cfg, self._data = cfg, data
 
     def stateCost(self, s):  # noqa: N802 (OMPL name)
         return ob.Cost(0.0)
 
     def motionCost(self, s1, s2):  # noqa: N802
+        # the hot callback (hundreds of calls per RRT* iteration): locals, one kernel call
         self.calls += 1
-        ka = self.read(s1)
-        kb = self.read(s2)
+        read = self.read
+        ka = read(s1)
+        kb = read(s2)
         if kb < ka:
             ka, kb = kb, ka
-        return ob.Cost(self._cost(ka, kb))
+        if self._direct:
+            return _Cost(self._entry(ka, kb, self._cfg, self._data))
+        return _Cost(self._cost(ka, kb))
 
     def motionCostHeuristic(self, s1, s2):  # noqa: N802
         if self._heuristic_weight == 0.0:

@@ -25,14 +25,29 @@ from scenes.errors import ScenarioError
 from scenes.schema import check_value
 from scenes.schema import spec_field as _f
 
-from ..limits import MAX_EDGE_SAMPLES
+from ..limits import MAX_EDGE_SAMPLES, MAX_REWIRE_FACTOR
 from .backends import BACKENDS
 from .objective import METRICS, SHAPINGS
-from .planners import PLANNERS, get_planner
+from .planners import PLANNERS, REWIRINGS, get_planner
 from .spaces import SPACES
 
 __all__ = ["PlanOptions", "OVERRIDE_KEYS", "PlannerSpec", "ObjectiveSpec", "OPTION_OF_KEY", "options_from_sections",
            "weights_problem"]
+
+
+def rewiring_problem(planner, rewiring, rewire_factor):
+    """The rule across ``planner.name`` and the rewiring keys (one definition for the YAML
+    section and :class:`PlanOptions`): ``(key, reason)`` for a rewiring value given to a planner
+    that does not rewire, or ``()``."""
+    spec = PLANNERS.get(planner)
+    if spec is None or spec.rewires:
+        return ()
+    for key, value in (("rewiring", rewiring), ("rewire_factor", rewire_factor)):
+        if value is not None:
+            rewiring_planners = sorted(n for n, p in PLANNERS.items() if p.rewires)
+            return key, (f"applies to the planners {rewiring_planners} only, got {value!r} with planner "
+                         f"{planner!r}; leave it null")
+    return ()
 
 
 def weights_problem(information_weight, length_weight):
@@ -70,6 +85,21 @@ class PlannerSpec:
     min_information: float | None = _f(
         None, kind="float", nullable=True, ge=-MAX_THRESHOLD, le=MAX_THRESHOLD,
         doc="States whose information metric is below this are invalid; null = no such test.")
+    rewiring: str | None = _f(
+        None, kind="str", nullable=True, choices=REWIRINGS,
+        doc="The states RRT* (`rrtstar`, `informed_rrtstar`) connects and rewires a new state against: "
+            "`radius` (those within OMPL's shrinking RRT* radius) or `k_nearest` (OMPL's default, k about "
+            "120 ln n in `xyz_yaw`: several times fewer iterations per second); null = `radius`. Must be null "
+            "for the other planners.")
+    rewire_factor: float | None = _f(
+        None, kind="float", nullable=True, gt=0.0, le=MAX_REWIRE_FACTOR,
+        doc="Multiplier of the RRT* rewiring radius (or k); null = 2.0 with `radius`, OMPL's 1.1 with "
+            "`k_nearest`. Must be null for the planners other than `rrtstar`, `informed_rrtstar`.")
+
+    def _check(self, path, raw):
+        reason = rewiring_problem(self.name, self.rewiring, self.rewire_factor)
+        if reason:
+            raise ScenarioError(f"{path}.{reason[0]}", reason[1])
 
 
 @dataclass(frozen=True)
@@ -119,6 +149,10 @@ class PlanOptions:
     #: information_weight > 0 and the space has a free heading (``xyz_yaw``, ``se3``).
     reorient: bool = True
     min_information: float | None = None
+    #: RRT*'s neighbour policy (:data:`planner.sampling.planners.REWIRINGS`) and its factor; None:
+    #: :func:`planner.sampling.planners.rewiring_of` resolves them for the planner.
+    rewiring: str | None = None
+    rewire_factor: float | None = None
     information_weight: float = 1.0
     length_weight: float = 1.0
     #: Default objective metric: the position information (see benchmarks/metric_validity.py:
@@ -140,6 +174,10 @@ class PlanOptions:
     #: where parallel kernels only add latency (badly so on a busy machine): default 1.
     #: 0 leaves numba's setting alone.
     numba_threads: int = 1
+    #: The OMPL callbacks' fast paths: the edge cost by its kernel's compiled entry point and the
+    #: motion validity by one numba call (``xyz_yaw``). The same plans (tested); False: the general
+    #: paths, the reference of benchmarks/rrt_throughput.py.
+    fast_callbacks: bool = True
 
     def __post_init__(self):
         # The options a scenario section declares follow that declaration (kind, range, choices):
@@ -170,6 +208,11 @@ class PlanOptions:
         _number("progress_interval", self.progress_interval, lo=0.0)
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation: must be one of {list(INTERPOLATIONS)}, got {self.interpolation!r}")
+        if not isinstance(self.fast_callbacks, bool):
+            raise ValueError(f"fast_callbacks: must be true or false, got {self.fast_callbacks!r}")
+        reason = rewiring_problem(self.planner, self.rewiring, self.rewire_factor)
+        if reason:
+            raise ValueError(f"planner.{reason[0]}: {reason[1]}")
         spec = get_planner(self.planner)
         if spec.needs_length_weight and self.length_weight == 0:
             raise ValueError(f"objective.length_weight: must be > 0 for the informed planner {self.planner!r}")

@@ -23,7 +23,8 @@ import numpy as np
 import ompl.base as ob
 import ompl.geometric as og
 
-__all__ = ["PlannerEntry", "PLANNERS", "get_planner", "TreeRun", "run_tree_planner", "Progress"]
+__all__ = ["PlannerEntry", "PLANNERS", "get_planner", "TreeRun", "run_tree_planner", "Progress", "REWIRINGS",
+           "DEFAULT_REWIRING", "DEFAULT_REWIRE_FACTOR", "rewiring_of", "configure_rewiring"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,9 @@ class PlannerEntry:
     needs_length_weight : bool
         Informed samplers need the cost to bound the path length (``length_weight > 0``).
     description : str
+    rewires : bool
+        Whether ``planner.rewiring`` / ``planner.rewire_factor`` apply (OMPL's ``RRTstar`` and
+        its subclasses: ``setKNearest``, ``setRewireFactor``).
     """
 
     name: str
@@ -50,13 +54,14 @@ class PlannerEntry:
     kind: str
     needs_length_weight: bool
     description: str
+    rewires: bool = False
 
 
 #: Planners by the scenario's ``planner.name``.
 PLANNERS = {
-    "rrtstar": PlannerEntry("rrtstar", og.RRTstar, True, "tree", False, "RRT* (asymptotically optimal tree)"),
+    "rrtstar": PlannerEntry("rrtstar", og.RRTstar, True, "tree", False, "RRT* (asymptotically optimal tree)", True),
     "informed_rrtstar": PlannerEntry(
-        "informed_rrtstar", og.InformedRRTstar, True, "tree", True, "Informed RRT* (informed sampling + pruning)"
+        "informed_rrtstar", og.InformedRRTstar, True, "tree", True, "Informed RRT* (informed sampling + pruning)", True
     ),
     "bitstar": PlannerEntry("bitstar", og.BITstar, True, "tree", True, "BIT* (batch informed trees)"),
     "rrtconnect": PlannerEntry("rrtconnect", og.RRTConnect, False, "tree", False, "RRTConnect (feasibility only)"),
@@ -64,6 +69,45 @@ PLANNERS = {
         "prmstar", None, True, "roadmap", False, "PRM* roadmap (grown by OMPL) + information-cost Dijkstra"
     ),
 }
+
+
+#: How RRT* chooses the states a new state is connected and rewired against (``planner.rewiring``):
+#: ``radius``: those within OMPL's RRT* ball, of radius
+#: ``rewire_factor * (2 (1 + 1/d) measure / unit ball)^(1/d) * (ln n / n)^(1/d)`` (OMPL's
+#: ``setKNearest(false)``); ``k_nearest``: the ``k = rewire_factor * 2^(d+1) e (1 + 1/d) ln n``
+#: nearest (OMPL's default; about 120 ln n in ``xyz_yaw``, nearly the whole tree by a thousand
+#: states).
+REWIRINGS = ("radius", "k_nearest")
+
+#: ``planner.rewiring`` when the scenario leaves it null (for the planners that rewire): the radius
+#: ball, about 45 edge costs per iteration in the room example instead of about 350 at 1,500
+#: iterations, for final costs within 2 % of k-nearest's at the same iteration count
+#: (benchmarks/rrt_throughput.py).
+DEFAULT_REWIRING = "radius"
+
+#: ``planner.rewire_factor`` when null, per rewiring: 2.0 for the radius (OMPL's 1.1 leaves about 7
+#: neighbours in the room, 4 % dearer plans at 1,500 iterations; 2.0 about 45 and within 2 %),
+#: OMPL's own 1.1 for k-nearest (today's plans exactly).
+DEFAULT_REWIRE_FACTOR = {"radius": 2.0, "k_nearest": 1.1}
+
+
+def rewiring_of(spec, rewiring, rewire_factor):
+    """``(rewiring, rewire_factor)`` the planner ``spec`` (a :class:`PlannerEntry`) runs with:
+    the scenario's values with nulls resolved (:data:`DEFAULT_REWIRING`,
+    :data:`DEFAULT_REWIRE_FACTOR`), or ``(None, None)`` for a planner that does not rewire."""
+    if not spec.rewires:
+        return None, None
+    rewiring = DEFAULT_REWIRING if rewiring is None else rewiring
+    factor = DEFAULT_REWIRE_FACTOR[rewiring] if rewire_factor is None else float(rewire_factor)
+    return rewiring, factor
+
+
+def configure_rewiring(planner, rewiring, rewire_factor):
+    """Set an OMPL RRT* planner's rewiring (``setKNearest``) and rewire factor; returns what the
+    planner reports back (``getKNearest``, ``getRewireFactor``) as ``(rewiring, factor)``."""
+    planner.setKNearest(rewiring == "k_nearest")
+    planner.setRewireFactor(float(rewire_factor))
+    return ("k_nearest" if planner.getKNearest() else "radius"), float(planner.getRewireFactor())
 
 
 def get_planner(name):

@@ -102,6 +102,10 @@ class _SpaceBase:
     #: this space against a field in one call (:mod:`planner.sampling._kernels`, ``edge_cost_*``).
     fused_edge_cost = None
 
+    #: ``None``, or the numba kernel ``(a, b, step_m, step_rad, lo, hi) -> (positions, yaws)`` of
+    #: the samples a motion's validity checks (:meth:`planner.sampling.validity.Validity.motion_valid`).
+    motion_samples = None
+
     #: ``None``, or ``(coords (N, D), delta (N,) rad) -> coords``: the same poses with the body
     #: turned by ``delta`` about the world's vertical axis (:mod:`planner.sampling.reorient`).
     yaw_offset = None
@@ -288,6 +292,10 @@ class XYZYawSpace(_SpaceBase):
     level_body = True
 
     fused_edge_cost = staticmethod(_kernels.edge_cost_yaw)
+
+    #: ``(a, b, step_m, step_rad, lo, hi) -> (positions (n, 3), yaws (n,))``: the samples of a
+    #: motion that the validity checks, in one numba call (:mod:`planner.sampling.validity`).
+    motion_samples = staticmethod(_kernels.motion_samples_yaw)
 
     def __init__(self, lower, upper, R_body_cam=CAMERA_FORWARD_MOUNT, yaw_weight=0.5):
         lower, upper, b = _bounds(lower, upper)

@@ -29,9 +29,12 @@ class Validity:
         Needed when ``min_information`` is set.
     min_information : float or None
         A state whose metric is below this is invalid.
+    fast : bool
+        Motions by the space's ``motion_samples`` kernel where it has one (the same answers);
+        False: the general numpy path always (the throughput benchmark's reference).
     """
 
-    def __init__(self, space, valid_fn, step_m, step_rad, metric_fn=None, min_information=None):
+    def __init__(self, space, valid_fn, step_m, step_rad, metric_fn=None, min_information=None, fast=True):
         if min_information is not None and metric_fn is None:
             raise ValueError("planner.min_information: needs an information backend")
         self.space = space
@@ -43,6 +46,12 @@ class Validity:
         self.min_information = None if min_information is None else float(min_information)
         self.state_checks = 0
         self.motion_checks = 0
+        # one numba call for a motion's samples where the space has one (xyz_yaw), the bounds
+        # test included; the information floor takes the general path
+        kernel = getattr(space, "motion_samples", None)
+        self._samples = kernel if fast and kernel is not None and self.min_information is None else None
+        self._lo = np.asarray(space.lower, dtype=np.float64) - 1e-9
+        self._hi = np.asarray(space.upper, dtype=np.float64) + 1e-9
 
     @property
     def attitude_matters(self):
@@ -73,7 +82,25 @@ class Validity:
         return bool(self.valid_coords(np.asarray(k, dtype=np.float64)[None])[0])
 
     def motion_valid(self, ka, kb):
-        """Validity of the motion between coords tuples: samples ``t = i / n, i = 1..n``."""
+        """Validity of the motion between coords tuples: samples ``t = i / n, i = 1..n``.
+
+        With the space's ``motion_samples`` kernel (``xyz_yaw``) the samples and the bounds
+        test are one numba call and the checker gets the positions directly; the same samples
+        and the same answer as :meth:`motion_valid_general` (tested).
+        """
+        if self._samples is None:
+            return self.motion_valid_general(ka, kb)
+        self.motion_checks += 1
+        P, Y = self._samples(ka, kb, self.step_m, self.step_rad, self._lo, self._hi)
+        if len(P) == 0:
+            return False
+        if self.valid_fn is None:
+            return True
+        Rb = self.space.body_rotations(np.column_stack([P, Y])) if self._needs_rotations else None
+        return bool(np.asarray(self.valid_fn(P, Rb), dtype=bool).all())
+
+    def motion_valid_general(self, ka, kb):
+        """:meth:`motion_valid` by the general (numpy) path of every space."""
         self.motion_checks += 1
         a = np.asarray(ka, dtype=np.float64)[None]
         b = np.asarray(kb, dtype=np.float64)[None]
