@@ -16,6 +16,7 @@ perturbations       ``field.metrics.PERTURBATIONS``                    ``field.p
 metrics             ``field.metrics.METRICS``                          ``objective.metric``
 planners            ``planner.sampling.planners.PLANNERS``             ``planner.name``
 spaces              ``planner.sampling.spaces.SPACES``                 ``planner.space``
+RRT* rewirings      ``planner.sampling.planners.REWIRINGS``            ``planner.rewiring``
 shapings            ``planner.sampling.objective.SHAPINGS``            ``objective.shaping``
 metric backends     ``planner.sampling.backends.BACKENDS``             ``objective.backend``
 trajectory inits    ``planner.trajectory.inits.INITS``                 ``trajectory.init``

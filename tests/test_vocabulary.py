@@ -14,7 +14,7 @@ from field.metrics import KERNELS, METRICS, PERTURBATIONS  # noqa: E402
 from planner.evaluation.localization import INIT_MODES  # noqa: E402
 from planner.sampling.backends import BACKENDS  # noqa: E402
 from planner.sampling.objective import SHAPINGS  # noqa: E402
-from planner.sampling.planners import PLANNERS  # noqa: E402
+from planner.sampling.planners import PLANNERS, REWIRINGS  # noqa: E402
 from planner.sampling.spaces import SPACES  # noqa: E402
 from planner.trajectory.inits import INITS  # noqa: E402
 from planner.trajectory.optimize import GRADIENT_BACKENDS  # noqa: E402
@@ -37,6 +37,7 @@ REGISTRIES = {
     "robot.shape": ROBOT_SHAPES,
     "planner.name": PLANNERS,
     "planner.space": SPACES,
+    "planner.rewiring": REWIRINGS,
     "objective.metric": METRICS,
     "objective.shaping": SHAPINGS,
     "objective.backend": BACKENDS,
