@@ -90,71 +90,84 @@ def _run(sc, problem, config, seed, **kw):
     }, r  # fmt: skip
 
 
-def _best_us(fn, n, repeats=3):
-    """Best of ``repeats`` timings of ``fn()`` (which does ``n`` operations), us per operation."""
-    best = math.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best / n * 1e6
+def _us(fn, n):
+    """One timing of ``fn()`` (which does ``n`` operations), us per operation."""
+    t = time.perf_counter()
+    fn()
+    return (time.perf_counter() - t) / n * 1e6
 
 
-def breakdown(sc, problem, n_edges, seed=0):
-    """us per ``motionCost`` before (the general call) and after (the direct one), split into the
-    state reads, the kernel and the wrapper, and the call from C++; the same random edges."""
+def _probes(sc, problem, config, n_edges, seed):
+    """The timed loops of one configuration on ``n_edges`` random edges (the same for every
+    configuration): ``({name: (fn, operations)}, direct entry?, what the loops need alive)``."""
     import ompl.geometric as og
 
     from planner.sampling import core
 
-    out = {"edges": n_edges}
-    for label, config in (("before", "today"), ("after", "new")):
-        s = core._setup(problem, _options(sc, config, seed, max_iterations=1))
-        obj, space, read = s.objective, s.space, s.read
-        coords = space.random_coords(np.random.default_rng(seed), n_edges + 1)  # the same edges both times
-        states = [space.space.allocState() for _ in range(n_edges + 1)]
-        for st, c in zip(states, coords):
-            space.set_coords(st, c)
-        pairs = list(zip(states[:-1], states[1:]))
-        keys = [tuple(sorted((read(a), read(b)))) for a, b in pairs]
-        kernel, cfg, data = s.evaluator.fused_kernel(obj.cost_scale)
-        call = obj._entry if obj._direct else kernel
+    s = core._setup(problem, _options(sc, config, seed, max_iterations=1))
+    obj, space, read = s.objective, s.space, s.read
+    coords = space.random_coords(np.random.default_rng(seed), n_edges + 1)
+    states = [space.space.allocState() for _ in range(n_edges + 1)]
+    for st, c in zip(states, coords):
+        space.set_coords(st, c)
+    pairs = list(zip(states[:-1], states[1:]))
+    keys = [tuple(sorted((read(a), read(b)))) for a, b in pairs]
+    kernel, cfg, data = s.evaluator.fused_kernel(obj.cost_scale)
+    call = obj._entry if obj._direct else kernel
+    path = og.PathGeometric(s.si)
+    for st in states:
+        path.append(st)
+    motions = keys[: max(n_edges // 10, 10)]
+    validity = s.validity
 
-        def loop():
-            for a, b in pairs:
-                pass
+    def loop():
+        for a, b in pairs:
+            pass
 
-        def reads():
-            for a, b in pairs:
-                read(a)
-                read(b)
+    def reads():
+        for a, b in pairs:
+            read(a)
+            read(b)
 
-        def kernels():
-            for ka, kb in keys:
-                call(ka, kb, cfg, data)
+    def kernels():
+        for ka, kb in keys:
+            call(ka, kb, cfg, data)
 
-        def motion_costs():
-            mc = obj.motionCost
-            for a, b in pairs:
-                mc(a, b)
+    def motion_costs():
+        mc = obj.motionCost
+        for a, b in pairs:
+            mc(a, b)
 
-        path = og.PathGeometric(s.si)
-        for st in states:
-            path.append(st)
-        empty = _best_us(loop, n_edges)
-        r_us = _best_us(reads, n_edges) - empty
-        k_us = _best_us(kernels, n_edges) - empty
-        total = _best_us(motion_costs, n_edges) - empty
-        from_cpp = _best_us(lambda: path.cost(obj), n_edges)
-        out[label] = {"direct_entry": bool(obj._direct), "state_reads_us": r_us, "kernel_us": k_us,
+    def checks():
+        for a, b in motions:
+            validity.motion_valid(a, b)
+
+    probes = {"loop": (loop, n_edges), "reads": (reads, n_edges), "kernel": (kernels, n_edges),
+              "motion_cost": (motion_costs, n_edges), "from_cpp": (lambda: path.cost(obj), n_edges),
+              "motion_check": (checks, len(motions))}  # fmt: skip
+    return probes, obj._direct, (s, states, path)
+
+
+def breakdown(sc, problem, n_edges, seed=0, repeats=5):
+    """us per ``motionCost`` before (the general call, today's configuration) and after (the direct
+    one, the new), split into the two state reads, the kernel and the rest of the wrapper, and
+    the call from OMPL's C++; us per motion check (the general numpy path before, one numba call
+    after). The same random edges; the two configurations' loops alternate and the best of
+    ``repeats`` is kept (the machine's load hits both alike)."""
+    sides = {"before": _probes(sc, problem, "today", n_edges, seed), "after": _probes(sc, problem, "new", n_edges, seed)}
+    best = {label: {} for label in sides}
+    for _ in range(repeats):
+        for name in sides["before"][0]:
+            for label, (probes, _, _) in sides.items():
+                fn, n = probes[name]
+                best[label][name] = min(best[label].get(name, math.inf), _us(fn, n))
+    out = {"edges": n_edges, "repeats": repeats}
+    for label, b in best.items():
+        empty = b["loop"]
+        r_us, k_us, total = b["reads"] - empty, b["kernel"] - empty, b["motion_cost"] - empty
+        out[label] = {"direct_entry": bool(sides[label][1]), "state_reads_us": r_us, "kernel_us": k_us,
                       "wrapper_us": total - r_us - k_us, "motion_cost_from_python_us": total,
-                      "motion_cost_from_cpp_us": from_cpp}  # fmt: skip
-        # the motion validity per check, on motions of the planner's range from these states
-        v_fast, v_ref = s.validity, core.Validity(space, problem.valid_fn, s.validity.step_m, s.validity.step_rad,
-                                                  fast=False)  # fmt: skip
-        v = v_ref if label == "before" else v_fast
-        motions = [(read(a), read(b)) for a, b in pairs[: max(n_edges // 10, 10)]]
-        out[label]["motion_check_us"] = _best_us(lambda: [v.motion_valid(a, b) for a, b in motions], len(motions))
+                      "motion_cost_from_cpp_us": b["from_cpp"], "motion_check_us": b["motion_check"]}  # fmt: skip
     return out
 
 
@@ -241,7 +254,13 @@ def run(seeds=20, iterations=1500, time_budget=2.0, n_edges=20_000, scenario="ro
                               "new_cheaper": int(wins), "ties": int(ties), "today_cheaper": int(seeds - wins - ties),
                               "mannwhitney_p_cost": _mwu([r["cost"] for r in budget["today"]],
                                                          [r["cost"] for r in budget["new"]])}  # fmt: skip
-    out["breakdown"] = breakdown(sc, problem, n_edges)
+    out["breakdown"] = b = breakdown(sc, problem, n_edges)
+    # where an iteration's time goes: its edge costs and motion checks at the breakdown's per-call times
+    out["per_iteration_ms"] = {
+        config: {"total": 1e3 / out["summary"][config]["rate_median"],
+                 "edge_costs": out["summary"][config]["motion_costs_per_iteration"] * b[side]["motion_cost_from_cpp_us"] / 1e3,
+                 "motion_checks": out["summary"][config]["motion_checks_per_iteration"] * b[side]["motion_check_us"] / 1e3}
+        for config, side in (("today", "before"), ("new", "after"))}  # fmt: skip
     new_rate = out["summary"]["new"]["rate_median"]
     out["rate_held"] = bool(new_rate >= TARGET_RATE)
     out["held"] = bool(out["rate_held"] and out["sameness"]["held"])
@@ -283,6 +302,9 @@ def _print(out):
         print(f"  motionCost {label}: reads {d['state_reads_us']:.2f} us, kernel {d['kernel_us']:.2f} us, wrapper "
               f"{d['wrapper_us']:.2f} us = {d['motion_cost_from_python_us']:.2f} us from Python, "
               f"{d['motion_cost_from_cpp_us']:.2f} us from OMPL; motion check {d['motion_check_us']:.1f} us")
+    for config, d in out["per_iteration_ms"].items():
+        print(f"  {config} per iteration: {d['total']:.2f} ms, of which edge costs ~{d['edge_costs']:.2f} ms and motion "
+              f"checks ~{d['motion_checks']:.2f} ms (the breakdown's per-call times; random edges, longer than most)")
 
 
 def main(argv=None):
