@@ -80,14 +80,14 @@ PLANNERS = {
 REWIRINGS = ("radius", "k_nearest")
 
 #: ``planner.rewiring`` when the scenario leaves it null (for the planners that rewire): the radius
-#: ball, about 45 edge costs per iteration in the room example instead of about 350 at 1,500
-#: iterations, for final costs within 2 % of k-nearest's at the same iteration count
+#: ball, about 44 edge costs per iteration in the room example instead of about 360 at 1,500
+#: iterations, for the same distribution of final costs as k-nearest's at the same iteration count
 #: (benchmarks/rrt_throughput.py).
 DEFAULT_REWIRING = "radius"
 
 #: ``planner.rewire_factor`` when null, per rewiring: 2.0 for the radius (OMPL's 1.1 leaves about 7
-#: neighbours in the room, 4 % dearer plans at 1,500 iterations; 2.0 about 45 and within 2 %),
-#: OMPL's own 1.1 for k-nearest (today's plans exactly).
+#: neighbours in the room and plans 5-18 % dearer at 1,500 iterations, 1.5 about 20 and 3.5 % dearer;
+#: 2.0 about 44, median cost within 0.3 %), OMPL's own 1.1 for k-nearest (the plans before exactly).
 DEFAULT_REWIRE_FACTOR = {"radius": 2.0, "k_nearest": 1.1}
 
 
