@@ -121,7 +121,7 @@ def _probes(sc, problem, config, n_edges, seed):
     validity = s.validity
 
     def loop():
-        for a, b in pairs:
+        for _a, _b in pairs:  # the loop and the unpacking alone
             pass
 
     def reads():
