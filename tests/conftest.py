@@ -10,6 +10,9 @@ import pytest
 
 from tests.helpers import ROOT, copy_packages
 
+#: ``--compile-report``: where the run's numba compile time goes (off by default).
+pytest_plugins = ["tests.compile_report"]
+
 
 def pytest_sessionfinish(session, exitstatus):
     """Collect the session's garbage now and freeze what is left (``gc.freeze``).
