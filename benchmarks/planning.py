@@ -16,9 +16,15 @@ included) and reports:
 - a summary table (``summary.md``, ``summary.csv``) and plots (``localization_cdf.png``,
   ``information_along_path.png``, ``cost_over_time.png``).
 
-Runs execute in parallel processes (``--jobs``). ``--quick`` is a smoke run for the tests.
+Runs execute in parallel processes (``--jobs``) or on a Dask cluster (``--scheduler ADDR``, or
+``--workers N`` for a ``LocalCluster`` started here), through :mod:`benchmarks._sweep`: one task per
+(scenario, setting, planner, seed). ``--max-iterations`` plans on an iteration budget instead of
+the time limit: then a sweep's results (all but the timings) are the same serial, in a pool or on
+a cluster. ``--quick`` is a smoke run for the tests.
 
     python benchmarks/planning.py --out benchmarks/results/planning --jobs 2
+    python -m benchmarks.planning --workers 2 --max-iterations 1500
+    python -m benchmarks.planning --scheduler tcp://10.0.0.5:8786 --max-iterations 1500
 """
 
 from __future__ import annotations
@@ -32,14 +38,15 @@ import math
 import os
 import platform
 import socket
+import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks import _sweep
 from field.atomic import atomic_path, atomic_write
 from field.metrics import DEFAULT_METRIC
 
@@ -85,6 +92,12 @@ SETTINGS = {
 DEFAULT_SCENARIOS = ("room", "two_walls", "four_walls", "corridor_l", "corridor_y", "warehouse")
 QUICK_SCENARIOS = ("room", "two_walls")
 
+#: Time limit (s) of a run on an iteration budget (``--max-iterations``): a guard, not the budget.
+ITERATION_GUARD_TIME = 120.0
+
+#: The keys of a run's row that are wall-clock measurements (differ between two runs of one task).
+TIMING_KEYS = frozenset({"planning_time", "wall_time", "cost_trace"})
+
 
 def _scenario(name, kernel):
     from planner.worlds import load_scenario
@@ -108,17 +121,21 @@ def _world(sc):
 
 
 def run_one(task):
-    """Plan one (scenario, setting, planner, seed) and evaluate it. Runs in a worker process."""
+    """Plan one ``(scenario, setting, planner, seed, time_limit[, max_iterations])`` and evaluate
+    it. Runs in a worker process (or in this one, serial). ``max_iterations`` (None: the time
+    limit alone) makes the run reproducible: the same row on any machine, timings aside."""
     from field import PointCloudInformation
     from planner import plan
     from planner.evaluation.evaluate import DEFAULT_SPACING, evaluate_path
     from scenes import camera_visibility
 
-    name, setting_name, planner_name, seed, time_limit = task
+    name, setting_name, planner_name, seed, time_limit, *rest = task
+    max_iterations = rest[0] if rest else None
     setting = SETTINGS[setting_name]
     sc = _scenario(name, setting.kernel)
+    budget = {} if max_iterations is None else {"max_iterations": int(max_iterations)}
     t0 = time.perf_counter()
-    res = plan(sc, seed=seed, planner=planner_name, time_limit=time_limit, **setting.overrides)
+    res = plan(sc, seed=seed, planner=planner_name, time_limit=time_limit, **budget, **setting.overrides)
     wall = time.perf_counter() - t0
     out = {
         "scenario": name, "setting": setting_name, "planner": planner_name, "seed": seed, "time_limit": time_limit,
@@ -157,16 +174,18 @@ def run_one(task):
     return out
 
 
-def run(scenarios, settings, planners, seeds, time_limit, jobs):
-    tasks = [(s, k, p, seed, time_limit) for s in scenarios for k in settings for p in planners for seed in seeds]
-    t0 = time.perf_counter()
-    if jobs <= 1:
-        rows = [run_one(t) for t in tasks]
-    else:
-        import multiprocessing as mp
+def tasks_of(scenarios, settings, planners, seeds, time_limit, max_iterations=None):
+    """The sweep: ``{(scenario, setting, planner, seed): task}`` for :func:`run_one`."""
+    return {(s, k, p, seed): (s, k, p, seed, time_limit, max_iterations)
+            for s in scenarios for k in settings for p in planners for seed in seeds}  # fmt: skip
 
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            rows = list(pool.map(run_one, tasks))
+
+def run(scenarios, settings, planners, seeds, time_limit, jobs, scheduler=None, workers=None, max_iterations=None):
+    """Every run of the sweep (:mod:`benchmarks._sweep`: serial, ``jobs`` processes, or Dask at
+    ``scheduler`` / on a LocalCluster of ``workers``); returns (rows in task order, seconds)."""
+    tasks = tasks_of(scenarios, settings, planners, seeds, time_limit, max_iterations)
+    t0 = time.perf_counter()
+    rows = list(_sweep.run_sweep(run_one, tasks, jobs=jobs, scheduler=scheduler, workers=workers).values())
     return rows, time.perf_counter() - t0
 
 
@@ -537,12 +556,18 @@ def main(argv=None):
     parser.add_argument("--planners", nargs="*", default=["rrtstar"])
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
     parser.add_argument("--time-limit", type=float, default=3.0, help="planning time per run, s")
-    parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
+    _sweep.add_arguments(parser, jobs_default=2)
+    parser.add_argument("--max-iterations", type=int, default=None,
+                        help="planner iterations per run (the time limit becomes a guard of "
+                             f"{ITERATION_GUARD_TIME:g} s): reproducible runs, the same on a cluster")  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="smoke run: 2 scenarios, 2 settings, 1 seed")
     parser.add_argument("--replot", action="store_true",
                         help="only recompute the tables and redraw the plots from OUT/results.json")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    _sweep.check_arguments(args)
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise ValueError(f"--max-iterations: must be >= 1, got {args.max_iterations}")
     if args.quick:
         scenarios = args.scenarios or list(QUICK_SCENARIOS)
         settings = args.settings or ["length_only", "field_position_trace"]
@@ -553,6 +578,8 @@ def main(argv=None):
         settings = args.settings or list(SETTINGS)
         seeds = list(range(args.seeds))
         time_limit = args.time_limit
+    if args.max_iterations is not None:
+        time_limit = ITERATION_GUARD_TIME
     if args.replot:
         meta = json.loads((Path(args.out) / "results.json").read_text())
         rows = meta["runs"]
@@ -570,7 +597,8 @@ def main(argv=None):
     from planner import versions
 
     vers = versions()
-    rows, total = run(scenarios, settings, args.planners, seeds, time_limit, args.jobs)
+    rows, total = run(scenarios, settings, args.planners, seeds, time_limit, args.jobs, args.scheduler, args.workers,
+                      args.max_iterations)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = summarize(rows)
@@ -581,7 +609,9 @@ def main(argv=None):
     _atomic_write(out / "summary.md", markdown_table(table, comparison) + "\n" + paired_markdown(paired))
     _atomic_write(out / "summary.csv", csv_table(table))
     meta = {"settings": {"scenarios": scenarios, "objective_settings": settings, "planners": args.planners,
-                         "seeds": seeds, "time_limit_s": time_limit, "jobs": args.jobs, "quick": args.quick},
+                         "seeds": seeds, "time_limit_s": time_limit, "max_iterations": args.max_iterations,
+                         "jobs": args.jobs, "sweep": _sweep.mode_of(args.jobs, args.scheduler, args.workers),
+                         "quick": args.quick},
             "versions": vers, "machine": {"platform": platform.platform(), "cpu": _cpuinfo()},
             "total_time_s": total, "summary": table, "comparison": comparison, "paired": paired,
             "runs": rows}  # fmt: skip
@@ -594,4 +624,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (ValueError, OSError, _sweep.SweepError) as exc:  # bad options, an unreachable scheduler, a failed run
+        sys.exit(str(exc))

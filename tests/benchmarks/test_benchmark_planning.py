@@ -106,3 +106,35 @@ def test_paired_comparison_unattainable_seeds():
     assert p["exact_holds"] == 1 and p["exact_unattainable"] == 2
     text = planning.paired_markdown([p])
     assert "1/3 (1 unattainable)" in text and "1/3 (2 unattainable)" in text
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.slow
+def test_quick_sweep_on_local_cluster_equals_serial(tmp_path, caplog):
+    """The quick sweep on an iteration budget: a 2-worker LocalCluster gives the serial rows
+    (timings aside), in the same order; progress lines as the runs finish."""
+    from benchmarks._sweep import strip_timing
+
+    common = ["--quick", "--scenarios", "two_walls", "--settings", "length_only", "field_position_trace",
+              "--max-iterations", "300"]  # fmt: skip
+    serial = planning.main(common + ["--out", str(tmp_path / "serial"), "--jobs", "1"])
+    with caplog.at_level("INFO", logger="benchmarks.sweep"):
+        dask = planning.main(common + ["--out", str(tmp_path / "dask"), "--workers", "2"])
+    assert serial["settings"]["sweep"] == "serial" and dask["settings"]["sweep"] == "dask:local:2"
+    assert dask["settings"]["max_iterations"] == 300 and dask["settings"]["time_limit_s"] == planning.ITERATION_GUARD_TIME
+    a, b = (strip_timing(m["runs"], planning.TIMING_KEYS) for m in (serial, dask))
+    assert [(r["setting"], r["seed"], r["iterations"]) for r in a] == [("length_only", 0, 300),
+                                                                      ("field_position_trace", 0, 300)]
+    differ = [(i, k) for i, (x, y) in enumerate(zip(a, b)) for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k)]
+    assert differ == [] and a == b
+    progress = [r.getMessage() for r in caplog.records if r.name == "benchmarks.sweep"]
+    assert len(progress) == 2 and progress[-1].startswith("sweep: 2 of 2 tasks (100 %), two_walls/")
+
+
+def test_bad_sweep_options():
+    with pytest.raises(ValueError, match=r"^--workers: must be >= 1, got 0$"):
+        planning.main(["--quick", "--workers", "0"])
+    with pytest.raises(ValueError, match=r"^--max-iterations: must be >= 1, got 0$"):
+        planning.main(["--quick", "--max-iterations", "0"])
+    with pytest.raises(ValueError, match=r"^--scheduler and --workers: one or the other"):
+        planning.main(["--quick", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"])
