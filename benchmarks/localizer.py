@@ -43,14 +43,15 @@ import math
 import os
 import platform
 import socket
+import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks import _sweep
 from field.atomic import atomic_write
 
 log = logging.getLogger("benchmarks.localizer")
@@ -409,13 +410,17 @@ def main(argv=None):
     p.add_argument("--height", type=int, default=None, help="localizer image height, px")
     p.add_argument("--spacing", type=float, default=0.1, help="m between localized poses along a path")
     p.add_argument("--max-iterations", type=int, default=1500, help="planner iterations (fixed: reproducible)")
-    p.add_argument("--jobs", type=int, default=1, help="scenes in parallel processes")
+    _sweep.add_arguments(p, jobs_default=1, jobs_help="scenes in parallel processes")
     p.add_argument("--cache-dir", default=None, help="where the two_walls map is reconstructed (default: the cache)")
     p.add_argument("--matchable", action="store_true",
                    help="fields with landmarks.matchable (windows from the tracks, at the localizer's focal length)")
     p.add_argument("--out", default="benchmarks/results/localizer.json")
     a = p.parse_args(argv)
     _log_setup()
+    try:
+        _sweep.check_arguments(a)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     if a.quick:
         a.scenes, a.seeds, a.poses, a.width, a.height, a.spacing, a.max_iterations = "room", 1, 4, 160, 120, 1.0, 300
     for key, v, lo in (("--seeds", a.seeds, 1), ("--poses", a.poses, 3), ("--max-iterations", a.max_iterations, 1),
@@ -447,33 +452,25 @@ def main(argv=None):
                "wall_time_s": time.perf_counter() - t0, "revision": _git_revision(),
                "scenes_asked": scenes, "complete": len(done) == len(scenes), "errors": errors,
                "options": {k: v for k, v in o.items() if k != "cache_dir"}, "targets": TARGETS,
+               "sweep": _sweep.mode_of(a.jobs, a.scheduler, a.workers),
                "machine": machine() | {"load_average_at_start": load_before}, "versions": versions(),
                "scenes": done}  # fmt: skip
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
         atomic_write(a.out, json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
-    def finished(r):
+    def finished(_scene, r):
         r["summary"] = summarize(r)
         results.append(r)
         write()
 
-    if a.jobs <= 1 or len(tasks) == 1:
-        for t in tasks:
-            finished(run_scene(t))
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import as_completed
+    def failed(scene, exc):  # the other scenes still finish and are written; exit status 1
+        log.error("scene %s failed: %s: %s", scene, type(exc).__name__, exc)
+        errors[scene] = f"{type(exc).__name__}: {exc}"
+        write()
 
-        with ProcessPoolExecutor(max_workers=a.jobs, mp_context=mp.get_context("spawn"),
-                                 initializer=_log_setup) as pool:  # fmt: skip
-            futures = {pool.submit(run_scene, t): t[0] for t in tasks}
-            for f in as_completed(futures):
-                try:
-                    finished(f.result())
-                except Exception as exc:  # the other scenes still finish and are written; exit status 1
-                    log.error("scene %s failed: %s: %s", futures[f], type(exc).__name__, exc)
-                    errors[futures[f]] = f"{type(exc).__name__}: {exc}"
-                    write()
+    # one task per scene (benchmarks._sweep: serial, --jobs processes, or Dask)
+    _sweep.run_sweep(run_scene, {t[0]: t for t in tasks}, jobs=a.jobs, scheduler=a.scheduler, workers=a.workers,
+                     on_result=finished, on_error=failed)  # fmt: skip
     results.sort(key=lambda r: scenes.index(r["scene"]))
     for r in results:
         s = r["summary"]
@@ -486,4 +483,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except (ValueError, OSError) as exc:  # an unreachable or malformed --scheduler
+        sys.exit(str(exc))

@@ -24,17 +24,27 @@ it, the 2x target is infeasible.
 
 ``python -m benchmarks.trajectory [--quick] [--scenarios room two_walls] [--seeds 5] [--out DIR]``
 writes ``trajectory.json`` and ``trajectory.md`` (the README table) into ``--out``.
+
+The runs are a sweep (:mod:`benchmarks._sweep`): one task per (example, seed) and one per example
+for the speed comparison and the max-min bounds (it plans the first seed's guess again: the
+guesses run on an iteration budget, so it is the same guess). ``--jobs N`` runs them in N local
+processes, ``--workers N`` on a Dask ``LocalCluster``, ``--scheduler ADDR`` on a Dask cluster; the
+results are those of the serial run, the timings aside (:data:`TIMING_KEYS`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from benchmarks import _sweep
 
 VARIANTS = ("rrtstar", "opt_rrtstar", "smooth_rrtstar", "opt_straight", "opt_maximin")
 
@@ -55,57 +65,104 @@ QUICK_BOUND_RESOLUTION = (64, 1)
 RRT_GUARD_TIME = 120.0
 
 
+#: Keys of the rows, the speed comparison and the max-min record that are wall-clock measurements.
+TIMING_KEYS = frozenset({"optimization_time", "compute_time", "upper_bound_time", "speed"})
+
+
 def run_scenario(name, seeds, speed_iterations, rrt_iterations=1000, bound_resolution=(None, None)):
     """All variants of one example over ``seeds``; the RRT* guesses run ``rrt_iterations``
     iterations (not the scenario's time limit: a time-limited RRT* is not reproducible on a
     loaded machine, and the smoothness-only and 2x columns depend on the guess). ``bound_resolution``:
-    ``(yaw_bins, subdivision)`` of the upper bound (None, None: its default)."""
-    from planner import optimize_trajectory, plan
+    ``(yaw_bins, subdivision)`` of the upper bound (None, None: its default). In this process;
+    :func:`tasks_of` and :func:`run_task` are the same work as a sweep."""
+    rows = []
+    for seed in seeds:
+        rows += run_task(("seed", name, seed, rrt_iterations))
+    speed, maximin = run_task(("extras", name, seeds[0], speed_iterations, rrt_iterations, bound_resolution))
+    return rows, speed, maximin
+
+
+def tasks_of(names, seeds, speed_iterations, rrt_iterations, bound_resolution):
+    """The sweep: ``{(example, seed): ("seed", ...)}`` (the variants' rows of one seed) and
+    ``{(example, "extras"): ("extras", ...)}`` (the speed comparison and the max-min bounds)."""
+    tasks = {}
+    for name in names:
+        for seed in seeds:
+            tasks[(name, seed)] = ("seed", name, seed, int(rrt_iterations))
+        tasks[(name, "extras")] = ("extras", name, seeds[0], int(speed_iterations), int(rrt_iterations),
+                                   tuple(bound_resolution))  # fmt: skip
+    return tasks
+
+
+def run_task(task):
+    """One task of :func:`tasks_of` (in a worker process, or here): the rows of one seed, or
+    ``(speed, maximin)`` of one example."""
+    if task[0] == "seed":
+        return _seed_rows(*task[1:])
+    if task[0] == "extras":
+        return _extras(*task[1:])
+    raise ValueError(f"trajectory task: unknown kind {task[0]!r}")
+
+
+def _guess(sc, seed, rrt_iterations):
+    from planner import plan
+
+    return plan(sc, seed=seed, max_iterations=int(rrt_iterations), time_limit=RRT_GUARD_TIME)
+
+
+def _seed_rows(name, seed, rrt_iterations):
+    """The rows of every variant for one example and seed."""
+    from planner import optimize_trajectory
     from planner.api import load
     from planner.api import world_and_field as _world_and_field
     from planner.evaluation.localization import resample_path
 
     sc = load(name)
     world, _ = _world_and_field(sc, need_field=True)
-    rows, guesses = [], {}
-    budget = dict(max_iterations=int(rrt_iterations), time_limit=RRT_GUARD_TIME)
-    for seed in seeds:
-        res = guesses[seed] = plan(sc, seed=seed, **budget)
-        if not res.solved:
-            rows.append({"scenario": name, "seed": seed, "variant": "rrtstar", "solved": False})
-            continue
-        P, R = resample_path(res.positions, res.rotations, sc.trajectory.sample_spacing)
-        rows.append({"scenario": name, "seed": seed, "variant": "rrtstar", "solved": True,
-                     "information_min": float(res.information_min), "path_length": float(res.path_length),
-                     **_localize(sc, world, P, R, seed)})  # fmt: skip
-        for variant, kw in (("opt_rrtstar", {"init": "rrtstar", "initial_plan": res}),
-                            ("smooth_rrtstar", {"init": "rrtstar", "initial_plan": res, "information_weight": 0.0,
-                                                "min_information_weight": 0.0, "information_gain_weight": 0.0}),
-                            ("opt_straight", {"init": "straight"}),
-                            ("opt_maximin", {"init": "maximin"})):  # fmt: skip
-            tr = optimize_trajectory(sc, seed=seed, **kw)
-            row = {"scenario": name, "seed": seed, "variant": variant, "solved": bool(tr.solved),
-                   "status": tr.status, "information_min": tr.information_min,
-                   "initial_information_min": tr.initial_information_min, "path_length": tr.path_length,
-                   "duration": tr.duration, "max_speed": tr.max_speed, "max_acceleration": tr.max_acceleration,
-                   "limits_ok": bool(tr.max_speed <= sc.trajectory.max_speed * (1 + 1e-5)
-                                     and tr.max_acceleration <= sc.trajectory.max_acceleration * (1 + 1e-5)),
-                   "end_error": tr.stats.get("end_position_error", math.nan),
-                   "optimization_time": tr.optimization_time, "iterations": tr.iterations}  # fmt: skip
-            if len(tr.positions) >= 2:
-                row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
-            rows.append(row)
-    speed = speed_comparison(sc, guesses[seeds[0]], seeds[0], speed_iterations)  # the first seed's guess
+    res = _guess(sc, seed, rrt_iterations)
+    if not res.solved:
+        return [{"scenario": name, "seed": seed, "variant": "rrtstar", "solved": False}]
+    P, R = resample_path(res.positions, res.rotations, sc.trajectory.sample_spacing)
+    rows = [{"scenario": name, "seed": seed, "variant": "rrtstar", "solved": True,
+             "information_min": float(res.information_min), "path_length": float(res.path_length),
+             **_localize(sc, world, P, R, seed)}]  # fmt: skip
+    for variant, kw in (("opt_rrtstar", {"init": "rrtstar", "initial_plan": res}),
+                        ("smooth_rrtstar", {"init": "rrtstar", "initial_plan": res, "information_weight": 0.0,
+                                            "min_information_weight": 0.0, "information_gain_weight": 0.0}),
+                        ("opt_straight", {"init": "straight"}),
+                        ("opt_maximin", {"init": "maximin"})):  # fmt: skip
+        tr = optimize_trajectory(sc, seed=seed, **kw)
+        row = {"scenario": name, "seed": seed, "variant": variant, "solved": bool(tr.solved),
+               "status": tr.status, "information_min": tr.information_min,
+               "initial_information_min": tr.initial_information_min, "path_length": tr.path_length,
+               "duration": tr.duration, "max_speed": tr.max_speed, "max_acceleration": tr.max_acceleration,
+               "limits_ok": bool(tr.max_speed <= sc.trajectory.max_speed * (1 + 1e-5)
+                                 and tr.max_acceleration <= sc.trajectory.max_acceleration * (1 + 1e-5)),
+               "end_error": tr.stats.get("end_position_error", math.nan),
+               "optimization_time": tr.optimization_time, "iterations": tr.iterations}  # fmt: skip
+        if len(tr.positions) >= 2:
+            row.update(_localize(sc, world, tr.positions, tr.rotations, seed))
+        rows.append(row)
+    return rows
+
+
+def _extras(name, seed, speed_iterations, rrt_iterations, bound_resolution):
+    """``(speed, maximin)`` of one example: the speed comparison on the guess of ``seed`` (the
+    first seed), the lattice max-min path and the upper bound."""
+    from planner.api import load
     from planner.trajectory.maximin import maximin_path, maximin_upper_bound
 
+    sc = load(name)
+    speed = speed_comparison(sc, _guess(sc, seed, rrt_iterations), seed, speed_iterations)
+
     mm = maximin_path(sc)
-    ub = maximin_upper_bound(sc, *bound_resolution)
+    ub = maximin_upper_bound(sc, *tuple(bound_resolution))
     maximin = {"value": float(mm.value), "position_step": float(mm.position_step), "yaw_bins": int(mm.yaw_bins),
                "compute_time": float(mm.compute_time), "upper_bound": float(ub.value),
                "upper_bound_yaw_bins": int(ub.yaw_bins), "upper_bound_subdivision": int(ub.subdivision),
                "upper_bound_time": float(ub.compute_time),
                "upper_bound_message": ub.message}
-    return rows, speed, maximin
+    return speed, maximin
 
 
 def speed_comparison(sc, res, seed, iterations, repeats=5):
@@ -246,7 +303,14 @@ def main(argv=None):
     ap.add_argument("--rrt-iterations", type=int, default=1000,
                     help="RRT* iterations of each initial guess (reproducible; default 1000)")
     ap.add_argument("--out", default="benchmarks/results/trajectory")
+    _sweep.add_arguments(ap, jobs_help="tasks (an example's seed, or its speed and bounds) in parallel processes")
     args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    _sweep.check_arguments(args)
+    for key, v in (("--seeds", args.seeds), ("--speed-iterations", args.speed_iterations),
+                   ("--rrt-iterations", args.rrt_iterations)):  # fmt: skip
+        if v < 1:
+            raise ValueError(f"{key}: must be >= 1, got {v}")
     names = args.scenarios or sorted(example_scenarios())
     seeds = list(range(args.seeds))
     bound = (None, None)  # maximin_upper_bound's default resolution
@@ -254,13 +318,13 @@ def main(argv=None):
         names, seeds, args.speed_iterations, args.rrt_iterations = (args.scenarios or ["room"]), [0], 5, 300
         bound = QUICK_BOUND_RESOLUTION
     t0 = time.perf_counter()
+    tasks = tasks_of(names, seeds, args.speed_iterations, args.rrt_iterations, bound)
+    done = _sweep.run_sweep(run_task, tasks, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
     rows, speeds, maximin = [], {}, {}
     for name in names:
-        r, s, mm = run_scenario(name, seeds, args.speed_iterations, args.rrt_iterations, bound)
-        rows += r
-        speeds[name] = s
-        maximin[name] = mm
-        print(f"{name}: {len(r)} runs, {time.perf_counter() - t0:.0f} s", flush=True)
+        for seed in seeds:
+            rows += done[(name, seed)]
+        speeds[name], maximin[name] = done[(name, "extras")]
     summary = summarize(rows, speeds, maximin)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -269,6 +333,8 @@ def main(argv=None):
 
     atomic_write(out / "trajectory.json", json.dumps({"rows": rows, "summary": summary, "seeds": seeds,
                                                       "rrt_iterations": args.rrt_iterations,
+                                                      "sweep": _sweep.mode_of(args.jobs, args.scheduler,
+                                                                              args.workers),
                                                       "total_time_s": time.perf_counter() - t0,
                                                       "versions": versions()}, indent=1, default=float) + "\n")
     md = markdown(summary)
@@ -278,4 +344,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (ValueError, OSError, _sweep.SweepError) as exc:  # bad options, an unreachable scheduler, a failed task
+        sys.exit(str(exc))

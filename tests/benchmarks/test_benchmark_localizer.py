@@ -112,6 +112,8 @@ def test_scaled_camera():
     (["--seeds", "0"], "--seeds: must be >= 1, got 0"),
     (["--spacing", "-1"], "--spacing: must be > 0 m, got -1.0"),
     (["--width", "8"], "--width/--height: at least 16 px, got --width 8"),
+    (["--workers", "0"], "--workers: must be >= 1, got 0"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --workers: one or the other"),
 ])  # fmt: skip
 def test_bad_options(tmp_path, argv, message):
     from benchmarks.localizer import main
@@ -141,3 +143,19 @@ def test_blank_image_has_no_features_and_no_pose():
     loc = ColmapLocalizer(world, fmap, PinholeCamera(80.0, 80.0, 80.0, 60.0, 160, 120, 0.1, 6.0))
     uv, desc = loc.features(np.full((120, 160), 128, dtype=np.uint8))
     assert uv.shape == (0, 2) and desc.shape == (0, 128) and desc.dtype == np.uint8
+
+
+def test_failed_scene_recorded_others_run(tmp_path, monkeypatch):
+    """Scenes run through benchmarks._sweep: a scene that raises is recorded in ``errors`` (exit
+    status 1) and the JSON is written; serial runs too (they used to end at the first failure)."""
+    import benchmarks.localizer as bl
+
+    def refuse(task):
+        raise ValueError(f"no map for {task[0]}")
+
+    monkeypatch.setattr(bl, "run_scene", refuse)
+    out = tmp_path / "x.json"
+    assert bl.main(["--scenes", "room,warehouse", "--out", str(out)]) == 1
+    d = json.loads(out.read_text())
+    assert d["errors"] == {"room": "ValueError: no map for room", "warehouse": "ValueError: no map for warehouse"}
+    assert d["complete"] is False and d["scenes"] == [] and d["sweep"] == "serial"

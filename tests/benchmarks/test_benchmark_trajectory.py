@@ -8,9 +8,9 @@ import pytest
 from benchmarks import trajectory
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)
 @pytest.mark.slow
-def test_quick_run(tmp_path):
+def test_quick_run(tmp_path, caplog):
     out = tmp_path / "bench"
     res = trajectory.main(["--quick", "--out", str(out)])
     assert (out / "trajectory.json").is_file() and (out / "trajectory.md").is_file()
@@ -35,6 +35,28 @@ def test_quick_run(tmp_path):
     # the table has one row per variant and one pair row
     md = (out / "trajectory.md").read_text()
     assert md.count("| room |") == len(trajectory.VARIANTS) + 1
+    # the same sweep on a 2-worker LocalCluster: the same rows and bounds, timings aside
+    from benchmarks._sweep import strip_timing
+
+    with caplog.at_level("INFO", logger="benchmarks.sweep"):
+        dask = trajectory.main(["--quick", "--out", str(tmp_path / "dask"), "--workers", "2"])
+    assert saved["sweep"] == "serial"
+    assert json.loads((tmp_path / "dask" / "trajectory.json").read_text())["sweep"] == "dask:local:2"
+    keys = trajectory.TIMING_KEYS
+    assert strip_timing(dask["rows"], keys) == strip_timing(res["rows"], keys)
+    assert strip_timing(dask["summary"], keys) == strip_timing(res["summary"], keys)
+    progress = [r.getMessage() for r in caplog.records if r.name == "benchmarks.sweep"]
+    assert len(progress) == 2 and {p.split(", ")[1].split(" ")[0] for p in progress} == {"room/0", "room/extras"}
+
+
+def test_tasks_of():
+    tasks = trajectory.tasks_of(["room", "two_walls"], [0, 1], 5, 300, (64, 1))
+    assert list(tasks) == [("room", 0), ("room", 1), ("room", "extras"), ("two_walls", 0), ("two_walls", 1),
+                           ("two_walls", "extras")]  # fmt: skip
+    assert tasks[("room", 1)] == ("seed", "room", 1, 300)
+    assert tasks[("two_walls", "extras")] == ("extras", "two_walls", 0, 5, 300, (64, 1))
+    with pytest.raises(ValueError, match=r"^--rrt-iterations: must be >= 1, got 0$"):
+        trajectory.main(["--quick", "--rrt-iterations", "0"])
 
 
 def test_summary_logic():
