@@ -1289,5 +1289,93 @@ def main(argv=None):
     return 0
 
 
+
+# ---------------------------------------------------------------- growth (benchmarks/growth.py)
+
+GROWTH_JSON = "growth.json"
+
+
+def _growth_size(site):
+    x, y, z = site["size_m"]
+    return f"{x:g} x {y:g} x {z:g}"
+
+
+def _growth_blocks(site):
+    """``in range / all`` blocks of a site (from any of its builds; n/a when none was built)."""
+    b = next((b for b in site["builds"] if not b.get("skipped")), None)
+    return f"{b['reached_blocks']} / {b['blocks']}" if b else "n/a"
+
+
+def growth_table(R):
+    """One row per site and worker count: build time, speed-up, peak memory per worker, bytes stored, load."""
+    d = R(GROWTH_JSON)
+    rows = []
+    for site in d["sites"]:
+        speedup = d["growth"]["by_scale"].get(str(site["scale"]), {}).get("speedup", {})
+        for b in site["builds"]:
+            head = [f"{site['scale']}x", _growth_size(site), f"{site['landmarks']:,}", _growth_blocks(site),
+                    b["workers"]]  # fmt: skip
+            if b.get("skipped"):
+                rows.append(head + ["not run", "", "", "", ""])
+                continue
+            load = f"{g3(b['load_before'][0])} / {g3(b['load_after'][0])}" if b.get("load_before") else "n/a"
+            rows.append(head + [f"{b['seconds']:.1f}", ratio_x(speedup.get(str(b["workers"])), 2),
+                                f"{b['peak_rss_max_mib']:.0f}", f"{b['stored_bytes'] / 2**20:.1f}", load])  # fmt: skip
+    return table(["site", "size (m)", "landmarks", "blocks (in range / all)", "workers", "build (s)",
+                  "speed-up over 1 worker", "peak RSS per worker (MiB, max)", "stored (MiB)",
+                  "load average (1 min, before / after)"], rows)
+
+
+def growth_ratios(R):
+    """Per worker count: the build time, bytes stored and peak memory at each site over the smallest's."""
+    d = R(GROWTH_JSON)
+    scales = [str(s["scale"]) for s in d["sites"]]
+    rows = []
+    for w, g in d["growth"]["by_workers"].items():
+        base = g["base_scale"]
+        cells = [w]
+        for key in ("time_ratio", "bytes_ratio", "peak_rss_ratio"):
+            cells.append(", ".join(f"{k}x: {ratio_x(g[key][k], 2)}" for k in scales if k in g[key] and k != str(base)))
+        cells.append(f2(g["time_exponent"]) if g["time_exponent"] is not None else "n/a")
+        rows.append(cells)
+    return table(["workers", "build time over the 1x site's", "bytes stored over the 1x site's",
+                  "peak RSS per worker over the 1x site's", "k in time ~ area^k"], rows)
+
+
+def growth_facts(R):
+    d = R(GROWTH_JSON)
+    m, v = d["machine"], d.get("versions", {})
+    skipped = ", ".join(f"{s}x on {w} worker{'s' if w > 1 else ''}" for s, w in d.get("skipped", [])) or "none"
+    vers = ", ".join(f"{k} {v[k]}" for k in ("numpy", "numba", "distributed", "zarr") if v.get(k))
+    load = m.get("load_at_start")
+    return (f"Recorded run ({'quick' if d['quick'] else 'full'}{'' if d.get('complete') else ', incomplete'}): "
+            f"{m.get('cpu') or m['platform'] + ', ' + str(m['cpu_count']) + ' cores'}; {vers}; base site "
+            f"{d['base_site']['size_m'][0]:g} x {d['base_site']['size_m'][1]:g} x {d['base_site']['size_m'][2]:g} m, "
+            f"{d['base_site']['landmarks']:,} landmarks; builds left out: {skipped}; the load average at the start "
+            f"{g3(load[0]) if load else 'n/a'}; {d.get('wall_time_s', 0):.0f} s in all.")
+
+
+def _growth_value(key, scale, workers):
+    def get(R):
+        g = R(GROWTH_JSON)["growth"]["by_workers"].get(str(workers))
+        if g is None:
+            return "n/a"
+        if key == "time_exponent":
+            return f2(g["time_exponent"]) if g["time_exponent"] is not None else "n/a"
+        v = g[key].get(str(scale))
+        return ratio_x(v, 1) if v is not None else "n/a"
+
+    return get
+
+
+BLOCKS.update({"growth.table": growth_table, "growth.ratios": growth_ratios, "growth.facts": growth_facts})
+for _w in (1, 2, 4):
+    VALUES[f"growth.exponent.{_w}"] = _growth_value("time_exponent", None, _w)
+    for _s in (4, 16):
+        VALUES[f"growth.time.{_s}x.{_w}"] = _growth_value("time_ratio", _s, _w)
+        VALUES[f"growth.bytes.{_s}x.{_w}"] = _growth_value("bytes_ratio", _s, _w)
+        VALUES[f"growth.rss.{_s}x.{_w}"] = _growth_value("peak_rss_ratio", _s, _w)
+
+
 if __name__ == "__main__":
     sys.exit(main())
