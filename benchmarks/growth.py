@@ -155,6 +155,8 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="JSON file (default benchmarks/results/growth.json, "
                                                 "growth_quick.json with --quick)")  # fmt: skip
     ap.add_argument("--work", default=None, help="folder for the stores (default: a temporary one)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the sites already in --out (built by an earlier run, same base site); build the others")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     base = QUICK_SITE if args.quick else BASE_SITE
@@ -184,11 +186,17 @@ def main(argv=None):
            "machine": {"platform": platform.platform(), "cpu": _cpuinfo(), "cpu_count": os.cpu_count(),
                        "load_at_start": _load()},
            "versions": versions() | {"distributed": distributed.__version__, "zarr": zarr.__version__}, "complete": False, "sites": []}  # fmt: skip
+    done = _resumed(out, doc) if args.resume else {}
     t0 = time.perf_counter()
     saved = _quiet_dask()
     try:
         for scale in scales:
-            doc["sites"].append(build_one(base, scale, workers, skip, work))
+            if scale in done:
+                log.info("growth: %dx site kept from %s", scale, out)
+                doc["sites"].append(done[scale])
+            else:
+                doc["sites"].append(build_one(base, scale, workers, skip, work))
+            doc["sites"].sort(key=lambda site: site["scale"])
             doc["growth"] = growth(doc["sites"])
             doc["wall_time_s"] = time.perf_counter() - t0
             _write(out, doc)  # after every site: a stopped run keeps what it measured
@@ -200,6 +208,24 @@ def main(argv=None):
     _write(out, doc)
     log.info("-> %s (%.0f s)", out, doc["wall_time_s"])
     return doc
+
+
+def _resumed(out, doc):
+    """``{scale: site}`` of an earlier run's ``out`` (refused if its base site differs); records
+    in ``doc["resumed"]`` which sites came from it and when it started."""
+    try:
+        old = json.loads(out.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--resume: cannot read {out}: {exc}") from None
+    if old.get("base_site") != doc["base_site"] or old.get("field") != doc["field"]:
+        raise ValueError(f"--resume: {out} was measured on another base site or field "
+                         f"({old.get('base_site')}, {old.get('field')})")  # fmt: skip
+    sites = {int(s["scale"]): s for s in old.get("sites", [])}
+    doc["resumed"] = {"from_started": old.get("started"), "scales": sorted(sites),
+                      "load_at_start": old.get("machine", {}).get("load_at_start")}  # fmt: skip
+    return sites
 
 
 def _quiet_dask():

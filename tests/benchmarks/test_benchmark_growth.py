@@ -89,3 +89,24 @@ def test_quick_run_and_docs_page(tmp_path):
     assert f"{head} 2 | {built['seconds']:.1f} | n/a | {built['peak_rss_max_mib']:.0f} |" in page
     assert "builds left out: 1x on 1 worker;" in page and "Recorded run (quick)" in page
     shutil.rmtree(out.parent)
+
+
+def test_resume_keeps_the_measured_sites(tmp_path):
+    """``--resume``: the sites already in the JSON are kept (not rebuilt), the growth recomputed;
+    a JSON of another base site is refused."""
+    out = tmp_path / "growth.json"
+    base = {"size_m": [40.0, 40.0, 4.0], "landmarks": 1000, "landmarks_per_m2": 1000 / 1600}
+    field = {"voxel_m": 0.25, "kernel": "trace", "dtype": "float32", "max_range_m": 5.0, "block_voxels": 32}
+    sites = [_site(4, [(1, 40.0, 400, 220.0)]), _site(1, [(1, 10.0, 100, 200.0)])]
+    out.write_text(json.dumps({"started": "2026-01-01T00:00:00+00:00", "base_site": base, "field": field,
+                               "machine": {"load_at_start": [1.0, 1.0, 1.0]}, "sites": sites}))  # fmt: skip
+    doc = growth.main(["--quick", "--scales", "4", "1", "--workers", "1", "--resume", "--out", str(out)])
+    assert [s["scale"] for s in doc["sites"]] == [1, 4] and doc["complete"] is True
+    assert doc["resumed"] == {"from_started": "2026-01-01T00:00:00+00:00", "scales": [1, 4],
+                              "load_at_start": [1.0, 1.0, 1.0]}  # fmt: skip
+    assert doc["growth"]["by_workers"]["1"]["time_ratio"] == {"1": 1.0, "4": 4.0}
+    assert json.loads(out.read_text())["sites"] == doc["sites"]
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"base_site": dict(base, landmarks=5), "field": field, "sites": []}))
+    with pytest.raises(ValueError, match=r"^--resume: .*other.json was measured on another base site or field"):
+        growth.main(["--quick", "--resume", "--out", str(other)])
