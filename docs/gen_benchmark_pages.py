@@ -1332,6 +1332,8 @@ def growth_ratios(R):
     scales = [str(s["scale"]) for s in d["sites"]]
     rows = []
     for w, g in d["growth"]["by_workers"].items():
+        if len(g["time_ratio"]) < 2:  # this worker count built one site only: no growth to show
+            continue
         base = g["base_scale"]
         cells = [w]
         for key in ("time_ratio", "bytes_ratio", "peak_rss_ratio"):
@@ -1356,14 +1358,35 @@ def growth_facts(R):
 
 
 def _growth_value(key, scale, workers):
+    """A value of the growth on ``workers`` workers: ``key`` a ratio at ``scale`` (``"max"``: the
+    largest site built), ``"time_exponent"``, or ``"max_scale"`` (that largest site, ``16x``)."""
     def get(R):
         g = R(GROWTH_JSON)["growth"]["by_workers"].get(str(workers))
         if g is None:
             return "n/a"
         if key == "time_exponent":
             return f2(g["time_exponent"]) if g["time_exponent"] is not None else "n/a"
-        v = g[key].get(str(scale))
-        return ratio_x(v, 1) if v is not None else "n/a"
+        top = str(max(int(k) for k in g["time_ratio"]))
+        if key == "max_scale":
+            return f"{top}x"
+        v = g[key].get(top if scale == "max" else str(scale))
+        return ratio_x(v, 2) if v is not None else "n/a"
+
+    return get
+
+
+def _growth_site_value(key, workers):
+    """On the smallest site, ``workers`` workers against 1: ``speedup`` (1 worker's build time over
+    theirs) or ``task_time`` (their tasks' summed time over 1 worker's: above 1, the cores were
+    shared)."""
+    def get(R):
+        site = R(GROWTH_JSON)["sites"][0]
+        by = {b["workers"]: b for b in site["builds"] if not b.get("skipped")}
+        if 1 not in by or workers not in by:
+            return "n/a"
+        if key == "speedup":
+            return ratio_x(by[1]["seconds"] / by[workers]["seconds"], 2)
+        return ratio_x(by[workers]["task_seconds_total"] / by[1]["task_seconds_total"], 2)
 
     return get
 
@@ -1371,10 +1394,13 @@ def _growth_value(key, scale, workers):
 BLOCKS.update({"growth.table": growth_table, "growth.ratios": growth_ratios, "growth.facts": growth_facts})
 for _w in (1, 2, 4):
     VALUES[f"growth.exponent.{_w}"] = _growth_value("time_exponent", None, _w)
-    for _s in (4, 16):
-        VALUES[f"growth.time.{_s}x.{_w}"] = _growth_value("time_ratio", _s, _w)
-        VALUES[f"growth.bytes.{_s}x.{_w}"] = _growth_value("bytes_ratio", _s, _w)
-        VALUES[f"growth.rss.{_s}x.{_w}"] = _growth_value("peak_rss_ratio", _s, _w)
+    VALUES[f"growth.max_scale.{_w}"] = _growth_value("max_scale", None, _w)
+    VALUES[f"growth.speedup.1x.{_w}"] = _growth_site_value("speedup", _w)
+    VALUES[f"growth.task_time.1x.{_w}"] = _growth_site_value("task_time", _w)
+    for _s, _name in ((4, "4x"), (16, "16x"), ("max", "max")):
+        VALUES[f"growth.time.{_name}.{_w}"] = _growth_value("time_ratio", _s, _w)
+        VALUES[f"growth.bytes.{_name}.{_w}"] = _growth_value("bytes_ratio", _s, _w)
+        VALUES[f"growth.rss.{_name}.{_w}"] = _growth_value("peak_rss_ratio", _s, _w)
 
 
 if __name__ == "__main__":
