@@ -81,6 +81,7 @@ def test_quick_run_and_docs_page(tmp_path):
     assert 0 < built["stored_bytes"] < built["dense_bytes"] and built["seconds"] > 0
     assert built["peak_rss_max_mib"] == max(built["peak_rss_per_worker_mib"]) > 50
     assert len(built["load_before"]) == 3 and saved["growth"]["by_scale"]["1"]["speedup"] == {}
+    shutil.copytree(ROOT / "benchmarks" / "results" / "scale", out.parent / "scale")  # the page quotes it too
     gen = _generator()
     page = gen.render((gen.PAGES / "growth.md").read_text(encoding="utf-8"), out.parent)
     assert "<!-- generated:" not in page and "{{" not in page
