@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 __all__ = ["points_vs_boxes", "distance_at", "trilinear_distance"]
@@ -102,3 +103,77 @@ def trilinear_distance(values, lower, pitch, points, dist, grad):
     for i in range(points.shape[0]):
         dist[i], grad[i, 0], grad[i, 1], grad[i, 2] = distance_at(values, lower, pitch, points[i, 0], points[i, 1],
                                                                   points[i, 2])  # fmt: skip
+
+
+#: Per-pose outcome codes of :func:`motion_prepass` (``code[i]``), also the index into ``counts``.
+PREPASS_OUT_OF_BOUNDS, PREPASS_INSIDE_SOLID, PREPASS_HIT, PREPASS_FREE, PREPASS_UNDECIDED = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def motion_prepass(points, use_bounds, lo, hi, centers, rotations, half, tol, use_grid, grid, grid_lo, grid_pitch,
+                   lower_slack, upper_slack, hit_below, free_above, code, counts):
+    """The collision pre-pass of :meth:`scenes.collision.CollisionChecker.is_valid_many` for a
+    sphere or capsule robot without mesh solids, in one call; the same decisions as its numpy path.
+
+    Per point, in order: outside ``[lo, hi]`` (when ``use_bounds``; ``lo``/``hi`` (3,) m already
+    widened by the bounds tolerance) -> ``PREPASS_OUT_OF_BOUNDS``; strictly inside a box (as
+    :func:`points_vs_boxes` with ``tol``) -> ``PREPASS_INSIDE_SOLID``; then a lower and an upper
+    bound of the distance to the surface: the exact box distance (``use_grid`` False) or the node
+    grid ``grid`` (nodes ``grid_lo + i * grid_pitch``, nearest node, ``-lower_slack`` /
+    ``+upper_slack``; outside the grid ``(-inf, inf)``); ``upper < hit_below`` ->
+    ``PREPASS_HIT``, else ``lower > free_above`` -> ``PREPASS_FREE``, else ``PREPASS_UNDECIDED``.
+
+    points : (N, 3) float64 m; code : (N,) int8 and counts : (5,) int64 (outputs, ``counts[c]``
+    the number of points with code ``c``).
+    """
+    for c in range(counts.shape[0]):
+        counts[c] = 0
+    B = centers.shape[0]
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        if use_bounds and not (lo[0] <= px <= hi[0] and lo[1] <= py <= hi[1] and lo[2] <= pz <= hi[2]):
+            code[i] = PREPASS_OUT_OF_BOUNDS
+            counts[PREPASS_OUT_OF_BOUNDS] += 1
+            continue
+        ins = False
+        best = math.inf
+        for b in range(B):  # the arithmetic of points_vs_boxes, operation by operation
+            d0 = px - centers[b, 0]
+            d1 = py - centers[b, 1]
+            d2 = pz - centers[b, 2]
+            l0 = abs(rotations[b, 0, 0] * d0 + rotations[b, 1, 0] * d1 + rotations[b, 2, 0] * d2)
+            l1 = abs(rotations[b, 0, 1] * d0 + rotations[b, 1, 1] * d1 + rotations[b, 2, 1] * d2)
+            l2 = abs(rotations[b, 0, 2] * d0 + rotations[b, 1, 2] * d1 + rotations[b, 2, 2] * d2)
+            if l0 < half[b, 0] - tol and l1 < half[b, 1] - tol and l2 < half[b, 2] - tol:
+                ins = True
+                break  # inside decides the pose; its distance is not used
+            e0 = max(l0 - half[b, 0], 0.0)
+            e1 = max(l1 - half[b, 1], 0.0)
+            e2 = max(l2 - half[b, 2], 0.0)
+            s = e0 * e0 + e1 * e1 + e2 * e2
+            if s < best:
+                best = s
+        if ins:
+            code[i] = PREPASS_INSIDE_SOLID
+            counts[PREPASS_INSIDE_SOLID] += 1
+            continue
+        if use_grid:
+            lower = -math.inf
+            upper = math.inf
+            ux = np.rint((px - grid_lo[0]) / grid_pitch)
+            uy = np.rint((py - grid_lo[1]) / grid_pitch)
+            uz = np.rint((pz - grid_lo[2]) / grid_pitch)
+            if (0.0 <= ux < grid.shape[0] and 0.0 <= uy < grid.shape[1] and 0.0 <= uz < grid.shape[2]):
+                d = grid[int(ux), int(uy), int(uz)]
+                lower = d - lower_slack
+                upper = d + upper_slack
+        else:
+            lower = upper = math.sqrt(best)
+        if upper < hit_below:
+            c = PREPASS_HIT
+        elif lower > free_above:
+            c = PREPASS_FREE
+        else:
+            c = PREPASS_UNDECIDED
+        code[i] = c
+        counts[c] += 1

@@ -22,6 +22,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
+from . import _kernels
 from .geometry import box_arrays, box_local_abs, points_in_boxes, points_vs_boxes
 from .tolerances import BOUNDS_TOL, GRID_MAX_CELLS, GRID_SAFETY, INSIDE_TOL, ORTHONORMAL_TOL
 
@@ -33,6 +34,10 @@ ROBOT_SHAPES = ("sphere", "box", "capsule")
 
 #: Radius (m) of the fcl sphere standing in for a point in :meth:`CollisionChecker.clearance`.
 _POINT_RADIUS = 1e-9
+
+#: Placeholders of :func:`_kernels.motion_prepass`'s unused inputs (no bounds, no grid).
+_NO_BOUND = np.zeros(3)
+_NO_GRID = np.zeros((1, 1, 1))
 
 
 def _bvh(mesh):
@@ -255,7 +260,9 @@ class CollisionChecker:
 
         A vectorized pre-pass (bounds, inside-solid test, and a distance grid giving a lower and
         an upper bound of each position's distance to the scene surface) decides most poses;
-        only poses near a surface are passed to fcl.
+        only poses near a surface are passed to fcl. For a sphere or capsule robot without mesh
+        solids the pre-pass is one numba call (:func:`scenes._kernels.motion_prepass`), with the
+        same decisions and ``last_stats`` as the numpy pre-pass of the other cases.
 
         Parameters
         ----------
@@ -268,6 +275,52 @@ class CollisionChecker:
         """
         p, single = self._positions(positions)
         R = self._rotations(rotations, len(p))
+        valid = self._valid_fast(p, R) if self._fast_prepass() else self._valid_general(p, R)
+        return valid[0:1] if single else valid
+
+    def _fast_prepass(self):
+        """Whether :meth:`is_valid_many`'s pre-pass runs as one kernel (:func:`_kernels.motion_prepass`):
+        a sphere or capsule robot without mesh solids (exact box distances or the distance grid)."""
+        return self.shape != "box" and self.mesh_solids is None
+
+    def _valid_fast(self, p, R):
+        """:meth:`_valid_general`'s decisions and ``last_stats`` from one kernel call (sphere or
+        capsule robot, no mesh solids); undecided poses go to fcl. p : (N, 3) m, R : (N, 3, 3) or None."""
+        a = self._solid_arrays
+        use_bounds = self.bounds is not None
+        lo, hi = (self.bounds[0] - BOUNDS_TOL, self.bounds[1] + BOUNDS_TOL) if use_bounds else (_NO_BOUND, _NO_BOUND)
+        if self.solids_cover_mesh:
+            grid, g_lo, g_pitch, lower_slack, upper_slack = _NO_GRID, _NO_BOUND, 1.0, 0.0, 0.0
+        else:
+            g = self._grid or self._build_grid()
+            grid, g_lo, g_pitch = g["dist"], g["lo"], float(g["pitch"])
+            lower_slack, upper_slack = float(g["lower_slack"]), float(g["upper_slack"])
+        p = np.ascontiguousarray(p)
+        code = np.empty(len(p), dtype=np.int8)
+        counts = np.empty(5, dtype=np.int64)
+        _kernels.motion_prepass(p, use_bounds, lo, hi, a.centers, a.rotations, a.half, float(INSIDE_TOL),
+                                not self.solids_cover_mesh, grid, g_lo, g_pitch, lower_slack, upper_slack,
+                                float(self.inscribed_radius - GRID_SAFETY), float(self.bounding_radius + GRID_SAFETY),
+                                code, counts)
+        valid = code == _kernels.PREPASS_FREE
+        n_todo = int(counts[_kernels.PREPASS_UNDECIDED])
+        if n_todo:
+            for i in np.flatnonzero(code == _kernels.PREPASS_UNDECIDED):  # fcl has no batch API
+                valid[i] = not self._fcl_collides(p[i], None if R is None else np.ascontiguousarray(R[i]))
+        self.last_stats = {
+            "poses": len(p),
+            "out_of_bounds": int(counts[_kernels.PREPASS_OUT_OF_BOUNDS]),
+            "inside_solid": int(counts[_kernels.PREPASS_INSIDE_SOLID]),
+            "inside_mesh_solid": 0,
+            "grid_free": int(counts[_kernels.PREPASS_FREE]),
+            "grid_hit": int(counts[_kernels.PREPASS_HIT]),
+            "fcl": n_todo,
+        }
+        return valid
+
+    def _valid_general(self, p, R):
+        """:meth:`is_valid_many`'s pre-pass in numpy, any robot and scene (the reference of
+        :meth:`_valid_fast`). p : (N, 3) m (validated), R : (N, 3, 3) or None. Returns (N,) bool."""
         inb = self.in_bounds(p)
         valid = inb.copy()
         idx = np.flatnonzero(valid)
@@ -304,7 +357,7 @@ class CollisionChecker:
             "grid_hit": int(hit.sum()),
             "fcl": int(len(todo)),
         }
-        return valid[0:1] if single else valid
+        return valid
 
     # ------------------------------------------------------------------ distances
     def clearance(self, positions):
