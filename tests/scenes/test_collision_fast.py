@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from scenes import corridor, room, two_walls, warehouse
 from scenes.collision import CollisionChecker
-from scenes.tolerances import GRID_SAFETY
+from scenes.tolerances import GRID_SAFETY, INSIDE_TOL
 
 #: The built-in scenes (a small warehouse: its distance grid builds in well under a second).
 SCENES = {
@@ -46,8 +46,9 @@ def _checker(scene, robot, cover, bounded):
 
 def _poses(g, cc, rng, n=400):
     """Positions of every kind: uniform over the bounds grown by 0.5 m (some out of bounds), inside
-    solid boxes (centres and random points), on box faces at the decision thresholds of the exact
-    distance (inscribed and bounding radius +- GRID_SAFETY, +- 1e-9), and near mesh surfaces."""
+    solid boxes (centres and random points), off box faces at the decision thresholds of the exact
+    distance (inscribed and bounding radius +- GRID_SAFETY, +- 1e-9), on faces and just inside
+    them (the inside test's tolerance), and near mesh surfaces."""
     lo, hi = g.bounds[0] - 0.5, g.bounds[1] + 0.5
     out = [rng.uniform(lo, hi, size=(n, 3))]
     boxes = list(g.solids)
@@ -60,6 +61,7 @@ def _poses(g, cc, rng, n=400):
         for s in (-GRID_SAFETY, GRID_SAFETY, 0.0):
             for e in (-1e-9, 0.0, 1e-9):
                 offsets.append(r + s + e)
+    offsets += [0.0, -INSIDE_TOL / 2, -2 * INSIDE_TOL]  # on a face, within and past the inside tolerance
     faces = []
     for b in picks:
         axis = rng.integers(0, 3)
