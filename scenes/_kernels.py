@@ -110,13 +110,13 @@ PREPASS_OUT_OF_BOUNDS, PREPASS_INSIDE_SOLID, PREPASS_HIT, PREPASS_FREE, PREPASS_
 
 
 @njit(cache=True)
-def motion_prepass(points, use_bounds, lo, hi, centers, rotations, half, tol, use_grid, grid, grid_lo, grid_pitch,
+def motion_prepass(points, use_bounds, bounds, bounds_tol, centers, rotations, half, tol, use_grid, grid, grid_lo, grid_pitch,
                    lower_slack, upper_slack, hit_below, free_above, code, counts):
     """The collision pre-pass of :meth:`scenes.collision.CollisionChecker.is_valid_many` for a
     sphere or capsule robot without mesh solids, in one call; the same decisions as its numpy path.
 
-    Per point, in order: outside ``[lo, hi]`` (when ``use_bounds``; ``lo``/``hi`` (3,) m already
-    widened by the bounds tolerance) -> ``PREPASS_OUT_OF_BOUNDS``; strictly inside a box (as
+    Per point, in order: outside ``[bounds[0] - bounds_tol, bounds[1] + bounds_tol]`` (when
+    ``use_bounds``; ``bounds`` (2, 3) m) -> ``PREPASS_OUT_OF_BOUNDS``; strictly inside a box (as
     :func:`points_vs_boxes` with ``tol``) -> ``PREPASS_INSIDE_SOLID``; then a lower and an upper
     bound of the distance to the surface: the exact box distance (``use_grid`` False) or the node
     grid ``grid`` (nodes ``grid_lo + i * grid_pitch``, nearest node, ``-lower_slack`` /
@@ -129,9 +129,11 @@ def motion_prepass(points, use_bounds, lo, hi, centers, rotations, half, tol, us
     for c in range(counts.shape[0]):
         counts[c] = 0
     B = centers.shape[0]
+    lo0, lo1, lo2 = bounds[0, 0] - bounds_tol, bounds[0, 1] - bounds_tol, bounds[0, 2] - bounds_tol
+    hi0, hi1, hi2 = bounds[1, 0] + bounds_tol, bounds[1, 1] + bounds_tol, bounds[1, 2] + bounds_tol
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        if use_bounds and not (lo[0] <= px <= hi[0] and lo[1] <= py <= hi[1] and lo[2] <= pz <= hi[2]):
+        if use_bounds and not (lo0 <= px <= hi0 and lo1 <= py <= hi1 and lo2 <= pz <= hi2):
             code[i] = PREPASS_OUT_OF_BOUNDS
             counts[PREPASS_OUT_OF_BOUNDS] += 1
             continue

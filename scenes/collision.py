@@ -37,6 +37,7 @@ _POINT_RADIUS = 1e-9
 
 #: Placeholders of :func:`_kernels.motion_prepass`'s unused inputs (no bounds, no grid).
 _NO_BOUND = np.zeros(3)
+_NO_BOUNDS = np.zeros((2, 3))
 _NO_GRID = np.zeros((1, 1, 1))
 
 
@@ -184,10 +185,11 @@ class CollisionChecker:
     def _positions(positions, name="positions"):
         p = np.asarray(positions, dtype=np.float64)
         single = p.ndim == 1
-        p = np.atleast_2d(p)
+        if p.ndim < 2:
+            p = p.reshape(1, -1)  # np.atleast_2d without its per-call overhead
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"{name}: expected shape (N, 3) or (3,), got {np.shape(positions)}")
-        if not np.all(np.isfinite(p)):
+        if not np.isfinite(p).all():
             raise ValueError(f"{name}: must be finite")
         return p, single
 
@@ -288,7 +290,7 @@ class CollisionChecker:
         capsule robot, no mesh solids); undecided poses go to fcl. p : (N, 3) m, R : (N, 3, 3) or None."""
         a = self._solid_arrays
         use_bounds = self.bounds is not None
-        lo, hi = (self.bounds[0] - BOUNDS_TOL, self.bounds[1] + BOUNDS_TOL) if use_bounds else (_NO_BOUND, _NO_BOUND)
+        bounds = self.bounds if use_bounds else _NO_BOUNDS
         if self.solids_cover_mesh:
             grid, g_lo, g_pitch, lower_slack, upper_slack = _NO_GRID, _NO_BOUND, 1.0, 0.0, 0.0
         else:
@@ -298,7 +300,7 @@ class CollisionChecker:
         p = np.ascontiguousarray(p)
         code = np.empty(len(p), dtype=np.int8)
         counts = np.empty(5, dtype=np.int64)
-        _kernels.motion_prepass(p, use_bounds, lo, hi, a.centers, a.rotations, a.half, float(INSIDE_TOL),
+        _kernels.motion_prepass(p, use_bounds, bounds, float(BOUNDS_TOL), a.centers, a.rotations, a.half, float(INSIDE_TOL),
                                 not self.solids_cover_mesh, grid, g_lo, g_pitch, lower_slack, upper_slack,
                                 float(self.inscribed_radius - GRID_SAFETY), float(self.bounding_radius + GRID_SAFETY),
                                 code, counts)

@@ -164,3 +164,18 @@ def test_fast_prepass_property(scene, robot, cover, data):
               for _ in range(n)]
     P = np.array(coords, dtype=np.float64).reshape(-1, 3)
     _compare(cc, P)
+
+
+@pytest.mark.parametrize("positions, message", [
+    (1.0, "positions: expected shape (N, 3) or (3,), got ()"),
+    ([1.0, 2.0], "positions: expected shape (N, 3) or (3,), got (2,)"),
+    ([[1.0, 2.0]], "positions: expected shape (N, 3) or (3,), got (1, 2)"),
+    (np.zeros((2, 3, 1)), "positions: expected shape (N, 3) or (3,), got (2, 3, 1)"),
+    ([[0.0, np.nan, 1.0]], "positions: must be finite"),
+    ([np.inf, 0.0, 1.0], "positions: must be finite"),
+])
+def test_fast_prepass_keeps_the_input_checks(positions, message):
+    cc = _checker("room", "sphere", True, True)
+    with pytest.raises(ValueError) as err:
+        cc.is_valid_many(positions)
+    assert str(err.value) == message
