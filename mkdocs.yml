@@ -65,6 +65,7 @@ nav:
       - "Walkthrough: your own map, mesh to view": guide/own-map-walkthrough.md
       - "Low-level API: your own checker and metric": guide/low_level_api.md
       - Tiled fields: guide/tiled-fields.md
+      - Dask clusters: guide/cluster.md
       - 3D view: guide/view.md
       - Export (TUM, EuRoC, ROS 2 bags; LAS in): guide/export.md
   - API reference:
@@ -89,6 +90,9 @@ nav:
       - Renderer: benchmarks/render.md
       - Cost of the non-negative visibility: benchmarks/nonnegative_cost.md
       - Scale: benchmarks/scale.md
+      - Growth with the site: benchmarks/growth.md
+      - RRT* throughput: benchmarks/rrt_throughput.md
+      - Cold start: benchmarks/cold_start.md
       - Trajectory optimization: benchmarks/trajectory.md
       - Visibility accuracy: benchmarks/visibility_accuracy.md
   - Reliability: reliability.md

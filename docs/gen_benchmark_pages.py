@@ -1403,5 +1403,97 @@ for _w in (1, 2, 4):
         VALUES[f"growth.rss.{_name}.{_w}"] = _growth_value("peak_rss_ratio", _s, _w)
 
 
+# ---------------------------------------------------------------- speed (rrt_throughput, cold_start)
+
+
+def _load_text(before, after):
+    return f"load average {before[0]:.1f} before, {after[0]:.1f} after"
+
+
+def rrt_throughput_table(R):
+    """RRT* iterations/s in the room, the three configurations of one run (``rrt_throughput.json``)."""
+    d = R("rrt_throughput.json")
+    rows = []
+    for name, s in d["summary"].items():
+        c = d["configs"][name]
+        rows.append([name, c.get("rewiring", "the default (radius, factor 2)"),
+                     "yes" if c.get("fast_callbacks", True) else "no", f"{s['rate_median']:.0f}", f"{s['rate_min']:.0f}",
+                     f"{s['motion_costs_per_iteration']:.1f}", f"{s['motion_checks_per_iteration']:.2f}",
+                     f"{s['cost_median']:.4f}", f"{s['solved']} of {len(d['seeds'])}"])
+    head = (f"{d['scenario']}, {len(d['seeds'])} seeds, {d['iterations']} iterations each, configurations interleaved "
+            f"by seed in one process; {_load_text(d['load_average_before'], d['load_average_after'])}; "
+            f"target {d['targets']['rate_min']:.0f} iterations/s: {passmiss(d['rate_held'])}.")
+    return head + "\n\n" + table(["configuration", "rewiring", "fast callbacks", "iterations/s (median)",
+                                   "iterations/s (min)", "edge costs / iteration", "motion checks / iteration",
+                                   "cost (median)", "solved"], rows)  # fmt: skip
+
+
+def rrt_throughput_sameness(R):
+    """The exact and the distribution sameness checks, and the fixed-time comparison."""
+    d = R("rrt_throughput.json")
+    sm = d["sameness"]
+    t = d["targets"]
+    lines = [f"- Same plans (fast callbacks vs today, same seed and iterations): {sm['exact']['identical']} of "
+             f"{sm['exact']['seeds']} seeds give identical path states ({passmiss(sm['exact']['held'])})."]
+    for key, v in sm["distribution"].items():
+        lines.append(f"- {key.replace('_', ' ')}: median {g4(v['today_median'])} today, {g4(v['new_median'])} new "
+                     f"(ratio {v['median_ratio']:.4f}); Mann-Whitney p = {v['mannwhitney_p']:.2f}.")
+    lines.append(f"- The distribution check (p > {t['same_p_min']:g}, cost and length medians within "
+                 f"{100 * t['same_median_rtol']:g} %): {passmiss(sm['distribution_held'])}.")
+    tb = d.get("time_budget")
+    if tb:
+        lines.append(f"- Within {d['time_budget_s']:g} s: median {tb['iterations_median']['today']:.0f} iterations "
+                     f"today, {tb['iterations_median']['new']:.0f} new; the new configuration's plan is cheaper on "
+                     f"{tb['new_cheaper']} seeds, today's on {tb['today_cheaper']} ({tb['ties']} ties).")
+    return "\n".join(lines)
+
+
+def rrt_throughput_breakdown(R):
+    """Microseconds per edge cost and motion check, before and after."""
+    d = R("rrt_throughput.json")
+    b = d["breakdown"]
+    names = (("state_reads_us", "two OMPL state reads"), ("kernel_us", "edge-cost kernel"),
+             ("wrapper_us", "Python wrapper"), ("motion_cost_from_cpp_us", "motionCost called from OMPL"),
+             ("motion_check_us", "one motion check"))
+    rows = [[label, f"{b['before'][k]:.2f}", f"{b['after'][k]:.2f}"] for k, label in names]
+    per = d["per_iteration_ms"]
+    rows += [[f"per iteration, {k.replace('_', ' ')} (ms)", f"{per['today'][k]:.3f}", f"{per['new'][k]:.3f}"]
+             for k in per["today"]]
+    return (f"{b['edges']:,} random edges of the room, best of {b['repeats']}:\n\n"
+            + table(["us per call", "before", "after"], rows))
+
+
+def cold_start_table(R):
+    """Cold and warm times of the first commands (``cold_start.json``), this revision and the baseline."""
+    d = R("cold_start.json")
+    rows = []
+    for label, part in (("before", d.get("baseline")), ("after", d)):
+        if not part:
+            continue
+        for name, c in part["commands"].items():
+            rows.append([f"`{name}`", label, g3(c["cold_s"]), g3(c["warm_s"]), g3(c["cold_cpu_s"]),
+                         g3(c["warm_cpu_s"]), g3(c["compile_share_s"]), f"{100 * c['compile_share']:.0f} %",
+                         c["dispatchers_compiled"], g3(c["target_s"]), passmiss(c["held"])])
+    m = d["machine"]
+    head = (f"{m['cpu_count']} cores, {_load_text(m['load_average_before'], m['load_average_after'])} (this revision's "
+            f"run); before = {d['baseline']['revision'] if d.get('baseline') else 'n/a'}.")
+    return head + "\n\n" + table(["command", "", "cold wall (s)", "warm wall (s)", "cold CPU (s)", "warm CPU (s)",
+                                   "compile share (s)", "compile share", "kernels compiled", "target (s)",
+                                   "target met"], rows)  # fmt: skip
+
+
+def cold_start_kernels(R):
+    """The kernels with the most compile seconds in the cold ``run room`` (self time, callees subtracted)."""
+    d = R("cold_start.json")
+    ks = sorted(d["commands"]["run room"]["kernels"], key=lambda k: -k["self_s"])[:12]
+    return table(["kernel", "compile s (self)", "compile s (with callees)"],
+                 [[f"`{k['kernel']}`", f"{k['self_s']:.2f}", f"{k['inclusive_s']:.2f}"] for k in ks])
+
+
+BLOCKS.update({"rrt_throughput.table": rrt_throughput_table, "rrt_throughput.sameness": rrt_throughput_sameness,
+               "rrt_throughput.breakdown": rrt_throughput_breakdown, "cold_start.table": cold_start_table,
+               "cold_start.kernels": cold_start_kernels})
+
+
 if __name__ == "__main__":
     sys.exit(main())
