@@ -6,12 +6,16 @@ points on their facades, 0.25 m voxels, trace kernel, float32, 5 m range. Measur
 - the build on a ``LocalCluster`` of 1 and of 2 worker processes (one numba thread each): wall
   time, per-block cost, peak memory (max RSS) per worker;
 - bytes stored (the zarr chunks, compressed; unreached blocks not stored) vs a dense grid;
-- metric queries (100,000 random poses, trilinear) with a cold and a warm block cache;
+- metric queries (100,000 poses, trilinear) with a cold and a warm block cache, hit rates and the
+  warm/cold ratio: spread over the site on random blocks whose bytes fit the cache (``fit``),
+  uniform over the whole site (more blocks than the cache holds), and a path-like local batch;
 - a plan across the site: RRT* along a street, from one side of the site to the other, on
   ``field.path`` (the dense sub-field over the street's planning box read from the store).
 
 ``python -m benchmarks.scale [--quick] [--out DIR]`` writes ``scale.json`` into ``--out``
 (default ``benchmarks/results/scale``). ``--quick``: a 100 x 100 x 10 m site, 60,000 landmarks.
+``--queries-only --store site.zarr [--cache-bytes B]``: only the queries, on an existing store
+(their ``queries`` key of the JSON replaced).
 """
 
 from __future__ import annotations
@@ -98,31 +102,74 @@ def _build(sc, lower, upper, store, n_workers):
     }  # fmt: skip
 
 
+def _timed(t, P, R):
+    """Cold (empty cache) and warm (the same batch again) metric queries of ``P, R``: seconds and
+    the cache's counters over each run."""
+    t.clear_cache()
+    rec = {}
+    for run in ("cold", "warm"):
+        before = t.cache_stats
+        t0 = time.perf_counter()
+        t.metric(P, R, interpolation="trilinear")
+        rec[f"{run}_s"] = time.perf_counter() - t0
+        after = t.cache_stats
+        hits, misses = after["hits"] - before["hits"], after["misses"] - before["misses"]
+        rec[f"{run}_hits"], rec[f"{run}_misses"] = hits, misses
+        rec[f"{run}_hit_rate"] = hits / (hits + misses) if hits + misses else None
+        rec[f"{run}_evictions"] = after["evictions"] - before["evictions"]
+    n = P.shape[0]
+    rec.update(poses=n, cold_us_per_pose=1e6 * rec["cold_s"] / n, warm_us_per_pose=1e6 * rec["warm_s"] / n,
+               warm_over_cold=rec["cold_s"] / rec["warm_s"], cache=t.cache_stats)  # fmt: skip
+    return rec
+
+
+def _fitting_poses(t, n, rng, fill=0.9):
+    """``n`` poses spread over the whole site but confined to stored blocks picked at random, as
+    many as ``fill`` of the cache holds: each pose 2 voxels or more inside its block's faces, so it
+    reads only its own block (the cache takes the blocks a pose reads with a one-voxel margin)."""
+    stored = np.array(t.stored_blocks)
+    k = min(len(stored), int(fill * t.cache_stats["capacity"]))
+    pick = stored[rng.choice(len(stored), size=k, replace=False)]
+    bv = np.array(t.block_voxels)
+    which = pick[rng.integers(0, k, n)]
+    lo = t.lower + (which * bv + 2) * t.voxel_size
+    hi = t.lower + (np.minimum((which + 1) * bv, t.shape) - 2) * t.voxel_size
+    return rng.uniform(lo, hi), k
+
+
 def _queries(t, n=100_000, seed=1):
+    """Metric queries (trilinear) on the tiled field ``t``, cold and warm, with the hit rates:
+
+    - ``fit``: ``n`` poses spread over the site, confined to random stored blocks whose bytes fit
+      the cache (90 % of its capacity): warm reads nothing;
+    - the top-level keys: ``n`` poses uniform over the whole site (they read every stored block,
+      more than the cache holds: it cannot hold them, warm is cold);
+    - ``local``: 10,000 poses in one 20 m cube (a path's poses).
+    """
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(seed)
-    P = rng.uniform(t.lower, t.upper, (n, 3))
     R = Rotation.random(n, random_state=seed).as_matrix()
-    t.clear_cache()
-    t0 = time.perf_counter()
-    t.metric(P, R, interpolation="trilinear")
-    cold = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    t.metric(P, R, interpolation="trilinear")
-    warm = time.perf_counter() - t0
-    # a local batch (a path's poses): 10,000 poses in one 20 m cube
+    F, k = _fitting_poses(t, n, rng)
+    fit = dict(_timed(t, F, R), blocks=k)
+    log_line("fit", fit)
+    P = rng.uniform(t.lower, t.upper, (n, 3))
+    out = _timed(t, P, R)
+    log_line("spread", out)
     Q = rng.uniform(t.lower + [10, 10, 0], t.lower + [30, 30, 8], (10_000, 3))
-    t.clear_cache()
-    t0 = time.perf_counter()
-    t.metric(Q, R[:10_000], interpolation="trilinear")
-    cold_local = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    t.metric(Q, R[:10_000], interpolation="trilinear")
-    warm_local = time.perf_counter() - t0
-    return {"poses": n, "cold_s": cold, "warm_s": warm, "cold_us_per_pose": 1e6 * cold / n,
-            "warm_us_per_pose": 1e6 * warm / n, "cache": t.cache_stats,
-            "local_poses": 10_000, "local_cold_s": cold_local, "local_warm_s": warm_local}  # fmt: skip
+    local = _timed(t, Q, R[:10_000])
+    log_line("local", local)
+    out.update(fit=fit, local=local, local_poses=10_000, local_cold_s=local["cold_s"], local_warm_s=local["warm_s"])
+    return out
+
+
+def log_line(name, rec):
+    """One summary line of a query run: times, warm/cold ratio and hit rates."""
+    rate = rec["warm_hit_rate"]
+    print(f"{name}: {rec['poses']:,} poses, cold {rec['cold_s']:.3f} s, warm {rec['warm_s']:.3f} s "
+          f"(warm {rec['warm_over_cold']:.1f}x faster), hit rate cold {rec['cold_hit_rate'] or 0:.3f} "
+          f"warm {rate if rate is not None else float('nan'):.3f}, {rec['cache']['entries']} blocks resident "
+          f"({rec['cache']['bytes'] / 2**20:.0f} of {rec['cache']['budget'] / 2**20:.0f} MiB)", flush=True)  # fmt: skip
 
 
 def _write_scenario(boxes, pts, store, size, height, work, seed=0):
@@ -163,13 +210,43 @@ def _plan(scenario_path, planning_box):
             "cost": float(res.cost), "planning_box": planning_box}  # fmt: skip
 
 
+def _queries_only(args):
+    """``--queries-only``: the query part on an existing store (``--store``), into the JSON of
+    ``--out`` (its ``queries`` key replaced; the file created if missing)."""
+    from field import open_tiled
+
+    t = open_tiled(args.store, cache_bytes=args.cache_bytes)
+    print(repr(t), flush=True)
+    queries = _queries(t)
+    queries["store"] = os.path.abspath(args.store)
+    queries["load"] = os.getloadavg()
+    dest = Path(args.out)
+    dest.mkdir(parents=True, exist_ok=True)
+    path = dest / ("scale_quick.json" if args.quick else "scale.json")
+    out = json.loads(path.read_text()) if path.exists() else {"cores": os.cpu_count()}
+    out["queries"] = queries
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"-> {path}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks.scale", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="100 x 100 x 10 m, 60,000 landmarks")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "scale"))
     ap.add_argument("--work", default=None, help="folder for the stores (default: a temporary one)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--queries-only", action="store_true", help="only the queries, on the existing --store")
+    ap.add_argument("--store", default=None, help="the store of --queries-only")
+    ap.add_argument("--cache-bytes", type=float, default=None, help="the block cache's budget (default: the field's)")
     args = ap.parse_args(argv)
+    if args.cache_bytes is None:
+        from field.tiled import DEFAULT_CACHE_BYTES
+
+        args.cache_bytes = DEFAULT_CACHE_BYTES
+    if args.queries_only:
+        if args.store is None:
+            ap.error("--queries-only needs --store")
+        return _queries_only(args)
     size, height, n = (100.0, 10.0, 60_000) if args.quick else (400.0, 20.0, 1_000_000)
     work = Path(args.work or tempfile.mkdtemp(prefix="fisher_scale_"))
     work.mkdir(parents=True, exist_ok=True)

@@ -41,6 +41,10 @@ MAX_TILED_META_BYTES = 64 * 2**20
 #: Bytes a tiled store's chunk file may exceed its uncompressed size by (the compressor's frame
 #: headers; an incompressible block grows by at most 1/64 of its size plus this).
 TILED_CHUNK_SLACK_BYTES = 4096
+#: Blocks a tiled field's block cache must hold at least (``open_tiled(cache_bytes=...)``): the
+#: queries in one block read the 27 blocks around it (a trilinear query at a block corner reads 8,
+#: and the blocks a pose may read are taken with a one-voxel margin; 64 for one-voxel blocks).
+MIN_TILED_CACHE_BLOCKS = 27
 
 #: Numbers per voxel of an info kernel per visibility basis function (the 6x6 upper triangle).
 INFO_NUMBERS = 21
@@ -183,5 +187,5 @@ __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD
            "MAX_THRESHOLD", "MIN_MATCH_SCALE_RATIO", "MAX_MATCH_SCALE_RATIO", "MAX_MATCH_ANGLE_DEG"]
 
 __all__ = ["MAX_FIELD_BYTES", "MAX_FIELD_VOXELS", "MAX_TILED_VOXELS", "MAX_FIELD_META_BYTES", "MAX_TILED_META_BYTES",
-           "TILED_CHUNK_SLACK_BYTES", "field_bytes", "check_field_size",
+           "TILED_CHUNK_SLACK_BYTES", "MIN_TILED_CACHE_BLOCKS", "field_bytes", "check_field_size",
            "format_bytes"]

@@ -39,16 +39,19 @@ incremental update clears ``complete`` first and sets it last. :func:`open_tiled
 store that is not a field, incomplete, edited, or whose chunks do not match their checksums
 (read lazily: a block is verified when it is first read).
 
-Queries (:meth:`TiledField.metric`, ``information``, ``gradient``, ``best_view``) group the
-positions by block and answer each group from a small dense :class:`InformationField` over the
-block plus a one-voxel halo (what trilinear interpolation needs at block borders), kept in an
-LRU cache bounded by ``cache_bytes``. The stored kernels are the dense field's bit for bit;
-queries agree with the dense field's to rounding (the sub-field's lower corner is
-``lower + i0 * voxel_size``, so the voxel coordinate of a position is computed from a different
-origin: the trilinear weights differ in the last bits, ~1e-16 relative, and a nearest-voxel
-lookup can differ only for a position within an ulp of a voxel face; and the per-block batches
-are small, so they run the serial build of the query kernels, compiled apart from the parallel
-one with fast-math contraction: the last bit can differ even where voxels and weights agree).
+Queries (:meth:`TiledField.metric`, ``information``, ``gradient``) are answered from a block
+cache: the resident blocks in one pool array, LRU by bytes within ``cache_bytes``
+(:class:`_BlockPool`, counters in :attr:`TiledField.cache_stats`). A batch first marks the blocks
+its poses read (:func:`field._k_tiled.pose_blocks`), Python reads only the missing ones (read,
+verify, copy into a slot, evicting the least recently used), then one numba kernel answers every
+pose of the batch (:mod:`field._k_tiled`). A batch reading more blocks than the cache holds is
+answered in pieces of whole blocks. Each pose's voxels and trilinear weights are computed from
+the global grid, with the dense kernels' arithmetic: the answers are the dense field's, from the
+same voxels and weights, equal to the last bits (the kernels are compiled with fast-math
+reassociation, so the last bit of a sum depends on the compiled loop: the dense field's own
+serial and parallel builds differ there too). ``best_view`` answers each block's poses from a
+dense sub-field over the block plus a one-voxel halo, assembled from the cache (equal to
+rounding: the sub-field's corner ``lower + i0 * voxel_size`` is another origin).
 
 ``dask``, ``distributed`` and ``zarr`` (the ``scale`` extra) are imported only here, when used.
 Written against zarr 3 (``zarr.open_group``, ``create_array``); zarr 2 (>= 2.16) works through
@@ -69,12 +72,14 @@ import time
 
 import numpy as np
 
+from . import _k_tiled as kt
 from . import kernels
 from ._k_build import NO_MASK
 from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
 from .limits import (
     INFO_NUMBERS,
+    MIN_TILED_CACHE_BLOCKS,
     MAX_TILED_META_BYTES,
     MAX_TILED_VOXELS,
     TILED_CHUNK_SLACK_BYTES,
@@ -1170,37 +1175,126 @@ def open_tiled(store, mode="r", cache_bytes=DEFAULT_CACHE_BYTES):
 # ------------------------------------------------------------------------------------------------
 
 
-class _LRU:
-    """Blocks and haloed sub-fields, least recently used first out, within ``budget`` bytes."""
+class _BlockPool:
+    """The block cache: resident blocks in one array (the kernels' pool, :mod:`field._k_tiled`),
+    least recently used first out, within ``budget`` bytes.
 
-    def __init__(self, budget):
-        self.budget = int(budget)
-        self.items = collections.OrderedDict()
-        self.nbytes = 0
+    Each resident block takes one slot of ``slot_nbytes`` (a full block of voxels; a block at
+    the grid's upper edge fills part of its slot); ``nbytes`` is ``entries * slot_nbytes``, and
+    the pool array (slots plus one row of zeros for the blocks not stored) never holds more than
+    ``budget`` bytes: ``capacity`` slots. The pool grows as blocks arrive (doubling), and an
+    eviction reuses the slot it frees. ``slot[b]`` (flat block ``b``, x slowest) is the block's
+    slot, ``ZERO_BLOCK`` (not stored) or ``ABSENT`` (stored, not resident).
+
+    ``hits`` / ``misses``: per lookup of a stored block (a query batch, or a piece of one, looks
+    each block it reads up once; a block not stored reads as zeros and is not counted).
+    """
+
+    def __init__(self, budget, n_blocks, block_voxels, numbers, dtype, stored):
+        self.budget = _check_cache_bytes(budget)
+        self.slot_rows = int(np.prod(block_voxels))
+        self.row_nbytes = int(numbers) * np.dtype(dtype).itemsize
+        self.slot_nbytes = self.slot_rows * self.row_nbytes
+        self.capacity = (self.budget - self.row_nbytes) // self.slot_nbytes
+        #: The most blocks the poses of one block need resident (:func:`field._k_tiled.blocks_per_group`).
+        self.per_group = max(kt.blocks_per_group(block_voxels), MIN_TILED_CACHE_BLOCKS)
+        if self.capacity < self.per_group:
+            need = self.per_group * self.slot_nbytes + self.row_nbytes
+            raise ValueError(f"cache_bytes: must hold at least {self.per_group} blocks of this store ("
+                             f"{format_bytes(need)}, {need} bytes: the queries in one block read the "
+                             f"{self.per_group} blocks around it), got {self.budget}")  # fmt: skip
+        self.block_voxels = tuple(int(b) for b in block_voxels)
+        self.numbers = int(numbers)
+        self.dtype = np.dtype(dtype)
+        self.n_blocks = tuple(int(n) for n in n_blocks)
         self.hits = 0
         self.misses = 0
+        self.evictions = 0
+        self.reset(stored)
 
-    def get(self, key):
-        item = self.items.get(key)
-        if item is None:
+    def reset(self, stored):
+        """Empty the cache (the pool's memory is freed); ``stored (n,) bool``: the stored blocks."""
+        self.slot = np.where(np.asarray(stored, dtype=bool), kt.ABSENT, kt.ZERO_BLOCK).astype(np.int64)
+        self.pool = np.zeros((1, self.numbers), dtype=self.dtype)
+        self.lru = collections.OrderedDict()  # flat block -> slot, least recently used first
+        self.free = []
+
+    @property
+    def nbytes(self):
+        return len(self.lru) * self.slot_nbytes
+
+    @property
+    def slots(self):
+        return (self.pool.shape[0] - 1) // self.slot_rows
+
+    def _grow(self, want):
+        """At least ``want`` slots (at most ``capacity``), doubling."""
+        old = self.slots
+        new = min(self.capacity, max(want, 2 * old, 1))
+        if new <= old:
+            return
+        pool = np.empty((1 + new * self.slot_rows, self.numbers), dtype=self.dtype)
+        pool[: self.pool.shape[0]] = self.pool
+        self.pool = pool
+        self.free.extend(range(new - 1, old - 1, -1))
+
+    def view(self, s):
+        """Slot ``s`` as ``(bx, by, bz, numbers)`` (a view of the pool)."""
+        r0 = 1 + s * self.slot_rows
+        return self.pool[r0 : r0 + self.slot_rows].reshape(*self.block_voxels, self.numbers)
+
+    def insert(self, b, block):
+        """Make block ``b`` (``(ex, ey, ez, ...)``, ``e <= block_voxels``) resident, evicting the least
+        recently used block when the pool is full; returns its slot."""
+        if not self.free:
+            self._grow(len(self.lru) + 1)
+        if self.free:
+            s = self.free.pop()
+        else:
+            old, s = self.lru.popitem(last=False)
+            self.slot[old] = kt.ABSENT
+            self.evictions += 1
+        e = block.shape[:3]
+        self.view(s)[: e[0], : e[1], : e[2]] = block.reshape(*e, self.numbers)
+        self.slot[b] = s
+        self.lru[b] = s
+        return s
+
+    def touch(self, b):
+        """Look block ``b`` up: its slot (a hit, now the most recently used), or None (a miss)."""
+        s = int(self.slot[b])
+        if s < 0:
             self.misses += 1
             return None
         self.hits += 1
-        self.items.move_to_end(key)
-        return item[0]
+        self.lru.move_to_end(b)
+        return s
 
-    def put(self, key, value, nbytes):
-        if key in self.items:
-            self.nbytes -= self.items.pop(key)[1]
-        self.items[key] = (value, int(nbytes))
-        self.nbytes += int(nbytes)
-        while self.nbytes > self.budget and len(self.items) > 1:
-            _, (_, n) = self.items.popitem(last=False)
-            self.nbytes -= n
+    def ensure(self, needed, load):
+        """Make the stored blocks among ``needed`` (flat ids) resident at once: ``load(b)`` reads a
+        missing one. ``ValueError`` if they are more than ``capacity`` (callers split the batch)."""
+        needed = np.asarray(needed, dtype=np.int64)
+        st = self.slot[needed]
+        stored = needed[st != kt.ZERO_BLOCK]
+        if stored.size > self.capacity:
+            raise ValueError(f"cache: {stored.size} blocks needed at once, the cache holds {self.capacity}")
+        resident = stored[self.slot[stored] >= 0]
+        missing = stored[self.slot[stored] == kt.ABSENT]
+        self.hits += int(resident.size)
+        self.misses += int(missing.size)
+        for b in resident.tolist():
+            self.lru.move_to_end(b)
+        if missing.size:
+            self._grow(len(self.lru) + int(missing.size))
+        for b in missing.tolist():
+            self.insert(b, load(b))
 
-    def clear(self):
-        self.items.clear()
-        self.nbytes = 0
+
+def _check_cache_bytes(value):
+    if isinstance(value, bool) or not isinstance(value, int | np.integer | float) or not math.isfinite(value) \
+            or value <= 0:  # fmt: skip
+        raise ValueError(f"cache_bytes: must be a positive number of bytes, got {value!r}")
+    return int(value)
 
 
 class TiledField:
@@ -1236,9 +1330,13 @@ class TiledField:
         self._landmarks = landmarks
         self._normals = normals
         self._blocks = dict(raw["blocks"])
-        self._cache = _LRU(cache_bytes)
         self._upper = self.upper
         self.n_blocks = tuple(math.ceil(self.shape[a] / self.block_voxels[a]) for a in range(3))
+        self._cache = _BlockPool(cache_bytes, self.n_blocks, self.block_voxels, self.numbers_per_voxel, self.dtype,
+                                 self._stored_mask())  # fmt: skip
+        #: ``nx, ny, nz, bx, by, bz, nbx, nby, nbz, R``: the grid of the pool kernels (:mod:`field._k_tiled`).
+        self._grid = np.array([*self.shape, *self.block_voxels, *self.n_blocks, self._cache.slot_rows], dtype=np.int64)
+        self._params = np.ascontiguousarray(self.visibility.query_params(), dtype=np.float64)
 
     # --------------------------------------------------------------------------------- geometry
     @property
@@ -1289,11 +1387,41 @@ class TiledField:
 
     @property
     def cache_stats(self):
-        return {"bytes": self._cache.nbytes, "budget": self._cache.budget, "hits": self._cache.hits,
-                "misses": self._cache.misses, "entries": len(self._cache.items)}  # fmt: skip
+        """The block cache: ``bytes`` (the resident blocks, ``entries * slot_bytes``; never above
+        ``budget``), ``budget``, ``entries`` (resident blocks), ``capacity`` (the most it holds),
+        ``slot_bytes`` (one block), ``pool_bytes`` (the pool array, slots not yet filled
+        included; at most ``budget``), ``hits``, ``misses`` (lookups of stored blocks since the
+        field was opened; a block not stored reads as zeros and is not looked up), ``hit_rate``
+        (``hits / (hits + misses)``, None before the first lookup) and ``evictions``."""
+        c = self._cache
+        looked = c.hits + c.misses
+        return {"bytes": c.nbytes, "budget": c.budget, "entries": len(c.lru), "capacity": c.capacity,
+                "slot_bytes": c.slot_nbytes, "pool_bytes": int(c.pool.nbytes), "hits": c.hits, "misses": c.misses,
+                "hit_rate": c.hits / looked if looked else None, "evictions": c.evictions}  # fmt: skip
+
+    @property
+    def cached_blocks(self):
+        """Keys ``(i, j, k)`` of the resident blocks, least recently used first (the next evicted)."""
+        return [self._unflat(f) for f in self._cache.lru]
 
     def clear_cache(self):
-        self._cache.clear()
+        """Drop every resident block (the counters of :attr:`cache_stats` keep counting)."""
+        self._cache.reset(self._stored_mask())
+
+    def _stored_mask(self):
+        """(nbx * nby * nbz,) bool: the blocks held in the store, flat (x slowest)."""
+        mask = np.zeros(int(np.prod(self.n_blocks)), dtype=bool)
+        for key in self._blocks:
+            i, j, k = _parse_key(key)
+            mask[(i * self.n_blocks[1] + j) * self.n_blocks[2] + k] = True
+        return mask
+
+    def _flat(self, b):
+        return (b[0] * self.n_blocks[1] + b[1]) * self.n_blocks[2] + b[2]
+
+    def _unflat(self, f):
+        nb1, nb2 = self.n_blocks[1], self.n_blocks[2]
+        return (int(f // (nb1 * nb2)), int(f // nb2 % nb1), int(f % nb2))
 
     @property
     def inputs(self):
@@ -1328,9 +1456,17 @@ class TiledField:
         """The kernels of block ``b`` as ``(bx, by, bz, K[, 21])`` (zeros when not stored), verified
         against its checksum. Raises TiledFieldError on a truncated or tampered chunk."""
         b = tuple(int(x) for x in b)
-        hit = self._cache.get(("raw", b))
-        if hit is not None:
-            return hit
+        s = int(self._cache.slot[self._flat(b)])
+        if s >= 0:
+            lo, hi = self._block_range(b)
+            block = self._cache.view(s)[: hi[0] - lo[0], : hi[1] - lo[1], : hi[2] - lo[2]]
+            block = block.reshape(*block.shape[:3], *_tail_shape(self._spec)).copy()
+            block.flags.writeable = False
+            return block
+        return self._load_block(b)
+
+    def _load_block(self, b):
+        """Block ``b`` from the store (zeros when not stored), verified against its checksum."""
         lo, hi = self._block_range(b)
         tail = _tail_shape(self._spec)
         key = _block_key(b)
@@ -1351,8 +1487,20 @@ class TiledField:
                 raise TiledFieldError(f"{self.path}: block {key} does not match its checksum (a truncated, tampered "
                                       "or missing chunk); rebuild the store")  # fmt: skip
         block.flags.writeable = False
-        self._cache.put(("raw", b), block, block.nbytes)
         return block
+
+    def _cached_block(self, b):
+        """Block ``b`` through the cache: a view of its slot when resident, else read (and made
+        resident, the least recently used block evicted when full)."""
+        f = self._flat(b)
+        s = self._cache.touch(f)
+        if s is None:
+            block = self._load_block(b)
+            self._cache.insert(f, block)
+            return block
+        lo, hi = self._block_range(b)
+        view = self._cache.view(s)[: hi[0] - lo[0], : hi[1] - lo[1], : hi[2] - lo[2]]
+        return view.reshape(*view.shape[:3], *_tail_shape(self._spec))
 
     def _assemble(self, lo, hi):
         """Dense kernels ``(V, K[, 21])`` of the voxel box ``[lo, hi)`` from the blocks."""
@@ -1366,7 +1514,7 @@ class TiledField:
                 for k in range(b0[2], b1[2] + 1):
                     if _block_key((i, j, k)) not in self._blocks:
                         continue
-                    block = self.read_block((i, j, k))
+                    block = self._cached_block((i, j, k))
                     blo, bhi = self._block_range((i, j, k))
                     s = [slice(max(lo[a], blo[a]), min(hi[a], bhi[a])) for a in range(3)]
                     src = tuple(slice(s[a].start - blo[a], s[a].stop - blo[a]) for a in range(3))
@@ -1385,16 +1533,12 @@ class TiledField:
                                 nrm, self.perturbation, self.occlusion)  # fmt: skip
 
     def _haloed(self, b):
-        """A dense field over block ``b`` plus one voxel on every side (cached)."""
-        hit = self._cache.get(("halo", b))
-        if hit is not None:
-            return hit
+        """A dense field over block ``b`` plus one voxel on every side, assembled from the block
+        cache (for :meth:`best_view`)."""
         lo, hi = self._block_range(b)
         lo = [max(lo[a] - 1, 0) for a in range(3)]
         hi = [min(hi[a] + 1, self.shape[a]) for a in range(3)]
-        sub = self._dense(lo, hi)
-        self._cache.put(("halo", b), sub, sub.nbytes)
-        return sub
+        return self._dense(lo, hi)
 
     def subfield(self, lower=None, upper=None, name="field.lower/upper"):
         """A dense :class:`InformationField` over the voxels covering ``[lower, upper]`` (default:
@@ -1459,28 +1603,131 @@ class TiledField:
         result = _apply_nan(result, nan_mask)
         return _unbatch(result, single)
 
+    def _prepare(self, positions, rotations, interpolation, outside):
+        """Validated ``(t (N, 3) in the box, R (N, 3, 3), single, nan_mask, trilinear)``, as
+        :meth:`InformationField.metric` validates them."""
+        from .field import INTERPOLATIONS
+
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation: must be one of {tuple(INTERPOLATIONS)}, got {interpolation!r}")
+        check_outside_policy(outside)
+        t, R, single, mask = as_poses(positions, rotations, box=(self.lower, self._upper))
+        t, nan_mask = apply_outside_policy(t, single, mask, outside, self.lower, self._upper)
+        return np.ascontiguousarray(t), np.ascontiguousarray(R), single, nan_mask, INTERPOLATIONS[interpolation]
+
+    def _pooled(self, t, trilinear, truncate, run):
+        """Answer the poses ``t`` from the block pool: ``run(idx)`` calls a :mod:`field._k_tiled`
+        kernel on the poses ``idx`` once the blocks they read are resident.
+
+        When every block the batch reads fits in the cache, one call answers the whole batch and
+        only the missing blocks are read. Otherwise the poses are taken block by block (sorted by
+        the block of their first voxel), ``capacity // per_group`` blocks' poses a call (the poses
+        of one block read at most ``per_group`` blocks: the 27 around it, taken with a one-voxel
+        margin), so each call's blocks fit."""
+        c = self._cache
+        n = t.shape[0]
+        home = np.empty(n, dtype=np.int64)
+        mark = np.zeros(c.slot.shape[0], dtype=bool)
+        kt.pose_blocks(t, self.lower, self.voxel_size, self._grid, trilinear, truncate, home, mark)
+        needed = np.flatnonzero(mark)
+        if int(np.count_nonzero(c.slot[needed] != kt.ZERO_BLOCK)) <= c.capacity:
+            c.ensure(needed, self._load_flat)
+            run(np.arange(n, dtype=np.int64))
+            return
+        order = np.argsort(home, kind="stable")
+        _, starts = np.unique(home[order], return_index=True)
+        per = c.capacity // c.per_group
+        bounds = np.append(starts[::per], n)
+        for g in range(bounds.size - 1):
+            idx = np.ascontiguousarray(order[bounds[g]:bounds[g + 1]])
+            mark[:] = False
+            kt.mark_blocks(t, idx, self.lower, self.voxel_size, self._grid, trilinear, truncate, mark)
+            c.ensure(np.flatnonzero(mark), self._load_flat)
+            run(idx)
+
+    def _load_flat(self, f):
+        return self._load_block(self._unflat(f))
+
     def metric(self, positions, rotations, metric=None, interpolation="nearest", outside="raise"):
-        """As :meth:`InformationField.metric`."""
-        out = self._by_block(positions, rotations, interpolation, outside,
-                             lambda f, t, R: f.metric(t, R, metric=metric, interpolation=interpolation, outside="clip"))
-        return float(out) if np.ndim(out) == 0 else out
+        """As :meth:`InformationField.metric`, bit for bit: every pose answered in one kernel call
+        from the resident blocks (:mod:`field._k_tiled`), only the missing blocks read."""
+        from .metrics import metric_for_kernel
+
+        m = metric_for_kernel(metric, self.kernel)
+        t, R, single, nan_mask, tri = self._prepare(positions, rotations, interpolation, outside)
+        n = t.shape[0]
+        out = np.empty(n)
+        c, lo, vs, grid, params = self._cache, self.lower, self.voxel_size, self._grid, self._params
+        kind, degree = int(self.visibility.basis_kind), int(self.visibility.degree)
+        quadratic = self.kernel in SCALAR_KERNELS and kind == BASIS_QUADRATIC
+        if quadratic:
+            k = kt.for_batch(kt.tiled_trace_quadratic, n)
+
+            def run(idx):
+                k(c.pool, c.slot, lo, vs, grid, params, t, R, tri, idx, out)
+        elif self.kernel in SCALAR_KERNELS:
+            k = kt.for_batch(kt.tiled_trace, n)
+
+            def run(idx):
+                k(c.pool, c.slot, lo, vs, grid, kind, degree, params, t, R, tri, idx, out)
+        else:
+            k = kt.for_batch(kt.tiled_info_metric, n)
+
+            def run(idx):
+                k(c.pool, c.slot, lo, vs, grid, kind, degree, params, t, R, tri, m.code, idx, out)
+        self._pooled(t, tri, quadratic, run)
+        if nan_mask is not None:
+            out[nan_mask] = np.nan
+        return float(out[0]) if single else out
 
     def information(self, positions, rotations, interpolation="nearest", outside="raise"):
-        """As :meth:`InformationField.information` (info kernel only)."""
+        """As :meth:`InformationField.information` (info kernel only), bit for bit (as :meth:`metric`)."""
         if self.kernel != "info":
             raise ValueError(f"kernel: information() needs an 'info' field; this field stores only {self.kernel!r}")
-        return self._by_block(positions, rotations, interpolation, outside,
-                              lambda f, t, R: f.information(t, R, interpolation=interpolation, outside="clip"))
+        t, R, single, nan_mask, tri = self._prepare(positions, rotations, interpolation, outside)
+        n = t.shape[0]
+        out = np.empty((n, 6, 6))
+        c, lo, vs, grid, params = self._cache, self.lower, self.voxel_size, self._grid, self._params
+        kind, degree = int(self.visibility.basis_kind), int(self.visibility.degree)
+        k = kt.for_batch(kt.tiled_info, n)
+
+        def run(idx):
+            k(c.pool, c.slot, lo, vs, grid, kind, degree, params, t, R, tri, idx, out)
+
+        self._pooled(t, tri, False, run)
+        if nan_mask is not None:
+            out[nan_mask] = np.nan
+        return out[0] if single else out
 
     def gradient(self, positions, rotations, metric=None, interpolation="trilinear", outside="raise"):
-        """As :func:`field.field_gradient` on the dense field: a :class:`field.Gradient`."""
-        from .gradients import Gradient, field_gradient
+        """As :func:`field.field_gradient` on the dense field: a :class:`field.Gradient` (the same
+        arithmetic, from the resident blocks, as :meth:`metric`)."""
+        from ._k_bases import harmonic_scale
+        from .gradients import Gradient, metric_code
 
-        def fn(f, t, R):
-            g = field_gradient(f, t, R, metric=metric, interpolation=interpolation, outside="clip")
-            return {k: np.asarray(getattr(g, k)) for k in g.__dataclass_fields__}
+        code = metric_code(self, metric)
+        t, R, single, nan_mask, tri = self._prepare(positions, rotations, interpolation, outside)
+        n = t.shape[0]
+        value, d_position, d_rotation = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        c, lo, vs, grid, params = self._cache, self.lower, self.voxel_size, self._grid, self._params
+        kind, degree = int(self.visibility.basis_kind), int(self.visibility.degree)
+        J = 1 if self.kernel in SCALAR_KERNELS else INFO_NUMBERS
+        K = self.numbers_per_voxel // J
+        scale = np.ones(K) if kind == BASIS_QUADRATIC else harmonic_scale(params, degree)
+        k = kt.for_batch(kt.tiled_gradient, n)
 
-        return Gradient(**self._by_block(positions, rotations, interpolation, outside, fn))
+        def run(idx):
+            k(c.pool, c.slot, lo, vs, grid, J, kind, degree, params, scale, t, R, tri, code, idx, value, d_position,
+              d_rotation)  # fmt: skip
+
+        self._pooled(t, tri, False, run)
+        if nan_mask is not None:
+            value[nan_mask] = np.nan
+            d_position[nan_mask] = np.nan
+            d_rotation[nan_mask] = np.nan
+        if single:
+            return Gradient(float(value[0]), d_position[0], d_rotation[0])
+        return Gradient(value, d_position, d_rotation)
 
     def best_view(self, positions, metric=None, interpolation="trilinear", outside="raise", **kwargs):
         """As :func:`field.best_view` on the dense field: a :class:`field.BestView`."""
@@ -1521,7 +1768,7 @@ class TiledField:
                     self._blocks[key] = block_checksum(block)
                 else:
                     self._blocks.pop(key, None)
-        self._cache.clear()
+        self.clear_cache()
 
     def _commit(self):
         zarr = _zarr()

@@ -135,7 +135,7 @@ def pair(tmp_path_factory):
     kw = dict(kernel="info", dtype=np.float32, **KW)
     dense = InformationField.build(pts, LOWER, UPPER, VS, vis, **kw)
     t = build_tiled(pts, LOWER, UPPER, VS, vis, tmp_path_factory.mktemp("q") / "m.zarr", block_voxels=4,
-                    client="inline", cache_bytes=2**20, **kw)  # fmt: skip
+                    client="inline", cache_bytes=2**22, **kw)  # fmt: skip
     return dense, t
 
 
