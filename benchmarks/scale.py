@@ -144,7 +144,7 @@ def _queries(t, n=100_000, seed=1):
       the cache (90 % of its capacity): warm reads nothing;
     - the top-level keys: ``n`` poses uniform over the whole site (they read every stored block,
       more than the cache holds: it cannot hold them, warm is cold);
-    - ``local``: 10,000 poses in one 20 m cube (a path's poses).
+    - ``local``: 10,000 poses in one 20 x 20 x 8 m box (a path's poses).
     """
     from scipy.spatial.transform import Rotation
 
@@ -156,7 +156,9 @@ def _queries(t, n=100_000, seed=1):
     P = rng.uniform(t.lower, t.upper, (n, 3))
     out = _timed(t, P, R)
     log_line("spread", out)
-    Q = rng.uniform(t.lower + [10, 10, 0], t.lower + [30, 30, 8], (10_000, 3))
+    size = np.minimum([20.0, 20.0, 8.0], t.upper - t.lower)
+    lo = np.minimum(t.lower + [10.0, 10.0, 0.0], t.upper - size)  # [10, 30] x [10, 30] x [0, 8] m on a site that big
+    Q = rng.uniform(lo, lo + size, (10_000, 3))
     local = _timed(t, Q, R[:10_000])
     log_line("local", local)
     out.update(fit=fit, local=local, local_poses=10_000, local_cold_s=local["cold_s"], local_warm_s=local["warm_s"])
@@ -239,10 +241,6 @@ def main(argv=None):
     ap.add_argument("--store", default=None, help="the store of --queries-only")
     ap.add_argument("--cache-bytes", type=float, default=None, help="the block cache's budget (default: the field's)")
     args = ap.parse_args(argv)
-    if args.cache_bytes is None:
-        from field.tiled import DEFAULT_CACHE_BYTES
-
-        args.cache_bytes = DEFAULT_CACHE_BYTES
     if args.queries_only:
         if args.store is None:
             ap.error("--queries-only needs --store")

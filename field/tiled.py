@@ -962,7 +962,7 @@ def describe_input(key, value):
 def build_tiled(landmarks, lower, upper, voxel_size, visibility, store, *, kernel="trace", sigma=1.0,
                 min_range=0.0, max_range=None, dtype=np.float64, normals=None, perturbation=DEFAULT_PERTURBATION,
                 block_voxels=DEFAULT_BLOCK_VOXELS, client=None, n_workers=None, blocks_per_task=None,
-                progress=False, overwrite=False, cache_bytes=DEFAULT_CACHE_BYTES, numba_threads=1,
+                progress=False, overwrite=False, cache_bytes=None, numba_threads=1,
                 stats=None, client_key="client", occluder=None, dashboard=False):  # fmt: skip
     """Build a tiled field into the zarr store ``store`` (a directory) and open it.
 
@@ -1128,8 +1128,12 @@ def _check_occluder(occluder, client):
                          f"got {type(occluder).__name__} ({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
-def open_tiled(store, mode="r", cache_bytes=DEFAULT_CACHE_BYTES):
+def open_tiled(store, mode="r", cache_bytes=None):
     """Open a tiled field store written by :func:`build_tiled`.
+
+    ``cache_bytes``: the block cache's memory budget (bytes; see :class:`TiledField`); it must
+    hold :data:`field.limits.MIN_TILED_CACHE_BLOCKS` blocks of the store, else ``ValueError``.
+    None: :data:`DEFAULT_CACHE_BYTES`, raised to that minimum for a store of larger blocks.
 
     Checks now: the metadata (format, version, the checksum over all of it, the arrays' metadata
     documents against their recorded digests, ``complete``, the field's keys as
@@ -1191,13 +1195,18 @@ class _BlockPool:
     """
 
     def __init__(self, budget, n_blocks, block_voxels, numbers, dtype, stored):
-        self.budget = _check_cache_bytes(budget)
         self.slot_rows = int(np.prod(block_voxels))
         self.row_nbytes = int(numbers) * np.dtype(dtype).itemsize
         self.slot_nbytes = self.slot_rows * self.row_nbytes
-        self.capacity = (self.budget - self.row_nbytes) // self.slot_nbytes
         #: The most blocks the poses of one block need resident (:func:`field._k_tiled.blocks_per_group`).
         self.per_group = max(kt.blocks_per_group(block_voxels), MIN_TILED_CACHE_BLOCKS)
+        if budget is None:
+            budget = max(DEFAULT_CACHE_BYTES, self.per_group * self.slot_nbytes + self.row_nbytes)
+            if budget > DEFAULT_CACHE_BYTES:
+                log.info("block cache: %s (the default %s holds fewer than %d blocks of %s)", format_bytes(budget),
+                         format_bytes(DEFAULT_CACHE_BYTES), self.per_group, format_bytes(self.slot_nbytes))
+        self.budget = _check_cache_bytes(budget)
+        self.capacity = (self.budget - self.row_nbytes) // self.slot_nbytes
         if self.capacity < self.per_group:
             need = self.per_group * self.slot_nbytes + self.row_nbytes
             raise ValueError(f"cache_bytes: must hold at least {self.per_group} blocks of this store ("

@@ -21,8 +21,8 @@ BV = 4  # voxels per block edge: a 15 x 12 x 8 grid of 4 x 3 x 2 blocks, edge bl
 #: reassociation, so the last bits of a sum depend on the compiled loop (the dense field's own
 #: serial and parallel builds differ there); the voxels and weights are the dense field's.
 LAST_BITS = 1e-15
-#: The same for the non-linear metrics' gradients (logdet, min_eig): the last-bit differences of
-#: the information, amplified by its condition number through its inverse / eigenvectors.
+#: The same for the non-linear metrics (logdet, min_eig) and their gradients: the last-bit
+#: differences of the information, amplified by its condition number (Cholesky, eigenvalues).
 CONDITIONED = 1e-12
 
 
@@ -105,11 +105,11 @@ def test_metric_information_gradient_equal_dense(pair, interpolation, n):
     for tt in (t, _small(t)):
         for metric in _metrics(t):
             what = f"{metric} {interpolation} budget={tt.cache_bytes}"
+            tol = LAST_BITS if metric in ("trace", "position_trace") else CONDITIONED
             _assert_same(tt.metric(P, R, metric=metric, interpolation=interpolation),
-                         dense.metric(P, R, metric=metric, interpolation=interpolation), what)  # fmt: skip
+                         dense.metric(P, R, metric=metric, interpolation=interpolation), what, tol)  # fmt: skip
             g1 = tt.gradient(P, R, metric=metric, interpolation=interpolation)
             g0 = field_gradient(dense, P, R, metric=metric, interpolation=interpolation)
-            tol = LAST_BITS if metric in ("trace", "position_trace") else CONDITIONED
             for k in ("value", "d_position", "d_rotation"):
                 _assert_same(getattr(g1, k), getattr(g0, k), f"gradient {k} {what}", tol)
         if t.kernel == "info":
@@ -146,7 +146,7 @@ def _centre(t, b):
 def _open(t, slots):
     """The store with a cache of exactly ``slots`` blocks."""
     s = t.cache_stats["slot_bytes"]
-    return open_tiled(t.path, cache_bytes=slots * s + 4)  # the pool's row of zeros: 4 bytes a number
+    return open_tiled(t.path, cache_bytes=slots * s + s // 4**3)  # and the pool's row of zeros
 
 
 def _query(t, blocks):
@@ -165,7 +165,8 @@ def test_lru_by_bytes_exact_counts_and_eviction_order(grid):
     dense, t0 = grid
     t = _open(t0, 30)
     st = t.cache_stats
-    assert st["capacity"] == 30 and st["budget"] == 30 * st["slot_bytes"] + 4 and st["slot_bytes"] == 4**3 * 10 * 4
+    assert st["capacity"] == 30 and st["budget"] == 30 * st["slot_bytes"] + 40
+    assert st["slot_bytes"] == 4**3 * 10 * 4  # 4^3 voxels, 10 float32 numbers each
     assert (st["hits"], st["misses"], st["hit_rate"], st["entries"], st["bytes"], st["evictions"]) == (0, 0, None, 0, 0, 0)
     b = t.stored_blocks[:31]
     _query(t, b[:30])  # one batch: 30 misses, all resident
@@ -206,10 +207,20 @@ def test_cache_budget_below_the_minimum_is_refused(grid):
     _, t = grid
     slot = t.cache_stats["slot_bytes"]
     assert _open(t, MIN_TILED_CACHE_BLOCKS).cache_stats["capacity"] == MIN_TILED_CACHE_BLOCKS == 27
-    small = MIN_TILED_CACHE_BLOCKS * slot + 3
+    small = MIN_TILED_CACHE_BLOCKS * slot + 39
     with pytest.raises(ValueError, match=rf"^cache_bytes: must hold at least 27 blocks of this store \(.*"
-                                         rf"{MIN_TILED_CACHE_BLOCKS * slot + 4} bytes.*\), got {small}$"):  # fmt: skip
+                                         rf"{MIN_TILED_CACHE_BLOCKS * slot + 40} bytes.*\), got {small}$"):  # fmt: skip
         open_tiled(t.path, cache_bytes=small)
-    for bad in (0, -1, float("nan"), float("inf"), True, "1e9", None):
+    for bad in (0, -1, float("nan"), float("inf"), True, "1e9"):
         with pytest.raises(ValueError, match=rf"^cache_bytes: must be a positive number of bytes, got {bad!r}$"):
             open_tiled(t.path, cache_bytes=bad)
+
+
+def test_default_budget_is_raised_to_the_minimum(grid, monkeypatch):
+    from field import tiled
+
+    _, t = grid
+    assert open_tiled(t.path).cache_bytes == tiled.DEFAULT_CACHE_BYTES
+    monkeypatch.setattr(tiled, "DEFAULT_CACHE_BYTES", 1000)  # fewer than 27 blocks of this store
+    assert open_tiled(t.path).cache_bytes == MIN_TILED_CACHE_BLOCKS * t.cache_stats["slot_bytes"] + 40
+    assert open_tiled(t.path).cache_stats["capacity"] == MIN_TILED_CACHE_BLOCKS
