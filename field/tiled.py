@@ -1511,8 +1511,9 @@ class TiledField:
         view = self._cache.view(s)[: hi[0] - lo[0], : hi[1] - lo[1], : hi[2] - lo[2]]
         return view.reshape(*view.shape[:3], *_tail_shape(self._spec))
 
-    def _assemble(self, lo, hi):
-        """Dense kernels ``(V, K[, 21])`` of the voxel box ``[lo, hi)`` from the blocks."""
+    def _assemble(self, lo, hi, cache=True):
+        """Dense kernels ``(V, K[, 21])`` of the voxel box ``[lo, hi)`` from the blocks (through the
+        block cache; ``cache=False``: the resident ones from it, the others read and not kept)."""
         bv = self.block_voxels
         tail = _tail_shape(self._spec)
         out = np.zeros((*(hi[a] - lo[a] for a in range(3)), *tail), dtype=self.dtype)
@@ -1523,7 +1524,7 @@ class TiledField:
                 for k in range(b0[2], b1[2] + 1):
                     if _block_key((i, j, k)) not in self._blocks:
                         continue
-                    block = self._cached_block((i, j, k))
+                    block = self._cached_block((i, j, k)) if cache else self.read_block((i, j, k))
                     blo, bhi = self._block_range((i, j, k))
                     s = [slice(max(lo[a], blo[a]), min(hi[a], bhi[a])) for a in range(3)]
                     src = tuple(slice(s[a].start - blo[a], s[a].stop - blo[a]) for a in range(3))
@@ -1531,8 +1532,8 @@ class TiledField:
                     out[dst] = block[src]
         return out.reshape(-1, *tail)
 
-    def _dense(self, lo, hi, landmarks=None, normals=None):
-        data = self._assemble(lo, hi)
+    def _dense(self, lo, hi, landmarks=None, normals=None, cache=True):
+        data = self._assemble(lo, hi, cache)
         lower = np.array([self.lower[a] + lo[a] * self.voxel_size for a in range(3)])
         shape = tuple(hi[a] - lo[a] for a in range(3))
         lm = np.empty((0, 3)) if landmarks is None else landmarks
@@ -1575,7 +1576,9 @@ class TiledField:
         gap = np.maximum(np.maximum(box_lo - self._landmarks, self._landmarks - box_hi), 0.0)
         keep = np.einsum("ij,ij->i", gap, gap) <= r * r * (1 + 1e-12) + 1e-12 if math.isfinite(r) else \
             np.ones(self._landmarks.shape[0], dtype=bool)  # fmt: skip
-        return self._dense(lo, hi, self._landmarks[keep], None if self._normals is None else self._normals[keep])
+        # not through the cache: a planning box's blocks would evict the queries' working set
+        return self._dense(lo, hi, self._landmarks[keep], None if self._normals is None else self._normals[keep],
+                           cache=False)  # fmt: skip
 
     # --------------------------------------------------------------------------------- queries
     def _by_block(self, positions, rotations, interpolation, outside, fn):

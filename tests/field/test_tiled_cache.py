@@ -224,3 +224,14 @@ def test_default_budget_is_raised_to_the_minimum(grid, monkeypatch):
     monkeypatch.setattr(tiled, "DEFAULT_CACHE_BYTES", 1000)  # fewer than 27 blocks of this store
     assert open_tiled(t.path).cache_bytes == MIN_TILED_CACHE_BLOCKS * t.cache_stats["slot_bytes"] + 40
     assert open_tiled(t.path).cache_stats["capacity"] == MIN_TILED_CACHE_BLOCKS
+
+
+def test_subfield_leaves_the_cache_alone(grid):
+    dense, t0 = grid
+    t = _open(t0, 30)
+    b = t.stored_blocks[:5]
+    _query(t, b)
+    before = (t.cached_blocks, t.cache_stats)
+    sub = t.subfield()  # every block of the store, more than the cache holds
+    assert (t.cached_blocks, t.cache_stats) == before
+    np.testing.assert_array_equal(sub.kernel_data, dense.kernel_data)
