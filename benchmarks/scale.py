@@ -150,6 +150,8 @@ def _queries(t, n=100_000, seed=1):
 
     rng = np.random.default_rng(seed)
     R = Rotation.random(n, random_state=seed).as_matrix()
+    for m in (10, 2000):  # load (or compile) the serial and parallel query kernels before timing
+        t.metric(rng.uniform(t.lower, t.upper, (m, 3)), R[:m], interpolation="trilinear")
     F, k = _fitting_poses(t, n, rng)
     fit = dict(_timed(t, F, R), blocks=k)
     log_line("fit", fit)

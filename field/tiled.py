@@ -79,9 +79,9 @@ from .field import InformationField, landmark_buckets
 from .fileio import _check_meta
 from .limits import (
     INFO_NUMBERS,
-    MIN_TILED_CACHE_BLOCKS,
     MAX_TILED_META_BYTES,
     MAX_TILED_VOXELS,
+    MIN_TILED_CACHE_BLOCKS,
     TILED_CHUNK_SLACK_BYTES,
     check_field_size,
     format_bytes,
