@@ -134,11 +134,17 @@ def degenerate_field_cause(scenario):
     world, fld = world_and_field(scenario, need_field=True)
     lm = np.asarray(world.landmarks)
     lo, hi = np.asarray(world.bounds[0]), np.asarray(world.bounds[1])
-    centers = fld.voxel_centers
     inside = np.all((lm >= lo) & (lm <= hi), axis=1)
-    near, _ = cKDTree(lm).query(centers, k=1)
+    blocks = getattr(fld, "blocks", False)  # a tiled store read block by block: no array of the voxel centers
+    if blocks:
+        c_lo = np.asarray(fld.lower) + 0.5 * fld.voxel_size
+        c_hi = np.asarray(fld.upper) - 0.5 * fld.voxel_size
+        near = np.linalg.norm(np.maximum(np.maximum(c_lo - lm, lm - c_hi), 0.0), axis=1)  # to the centers' box
+    else:
+        centers = fld.voxel_centers
+        near, _ = cKDTree(lm).query(centers, k=1)
+        c_lo, c_hi = centers.min(axis=0), centers.max(axis=0)
     # farthest voxel-center-to-landmark distance: attained at a corner of the centers' box (convexity)
-    c_lo, c_hi = centers.min(axis=0), centers.max(axis=0)
     corners = np.array([[(c_lo, c_hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
     far = max(float(np.linalg.norm(lm - c, axis=1).max()) for c in corners)
     rmax = field_max_range(scenario)
@@ -155,6 +161,6 @@ def degenerate_field_cause(scenario):
                      f"(farthest about {far:.3g} m)")
     if not inside.any():
         parts.append(f"all {len(lm)} landmarks lie outside the planning box {lo.tolist()} .. {hi.tolist()}")
-    if not np.any(fld.kernel_data):
+    if not (fld.stored_blocks_in_box() if blocks else np.any(fld.kernel_data)):
         parts.insert(0, "the field is zero in every voxel")
     return "cause: " + "; ".join(parts) if parts else ""

@@ -60,7 +60,14 @@ from .schema import spec_field as _f
 from .schema import type_name as _type_name
 from .tolerances import MAX_LANDMARKS, YAML_MAX_ALIASES, YAML_MAX_BYTES, YAML_MAX_NODES
 from .vocabulary import MOUNTINGS
-from .world import CAMERA_MODELS, FIELD_KERNEL_CHOICES, FIELD_VISIBILITY_MODELS, LANDMARK_SOURCES, check_scenario_world
+from .world import (
+    CAMERA_MODELS,
+    FIELD_ACCESS_CHOICES,
+    FIELD_KERNEL_CHOICES,
+    FIELD_VISIBILITY_MODELS,
+    LANDMARK_SOURCES,
+    check_scenario_world,
+)
 
 __all__ = [
     "ScenarioError",
@@ -368,8 +375,15 @@ class FieldSpec:
     path: str | None = _f(
         None, kind="str", nullable=True,
         doc="A tiled field store (`map.zarr`, written by `python -m planner build-field`; relative to the YAML file): "
-            "the field is read from it instead of built; planning reads the dense field over field.lower/upper "
-            "(the scene bounds when null), which must fit field.limits.MAX_FIELD_BYTES.")
+            "the field is read from it instead of built; planning reads it over field.lower/upper "
+            "(the scene bounds when null) as field.access says.")
+    access: str = _f(
+        "auto", kind="str", choices=FIELD_ACCESS_CHOICES,
+        doc="How planning reads a tiled store (field.path): `dense`: the dense field over field.lower/upper, read "
+            "from the blocks (refused beyond field.limits.MAX_FIELD_BYTES); `blocks`: every query reads the blocks "
+            "it needs through the store's block cache (memory: the cache budget, FISHER_TILED_CACHE_BYTES, plus the "
+            "landmarks and the scene; no dense array of the box); `auto`: dense when it fits, else blocks (logged). "
+            "Needs field.path unless dense or auto.")
     cull_backfaces: bool = _f(
         False, kind="bool",
         doc="A landmark adds to a voxel only if its surface faces the voxel center (the part of occlusion "
@@ -386,6 +400,9 @@ class FieldSpec:
             raise ScenarioError(f"{path}.{missing}", "set both field.lower and field.upper, or neither")
         if self.lower is not None and not all(u > lo for lo, u in zip(self.lower, self.upper)):
             raise ScenarioError(f"{path}.upper", f"must exceed field.lower on every axis, got {self.upper}")
+        if self.access == "blocks" and self.path is None:
+            raise ScenarioError(f"{path}.access", "blocks needs a tiled field store (field.path); a field built "
+                                "from the scenario is dense, got access blocks with path null")
 
 
 

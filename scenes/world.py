@@ -47,6 +47,7 @@ __all__ = [
     "FIELD_VISIBILITY_MODELS",
     "FieldVisibilityModel",
     "FIELD_KERNEL_CHOICES",
+    "FIELD_ACCESS_CHOICES",
 ]
 
 log = logging.getLogger(__name__)
@@ -431,6 +432,12 @@ FIELD_VISIBILITY_MODELS = {
 #: :attr:`scenes.Scenario.field_kernel`) or a kernel of :data:`field.metrics.KERNELS`.
 FIELD_KERNEL_CHOICES = ("auto", *FIELD_KERNELS)
 
+#: ``field.access``: how planning reads a tiled store (:func:`tiled_field_of`): ``auto`` (dense
+#: when the dense field over the planning box fits ``field.limits.MAX_FIELD_BYTES``, else blocks),
+#: ``dense`` (a dense ``InformationField`` over the box) or ``blocks`` (a
+#: :class:`scenes.tiled_box.TiledBox`: every query through the store's block cache).
+FIELD_ACCESS_CHOICES = ("auto", "dense", "blocks")
+
 
 def field_visibility(scenario):
     """The field's smooth visibility (:data:`FIELD_VISIBILITY_MODELS`):
@@ -531,14 +538,19 @@ def field_store_path(scenario):
 
 
 def tiled_field_of(scenario, world):
-    """The dense ``InformationField`` over ``world.bounds`` read from the tiled store ``field.path``.
+    """The field over ``world.bounds`` read from the tiled store ``field.path``, as ``field.access`` says.
 
-    The planner's fused edge kernels need one contiguous field, so the blocks covering the
-    planning box are materialized (refused, naming ``field.lower/upper``, beyond
-    ``field.limits.MAX_FIELD_BYTES``). The store's kernel must answer ``Scenario.field_metric``
-    (``objective.metric`` of a planner's scenario).
+    - ``dense``: a dense ``InformationField`` over the voxels covering the planning box, assembled
+      from the blocks (``TiledField.subfield``; refused, naming ``field.lower/upper``, beyond
+      ``field.limits.MAX_FIELD_BYTES``); the planner's fused edge kernels use it.
+    - ``blocks``: a :class:`scenes.tiled_box.TiledBox` over the same voxels: the objective, the
+      validity floor, the path's evaluation and the trajectory cost query the store block by
+      block through its cache (``FISHER_TILED_CACHE_BYTES``, :data:`field.tiled.DEFAULT_CACHE_BYTES`),
+      no dense array of the box is built; the same values to rounding.
+    - ``auto`` (default): ``dense`` when it fits the budget, else ``blocks`` (logged at INFO).
 
-    The store must have been built for this scenario's world-side inputs (recorded in the store,
+    The store's kernel must answer ``Scenario.field_metric`` (``objective.metric`` of a planner's
+    scenario). The store must have been built for this scenario's world-side inputs (recorded in the store,
     :func:`field.tiled.field_inputs`): the same landmarks (count, then positions and normals),
     ``field.voxel_size``, kernel, visibility, camera sigma, ``camera.min_range``, field range,
     ``field.cull_backfaces``, ``field.perturbation`` and ``field.occlusion``; the planning box must lie inside its
@@ -547,8 +559,11 @@ def tiled_field_of(scenario, world):
     the store for the scenario, run ``python -m planner build-field SCENARIO --overwrite``.
     """
     from field import open_tiled
+    from field.limits import check_field_size
     from field.metrics import metric_for_kernel
     from field.tiled import describe_input, field_inputs
+
+    from .tiled_box import TiledBox
 
     path = field_store_path(scenario)
     try:
@@ -580,7 +595,35 @@ def tiled_field_of(scenario, world):
     if np.any(lo < tiled.lower - 1e-9) or np.any(hi > tiled.upper + 1e-9):
         raise ScenarioError("field.lower", f"the planning box {_rounded(lo)} .. {_rounded(hi)} is not inside the tiled "
                             f"field {path} ({_rounded(tiled.lower)} .. {_rounded(tiled.upper)})")  # fmt: skip
+    access = scenario.field.access
+    box_lo, box_hi = _voxel_box(tiled, lo, hi)
+    n = int(np.prod([box_hi[a] - box_lo[a] for a in range(3)]))
+    if access == "auto":
+        try:
+            check_field_size(n, tiled.visibility.n_basis, tiled.kernel, tiled.dtype.itemsize)
+            access = "dense"
+        except ValueError as exc:
+            log.info("field.access auto: blocks (the dense field over the planning box does not fit: %s)",
+                     str(exc).split(": ", 1)[-1])
+            access = "blocks"
+        else:
+            log.info("field.access auto: dense (%d voxels over the planning box fit field.limits.MAX_FIELD_BYTES)", n)
+    if access == "blocks":
+        box = TiledBox(tiled, box_lo, box_hi)
+        log.info("field.access blocks: %d voxels of %s read block by block (cache budget %d B)", n, path,
+                 tiled.cache_bytes)
+        return box
     try:
         return tiled.subfield(lo, hi, name="field.lower/upper")
     except ValueError as exc:
-        raise ScenarioError("field.lower", str(exc)) from None
+        raise ScenarioError("field.lower", f"{exc}; or plan on the blocks: field.access: blocks") from None
+
+
+def _voxel_box(tiled, lower, upper):
+    """Voxel index box ``[lo, hi)`` of ``tiled``'s grid covering ``[lower, upper]``: the voxels
+    ``TiledField.subfield(lower, upper)`` assembles (the same rounding)."""
+    lo = [int(min(max(math.floor((lower[a] - tiled.lower[a]) / tiled.voxel_size), 0), tiled.shape[a] - 1))
+          for a in range(3)]  # fmt: skip
+    hi = [int(min(max(math.ceil((upper[a] - tiled.lower[a]) / tiled.voxel_size - 1e-9), lo[a] + 1), tiled.shape[a]))
+          for a in range(3)]  # fmt: skip
+    return lo, hi

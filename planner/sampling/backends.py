@@ -60,7 +60,9 @@ class PointCloudMetric:
 
 class FieldBackend:
     """``FieldBackend(field_fn)(metric, options) -> FieldMetric``; ``field_fn() -> InformationField``
-    (built lazily, on the first metric asked for)."""
+    (built lazily, on the first metric asked for), or a :class:`scenes.tiled_box.TiledBox` (a
+    tiled store read block by block, ``field.access: blocks``): its ``point_query`` is None, so
+    the objective takes the general edge path, one batched block query per edge."""
 
     name = "field"
 

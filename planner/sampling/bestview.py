@@ -154,6 +154,13 @@ def orientation_table(problem, kind, metric, interpolation="trilinear"):
     cache = problem.cache if getattr(problem, "cache", None) is not None else {}
     hit = cache.get(key)
     field = fn()
+    if getattr(field, "blocks", False):
+        raise ValueError(
+            f"planner.space: the {kind.replace('best_', 'best ')} spaces solve a table over every voxel of the "
+            "planning box, which needs the dense field; this scenario reads its tiled store block by block "
+            "(field.access: blocks, or auto over the budget): choose planner.space xyz_yaw or se3, or field.access: "
+            "dense with a smaller field.lower/upper"
+        )
     # the table belongs to one field object: rebuild if the problem now serves another one
     if hit is not None and hit[0] is field:
         return hit[1]

@@ -1,8 +1,8 @@
 """Metric backends with gradients for trajectory optimization (:mod:`planner.trajectory.optimize`):
 ``(positions (S, 3), R_world_cam (S, 3, 3)) -> (metric (S,), d_position (S, 3), d_yaw (S,))``
 from the field's analytic gradients (:class:`field.gradients.field_metric_grad`, with the
-field's kernel spec and yaw table for the one-call cost) or, for the exact point cloud, by
-central differences."""
+field's kernel spec and yaw table for the one-call cost; :class:`BlockMetricGrad` for a tiled
+store read block by block) or, for the exact point cloud, by central differences."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 from field.gradients import field_metric_grad
 from field.rotations import yaw_to_matrix
 
-__all__ = ["field_metric_grad", "pointcloud_metric_grad", "PC_STEP_POSITION", "PC_STEP_YAW"]
+__all__ = ["field_metric_grad", "BlockMetricGrad", "metric_grad_of", "pointcloud_metric_grad", "PC_STEP_POSITION", "PC_STEP_YAW"]
 
 _IDENTITY = np.eye(3)
 #: Central-difference steps of :func:`pointcloud_metric_grad`: position (m), yaw (rad).
@@ -42,3 +42,29 @@ def pointcloud_metric_grad(metric_fn, R_body_cam):
         return m[0], dp, dyaw
 
     return fn
+
+
+class BlockMetricGrad:
+    """``(positions (S, 3), R_world_cam (S, 3, 3)) -> (m (S,), d_position (S, 3), d_yaw (S,))`` of a
+    field read block by block (:class:`scenes.tiled_box.TiledBox`, ``field.access: blocks``): its
+    :meth:`gradient` (trilinear, positions clipped), as :func:`field_metric_grad` of the dense field.
+
+    No ``kernel_spec``: the one-call cost is handed the metric and gradient (as the point cloud's),
+    one batched block query per evaluation.
+    """
+
+    kernel_spec = None
+
+    def __init__(self, fld, metric):
+        self.fld = fld
+        self.metric = metric
+
+    def __call__(self, P, Rc):
+        g = self.fld.gradient(P, Rc, metric=self.metric, interpolation="trilinear", outside="clip")
+        return g.value, g.d_position, g.d_rotation[:, 2]
+
+
+def metric_grad_of(fld, metric):
+    """The optimizer's metric-and-gradient callable of a field: :class:`field_metric_grad` (a dense
+    field), :class:`BlockMetricGrad` (a tiled store read block by block, ``fld.blocks``)."""
+    return BlockMetricGrad(fld, metric) if getattr(fld, "blocks", False) else field_metric_grad(fld, metric)

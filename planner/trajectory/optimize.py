@@ -93,6 +93,7 @@ from .metrics import (  # noqa: F401 - re-exported
     PC_STEP_POSITION,
     PC_STEP_YAW,
     field_metric_grad,
+    metric_grad_of,
     pointcloud_metric_grad,
 )
 from .result import TrajectoryResult
@@ -495,13 +496,13 @@ def dense_collision_check(collision, positions, body_rotations):
 # the information backends of the cost: the metric with its gradient, and its values
 # ----------------------------------------------------------------------------------------------
 def _field_gradient(problem, plan_options, metric):
-    """The field's metric and gradient (:func:`field_metric_grad`) and its clipped values."""
+    """The field's metric and gradient (:func:`metric_grad_of`) and its clipped values."""
     fld = problem.field_fn()
 
     def metric_values(P, R):  # the field's query, as the planner's (values only)
         return fld.metric(P, R, metric=metric, interpolation="trilinear", outside="clip")
 
-    return field_metric_grad(fld, metric), metric_values
+    return metric_grad_of(fld, metric), metric_values
 
 
 def _pointcloud_gradient(problem, plan_options, metric):
@@ -706,7 +707,6 @@ def optimize_problem(problem, options, plan_options, *, collision, init=None, ba
     )  # fmt: skip
     log.info(out.summary())
     return out
-
 
 
 #: Keys :func:`optimize_trajectory` accepts besides the ``trajectory:`` keys.
