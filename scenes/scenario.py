@@ -383,7 +383,7 @@ class FieldSpec:
             "from the blocks (refused beyond field.limits.MAX_FIELD_BYTES); `blocks`: every query reads the blocks "
             "it needs through the store's block cache (memory: the cache budget, FISHER_TILED_CACHE_BYTES, plus the "
             "landmarks and the scene; no dense array of the box); `auto`: dense when it fits, else blocks (logged). "
-            "Needs field.path unless dense or auto.")
+            "`blocks` needs field.path.")
     cull_backfaces: bool = _f(
         False, kind="bool",
         doc="A landmark adds to a voxel only if its surface faces the voxel center (the part of occlusion "

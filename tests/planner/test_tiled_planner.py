@@ -82,6 +82,7 @@ def test_planning_box_too_big_for_a_dense_subfield(tmp_path, monkeypatch):
     import field.limits
 
     monkeypatch.setattr(field.limits, "MAX_FIELD_BYTES", 10_000)
+    y.write_text(SMALL % ", path: map.zarr, access: dense")  # auto would read the blocks
     sc = load_scenario(y)
     with pytest.raises(ScenarioError, match="field.lower/upper"):
         build_field(sc, build_world(sc))
