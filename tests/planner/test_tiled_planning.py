@@ -179,9 +179,16 @@ def test_field_access_is_validated_naming_the_key(store, tmp_path):
                                "scenario is dense, got access blocks with path null")  # fmt: skip
 
 
-def test_blocks_path_refuses_what_needs_the_dense_box(store):
-    # a planning box the store does not cover
+def test_blocks_path_refuses_what_needs_the_dense_box(store, monkeypatch):
+    from planner.api import degenerate_field_cause
+
     sc = load_scenario(store(", lower: [0.5, 0.5, 0.5], upper: [7.5, 4.5, 2.0], access: blocks"))
+    with monkeypatch.context() as m:  # the cause of a degenerate objective is looked for without the dense box
+        _no_dense_box(m)
+        cause = degenerate_field_cause(sc)
+    assert cause == degenerate_field_cause(load_scenario(store(BOX + ", access: dense")))
+    assert cause == "cause: all 600 landmarks lie outside the planning box [0.5, 0.5, 0.5] .. [7.5, 4.5, 2.0]"
+    # a planning box the store does not cover
     wide = load_scenario(store(", lower: [-1.0, 0.5, 0.5], upper: [7.5, 4.5, 2.0], access: blocks"))
     with pytest.raises(ScenarioError, match=r"^field.lower: the planning box \[-1.0, 0.5, 0.5\] .. \[7.5, 4.5, 2.0\] "
                                             r"is not inside the tiled field"):  # fmt: skip
