@@ -52,10 +52,11 @@ def _child(args):
     from planner.worlds import load, world_and_field
 
     logging.basicConfig(level=logging.WARNING)
-    rec = {"access": args.access, "stages": {}}
+    rec = {"access": args.access, "box": args.box, "stages": {}}
     t0 = time.perf_counter()
     sc = load(args.scenario)
-    sc = dataclasses.replace(sc, field=dataclasses.replace(sc.field, access=args.access))
+    box = {} if args.box is None else {"lower": tuple(args.box[:3]), "upper": tuple(args.box[3:])}
+    sc = dataclasses.replace(sc, field=dataclasses.replace(sc.field, access=args.access, **box))
     world, fld = world_and_field(sc, need_field=True)
     rec["stages"]["world"] = {"seconds": time.perf_counter() - t0, "peak_rss_mib": _peak_rss_mib()}
     rec["field"] = {"type": type(fld).__name__, "shape": list(fld.shape), "voxels": int(np.prod(fld.shape)),
@@ -101,7 +102,7 @@ def _wall_seconds(text):
     return sum(p * 60**i for i, p in enumerate(reversed(parts)))
 
 
-def run_child(scenario, access, cache_mib, optimize, max_iterations=None, time_limit=None):
+def run_child(scenario, access, cache_mib, optimize, max_iterations=None, time_limit=None, box=None):
     """One child under ``/usr/bin/time -v``: its record, plus ``peak_rss_mib`` (time's maximum
     resident set size), ``wall_s`` and the load before and after."""
     with tempfile.TemporaryDirectory(prefix="site_plan_") as tmp:
@@ -114,6 +115,8 @@ def run_child(scenario, access, cache_mib, optimize, max_iterations=None, time_l
             cmd += ["--max-iterations", str(max_iterations)]
         if time_limit is not None:
             cmd += ["--time-limit", str(time_limit)]
+        if box is not None:
+            cmd += ["--box", *(repr(float(v)) for v in box)]
         env = dict(os.environ, FISHER_TILED_CACHE_BYTES=str(int(cache_mib * 2**20)))
         load0 = os.getloadavg()
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=CHILD_TIMEOUT_S,
@@ -142,6 +145,9 @@ def main(argv=None):
     ap.add_argument("--no-optimize", action="store_true", help="plan only")
     ap.add_argument("--max-iterations", type=int, default=None, help="RRT* iterations (default: the scenario's)")
     ap.add_argument("--time-limit", type=float, default=None, help="RRT* time limit, s (default: the scenario's)")
+    ap.add_argument("--box", type=float, nargs=6, default=None, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                    help="plan in this box (field.lower/upper, m) instead of the scenario's")
+    ap.add_argument("--name", default="site_plan", help="the record's file name (NAME.json, NAME_quick.json)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--record", default=None, help=argparse.SUPPRESS)
@@ -157,9 +163,9 @@ def main(argv=None):
     iterations = QUICK_ITERATIONS if args.quick and args.max_iterations is None else args.max_iterations
     optimize = not (args.quick or args.no_optimize)
     out = {"scenario": str(Path(args.scenario).resolve()), "quick": bool(args.quick), "cores": os.cpu_count(),
-           "cache_budget_mib": args.cache_mib, "runs": {}}  # fmt: skip
+           "cache_budget_mib": args.cache_mib, "box": args.box, "runs": {}}  # fmt: skip
     for access in args.access:
-        rec = run_child(args.scenario, access, args.cache_mib, optimize, iterations, args.time_limit)
+        rec = run_child(args.scenario, access, args.cache_mib, optimize, iterations, args.time_limit, args.box)
         out["runs"][access] = rec
         print(json.dumps({"access": access, "peak_rss_mib": round(rec["peak_rss_mib"], 1), "wall_s": rec["wall_s"],
                           "plan": {k: rec["plan"][k] for k in ("seconds", "solved", "path_length_m", "iterations")},
@@ -170,7 +176,7 @@ def main(argv=None):
                                            "plan_seconds": b["plan"]["seconds"] / d["plan"]["seconds"]}
     dest = Path(args.out)
     dest.mkdir(parents=True, exist_ok=True)
-    path = dest / ("site_plan_quick.json" if args.quick else "site_plan.json")
+    path = dest / (f"{args.name}_quick.json" if args.quick else f"{args.name}.json")
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"-> {path}")
     return out
