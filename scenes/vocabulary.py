@@ -13,6 +13,7 @@ robot shapes        ``scenes.collision.ROBOT_SHAPES``                  ``robot.s
 camera mountings    :data:`MOUNTINGS` (here)                           ``camera.mounting``
 field kernels       ``field.metrics.KERNELS`` (plus ``auto``)          ``field.kernel``
 perturbations       ``field.metrics.PERTURBATIONS``                    ``field.perturbation``
+field access        ``scenes.world.FIELD_ACCESS_CHOICES``              ``field.access``
 metrics             ``field.metrics.METRICS``                          ``objective.metric``
 planners            ``planner.sampling.planners.PLANNERS``             ``planner.name``
 spaces              ``planner.sampling.spaces.SPACES``                 ``planner.space``

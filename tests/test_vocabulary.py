@@ -23,7 +23,13 @@ from scenes.builtin import BUILTIN_SCENES  # noqa: E402
 from scenes.collision import ROBOT_SHAPES  # noqa: E402
 from scenes.schema import iter_schema  # noqa: E402
 from scenes.vocabulary import MOUNTINGS  # noqa: E402
-from scenes.world import CAMERA_MODELS, FIELD_KERNEL_CHOICES, FIELD_VISIBILITY_MODELS, LANDMARK_SOURCES  # noqa: E402
+from scenes.world import (  # noqa: E402
+    CAMERA_MODELS,
+    FIELD_ACCESS_CHOICES,
+    FIELD_KERNEL_CHOICES,
+    FIELD_VISIBILITY_MODELS,
+    LANDMARK_SOURCES,
+)
 
 #: YAML key -> the registry its ``choices`` must be (the object itself).
 REGISTRIES = {
@@ -33,6 +39,7 @@ REGISTRIES = {
     "camera.mounting": MOUNTINGS,
     "field.kernel": FIELD_KERNEL_CHOICES,
     "field.perturbation": PERTURBATIONS,
+    "field.access": FIELD_ACCESS_CHOICES,
     "field.visibility.model": FIELD_VISIBILITY_MODELS,
     "robot.shape": ROBOT_SHAPES,
     "planner.name": PLANNERS,
