@@ -91,6 +91,7 @@ nav:
       - Cost of the non-negative visibility: benchmarks/nonnegative_cost.md
       - Scale: benchmarks/scale.md
       - Growth with the site: benchmarks/growth.md
+      - Site plan: benchmarks/site_plan.md
       - RRT* throughput: benchmarks/rrt_throughput.md
       - Cold start: benchmarks/cold_start.md
       - Trajectory optimization: benchmarks/trajectory.md

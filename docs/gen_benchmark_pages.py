@@ -511,6 +511,13 @@ def _scale_rows(d):
                  f"{q['cold_s']:.3g} s cold ({q['cold_us_per_pose']:.3g} us/pose), {q['warm_s']:.3g} s warm "
                  f"({q['warm_us_per_pose']:.3g} us/pose); cache {q['cache']['entries']} entries, "
                  f"{q['cache']['bytes'] / 2**20:.0f} MiB of {q['cache']['budget'] / 2**20:.0f} MiB"])  # fmt: skip
+    if "warm_hit_rate" in q:
+        rows[-1][1] += f"; warm hit rate {q['warm_hit_rate']:.3f}"
+    fit = q.get("fit")
+    if fit:
+        rows.append([f"{fit['poses']:,} trilinear queries spread over {fit['blocks']} random blocks that fit the cache",
+                     f"{fit['cold_s']:.3g} s cold, {fit['warm_s']:.3g} s warm ({fit['warm_over_cold']:.1f}x); warm hit "
+                     f"rate {fit['warm_hit_rate']:.3f}"])  # fmt: skip
     rows.append([f"{q['local_poses']:,} path-like queries", f"{q['local_cold_s']:.3g} s cold, "
                  f"{q['local_warm_s'] * 1e3:.3g} ms warm"])  # fmt: skip
     p = d["plan"]
@@ -1493,6 +1500,34 @@ def cold_start_kernels(R):
 BLOCKS.update({"rrt_throughput.table": rrt_throughput_table, "rrt_throughput.sameness": rrt_throughput_sameness,
                "rrt_throughput.breakdown": rrt_throughput_breakdown, "cold_start.table": cold_start_table,
                "cold_start.kernels": cold_start_kernels})
+
+
+# ---------------------------------------------------------------- site plan (benchmarks/site_plan.py)
+
+
+def site_plan_table(R):
+    """A plan and an optimization across the full scale site, on the blocks and on the dense box."""
+    d = R("site_plan.json")
+    rows = []
+    for name, r in d["runs"].items():
+        st, p, o = r["stages"], r["plan"], r.get("optimize") or {}
+        cache = r.get("cache_after_optimize") or r.get("cache_after_plan") or {}
+        rows.append([f"`{name}`", r["field"]["type"], f"{r['peak_rss_mib']:.0f}",
+                     " / ".join(f"{st[k]['peak_rss_mib']:.0f}" for k in ("world", "plan", "optimize") if k in st),
+                     g3(r["wall_s"]), g3(p["planning_time"]), g3(o.get("optimization_time")),
+                     "yes" if p["solved"] else "no", f"{p['path_length_m']:.1f}", p["iterations"],
+                     f"{cache['hit_rate']:.3f}" if "hit_rate" in cache else "n/a",
+                     f"{r['load_before'][0]:.1f} / {r['load_after'][0]:.1f}"])
+    f = next(iter(d["runs"].values()))["field"]
+    head = (f"Planning box {f['shape'][0]} x {f['shape'][1]} x {f['shape'][2]} voxels "
+            f"({f['dense_box_bytes'] / 1e6:.0f} MB dense), {f['landmarks']:,} landmarks; block cache "
+            f"{d['cache_budget_mib']:g} MiB; {d['cores']} cores.")
+    return head + "\n\n" + table(["access", "field", "peak RSS (MiB)", "peak RSS after world / plan / optimize (MiB)",
+                                   "wall (s)", "planning (s)", "optimizing (s)", "solved", "path (m)", "iterations",
+                                   "cache hit rate", "load before / after"], rows)  # fmt: skip
+
+
+BLOCKS.update({"site_plan.table": site_plan_table})
 
 
 if __name__ == "__main__":
