@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -93,3 +94,27 @@ def run_bounded(code, *, as_bytes=HOSTILE_AS_BYTES, timeout=HOSTILE_TIMEOUT_S, c
     if text:  # empty when the child died without running its exit handlers (a signal)
         assert int(text) <= max_rss, f"the child's peak resident set {int(text) / 2**20:.0f} MiB > {max_rss / 2**20:.0f} MiB"
     return proc
+
+
+#: Relative tolerance for a float that two processes computed with the same kernels: a last-bit
+#: difference in a field metric value between a serial run and a Dask worker's was seen once
+#: (cause not identified: numba's fast-math kernels, compiled or loaded per process). Everything
+#: that is not a float (paths' iteration counts, solved flags, names) must be equal.
+PROCESS_FLOAT_RTOL = 1e-9
+
+
+def nested_differences(a, b, rtol=PROCESS_FLOAT_RTOL, path=()):
+    """Where the nested dicts / lists ``a`` and ``b`` differ: a list of key paths. Floats differ
+    when they are not within ``rtol`` (relative) of each other; other values when ``!=``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [path + (k,) for k in sorted(set(a) ^ set(b), key=str)]
+        for k in a.keys() & b.keys():
+            out += nested_differences(a[k], b[k], rtol, path + (k,))
+        return out
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        if len(a) != len(b):
+            return [path + ("len",)]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in nested_differences(x, y, rtol, path + (i,))]
+    if isinstance(a, float) and isinstance(b, float):
+        return [] if math.isclose(a, b, rel_tol=rtol, abs_tol=0.0) else [path]
+    return [] if a == b else [path]

@@ -114,6 +114,7 @@ def test_quick_sweep_on_local_cluster_equals_serial(tmp_path, caplog):
     """The quick sweep on an iteration budget: a 2-worker LocalCluster gives the serial rows
     (timings aside), in the same order; progress lines as the runs finish."""
     from benchmarks._sweep import strip_timing
+    from tests.helpers import nested_differences
 
     common = ["--quick", "--scenarios", "two_walls", "--settings", "length_only", "field_position_trace",
               "--max-iterations", "300"]  # fmt: skip
@@ -125,8 +126,8 @@ def test_quick_sweep_on_local_cluster_equals_serial(tmp_path, caplog):
     a, b = (strip_timing(m["runs"], planning.TIMING_KEYS) for m in (serial, dask))
     assert [(r["setting"], r["seed"], r["iterations"]) for r in a] == [("length_only", 0, 300),
                                                                       ("field_position_trace", 0, 300)]
-    differ = [(i, k) for i, (x, y) in enumerate(zip(a, b)) for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k)]
-    assert differ == [] and a == b
+    assert nested_differences(a, b) == []  # floats to PROCESS_FLOAT_RTOL, everything else exactly
+    assert [r["path_length"] for r in a] == [r["path_length"] for r in b]  # the same paths, bit for bit
     progress = [r.getMessage() for r in caplog.records if r.name == "benchmarks.sweep"]
     assert len(progress) == 2 and progress[-1].startswith("sweep: 2 of 2 tasks (100 %), two_walls/")
 

@@ -37,14 +37,15 @@ def test_quick_run(tmp_path, caplog):
     assert md.count("| room |") == len(trajectory.VARIANTS) + 1
     # the same sweep on a 2-worker LocalCluster: the same rows and bounds, timings aside
     from benchmarks._sweep import strip_timing
+    from tests.helpers import nested_differences
 
     with caplog.at_level("INFO", logger="benchmarks.sweep"):
         dask = trajectory.main(["--quick", "--out", str(tmp_path / "dask"), "--workers", "2"])
     assert saved["sweep"] == "serial"
     assert json.loads((tmp_path / "dask" / "trajectory.json").read_text())["sweep"] == "dask:local:2"
     keys = trajectory.TIMING_KEYS
-    assert strip_timing(dask["rows"], keys) == strip_timing(res["rows"], keys)
-    assert strip_timing(dask["summary"], keys) == strip_timing(res["summary"], keys)
+    assert nested_differences(strip_timing(dask["rows"], keys), strip_timing(res["rows"], keys)) == []
+    assert nested_differences(strip_timing(dask["summary"], keys), strip_timing(res["summary"], keys)) == []
     progress = [r.getMessage() for r in caplog.records if r.name == "benchmarks.sweep"]
     assert len(progress) == 2 and {p.split(", ")[1].split(" ")[0] for p in progress} == {"room/0", "room/extras"}
 
