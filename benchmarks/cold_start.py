@@ -187,14 +187,16 @@ def measure(name, argv, target_s, with_out=True):
 
 
 def versions():
+    """:func:`planner.versions` (what a result records) plus llvmlite, numba's compiler."""
     import importlib.metadata as md
 
-    res = {}
-    for pkg in ("numpy", "numba", "llvmlite", "ompl", "trimesh", "python-fcl"):
-        try:
-            res[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            res[pkg] = None
+    from planner import versions as planner_versions
+
+    res = planner_versions()
+    try:
+        res["llvmlite"] = md.version("llvmlite")
+    except md.PackageNotFoundError:
+        res["llvmlite"] = None
     return res
 
 
